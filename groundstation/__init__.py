@@ -1,0 +1,1 @@
+"""The vsbot ground station: MAVLink 2 missions, modes, parameters and telemetry (``vsbot gcs``)."""

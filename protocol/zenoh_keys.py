@@ -1,0 +1,86 @@
+"""zenoh key expressions and payload layouts used by vsbot, versioned; any zenoh client can use them.
+
+Meeting point: every vsbot process opens a zenoh *peer* session with multicast scouting off. The first
+to start listens on :data:`DEFAULT_ENDPOINT` (``tcp/127.0.0.1:7447``, zenoh's customary port); the
+others listen on an ephemeral port of the same host and connect to it, and zenoh's gossip joins them
+into a full mesh, so no process relays another's traffic and any of them may stop or restart. A
+foreign zenoh client joins by connecting to the same endpoint (``zenoh.Config`` with
+``connect/endpoints: ["tcp/127.0.0.1:7447"]`` and ``scouting/multicast/enabled: false``).
+
+CAN frames (wire version :data:`CAN_WIRE_VERSION`):
+
+- key ``vsbot/can/<channel>/<sender>``: one publisher per bus instance, so zenoh keeps each sender's
+  frame order; subscribe to ``vsbot/can/<channel>/*`` to see the whole bus.
+- payload, little-endian, one frame per sample::
+
+      offset size field
+      0      1    version (1)
+      1      1    flags: bit0 extended id, bit1 remote, bit2 error frame, bit3 CAN FD, bit4 BRS, bit5 ESI
+      2      1    data length in bytes (0..64)
+      3      1    reserved, 0
+      4      4    arbitration id (uint32)
+      8      8    timestamp, seconds since the Unix epoch, sender's clock (float64)
+      16     n    data
+"""
+
+from __future__ import annotations
+
+import re
+import struct
+from typing import NamedTuple
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+DEFAULT_CAN_CHANNEL = "vsbot"
+CAN_ROOT = "vsbot/can"
+CAN_WIRE_VERSION = 1
+
+CAN_HEADER = struct.Struct("<BBBxId")
+FLAG_EXTENDED = 0x01
+FLAG_REMOTE = 0x02
+FLAG_ERROR = 0x04
+FLAG_FD = 0x08
+FLAG_BRS = 0x10
+FLAG_ESI = 0x20
+
+_CHUNK = re.compile(r"^[A-Za-z0-9_.\-]+$")
+
+
+def check_chunk(name: str, what: str) -> str:
+    """``name`` if it can stand as one zenoh key chunk (letters, digits, ``_ . -``), else ValueError."""
+    if not isinstance(name, str) or not _CHUNK.match(name):
+        raise ValueError(f"{what} {name!r} is not usable in a zenoh key: use letters, digits, '_', '.', '-'")
+    return name
+
+
+def can_bus_key(channel: str) -> str:
+    """Key expression matching every sender on CAN channel ``channel``."""
+    return f"{CAN_ROOT}/{check_chunk(channel, 'CAN channel')}/*"
+
+
+def can_sender_key(channel: str, sender: str) -> str:
+    """Key one bus instance publishes its frames on."""
+    return f"{CAN_ROOT}/{check_chunk(channel, 'CAN channel')}/{check_chunk(sender, 'sender id')}"
+
+
+class CanWireFrame(NamedTuple):
+    arbitration_id: int
+    flags: int
+    timestamp: float
+    data: bytes
+
+
+def pack_can_frame(arbitration_id: int, flags: int, timestamp: float, data: bytes | bytearray) -> bytes:
+    """One frame as the payload of a zenoh sample (layout in the module docstring)."""
+    return CAN_HEADER.pack(CAN_WIRE_VERSION, flags, len(data), arbitration_id, timestamp) + bytes(data)
+
+
+def unpack_can_frame(payload: bytes) -> CanWireFrame:
+    """The frame in a zenoh sample's payload; ValueError says what is wrong with a malformed one."""
+    if len(payload) < CAN_HEADER.size:
+        raise ValueError(f"payload of {len(payload)} bytes is shorter than the {CAN_HEADER.size}-byte header")
+    version, flags, length, arbitration_id, timestamp = CAN_HEADER.unpack_from(payload)
+    if version != CAN_WIRE_VERSION:
+        raise ValueError(f"wire version {version}, this vsbot speaks {CAN_WIRE_VERSION}")
+    if len(payload) != CAN_HEADER.size + length:
+        raise ValueError(f"header says {length} data bytes, payload carries {len(payload) - CAN_HEADER.size}")
+    return CanWireFrame(arbitration_id, flags, timestamp, payload[CAN_HEADER.size :])

@@ -1,0 +1,1 @@
+"""The ``vsbot`` command line: launches and connects firmware, plant and ground station processes."""

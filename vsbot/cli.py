@@ -1,0 +1,201 @@
+"""``vsbot``: the command line of the vsbot SIL bench.
+
+Each subcommand arrives with its feature; ``vsbot --help`` lists only those that work. User errors
+(bad options, a bus that cannot be opened, a benchmark peer that fails) print one line
+``vsbot: error: ...`` and exit with code 2; a traceback means a bug in vsbot.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable, Sequence
+
+from protocol.bus import BusOpenError, BusSpecError
+from protocol.codec import VEHICLES
+
+EXIT_USAGE = 2
+
+
+class UserError(Exception):
+    """Something the user can fix; printed as one line, exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors: what was wrong and where the help is, no usage block."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a positive finite number")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be positive")
+    return value
+
+
+# -- vsbot can busload ------------------------------------------------------------------------------
+
+
+def cmd_can_busload(args: argparse.Namespace) -> int:
+    from protocol.busload import vehicle_bus_load
+
+    load = vehicle_bus_load(args.vehicle, rate_hz=args.rate, bitrate=args.bitrate)
+    if args.json:
+        print(json.dumps(load.as_dict(), indent=2))
+        return 0
+    print(
+        f"{load.vehicle}: frames at {load.rate_hz:g} Hz control on {load.bitrate:,} bit/s classic CAN "
+        "(ISO 11898-1 lengths; worst case = most stuff bits)"
+    )
+    print(f"  {'frame':<18} {'dlc':>3}  {'schedule':<9} {'per s':>7}  {'bits nominal':>12} {'bits worst':>10}")
+    for frame in load.frames:
+        print(
+            f"  {frame.name:<18} {frame.dlc:>3}  {frame.schedule:<9} {frame.per_s:>7g}  "
+            f"{frame.bits_nominal:>12} {frame.bits_worst:>10}"
+        )
+    print(
+        f"  per tick: {load.per_tick_frames} frames every tick, {load.frames_per_tick:.2f} with the cyclic ones "
+        f"averaged in; {load.bits_per_tick_worst:.1f} bits worst case"
+    )
+    print(
+        f"  bus load: {100 * load.bus_load_worst:.1f} % worst case, {100 * load.bus_load_nominal:.1f} % nominal "
+        f"(per-tick frames alone {100 * load.per_tick_bus_load_worst:.1f} % worst case)"
+    )
+    return 0
+
+
+# -- vsbot bench bus ----------------------------------------------------------------------------------
+
+
+def _progress_printer(enabled: bool) -> Callable[[str], None]:
+    def show(step: str) -> None:
+        if enabled:
+            print(f"  ... {step}", file=sys.stderr, flush=True)
+
+    return show
+
+
+def cmd_bench_bus(args: argparse.Namespace) -> int:
+    from vsbot.bench.bus_bench import BenchError, run_bus_bench
+
+    try:
+        result = run_bus_bench(
+            frames=args.frames,
+            rounds=args.rounds,
+            repeat=args.repeat,
+            progress=_progress_printer(not args.json or sys.stderr.isatty()),
+        )
+    except BenchError as error:
+        raise UserError(f"bus benchmark failed: {error}") from None
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    print(f"vsbot-zenoh between two processes (medians of {result['repeat']} runs)")
+    print(
+        f"  one-way:   {result['oneway_frames_per_s']:>10,.0f} frames/s   "
+        f"(lost {result['oneway_lost']}, in order: {'yes' if result['oneway_in_order'] else 'NO'})"
+    )
+    print(
+        f"  ping-pong: {result['pingpong_per_s']:>10,.0f} round trips/s (3 frames out, 1 back) "
+        f"p50 {result['pingpong_p50_us']:.0f} us, p99 {result['pingpong_p99_us']:.0f} us"
+    )
+    print(
+        f"  python-can-remote, same ping-pong: {result['peer_pingpong_per_s']:,.0f} round trips/s "
+        f"p50 {result['peer_pingpong_p50_us']:.0f} us, p99 {result['peer_pingpong_p99_us']:.0f} us"
+    )
+    print(f"  ratio vs python-can-remote: {result['ratio_vs_peer']:.2f}x")
+    return 0
+
+
+# -- parser --------------------------------------------------------------------------------------------
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="vsbot",
+        description=(
+            "Software-in-the-loop bench for the firmware of two research robots (wmr, stepper): "
+            "plant and firmware run as separate processes and talk CAN frames defined in protocol/vsbot.dbc."
+        ),
+        epilog="Run 'vsbot COMMAND --help' for the options of a command.",
+    )
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True, parser_class=_Parser)
+
+    can_parser = commands.add_parser(
+        "can", help="the CAN protocol: bus load of each vehicle's frames", description="The vsbot CAN protocol."
+    )
+    can_commands = can_parser.add_subparsers(
+        dest="can_command", metavar="CAN_COMMAND", required=True, parser_class=_Parser
+    )
+    busload = can_commands.add_parser(
+        "busload",
+        help="bus load of a vehicle's frames (ISO 11898-1, worst-case bit stuffing)",
+        description=(
+            "Bus load of the frames a vehicle puts on its CAN bus: the per-tick frames at the control rate "
+            "and the cyclic ones (status, heartbeats) at their DBC cycle times, each counted with its "
+            "ISO 11898-1 length including the worst-case number of stuff bits."
+        ),
+    )
+    busload.add_argument("--vehicle", required=True, choices=VEHICLES, help="which robot's frames")
+    busload.add_argument("--rate", type=_positive_float, default=1000.0, metavar="HZ", help="control rate (default 1000)")
+    busload.add_argument(
+        "--bitrate", type=_positive_int, default=1_000_000, metavar="BPS", help="bus bitrate in bit/s (default 1000000)"
+    )
+    busload.add_argument("--json", action="store_true", help="print one JSON object (loads as fractions 0..1)")
+    busload.set_defaults(handler=cmd_can_busload)
+
+    bench_parser = commands.add_parser(
+        "bench", help="benchmarks (JSON with --json)", description="Benchmarks; medians over repeated runs."
+    )
+    bench_commands = bench_parser.add_subparsers(
+        dest="bench_command", metavar="BENCH", required=True, parser_class=_Parser
+    )
+    bench_bus = bench_commands.add_parser(
+        "bus",
+        help="the default bus between two processes, against python-can-remote",
+        description=(
+            "Measures the default vsbot bus (vsbot-zenoh) between two processes: one-way frames/s, and a "
+            "ping-pong of the wmr's tick (3 frames out, 1 back) in round trips/s with p50/p99 latency; in the "
+            "same run the same ping-pong through python-can-remote (python -m can_remote -i virtual on "
+            "127.0.0.1) and the ratio. Uses its own zenoh endpoint on a free loopback port."
+        ),
+    )
+    bench_bus.add_argument("--frames", type=_positive_int, default=100_000, help="frames per one-way run (default 100000)")
+    bench_bus.add_argument("--rounds", type=_positive_int, default=3_000, help="ticks per ping-pong run (default 3000)")
+    bench_bus.add_argument("--repeat", type=_positive_int, default=3, help="runs of each measurement (default 3)")
+    bench_bus.add_argument("--json", action="store_true", help="print one JSON object")
+    bench_bus.set_defaults(handler=cmd_bench_bus)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.handler(args)
+    except (UserError, BusSpecError, BusOpenError) as error:
+        print(f"vsbot: error: {error}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("vsbot: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
