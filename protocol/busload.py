@@ -83,7 +83,9 @@ def frame_rate_per_s(frame: FrameSpec, rate_hz: float) -> float:
     return 1000.0 / frame.cycle_time_ms
 
 
-def vehicle_bus_load(vehicle: str, rate_hz: float = 1000.0, bitrate: int = 1_000_000, codec: Codec | None = None) -> BusLoad:
+def vehicle_bus_load(
+    vehicle: str, rate_hz: float = 1000.0, bitrate: int = 1_000_000, codec: Codec | None = None
+) -> BusLoad:
     """Bus load of ``vehicle``'s frames at control rate ``rate_hz`` on a ``bitrate`` bit/s bus."""
     if not rate_hz > 0:
         raise ValueError(f"rate must be positive, not {rate_hz}")

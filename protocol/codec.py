@@ -264,12 +264,23 @@ class Codec:
             raise DlcError(frame.name, frame_id, f"DLC {len(data)}, the DBC says {frame.dlc}")
         expected = frame_crc(frame_id, data)
         if data[0] != expected:
-            raise CrcError(
-                frame.name, frame_id, f"CRC mismatch: received 0x{data[0]:02X}, computed 0x{expected:02X}"
-            )
+            raise CrcError(frame.name, frame_id, f"CRC mismatch: received 0x{data[0]:02X}, computed 0x{expected:02X}")
         word = int.from_bytes(data, "little")
         values: dict[str, float | int] = {}
-        for sig_name, start, mask, signed, length, scale, offset, raw_min, raw_max, minimum, maximum, identity in compiled:
+        for (
+            sig_name,
+            start,
+            mask,
+            signed,
+            length,
+            scale,
+            offset,
+            raw_min,
+            raw_max,
+            minimum,
+            maximum,
+            identity,
+        ) in compiled:
             raw = (word >> start) & mask
             if signed and raw >> (length - 1):
                 raw -= 1 << length
@@ -342,7 +353,8 @@ class FrameDecoder:
                 reason = (
                     f"counter repeated ({previous}): frame received twice"
                     if delta == 0
-                    else f"counter jumped {previous} -> {decoded.counter} ({delta - 1} frame(s) lost or sender restarted)"
+                    else f"counter jumped {previous} -> {decoded.counter} "
+                    f"({delta - 1} frame(s) lost, or the sender restarted)"
                 )
                 raise CounterJumpError(decoded.name, frame_id, previous, decoded.counter, reason)
         return decoded

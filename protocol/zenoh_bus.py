@@ -231,7 +231,9 @@ class ZenohBus(BusABC):
         except ValueError as error:
             self.malformed_count += 1
             if self.malformed_count == 1 or self.malformed_count % 1000 == 0:
-                log.warning("dropped malformed frame on %s (%s); %d so far", sample.key_expr, error, self.malformed_count)
+                log.warning(
+                    "dropped malformed frame on %s (%s); %d so far", sample.key_expr, error, self.malformed_count
+                )
             return None
         flags = frame.flags
         return can.Message(
@@ -244,7 +246,7 @@ class ZenohBus(BusABC):
             bitrate_switch=bool(flags & FLAG_BRS),
             error_state_indicator=bool(flags & FLAG_ESI),
             dlc=len(frame.data),
-            data=frame.data,
+            data=b"" if flags & FLAG_REMOTE else frame.data,
             channel=self.channel,
             is_rx=True,
             check=False,
@@ -264,9 +266,11 @@ class ZenohBus(BusABC):
             | (FLAG_ESI if msg.error_state_indicator else 0)
         )
         data = b"" if msg.is_remote_frame else bytes(msg.data[: msg.dlc])
+        # A remote frame has a DLC but no data: it travels as DLC zero bytes, so the length field carries it.
+        wire_data = bytes(msg.dlc) if msg.is_remote_frame else data
         timestamp = time.time()
         try:
-            self._publisher.put(pack_can_frame(msg.arbitration_id, flags, timestamp, data))
+            self._publisher.put(pack_can_frame(msg.arbitration_id, flags, timestamp, wire_data))
         except zenoh.ZError as error:
             raise can.CanOperationError(f"vsbot-zenoh send failed: {error}") from None
         if self.receive_own_messages:

@@ -16,11 +16,11 @@ CAN frames (wire version :data:`CAN_WIRE_VERSION`):
       offset size field
       0      1    version (1)
       1      1    flags: bit0 extended id, bit1 remote, bit2 error frame, bit3 CAN FD, bit4 BRS, bit5 ESI
-      2      1    data length in bytes (0..64)
+      2      1    data length in bytes (0..64); for a remote frame, its DLC
       3      1    reserved, 0
       4      4    arbitration id (uint32)
       8      8    timestamp, seconds since the Unix epoch, sender's clock (float64)
-      16     n    data
+      16     n    data; a remote frame carries DLC zero bytes, which receivers ignore
 """
 
 from __future__ import annotations

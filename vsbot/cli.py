@@ -153,7 +153,9 @@ def build_parser() -> argparse.ArgumentParser:
         ),
     )
     busload.add_argument("--vehicle", required=True, choices=VEHICLES, help="which robot's frames")
-    busload.add_argument("--rate", type=_positive_float, default=1000.0, metavar="HZ", help="control rate (default 1000)")
+    busload.add_argument(
+        "--rate", type=_positive_float, default=1000.0, metavar="HZ", help="control rate (default 1000)"
+    )
     busload.add_argument(
         "--bitrate", type=_positive_int, default=1_000_000, metavar="BPS", help="bus bitrate in bit/s (default 1000000)"
     )
@@ -176,7 +178,9 @@ def build_parser() -> argparse.ArgumentParser:
             "127.0.0.1) and the ratio. Uses its own zenoh endpoint on a free loopback port."
         ),
     )
-    bench_bus.add_argument("--frames", type=_positive_int, default=100_000, help="frames per one-way run (default 100000)")
+    bench_bus.add_argument(
+        "--frames", type=_positive_int, default=100_000, help="frames per one-way run (default 100000)"
+    )
     bench_bus.add_argument("--rounds", type=_positive_int, default=3_000, help="ticks per ping-pong run (default 3000)")
     bench_bus.add_argument("--repeat", type=_positive_int, default=3, help="runs of each measurement (default 3)")
     bench_bus.add_argument("--json", action="store_true", help="print one JSON object")

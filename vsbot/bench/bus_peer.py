@@ -113,7 +113,9 @@ def role_ping(bus: can.BusABC, rounds: int) -> None:
     for tick in range(total):
         ticks.append(
             (
-                encoder.message("WMR_WHEEL_ENC", {"EncLeft_cnt": tick & 0xFFFF, "EncRight_cnt": tick & 0xFFFF}, counter=tick),
+                encoder.message(
+                    "WMR_WHEEL_ENC", {"EncLeft_cnt": tick & 0xFFFF, "EncRight_cnt": tick & 0xFFFF}, counter=tick
+                ),
                 encoder.message("GYRO", {"GyroValid": 1, "GyroSaturated": 0, "GyroRate_radps": 0.01}, counter=tick),
                 encoder.message("PLANT_TICK", {"Lockstep": 1, "Tick": tick}, counter=tick),
             )

@@ -1,0 +1,28 @@
+"""Shared test fixtures: the repository root, and a vsbot CLI runner that runs the real command."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="session")
+def repo_root() -> Path:
+    return REPO_ROOT
+
+
+def run_vsbot(*args: str, timeout: float = 120.0, env: dict | None = None) -> subprocess.CompletedProcess:
+    """Run ``python -m vsbot ARGS`` as a user would, capturing its output."""
+    return subprocess.run(
+        [sys.executable, "-m", "vsbot", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=REPO_ROOT,
+        env=env,
+    )

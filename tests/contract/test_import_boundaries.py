@@ -1,0 +1,52 @@
+"""DESIGN.md: firmware, plant and ground station never import each other; protocol imports none of them.
+
+The contracts live in pyproject.toml ([tool.importlinter]); this test runs import-linter on them, and
+proves the check bites by linting a scratch copy of the layout with one forbidden import added.
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+from tests.conftest import REPO_ROOT
+
+PACKAGES = ("firmware", "plant_sim", "groundstation", "protocol", "vsbot")
+
+
+def _lint_imports(cwd: Path) -> subprocess.CompletedProcess:
+    # lint-imports reads [tool.importlinter] from pyproject.toml in cwd and imports packages from sys.path.
+    code = "import sys; from importlinter.cli import lint_imports_command; sys.exit(lint_imports_command())"
+    return subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={"PYTHONPATH": str(cwd), "PATH": "/usr/bin:/bin"},
+    )
+
+
+def test_import_contracts_hold() -> None:
+    result = _lint_imports(REPO_ROOT)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "2 kept, 0 broken" in result.stdout
+
+
+def test_import_contracts_catch_a_firmware_importing_the_plant(tmp_path: Path) -> None:
+    for package in PACKAGES:
+        shutil.copytree(REPO_ROOT / package, tmp_path / package, ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copy(REPO_ROOT / "pyproject.toml", tmp_path / "pyproject.toml")
+    (tmp_path / "firmware" / "cheat.py").write_text(
+        textwrap.dedent(
+            """
+            import plant_sim  # reads the plant's ground truth: exactly what DESIGN.md forbids
+            """
+        )
+    )
+    result = _lint_imports(tmp_path)
+    assert result.returncode != 0
+    assert "firmware.cheat -> plant_sim" in result.stdout
