@@ -236,7 +236,9 @@ class Codec:
             try:
                 value = values[sig_name]
             except KeyError:
-                raise SignalError(frame.name, frame.frame_id, f"signal {sig_name} missing") from None
+                unknown = sorted(set(values) - {c[0] for c in compiled})
+                also = f" (given unknown {', '.join(unknown)})" if unknown else ""
+                raise SignalError(frame.name, frame.frame_id, f"signal {sig_name} missing{also}") from None
             if not minimum <= value <= maximum:  # also False for NaN
                 raise RangeError(
                     frame.name,
