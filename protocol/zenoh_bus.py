@@ -151,6 +151,7 @@ class ZenohBus(BusABC):
         self.malformed_count = 0
         self._own: collections.deque[can.Message] = collections.deque()
         self._closed = False
+        self._state = BusState.ACTIVE
         self._close_lock = threading.Lock()
         try:
             self._session, self.session_info = open_session(endpoint, connect_timeout_s=float(connect_timeout))
@@ -257,6 +258,8 @@ class ZenohBus(BusABC):
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         if self._closed:
             raise can.CanOperationError("the vsbot-zenoh bus is shut down")
+        if self._state is BusState.PASSIVE:
+            raise can.CanOperationError("the vsbot-zenoh bus is listen-only (state PASSIVE): set it ACTIVE to send")
         flags = (
             (FLAG_EXTENDED if msg.is_extended_id else 0)
             | (FLAG_REMOTE if msg.is_remote_frame else 0)
@@ -296,7 +299,14 @@ class ZenohBus(BusABC):
 
     @property
     def state(self) -> BusState:
-        return BusState.ACTIVE
+        """ACTIVE, or PASSIVE (listen only: send refuses) as python-can's ``--passive`` sets it."""
+        return self._state
+
+    @state.setter
+    def state(self, new_state: BusState) -> None:
+        if new_state not in (BusState.ACTIVE, BusState.PASSIVE):
+            raise ValueError(f"a vsbot-zenoh bus is ACTIVE or PASSIVE (listen only), not {new_state}")
+        self._state = new_state
 
     def shutdown(self) -> None:
         with self._close_lock:

@@ -79,6 +79,11 @@ def session_config(listen: list[str], connect: list[str], connect_timeout_s: flo
     config.insert_json5("mode", '"peer"')
     config.insert_json5("scouting/multicast/enabled", "false")
     config.insert_json5("scouting/gossip/enabled", "true")
+    # Of two peers that learn of each other by gossip, only the one with the greater zenoh id opens
+    # the link. When both opened it at once, the low-latency transport below mixed the two links'
+    # streams ("Batch len is invalid"), dropped that transport and never retried it, so two processes
+    # that met through a third stayed deaf to each other (about one start in eight, three buses).
+    config.insert_json5("scouting/gossip/autoconnect_strategy", '{"peer": {"to_peer": "greater-zid"}}')
     config.insert_json5("listen/endpoints", json.dumps(listen))
     config.insert_json5("listen/exit_on_failure", "true")
     config.insert_json5("connect/endpoints", json.dumps(connect))
