@@ -101,7 +101,7 @@ def test_nominal_standard_frame_is_47_plus_8_bits_per_byte(dlc):
     assert frame_bits_nominal(dlc) == 47 + 8 * dlc
 
 
-@pytest.mark.parametrize(("dlc", "published"), enumerate(_PUBLISHED_WORST_STANDARD))
+@pytest.mark.parametrize(("dlc", "published"), list(enumerate(_PUBLISHED_WORST_STANDARD)))
 def test_worst_case_standard_frame_matches_davis_2007(dlc, published):
     assert frame_bits_worst(dlc) == published
 
