@@ -1,0 +1,159 @@
+"""Physics of the wmr (paper 1, eq. 5): pure functions of state, wheel torques and step size.
+
+tau = H(beta) q_dot + G(beta, q), with H and G derived from the Lagrangian (tools/derive_wmr_dynamics.py,
+generated into :mod:`plant_sim.wmr_model_generated`), and the kinematics
+
+    x_dot = v cos(theta),  y_dot = v sin(theta),  theta_dot = w,
+    beta_dot = (sin(beta) v - (d + l cos(beta)) w) / d,
+    phi_R_dot = (v + B w) / r,  phi_L_dot = (v - B w) / r     (B = D / 2, the half track).
+
+Conventions (as in protocol/): x forward, y left, theta and w counter-clockwise seen from above; wheel
+torques and wheel angles positive when that wheel drives the robot forward; beta from the body x axis to
+the caster rod (a trailing caster in forward motion sits at beta = pi).
+
+Friction the firmware does not know acts at each wheel against its spin: viscous c_v phi_dot and
+Coulomb tau_c tanh(phi_dot / 0.01 rad/s) (smoothed so that the fixed-step integrator stays accurate).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from plant_sim.wmr_model_generated import coriolis_vector, inertia_matrix, kinetic_energy_matrix
+
+COULOMB_SMOOTHING_RADPS = 0.01
+
+
+@dataclass(frozen=True)
+class WmrBody:
+    """The robot's physical parameters: Table 1 of paper 1, and what the paper leaves open (see module doc)."""
+
+    mass_kg: float = 20.0  # M, body
+    diameter_m: float = 0.5  # D, body disc; also the track width (wheels at the rim)
+    cog_x_m: float = 0.05  # a, centre of mass ahead of the axle midpoint C
+    cog_y_m: float = 0.05  # b, centre of mass left of C
+    wheel_radius_m: float = 0.07  # r
+    wheel_mass_kg: float = 0.2  # m
+    caster_offset_m: float = 0.25  # l, caster pivot ahead of C
+    caster_rod_m: float = 0.05  # d
+    caster_radius_m: float = 0.02  # r_A
+    caster_mass_kg: float = 0.1  # m_A
+    wheel_viscous_nm_per_radps: float = 0.0
+    wheel_coulomb_nm: float = 0.0
+
+    @property
+    def half_track_m(self) -> float:
+        return self.diameter_m / 2.0
+
+    @property
+    def model_params(self) -> tuple[float, ...]:
+        """(M, D, a, b, r, m, l, d, r_A, m_A), the argument order of the generated model."""
+        return (
+            self.mass_kg,
+            self.diameter_m,
+            self.cog_x_m,
+            self.cog_y_m,
+            self.wheel_radius_m,
+            self.wheel_mass_kg,
+            self.caster_offset_m,
+            self.caster_rod_m,
+            self.caster_radius_m,
+            self.caster_mass_kg,
+        )
+
+    def with_payload(self, extra_mass_fraction: float, cog_scale: float) -> WmrBody:
+        """The same robot carrying a payload: body mass times (1 + fraction), CoG offsets times ``cog_scale``."""
+        return _replace(
+            self,
+            mass_kg=self.mass_kg * (1.0 + extra_mass_fraction),
+            cog_x_m=self.cog_x_m * cog_scale,
+            cog_y_m=self.cog_y_m * cog_scale,
+        )
+
+
+def _replace(body: WmrBody, **changes: float) -> WmrBody:
+    from dataclasses import replace
+
+    return replace(body, **changes)
+
+
+class WmrState(NamedTuple):
+    """Full state of the plant (ground truth; never on the bus)."""
+
+    x_m: float = 0.0
+    y_m: float = 0.0
+    theta_rad: float = 0.0
+    v_mps: float = 0.0
+    w_radps: float = 0.0
+    beta_rad: float = math.pi  # trailing caster
+    phi_r_rad: float = 0.0
+    phi_l_rad: float = 0.0
+
+
+def wheel_rates_radps(v_mps: float, w_radps: float, body: WmrBody) -> tuple[float, float]:
+    """(phi_R_dot, phi_L_dot) for body velocity (v, w)."""
+    r, half = body.wheel_radius_m, body.half_track_m
+    return (v_mps + half * w_radps) / r, (v_mps - half * w_radps) / r
+
+
+def friction_torques_nm(phi_r_dot: float, phi_l_dot: float, body: WmrBody) -> tuple[float, float]:
+    """Friction torque at each wheel, opposing its spin (positive values drive forward)."""
+    c_v, tau_c = body.wheel_viscous_nm_per_radps, body.wheel_coulomb_nm
+    if c_v == 0.0 and tau_c == 0.0:
+        return 0.0, 0.0
+    return (
+        -c_v * phi_r_dot - tau_c * math.tanh(phi_r_dot / COULOMB_SMOOTHING_RADPS),
+        -c_v * phi_l_dot - tau_c * math.tanh(phi_l_dot / COULOMB_SMOOTHING_RADPS),
+    )
+
+
+def accelerations(beta: float, v: float, w: float, tau_r: float, tau_l: float, params: tuple) -> tuple[float, float]:
+    """q_dot = H(beta)^-1 (tau - G(beta, q)) for wheel torques (tau_R, tau_L) [N m]."""
+    (h11, h12), (h21, h22) = inertia_matrix(beta, params)
+    (g1,), (g2,) = coriolis_vector(beta, v, w, params)
+    f1, f2 = tau_r - g1, tau_l - g2
+    det = h11 * h22 - h12 * h21
+    return (h22 * f1 - h12 * f2) / det, (h11 * f2 - h21 * f1) / det
+
+
+def derivative(state: WmrState, tau_r_nm: float, tau_l_nm: float, body: WmrBody) -> tuple[float, ...]:
+    """d(state)/dt for motor torques (tau_R, tau_L); friction is added here."""
+    _, _, theta, v, w, beta, _, _ = state
+    phi_r_dot, phi_l_dot = wheel_rates_radps(v, w, body)
+    fric_r, fric_l = friction_torques_nm(phi_r_dot, phi_l_dot, body)
+    v_dot, w_dot = accelerations(beta, v, w, tau_r_nm + fric_r, tau_l_nm + fric_l, body.model_params)
+    d = body.caster_rod_m
+    beta_dot = (math.sin(beta) * v - (d + body.caster_offset_m * math.cos(beta)) * w) / d
+    return (v * math.cos(theta), v * math.sin(theta), w, v_dot, w_dot, beta_dot, phi_r_dot, phi_l_dot)
+
+
+def rk4_step(state: WmrState, tau_r_nm: float, tau_l_nm: float, dt_s: float, body: WmrBody) -> WmrState:
+    """One classic Runge-Kutta step of length ``dt_s`` with the torques held constant over it."""
+    k1 = derivative(state, tau_r_nm, tau_l_nm, body)
+    s2 = WmrState(*(s + 0.5 * dt_s * k for s, k in zip(state, k1, strict=True)))
+    k2 = derivative(s2, tau_r_nm, tau_l_nm, body)
+    s3 = WmrState(*(s + 0.5 * dt_s * k for s, k in zip(state, k2, strict=True)))
+    k3 = derivative(s3, tau_r_nm, tau_l_nm, body)
+    s4 = WmrState(*(s + dt_s * k for s, k in zip(state, k3, strict=True)))
+    k4 = derivative(s4, tau_r_nm, tau_l_nm, body)
+    return WmrState(
+        *(
+            s + dt_s / 6.0 * (a + 2.0 * b + 2.0 * c + e)
+            for s, a, b, c, e in zip(state, k1, k2, k3, k4, strict=True)
+        )
+    )
+
+
+def kinetic_energy_j(state: WmrState, body: WmrBody) -> float:
+    """T = q^T K(beta) q / 2: body, wheels and caster, translation and rotation."""
+    (k11, k12), (k21, k22) = kinetic_energy_matrix(state.beta_rad, body.model_params)
+    v, w = state.v_mps, state.w_radps
+    return 0.5 * (k11 * v * v + (k12 + k21) * v * w + k22 * w * w)
+
+
+def wheel_power_w(state: WmrState, tau_r_nm: float, tau_l_nm: float, body: WmrBody) -> float:
+    """Mechanical power the wheel torques put in: tau_R phi_R_dot + tau_L phi_L_dot."""
+    phi_r_dot, phi_l_dot = wheel_rates_radps(state.v_mps, state.w_radps, body)
+    return tau_r_nm * phi_r_dot + tau_l_nm * phi_l_dot

@@ -1,0 +1,210 @@
+"""Development-time derivation of the wmr dynamics, eq. (5) of paper 1: tau = H(beta) dq/dt + G(beta, q).
+
+Run ``python tools/derive_wmr_dynamics.py`` (needs sympy, which vsbot does not need at run time) to
+regenerate the two checked-in copies of the model: ``plant_sim/wmr_model_generated.py`` (the plant's
+truth, evaluated with the plant's parameters) and ``firmware/core/wmr_model_generated.py`` (the
+firmware's nominal model, evaluated with its nominal parameters). They are the same code: the real
+robot's firmware would carry its own copy too, and the two packages may not import each other.
+``--check`` exits 1 when a checked-in copy differs from what this script writes (a test runs it).
+
+Model (Fig. 2 and Table 1 of paper 1), with every assumption the paper leaves open:
+
+- Posture p = (x, y, theta) of C, the midpoint of the drive axle; body frame x forward, y left.
+  q = (v, w): forward speed of C and yaw rate.
+- Body: a uniform disc of mass M and diameter D (yaw inertia M D^2 / 8 about its centre of mass), centre
+  of mass G at (a, b) in the body frame.
+- Drive wheels: uniform discs of radius r and mass m on the axle at y = +-B, B = D / 2 (assumption: the
+  wheels sit at the rim of the body, track width D). Spin inertia m r^2 / 2, inertia about a diameter
+  m r^2 / 4. tau = (tau_R, tau_L), positive driving forward; right wheel at y = -B.
+- Caster: the pivot is at (l, 0) (ahead of C); a massless rod of length d carries the auxiliary wheel
+  (uniform disc, radius r_A, mass m_A) at pivot + d (cos beta, sin beta). beta is measured from the body x
+  axis to the rod; the paper's caster equation beta_dot = (sin beta v - (d + l cos beta) w) / d is the
+  no-side-slip condition of the caster wheel in exactly this geometry (derived below and asserted), and
+  a caster trailing in forward motion sits at beta = pi.
+- Pure rolling, no side slip (assumption iv), planar ground, no friction: constraint forces do no work,
+  so with tau = 0 the kinetic energy is constant, and dT/dt = tau_R phi_R_dot + tau_L phi_L_dot.
+
+Method: generalized coordinates xi = (x, y, theta, beta, phi_R, phi_L, psi) with the constraints
+xi_dot = S(xi) q; Maggi's form of the Lagrange equations, S^T (d/dt dT/dxi_dot - dT/dxi) = S^T Q, where Q
+has the wheel torques on phi_R, phi_L. That gives Hq(beta) q_dot + Gq(beta, q) = J tau with
+J = [[1/r, 1/r], [B/r, -B/r]]; the paper's H and G are J^-1 Hq and J^-1 Gq.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import sympy as sp
+
+ROOT = Path(__file__).resolve().parents[1]
+GENERATED = (ROOT / "plant_sim" / "wmr_model_generated.py", ROOT / "firmware" / "core" / "wmr_model_generated.py")
+PARAMETERS = ("M", "D", "a", "b", "r", "m", "l", "d", "r_A", "m_A")
+
+
+def derive() -> dict[str, sp.Expr | sp.Matrix]:
+    t = sp.symbols("t")
+    M, D, a, b, r, m, l, d, r_A, m_A = sp.symbols(" ".join(PARAMETERS), positive=True)
+    B = D / 2
+    x, y, th, be, phR, phL, psi = (sp.Function(n)(t) for n in ("x", "y", "theta", "beta", "phi_R", "phi_L", "psi"))
+    v, w = sp.symbols("v w")
+    vd, wd = sp.symbols("v_dot w_dot")
+
+    def rot(angle):
+        return sp.Matrix([[sp.cos(angle), -sp.sin(angle)], [sp.sin(angle), sp.cos(angle)]])
+
+    C = sp.Matrix([x, y])
+    G_pos = C + rot(th) * sp.Matrix([a, b])
+    wheel_R = C + rot(th) * sp.Matrix([0, -B])
+    wheel_L = C + rot(th) * sp.Matrix([0, B])
+    caster = C + rot(th) * sp.Matrix([l + d * sp.cos(be), d * sp.sin(be)])
+
+    def speed2(p):
+        dp = p.diff(t)
+        return (dp.T * dp)[0]
+
+    I_body = M * D**2 / 8
+    I_spin, I_diam = m * r**2 / 2, m * r**2 / 4
+    I_spin_A, I_diam_A = m_A * r_A**2 / 2, m_A * r_A**2 / 4
+    thd, bed = th.diff(t), be.diff(t)
+    T = (
+        M * speed2(G_pos) / 2
+        + I_body * thd**2 / 2
+        + m * (speed2(wheel_R) + speed2(wheel_L)) / 2
+        + I_spin * (phR.diff(t) ** 2 + phL.diff(t) ** 2) / 2
+        + 2 * I_diam * thd**2 / 2
+        + m_A * speed2(caster) / 2
+        + I_spin_A * psi.diff(t) ** 2 / 2
+        + I_diam_A * (thd + bed) ** 2 / 2
+    )
+
+    # Constraints xi_dot = S q. The caster rate follows from the caster wheel's lateral no-slip condition.
+    beta_dot = (sp.sin(be) * v - (d + l * sp.cos(be)) * w) / d
+    caster_roll = v * sp.cos(be) + l * w * sp.sin(be)  # speed of the caster wheel along its heading
+    xi = [x, y, th, be, phR, phL, psi]
+    xi_dot_of_q = [
+        v * sp.cos(th),
+        v * sp.sin(th),
+        w,
+        beta_dot,
+        (v + B * w) / r,
+        (v - B * w) / r,
+        caster_roll / r_A,
+    ]
+    S = sp.Matrix([[sp.diff(e, v), sp.diff(e, w)] for e in xi_dot_of_q])
+
+    # Check: the caster wheel centre moves along its own heading only, for any q.
+    subs_rates = {sp.Derivative(c, t): e for c, e in zip(xi, xi_dot_of_q, strict=True)}
+    caster_velocity = caster.diff(t).subs(subs_rates)
+    heading_lateral = sp.Matrix([-sp.sin(th + be), sp.cos(th + be)])
+    assert sp.simplify((caster_velocity.T * heading_lateral)[0]) == 0, "caster kinematics inconsistent"
+
+    # Lagrange terms with xi, xi_dot, xi_ddot as plain symbols, then substitute the constraints.
+    q_sym = sp.symbols("X Y TH BE PR PL PS")
+    qd_sym = sp.symbols("Xd Yd THd BEd PRd PLd PSd")
+    qdd_sym = sp.symbols("Xdd Ydd THdd BEdd PRdd PLdd PSdd")
+    to_sym = {}
+    for c, sd, sdd in zip(xi, qd_sym, qdd_sym, strict=True):
+        to_sym[sp.Derivative(c, (t, 2))] = sdd
+        to_sym[sp.Derivative(c, t)] = sd
+    T_sym = T.subs(to_sym)
+    T_sym = T_sym.subs(dict(zip(xi, q_sym, strict=True)))
+
+    lagrange = []
+    for s_, sd in zip(q_sym, qd_sym, strict=True):
+        dT_dqd = sp.diff(T_sym, sd)
+        # d/dt of dT/dqd along the motion: chain rule over q and qd.
+        ddt = sum(sp.diff(dT_dqd, a_) * b_ for a_, b_ in zip(q_sym, qd_sym, strict=True)) + sum(
+            sp.diff(dT_dqd, a_) * b_ for a_, b_ in zip(qd_sym, qdd_sym, strict=True)
+        )
+        lagrange.append(ddt - sp.diff(T_sym, s_))
+    lagrange = sp.Matrix(lagrange)
+
+    S_sym = S.subs(dict(zip(xi, q_sym, strict=True)))
+    qvec = sp.Matrix([v, w])
+    qd_vec = sp.Matrix([vd, wd])
+    xi_dot = S_sym * qvec
+    # xi_ddot = S q_dot + S_dot q, with S_dot from the chain rule.
+    S_dot = sp.zeros(*S_sym.shape)
+    for i in range(S_sym.rows):
+        for j in range(S_sym.cols):
+            S_dot[i, j] = sum(sp.diff(S_sym[i, j], q_sym[k]) * xi_dot[k] for k in range(len(q_sym)))
+    xi_ddot = S_sym * qd_vec + S_dot * qvec
+    subs_motion = {**dict(zip(qd_sym, xi_dot, strict=True)), **dict(zip(qdd_sym, xi_ddot, strict=True))}
+    reduced = (S_sym.T * lagrange.subs(subs_motion)).applyfunc(sp.expand)
+
+    Hq = sp.Matrix([[reduced[i].coeff(qd) for qd in (vd, wd)] for i in range(2)]).applyfunc(sp.simplify)
+    Gq = (reduced - Hq * qd_vec).applyfunc(lambda e: sp.simplify(sp.expand(e)))
+    J = sp.Matrix([[1 / r, 1 / r], [B / r, -B / r]])
+    H = (J.inv() * Hq).applyfunc(sp.simplify)
+    G = (J.inv() * Gq).applyfunc(sp.simplify)
+    # Nothing may depend on theta, x, y or the wheel angles: the dynamics are invariant in the plane.
+    free = set().union(*(e.free_symbols for e in (*H, *G)))
+    assert free <= {M, D, a, b, r, m, l, d, r_A, m_A, v, w, q_sym[3]}, free
+    beta = sp.symbols("beta")
+    return {
+        "H": H.subs(q_sym[3], beta),
+        "G": G.subs(q_sym[3], beta),
+        "kinetic_energy_matrix": sp.hessian(T_sym.subs(subs_motion), (v, w))
+        .subs(q_sym[3], beta)
+        .applyfunc(sp.simplify),
+    }
+
+
+def _emit_function(name: str, doc: str, args: str, matrix: sp.Matrix) -> list[str]:
+    """One function returning ``matrix`` as a tuple of rows, common subexpressions computed once."""
+    cells = [matrix[i, j] for i in range(matrix.rows) for j in range(matrix.cols)]
+    replacements, reduced = sp.cse(cells, symbols=sp.numbered_symbols("c"))
+    lines = [f"def {name}({args}):", f'    """{doc}"""', "    M, D, a, b, r, m, l, d, r_A, m_A = params"]
+    for symbol, expression in replacements:
+        lines.append(f"    {symbol} = {sp.pycode(expression).replace('math.', '')}")
+    code = [sp.pycode(e).replace("math.", "") for e in reduced]
+    rows = []
+    for i in range(matrix.rows):
+        row = code[i * matrix.cols : (i + 1) * matrix.cols]
+        rows.append("(" + ", ".join(row) + ("," if len(row) == 1 else "") + ")")
+    lines.append("    return (" + ", ".join(rows) + ")")
+    return [*lines, "", ""]
+
+
+def generate() -> str:
+    result = derive()
+    header = [
+        '"""GENERATED by tools/derive_wmr_dynamics.py from the Lagrangian of the wmr; do not edit.',
+        "",
+        "tau = H(beta) q_dot + G(beta, q); q = (v [m/s], w [rad/s]); tau = (tau_R, tau_L) [N m], positive driving",
+        "forward; kinetic energy T = q^T K(beta) q / 2 [J]. params = (M, D, a, b, r, m, l, d, r_A, m_A) in SI units",
+        "(Table 1 of paper 1). Model and every assumption: tools/derive_wmr_dynamics.py.",
+        '"""',
+        "",
+        "# ruff: noqa",
+        "from math import cos, sin",
+        "",
+        "",
+    ]
+    body = (
+        _emit_function("inertia_matrix", "H(beta) [kg m] as ((H11, H12), (H21, H22)).", "beta, params", result["H"])
+        + _emit_function(
+            "coriolis_vector", "G(beta, q) [N m] as ((G1,), (G2,)).", "beta, v, w, params", result["G"]
+        )
+        + _emit_function(
+            "kinetic_energy_matrix", "K(beta) [kg, kg m, kg m^2]: T = q^T K q / 2.", "beta, params",
+            result["kinetic_energy_matrix"],
+        )
+    )
+    return "\n".join(header + body).rstrip() + "\n"
+
+
+def main() -> None:
+    source = generate()
+    if "--check" in sys.argv:
+        stale = [str(path) for path in GENERATED if not path.exists() or path.read_text() != source]
+        if stale:
+            sys.stderr.write(f"out of date: {', '.join(stale)}; run python tools/derive_wmr_dynamics.py\n")
+        sys.exit(1 if stale else 0)
+    for path in GENERATED:
+        path.write_text(source)
+
+
+if __name__ == "__main__":
+    main()
