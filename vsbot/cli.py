@@ -14,12 +14,11 @@ from collections.abc import Callable, Sequence
 
 from protocol.bus import BusOpenError, BusSpecError
 from protocol.codec import VEHICLES
+from vsbot.commands import wmr as wmr_commands
+from vsbot.commands.errors import UserError
+from vsbot.wmr_run import RunError
 
 EXIT_USAGE = 2
-
-
-class UserError(Exception):
-    """Something the user can fix; printed as one line, exit code 2."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -185,6 +184,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench_bus.add_argument("--repeat", type=_positive_int, default=3, help="runs of each measurement (default 3)")
     bench_bus.add_argument("--json", action="store_true", help="print one JSON object")
     bench_bus.set_defaults(handler=cmd_bench_bus)
+
+    wmr_commands.register(commands, _Parser)
     return parser
 
 
@@ -193,7 +194,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.handler(args)
-    except (UserError, BusSpecError, BusOpenError) as error:
+    except (UserError, BusSpecError, BusOpenError, RunError) as error:
         print(f"vsbot: error: {error}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:

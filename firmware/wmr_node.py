@@ -1,0 +1,141 @@
+"""The wmr firmware's CAN node: decodes the plant's frames, runs the control core per tick, sends commands.
+
+The node is the imperative shell around :func:`firmware.core.wmr_controller.control_step`: it owns the
+E2E decoder (CRC, DLC, range, counter checks), assembles each tick's measurements, detects missing or
+bad sensor frames and feeds that to the core as a sensor fault, and keeps per-tick telemetry.
+
+Failsafe: a tick without a fresh WMR_WHEEL_ENC and GYRO (counter = tick mod 16, passing every E2E
+check) holds the last values; ``sensor_fault_ticks`` such ticks in a row put the core into FAILSAFE
+(zero torque, driver disabled). When frames stop altogether the process shell calls
+:meth:`WmrFirmwareNode.sensors_lost`, after ``sensor_timeout_s`` of silence.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import can
+
+from firmware.core.wmr_controller import (
+    ControlInputs,
+    Telemetry,
+    TrajectoryLike,
+    WmrControllerConfig,
+    WmrMode,
+    control_step,
+    initial_controller_state,
+)
+from protocol.codec import Codec, FrameDecoder, FrameEncoder
+from protocol.dbc import protocol_hash16
+from protocol.errors import CounterJumpError, FrameError
+
+NODE_BOOT, NODE_OPERATIONAL, NODE_FAULT = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class FirmwareTiming:
+    period_s: float = 0.001
+    sensor_fault_ticks: int = 20  # ticks in a row without valid sensor frames before FAILSAFE
+    sensor_timeout_s: float = 0.1  # wall-clock silence before FAILSAFE (process shell)
+
+
+class WmrFirmwareNode:
+    def __init__(self, config: WmrControllerConfig, trajectory: TrajectoryLike, timing: FirmwareTiming) -> None:
+        self.config = config
+        self.trajectory = trajectory
+        self.timing = timing
+        self.codec = Codec()
+        self.decoder = FrameDecoder(self.codec)
+        self.encoder = FrameEncoder(self.codec)
+        self.state = initial_controller_state(config)
+        self.telemetry: list[Telemetry] = []
+        self.events: list[str] = []
+        self.e2e_errors = 0
+        self.counter_jumps = 0
+        self.missing_sensor_ticks = 0
+        self._missing_in_a_row = 0
+        self._enc: tuple[int, int, int] | None = None  # (counter, right, left)
+        self._gyro: tuple[int, float] | None = None
+        self._last = (0, 0, 0.0)
+        self._lost = False
+        self.plant_period_us: int | None = None
+        self._hb_every = max(1, round(0.1 / timing.period_s))
+        self._hash = protocol_hash16()
+        ids = {name: self.codec.frame(name).frame_id for name in ("WMR_WHEEL_ENC", "GYRO", "PLANT_TICK", "HB_SIM")}
+        self._enc_id, self._gyro_id, self._tick_id, self._hb_sim_id = (
+            ids["WMR_WHEEL_ENC"],
+            ids["GYRO"],
+            ids["PLANT_TICK"],
+            ids["HB_SIM"],
+        )
+
+    @property
+    def mode(self) -> WmrMode:
+        return self.state.mode
+
+    def heartbeat(self, tick: int = 0) -> can.Message:
+        state = NODE_FAULT if self.state.mode is WmrMode.FAILSAFE else NODE_OPERATIONAL if self.telemetry else NODE_BOOT
+        uptime_s = int(tick * self.timing.period_s) % 65536
+        return self.encoder.message("HB_CTRL", {"NodeState": state, "Uptime_s": uptime_s, "ProtocolHash": self._hash})
+
+    def handle(self, message: can.Message) -> list[can.Message]:
+        """Process one received frame; returns the frames to send in answer (the tick's command)."""
+        try:
+            frame = self.decoder.decode_message(message)
+        except CounterJumpError:
+            self.counter_jumps += 1
+            return []
+        except FrameError:
+            self.e2e_errors += 1
+            return []
+        frame_id = frame.frame_id
+        if frame_id == self._enc_id:
+            self._enc = (frame.counter, frame.values["EncRight_cnt"], frame.values["EncLeft_cnt"])
+        elif frame_id == self._gyro_id:
+            valid = frame.values["GyroValid"] and not frame.values["GyroSaturated"]
+            self._gyro = (frame.counter, frame.values["GyroRate_radps"]) if valid else None
+        elif frame_id == self._tick_id:
+            return self._on_tick(frame.values["Tick"])
+        elif frame_id == self._hb_sim_id:
+            self.plant_period_us = frame.values["Period_us"]
+        return []
+
+    def _on_tick(self, tick: int) -> list[can.Message]:
+        counter = tick % 16
+        enc, gyro = self._enc, self._gyro
+        fresh = enc is not None and enc[0] == counter and gyro is not None and gyro[0] == counter
+        if fresh:
+            self._last = (enc[1], enc[2], gyro[1])
+            self._missing_in_a_row = 0
+        else:
+            self.missing_sensor_ticks += 1
+            self._missing_in_a_row += 1
+        self._enc = self._gyro = None
+        fault = self._lost or self._missing_in_a_row >= self.timing.sensor_fault_ticks
+        inputs = ControlInputs(tick, self._last[0], self._last[1], self._last[2], fault)
+        self.state, command, telemetry, events = control_step(
+            self.state, inputs, self.trajectory, self.config, self.timing.period_s
+        )
+        self.telemetry.append(telemetry)
+        self.events.extend(events)
+        out = [
+            self.encoder.message(
+                "WMR_WHEEL_CMD",
+                {"Enable": int(command.enable), "TorqueRight_Nm": command.tau_r_nm, "TorqueLeft_Nm": command.tau_l_nm},
+                counter=counter,
+            )
+        ]
+        if tick % self._hb_every == 0:
+            out.append(self.heartbeat(tick))
+        return out
+
+    def sensors_lost(self) -> list[can.Message]:
+        """The process saw no valid frame for ``sensor_timeout_s``: FAILSAFE, and a zero command to send."""
+        if not self._lost:
+            self._lost = True
+            self.events.append("sensor frames lost: FAILSAFE")
+        self.state = self.state._replace(mode=WmrMode.FAILSAFE, tau_r_nm=0.0, tau_l_nm=0.0)
+        return [
+            self.encoder.message("WMR_WHEEL_CMD", {"Enable": 0, "TorqueRight_Nm": 0.0, "TorqueLeft_Nm": 0.0}),
+            self.heartbeat(),
+        ]

@@ -1,0 +1,98 @@
+"""The firmware process's loop: frames in, commands out, and the failsafe when the plant falls silent.
+
+Until the first frame arrives the firmware announces itself with HB_CTRL every 0.2 s (the plant waits
+for it before tick 0). Afterwards every received frame goes to :class:`firmware.wmr_node.WmrFirmwareNode`
+and its answers go out at once. When no valid frame came for ``sensor_timeout_s`` of wall time (the only
+wall clock the firmware has, and it lives here in the shell), the node enters FAILSAFE, sends a zero,
+disabled command and the loop ends after ``linger_s``.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+
+import can
+
+from firmware.wmr_node import WmrFirmwareNode
+
+ANNOUNCE_PERIOD_S = 0.2
+
+
+@dataclass
+class FirmwareRunStats:
+    ticks_handled: int = 0
+    e2e_errors: int = 0
+    counter_jumps: int = 0
+    missing_sensor_ticks: int = 0
+    failsafe: bool = False
+    failsafe_reaction_s: float | None = None  # from the last valid frame to the zero command
+    stopped_by: str = "end"
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def run_firmware(
+    node: WmrFirmwareNode,
+    bus: can.BusABC,
+    ticks: int | None,
+    *,
+    start_timeout_s: float = 30.0,
+    linger_s: float = 0.3,
+    stop: threading.Event | None = None,
+) -> FirmwareRunStats:
+    """Serve the plant on ``bus`` until tick ``ticks - 1`` was handled (None: until ``stop``)."""
+    stop = stop or threading.Event()
+    stats = FirmwareRunStats()
+    timeout_s = node.timing.sensor_timeout_s
+    started = False
+    last_valid = time.monotonic()
+    next_announce = 0.0
+    begin = time.monotonic()
+    while not stop.is_set():
+        now = time.monotonic()
+        if not started:
+            if now - begin > start_timeout_s:
+                stats.stopped_by = "no plant frames"
+                break
+            if now >= next_announce:
+                bus.send(node.heartbeat())
+                next_announce = now + ANNOUNCE_PERIOD_S
+        message = bus.recv(0.02 if not started else timeout_s / 4)
+        now = time.monotonic()
+        if message is not None:
+            errors_before = node.e2e_errors + node.counter_jumps
+            answers = node.handle(message)
+            if node.e2e_errors + node.counter_jumps == errors_before:
+                started = True
+                last_valid = now
+            for answer in answers:
+                bus.send(answer)
+            if ticks is not None and node.telemetry and node.telemetry[-1].tick >= ticks - 1:
+                break
+        elif started and now - last_valid > timeout_s:
+            for answer in node.sensors_lost():
+                bus.send(answer)
+            stats.failsafe = True
+            stats.failsafe_reaction_s = time.monotonic() - last_valid
+            stats.stopped_by = "sensor frames lost"
+            _linger(node, bus, linger_s)
+            break
+    stats.ticks_handled = len(node.telemetry)
+    stats.e2e_errors = node.e2e_errors
+    stats.counter_jumps = node.counter_jumps
+    stats.missing_sensor_ticks = node.missing_sensor_ticks
+    if stop.is_set():
+        stats.stopped_by = "stopped"
+    return stats
+
+
+def _linger(node: WmrFirmwareNode, bus: can.BusABC, linger_s: float) -> None:
+    """Keep commanding zero for a moment, so that a plant that is still there coasts to a stop."""
+    end = time.monotonic() + linger_s
+    while time.monotonic() < end:
+        for answer in node.sensors_lost():
+            bus.send(answer)
+        time.sleep(0.02)

@@ -1,0 +1,110 @@
+"""The plant process's loop: the time master of a run, in lockstep or in real time (DESIGN.md "Time").
+
+- Lockstep: before tick 0 the plant waits for the firmware's heartbeat; then it sends tick k's frames
+  and steps only when the command for tick k arrived. A command that does not come within
+  ``command_timeout_s`` is counted; from then on the plant does not wait any more (the firmware is
+  gone) and runs on with whatever its motor driver does, i.e. the watchdog zeroes the torque, until a
+  command comes again.
+- Real time: the plant paces the ticks by the wall clock and applies whatever command arrived last; a
+  tick whose command had not arrived by the next tick is a deadline miss.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+
+import can
+
+from plant_sim.wmr_plant import WmrPlant
+from protocol.codec import Codec
+
+
+@dataclass
+class PlantRunStats:
+    ticks: int = 0
+    command_timeouts: int = 0  # lockstep: ticks the plant gave up waiting
+    deadline_misses: int = 0  # real time: ticks without their command in time
+    stale_commands: int = 0
+    bad_commands: int = 0
+    watchdog_trip_tick: int | None = None  # first tick at which the driver watchdog zeroed the torque
+    firmware_seen: bool = False
+    stopped_by: str = "end"
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def wait_for_firmware(bus: can.BusABC, timeout_s: float, stop: threading.Event) -> bool:
+    """Wait until a firmware heartbeat (HB_CTRL) is on the bus."""
+    hb_id = Codec().frame("HB_CTRL").frame_id
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and not stop.is_set():
+        message = bus.recv(0.05)
+        if message is not None and message.arbitration_id == hb_id:
+            return True
+    return False
+
+
+def run_plant(
+    plant: WmrPlant,
+    bus: can.BusABC,
+    ticks: int | None,
+    *,
+    command_timeout_s: float = 1.0,
+    start_timeout_s: float = 30.0,
+    stop: threading.Event | None = None,
+) -> PlantRunStats:
+    """Run the plant on ``bus`` for ``ticks`` ticks (None: until ``stop``)."""
+    stop = stop or threading.Event()
+    stats = PlantRunStats()
+    stats.firmware_seen = wait_for_firmware(bus, start_timeout_s, stop)
+    if not stats.firmware_seen:
+        stats.stopped_by = "no firmware heartbeat"
+        return stats
+    lockstep = plant.config.lockstep
+    period = plant.config.period_s
+    waiting = True  # lockstep: does the firmware answer? (False after a timeout, until it answers again)
+    start = time.monotonic()
+    while (ticks is None or plant.tick < ticks) and not stop.is_set():
+        k = plant.tick
+        for message in plant.sensor_frames():
+            bus.send(message)
+        if lockstep:
+            answered = _take_commands(plant, bus, command_timeout_s if waiting else 0.0)
+            if waiting and not answered:
+                stats.command_timeouts += 1
+            waiting = answered
+        else:
+            deadline = start + (k + 1) * period
+            answered = False
+            while True:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    break
+                message = bus.recv(remaining)
+                if message is not None and plant.is_command(message):
+                    answered |= plant.take_command(message)
+            stats.deadline_misses += not answered
+        plant.advance()
+        if plant.fault_cmd_timeout and stats.watchdog_trip_tick is None:
+            stats.watchdog_trip_tick = plant.tick - 1
+    stats.ticks = plant.tick
+    stats.stale_commands = plant.stale_commands
+    stats.bad_commands = plant.bad_commands
+    if stop.is_set():
+        stats.stopped_by = "stopped"
+    return stats
+
+
+def _take_commands(plant: WmrPlant, bus: can.BusABC, timeout_s: float) -> bool:
+    """Receive until this tick's command is taken or ``timeout_s`` passes; True if it was taken."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        remaining = deadline - time.monotonic()
+        message = bus.recv(max(0.0, remaining))
+        if message is None:
+            return False
+        if plant.is_command(message) and plant.take_command(message):
+            return True

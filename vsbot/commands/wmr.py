@@ -1,0 +1,287 @@
+"""``vsbot plant``, ``vsbot firmware``, ``vsbot up`` and ``vsbot paper`` for the wmr."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+from protocol.bus import DEFAULT_BUS_SPEC, SPEC_HELP, open_bus
+from vsbot import wmr_cases, wmr_records, wmr_run
+from vsbot.commands.errors import UserError
+
+RUNS_DIR = Path("runs")
+
+
+def _case(args: argparse.Namespace) -> wmr_cases.WmrCase:
+    try:
+        case = wmr_cases.case(args.case)
+    except wmr_cases.UnknownCaseError as error:
+        raise UserError(str(error)) from None
+    return wmr_cases.with_seed(case, args.seed) if getattr(args, "seed", None) is not None else case
+
+
+def add_node_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--vehicle", required=True, choices=["wmr"], help="the robot (the stepper arrives with its issue)"
+    )
+    parser.add_argument("--scenario", default="paper", choices=wmr_run.SCENARIOS, help="the trajectory (default paper)")
+    parser.add_argument(
+        "--case", default="no_disturbance", metavar="NAME", help=f"one of: {', '.join(wmr_cases.CASES)}"
+    )
+    parser.add_argument("--bus", default=DEFAULT_BUS_SPEC, metavar="SPEC", help=f"CAN bus: {SPEC_HELP} (default zenoh)")
+    parser.add_argument("--channel", default="vsbot", help="CAN channel name on a zenoh bus (default vsbot)")
+    parser.add_argument("--ticks", type=int, default=None, help="run this many ticks (default: the scenario and 1 s)")
+    parser.add_argument("--out", type=Path, default=None, metavar="DIR", help="write this node's records here")
+    parser.add_argument("--seed", type=int, default=None, help="seed of the plant's noise (default: the case's)")
+
+
+def _stop_on_signals() -> threading.Event:
+    stop = threading.Event()
+
+    def handler(signum, _frame):
+        stop.set()
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+    return stop
+
+
+class _RecordingBus:
+    """Passes frames to the bus and keeps (id, data) of each one sent."""
+
+    def __init__(self, bus) -> None:
+        self.bus = bus
+        self.sent: list[tuple[int, bytes]] = []
+
+    def send(self, message) -> None:
+        self.bus.send(message)
+        self.sent.append((message.arbitration_id, bytes(message.data)))
+
+    def recv(self, timeout=None):
+        return self.bus.recv(timeout)
+
+
+def cmd_plant(args: argparse.Namespace) -> int:
+    from plant_sim.wmr_process import run_plant
+
+    case = _case(args)
+    lockstep = not args.realtime
+    plant = wmr_run.make_plant(case, lockstep=lockstep)
+    ticks = args.ticks if args.ticks is not None else wmr_run.run_ticks(case, args.scenario)
+    stop = _stop_on_signals()
+    bus = open_bus(args.bus, channel=args.channel)
+    recording = _RecordingBus(bus)
+    print(f"plant wmr ({case.name}, {'lockstep' if lockstep else 'real time'}) on {bus.channel_info}", flush=True)
+    try:
+        stats = run_plant(plant, recording, ticks, stop=stop)
+    finally:
+        bus.shutdown()
+    if args.out:
+        args.out.mkdir(parents=True, exist_ok=True)
+        wmr_records.save(args.out / "truth.npz", wmr_records.truth_array(plant.truth), wmr_records.TRUTH_COLUMNS)
+        wmr_run.save_frames(args.out / "plant_frames.npz", recording.sent)
+        wmr_run.write_summary(args.out / "plant.json", stats.as_dict())
+    print(f"plant: {json.dumps(stats.as_dict())}", flush=True)
+    if not stats.firmware_seen:
+        raise UserError("no firmware heartbeat on the bus: start 'vsbot firmware' with the same --bus and --channel")
+    return 0
+
+
+def cmd_firmware(args: argparse.Namespace) -> int:
+    from firmware.wmr_process import run_firmware
+
+    case = _case(args)
+    node = wmr_run.make_firmware(case, args.scenario)
+    ticks = args.ticks if args.ticks is not None else wmr_run.run_ticks(case, args.scenario)
+    stop = _stop_on_signals()
+    bus = open_bus(args.bus, channel=args.channel)
+    recording = _RecordingBus(bus)
+    print(f"firmware wmr ({case.name}, {case.controller}) on {bus.channel_info}", flush=True)
+    try:
+        stats = run_firmware(node, recording, ticks, stop=stop)
+    finally:
+        bus.shutdown()
+    if args.out:
+        args.out.mkdir(parents=True, exist_ok=True)
+        wmr_records.save(
+            args.out / "telemetry.npz", wmr_records.telemetry_array(node.telemetry), wmr_records.TELEMETRY_COLUMNS
+        )
+        wmr_run.save_frames(args.out / "firmware_frames.npz", recording.sent)
+        wmr_run.write_summary(args.out / "firmware.json", {**stats.as_dict(), "events": node.events})
+    print(f"firmware: {json.dumps(stats.as_dict())}", flush=True)
+    if stats.stopped_by == "no plant frames":
+        raise UserError("no plant frames on the bus: start 'vsbot plant' with the same --bus and --channel")
+    return 0
+
+
+def new_run_dir(root: Path, vehicle: str, scenario: str, case: str) -> Path:
+    stamp = datetime.now(UTC).strftime("%Y%m%d-%H%M%S")
+    path = root / f"{stamp}-{vehicle}-{scenario}-{case}"
+    suffix = 1
+    while path.exists():
+        suffix += 1
+        path = root / f"{stamp}-{vehicle}-{scenario}-{case}-{suffix}"
+    path.mkdir(parents=True)
+    return path
+
+
+def cmd_up(args: argparse.Namespace) -> int:
+    case = _case(args)
+    run_dir = new_run_dir(args.runs, "wmr", args.scenario, case.name)
+    channel = f"up-{os.getpid()}"
+    mode = "--realtime" if args.realtime else "--lockstep"
+    common = ["--vehicle", "wmr", "--scenario", args.scenario, "--case", case.name, "--bus", args.bus]
+    common += ["--channel", channel, "--out", str(run_dir)]
+    command = [sys.executable, "-m", "vsbot"]
+    print(f"vsbot up: wmr, scenario {args.scenario}, case {case.name}, {mode[2:]}; run folder {run_dir}", flush=True)
+    start = time.monotonic()
+    firmware = subprocess.Popen([*command, "firmware", *common])
+    plant = subprocess.Popen([*command, "plant", mode, *common])
+    try:
+        plant_code = plant.wait()
+        firmware_code = firmware.wait(timeout=30)
+    except KeyboardInterrupt:
+        for process in (plant, firmware):
+            process.send_signal(signal.SIGINT)
+        for process in (plant, firmware):
+            process.wait(timeout=10)
+        print("vsbot up: stopped", flush=True)
+        return 130
+    finally:
+        for process in (plant, firmware):
+            if process.poll() is None:
+                process.kill()
+                process.wait()
+    if plant_code or firmware_code:
+        raise UserError(f"a process failed (plant exit {plant_code}, firmware exit {firmware_code}); see {run_dir}")
+    truth = wmr_records.load(run_dir / "truth.npz")
+    telemetry = wmr_records.load(run_dir / "telemetry.npz")
+    summary = {
+        "vehicle": "wmr",
+        "scenario": args.scenario,
+        "case": case.name,
+        "mode": mode[2:],
+        "wall_s": time.monotonic() - start,
+        "metrics": wmr_records.metrics(truth, telemetry),
+        "plant": json.loads((run_dir / "plant.json").read_text()),
+        "firmware": json.loads((run_dir / "firmware.json").read_text()),
+    }
+    wmr_run.write_summary(run_dir / "metrics.json", summary)
+    m = summary["metrics"]
+    print(
+        f"vsbot up: done in {summary['wall_s']:.1f} s; max |x_ec| {m['max_abs_x_ec'] * 1e3:.3f} mm, "
+        f"|y_ec| {m['max_abs_y_ec'] * 1e3:.3f} mm, |theta_ec| {m['max_abs_theta_ec'] * 1e3:.3f} mrad; "
+        f"deadline misses {summary['plant']['deadline_misses']}, command timeouts {summary['plant']['command_timeouts']}"
+    )
+    print(f"vsbot up: records in {run_dir}")
+    return 0
+
+
+PAPER_KEYS = (
+    "max_abs_x_ec", "max_abs_y_ec", "max_abs_theta_ec", "max_abs_v_e", "max_abs_w_e",
+    "rms_x_ec", "rms_y_ec", "rms_theta_ec", "torque_tv", "diverged",
+)  # fmt: skip
+
+
+def cmd_paper(args: argparse.Namespace) -> int:
+    from vsbot import wmr_plots
+
+    names = args.cases.split(",") if args.cases else list(wmr_cases.CASES)
+    cases = []
+    for name in names:
+        try:
+            cases.append(wmr_cases.case(name.strip()))
+        except wmr_cases.UnknownCaseError as error:
+            raise UserError(str(error)) from None
+    args.out.mkdir(parents=True, exist_ok=True)
+    report: dict = {"cases": {}}
+    for index, case in enumerate(cases, start=1):
+        print(f"[{index}/{len(cases)}] {case.name}: {case.description}", file=sys.stderr, flush=True)
+        if args.processes:
+            run = wmr_run.run_processes(
+                case, args.out / case.name, bus=args.bus, channel=f"paper-{os.getpid()}-{index}"
+            )
+        else:
+            run = wmr_run.run_inprocess(case)
+            case_dir = args.out / case.name
+            case_dir.mkdir(exist_ok=True)
+            wmr_records.save(case_dir / "truth.npz", run.truth, wmr_records.TRUTH_COLUMNS)
+            wmr_records.save(case_dir / "telemetry.npz", run.telemetry, wmr_records.TELEMETRY_COLUMNS)
+        if index == 1:
+            wmr_plots.plot_trajectory(run.telemetry, args.out / "trajectory.png", "desired trajectory (cf. Fig. 4)")
+        wmr_plots.plot_case(run.truth, run.telemetry, args.out / f"{case.name}.png", f"{case.name}: {case.description}")
+        entry = {"controller": case.controller, "plant": case.plant, **{k: run.metrics[k] for k in PAPER_KEYS}}
+        entry["wall_s"] = run.wall_s
+        report["cases"][case.name] = entry
+    wmr_run.write_summary(args.out / "paper.json", report)
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return 0
+    print(f"{'case':<26} {'ctrl':<9} {'plant':<7} {'x_ec mm':>9} {'y_ec mm':>9} {'th_ec mrad':>10} {'torque TV':>11}")
+    for name, m in report["cases"].items():
+        print(
+            f"{name:<26} {m['controller']:<9} {m['plant']:<7} {m['max_abs_x_ec'] * 1e3:>9.4f} "
+            f"{m['max_abs_y_ec'] * 1e3:>9.4f} {m['max_abs_theta_ec'] * 1e3:>10.4f} {m['torque_tv']:>11.1f}"
+            + ("  DIVERGED" if m["diverged"] else "")
+        )
+    print(f"figures and records in {args.out}")
+    return 0
+
+
+def register(commands, parser_class) -> None:
+    plant = commands.add_parser(
+        "plant",
+        help="run the plant simulator as its own process (the robot's motor driver, gyro and physics)",
+        description="The wmr plant: eq. (5) physics, encoders, gyro, motor driver; it is the time master.",
+    )
+    add_node_arguments(plant)
+    timing = plant.add_mutually_exclusive_group()
+    timing.add_argument("--lockstep", action="store_true", help="step only when the firmware answered (default)")
+    timing.add_argument("--realtime", action="store_true", help="pace by the wall clock; count deadline misses")
+    plant.set_defaults(handler=cmd_plant)
+
+    firmware = commands.add_parser(
+        "firmware",
+        help="run the firmware as its own process (estimator, path generator, VSC or Kanayama, failsafe)",
+        description="The wmr firmware: it sees only CAN frames and answers every tick with wheel torques.",
+    )
+    add_node_arguments(firmware)
+    firmware.set_defaults(handler=cmd_firmware)
+
+    up = commands.add_parser(
+        "up",
+        help="start plant and firmware as two processes, run a scenario to its end, print a summary",
+        description="Starts 'vsbot plant' and 'vsbot firmware' over the bus, runs the scenario, stops both.",
+    )
+    up.add_argument("--vehicle", required=True, choices=["wmr"], help="the robot")
+    up.add_argument("--scenario", required=True, choices=wmr_run.SCENARIOS, help="the trajectory")
+    up.add_argument("--case", default="no_disturbance", metavar="NAME", help=f"one of: {', '.join(wmr_cases.CASES)}")
+    up.add_argument("--bus", default=DEFAULT_BUS_SPEC, metavar="SPEC", help=f"CAN bus: {SPEC_HELP}")
+    up.add_argument("--runs", type=Path, default=RUNS_DIR, metavar="DIR", help="where run folders go (default runs/)")
+    up_timing = up.add_mutually_exclusive_group()
+    up_timing.add_argument("--lockstep", action="store_true", help="deterministic, as fast as it goes (default)")
+    up_timing.add_argument("--realtime", action="store_true", help="paced by the wall clock")
+    up.set_defaults(handler=cmd_up)
+
+    paper = commands.add_parser(
+        "paper",
+        help="run paper 1's cases and the ones beyond it; figures like Figs. 4-8 and a JSON summary",
+        description=(
+            "Runs each case as plant + firmware exchanging CAN frames in lockstep: in one process over python-can's "
+            "virtual bus (default) or, with --processes, as two OS processes over --bus."
+        ),
+    )
+    paper.add_argument("--out", type=Path, required=True, metavar="DIR", help="folder for figures and records")
+    paper.add_argument("--json", action="store_true", help='print {"cases": {NAME: {...}}} (SI units)')
+    paper.add_argument("--processes", action="store_true", help="each case as two OS processes over --bus")
+    paper.add_argument("--bus", default=DEFAULT_BUS_SPEC, metavar="SPEC", help="bus for --processes (default zenoh)")
+    paper.add_argument("--cases", default=None, metavar="A,B", help="only these cases (default: all)")
+    paper.set_defaults(handler=cmd_paper)

@@ -1,0 +1,136 @@
+"""The wmr's named cases: paper 1's simulations (Figs. 5-8) and the ones beyond the paper.
+
+A case is plain data (:class:`WmrCase`) that turns into a plant configuration (what the robot really is:
+payload, disturbance, seed) and a firmware configuration (what the firmware believes and how it tracks).
+The firmware never learns the plant's payload or disturbance.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+from firmware.core.tracking_error import Posture
+from firmware.core.vsc import VscGains
+from firmware.core.wmr_controller import WmrControllerConfig
+from firmware.wmr_node import FirmwareTiming
+from plant_sim.disturbance import TorqueNoise
+from plant_sim.wmr_physics import WmrBody, WmrState
+from plant_sim.wmr_plant import WmrPlantConfig
+
+PERIOD_S = 0.001
+BOUNDARY_LAYER = 0.05  # phi for the *_bl cases: |s| stays within ~phi, the switching becomes a slope
+# The payload's model error exceeds k1 = 1 in the turns (Lemma 2 needs k1 > alpha): with k1 = 1 the
+# sliding mode is lost there (|s_2| up to 3) and the errors grow to 16 mm. k1 = 10 holds it; k1 = 20
+# chatters unstably at the 1 ms period (the switching step k1 dt against C's 100 1/s).
+PAYLOAD_K1 = 10.0
+
+
+@dataclass(frozen=True)
+class WmrCase:
+    name: str
+    description: str
+    controller: str = "vsc"  # vsc | kanayama
+    plant: str = "wmr"  # wmr | wmr-mj
+    k: float = 0.0
+    k1: float = 1.0
+    boundary_layer: float = 0.0
+    noise_mean_nm: float = 0.0
+    noise_variance_nm2: float = 0.0
+    payload: bool = False  # +50 % of M and the CoG offset doubled, unknown to the firmware
+    initial_error: float = 0.0  # x(0), y(0), theta(0) of the robot, as Fig. 8
+    seed: int = 1
+
+
+PAPER_CASES: tuple[WmrCase, ...] = (
+    WmrCase("no_disturbance", "Fig. 5, solid: k = 0, k1 = 1, no disturbance"),
+    WmrCase(
+        "disturbance_small",
+        "Fig. 5, dotted: noise mean 0.005, variance 0.005",
+        noise_mean_nm=0.005,
+        noise_variance_nm2=0.005,
+    ),
+    WmrCase(
+        "disturbance_large_k1_1",
+        "noise mean 0.01, variance 0.01 with k1 = 1",
+        noise_mean_nm=0.01,
+        noise_variance_nm2=0.01,
+    ),
+    WmrCase(
+        "disturbance_large_k1_10",
+        "Fig. 7: noise mean 0.01, variance 0.01 with k1 = 10",
+        k1=10.0,
+        noise_mean_nm=0.01,
+        noise_variance_nm2=0.01,
+    ),
+    WmrCase("initial_error", "Fig. 8: initial posture errors 1e-4", initial_error=1e-4),
+)
+BEYOND_CASES: tuple[WmrCase, ...] = (
+    WmrCase(
+        "payload_vsc", "payload +50 % of M, CoG offset doubled (unknown to the firmware)", k1=PAYLOAD_K1, payload=True
+    ),
+    WmrCase(
+        "payload_vsc_bl",
+        "the payload, VSC with a boundary layer",
+        k1=PAYLOAD_K1,
+        payload=True,
+        boundary_layer=BOUNDARY_LAYER,
+    ),
+    WmrCase(
+        "payload_kanayama", "the payload, Kanayama baseline with computed torque", controller="kanayama", payload=True
+    ),
+    WmrCase(
+        "disturbance_small_vsc_bl",
+        "small disturbance, VSC with a boundary layer",
+        boundary_layer=BOUNDARY_LAYER,
+        noise_mean_nm=0.005,
+        noise_variance_nm2=0.005,
+    ),
+    WmrCase("mujoco_vsc", "the MuJoCo plant (contacts, slip, caster) with the VSC", plant="wmr-mj"),
+)
+CASES = {case.name: case for case in (*PAPER_CASES, *BEYOND_CASES)}
+
+
+class UnknownCaseError(ValueError):
+    pass
+
+
+def case(name: str) -> WmrCase:
+    try:
+        return CASES[name]
+    except KeyError:
+        raise UnknownCaseError(f"unknown case {name!r}: choose from {', '.join(CASES)}") from None
+
+
+def plant_config(case_: WmrCase, *, lockstep: bool = True) -> WmrPlantConfig:
+    body = WmrBody()
+    if case_.payload:
+        body = body.with_payload(0.5, 2.0)
+    e = case_.initial_error
+    return WmrPlantConfig(
+        body=body,
+        noise=TorqueNoise(case_.noise_mean_nm, case_.noise_variance_nm2),
+        initial=WmrState(x_m=e, y_m=e, theta_rad=e),
+        period_s=PERIOD_S,
+        seed=case_.seed,
+        lockstep=lockstep,
+    )
+
+
+def firmware_config(case_: WmrCase) -> WmrControllerConfig:
+    from firmware.core.kanayama import KanayamaGains
+
+    e = case_.initial_error
+    return WmrControllerConfig(
+        controller=case_.controller,
+        vsc=VscGains(k=case_.k, k1=case_.k1, boundary_layer=case_.boundary_layer),
+        kanayama=KanayamaGains() if case_.controller == "kanayama" else None,
+        start_pose=Posture(e, e, e),
+    )
+
+
+def firmware_timing() -> FirmwareTiming:
+    return FirmwareTiming(period_s=PERIOD_S)
+
+
+def with_seed(case_: WmrCase, seed: int) -> WmrCase:
+    return replace(case_, seed=seed)

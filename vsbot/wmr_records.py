@@ -1,0 +1,118 @@
+"""Per-tick records of a wmr run as arrays, their files, and the tracking metrics computed from them.
+
+The plant records ground truth, the firmware its reference, estimate, errors and torques; each process
+writes its own ``.npz`` into the run folder and the metrics join them by tick. Errors are computed from
+the ground truth (what the robot really did), not from the firmware's estimate.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from firmware.core.tracking_error import Posture, posture_error
+
+TRUTH_COLUMNS = (
+    "tick", "x_m", "y_m", "theta_rad", "v_mps", "w_radps", "beta_rad", "tau_r_nm", "tau_l_nm", "nu_r_nm", "nu_l_nm",
+)  # fmt: skip
+TELEMETRY_COLUMNS = (
+    "tick", "mode", "t_s",
+    "x_r_m", "y_r_m", "theta_r_rad", "v_r_mps", "w_r_radps",
+    "x_m", "y_m", "theta_rad", "v_mps", "w_radps", "beta_rad",
+    "x_ec_m", "y_ec_m", "theta_ec_rad", "v_e_mps", "w_e_radps", "s1", "s2",
+    "tau_r_nm", "tau_l_nm",
+)  # fmt: skip
+DIVERGED_POSITION_M = 1.0
+
+
+def truth_array(truth: list[tuple]) -> np.ndarray:
+    return np.array(truth, dtype=float).reshape(-1, len(TRUTH_COLUMNS))
+
+
+def telemetry_array(telemetry: list) -> np.ndarray:
+    # fmt: off
+    rows = [
+        (
+            t.tick, t.mode.value, t.t_s,
+            t.reference.x_m, t.reference.y_m, t.reference.theta_rad, t.reference.v_mps, t.reference.w_radps,
+            t.posture.x_m, t.posture.y_m, t.posture.theta_rad, t.v_mps, t.w_radps, t.beta_rad,
+            t.p_ec.x_m, t.p_ec.y_m, t.p_ec.theta_rad, t.v_e_mps, t.w_e_radps, t.s[0], t.s[1],
+            t.tau_r_nm, t.tau_l_nm,
+        )
+        for t in telemetry
+    ]
+    # fmt: on
+    return np.array(rows, dtype=float).reshape(-1, len(TELEMETRY_COLUMNS))
+
+
+def save(path: Path, array: np.ndarray, columns: tuple[str, ...]) -> None:
+    """Write ``array`` with its column names; atomically, so a reader never sees half a file."""
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez_compressed(tmp, data=array, columns=np.array(columns))
+    tmp.replace(path)
+
+
+def load(path: Path) -> np.ndarray:
+    with np.load(path) as archive:
+        return archive["data"]
+
+
+def column(array: np.ndarray, columns: tuple[str, ...], name: str) -> np.ndarray:
+    return array[:, columns.index(name)]
+
+
+def true_errors(truth: np.ndarray, telemetry: np.ndarray) -> dict[str, np.ndarray]:
+    """p_ec and q_e of the real robot against the firmware's reference, per tick both have."""
+    ticks_truth = column(truth, TRUTH_COLUMNS, "tick").astype(int)
+    ticks_tel = column(telemetry, TELEMETRY_COLUMNS, "tick").astype(int)
+    common, i_truth, i_tel = np.intersect1d(ticks_truth, ticks_tel, return_indices=True)
+    tr, te = truth[i_truth], telemetry[i_tel]
+
+    def tcol(name: str) -> np.ndarray:
+        return column(te, TELEMETRY_COLUMNS, name)
+
+    x, y, theta = (column(tr, TRUTH_COLUMNS, n) for n in ("x_m", "y_m", "theta_rad"))
+    errors = np.array(
+        [
+            posture_error(Posture(a, b, c), Posture(d, e, f))
+            for a, b, c, d, e, f in zip(tcol("x_r_m"), tcol("y_r_m"), tcol("theta_r_rad"), x, y, theta, strict=True)
+        ]
+    ).reshape(-1, 3)
+    return {
+        "tick": common,
+        "t_s": tcol("t_s"),
+        "x_ec_m": errors[:, 0],
+        "y_ec_m": errors[:, 1],
+        "theta_ec_rad": errors[:, 2],
+        "v_e_mps": column(tr, TRUTH_COLUMNS, "v_mps") - tcol("v_r_mps"),
+        "w_e_radps": tcol("w_r_radps") - column(tr, TRUTH_COLUMNS, "w_radps"),
+        "tau_r_nm": tcol("tau_r_nm"),
+        "tau_l_nm": tcol("tau_l_nm"),
+    }
+
+
+def metrics(truth: np.ndarray, telemetry: np.ndarray) -> dict:
+    """The tracking figures `vsbot paper --json` reports (SI units)."""
+    e = true_errors(truth, telemetry)
+    names = ("x_ec_m", "y_ec_m", "theta_ec_rad", "v_e_mps", "w_e_radps")
+    if len(e["tick"]) == 0:
+        return {"diverged": True, "ticks": 0}
+    finite = all(np.isfinite(e[n]).all() for n in names)
+    peak = {n: float(np.abs(e[n]).max()) for n in names}
+    rms = {n: float(np.sqrt(np.mean(e[n] ** 2))) for n in names[:3]}
+    torque_tv = float(np.abs(np.diff(e["tau_r_nm"])).sum() + np.abs(np.diff(e["tau_l_nm"])).sum())
+    return {
+        "max_abs_x_ec": peak["x_ec_m"],
+        "max_abs_y_ec": peak["y_ec_m"],
+        "max_abs_theta_ec": peak["theta_ec_rad"],
+        "max_abs_v_e": peak["v_e_mps"],
+        "max_abs_w_e": peak["w_e_radps"],
+        "rms_x_ec": rms["x_ec_m"],
+        "rms_y_ec": rms["y_ec_m"],
+        "rms_theta_ec": rms["theta_ec_rad"],
+        "torque_tv": torque_tv,
+        "diverged": (not finite) or math.hypot(peak["x_ec_m"], peak["y_ec_m"]) > DIVERGED_POSITION_M,
+        "ticks": len(e["tick"]),
+    }

@@ -1,0 +1,133 @@
+"""Running a wmr case: in one process over python-can's virtual bus, or as two OS processes over a bus.
+
+Both paths build the same plant and firmware from the case (vsbot.wmr_cases) and leave the same
+records: the plant's ground truth, the firmware's telemetry, and the frames each side sent.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from firmware.core.trajectory import paper_trajectory
+from firmware.wmr_node import WmrFirmwareNode
+from plant_sim.wmr_plant import WmrPlant
+from vsbot import wmr_cases, wmr_records
+from vsbot.wmr_cases import WmrCase
+from vsbot.wmr_lockstep import run_lockstep
+
+SCENARIOS = ("paper",)
+SETTLE_S = 1.0  # run on after the trajectory ends, holding the final posture
+
+
+class RunError(RuntimeError):
+    """A run that could not complete; the message says which process failed and why."""
+
+
+@dataclass
+class CaseRun:
+    case: WmrCase
+    truth: np.ndarray
+    telemetry: np.ndarray
+    metrics: dict
+    frames: list[tuple[int, bytes]]
+    wall_s: float
+    ticks: int
+
+
+def trajectory_for(scenario: str):
+    if scenario != "paper":
+        raise ValueError(f"unknown scenario {scenario!r}: choose from {', '.join(SCENARIOS)}")
+    return paper_trajectory()
+
+
+def run_ticks(case: WmrCase, scenario: str = "paper") -> int:
+    config = wmr_cases.firmware_config(case)
+    duration = config.start_delay_s + trajectory_for(scenario).duration_s + SETTLE_S
+    return round(duration / wmr_cases.PERIOD_S)
+
+
+def make_plant(case: WmrCase, *, lockstep: bool = True) -> WmrPlant:
+    config = wmr_cases.plant_config(case, lockstep=lockstep)
+    if case.plant == "wmr-mj":
+        from plant_sim.wmr_mujoco import WmrMujocoPlant
+
+        return WmrPlant(config, WmrMujocoPlant(config.body))
+    return WmrPlant(config)
+
+
+def make_firmware(case: WmrCase, scenario: str = "paper") -> WmrFirmwareNode:
+    return WmrFirmwareNode(wmr_cases.firmware_config(case), trajectory_for(scenario), wmr_cases.firmware_timing())
+
+
+def run_inprocess(case: WmrCase, scenario: str = "paper", ticks: int | None = None) -> CaseRun:
+    plant, firmware = make_plant(case), make_firmware(case, scenario)
+    ticks = ticks if ticks is not None else run_ticks(case, scenario)
+    start = time.perf_counter()
+    result = run_lockstep(plant, firmware, ticks)
+    wall_s = time.perf_counter() - start
+    truth = wmr_records.truth_array(plant.truth)
+    telemetry = wmr_records.telemetry_array(firmware.telemetry)
+    return CaseRun(case, truth, telemetry, wmr_records.metrics(truth, telemetry), result.frames, wall_s, ticks)
+
+
+def run_processes(case: WmrCase, out_dir: Path, *, bus: str, channel: str, scenario: str = "paper") -> CaseRun:
+    """The case as two OS processes (``vsbot plant`` and ``vsbot firmware``) over ``bus``, lockstep."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    ticks = run_ticks(case, scenario)
+    common = ["--vehicle", "wmr", "--scenario", scenario, "--case", case.name, "--bus", bus, "--channel", channel]
+    common += ["--ticks", str(ticks), "--out", str(out_dir)]
+    command = [sys.executable, "-m", "vsbot"]
+    start = time.perf_counter()
+    firmware = subprocess.Popen(
+        [*command, "firmware", *common], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    plant = subprocess.Popen(
+        [*command, "plant", "--lockstep", *common], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        _, plant_err = plant.communicate(timeout=600)
+        _, firmware_err = firmware.communicate(timeout=60)
+    finally:
+        for process in (plant, firmware):
+            if process.poll() is None:
+                process.kill()
+                process.wait()
+    wall_s = time.perf_counter() - start
+    for name, process, err in (("plant", plant, plant_err), ("firmware", firmware, firmware_err)):
+        if process.returncode != 0:
+            last = err.strip().splitlines()[-1] if err.strip() else f"exit code {process.returncode}"
+            raise RunError(f"{name} process for case {case.name} failed: {last}")
+    truth = wmr_records.load(out_dir / "truth.npz")
+    telemetry = wmr_records.load(out_dir / "telemetry.npz")
+    frames = load_frames(out_dir / "plant_frames.npz") + load_frames(out_dir / "firmware_frames.npz")
+    return CaseRun(case, truth, telemetry, wmr_records.metrics(truth, telemetry), frames, wall_s, ticks)
+
+
+def save_frames(path: Path, frames: list[tuple[int, bytes]]) -> None:
+    ids = np.array([f[0] for f in frames], dtype=np.uint32)
+    data = np.array([f[1].ljust(8, b"\0") for f in frames], dtype="S8")
+    lengths = np.array([len(f[1]) for f in frames], dtype=np.uint8)
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez_compressed(tmp, ids=ids, data=data, lengths=lengths)
+    tmp.replace(path)
+
+
+def load_frames(path: Path) -> list[tuple[int, bytes]]:
+    with np.load(path) as archive:
+        return [
+            (int(i), bytes(d)[: int(n)].ljust(int(n), b"\0"))
+            for i, d, n in zip(archive["ids"], archive["data"], archive["lengths"], strict=True)
+        ]
+
+
+def write_summary(path: Path, payload: dict) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(payload, indent=2))
+    tmp.replace(path)
