@@ -3,26 +3,30 @@
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 
 from tests.conftest import run_vsbot
 
-SUBCOMMANDS = {"can": ["busload"], "bench": ["bus"]}
+SUBCOMMANDS = {"can": ["busload"], "bench": ["bus"], "plant": [], "firmware": [], "up": [], "paper": []}
+COMMANDS = [[group, command] for group, commands in SUBCOMMANDS.items() for command in commands] + [
+    [group] for group, commands in SUBCOMMANDS.items() if not commands
+]
 
 
 def test_help_lists_only_working_subcommands() -> None:
     result = run_vsbot("--help")
     assert result.returncode == 0
-    listed = {line.split()[0] for line in result.stdout.splitlines() if line.startswith("    ") and line.split()}
+    listed = {m.group(1) for line in result.stdout.splitlines() if (m := re.match(r"^ {4}(\S+) {2,}", line))}
     assert listed == set(SUBCOMMANDS)
 
 
-@pytest.mark.parametrize(("group", "command"), [(g, c) for g, cs in SUBCOMMANDS.items() for c in cs])
-def test_every_subcommand_explains_itself(group: str, command: str) -> None:
-    result = run_vsbot(group, command, "--help")
+@pytest.mark.parametrize("command", COMMANDS, ids=" ".join)
+def test_every_subcommand_explains_itself(command: list[str]) -> None:
+    result = run_vsbot(*command, "--help")
     assert result.returncode == 0
-    assert "--json" in result.stdout
+    assert "usage: vsbot" in result.stdout
     assert len(result.stdout.splitlines()) > 5
 
 

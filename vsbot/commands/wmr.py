@@ -179,7 +179,8 @@ def cmd_up(args: argparse.Namespace) -> int:
     print(
         f"vsbot up: done in {summary['wall_s']:.1f} s; max |x_ec| {m['max_abs_x_ec'] * 1e3:.3f} mm, "
         f"|y_ec| {m['max_abs_y_ec'] * 1e3:.3f} mm, |theta_ec| {m['max_abs_theta_ec'] * 1e3:.3f} mrad; "
-        f"deadline misses {summary['plant']['deadline_misses']}, command timeouts {summary['plant']['command_timeouts']}"
+        f"deadline misses {summary['plant']['deadline_misses']}, "
+        f"command timeouts {summary['plant']['command_timeouts']}"
     )
     print(f"vsbot up: records in {run_dir}")
     return 0
