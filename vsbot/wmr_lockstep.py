@@ -2,8 +2,9 @@
 
 The two nodes take turns on a real python-can bus (python-can's ``virtual`` by default): the plant sends
 the tick's sensor frames, the firmware answers each PLANT_TICK with its command, the plant takes it and
-steps. No node reads the other's state; only frames cross. A third bus instance taps every frame, so a
-run can be compared frame by frame with another (determinism) or written as a CAN log.
+steps. No node reads the other's state; only frames cross. Each side's sent frames are kept, as the
+two-process run keeps them, so runs can be compared frame by frame (determinism, one process against
+two) or written as a CAN log.
 """
 
 from __future__ import annotations
@@ -23,7 +24,8 @@ _channel_ids = itertools.count()
 @dataclass
 class LockstepResult:
     ticks: int
-    frames: list[tuple[int, bytes]] = field(default_factory=list)  # (arbitration id, data), in bus order
+    plant_frames: list[tuple[int, bytes]] = field(default_factory=list)  # (arbitration id, data), as sent
+    firmware_frames: list[tuple[int, bytes]] = field(default_factory=list)
     missed_commands: int = 0
 
 
@@ -33,37 +35,36 @@ def run_lockstep(
     ticks: int,
     *,
     bus_spec: str | None = None,
-    tap: bool = True,
+    record_frames: bool = True,
 ) -> LockstepResult:
     """Run ``ticks`` control periods; the plant and firmware keep their own records (truth, telemetry)."""
     spec = bus_spec or f"virtual:vsbot-lockstep-{next(_channel_ids)}"
     plant_bus = open_bus(spec, receive_own_messages=False)
     firmware_bus = open_bus(spec, receive_own_messages=False)
-    tap_bus = open_bus(spec) if tap else None
     result = LockstepResult(ticks)
+    plant_log = result.plant_frames if record_frames else None
+    firmware_log = result.firmware_frames if record_frames else None
     try:
-        firmware_bus.send(firmware.heartbeat())
+        _send(firmware_bus, firmware.heartbeat(), firmware_log)
         for _ in range(ticks):
             for message in plant.sensor_frames():
-                plant_bus.send(message)
-            _drain(firmware_bus, firmware)
+                _send(plant_bus, message, plant_log)
+            while (message := firmware_bus.recv(0)) is not None:
+                for answer in firmware.handle(message):
+                    _send(firmware_bus, answer, firmware_log)
             answered = False
             while (message := plant_bus.recv(0)) is not None:
                 if plant.is_command(message):
                     answered |= plant.take_command(message)
             result.missed_commands += not answered
             plant.advance()
-        if tap_bus is not None:
-            while (message := tap_bus.recv(0)) is not None:
-                result.frames.append((message.arbitration_id, bytes(message.data)))
     finally:
-        for bus in (plant_bus, firmware_bus, tap_bus):
-            if bus is not None:
-                bus.shutdown()
+        plant_bus.shutdown()
+        firmware_bus.shutdown()
     return result
 
 
-def _drain(bus: can.BusABC, firmware: WmrFirmwareNode) -> None:
-    while (message := bus.recv(0)) is not None:
-        for answer in firmware.handle(message):
-            bus.send(answer)
+def _send(bus: can.BusABC, message: can.Message, log: list | None) -> None:
+    bus.send(message)
+    if log is not None:
+        log.append((message.arbitration_id, bytes(message.data)))

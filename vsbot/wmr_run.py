@@ -36,7 +36,8 @@ class CaseRun:
     truth: np.ndarray
     telemetry: np.ndarray
     metrics: dict
-    frames: list[tuple[int, bytes]]
+    plant_frames: list[tuple[int, bytes]]
+    firmware_frames: list[tuple[int, bytes]]
     wall_s: float
     ticks: int
 
@@ -44,7 +45,7 @@ class CaseRun:
 def trajectory_for(scenario: str):
     if scenario != "paper":
         raise ValueError(f"unknown scenario {scenario!r}: choose from {', '.join(SCENARIOS)}")
-    return paper_trajectory()
+    return paper_trajectory(dt_s=wmr_cases.PERIOD_S)
 
 
 def run_ticks(case: WmrCase, scenario: str = "paper") -> int:
@@ -74,7 +75,16 @@ def run_inprocess(case: WmrCase, scenario: str = "paper", ticks: int | None = No
     wall_s = time.perf_counter() - start
     truth = wmr_records.truth_array(plant.truth)
     telemetry = wmr_records.telemetry_array(firmware.telemetry)
-    return CaseRun(case, truth, telemetry, wmr_records.metrics(truth, telemetry), result.frames, wall_s, ticks)
+    return CaseRun(
+        case,
+        truth,
+        telemetry,
+        wmr_records.metrics(truth, telemetry),
+        result.plant_frames,
+        result.firmware_frames,
+        wall_s,
+        ticks,
+    )
 
 
 def run_processes(case: WmrCase, out_dir: Path, *, bus: str, channel: str, scenario: str = "paper") -> CaseRun:
@@ -82,7 +92,7 @@ def run_processes(case: WmrCase, out_dir: Path, *, bus: str, channel: str, scena
     out_dir.mkdir(parents=True, exist_ok=True)
     ticks = run_ticks(case, scenario)
     common = ["--vehicle", "wmr", "--scenario", scenario, "--case", case.name, "--bus", bus, "--channel", channel]
-    common += ["--ticks", str(ticks), "--out", str(out_dir)]
+    common += ["--seed", str(case.seed), "--ticks", str(ticks), "--out", str(out_dir)]
     command = [sys.executable, "-m", "vsbot"]
     start = time.perf_counter()
     firmware = subprocess.Popen(
@@ -106,8 +116,16 @@ def run_processes(case: WmrCase, out_dir: Path, *, bus: str, channel: str, scena
             raise RunError(f"{name} process for case {case.name} failed: {last}")
     truth = wmr_records.load(out_dir / "truth.npz")
     telemetry = wmr_records.load(out_dir / "telemetry.npz")
-    frames = load_frames(out_dir / "plant_frames.npz") + load_frames(out_dir / "firmware_frames.npz")
-    return CaseRun(case, truth, telemetry, wmr_records.metrics(truth, telemetry), frames, wall_s, ticks)
+    return CaseRun(
+        case,
+        truth,
+        telemetry,
+        wmr_records.metrics(truth, telemetry),
+        load_frames(out_dir / "plant_frames.npz"),
+        load_frames(out_dir / "firmware_frames.npz"),
+        wall_s,
+        ticks,
+    )
 
 
 def save_frames(path: Path, frames: list[tuple[int, bytes]]) -> None:

@@ -145,7 +145,9 @@ def control_step(
     sample = EncoderGyroSample(inputs.enc_r_counts, inputs.enc_l_counts, inputs.gyro_radps, acc_r, acc_l)
     estimate = estimator_step(state.estimator, sample, est_params, dt_s)
     start_tick = inputs.tick if state.mode is WmrMode.IDLE else state.start_tick
-    t_s = (inputs.tick - start_tick) * dt_s - config.start_delay_s
+    # Trajectory time as a whole number of periods times dt_s: it then falls exactly on a trajectory
+    # built on the control period's grid, whose rows need no integration.
+    t_s = (inputs.tick - start_tick - round(config.start_delay_s / dt_s)) * dt_s
     mode = next_mode(
         state.mode, start=True, finished=t_s > trajectory.duration_s, sensor_fault=inputs.sensor_fault
     )

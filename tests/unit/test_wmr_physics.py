@@ -57,13 +57,14 @@ def test_kinetic_energy_is_constant_without_torque_or_friction(v, w, beta):
     state = WmrState(v_mps=v, w_radps=w, beta_rad=beta)
     t0 = kinetic_energy_j(state, BODY)
     assert t0 > 0.0
-    drift = 0.0
+    drift = swing = 0.0
     for _ in range(10_000):  # 10 s
         state = rk4_step(state, 0.0, 0.0, DT, BODY)
         drift = max(drift, abs(kinetic_energy_j(state, BODY) / t0 - 1.0))
+        swing = max(swing, abs(math.remainder(state.beta_rad - beta, math.tau)))
     assert drift < 1e-9
-    # The caster swung and traded energy between v and w on the way: a real test, not a static one.
-    assert abs(state.v_mps - v) > 1e-3 or abs(state.w_radps - w) > 1e-3 or beta == math.pi
+    # The caster swung on the way (and traded energy between v and w): not a static case.
+    assert swing > 0.1
 
 
 @pytest.mark.parametrize(("v", "w", "beta"), [(0.0, 0.0, math.pi), (0.3, 0.5, 1.0), (-0.2, 1.0, 0.3)])

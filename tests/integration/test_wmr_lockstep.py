@@ -1,0 +1,75 @@
+"""The wmr's plant and firmware in lockstep: determinism, one process against two, and the paper figures."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from protocol.codec import Codec
+from vsbot import wmr_cases, wmr_run
+
+SHORT_TICKS = 3000  # 3 s: the standstill, the start and the first straight
+
+
+def _run(case_name: str, seed: int | None = None, ticks: int = SHORT_TICKS) -> wmr_run.CaseRun:
+    case = wmr_cases.case(case_name)
+    if seed is not None:
+        case = wmr_cases.with_seed(case, seed)
+    return wmr_run.run_inprocess(case, ticks=ticks)
+
+
+def test_same_seed_same_frames() -> None:
+    first, second = _run("disturbance_small", seed=7), _run("disturbance_small", seed=7)
+    assert len(first.plant_frames) > 3 * SHORT_TICKS
+    assert first.plant_frames == second.plant_frames
+    assert first.firmware_frames == second.firmware_frames
+
+
+def test_another_seed_other_frames() -> None:
+    first, second = _run("disturbance_small", seed=7), _run("disturbance_small", seed=8)
+    assert first.plant_frames != second.plant_frames
+
+
+def test_the_firmware_answers_every_tick_with_the_ticks_counter() -> None:
+    run = _run("no_disturbance", ticks=500)
+    codec = Codec()
+    command_id = codec.frame("WMR_WHEEL_CMD").frame_id
+    counters = [codec.decode(i, d).counter for i, d in run.firmware_frames if i == command_id]
+    assert counters == [tick % 16 for tick in range(500)]
+
+
+def _from_first_command(frames: list[tuple[int, bytes]]) -> list[tuple[int, bytes]]:
+    # Before tick 0 the firmware process announces itself as often as it takes the plant to start;
+    # from the first command on both runs must match frame for frame.
+    command_id = Codec().frame("WMR_WHEEL_CMD").frame_id
+    start = next(i for i, (frame_id, _) in enumerate(frames) if frame_id == command_id)
+    return frames[start:]
+
+
+@pytest.mark.slow
+def test_two_processes_give_the_frames_of_one_process(tmp_path, endpoint) -> None:
+    case = dataclasses.replace(wmr_cases.case("disturbance_small"), seed=3)
+    inprocess = wmr_run.run_inprocess(case)
+    processes = wmr_run.run_processes(case, tmp_path / "run", bus=f"zenoh:{endpoint}", channel="lockstep-test")
+    assert processes.plant_frames == inprocess.plant_frames
+    assert _from_first_command(processes.firmware_frames) == _from_first_command(inprocess.firmware_frames)
+    assert processes.metrics == inprocess.metrics
+
+
+@pytest.mark.slow
+def test_paper_expectations_hold() -> None:
+    """The README's results: small bounded errors; the payload favours the VSC; the boundary layer pays."""
+    names = ("no_disturbance", "payload_vsc", "payload_vsc_bl", "payload_kanayama")
+    metrics = {name: wmr_run.run_inprocess(wmr_cases.case(name)).metrics for name in names}
+    assert not any(m["diverged"] for m in metrics.values())
+    nominal = metrics["no_disturbance"]
+    assert max(nominal["max_abs_x_ec"], nominal["max_abs_y_ec"]) < 1e-3
+    assert nominal["max_abs_theta_ec"] < 1e-3
+
+    def position(m: dict) -> float:
+        return max(m["max_abs_x_ec"], m["max_abs_y_ec"])
+
+    assert position(metrics["payload_vsc"]) <= position(metrics["payload_kanayama"]) / 3
+    assert metrics["payload_vsc_bl"]["torque_tv"] * 10 <= metrics["payload_vsc"]["torque_tv"]
+    assert position(metrics["payload_vsc_bl"]) <= 2 * position(metrics["payload_vsc"])
