@@ -12,6 +12,8 @@ check) holds the last values; ``sensor_fault_ticks`` such ticks in a row put the
 
 from __future__ import annotations
 
+import time
+from array import array
 from dataclasses import dataclass
 
 import can
@@ -49,6 +51,7 @@ class WmrFirmwareNode:
         self.encoder = FrameEncoder(self.codec)
         self.state = initial_controller_state(config)
         self.telemetry: list[Telemetry] = []
+        self.step_ns = array("q")  # wall time of each control step (the shell measures; the core has no clock)
         self.events: list[str] = []
         self.e2e_errors = 0
         self.counter_jumps = 0
@@ -113,9 +116,11 @@ class WmrFirmwareNode:
         self._enc = self._gyro = None
         fault = self._lost or self._missing_in_a_row >= self.timing.sensor_fault_ticks
         inputs = ControlInputs(tick, self._last[0], self._last[1], self._last[2], fault)
+        started = time.perf_counter_ns()
         self.state, command, telemetry, events = control_step(
             self.state, inputs, self.trajectory, self.config, self.timing.period_s
         )
+        self.step_ns.append(time.perf_counter_ns() - started)
         self.telemetry.append(telemetry)
         self.events.extend(events)
         out = [

@@ -28,6 +28,8 @@ class FirmwareRunStats:
     missing_sensor_ticks: int = 0
     failsafe: bool = False
     failsafe_reaction_s: float | None = None  # from the last valid frame to the zero command
+    control_step_p50_us: float | None = None
+    control_step_p99_us: float | None = None
     stopped_by: str = "end"
 
     def as_dict(self) -> dict:
@@ -81,6 +83,10 @@ def run_firmware(
             _linger(node, bus, linger_s)
             break
     stats.ticks_handled = len(node.telemetry)
+    if node.step_ns:
+        steps = sorted(node.step_ns)
+        stats.control_step_p50_us = steps[len(steps) // 2] / 1000.0
+        stats.control_step_p99_us = steps[min(len(steps) - 1, round(0.99 * (len(steps) - 1)))] / 1000.0
     stats.e2e_errors = node.e2e_errors
     stats.counter_jumps = node.counter_jumps
     stats.missing_sensor_ticks = node.missing_sensor_ticks

@@ -30,6 +30,7 @@ class PlantRunStats:
     bad_commands: int = 0
     watchdog_trip_tick: int | None = None  # first tick at which the driver watchdog zeroed the torque
     firmware_seen: bool = False
+    loop_wall_s: float = 0.0  # wall time from tick 0 to the end
     stopped_by: str = "end"
 
     def as_dict(self) -> dict:
@@ -91,6 +92,7 @@ def run_plant(
         if plant.fault_cmd_timeout and stats.watchdog_trip_tick is None:
             stats.watchdog_trip_tick = plant.tick - 1
     stats.ticks = plant.tick
+    stats.loop_wall_s = time.monotonic() - start
     stats.stale_commands = plant.stale_commands
     stats.bad_commands = plant.bad_commands
     if stop.is_set():

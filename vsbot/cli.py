@@ -122,6 +122,23 @@ def cmd_bench_bus(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench_loop(args: argparse.Namespace) -> int:
+    from vsbot.bench.loop_bench import run_loop_bench
+
+    result = run_loop_bench(repeat=args.repeat, progress=_progress_printer(not args.json or sys.stderr.isatty()))
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    print(f"wmr lockstep loop, paper scenario ({result['sim_s']:.1f} s simulated; medians of {result['repeat']} runs)")
+    print(f"  one process (virtual bus):       {result['rtf_inprocess']:6.1f} x real time")
+    print(f"  two processes (vsbot-zenoh):     {result['rtf_two_process']:6.1f} x real time")
+    print(
+        f"  firmware control step:           p50 {result['control_step_p50_us']:.0f} us, "
+        f"p99 {result['control_step_p99_us']:.0f} us"
+    )
+    return 0
+
+
 # -- parser --------------------------------------------------------------------------------------------
 
 
@@ -184,6 +201,18 @@ def build_parser() -> argparse.ArgumentParser:
     bench_bus.add_argument("--repeat", type=_positive_int, default=3, help="runs of each measurement (default 3)")
     bench_bus.add_argument("--json", action="store_true", help="print one JSON object")
     bench_bus.set_defaults(handler=cmd_bench_bus)
+    bench_loop = bench_commands.add_parser(
+        "loop",
+        help="the wmr lockstep loop: sim-seconds per wall-second in one process and as two, control-step time",
+        description=(
+            "Runs the paper scenario (case no_disturbance) in lockstep: in one process over python-can's virtual bus, "
+            "and as two OS processes over the default bus; reports real-time factors and the firmware's "
+            "control-step time p50/p99 in microseconds, medians over --repeat runs."
+        ),
+    )
+    bench_loop.add_argument("--repeat", type=_positive_int, default=3, help="runs of each measurement (default 3)")
+    bench_loop.add_argument("--json", action="store_true", help="print one JSON object")
+    bench_loop.set_defaults(handler=cmd_bench_loop)
 
     wmr_commands.register(commands, _Parser)
     return parser

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware.core.trajectory import paper_trajectory
+from firmware.core.trajectory import paper_trajectory, waypoint_trajectory
 from firmware.wmr_node import WmrFirmwareNode
 from plant_sim.wmr_plant import WmrPlant
 from vsbot import wmr_cases, wmr_records
@@ -42,10 +42,34 @@ class CaseRun:
     ticks: int
 
 
+WAYPOINTS_PREFIX = "waypoints:"
+
+
+def parse_waypoints(text: str) -> list[tuple[float, float]]:
+    """``"X,Y;X,Y;..."`` in metres -> [(x, y), ...]; ValueError names the bad point."""
+    points = []
+    for index, item in enumerate(text.split(";")):
+        parts = item.split(",")
+        try:
+            if len(parts) != 2:
+                raise ValueError
+            points.append((float(parts[0]), float(parts[1])))
+        except ValueError:
+            raise ValueError(f"waypoint {index} {item.strip()!r} is not 'X,Y' in metres (write X,Y;X,Y;...)") from None
+    return points
+
+
 def trajectory_for(scenario: str):
-    if scenario != "paper":
-        raise ValueError(f"unknown scenario {scenario!r}: choose from {', '.join(SCENARIOS)}")
-    return paper_trajectory(dt_s=wmr_cases.PERIOD_S)
+    """The firmware's reference for ``scenario``: ``paper`` or ``waypoints:X,Y;X,Y;...``.
+
+    Raises TrajectoryError (a ValueError) for waypoints the robot cannot follow, before anything moves.
+    """
+    if scenario == "paper":
+        return paper_trajectory(dt_s=wmr_cases.PERIOD_S)
+    if scenario.startswith(WAYPOINTS_PREFIX):
+        points = parse_waypoints(scenario[len(WAYPOINTS_PREFIX) :])
+        return waypoint_trajectory(points, dt_s=wmr_cases.PERIOD_S)
+    raise ValueError(f"unknown scenario {scenario!r}: use paper or waypoints:X,Y;X,Y;...")
 
 
 def run_ticks(case: WmrCase, scenario: str = "paper") -> int:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import signal
@@ -21,11 +22,46 @@ RUNS_DIR = Path("runs")
 
 
 def _case(args: argparse.Namespace) -> wmr_cases.WmrCase:
+    """The case the options name, with the gains and seed the options override; checked before anything runs."""
     try:
         case = wmr_cases.case(args.case)
     except wmr_cases.UnknownCaseError as error:
         raise UserError(str(error)) from None
-    return wmr_cases.with_seed(case, args.seed) if getattr(args, "seed", None) is not None else case
+    overrides = {
+        name: getattr(args, name)
+        for name in ("controller", "k", "k1", "boundary_layer", "seed")
+        if getattr(args, name, None) is not None
+    }
+    case = dataclasses.replace(case, **overrides)
+    try:
+        wmr_run.make_firmware(case, _scenario(args))
+    except ValueError as error:  # VscError, TrajectoryError, a bad scenario
+        raise UserError(str(error)) from None
+    return case
+
+
+def _scenario(args: argparse.Namespace) -> str:
+    waypoints = getattr(args, "waypoints", None)
+    return wmr_run.WAYPOINTS_PREFIX + waypoints if waypoints else args.scenario
+
+
+def _finite_float(text: str) -> float:
+    """A float option; NaN and infinity pass through so that the gain check names them."""
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+
+
+def add_case_arguments(parser: argparse.ArgumentParser) -> None:
+    cases = ", ".join(wmr_cases.CASES)
+    parser.add_argument("--case", default="no_disturbance", metavar="NAME", help=f"one of: {cases}")
+    parser.add_argument("--waypoints", default=None, metavar="X,Y;X,Y", help="follow these waypoints [m] instead")
+    parser.add_argument("--controller", choices=["vsc", "kanayama"], default=None, help="override the case's tracker")
+    parser.add_argument("--k", type=_finite_float, default=None, help="VSC gain k [1/s] (override)")
+    parser.add_argument("--k1", type=_finite_float, default=None, help="VSC switching gain k1 (override)")
+    parser.add_argument("--boundary-layer", type=_finite_float, default=None, metavar="PHI", help="VSC phi (0: sign)")
+    parser.add_argument("--seed", type=int, default=None, help="seed of the plant's noise (default: the case's)")
 
 
 def add_node_arguments(parser: argparse.ArgumentParser) -> None:
@@ -33,14 +69,11 @@ def add_node_arguments(parser: argparse.ArgumentParser) -> None:
         "--vehicle", required=True, choices=["wmr"], help="the robot (the stepper arrives with its issue)"
     )
     parser.add_argument("--scenario", default="paper", choices=wmr_run.SCENARIOS, help="the trajectory (default paper)")
-    parser.add_argument(
-        "--case", default="no_disturbance", metavar="NAME", help=f"one of: {', '.join(wmr_cases.CASES)}"
-    )
+    add_case_arguments(parser)
     parser.add_argument("--bus", default=DEFAULT_BUS_SPEC, metavar="SPEC", help=f"CAN bus: {SPEC_HELP} (default zenoh)")
     parser.add_argument("--channel", default="vsbot", help="CAN channel name on a zenoh bus (default vsbot)")
     parser.add_argument("--ticks", type=int, default=None, help="run this many ticks (default: the scenario and 1 s)")
     parser.add_argument("--out", type=Path, default=None, metavar="DIR", help="write this node's records here")
-    parser.add_argument("--seed", type=int, default=None, help="seed of the plant's noise (default: the case's)")
 
 
 def _stop_on_signals() -> threading.Event:
@@ -75,7 +108,7 @@ def cmd_plant(args: argparse.Namespace) -> int:
     case = _case(args)
     lockstep = not args.realtime
     plant = wmr_run.make_plant(case, lockstep=lockstep)
-    ticks = args.ticks if args.ticks is not None else wmr_run.run_ticks(case, args.scenario)
+    ticks = args.ticks if args.ticks is not None else wmr_run.run_ticks(case, _scenario(args))
     stop = _stop_on_signals()
     bus = open_bus(args.bus, channel=args.channel)
     recording = _RecordingBus(bus)
@@ -99,8 +132,8 @@ def cmd_firmware(args: argparse.Namespace) -> int:
     from firmware.wmr_process import run_firmware
 
     case = _case(args)
-    node = wmr_run.make_firmware(case, args.scenario)
-    ticks = args.ticks if args.ticks is not None else wmr_run.run_ticks(case, args.scenario)
+    node = wmr_run.make_firmware(case, _scenario(args))
+    ticks = args.ticks if args.ticks is not None else wmr_run.run_ticks(case, _scenario(args))
     stop = _stop_on_signals()
     bus = open_bus(args.bus, channel=args.channel)
     recording = _RecordingBus(bus)
@@ -134,12 +167,19 @@ def new_run_dir(root: Path, vehicle: str, scenario: str, case: str) -> Path:
 
 
 def cmd_up(args: argparse.Namespace) -> int:
+    if args.scenario is None and not args.waypoints:
+        raise UserError("say what to drive: --scenario paper, or --waypoints X,Y;X,Y;...")
+    args.scenario = args.scenario or "paper"
     case = _case(args)
-    run_dir = new_run_dir(args.runs, "wmr", args.scenario, case.name)
+    run_dir = new_run_dir(args.runs, "wmr", "waypoints" if args.waypoints else args.scenario, case.name)
     channel = f"up-{os.getpid()}"
     mode = "--realtime" if args.realtime else "--lockstep"
     common = ["--vehicle", "wmr", "--scenario", args.scenario, "--case", case.name, "--bus", args.bus]
-    common += ["--channel", channel, "--out", str(run_dir)]
+    common += ["--channel", channel, "--out", str(run_dir), "--seed", str(case.seed)]
+    common += ["--controller", case.controller, "--k", repr(case.k), "--k1", repr(case.k1)]
+    common += ["--boundary-layer", repr(case.boundary_layer)]
+    if args.waypoints:
+        common += ["--waypoints", args.waypoints]
     command = [sys.executable, "-m", "vsbot"]
     print(f"vsbot up: wmr, scenario {args.scenario}, case {case.name}, {mode[2:]}; run folder {run_dir}", flush=True)
     start = time.monotonic()
@@ -263,8 +303,8 @@ def register(commands, parser_class) -> None:
         description="Starts 'vsbot plant' and 'vsbot firmware' over the bus, runs the scenario, stops both.",
     )
     up.add_argument("--vehicle", required=True, choices=["wmr"], help="the robot")
-    up.add_argument("--scenario", required=True, choices=wmr_run.SCENARIOS, help="the trajectory")
-    up.add_argument("--case", default="no_disturbance", metavar="NAME", help=f"one of: {', '.join(wmr_cases.CASES)}")
+    up.add_argument("--scenario", choices=wmr_run.SCENARIOS, help="the trajectory (or give --waypoints)")
+    add_case_arguments(up)
     up.add_argument("--bus", default=DEFAULT_BUS_SPEC, metavar="SPEC", help=f"CAN bus: {SPEC_HELP}")
     up.add_argument("--runs", type=Path, default=RUNS_DIR, metavar="DIR", help="where run folders go (default runs/)")
     up_timing = up.add_mutually_exclusive_group()

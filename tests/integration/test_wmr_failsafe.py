@@ -1,0 +1,93 @@
+"""Failsafes of the wmr, by killing the other process mid-run (DESIGN.md: real processes, real sockets).
+
+- Firmware killed: the plant stops waiting for commands after its lockstep timeout, and its motor
+  driver's watchdog zeroes the torque ``watchdog_s`` (20 ms of plant time) after the last command.
+- Plant killed: the firmware sees no valid frame for ``sensor_timeout_s`` (0.1 s of wall time), enters
+  FAILSAFE and commands zero torque with the driver disabled.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from vsbot import wmr_records
+
+RUN_TICKS = 21000
+
+
+def _start(role: str, endpoint: str, channel: str, out: Path, *extra: str) -> subprocess.Popen:
+    args = [sys.executable, "-m", "vsbot", role, "--vehicle", "wmr", "--scenario", "paper"]
+    args += ["--bus", f"zenoh:{endpoint}", "--channel", channel, "--ticks", str(RUN_TICKS), "--out", str(out), *extra]
+    return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_running(out: Path, process: subprocess.Popen, seconds: float) -> None:
+    """Let the run get going (the plant waits for the firmware, then both run at several x real time)."""
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        assert process.poll() is None, process.stderr.read() if process.stderr else ""
+        time.sleep(0.1)
+
+
+def _finish(process: subprocess.Popen, timeout: float = 120.0) -> None:
+    try:
+        process.communicate(timeout=timeout)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+
+
+def test_killing_the_firmware_trips_the_plants_watchdog(tmp_path, endpoint, channel) -> None:
+    firmware = _start("firmware", endpoint, channel, tmp_path / "fw")
+    plant = _start("plant", endpoint, channel, tmp_path / "plant", "--lockstep")
+    try:
+        _wait_running(tmp_path, plant, 2.5)
+        firmware.send_signal(signal.SIGKILL)
+        _finish(plant)
+    finally:
+        for process in (firmware, plant):
+            if process.poll() is None:
+                process.kill()
+                process.wait()
+    assert plant.returncode == 0
+    stats = json.loads((tmp_path / "plant" / "plant.json").read_text())
+    assert stats["ticks"] == RUN_TICKS, "the plant runs on without its firmware"
+    assert stats["command_timeouts"] == 1, "one lockstep timeout, then it stops waiting"
+    trip = stats["watchdog_trip_tick"]
+    assert trip is not None
+    truth = wmr_records.load(tmp_path / "plant" / "truth.npz")
+    tau = truth[:, wmr_records.TRUTH_COLUMNS.index("tau_r_nm")], truth[:, wmr_records.TRUTH_COLUMNS.index("tau_l_nm")]
+    moving = np.nonzero((np.abs(tau[0]) > 0) | (np.abs(tau[1]) > 0))[0]
+    last_torque_tick = int(moving[-1])
+    # The driver applied the last command until its 20 ms watchdog ran out, then nothing.
+    assert trip - last_torque_tick <= 21
+    assert np.all(tau[0][trip + 1 :] == 0) and np.all(tau[1][trip + 1 :] == 0)
+
+
+def test_killing_the_plant_puts_the_firmware_in_failsafe(tmp_path, endpoint, channel) -> None:
+    firmware = _start("firmware", endpoint, channel, tmp_path / "fw")
+    plant = _start("plant", endpoint, channel, tmp_path / "plant", "--lockstep")
+    try:
+        _wait_running(tmp_path, firmware, 2.5)
+        plant.send_signal(signal.SIGKILL)
+        _finish(firmware, timeout=30.0)
+    finally:
+        for process in (firmware, plant):
+            if process.poll() is None:
+                process.kill()
+                process.wait()
+    assert firmware.returncode == 0
+    stats = json.loads((tmp_path / "fw" / "firmware.json").read_text())
+    assert stats["failsafe"] is True
+    assert stats["stopped_by"] == "sensor frames lost"
+    # Reaction from the last valid frame to the zero command: the 0.1 s timeout plus at most one poll.
+    assert 0.1 <= stats["failsafe_reaction_s"]
+    assert "sensor frames lost: FAILSAFE" in stats["events"]
