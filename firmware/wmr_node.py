@@ -47,6 +47,11 @@ class WmrFirmwareNode:
         self.trajectory = trajectory
         self.timing = timing
         self.codec = Codec()
+        wire_limit = self.codec.frame("WMR_WHEEL_CMD").signal("TorqueLeft_Nm").maximum
+        if config.torque_limit_nm > wire_limit:
+            raise ValueError(
+                f"torque limit {config.torque_limit_nm} N m exceeds what WMR_WHEEL_CMD carries ({wire_limit:g})"
+            )
         self.decoder = FrameDecoder(self.codec)
         self.encoder = FrameEncoder(self.codec)
         self.state = initial_controller_state(config)

@@ -55,8 +55,15 @@ class VscGains:
 
     def __post_init__(self) -> None:
         rows = self.C
-        if len(rows) != 2 or any(len(row) != 3 for row in rows):
-            raise VscError("C must be 2 rows of 3 gains")
+        try:
+            shape_ok = len(rows) == 2 and all(len(row) == 3 for row in rows)
+            numbers_ok = shape_ok and all(isinstance(c, int | float) for row in rows for c in row)
+        except TypeError:
+            shape_ok = numbers_ok = False
+        if not shape_ok:
+            raise VscError(f"C must be 2 rows of 3 gains, not {rows!r}")
+        if not numbers_ok:
+            raise VscError(f"C must hold numbers, not {rows!r}")
         for name, value in (("k", self.k), ("k1", self.k1), ("boundary_layer", self.boundary_layer)):
             if not math.isfinite(value):
                 raise VscError(f"{name} = {value} is not a finite number")

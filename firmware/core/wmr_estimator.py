@@ -2,11 +2,12 @@
 
 Per tick (pure: ``estimator_step(state, measurement, params, dt_s) -> state``):
 
-- Encoder counters (16-bit, wrapping) are unwrapped into wheel angles; a tick can carry at most half
-  the counter range (32768 counts, 90 revolutions per second at the default resolution).
+- Encoder counters (16-bit, wrapping) are unwrapped into wheel angles; an increment must stay within
+  -32768..32767 counts per tick (2 wheel turns per tick at the default 16384 counts per turn).
 - Position: odometry from the exact count increments (midpoint rule), so quantization does not
   accumulate: x += ds cos(theta + dtheta/2), y += ds sin(...), ds = r (dphi_R + dphi_L) / 2,
-  dtheta = r (dphi_R - dphi_L) / (2 B); optionally blended with the gyro's heading increment.
+  dtheta = r (dphi_R - dphi_L) / (2 B); optionally blended with the gyro's heading increment while the
+  wheels move (at standstill the gyro only teaches its bias).
 - Velocity: a per-wheel second-order observer (both poles at -bandwidth) driven by the wheel
   accelerations the nominal model predicts for the last command, corrected by the measured angle.
   Differencing counts would give 0.38 rad/s steps at 1 kHz and 16384 counts per revolution.
@@ -117,7 +118,8 @@ def estimator_step(
     r, half = params.wheel_radius_m, params.half_track_m
     ds = r * (d_r + d_l) * rad_per_count / 2.0
     dtheta_enc = r * (d_r - d_l) * rad_per_count / (2.0 * half)
-    dtheta = dtheta_enc + params.gyro_weight * ((sample.gyro_radps - bias) * dt_s - dtheta_enc)
+    gyro_weight = 0.0 if still else params.gyro_weight
+    dtheta = dtheta_enc + gyro_weight * ((sample.gyro_radps - bias) * dt_s - dtheta_enc)
     heading_mid = state.theta_rad + dtheta / 2.0
     x = state.x_m + ds * math.cos(heading_mid)
     y = state.y_m + ds * math.sin(heading_mid)

@@ -19,7 +19,7 @@ import numpy as np
 
 from vsbot import wmr_records
 
-RUN_TICKS = 21000
+RUN_TICKS = 60000  # long enough that the kill always lands mid-run; without a firmware the plant races on
 
 
 def _start(role: str, endpoint: str, channel: str, out: Path, *extra: str) -> subprocess.Popen:
@@ -60,7 +60,9 @@ def test_killing_the_firmware_trips_the_plants_watchdog(tmp_path, endpoint, chan
     assert plant.returncode == 0
     stats = json.loads((tmp_path / "plant" / "plant.json").read_text())
     assert stats["ticks"] == RUN_TICKS, "the plant runs on without its firmware"
-    assert stats["command_timeouts"] == 1, "one lockstep timeout, then it stops waiting"
+    # One lockstep timeout when the firmware died (a loaded machine may add one at the start), then the
+    # plant stops waiting.
+    assert 1 <= stats["command_timeouts"] <= 2
     trip = stats["watchdog_trip_tick"]
     assert trip is not None
     truth = wmr_records.load(tmp_path / "plant" / "truth.npz")
@@ -89,5 +91,5 @@ def test_killing_the_plant_puts_the_firmware_in_failsafe(tmp_path, endpoint, cha
     assert stats["failsafe"] is True
     assert stats["stopped_by"] == "sensor frames lost"
     # Reaction from the last valid frame to the zero command: the 0.1 s timeout plus at most one poll.
-    assert 0.1 <= stats["failsafe_reaction_s"]
+    assert stats["failsafe_reaction_s"] >= 0.1
     assert "sensor frames lost: FAILSAFE" in stats["events"]

@@ -125,7 +125,7 @@ def test_table_covers_every_case():
 
 
 def test_first_step_starts_tracking_and_reports_the_transition():
-    [(state, command, telemetry, events)] = _run(WmrControllerConfig(), FakeTrajectory(1.0))
+    [(state, command, _, events)] = _run(WmrControllerConfig(), FakeTrajectory(1.0))
     assert state.mode is TRACKING
     assert events == ("mode IDLE -> TRACKING at tick 0",)
     assert command.enable
@@ -199,7 +199,7 @@ def test_reference_to_the_left_saturates_both_wheels_forward():
 
 def test_start_pose_is_the_estimators_initial_pose():
     config = WmrControllerConfig(start_pose=Posture(1.0, -2.0, 0.5))
-    [(state, _, telemetry, _)] = _run(config, FakeTrajectory(1.0, posture=(1.0, -2.0, 0.5)))
+    [(_, _, telemetry, _)] = _run(config, FakeTrajectory(1.0, posture=(1.0, -2.0, 0.5)))
     assert telemetry.posture == Posture(1.0, -2.0, 0.5)
     assert tuple(telemetry.p_ec) == (0.0, 0.0, 0.0)
 

@@ -242,12 +242,8 @@ def test_gyro_blend_reduces_the_heading_error_of_a_wheel_radius_mismatch():
     assert gyro_only < 0.1 * odometry_only
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="with gyro_weight > 0 the heading integrates (gyro - bias estimate) while the robot stands still, "
-    "although the bias estimator assumes zero rate there: the unlearnt bias (0.004 rad/s over the ~0.52 s it "
-    "takes to learn) turns into ~2 mrad of heading error before the robot has moved",
-)
 def test_heading_does_not_drift_at_standstill_with_the_gyro_blend():
+    # The bias learner assumes the robot does not turn while its wheels stand still; the heading must
+    # then not integrate the (still unlearnt) bias either.
     drive = _drive(_still, 3.0, params=EstimatorParams(gyro_weight=1.0))
     assert abs(drive.errors[-1, 3]) < 2e-4

@@ -109,7 +109,7 @@ def test_friction_opposes_each_wheels_spin(phi_r_dot, phi_l_dot):
 
 def test_kinetic_energy_matrix_by_hand_at_trailing_caster():
     # beta = pi: rod straight back, caster wheel at (l - d, 0).
-    M, D, a, b, r, m, l, d, r_A, m_A = BODY.model_params  # noqa: N806 (the paper's symbols)
+    M, D, a, b, r, m, l, d, r_A, m_A = BODY.model_params  # noqa: E741 (Table 1's symbols)
     half = D / 2
     # Pure translation v: body, two wheels and caster translate (M + 2m + m_A), wheel spin 2 (m r^2/2)/r^2 = m,
     # caster spin (m_A r_A^2 / 2) / r_A^2 = m_A / 2, no caster swing (beta_dot = 0 at beta = pi, w = 0).
@@ -142,16 +142,23 @@ def test_inertia_is_the_hessian_of_kinetic_energy(beta):
     assert np.all(np.linalg.eigvalsh(k) > 0.5)
 
 
+def _dk_dbeta(beta: float, params: tuple[float, ...]) -> np.ndarray:
+    """dK/dbeta by central differences with one Richardson step (error ~ h^4, rounding ~ 1e-14 / h)."""
+
+    def central(h: float) -> np.ndarray:
+        plus, minus = kinetic_energy_matrix(beta + h, params), kinetic_energy_matrix(beta - h, params)
+        return (np.array(plus) - np.array(minus)) / (2.0 * h)
+
+    return (4.0 * central(5e-4) - central(1e-3)) / 3.0
+
+
 @settings(max_examples=200, deadline=None)
 @given(beta=_BETA, v=_V, w=_W)
 def test_coriolis_does_exactly_the_work_of_the_changing_inertia(beta, v, w):
     # dT/dt = q^T K q_dot + beta_dot q^T K' q / 2 = q^T J tau  =>  q^T J G = beta_dot q^T K'(beta) q / 2.
     params, q = BODY.model_params, np.array([v, w])
     g = np.array(coriolis_vector(beta, v, w, params)).ravel()
-    eps = 1e-6
-    dk = (np.array(kinetic_energy_matrix(beta + eps, params)) - np.array(kinetic_energy_matrix(beta - eps, params))) / (
-        2 * eps
-    )
+    dk = _dk_dbeta(beta, params)
     beta_dot = derivative(WmrState(v_mps=v, w_radps=w, beta_rad=beta), 0.0, 0.0, BODY)[5]
     lhs = q @ _torque_map(BODY) @ g
     rhs = 0.5 * beta_dot * q @ dk @ q

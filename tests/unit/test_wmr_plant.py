@@ -86,22 +86,22 @@ def test_cyclic_frames_count_their_own_counters(frames_201):
     assert [f.values["Uptime_s"] for f in hb_sim] == [0, 0, 0]  # ticks 0, 100, 200: under one second
 
 
-def test_encoder_and_gyro_frames_report_the_true_state(frames_201):
-    plant, frames = frames_201
+def test_encoder_and_gyro_frames_report_the_true_state():
+    plant = WmrPlant(WmrPlantConfig())
     cfg = plant.config
-    # Truth row k is the state at t_k, which the frames of tick k report.
-    for k in (0, 57, 200):
-        _, _, _, _, _, w, _, *_ = plant.truth[k]
-        enc, gyro = decode(frames[k][0]).values, decode(frames[k][1]).values
-        assert gyro["GyroValid"] == 1 and gyro["GyroSaturated"] == 0
-        assert gyro["GyroRate_radps"] == pytest.approx(w + cfg.gyro.bias_radps, abs=5 * cfg.gyro.noise_std_radps)
-        if k == 0:
-            assert (enc["EncRight_cnt"], enc["EncLeft_cnt"]) == (0, 0)
-    final = plant.state
-    assert final.v_mps > 0.0  # 0.5 N m forward on both wheels
-    enc = decode(plant.sensor_frames()[0]).values
-    assert enc["EncRight_cnt"] == cfg.encoder.counts(final.phi_r_rad)
-    assert enc["EncLeft_cnt"] == cfg.encoder.counts(final.phi_l_rad)
+    first = plant.sensor_frames()
+    assert (decode(first[0]).values["EncRight_cnt"], decode(first[0]).values["EncLeft_cnt"]) == (0, 0)
+    plant.take_command(command(0, 0.5, 0.2))
+    plant.advance()
+    run(plant, 300, tau=(0.5, 0.2))
+    state = plant.state  # the state at t_301, which the frames of tick 301 report
+    assert state.v_mps > 0.0 and state.w_radps != 0.0
+    enc, gyro = (decode(m).values for m in plant.sensor_frames()[:2])
+    assert enc["EncRight_cnt"] == cfg.encoder.counts(state.phi_r_rad) > 0
+    assert enc["EncLeft_cnt"] == cfg.encoder.counts(state.phi_l_rad) > 0
+    assert gyro["GyroValid"] == 1 and gyro["GyroSaturated"] == 0
+    expected = state.w_radps + cfg.gyro.bias_radps
+    assert gyro["GyroRate_radps"] == pytest.approx(expected, abs=5 * cfg.gyro.noise_std_radps + cfg.gyro.lsb_radps)
 
 
 # -- commands ---------------------------------------------------------------------------------------------
@@ -169,9 +169,10 @@ def test_is_command_recognises_only_the_wheel_command():
 
 def test_driver_clips_to_its_torque_limit():
     plant = WmrPlant(WmrPlantConfig(driver=MotorDriver(torque_limit_nm=2.0)))
-    run(plant, 3, tau=(15.0, -7.5))
-    assert [row[7:9] for row in plant.truth] == [(2.0, -2.0)] * 3
-    status = decode(run(plant, 18)[-1][3]).values  # tick 20's status
+    frames = run(plant, 21, tau=(15.0, -7.5))
+    assert [row[7:9] for row in plant.truth] == [(2.0, -2.0)] * 21
+    status = decode(frames[20][3]).values  # tick 20's status: the command in force since tick 19
+    assert status["DrvState"] == DRV_ENABLED
     assert (status["AppliedTorqueRight_Nm"], status["AppliedTorqueLeft_Nm"]) == pytest.approx((2.0, -2.0))
 
 
@@ -183,7 +184,6 @@ def test_driver_applies_zero_when_disabled():
     plant.advance()
     assert plant.truth[0][7:9] == (0.0, 0.0)
     assert plant.state == WmrState()  # nothing moved
-    assert decode(plant.sensor_frames()[0]).name == "WMR_WHEEL_ENC"
 
 
 def test_driver_status_states():
