@@ -17,6 +17,7 @@ Coulomb tau_c tanh(phi_dot / 0.01 rad/s) (smoothed so that the fixed-step integr
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -47,7 +48,7 @@ class WmrBody:
     def half_track_m(self) -> float:
         return self.diameter_m / 2.0
 
-    @property
+    @functools.cached_property
     def model_params(self) -> tuple[float, ...]:
         """(M, D, a, b, r, m, l, d, r_A, m_A), the argument order of the generated model."""
         return (
@@ -129,20 +130,41 @@ def derivative(state: WmrState, tau_r_nm: float, tau_l_nm: float, body: WmrBody)
     return (v * math.cos(theta), v * math.sin(theta), w, v_dot, w_dot, beta_dot, phi_r_dot, phi_l_dot)
 
 
+def _rates(
+    theta: float, v: float, w: float, beta: float, tau_r: float, tau_l: float, body: WmrBody, params: tuple
+) -> tuple[float, float, float, float, float, float, float, float]:
+    """d(state)/dt on plain floats: the integrator's inner loop (same equations as :func:`derivative`)."""
+    r, half = body.wheel_radius_m, body.half_track_m
+    phi_r_dot, phi_l_dot = (v + half * w) / r, (v - half * w) / r
+    if body.wheel_viscous_nm_per_radps or body.wheel_coulomb_nm:
+        fric_r, fric_l = friction_torques_nm(phi_r_dot, phi_l_dot, body)
+        tau_r, tau_l = tau_r + fric_r, tau_l + fric_l
+    v_dot, w_dot = accelerations(beta, v, w, tau_r, tau_l, params)
+    d = body.caster_rod_m
+    sin_b, cos_b = math.sin(beta), math.cos(beta)
+    beta_dot = (sin_b * v - (d + body.caster_offset_m * cos_b) * w) / d
+    return v * math.cos(theta), v * math.sin(theta), w, v_dot, w_dot, beta_dot, phi_r_dot, phi_l_dot
+
+
 def rk4_step(state: WmrState, tau_r_nm: float, tau_l_nm: float, dt_s: float, body: WmrBody) -> WmrState:
     """One classic Runge-Kutta step of length ``dt_s`` with the torques held constant over it."""
-    k1 = derivative(state, tau_r_nm, tau_l_nm, body)
-    s2 = WmrState(*(s + 0.5 * dt_s * k for s, k in zip(state, k1, strict=True)))
-    k2 = derivative(s2, tau_r_nm, tau_l_nm, body)
-    s3 = WmrState(*(s + 0.5 * dt_s * k for s, k in zip(state, k2, strict=True)))
-    k3 = derivative(s3, tau_r_nm, tau_l_nm, body)
-    s4 = WmrState(*(s + dt_s * k for s, k in zip(state, k3, strict=True)))
-    k4 = derivative(s4, tau_r_nm, tau_l_nm, body)
+    params = body.model_params
+    x, y, th, v, w, be, pr, pl = state
+    h = 0.5 * dt_s
+    a = _rates(th, v, w, be, tau_r_nm, tau_l_nm, body, params)
+    b = _rates(th + h * a[2], v + h * a[3], w + h * a[4], be + h * a[5], tau_r_nm, tau_l_nm, body, params)
+    c = _rates(th + h * b[2], v + h * b[3], w + h * b[4], be + h * b[5], tau_r_nm, tau_l_nm, body, params)
+    e = _rates(th + dt_s * c[2], v + dt_s * c[3], w + dt_s * c[4], be + dt_s * c[5], tau_r_nm, tau_l_nm, body, params)
+    k = dt_s / 6.0
     return WmrState(
-        *(
-            s + dt_s / 6.0 * (a + 2.0 * b + 2.0 * c + e)
-            for s, a, b, c, e in zip(state, k1, k2, k3, k4, strict=True)
-        )
+        x + k * (a[0] + 2.0 * b[0] + 2.0 * c[0] + e[0]),
+        y + k * (a[1] + 2.0 * b[1] + 2.0 * c[1] + e[1]),
+        th + k * (a[2] + 2.0 * b[2] + 2.0 * c[2] + e[2]),
+        v + k * (a[3] + 2.0 * b[3] + 2.0 * c[3] + e[3]),
+        w + k * (a[4] + 2.0 * b[4] + 2.0 * c[4] + e[4]),
+        be + k * (a[5] + 2.0 * b[5] + 2.0 * c[5] + e[5]),
+        pr + k * (a[6] + 2.0 * b[6] + 2.0 * c[6] + e[6]),
+        pl + k * (a[7] + 2.0 * b[7] + 2.0 * c[7] + e[7]),
     )
 
 
