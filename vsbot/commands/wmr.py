@@ -114,7 +114,7 @@ def cmd_plant(args: argparse.Namespace) -> int:
     recording = _RecordingBus(bus)
     print(f"plant wmr ({case.name}, {'lockstep' if lockstep else 'real time'}) on {bus.channel_info}", flush=True)
     try:
-        stats = run_plant(plant, recording, ticks, stop=stop)
+        stats = run_plant(plant, recording, ticks, stop=stop, start_timeout_s=args.wait_firmware)
     finally:
         bus.shutdown()
     if args.out:
@@ -287,6 +287,9 @@ def register(commands, parser_class) -> None:
     timing = plant.add_mutually_exclusive_group()
     timing.add_argument("--lockstep", action="store_true", help="step only when the firmware answered (default)")
     timing.add_argument("--realtime", action="store_true", help="pace by the wall clock; count deadline misses")
+    plant.add_argument(
+        "--wait-firmware", type=float, default=30.0, metavar="S", help="seconds to wait for the firmware (default 30)"
+    )
     plant.set_defaults(handler=cmd_plant)
 
     firmware = commands.add_parser(

@@ -1,0 +1,87 @@
+"""The wmr commands as a user runs them: a run to its end, the paper cases, and refusals before anything moves."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from tests.conftest import run_vsbot
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["--k1", "nan"], "k1 = nan is not a finite number"),
+        (["--k", "inf"], "k = inf is not a finite number"),
+        (["--k", "-1"], "k = -1.0 must not be negative"),
+        (["--k1", "-0.5"], "k1 = -0.5 must not be negative"),
+        (["--waypoints", "0,0;1,0;1,0"], "coincide"),
+        (["--waypoints", "0,0;1,0;0,0.01"], "tighter than the limits allow"),
+        (["--waypoints", "0,0;1,x"], "is not 'X,Y' in metres"),
+        (["--case", "moonwalk"], "unknown case 'moonwalk'"),
+    ],
+)
+def test_up_refuses_bad_input_before_anything_moves(tmp_path, args: list[str], expected: str) -> None:
+    result = run_vsbot("up", "--vehicle", "wmr", "--scenario", "paper", "--runs", str(tmp_path / "runs"), *args)
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and expected in lines[0], result.stderr
+    assert "Traceback" not in result.stderr
+    assert not (tmp_path / "runs").exists(), "no run folder: nothing was started"
+
+
+def test_up_needs_something_to_drive(tmp_path) -> None:
+    result = run_vsbot("up", "--vehicle", "wmr", "--runs", str(tmp_path))
+    assert result.returncode == 2
+    assert "--scenario paper, or --waypoints" in result.stderr
+
+
+def test_unknown_scenario_is_refused() -> None:
+    result = run_vsbot("up", "--vehicle", "wmr", "--scenario", "moon")
+    assert result.returncode == 2
+    assert "invalid choice: 'moon'" in result.stderr
+
+
+def test_a_lone_plant_says_what_is_missing(tmp_path) -> None:
+    # No firmware on this channel: the plant waits for its heartbeat, then says what to start.
+    result = run_vsbot(
+        "plant", "--vehicle", "wmr", "--bus", "virtual:lonely", "--ticks", "10", "--wait-firmware", "1", timeout=120
+    )
+    assert result.returncode == 2
+    assert "start 'vsbot firmware'" in result.stderr
+
+
+@pytest.mark.slow
+def test_up_runs_the_paper_scenario_as_two_processes(tmp_path) -> None:
+    result = run_vsbot("up", "--vehicle", "wmr", "--scenario", "paper", "--runs", str(tmp_path), timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert "vsbot up: done" in result.stdout
+    (run_dir,) = list(tmp_path.iterdir())
+    summary = json.loads((run_dir / "metrics.json").read_text())
+    assert summary["plant"]["command_timeouts"] == 0
+    assert summary["firmware"]["failsafe"] is False
+    assert summary["metrics"]["diverged"] is False
+    assert max(summary["metrics"]["max_abs_x_ec"], summary["metrics"]["max_abs_y_ec"]) < 1e-3
+    for name in ("truth.npz", "telemetry.npz", "plant_frames.npz", "firmware_frames.npz"):
+        assert (run_dir / name).stat().st_size > 0
+
+
+@pytest.mark.slow
+def test_paper_json_and_figures(tmp_path) -> None:
+    result = run_vsbot(
+        "paper", "--out", str(tmp_path), "--json", "--cases", "no_disturbance,payload_kanayama", timeout=300
+    )
+    assert result.returncode == 0, result.stderr
+    report = json.loads(result.stdout)
+    keys = {
+        "controller", "plant", "max_abs_x_ec", "max_abs_y_ec", "max_abs_theta_ec", "max_abs_v_e", "max_abs_w_e",
+        "rms_x_ec", "rms_y_ec", "rms_theta_ec", "torque_tv", "diverged",
+    }  # fmt: skip
+    assert set(report["cases"]) == {"no_disturbance", "payload_kanayama"}
+    for name, case in report["cases"].items():
+        assert keys <= set(case), name
+        assert case["diverged"] is False
+        assert (tmp_path / f"{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert report["cases"]["payload_kanayama"]["controller"] == "kanayama"
+    assert (tmp_path / "trajectory.png").exists()
