@@ -9,8 +9,10 @@ disabled command and the loop ends after ``linger_s``.
 
 from __future__ import annotations
 
+import gc
 import threading
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import can
@@ -36,7 +38,13 @@ class FirmwareRunStats:
         return dict(self.__dict__)
 
 
-def run_firmware(
+def run_firmware(*args, **kwargs) -> FirmwareRunStats:
+    """Serve the plant on ``bus`` until tick ``ticks - 1`` was handled; see :func:`_run_firmware`."""
+    with no_gc_pauses():
+        return _run_firmware(*args, **kwargs)
+
+
+def _run_firmware(
     node: WmrFirmwareNode,
     bus: can.BusABC,
     ticks: int | None,
@@ -102,3 +110,24 @@ def _linger(node: WmrFirmwareNode, bus: can.BusABC, linger_s: float) -> None:
         for answer in node.sensors_lost():
             bus.send(answer)
         time.sleep(0.02)
+
+
+@contextmanager
+def no_gc_pauses():
+    """Keep the cyclic garbage collector out of the loop.
+
+    Its full collections walk every object the run has recorded so far and grow to 100 ms and more,
+    longer than the firmware's sensor timeout. The loop makes no reference cycles (tuples of numbers),
+    so reference counting frees everything; what exists before the loop is frozen out of later scans.
+    """
+    gc.collect()
+    gc.freeze()
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+        gc.unfreeze()
+

@@ -11,8 +11,10 @@
 
 from __future__ import annotations
 
+import gc
 import threading
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import can
@@ -48,7 +50,13 @@ def wait_for_firmware(bus: can.BusABC, timeout_s: float, stop: threading.Event) 
     return False
 
 
-def run_plant(
+def run_plant(*args, **kwargs) -> PlantRunStats:
+    """Run the plant on ``bus`` for ``ticks`` ticks (None: until ``stop``); see :func:`_run_plant`."""
+    with no_gc_pauses():
+        return _run_plant(*args, **kwargs)
+
+
+def _run_plant(
     plant: WmrPlant,
     bus: can.BusABC,
     ticks: int | None,
@@ -64,6 +72,11 @@ def run_plant(
     if not stats.firmware_seen:
         stats.stopped_by = "no firmware heartbeat"
         return stats
+    # The firmware's heartbeat proves the way firmware -> plant. On a zenoh bus the way back is ready
+    # only once the firmware's subscription has reached us; tick 0 sent earlier would be lost.
+    wait_for_peers = getattr(bus, "wait_for_peers", None)
+    if wait_for_peers is not None:
+        wait_for_peers(5.0)
     lockstep = plant.config.lockstep
     period = plant.config.period_s
     waiting = True  # lockstep: does the firmware answer? (False after a timeout, until it answers again)
@@ -73,10 +86,11 @@ def run_plant(
         for message in plant.sensor_frames():
             bus.send(message)
         if lockstep:
-            answered = _take_commands(plant, bus, command_timeout_s if waiting else 0.0)
+            answered, heard = _take_commands(plant, bus, command_timeout_s if waiting else 0.0)
             if waiting and not answered:
                 stats.command_timeouts += 1
-            waiting = answered
+            # Wait again as soon as the firmware is heard from, even with a late (stale) command.
+            waiting = answered or heard
         else:
             deadline = start + (k + 1) * period
             answered = False
@@ -100,13 +114,40 @@ def run_plant(
     return stats
 
 
-def _take_commands(plant: WmrPlant, bus: can.BusABC, timeout_s: float) -> bool:
-    """Receive until this tick's command is taken or ``timeout_s`` passes; True if it was taken."""
+def _take_commands(plant: WmrPlant, bus: can.BusABC, timeout_s: float) -> tuple[bool, bool]:
+    """Receive until this tick's command is taken or ``timeout_s`` passes.
+
+    Returns (taken, heard): whether this tick's command was taken, and whether any command came at all.
+    """
     deadline = time.monotonic() + timeout_s
+    heard = False
     while True:
         remaining = deadline - time.monotonic()
         message = bus.recv(max(0.0, remaining))
         if message is None:
-            return False
-        if plant.is_command(message) and plant.take_command(message):
-            return True
+            return False, heard
+        if plant.is_command(message):
+            heard = True
+            if plant.take_command(message):
+                return True, True
+
+
+@contextmanager
+def no_gc_pauses():
+    """Keep the cyclic garbage collector out of the loop.
+
+    Its full collections walk every object the run has recorded so far and grow to 100 ms and more,
+    longer than the firmware's sensor timeout. The loop makes no reference cycles (tuples of numbers),
+    so reference counting frees everything; what exists before the loop is frozen out of later scans.
+    """
+    gc.collect()
+    gc.freeze()
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+        gc.unfreeze()
+

@@ -101,6 +101,9 @@ class _RecordingBus:
     def recv(self, timeout=None):
         return self.bus.recv(timeout)
 
+    def __getattr__(self, name: str):
+        return getattr(self.bus, name)  # wait_for_peers, channel_info, ...
+
 
 def cmd_plant(args: argparse.Namespace) -> int:
     from plant_sim.wmr_process import run_plant
