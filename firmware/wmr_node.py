@@ -38,7 +38,10 @@ NODE_BOOT, NODE_OPERATIONAL, NODE_FAULT = 0, 1, 2
 class FirmwareTiming:
     period_s: float = 0.001
     sensor_fault_ticks: int = 20  # ticks in a row without valid sensor frames before FAILSAFE
-    sensor_timeout_s: float = 0.1  # wall-clock silence before FAILSAFE (process shell)
+    sensor_timeout_s: float = 0.1  # wall-clock silence before FAILSAFE (process shell), real time
+    # In lockstep the plant may pause (it is a simulation on a shared machine) without the sensors
+    # failing; a killed plant is still noticed, a little later.
+    lockstep_sensor_timeout_s: float = 0.5
 
 
 class WmrFirmwareNode:
@@ -67,6 +70,7 @@ class WmrFirmwareNode:
         self._last = (0, 0, 0.0)
         self._lost = False
         self.plant_period_us: int | None = None
+        self.lockstep = False  # as the plant's PLANT_TICK says
         self._hb_every = max(1, round(0.1 / timing.period_s))
         self._hash = protocol_hash16()
         ids = {name: self.codec.frame(name).frame_id for name in ("WMR_WHEEL_ENC", "GYRO", "PLANT_TICK", "HB_SIM")}
@@ -76,6 +80,10 @@ class WmrFirmwareNode:
             ids["PLANT_TICK"],
             ids["HB_SIM"],
         )
+
+    @property
+    def sensor_timeout_s(self) -> float:
+        return self.timing.lockstep_sensor_timeout_s if self.lockstep else self.timing.sensor_timeout_s
 
     @property
     def mode(self) -> WmrMode:
@@ -103,6 +111,7 @@ class WmrFirmwareNode:
             valid = frame.values["GyroValid"] and not frame.values["GyroSaturated"]
             self._gyro = (frame.counter, frame.values["GyroRate_radps"]) if valid else None
         elif frame_id == self._tick_id:
+            self.lockstep = bool(frame.values["Lockstep"])
             return self._on_tick(frame.values["Tick"])
         elif frame_id == self._hb_sim_id:
             self.plant_period_us = frame.values["Period_us"]

@@ -4,7 +4,8 @@ Until the first frame arrives the firmware announces itself with HB_CTRL every 0
 for it before tick 0). Afterwards every received frame goes to :class:`firmware.wmr_node.WmrFirmwareNode`
 and its answers go out at once. When no valid frame came for ``sensor_timeout_s`` of wall time (the only
 wall clock the firmware has, and it lives here in the shell), the node enters FAILSAFE, sends a zero,
-disabled command and the loop ends after ``linger_s``.
+disabled command and the loop ends after ``linger_s``. In lockstep the plant may pause without its
+sensors failing (it is a simulation), so there the timeout is ``lockstep_sensor_timeout_s`` (0.5 s).
 """
 
 from __future__ import annotations
@@ -56,7 +57,6 @@ def _run_firmware(
     """Serve the plant on ``bus`` until tick ``ticks - 1`` was handled (None: until ``stop``)."""
     stop = stop or threading.Event()
     stats = FirmwareRunStats()
-    timeout_s = node.timing.sensor_timeout_s
     started = False
     last_valid = time.monotonic()
     next_announce = 0.0
@@ -70,8 +70,19 @@ def _run_firmware(
             if now >= next_announce:
                 bus.send(node.heartbeat())
                 next_announce = now + ANNOUNCE_PERIOD_S
-        message = bus.recv(0.02 if not started else timeout_s / 4)
+        message = bus.recv(0.02 if not started else node.sensor_timeout_s / 4)
         now = time.monotonic()
+        if message is None and started and now - last_valid > node.sensor_timeout_s:
+            # One last look: a frame that waited while this process itself was descheduled is no loss.
+            message = bus.recv(0)
+            if message is None:
+                for answer in node.sensors_lost():
+                    bus.send(answer)
+                stats.failsafe = True
+                stats.failsafe_reaction_s = time.monotonic() - last_valid
+                stats.stopped_by = "sensor frames lost"
+                _linger(node, bus, linger_s)
+                break
         if message is not None:
             errors_before = node.e2e_errors + node.counter_jumps
             answers = node.handle(message)
@@ -82,14 +93,6 @@ def _run_firmware(
                 bus.send(answer)
             if ticks is not None and node.telemetry and node.telemetry[-1].tick >= ticks - 1:
                 break
-        elif started and now - last_valid > timeout_s:
-            for answer in node.sensors_lost():
-                bus.send(answer)
-            stats.failsafe = True
-            stats.failsafe_reaction_s = time.monotonic() - last_valid
-            stats.stopped_by = "sensor frames lost"
-            _linger(node, bus, linger_s)
-            break
     stats.ticks_handled = len(node.telemetry)
     if node.step_ns:
         steps = sorted(node.step_ns)
