@@ -32,7 +32,7 @@ from typing import NamedTuple
 
 from firmware.core.tracking_error import Posture, posture_error, posture_error_rate
 from firmware.core.trajectory import ReferenceSample
-from firmware.core.wmr_model import NominalWmr
+from firmware.core.wmr_model import NominalWmr, apply_terms
 
 PAPER_C = ((-100.0, -100.0, -100.0), (-100.0, 100.0, 100.0))
 
@@ -110,8 +110,12 @@ def vsc_torques(
     beta_rad: float,
     gains: VscGains,
     model: NominalWmr,
+    terms: tuple | None = None,
 ) -> VscOutput:
-    """Wheel torques (tau_R, tau_L) [N m] of the VSC for one tick; ``reference`` as :class:`Reference`."""
+    """Wheel torques (tau_R, tau_L) [N m] of the VSC for one tick; ``reference`` as :class:`Reference`.
+
+    ``terms``: (H, G) of ``model`` at (beta, q_c) when the caller has them already.
+    """
     x_r, y_r, theta_r, v_r, w_r, v_r_dot, w_r_dot = reference
     p_ec = posture_error(Posture(x_r, y_r, theta_r), posture)
     v_e, w_e = velocity_error(v_c_mps, w_c_radps, v_r, w_r)
@@ -124,7 +128,8 @@ def vsc_torques(
     u1 = -gains.k * s1 - gains.k1 * _switch(s1, gains.boundary_layer) - cf1
     u2 = -gains.k * s2 - gains.k1 * _switch(s2, gains.boundary_layer) - cf2
     # E u with E = diag(1, -1): the w row of q_e runs opposite to w_c.
-    tau_r, tau_l = model.torques(beta_rad, v_c_mps, w_c_radps, v_r_dot + u1, w_r_dot - u2)
+    h, g = terms if terms is not None else model.terms(beta_rad, v_c_mps, w_c_radps)
+    tau_r, tau_l = apply_terms(h, g, v_r_dot + u1, w_r_dot - u2)
     return VscOutput(tau_r, tau_l, p_ec, v_e, w_e, (s1, s2))
 
 

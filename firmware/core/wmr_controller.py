@@ -26,7 +26,7 @@ from firmware.core.wmr_estimator import (
     estimator_step,
     initial_state,
 )
-from firmware.core.wmr_model import NominalWmr
+from firmware.core.wmr_model import NominalWmr, accelerations
 
 
 class WmrMode(enum.Enum):
@@ -66,8 +66,12 @@ class ControllerState(NamedTuple):
     mode: WmrMode
     estimator: EstimatorState
     start_tick: int
-    tau_r_nm: float  # the command in force (for the observer's prediction)
+    tau_r_nm: float  # the command in force
     tau_l_nm: float
+    # What the nominal model predicts the command in force does to the wheels [rad/s^2]: the
+    # observer's prediction for the next tick (computed with the H and G that made the command).
+    wheel_accel_r_radps2: float = 0.0
+    wheel_accel_l_radps2: float = 0.0
 
 
 class ControlInputs(NamedTuple):
@@ -119,12 +123,8 @@ def next_mode(mode: WmrMode, *, start: bool, finished: bool, sensor_fault: bool)
     return mode
 
 
-def _wheel_accelerations(model: NominalWmr, beta: float, v: float, w: float, tau_r: float, tau_l: float):
-    (h11, h12), (h21, h22) = model.h(beta)
-    g1, g2 = model.g(beta, v, w)
-    f1, f2 = tau_r - g1, tau_l - g2
-    det = h11 * h22 - h12 * h21
-    v_dot, w_dot = (h22 * f1 - h12 * f2) / det, (h11 * f2 - h21 * f1) / det
+def _wheel_accelerations(model: NominalWmr, terms: tuple, tau_r: float, tau_l: float) -> tuple[float, float]:
+    v_dot, w_dot = accelerations(*terms, tau_r, tau_l)
     half, r = model.half_track_m, model.r
     return (v_dot + half * w_dot) / r, (v_dot - half * w_dot) / r
 
@@ -138,11 +138,13 @@ def control_step(
 ) -> tuple[ControllerState, WheelCommand, Telemetry, tuple[str, ...]]:
     """One tick: estimate, pick the reference, run the tracker, saturate, and report."""
     est_params = config.estimator
-    v_prev, w_prev = body_velocity(state.estimator, est_params)
-    acc_r, acc_l = _wheel_accelerations(
-        config.model, state.estimator.beta_rad, v_prev, w_prev, state.tau_r_nm, state.tau_l_nm
+    sample = EncoderGyroSample(
+        inputs.enc_r_counts,
+        inputs.enc_l_counts,
+        inputs.gyro_radps,
+        state.wheel_accel_r_radps2,
+        state.wheel_accel_l_radps2,
     )
-    sample = EncoderGyroSample(inputs.enc_r_counts, inputs.enc_l_counts, inputs.gyro_radps, acc_r, acc_l)
     estimate = estimator_step(state.estimator, sample, est_params, dt_s)
     start_tick = inputs.tick if state.mode is WmrMode.IDLE else state.start_tick
     # Trajectory time as a whole number of periods times dt_s: it then falls exactly on a trajectory
@@ -158,8 +160,9 @@ def control_step(
     posture = Posture(estimate.x_m, estimate.y_m, estimate.theta_rad)
     v_c, w_c = body_velocity(estimate, est_params)
 
+    terms = config.model.terms(estimate.beta_rad, v_c, w_c)
     if config.controller == "vsc":
-        out = vsc_torques(reference, posture, v_c, w_c, estimate.beta_rad, config.vsc, config.model)
+        out = vsc_torques(reference, posture, v_c, w_c, estimate.beta_rad, config.vsc, config.model, terms)
         tau_r, tau_l, p_ec, v_e, w_e, s = out
     else:
         k_out = kanayama_torques(reference, posture, v_c, w_c, estimate.beta_rad, config.kanayama, config.model)
@@ -171,7 +174,8 @@ def control_step(
         command = WheelCommand(False, 0.0, 0.0)
     else:
         command = WheelCommand(True, max(-limit, min(limit, tau_r)), max(-limit, min(limit, tau_l)))
-    new_state = ControllerState(mode, estimate, start_tick, command.tau_r_nm, command.tau_l_nm)
+    acc_r, acc_l = _wheel_accelerations(config.model, terms, command.tau_r_nm, command.tau_l_nm)
+    new_state = ControllerState(mode, estimate, start_tick, command.tau_r_nm, command.tau_l_nm, acc_r, acc_l)
     telemetry = Telemetry(
         inputs.tick,
         mode,

@@ -47,10 +47,27 @@ class NominalWmr:
 
     def torques(self, beta_rad: float, v_mps: float, w_radps: float, v_dot: float, w_dot: float) -> tuple[float, float]:
         """tau = H(beta) q_dot + G(beta, q): the wheel torques for acceleration (v_dot, w_dot) at q."""
-        (h11, h12), (h21, h22) = self.h(beta_rad)
-        g1, g2 = self.g(beta_rad, v_mps, w_radps)
-        return h11 * v_dot + h12 * w_dot + g1, h21 * v_dot + h22 * w_dot + g2
+        return apply_terms(self.h(beta_rad), self.g(beta_rad, v_mps, w_radps), v_dot, w_dot)
+
+    def terms(self, beta_rad: float, v_mps: float, w_radps: float) -> tuple:
+        """(H(beta), G(beta, q)) evaluated once, for :func:`apply_terms` and :func:`accelerations`."""
+        return self.h(beta_rad), self.g(beta_rad, v_mps, w_radps)
 
     def beta_rate_radps(self, beta_rad: float, v_mps: float, w_radps: float) -> float:
         """Caster kinematics of eq. (5): beta_dot = (sin(beta) v - (d + l cos(beta)) w) / d."""
         return (math.sin(beta_rad) * v_mps - (self.d + self.l * math.cos(beta_rad)) * w_radps) / self.d
+
+
+def apply_terms(h, g, v_dot: float, w_dot: float) -> tuple[float, float]:
+    """tau = H q_dot + G with H and G already evaluated."""
+    (h11, h12), (h21, h22) = h
+    return h11 * v_dot + h12 * w_dot + g[0], h21 * v_dot + h22 * w_dot + g[1]
+
+
+def accelerations(h, g, tau_r_nm: float, tau_l_nm: float) -> tuple[float, float]:
+    """q_dot = H^-1 (tau - G) with H and G already evaluated."""
+    (h11, h12), (h21, h22) = h
+    f1, f2 = tau_r_nm - g[0], tau_l_nm - g[1]
+    det = h11 * h22 - h12 * h21
+    return (h22 * f1 - h12 * f2) / det, (h11 * f2 - h21 * f1) / det
+
