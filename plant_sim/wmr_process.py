@@ -83,8 +83,7 @@ def _run_plant(
     start = time.monotonic()
     while (ticks is None or plant.tick < ticks) and not stop.is_set():
         k = plant.tick
-        for message in plant.sensor_frames():
-            bus.send(message)
+        send_frames(bus, plant.sensor_frames())
         if lockstep:
             answered, heard = _take_commands(plant, bus, command_timeout_s if waiting else 0.0)
             if waiting and not answered:
@@ -150,4 +149,14 @@ def no_gc_pauses():
         if was_enabled:
             gc.enable()
         gc.unfreeze()
+
+
+def send_frames(bus: can.BusABC, messages: list[can.Message]) -> None:
+    """A tick's frames, in order: as one batch where the bus can (one socket write on vsbot-zenoh)."""
+    send_batch = getattr(bus, "send_batch", None)
+    if send_batch is not None:
+        send_batch(messages)
+    else:
+        for message in messages:
+            bus.send(message)
 

@@ -42,7 +42,7 @@ from protocol.zenoh_keys import (
     FLAG_FD,
     FLAG_REMOTE,
     pack_can_frame,
-    unpack_can_frame,
+    unpack_can_frames,
 )
 from protocol.zenoh_session import DEFAULT_CONNECT_TIMEOUT_S, ZenohEndpointError, open_session
 
@@ -150,6 +150,7 @@ class ZenohBus(BusABC):
         self.receive_own_messages = _flag(receive_own_messages)
         self.malformed_count = 0
         self._own: collections.deque[can.Message] = collections.deque()
+        self._pending: collections.deque[can.Message] = collections.deque()  # rest of a batched sample
         self._closed = False
         self._state = BusState.ACTIVE
         self._close_lock = threading.Lock()
@@ -192,6 +193,8 @@ class ZenohBus(BusABC):
             raise can.CanOperationError("the vsbot-zenoh bus is shut down")
         if self._own:
             return self._own.popleft(), False
+        if self._pending:
+            return self._pending.popleft(), False
         deadline = None if timeout is None else time.monotonic() + timeout
         generation = None
         fifo = self._fifo
@@ -227,8 +230,9 @@ class ZenohBus(BusABC):
                 return message, False
 
     def _to_message(self, payload: bytes, sample: zenoh.Sample) -> can.Message | None:
+        """The first frame of a sample (the others wait in ``_pending``); None for a malformed sample."""
         try:
-            frame = unpack_can_frame(payload)
+            frames = unpack_can_frames(payload)
         except ValueError as error:
             self.malformed_count += 1
             if self.malformed_count == 1 or self.malformed_count % 1000 == 0:
@@ -236,18 +240,24 @@ class ZenohBus(BusABC):
                     "dropped malformed frame on %s (%s); %d so far", sample.key_expr, error, self.malformed_count
                 )
             return None
+        messages = [self._message(frame) for frame in frames]
+        self._pending.extend(messages[1:])
+        return messages[0]
+
+    def _message(self, frame) -> can.Message:
         flags = frame.flags
+        remote = bool(flags & FLAG_REMOTE)
         return can.Message(
             timestamp=frame.timestamp,
             arbitration_id=frame.arbitration_id,
             is_extended_id=bool(flags & FLAG_EXTENDED),
-            is_remote_frame=bool(flags & FLAG_REMOTE),
+            is_remote_frame=remote,
             is_error_frame=bool(flags & FLAG_ERROR),
             is_fd=bool(flags & FLAG_FD),
             bitrate_switch=bool(flags & FLAG_BRS),
             error_state_indicator=bool(flags & FLAG_ESI),
             dlc=len(frame.data),
-            data=b"" if flags & FLAG_REMOTE else frame.data,
+            data=b"" if remote else frame.data,
             channel=self.channel,
             is_rx=True,
             check=False,
@@ -256,44 +266,56 @@ class ZenohBus(BusABC):
     # -- sending ----------------------------------------------------------------------------------
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.send_batch((msg,))
+
+    def send_batch(self, messages) -> None:
+        """Send ``messages`` in order as one zenoh sample: one socket write for a tick's frames.
+
+        A receiver gets them as separate frames, in order (the payload layout allows several frames
+        back to back); on a real bus they would be separate frames too. Not part of python-can's API:
+        callers look for it and fall back to :meth:`send`.
+        """
         if self._closed:
             raise can.CanOperationError("the vsbot-zenoh bus is shut down")
         if self._state is BusState.PASSIVE:
             raise can.CanOperationError("the vsbot-zenoh bus is listen-only (state PASSIVE): set it ACTIVE to send")
-        flags = (
-            (FLAG_EXTENDED if msg.is_extended_id else 0)
-            | (FLAG_REMOTE if msg.is_remote_frame else 0)
-            | (FLAG_ERROR if msg.is_error_frame else 0)
-            | (FLAG_FD if msg.is_fd else 0)
-            | (FLAG_BRS if msg.bitrate_switch else 0)
-            | (FLAG_ESI if msg.error_state_indicator else 0)
-        )
-        data = b"" if msg.is_remote_frame else bytes(msg.data[: msg.dlc])
-        # A remote frame has a DLC but no data: it travels as DLC zero bytes, so the length field carries it.
-        wire_data = bytes(msg.dlc) if msg.is_remote_frame else data
         timestamp = time.time()
+        parts = []
+        for msg in messages:
+            flags = (
+                (FLAG_EXTENDED if msg.is_extended_id else 0)
+                | (FLAG_REMOTE if msg.is_remote_frame else 0)
+                | (FLAG_ERROR if msg.is_error_frame else 0)
+                | (FLAG_FD if msg.is_fd else 0)
+                | (FLAG_BRS if msg.bitrate_switch else 0)
+                | (FLAG_ESI if msg.error_state_indicator else 0)
+            )
+            # A remote frame has a DLC but no data: it travels as DLC zero bytes, so the length carries it.
+            wire_data = bytes(msg.dlc) if msg.is_remote_frame else bytes(msg.data[: msg.dlc])
+            parts.append(pack_can_frame(msg.arbitration_id, flags, timestamp, wire_data))
         try:
-            self._publisher.put(pack_can_frame(msg.arbitration_id, flags, timestamp, wire_data))
+            self._publisher.put(b"".join(parts))
         except zenoh.ZError as error:
             raise can.CanOperationError(f"vsbot-zenoh send failed: {error}") from None
         if self.receive_own_messages:
-            self._own.append(
-                can.Message(
-                    timestamp=timestamp,
-                    arbitration_id=msg.arbitration_id,
-                    is_extended_id=msg.is_extended_id,
-                    is_remote_frame=msg.is_remote_frame,
-                    is_error_frame=msg.is_error_frame,
-                    is_fd=msg.is_fd,
-                    bitrate_switch=msg.bitrate_switch,
-                    error_state_indicator=msg.error_state_indicator,
-                    dlc=msg.dlc,
-                    data=data,
-                    channel=self.channel,
-                    is_rx=False,
-                    check=False,
+            for msg in messages:
+                self._own.append(
+                    can.Message(
+                        timestamp=timestamp,
+                        arbitration_id=msg.arbitration_id,
+                        is_extended_id=msg.is_extended_id,
+                        is_remote_frame=msg.is_remote_frame,
+                        is_error_frame=msg.is_error_frame,
+                        is_fd=msg.is_fd,
+                        bitrate_switch=msg.bitrate_switch,
+                        error_state_indicator=msg.error_state_indicator,
+                        dlc=msg.dlc,
+                        data=b"" if msg.is_remote_frame else bytes(msg.data[: msg.dlc]),
+                        channel=self.channel,
+                        is_rx=False,
+                        check=False,
+                    )
                 )
-            )
 
     # -- lifecycle --------------------------------------------------------------------------------
 

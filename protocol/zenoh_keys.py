@@ -11,7 +11,8 @@ CAN frames (wire version :data:`CAN_WIRE_VERSION`):
 
 - key ``vsbot/can/<channel>/<sender>``: one publisher per bus instance, so zenoh keeps each sender's
   frame order; subscribe to ``vsbot/can/<channel>/*`` to see the whole bus.
-- payload, little-endian, one frame per sample::
+- payload, little-endian, one or more frames back to back (a sender may batch the frames of one
+  tick into one sample; a receiver takes them in order)::
 
       offset size field
       0      1    version (1)
@@ -72,6 +73,27 @@ class CanWireFrame(NamedTuple):
 def pack_can_frame(arbitration_id: int, flags: int, timestamp: float, data: bytes | bytearray) -> bytes:
     """One frame as the payload of a zenoh sample (layout in the module docstring)."""
     return CAN_HEADER.pack(CAN_WIRE_VERSION, flags, len(data), arbitration_id, timestamp) + bytes(data)
+
+
+def unpack_can_frames(payload: bytes) -> list[CanWireFrame]:
+    """Every frame in a sample's payload, in order; ValueError (and no frame) if any part is malformed."""
+    frames = []
+    offset = 0
+    size = CAN_HEADER.size
+    while offset < len(payload) or not frames:
+        if len(payload) - offset < size:
+            raise ValueError(
+                f"{len(payload) - offset} bytes at offset {offset} are shorter than the {size}-byte header"
+            )
+        version, flags, length, arbitration_id, timestamp = CAN_HEADER.unpack_from(payload, offset)
+        if version != CAN_WIRE_VERSION:
+            raise ValueError(f"wire version {version}, this vsbot speaks {CAN_WIRE_VERSION}")
+        end = offset + size + length
+        if end > len(payload):
+            raise ValueError(f"header says {length} data bytes, payload carries {len(payload) - offset - size}")
+        frames.append(CanWireFrame(arbitration_id, flags, timestamp, payload[offset + size : end]))
+        offset = end
+    return frames
 
 
 def unpack_can_frame(payload: bytes) -> CanWireFrame:

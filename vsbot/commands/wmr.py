@@ -98,6 +98,15 @@ class _RecordingBus:
         self.bus.send(message)
         self.sent.append((message.arbitration_id, bytes(message.data)))
 
+    def send_batch(self, messages) -> None:
+        send_batch = getattr(self.bus, "send_batch", None)
+        if send_batch is None:
+            for message in messages:
+                self.bus.send(message)
+        else:
+            send_batch(messages)
+        self.sent.extend((message.arbitration_id, bytes(message.data)) for message in messages)
+
     def recv(self, timeout=None):
         return self.bus.recv(timeout)
 
