@@ -7,6 +7,7 @@ The firmware never learns the plant's payload or disturbance.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 from firmware.core.tracking_error import Posture
@@ -38,7 +39,19 @@ class WmrCase:
     noise_variance_nm2: float = 0.0
     payload: bool = False  # +50 % of M and the CoG offset doubled, unknown to the firmware
     initial_error: float = 0.0  # x(0), y(0), theta(0) of the robot, as Fig. 8
+    wheel_radius_error: float = 0.0  # true radius = nominal * (1 + this); the firmware keeps the nominal
+    friction_viscous_nm_per_radps: float = 0.0  # at each wheel, unknown to the firmware
+    friction_coulomb_nm: float = 0.0
     seed: int = 1
+
+    def __post_init__(self) -> None:
+        values = (self.wheel_radius_error, self.friction_viscous_nm_per_radps, self.friction_coulomb_nm)
+        if not all(math.isfinite(v) for v in values):
+            raise ValueError(f"case {self.name}: the plant's mismatch must be finite numbers")
+        if not -0.5 < self.wheel_radius_error < 0.5:
+            raise ValueError(f"wheel radius error {self.wheel_radius_error} must lie within (-0.5, 0.5)")
+        if self.friction_viscous_nm_per_radps < 0 or self.friction_coulomb_nm < 0:
+            raise ValueError("friction coefficients must not be negative")
 
 
 PAPER_CASES: tuple[WmrCase, ...] = (
@@ -105,6 +118,12 @@ def plant_config(case_: WmrCase, *, lockstep: bool = True) -> WmrPlantConfig:
     body = WmrBody()
     if case_.payload:
         body = body.with_payload(0.5, 2.0)
+    body = replace(
+        body,
+        wheel_radius_m=body.wheel_radius_m * (1.0 + case_.wheel_radius_error),
+        wheel_viscous_nm_per_radps=case_.friction_viscous_nm_per_radps,
+        wheel_coulomb_nm=case_.friction_coulomb_nm,
+    )
     e = case_.initial_error
     return WmrPlantConfig(
         body=body,

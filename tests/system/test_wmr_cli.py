@@ -20,6 +20,8 @@ from tests.conftest import run_vsbot
         (["--waypoints", "0,0;1,0;0,0.01"], "tighter than the limits allow"),
         (["--waypoints", "0,0;1,x"], "is not 'X,Y' in metres"),
         (["--case", "moonwalk"], "unknown case 'moonwalk'"),
+        (["--wheel-radius-error", "0.9"], "must lie within (-0.5, 0.5)"),
+        (["--friction-coulomb", "-1"], "must not be negative"),
     ],
 )
 def test_up_refuses_bad_input_before_anything_moves(tmp_path, args: list[str], expected: str) -> None:

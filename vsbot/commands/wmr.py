@@ -29,10 +29,18 @@ def _case(args: argparse.Namespace) -> wmr_cases.WmrCase:
         raise UserError(str(error)) from None
     overrides = {
         name: getattr(args, name)
-        for name in ("controller", "k", "k1", "boundary_layer", "seed")
+        for name in (
+            "controller", "k", "k1", "boundary_layer", "seed",
+            "wheel_radius_error", "friction_viscous_nm_per_radps", "friction_coulomb_nm",
+        )
         if getattr(args, name, None) is not None
-    }
-    case = dataclasses.replace(case, **overrides)
+    }  # fmt: skip
+    if getattr(args, "payload", False):
+        overrides["payload"] = True
+    try:
+        case = dataclasses.replace(case, **overrides)
+    except ValueError as error:
+        raise UserError(str(error)) from None
     try:
         wmr_run.make_firmware(case, _scenario(args))
     except ValueError as error:  # VscError, TrajectoryError, a bad scenario
@@ -62,6 +70,27 @@ def add_case_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--k1", type=_finite_float, default=None, help="VSC switching gain k1 (override)")
     parser.add_argument("--boundary-layer", type=_finite_float, default=None, metavar="PHI", help="VSC phi (0: sign)")
     parser.add_argument("--seed", type=int, default=None, help="seed of the plant's noise (default: the case's)")
+    mismatch = parser.add_argument_group("model mismatch the firmware does not know (plant side)")
+    mismatch.add_argument("--payload", action="store_true", help="body mass +50 %% and CoG offset doubled")
+    mismatch.add_argument(
+        "--wheel-radius-error", type=_finite_float, default=None, metavar="FRACTION", help="true r = r (1 + FRACTION)"
+    )
+    mismatch.add_argument(
+        "--friction-viscous",
+        dest="friction_viscous_nm_per_radps",
+        type=_finite_float,
+        default=None,
+        metavar="NM_PER_RADPS",
+        help="viscous friction at each wheel",
+    )
+    mismatch.add_argument(
+        "--friction-coulomb",
+        dest="friction_coulomb_nm",
+        type=_finite_float,
+        default=None,
+        metavar="NM",
+        help="Coulomb friction at each wheel",
+    )
 
 
 def add_node_arguments(parser: argparse.ArgumentParser) -> None:
@@ -189,7 +218,11 @@ def cmd_up(args: argparse.Namespace) -> int:
     common = ["--vehicle", "wmr", "--scenario", args.scenario, "--case", case.name, "--bus", args.bus]
     common += ["--channel", channel, "--out", str(run_dir), "--seed", str(case.seed)]
     common += ["--controller", case.controller, "--k", repr(case.k), "--k1", repr(case.k1)]
-    common += ["--boundary-layer", repr(case.boundary_layer)]
+    common += ["--boundary-layer", repr(case.boundary_layer), "--wheel-radius-error", repr(case.wheel_radius_error)]
+    common += ["--friction-viscous", repr(case.friction_viscous_nm_per_radps)]
+    common += ["--friction-coulomb", repr(case.friction_coulomb_nm)]
+    if case.payload:
+        common.append("--payload")
     if args.waypoints:
         common += ["--waypoints", args.waypoints]
     command = [sys.executable, "-m", "vsbot"]
