@@ -37,6 +37,8 @@ def _case(args: argparse.Namespace) -> wmr_cases.WmrCase:
     }  # fmt: skip
     if getattr(args, "payload", False):
         overrides["payload"] = True
+    if getattr(args, "vehicle", "wmr") == "wmr-mj":
+        overrides["plant"] = "wmr-mj"
     try:
         case = dataclasses.replace(case, **overrides)
     except ValueError as error:
@@ -95,7 +97,10 @@ def add_case_arguments(parser: argparse.ArgumentParser) -> None:
 
 def add_node_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--vehicle", required=True, choices=["wmr"], help="the robot (the stepper arrives with its issue)"
+        "--vehicle",
+        required=True,
+        choices=["wmr", "wmr-mj"],
+        help="the robot: wmr, or wmr-mj for its MuJoCo plant (contacts, slip; the firmware is the same)",
     )
     parser.add_argument("--scenario", default="paper", choices=wmr_run.SCENARIOS, help="the trajectory (default paper)")
     add_case_arguments(parser)
@@ -212,10 +217,10 @@ def cmd_up(args: argparse.Namespace) -> int:
         raise UserError("say what to drive: --scenario paper, or --waypoints X,Y;X,Y;...")
     args.scenario = args.scenario or "paper"
     case = _case(args)
-    run_dir = new_run_dir(args.runs, "wmr", "waypoints" if args.waypoints else args.scenario, case.name)
+    run_dir = new_run_dir(args.runs, args.vehicle, "waypoints" if args.waypoints else args.scenario, case.name)
     channel = f"up-{os.getpid()}"
     mode = "--realtime" if args.realtime else "--lockstep"
-    common = ["--vehicle", "wmr", "--scenario", args.scenario, "--case", case.name, "--bus", args.bus]
+    common = ["--vehicle", args.vehicle, "--scenario", args.scenario, "--case", case.name, "--bus", args.bus]
     common += ["--channel", channel, "--out", str(run_dir), "--seed", str(case.seed)]
     common += ["--controller", case.controller, "--k", repr(case.k), "--k1", repr(case.k1)]
     common += ["--boundary-layer", repr(case.boundary_layer), "--wheel-radius-error", repr(case.wheel_radius_error)]
@@ -350,7 +355,7 @@ def register(commands, parser_class) -> None:
         help="start plant and firmware as two processes, run a scenario to its end, print a summary",
         description="Starts 'vsbot plant' and 'vsbot firmware' over the bus, runs the scenario, stops both.",
     )
-    up.add_argument("--vehicle", required=True, choices=["wmr"], help="the robot")
+    up.add_argument("--vehicle", required=True, choices=["wmr", "wmr-mj"], help="wmr, or wmr-mj: its MuJoCo plant")
     up.add_argument("--scenario", choices=wmr_run.SCENARIOS, help="the trajectory (or give --waypoints)")
     add_case_arguments(up)
     up.add_argument("--bus", default=DEFAULT_BUS_SPEC, metavar="SPEC", help=f"CAN bus: {SPEC_HELP}")
