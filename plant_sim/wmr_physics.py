@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 from plant_sim.wmr_model_generated import coriolis_vector, inertia_matrix, kinetic_energy_matrix
@@ -66,18 +66,12 @@ class WmrBody:
 
     def with_payload(self, extra_mass_fraction: float, cog_scale: float) -> WmrBody:
         """The same robot carrying a payload: body mass times (1 + fraction), CoG offsets times ``cog_scale``."""
-        return _replace(
+        return replace(
             self,
             mass_kg=self.mass_kg * (1.0 + extra_mass_fraction),
             cog_x_m=self.cog_x_m * cog_scale,
             cog_y_m=self.cog_y_m * cog_scale,
         )
-
-
-def _replace(body: WmrBody, **changes: float) -> WmrBody:
-    from dataclasses import replace
-
-    return replace(body, **changes)
 
 
 class WmrState(NamedTuple):
@@ -121,19 +115,15 @@ def accelerations(beta: float, v: float, w: float, tau_r: float, tau_l: float, p
 
 def derivative(state: WmrState, tau_r_nm: float, tau_l_nm: float, body: WmrBody) -> tuple[float, ...]:
     """d(state)/dt for motor torques (tau_R, tau_L); friction is added here."""
-    _, _, theta, v, w, beta, _, _ = state
-    phi_r_dot, phi_l_dot = wheel_rates_radps(v, w, body)
-    fric_r, fric_l = friction_torques_nm(phi_r_dot, phi_l_dot, body)
-    v_dot, w_dot = accelerations(beta, v, w, tau_r_nm + fric_r, tau_l_nm + fric_l, body.model_params)
-    d = body.caster_rod_m
-    beta_dot = (math.sin(beta) * v - (d + body.caster_offset_m * math.cos(beta)) * w) / d
-    return (v * math.cos(theta), v * math.sin(theta), w, v_dot, w_dot, beta_dot, phi_r_dot, phi_l_dot)
+    return _rates(
+        state.theta_rad, state.v_mps, state.w_radps, state.beta_rad, tau_r_nm, tau_l_nm, body, body.model_params
+    )
 
 
 def _rates(
     theta: float, v: float, w: float, beta: float, tau_r: float, tau_l: float, body: WmrBody, params: tuple
 ) -> tuple[float, float, float, float, float, float, float, float]:
-    """d(state)/dt on plain floats: the integrator's inner loop (same equations as :func:`derivative`)."""
+    """d(state)/dt on plain floats: the integrator's inner loop, and what :func:`derivative` returns."""
     r, half = body.wheel_radius_m, body.half_track_m
     phi_r_dot, phi_l_dot = (v + half * w) / r, (v - half * w) / r
     if body.wheel_viscous_nm_per_radps or body.wheel_coulomb_nm:

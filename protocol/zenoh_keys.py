@@ -97,12 +97,8 @@ def unpack_can_frames(payload: bytes) -> list[CanWireFrame]:
 
 
 def unpack_can_frame(payload: bytes) -> CanWireFrame:
-    """The frame in a zenoh sample's payload; ValueError says what is wrong with a malformed one."""
-    if len(payload) < CAN_HEADER.size:
-        raise ValueError(f"payload of {len(payload)} bytes is shorter than the {CAN_HEADER.size}-byte header")
-    version, flags, length, arbitration_id, timestamp = CAN_HEADER.unpack_from(payload)
-    if version != CAN_WIRE_VERSION:
-        raise ValueError(f"wire version {version}, this vsbot speaks {CAN_WIRE_VERSION}")
-    if len(payload) != CAN_HEADER.size + length:
-        raise ValueError(f"header says {length} data bytes, payload carries {len(payload) - CAN_HEADER.size}")
-    return CanWireFrame(arbitration_id, flags, timestamp, payload[CAN_HEADER.size :])
+    """The one frame in a sample's payload; ValueError when it is malformed or holds several."""
+    frames = unpack_can_frames(payload)
+    if len(frames) != 1:
+        raise ValueError(f"payload holds {len(frames)} frames, expected one")
+    return frames[0]

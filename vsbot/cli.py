@@ -214,7 +214,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench_loop.add_argument("--json", action="store_true", help="print one JSON object")
     bench_loop.set_defaults(handler=cmd_bench_loop)
 
-    wmr_commands.register(commands, _Parser)
+    wmr_commands.register(commands)
     return parser
 
 

@@ -28,7 +28,7 @@ def _start(role: str, endpoint: str, channel: str, out: Path, *extra: str) -> su
     return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _wait_running(out: Path, process: subprocess.Popen, seconds: float) -> None:
+def _wait_running(process: subprocess.Popen, seconds: float) -> None:
     """Let the run get going (the plant waits for the firmware, then both run at several x real time)."""
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
@@ -49,7 +49,7 @@ def test_killing_the_firmware_trips_the_plants_watchdog(tmp_path, endpoint, chan
     firmware = _start("firmware", endpoint, channel, tmp_path / "fw")
     plant = _start("plant", endpoint, channel, tmp_path / "plant", "--lockstep")
     try:
-        _wait_running(tmp_path, plant, 2.5)
+        _wait_running(plant, 2.5)
         firmware.send_signal(signal.SIGKILL)
         _finish(plant)
     finally:
@@ -78,7 +78,7 @@ def test_killing_the_plant_puts_the_firmware_in_failsafe(tmp_path, endpoint, cha
     firmware = _start("firmware", endpoint, channel, tmp_path / "fw")
     plant = _start("plant", endpoint, channel, tmp_path / "plant", "--lockstep")
     try:
-        _wait_running(tmp_path, firmware, 2.5)
+        _wait_running(firmware, 2.5)
         plant.send_signal(signal.SIGKILL)
         _finish(firmware, timeout=30.0)
     finally:

@@ -31,11 +31,6 @@ def _emit(obj: dict) -> None:
     sys.stdout.flush()
 
 
-def _open(bus_kwargs: dict) -> can.BusABC:
-    bus = can.Bus(**bus_kwargs)
-    return bus
-
-
 def _wait_for_peers(bus: can.BusABC) -> None:
     wait = getattr(bus, "wait_for_peers", None)
     if wait is not None and not wait(10.0):
@@ -149,7 +144,7 @@ def role_ping(bus: can.BusABC, rounds: int) -> None:
 def main(argv: list[str]) -> None:
     role, bus_kwargs = argv[0], json.loads(argv[1])
     count = int(argv[2]) if len(argv) > 2 else 0
-    bus = _open(bus_kwargs)
+    bus = can.Bus(**bus_kwargs)
     try:
         _emit({"ready": True})
         if role == "send":

@@ -327,7 +327,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(commands, parser_class) -> None:
+def register(commands) -> None:
     plant = commands.add_parser(
         "plant",
         help="run the plant simulator as its own process (the robot's motor driver, gyro and physics)",
