@@ -15,6 +15,7 @@ from __future__ import annotations
 import time
 from array import array
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import can
 
@@ -31,6 +32,9 @@ from protocol.codec import Codec, FrameDecoder, FrameEncoder
 from protocol.dbc import protocol_hash16
 from protocol.errors import CounterJumpError, FrameError
 
+if TYPE_CHECKING:
+    from firmware.wmr_vehicle import WmrVehicle
+
 NODE_BOOT, NODE_OPERATIONAL, NODE_FAULT = 0, 1, 2
 
 
@@ -45,8 +49,17 @@ class FirmwareTiming:
 
 
 class WmrFirmwareNode:
-    def __init__(self, config: WmrControllerConfig, trajectory: TrajectoryLike, timing: FirmwareTiming) -> None:
+    def __init__(
+        self,
+        config: WmrControllerConfig,
+        trajectory: TrajectoryLike,
+        timing: FirmwareTiming,
+        vehicle: WmrVehicle | None = None,
+    ) -> None:
+        """``vehicle``: the MAVLink-commanded vehicle whose control function runs each tick; without one,
+        the node runs ``trajectory`` as a scenario from tick 0 (the lockstep cases)."""
         self.config = config
+        self.vehicle = vehicle
         self.trajectory = trajectory
         self.timing = timing
         self.codec = Codec()
@@ -131,9 +144,12 @@ class WmrFirmwareNode:
         fault = self._lost or self._missing_in_a_row >= self.timing.sensor_fault_ticks
         inputs = ControlInputs(tick, self._last[0], self._last[1], self._last[2], fault)
         started = time.perf_counter_ns()
-        self.state, command, telemetry, events = control_step(
-            self.state, inputs, self.trajectory, self.config, self.timing.period_s
-        )
+        if self.vehicle is None:
+            self.state, command, telemetry, events = control_step(
+                self.state, inputs, self.trajectory, self.config, self.timing.period_s
+            )
+        else:
+            self.state, command, telemetry, events = self.vehicle.control(self.state, inputs)
         self.step_ns.append(time.perf_counter_ns() - started)
         self.telemetry.append(telemetry)
         self.events.extend(events)
@@ -153,6 +169,8 @@ class WmrFirmwareNode:
         if not self._lost:
             self._lost = True
             self.events.append("sensor frames lost: FAILSAFE")
+            if self.vehicle is not None:
+                self.vehicle.sensors_lost()
         self.state = self.state._replace(mode=WmrMode.FAILSAFE, tau_r_nm=0.0, tau_l_nm=0.0)
         return [
             self.encoder.message("WMR_WHEEL_CMD", {"Enable": 0, "TorqueRight_Nm": 0.0, "TorqueLeft_Nm": 0.0}),

@@ -136,16 +136,7 @@ def control_step(
     config: WmrControllerConfig,
     dt_s: float,
 ) -> tuple[ControllerState, WheelCommand, Telemetry, tuple[str, ...]]:
-    """One tick: estimate, pick the reference, run the tracker, saturate, and report."""
-    est_params = config.estimator
-    sample = EncoderGyroSample(
-        inputs.enc_r_counts,
-        inputs.enc_l_counts,
-        inputs.gyro_radps,
-        state.wheel_accel_r_radps2,
-        state.wheel_accel_l_radps2,
-    )
-    estimate = estimator_step(state.estimator, sample, est_params, dt_s)
+    """One tick of a scenario: the trajectory starts by itself after ``start_delay_s`` and ends in HOLDING."""
     start_tick = inputs.tick if state.mode is WmrMode.IDLE else state.start_tick
     # Trajectory time as a whole number of periods times dt_s: it then falls exactly on a trajectory
     # built on the control period's grid, whose rows need no integration.
@@ -157,6 +148,36 @@ def control_step(
     if mode is not state.mode:
         events = (f"mode {state.mode.name} -> {mode.name} at tick {inputs.tick}",)
     reference = trajectory.sample(max(0.0, t_s))
+    new_state, command, telemetry = tracker_step(
+        state._replace(start_tick=start_tick), inputs, reference, t_s, mode, True, config, dt_s
+    )
+    return new_state, command, telemetry, events
+
+
+def tracker_step(
+    state: ControllerState,
+    inputs: ControlInputs,
+    reference: Reference,
+    t_s: float,
+    mode: WmrMode,
+    enable: bool,
+    config: WmrControllerConfig,
+    dt_s: float,
+) -> tuple[ControllerState, WheelCommand, Telemetry]:
+    """Estimate, run the tracker on ``reference``, saturate, and report; the caller chose mode and reference.
+
+    ``enable`` False (disarmed) or ``mode`` FAILSAFE: the estimator runs on, the command is zero with the
+    driver disabled. ``t_s`` is the reference's time, for telemetry only.
+    """
+    est_params = config.estimator
+    sample = EncoderGyroSample(
+        inputs.enc_r_counts,
+        inputs.enc_l_counts,
+        inputs.gyro_radps,
+        state.wheel_accel_r_radps2,
+        state.wheel_accel_l_radps2,
+    )
+    estimate = estimator_step(state.estimator, sample, est_params, dt_s)
     posture = Posture(estimate.x_m, estimate.y_m, estimate.theta_rad)
     v_c, w_c = body_velocity(estimate, est_params)
 
@@ -170,12 +191,12 @@ def control_step(
         v_e, w_e, s = v_c - reference.v_mps, reference.w_radps - w_c, (math.nan, math.nan)
 
     limit = config.torque_limit_nm
-    if mode is WmrMode.FAILSAFE:
+    if mode is WmrMode.FAILSAFE or not enable:
         command = WheelCommand(False, 0.0, 0.0)
     else:
         command = WheelCommand(True, max(-limit, min(limit, tau_r)), max(-limit, min(limit, tau_l)))
     acc_r, acc_l = _wheel_accelerations(config.model, terms, command.tau_r_nm, command.tau_l_nm)
-    new_state = ControllerState(mode, estimate, start_tick, command.tau_r_nm, command.tau_l_nm, acc_r, acc_l)
+    new_state = ControllerState(mode, estimate, state.start_tick, command.tau_r_nm, command.tau_l_nm, acc_r, acc_l)
     telemetry = Telemetry(
         inputs.tick,
         mode,
@@ -192,4 +213,4 @@ def control_step(
         command.tau_r_nm,
         command.tau_l_nm,
     )
-    return new_state, command, telemetry, events
+    return new_state, command, telemetry
