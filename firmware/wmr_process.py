@@ -13,6 +13,7 @@ from __future__ import annotations
 import gc
 import threading
 import time
+from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass
 
@@ -53,8 +54,14 @@ def _run_firmware(
     start_timeout_s: float = 30.0,
     linger_s: float = 0.3,
     stop: threading.Event | None = None,
+    between_ticks: Callable[[float], None] | None = None,
 ) -> FirmwareRunStats:
-    """Serve the plant on ``bus`` until tick ``ticks - 1`` was handled (None: until ``stop``)."""
+    """Serve the plant on ``bus`` until tick ``ticks - 1`` was handled (None: until ``stop``).
+
+    ``between_ticks(now_s)`` (the MAVLink services) runs after each tick's command went out and whenever
+    the bus is idle, so that ground-station requests apply at tick boundaries. With it the firmware
+    outlives a lost plant: it reports Failsafe to the ground stations until stopped.
+    """
     stop = stop or threading.Event()
     stats = FirmwareRunStats()
     started = False
@@ -72,6 +79,8 @@ def _run_firmware(
                 next_announce = now + ANNOUNCE_PERIOD_S
         message = bus.recv(0.02 if not started else node.sensor_timeout_s / 4)
         now = time.monotonic()
+        if message is None and between_ticks is not None:
+            between_ticks(now)
         if message is None and started and now - last_valid > node.sensor_timeout_s:
             # One last look: a frame that waited while this process itself was descheduled is no loss.
             message = bus.recv(0)
@@ -81,7 +90,10 @@ def _run_firmware(
                 stats.failsafe = True
                 stats.failsafe_reaction_s = time.monotonic() - last_valid
                 stats.stopped_by = "sensor frames lost"
-                _linger(node, bus, linger_s)
+                _linger(node, bus, linger_s, between_ticks)
+                if between_ticks is None:
+                    break
+                _serve_until_stopped(stop, between_ticks)
                 break
         if message is not None:
             errors_before = node.e2e_errors + node.counter_jumps
@@ -91,6 +103,8 @@ def _run_firmware(
                 last_valid = now
             for answer in answers:
                 bus.send(answer)
+            if answers and between_ticks is not None:  # a tick was handled: a tick boundary
+                between_ticks(now)
             if ticks is not None and node.telemetry and node.telemetry[-1].tick >= ticks - 1:
                 break
     stats.ticks_handled = len(node.telemetry)
@@ -106,13 +120,23 @@ def _run_firmware(
     return stats
 
 
-def _linger(node: WmrFirmwareNode, bus: can.BusABC, linger_s: float) -> None:
+def _linger(
+    node: WmrFirmwareNode, bus: can.BusABC, linger_s: float, between_ticks: Callable[[float], None] | None
+) -> None:
     """Keep commanding zero for a moment, so that a plant that is still there coasts to a stop."""
     end = time.monotonic() + linger_s
     while time.monotonic() < end:
         for answer in node.sensors_lost():
             bus.send(answer)
+        if between_ticks is not None:
+            between_ticks(time.monotonic())
         time.sleep(0.02)
+
+
+def _serve_until_stopped(stop: threading.Event, between_ticks: Callable[[float], None]) -> None:
+    """No plant any more: keep the ground stations served (Failsafe in every heartbeat) until stopped."""
+    while not stop.wait(0.01):
+        between_ticks(time.monotonic())
 
 
 @contextmanager
