@@ -14,6 +14,7 @@ from collections.abc import Callable, Sequence
 
 from protocol.bus import BusOpenError, BusSpecError
 from protocol.codec import VEHICLES
+from vsbot.commands import gcs as gcs_commands
 from vsbot.commands import wmr as wmr_commands
 from vsbot.commands.errors import UserError
 from vsbot.wmr_run import RunError
@@ -215,6 +216,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench_loop.set_defaults(handler=cmd_bench_loop)
 
     wmr_commands.register(commands)
+    gcs_commands.register(commands)
     return parser
 
 

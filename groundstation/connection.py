@@ -1,0 +1,331 @@
+"""The ground station's MAVLink 2 link to one vehicle: connect, heartbeats, commands with ACKs.
+
+A :class:`VehicleLink` opens a pymavlink connection string (``tcp:HOST:PORT``, ``udpin:HOST:PORT``,
+``udp:HOST:PORT``, ``udpout:HOST:PORT``), speaks as a GCS (sysid 255, compid 190 by default: QGroundControl's
+ids), sends a GCS HEARTBEAT at 1 Hz from a background thread and waits for the vehicle's HEARTBEAT from
+its autopilot component (compid 1). Reading happens on the caller's thread only; sending goes through one
+lock, so the heartbeat thread never interleaves bytes or sequence numbers with the caller's messages.
+
+Errors: :class:`LinkUsageError` for a connection string that cannot be used (the user's fix), and
+:class:`LinkError` (with :class:`NoHeartbeatError`, :class:`CommandRefused`, :class:`CommandTimeout`) for a
+vehicle that is silent or says no; each message is one line and carries the vehicle's STATUSTEXT reason.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import threading
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+
+# pymavlink picks its wire version when mavutil is imported; the vehicle and QGC/MAVSDK expect MAVLink 2
+# from the first byte (checklist §2), so ask for it before the import.
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink import mavutil
+
+# The vehicle is a GENERIC autopilot: the common dialect has every message it speaks (checklist §2).
+mavutil.set_dialect("common")
+mavlink = mavutil.mavlink
+
+DEFAULT_CONNECT = "tcp:127.0.0.1:5760"
+GCS_SYSID, GCS_COMPID = 255, 190  # QGroundControl's ids (checklist §1)
+AUTOPILOT_COMPID = 1
+DEFAULT_HEARTBEAT_TIMEOUT_S = 5.0
+HEARTBEAT_PERIOD_S = 1.0
+# After a refusal the vehicle's STATUSTEXT reason may follow the ACK; wait this long for it.
+REASON_GRACE_S = 0.3
+
+_SCHEMES = ("tcp:", "udpin:", "udp:", "udpout:")
+
+
+class LinkUsageError(ValueError):
+    """A connection string or option the user must fix (exit code 2)."""
+
+
+class LinkError(Exception):
+    """The vehicle was silent or refused (exit code 1); one line with the vehicle's reason if it gave one."""
+
+
+class NoHeartbeatError(LinkError):
+    pass
+
+
+class CommandTimeout(LinkError):
+    pass
+
+
+class CommandRefused(LinkError):
+    def __init__(self, message: str, result: int) -> None:
+        super().__init__(message)
+        self.result = result
+
+
+def enum_name(enum: str, value: int) -> str:
+    """``MAV_RESULT_DENIED`` for (MAV_RESULT, 2); the number when the dialect does not know it."""
+    entry = mavlink.enums.get(enum, {}).get(value)
+    return entry.name if entry is not None else f"{enum}({value})"
+
+
+def short_enum_name(enum: str, value: int) -> str:
+    """``DENIED`` for (MAV_RESULT, 2)."""
+    name = enum_name(enum, value)
+    prefix = enum + "_"
+    return name[len(prefix) :] if name.startswith(prefix) else name
+
+
+@dataclass
+class CommandResult:
+    """A COMMAND_ACK's outcome and the vehicle's STATUSTEXTs received while waiting for it."""
+
+    command: int
+    result: int
+    texts: list[str] = field(default_factory=list)
+
+    @property
+    def accepted(self) -> bool:
+        return self.result == mavlink.MAV_RESULT_ACCEPTED
+
+    @property
+    def result_name(self) -> str:
+        return short_enum_name("MAV_RESULT", self.result)
+
+    @property
+    def reason(self) -> str:
+        return "; ".join(self.texts)
+
+
+def _check_url(url: str) -> None:
+    if not url.startswith(_SCHEMES):
+        raise LinkUsageError(
+            f"connection {url!r} is not supported: "
+            "use tcp:HOST:PORT, udpin:HOST:PORT, udp:HOST:PORT or udpout:HOST:PORT"
+        )
+    address = url.split(":", 1)[1]
+    host, _, port = address.rpartition(":")
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise LinkUsageError(f"connection {url!r}: expected HOST:PORT after the scheme, e.g. tcp:127.0.0.1:5760")
+
+
+class VehicleLink:
+    """A MAVLink 2 link to one vehicle; use :meth:`open` (or as a context manager) and :meth:`close`."""
+
+    def __init__(
+        self,
+        url: str = DEFAULT_CONNECT,
+        source_system: int = GCS_SYSID,
+        source_component: int = GCS_COMPID,
+        vehicle_compid: int = AUTOPILOT_COMPID,
+    ) -> None:
+        _check_url(url)
+        for value, name in ((source_system, "GCS sysid"), (source_component, "GCS compid")):
+            if not 1 <= value <= 255:
+                raise LinkUsageError(f"{name} {value} is outside 1..255")
+        self.url = url
+        self.source_system = source_system
+        self.source_component = source_component
+        self.vehicle_compid = vehicle_compid
+        self.target_system: int | None = None  # the vehicle's sysid, from its first HEARTBEAT
+        self.heartbeat = None  # the vehicle's last HEARTBEAT
+        self.latest: dict[str, object] = {}  # last message of each type from the vehicle
+        self.texts: list[tuple[int, str]] = []  # (severity, text) of every STATUSTEXT, in arrival order
+        self._conn = None
+        self._send_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._heartbeat_thread: threading.Thread | None = None
+        self._confirmation = 0
+
+    # -- opening and closing -----------------------------------------------------------------------
+
+    def open(self, timeout_s: float = DEFAULT_HEARTBEAT_TIMEOUT_S) -> VehicleLink:
+        """Connect, start the GCS heartbeat and wait for the vehicle's; NoHeartbeatError after ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        hint = "is `vsbot up --vehicle wmr` running?"
+        no_vehicle = f"no vehicle heartbeat on {self.url} within {timeout_s:g} s: {hint}"
+        self._conn = self._connect(deadline, no_vehicle)
+        self._heartbeat_thread = threading.Thread(target=self._heartbeat_loop, name="gcs-heartbeat", daemon=True)
+        self._heartbeat_thread.start()
+        if self.wait_for(["HEARTBEAT"], deadline - time.monotonic(), self._is_vehicle_heartbeat) is None:
+            self.close()
+            raise NoHeartbeatError(no_vehicle)
+        return self
+
+    def _connect(self, deadline: float, no_vehicle: str):
+        """The pymavlink connection; for TCP, retried until ``deadline`` (the vehicle may still be starting)."""
+        kwargs = {"source_system": self.source_system, "source_component": self.source_component}
+        if not self.url.startswith("tcp:"):
+            try:
+                return mavutil.mavlink_connection(self.url, dialect="common", **kwargs)
+            except OSError as error:
+                raise LinkUsageError(f"cannot open {self.url}: {error.strerror or error}") from None
+        last_error: OSError | None = None
+        while True:
+            try:
+                # retries=0: one attempt each (pymavlink prints "sleeping" between its own retries).
+                return mavutil.mavlink_connection(self.url, dialect="common", retries=0, **kwargs)
+            except OSError as error:  # refused, unreachable, timed out
+                last_error = error
+            if time.monotonic() + 0.2 >= deadline:
+                reason = last_error.strerror if last_error is not None and last_error.strerror else last_error
+                raise NoHeartbeatError(f"{no_vehicle} ({reason})")
+            time.sleep(0.2)
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._heartbeat_thread is not None and self._heartbeat_thread is not threading.current_thread():
+            self._heartbeat_thread.join(timeout=2.0)
+        with self._send_lock:
+            conn, self._conn = self._conn, None
+        if conn is not None:
+            with contextlib.suppress(OSError):
+                conn.close()
+
+    def __enter__(self) -> VehicleLink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- sending -----------------------------------------------------------------------------------
+
+    @property
+    def mav(self):
+        """The pymavlink MAVLink object, for ``link.send(link.mav.xxx_encode(...))``."""
+        return self._conn.mav
+
+    def send(self, message) -> None:
+        with self._send_lock:
+            if self._conn is not None:
+                self._conn.mav.send(message)
+
+    def _heartbeat_loop(self) -> None:
+        while not self._stop.is_set():
+            with self._send_lock:
+                # A send error means the link broke; the caller's next read reports it, not this thread.
+                if self._conn is not None:
+                    with contextlib.suppress(OSError):
+                        self._conn.mav.send(
+                            self._conn.mav.heartbeat_encode(
+                                mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
+                            )
+                        )
+            self._stop.wait(HEARTBEAT_PERIOD_S)
+
+    # -- receiving ---------------------------------------------------------------------------------
+
+    def _is_vehicle_heartbeat(self, msg) -> bool:
+        return (
+            msg.get_srcComponent() == self.vehicle_compid
+            and msg.type != mavlink.MAV_TYPE_GCS
+            and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID
+        )
+
+    def _from_vehicle(self, msg) -> bool:
+        if msg.get_type() == "BAD_DATA":
+            return False
+        if self.target_system is None:
+            if msg.get_type() == "HEARTBEAT" and self._is_vehicle_heartbeat(msg):
+                self.target_system = msg.get_srcSystem()
+                return True
+            return False
+        return msg.get_srcSystem() == self.target_system and msg.get_srcComponent() == self.vehicle_compid
+
+    def poll(self, timeout_s: float):
+        """The next message from the vehicle within ``timeout_s``, or None; every message updates state."""
+        deadline = time.monotonic() + max(0.0, timeout_s)
+        while True:
+            remaining = deadline - time.monotonic()
+            try:
+                msg = self._conn.recv_match(blocking=True, timeout=max(0.0, min(remaining, 0.1)))
+            except (ConnectionError, OSError) as error:
+                raise LinkError(f"lost the link to the vehicle on {self.url}: {error}") from None
+            if msg is not None and self._from_vehicle(msg):
+                kind = msg.get_type()
+                self.latest[kind] = msg
+                if kind == "HEARTBEAT":
+                    self.heartbeat = msg
+                elif kind == "STATUSTEXT":
+                    self.texts.append((msg.severity, msg.text))
+                return msg
+            if remaining <= 0:
+                return None
+
+    def wait_for(
+        self,
+        types: Iterable[str],
+        timeout_s: float,
+        condition: Callable[[object], bool] | None = None,
+    ):
+        """The first message of one of ``types`` (passing ``condition``) within ``timeout_s``, or None."""
+        wanted = set(types)
+        deadline = time.monotonic() + max(0.0, timeout_s)
+        while True:
+            msg = self.poll(deadline - time.monotonic())
+            if msg is not None and msg.get_type() in wanted and (condition is None or condition(msg)):
+                return msg
+            if time.monotonic() >= deadline:
+                return None
+
+    def drain(self, duration_s: float) -> None:
+        """Read (and record) whatever arrives for ``duration_s``."""
+        deadline = time.monotonic() + duration_s
+        while time.monotonic() < deadline:
+            self.poll(deadline - time.monotonic())
+
+    # -- commands ----------------------------------------------------------------------------------
+
+    def command(
+        self,
+        command: int,
+        params: Iterable[float] = (),
+        retries: int = 3,
+        timeout_per_try_s: float = 1.0,
+    ) -> CommandResult:
+        """Send COMMAND_LONG, retransmitting up to ``retries`` times; the matching COMMAND_ACK's result.
+
+        IN_PROGRESS acks extend the wait (the vehicle is working on it). Raises CommandTimeout when no final
+        ACK arrives. The returned texts are the STATUSTEXTs received meanwhile (the vehicle's reason).
+        """
+        values = [float(p) for p in params]
+        values += [0.0] * (7 - len(values))
+        first_text = len(self.texts)
+        name = short_enum_name("MAV_CMD", command)
+        for attempt in range(retries):
+            # confirmation counts retransmissions so the vehicle can tell a repeat from a new command.
+            self.send(self.mav.command_long_encode(self.target_system, self.vehicle_compid, command, attempt, *values))
+            deadline = time.monotonic() + timeout_per_try_s
+            while True:
+                ack = self.wait_for(
+                    ["COMMAND_ACK"], deadline - time.monotonic(), lambda m: m.command == command and self._for_us(m)
+                )
+                if ack is None:
+                    break
+                if ack.result == mavlink.MAV_RESULT_IN_PROGRESS:
+                    deadline = time.monotonic() + max(timeout_per_try_s, 3.0)
+                    continue
+                if ack.result != mavlink.MAV_RESULT_ACCEPTED and len(self.texts) == first_text:
+                    self.drain(REASON_GRACE_S)
+                return CommandResult(command, ack.result, [t for _, t in self.texts[first_text:]])
+        raise CommandTimeout(
+            f"no COMMAND_ACK for {name} from the vehicle after {retries} tries of {timeout_per_try_s:g} s"
+        )
+
+    def _for_us(self, msg) -> bool:
+        """Acks addressed to us, or to everyone (0), count; acks meant for another GCS do not."""
+        target_system = getattr(msg, "target_system", 0)
+        target_component = getattr(msg, "target_component", 0)
+        return target_system in (0, self.source_system) and target_component in (0, self.source_component)
+
+    def command_ok(self, command: int, params: Iterable[float] = (), what: str | None = None) -> CommandResult:
+        """:meth:`command`, raising CommandRefused with the vehicle's reason unless it was ACCEPTED."""
+        result = self.command(command, params)
+        if not result.accepted:
+            label = what or short_enum_name("MAV_CMD", command)
+            reason = f": {result.reason}" if result.reason else " (the vehicle gave no reason)"
+            raise CommandRefused(f"vehicle refused {label}: {result.result_name}{reason}", result.result)
+        return result
+
+    def texts_since(self, index: int) -> list[str]:
+        return [text for _, text in self.texts[index:]]
