@@ -412,8 +412,11 @@ def cmd_param_set(args: argparse.Namespace) -> int:
         value = float(args.value)
     except ValueError:
         raise UserError(f"parameter value {args.value!r} is not a number") from None
-    with contextlib.suppress(param_table.ParamError):  # names outside the table: the vehicle decides
+    try:
         spec = param_table.spec(args.name)
+    except param_table.ParamError:
+        spec = None  # a name outside protocol/params.py: the vehicle decides
+    if spec is not None:
         param_table.check_value(spec, value)  # out of range: exit 2 before anything is sent
     if not math.isfinite(value):
         raise UserError(f"parameter value {args.value!r} must be finite")
