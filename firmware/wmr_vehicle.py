@@ -36,6 +36,7 @@ from firmware.vehicle_api import MISSION_STATE_NO_MISSION, VehicleEvent, Vehicle
 from protocol import modes
 from protocol.geo import Origin
 from protocol.modes import Mode
+from protocol.params import float32
 
 _SEVERITY_CRITICAL = 2
 
@@ -101,6 +102,7 @@ class WmrVehicle:
         self._tick = 0
         self._sensors_ok = False
         self._failsafe = False
+        self.node = None  # the CAN node, whose failsafe timing the FS_* parameters set
 
     # -- the CAN node's control function ---------------------------------------------------------------
 
@@ -270,13 +272,24 @@ class WmrVehicle:
 
     def params_changed(self, values: dict[str, float]) -> None:
         self._record("params_changed", tuple(sorted(values.items())))
+        in_force = {name: float32(value) for name, value in params_from_config(self.config).items()}
+        tracker_unchanged = all(values[name] == value for name, value in in_force.items())
         try:
-            config = config_from_params(values, self.config)
+            # Unchanged tracker values keep the configuration's exact doubles (a scenario's gains are not
+            # float32 numbers; rounding them would move its results off the in-process run's).
+            config = self.config if tracker_unchanged else config_from_params(values, self.config)
             nav = nav_from_params(values)
         except ValueError as error:  # a combination the tracker refuses: keep the configuration in force
             self._events.append(VehicleEvent("text", f"params not applied: {error}", sv.SEVERITY_WARNING))
             return
         self.config, self.nav = config, nav
+        if self.node is not None:
+            self.node.timing = dataclasses.replace(
+                self.node.timing,
+                sensor_timeout_s=values["FS_SENSOR_TO"],
+                lockstep_sensor_timeout_s=values["FS_LOCK_TO"],
+                sensor_fault_ticks=round(values["FS_SENSOR_TICKS"]),
+            )
 
     def drain_events(self) -> list[VehicleEvent]:
         events, self._events = self._events, []

@@ -43,14 +43,19 @@ def _case(args: argparse.Namespace) -> wmr_cases.WmrCase:
         case = dataclasses.replace(case, **overrides)
     except ValueError as error:
         raise UserError(str(error)) from None
+    scenario = _scenario(args)
     try:
-        wmr_run.make_firmware(case, _scenario(args))
+        if scenario is not None:
+            wmr_run.make_firmware(case, scenario)
+        else:
+            wmr_cases.firmware_config(case)
     except ValueError as error:  # VscError, TrajectoryError, a bad scenario
         raise UserError(str(error)) from None
     return case
 
 
-def _scenario(args: argparse.Namespace) -> str:
+def _scenario(args: argparse.Namespace) -> str | None:
+    """The scenario the options name; None: no scenario, the robot waits for a ground station."""
     waypoints = getattr(args, "waypoints", None)
     return wmr_run.WAYPOINTS_PREFIX + waypoints if waypoints else args.scenario
 
@@ -102,12 +107,43 @@ def add_node_arguments(parser: argparse.ArgumentParser) -> None:
         choices=["wmr", "wmr-mj"],
         help="the robot: wmr, or wmr-mj for its MuJoCo plant (contacts, slip; the firmware is the same)",
     )
-    parser.add_argument("--scenario", default="paper", choices=wmr_run.SCENARIOS, help="the trajectory (default paper)")
+    parser.add_argument(
+        "--scenario",
+        default=None,
+        choices=wmr_run.SCENARIOS,
+        help="drive this built-in trajectory and stop (default: none, run until stopped, driven over MAVLink)",
+    )
     add_case_arguments(parser)
     parser.add_argument("--bus", default=DEFAULT_BUS_SPEC, metavar="SPEC", help=f"CAN bus: {SPEC_HELP} (default zenoh)")
     parser.add_argument("--channel", default="vsbot", help="CAN channel name on a zenoh bus (default vsbot)")
     parser.add_argument("--ticks", type=int, default=None, help="run this many ticks (default: the scenario and 1 s)")
     parser.add_argument("--out", type=Path, default=None, metavar="DIR", help="write this node's records here")
+
+
+def add_mavlink_arguments(parser: argparse.ArgumentParser) -> None:
+    link = parser.add_argument_group("MAVLink (ground stations: vsbot gcs, MAVProxy, QGroundControl, MAVSDK)")
+    link.add_argument("--no-mavlink", action="store_true", help="no MAVLink link (batch runs of a scenario)")
+    link.add_argument("--mavlink-host", default="127.0.0.1", metavar="ADDR", help="address to bind (loopback)")
+    link.add_argument("--tcp-port", type=int, default=5760, metavar="PORT", help="TCP server port (default 5760)")
+    link.add_argument(
+        "--udp-out",
+        action="append",
+        default=[],
+        metavar="HOST:PORT",
+        help="UDP output (repeatable; default 127.0.0.1:14550 for QGC and 127.0.0.1:14540 for MAVSDK)",
+    )
+    link.add_argument("--udp-any-local-port", action="store_true", help="send UDP from any free port (tests)")
+    link.add_argument("--instance", type=int, default=0, metavar="N", help="several robots: every port +10 N")
+    link.add_argument("--sysid", type=int, default=1, metavar="ID", help="MAVLink system id (default 1)")
+    link.add_argument(
+        "--params", type=Path, default=None, metavar="FILE",
+        help="parameter file, kept across restarts (default vsbot-params-wmr-N.json here)",
+    )  # fmt: skip
+    link.add_argument("--signing-key", type=Path, default=None, metavar="FILE", help="MAVLink 2 signing key file")
+    link.add_argument(
+        "--signing-require", default="", metavar="LINKS",
+        help="links whose input must be signed: tcp, udp, udp0, udp1 or * (comma-separated; default none)",
+    )  # fmt: skip
 
 
 def _stop_on_signals() -> threading.Event:
@@ -154,7 +190,8 @@ def cmd_plant(args: argparse.Namespace) -> int:
     case = _case(args)
     lockstep = not args.realtime
     plant = wmr_run.make_plant(case, lockstep=lockstep)
-    ticks = args.ticks if args.ticks is not None else wmr_run.run_ticks(case, _scenario(args))
+    scenario = _scenario(args)
+    ticks = args.ticks if args.ticks is not None else scenario and wmr_run.run_ticks(case, scenario)
     stop = _stop_on_signals()
     bus = open_bus(args.bus, channel=args.channel)
     recording = _RecordingBus(bus)
@@ -178,16 +215,32 @@ def cmd_firmware(args: argparse.Namespace) -> int:
     from firmware.wmr_process import run_firmware
 
     case = _case(args)
-    node = wmr_run.make_firmware(case, _scenario(args))
-    ticks = args.ticks if args.ticks is not None else wmr_run.run_ticks(case, _scenario(args))
+    scenario = _scenario(args)
+    if scenario is None and args.no_mavlink:
+        raise UserError("without --scenario or --waypoints the firmware is driven over MAVLink: drop --no-mavlink")
+    ticks = args.ticks if args.ticks is not None else scenario and wmr_run.run_ticks(case, scenario)
     stop = _stop_on_signals()
-    bus = open_bus(args.bus, channel=args.channel)
+    mavlink = None
+    if args.no_mavlink:
+        node = wmr_run.make_firmware(case, scenario)
+    else:
+        mavlink = _start_mavlink(args, case, scenario)
+        node = mavlink.node
+    try:
+        bus = open_bus(args.bus, channel=args.channel)
+    except Exception:
+        if mavlink is not None:
+            mavlink.close()
+        raise
     recording = _RecordingBus(bus)
     print(f"firmware wmr ({case.name}, {case.controller}) on {bus.channel_info}", flush=True)
     try:
-        stats = run_firmware(node, recording, ticks, stop=stop)
+        between = mavlink.between_ticks if mavlink is not None else None
+        stats = run_firmware(node, recording, ticks, stop=stop, between_ticks=between)
     finally:
         bus.shutdown()
+        if mavlink is not None:
+            mavlink.close()
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)
         wmr_records.save(
@@ -199,6 +252,50 @@ def cmd_firmware(args: argparse.Namespace) -> int:
     if stats.stopped_by == "no plant frames":
         raise UserError("no plant frames on the bus: start 'vsbot plant' with the same --bus and --channel")
     return 0
+
+
+def _start_mavlink(args: argparse.Namespace, case: wmr_cases.WmrCase, scenario: str | None):
+    from firmware import wmr_mavlink
+    from firmware.mavlink.link import LinkConfig, LinkError, UdpTarget
+    from firmware.mavlink.param_store import ParamFileError
+    from firmware.mavlink.signing import SigningConfig
+
+    targets = []
+    for index, text in enumerate(args.udp_out):
+        host, _, port = text.rpartition(":")
+        if not host or not port.isdigit():
+            raise UserError(f"--udp-out {text!r} is not HOST:PORT")
+        targets.append(UdpTarget(host, int(port), 0 if args.udp_any_local_port else 18570 + index * 10))
+    signing = SigningConfig(
+        key_path=args.signing_key, require=frozenset(args.signing_require.split(",")) if args.signing_require else ()
+    )
+    try:
+        link_config = LinkConfig(
+            host=args.mavlink_host,
+            tcp_port=args.tcp_port,
+            udp_targets=tuple(targets) if args.udp_out else LinkConfig().udp_targets,
+            instance=args.instance,
+            sysid=args.sysid,
+            signing=signing,
+        )
+    except ValueError as error:
+        raise UserError(str(error)) from None
+    params_path = args.params or Path(f"vsbot-params-wmr-{args.instance}.json")
+    trajectory = wmr_run.trajectory_for(scenario) if scenario is not None else None
+    try:
+        firmware = wmr_mavlink.build(
+            wmr_cases.firmware_config(case),
+            wmr_cases.firmware_timing(),
+            link_config,
+            scenario=trajectory,
+            params_path=params_path,
+        )
+    except (LinkError, ParamFileError) as error:
+        raise UserError(str(error)) from None
+    print(f"firmware wmr: MAVLink {firmware.link.ports_text()}", flush=True)
+    if scenario is None:
+        print(f"firmware wmr: parameters in {params_path}", flush=True)
+    return firmware
 
 
 def new_run_dir(root: Path, vehicle: str, scenario: str, case: str) -> Path:
@@ -348,6 +445,7 @@ def register(commands) -> None:
         description="The wmr firmware: it sees only CAN frames and answers every tick with wheel torques.",
     )
     add_node_arguments(firmware)
+    add_mavlink_arguments(firmware)
     firmware.set_defaults(handler=cmd_firmware)
 
     up = commands.add_parser(

@@ -1,0 +1,69 @@
+"""The wmr firmware with its MAVLink link: CAN node, vehicle, mission service, parameters and links composed.
+
+:func:`build` wires :class:`firmware.wmr_vehicle.WmrVehicle` between the CAN node (it runs the vehicle's
+control function every tick) and the MAVLink services (they call the vehicle at tick boundaries through
+``firmware.wmr_process.run_firmware``'s ``between_ticks``).
+
+Parameters: without a scenario the vehicle is a ground station's robot and its tracker comes from the
+persisted parameter file. With a scenario the launch options chose the tracker; the store then starts from
+those values in memory only, so a scenario run never rewrites the user's parameter file.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from firmware.core.mission_transfer import MissionTransfer
+from firmware.core.trajectory import Trajectory
+from firmware.core.wmr_controller import WmrControllerConfig
+from firmware.mavlink.link import LinkConfig, MavlinkLink
+from firmware.mavlink.param_store import ParamStore
+from firmware.mavlink.service import MavlinkService
+from firmware.wmr_node import FirmwareTiming, WmrFirmwareNode
+from firmware.wmr_vehicle import WmrVehicle, params_from_config
+
+MAX_MISSION_ITEMS = 500
+
+
+@dataclass
+class MavlinkFirmware:
+    node: WmrFirmwareNode
+    vehicle: WmrVehicle
+    link: MavlinkLink
+    service: MavlinkService
+    params: ParamStore
+
+    def between_ticks(self, now_s: float) -> None:
+        self.service.poll(now_s)
+
+    def close(self) -> None:
+        self.link.close()
+
+
+def build(
+    config: WmrControllerConfig,
+    timing: FirmwareTiming,
+    link_config: LinkConfig,
+    *,
+    scenario: Trajectory | None,
+    params_path: Path | None,
+    tlog=None,
+) -> MavlinkFirmware:
+    """Compose and start the link (LinkError when a port is taken; ParamFileError for a bad file)."""
+    if scenario is None:
+        params = ParamStore("wmr", params_path)
+    else:
+        params = ParamStore("wmr", None)
+        for name, value in params_from_config(config).items():
+            params.set(name, value)
+    vehicle = WmrVehicle(config, timing.period_s, scenario=scenario)
+    node = WmrFirmwareNode(config, scenario, timing, vehicle=vehicle)
+    vehicle.node = node
+    vehicle.params_changed(params.values())
+    link = MavlinkLink(link_config, tlog=tlog).start()
+    missions = MissionTransfer(link_config.sysid, link_config.compid, max_items=MAX_MISSION_ITEMS)
+    service = MavlinkService(link, vehicle, params, missions, sysid=link_config.sysid, compid=link_config.compid)
+    service.poll(time.monotonic())
+    return MavlinkFirmware(node, vehicle, link, service, params)
