@@ -30,7 +30,8 @@ def is_armed(heartbeat) -> bool:
 
 
 def _wrap_rad(angle: float) -> float:
-    return math.atan2(math.sin(angle), math.cos(angle))
+    # + 0.0 turns -0.0 into 0.0, so a robot heading east does not show "-0.0 deg".
+    return math.atan2(math.sin(angle), math.cos(angle)) + 0.0
 
 
 def snapshot(link: VehicleLink, recent_texts: int = 5) -> dict[str, Any]:

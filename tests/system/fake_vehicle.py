@@ -66,6 +66,8 @@ class FakeVehicle:
             conn, _ = self.server.accept()
             try:
                 self._session(conn)
+            except OSError:
+                pass  # the GCS closed the link while we were answering: wait for the next one
             finally:
                 conn.close()
 
