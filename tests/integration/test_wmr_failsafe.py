@@ -25,6 +25,8 @@ RUN_TICKS = 60000  # long enough that the kill always lands mid-run; without a f
 def _start(role: str, endpoint: str, channel: str, out: Path, *extra: str) -> subprocess.Popen:
     args = [sys.executable, "-m", "vsbot", role, "--vehicle", "wmr", "--scenario", "paper"]
     args += ["--bus", f"zenoh:{endpoint}", "--channel", channel, "--ticks", str(RUN_TICKS), "--out", str(out), *extra]
+    if role == "firmware":
+        args.append("--no-mavlink")  # no ports to share with parallel runs
     return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 

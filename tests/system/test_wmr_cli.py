@@ -33,10 +33,10 @@ def test_up_refuses_bad_input_before_anything_moves(tmp_path, args: list[str], e
     assert not (tmp_path / "runs").exists(), "no run folder: nothing was started"
 
 
-def test_up_needs_something_to_drive(tmp_path) -> None:
-    result = run_vsbot("up", "--vehicle", "wmr", "--runs", str(tmp_path))
+def test_a_firmware_without_scenario_needs_its_mavlink_link(tmp_path) -> None:
+    result = run_vsbot("firmware", "--vehicle", "wmr", "--no-mavlink", "--bus", "virtual:x")
     assert result.returncode == 2
-    assert "--scenario paper, or --waypoints" in result.stderr
+    assert "driven over MAVLink: drop --no-mavlink" in result.stderr
 
 
 def test_unknown_scenario_is_refused() -> None:
@@ -56,7 +56,9 @@ def test_a_lone_plant_says_what_is_missing(tmp_path) -> None:
 
 @pytest.mark.slow
 def test_up_runs_the_paper_scenario_as_two_processes(tmp_path) -> None:
-    result = run_vsbot("up", "--vehicle", "wmr", "--scenario", "paper", "--runs", str(tmp_path), timeout=300)
+    result = run_vsbot(
+        "up", "--vehicle", "wmr", "--scenario", "paper", "--runs", str(tmp_path), "--no-mavlink", timeout=300
+    )
     assert result.returncode == 0, result.stderr
     assert "vsbot up: done" in result.stdout
     (run_dir,) = list(tmp_path.iterdir())

@@ -309,15 +309,32 @@ def new_run_dir(root: Path, vehicle: str, scenario: str, case: str) -> Path:
     return path
 
 
-def cmd_up(args: argparse.Namespace) -> int:
-    if args.scenario is None and not args.waypoints:
-        raise UserError("say what to drive: --scenario paper, or --waypoints X,Y;X,Y;...")
-    args.scenario = args.scenario or "paper"
-    case = _case(args)
-    run_dir = new_run_dir(args.runs, args.vehicle, "waypoints" if args.waypoints else args.scenario, case.name)
+MAVLINK_OPTIONS = (
+    ("mavlink_host", "--mavlink-host"), ("tcp_port", "--tcp-port"), ("instance", "--instance"),
+    ("sysid", "--sysid"), ("params", "--params"), ("signing_key", "--signing-key"),
+    ("signing_require", "--signing-require"),
+)  # fmt: skip
+
+
+def _mavlink_forward(args: argparse.Namespace) -> list[str]:
+    """The MAVLink options of ``vsbot up`` as ``vsbot firmware`` takes them."""
+    forwarded = []
+    for name, flag in MAVLINK_OPTIONS:
+        value = getattr(args, name, None)
+        if value not in (None, ""):
+            forwarded += [flag, str(value)]
+    for target in args.udp_out:
+        forwarded += ["--udp-out", target]
+    for name in ("no_mavlink", "udp_any_local_port"):
+        if getattr(args, name, False):
+            forwarded.append("--" + name.replace("_", "-"))
+    return forwarded
+
+
+def start_stack(args: argparse.Namespace, case: wmr_cases.WmrCase, run_dir: Path, *, realtime: bool, scenario=None):
+    """Start ``vsbot firmware`` and ``vsbot plant`` as two processes over a fresh bus channel."""
     channel = f"up-{os.getpid()}"
-    mode = "--realtime" if args.realtime else "--lockstep"
-    common = ["--vehicle", args.vehicle, "--scenario", args.scenario, "--case", case.name, "--bus", args.bus]
+    common = ["--vehicle", args.vehicle, "--case", case.name, "--bus", args.bus]
     common += ["--channel", channel, "--out", str(run_dir), "--seed", str(case.seed)]
     common += ["--controller", case.controller, "--k", repr(case.k), "--k1", repr(case.k1)]
     common += ["--boundary-layer", repr(case.boundary_layer), "--wheel-radius-error", repr(case.wheel_radius_error)]
@@ -325,21 +342,74 @@ def cmd_up(args: argparse.Namespace) -> int:
     common += ["--friction-coulomb", repr(case.friction_coulomb_nm)]
     if case.payload:
         common.append("--payload")
-    if args.waypoints:
+    if scenario is not None:
+        common += ["--scenario", scenario]
+    if getattr(args, "waypoints", None):
         common += ["--waypoints", args.waypoints]
     command = [sys.executable, "-m", "vsbot"]
+    firmware = subprocess.Popen([*command, "firmware", *common, *_mavlink_forward(args)])
+    plant = subprocess.Popen([*command, "plant", "--realtime" if realtime else "--lockstep", *common])
+    return plant, firmware
+
+
+def stop_stack(processes, timeout_s: float = 15.0) -> list[int]:
+    """SIGINT to each process (both write their records on the way out), then wait; kill what hangs."""
+    for process in processes:
+        if process.poll() is None:
+            process.send_signal(signal.SIGINT)
+    codes = []
+    for process in processes:
+        try:
+            codes.append(process.wait(timeout=timeout_s))
+        except subprocess.TimeoutExpired:
+            process.kill()
+            codes.append(process.wait())
+    return codes
+
+
+def _serve(args: argparse.Namespace, case: wmr_cases.WmrCase) -> int:
+    """``vsbot up`` without a scenario: both processes in real time until Ctrl-C, ready for ground stations."""
+    run_dir = new_run_dir(args.runs, args.vehicle, "mavlink", case.name)
+    realtime = not args.lockstep
+    print(
+        f"vsbot up: wmr, driven over MAVLink, {'real time' if realtime else 'lockstep'}; run folder {run_dir}; "
+        "Ctrl-C stops both processes",
+        flush=True,
+    )
+    plant, firmware = start_stack(args, case, run_dir, realtime=realtime)
+    try:
+        while plant.poll() is None and firmware.poll() is None:
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        pass
+    codes = stop_stack((plant, firmware))
+    failed = [(name, code) for name, code in zip(("plant", "firmware"), codes, strict=True) if code not in (0, 130)]
+    if failed:
+        raise UserError(f"vsbot up: {failed[0][0]} exited with code {failed[0][1]}; see {run_dir}")
+    print(f"vsbot up: stopped; records in {run_dir}", flush=True)
+    return 0
+
+
+def cmd_up(args: argparse.Namespace) -> int:
+    if args.scenario is None and not args.waypoints:
+        return _serve(args, _case(args))
+    args.scenario = args.scenario or "paper"
+    case = _case(args)
+    run_dir = new_run_dir(args.runs, args.vehicle, "waypoints" if args.waypoints else args.scenario, case.name)
+    mode = "--realtime" if args.realtime else "--lockstep"
     print(f"vsbot up: wmr, scenario {args.scenario}, case {case.name}, {mode[2:]}; run folder {run_dir}", flush=True)
     start = time.monotonic()
-    firmware = subprocess.Popen([*command, "firmware", *common])
-    plant = subprocess.Popen([*command, "plant", mode, *common])
+    plant, firmware = start_stack(args, case, run_dir, realtime=args.realtime, scenario=args.scenario)
     try:
+        while plant.poll() is None:
+            if firmware.poll() not in (None, 0):  # e.g. its MAVLink port is taken: no point waiting
+                stop_stack((plant,))
+                break
+            time.sleep(0.05)
         plant_code = plant.wait()
         firmware_code = firmware.wait(timeout=30)
     except KeyboardInterrupt:
-        for process in (plant, firmware):
-            process.send_signal(signal.SIGINT)
-        for process in (plant, firmware):
-            process.wait(timeout=10)
+        stop_stack((plant, firmware))
         print("vsbot up: stopped", flush=True)
         return 130
     finally:
@@ -454,13 +524,19 @@ def register(commands) -> None:
         description="Starts 'vsbot plant' and 'vsbot firmware' over the bus, runs the scenario, stops both.",
     )
     up.add_argument("--vehicle", required=True, choices=["wmr", "wmr-mj"], help="wmr, or wmr-mj: its MuJoCo plant")
-    up.add_argument("--scenario", choices=wmr_run.SCENARIOS, help="the trajectory (or give --waypoints)")
+    up.add_argument(
+        "--scenario",
+        choices=wmr_run.SCENARIOS,
+        help="run this trajectory to its end and stop (or give --waypoints); without either, both processes "
+        "run in real time until Ctrl-C, driven by ground stations over MAVLink",
+    )
     add_case_arguments(up)
     up.add_argument("--bus", default=DEFAULT_BUS_SPEC, metavar="SPEC", help=f"CAN bus: {SPEC_HELP}")
     up.add_argument("--runs", type=Path, default=RUNS_DIR, metavar="DIR", help="where run folders go (default runs/)")
     up_timing = up.add_mutually_exclusive_group()
     up_timing.add_argument("--lockstep", action="store_true", help="deterministic, as fast as it goes (default)")
     up_timing.add_argument("--realtime", action="store_true", help="paced by the wall clock")
+    add_mavlink_arguments(up)
     up.set_defaults(handler=cmd_up)
 
     paper = commands.add_parser(
