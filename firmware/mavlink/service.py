@@ -1,0 +1,956 @@
+"""The firmware's MAVLink services: heartbeat, telemetry streams, commands, parameters, and the seam to missions.
+
+:class:`MavlinkService` turns what a :class:`~firmware.vehicle_api.VehicleApi` reports into MAVLink and
+what ground stations send into vehicle calls, following ``shared/research/mavlink_vehicle_checklist.md``
+(QGroundControl, MAVProxy, MAVSDK). It owns no thread and no clock: the firmware loop calls
+:meth:`MavlinkService.poll` at tick boundaries and when idle, with the shell's monotonic wall time, and
+every vehicle call happens inside that call (DESIGN.md "Time"). With nothing received and nothing due a
+poll costs a few attribute reads.
+
+**Identity.** HEARTBEAT type GROUND_ROVER, autopilot GENERIC, ``custom_mode`` from ``protocol.modes``
+(PX4 layout), base_mode CUSTOM_MODE_ENABLED | SAFETY_ARMED when armed, system_status STANDBY (disarmed),
+ACTIVE (armed), CRITICAL (failsafe).
+
+**Streams** (default rates, checklist §8; any can be changed with SET_MESSAGE_INTERVAL except HEARTBEAT;
+the table is vehicle-wide, for every link): see :data:`DEFAULT_RATES_HZ`. Positions come from
+:class:`~firmware.vehicle_api.VehicleStatus` (world ENU) through ``protocol.geo`` with the origin from the
+parameters ORIG_LAT/LON/ALT: LOCAL_POSITION_NED x north = y_m, y east = x_m; yaw = pi/2 - theta.
+Emulated values, stated so nobody mistakes them for measurements:
+
+- GPS_RAW_INT: fix 3 (3D), 10 satellites, HDOP/VDOP 1.0, the position of the vehicle's estimate.
+- SYS_STATUS / BATTERY_STATUS: a constant 12.0 V battery at 100 %, current unknown (-1).
+- SERVO_OUTPUT_RAW: wheel torques as pseudo-PWM, 1500 µs + 500 µs x tau / torque_limit (1000..2000),
+  servo1 = left wheel, servo2 = right wheel, positive driving forward. ACTUATOR_OUTPUT_STATUS: the same
+  torques normalised to -1..1, actuator[0] left, actuator[1] right.
+- SYS_STATUS sensors GYRO, ACCEL, MAG, GPS present and enabled, healthy while ``sensors_ok``; GEOFENCE
+  healthy (no fence: MAVProxy would announce a breach otherwise); PREARM_CHECK healthy when the vehicle
+  looks armable (sensors ok, no failsafe, the mode allows arming; the vehicle still decides).
+
+**Commands** (COMMAND_LONG and COMMAND_INT, addressed to own sysid or 0 and compid 1 or 0; anything else
+is ignored silently): every one is answered with a COMMAND_ACK to the sender's sysid/compid, on the link it
+came from; unknown commands get UNSUPPORTED; NaN parameters mean "unset". Refusals carry a STATUSTEXT with
+the reason.
+
+**Parameters**: all REAL32 (``protocol.params``); PARAM_REQUEST_LIST is streamed at PARAM_BURST values
+every PARAM_BURST_PERIOD_S; PARAM_SET always answers with the value in force, plus PARAM_ERROR and a
+STATUSTEXT when refused.
+
+**Missions** are another engineer's ``MissionTransfer``: mission messages are handed to ``missions.handle``
+and ``missions.poll`` runs every poll; see :class:`Missions`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import math
+import struct
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from firmware.mavlink.link import MavlinkLink, Received
+from firmware.mavlink.param_store import ParamError, ParamSaveError, ParamStore
+from firmware.vehicle_api import MISSION_STATE_NO_MISSION, VehicleApi, VehicleEvent, VehicleStatus
+from protocol.geo import Origin, yaw_ned_rad
+from protocol.modes import MISSION, RETURN, ModeError, decode_set_mode, mode_by_standard_mode
+
+log = logging.getLogger(__name__)
+
+M = mavlink2
+FIRMWARE_VERSION = (0, 1, 0)  # vsbot's version (pyproject.toml), reported in AUTOPILOT_VERSION
+FIRMWARE_VERSION_TYPE_OFFICIAL = 255
+
+CAPABILITIES = (
+    M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST  # honest: every parameter is REAL32 (checklist §4)
+    | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+)
+
+DEFAULT_RATES_HZ: dict[int, float] = {
+    M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+    M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+    M.MAVLINK_MSG_ID_ATTITUDE: 15.0,  # PX4's GCS-link rate
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 5.0,
+    M.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
+    M.MAVLINK_MSG_ID_VFR_HUD: 4.0,
+    M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+    M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 0.1,
+    M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
+    M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+    M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: 1.0,  # only while the vehicle has a target
+    M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 1.0,
+    M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: 1.0,
+}
+MIN_INTERVAL_S = 0.01  # SET_MESSAGE_INTERVAL faster than 100 Hz is clamped (the loop shares the CPU)
+PARAM_BURST = 10
+PARAM_BURST_PERIOD_S = 0.05  # 10 values per 50 ms = 200/s: no UDP buffer overruns (checklist §7)
+STATUSTEXT_LEN = 50
+STATUSTEXT_MAX_CHUNKS = 8
+
+# MAV_PARAM_ERROR values newer than pymavlink 2.4.50's enum (devguide); MAVSDK maps codes 1..8.
+PARAM_ERROR_TYPE_MISMATCH = 7
+
+# MAVLink FTP (devguide services/ftp.md), only as far as refusing it.
+FTP_OPCODE_ACK, FTP_OPCODE_NAK = 128, 129
+FTP_ERR_UNKNOWN_COMMAND, FTP_ERR_FILE_NOT_FOUND = 7, 10
+FTP_OPEN_FILE_RO, FTP_LIST_DIRECTORY = 4, 3
+
+ARM_FORCE_MAGIC = (21196.0, 2989.0)  # MAVProxy/MAVSDK/ArduPilot, and QGC's forceArm
+BATTERY_VOLTAGE_MV = 12000
+BATTERY_REMAINING_PCT = 100
+GPS_SATELLITES = 10
+GPS_DOP_X100 = 100  # HDOP/VDOP 1.0
+
+SENSORS = (
+    M.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | M.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | M.MAV_SYS_STATUS_SENSOR_GPS
+)
+_GLOBAL_FRAMES = frozenset(
+    {
+        M.MAV_FRAME_GLOBAL,
+        M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+        M.MAV_FRAME_GLOBAL_INT,
+        M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        M.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+        M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
+    }
+)
+_MISSION_MSG_IDS = frozenset(
+    {
+        M.MAVLINK_MSG_ID_MISSION_COUNT,
+        M.MAVLINK_MSG_ID_MISSION_ITEM,
+        M.MAVLINK_MSG_ID_MISSION_ITEM_INT,
+        M.MAVLINK_MSG_ID_MISSION_REQUEST,
+        M.MAVLINK_MSG_ID_MISSION_REQUEST_INT,
+        M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST,
+        M.MAVLINK_MSG_ID_MISSION_REQUEST_PARTIAL_LIST,
+        M.MAVLINK_MSG_ID_MISSION_WRITE_PARTIAL_LIST,
+        M.MAVLINK_MSG_ID_MISSION_ACK,
+        M.MAVLINK_MSG_ID_MISSION_CLEAR_ALL,
+    }
+)
+
+
+class MAVLink_protocol_version_message(M.MAVLink_message):
+    """PROTOCOL_VERSION (300), missing from every pymavlink 2.4.50 dialect; send-only.
+
+    Layout and CRC extra (217) from the MAVLink definition (computed with pymavlink's own generator):
+    version, min_version, max_version (uint16), spec_version_hash, library_version_hash (uint8[8]).
+    """
+
+    id = 300
+    msgname = "PROTOCOL_VERSION"
+    crc_extra = 217
+    _struct = struct.Struct("<HHH8s8s")
+
+    def __init__(self, version: int, min_version: int, max_version: int) -> None:
+        super().__init__(self.id, self.msgname)
+        self._fieldnames = ["version", "min_version", "max_version"]
+        self.version, self.min_version, self.max_version = version, min_version, max_version
+
+    def pack(self, mav: M.MAVLink, force_mavlink1: bool = False) -> bytes:
+        payload = self._struct.pack(self.version, self.min_version, self.max_version, bytes(8), bytes(8))
+        return self._pack(mav, self.crc_extra, payload, force_mavlink1=force_mavlink1)
+
+
+class MissionOutput(Protocol):
+    """What the mission service returns from ``handle`` and ``poll``."""
+
+    messages: list[tuple[Any, tuple[int, int]]]  # (message, (target_sysid, target_compid))
+    stored: tuple | None  # a new mission was stored (possibly empty): the vehicle gets it
+    texts: list[tuple[int, str]]  # (MAV_SEVERITY, text) for STATUSTEXT
+
+
+class Missions(Protocol):
+    """The mission micro-service (``firmware.core.mission_transfer.MissionTransfer``)."""
+
+    def handle(self, msg: Any, now_s: float) -> MissionOutput: ...
+
+    def poll(self, now_s: float) -> MissionOutput: ...
+
+
+@dataclass(frozen=True)
+class _Command:
+    """A COMMAND_LONG or COMMAND_INT, normalised. For COMMAND_INT p5/p6 are the raw x/y integers."""
+
+    command: int
+    p: tuple[float, float, float, float, float, float, float]
+    is_int: bool
+    frame: int
+    sender: tuple[int, int]
+    link: str
+
+
+def _finite(value: float) -> bool:
+    return math.isfinite(value)
+
+
+def _clamp(value: float, lo: float, hi: float) -> float:
+    return lo if value < lo else hi if value > hi else value
+
+
+def _cdeg(rad: float) -> int:
+    """Heading in centidegrees 0..35999 of an angle in radians (clockwise from north)."""
+    return round(math.degrees(rad) * 100.0) % 36000
+
+
+def _version_word(major: int, minor: int, patch: int, kind: int) -> int:
+    return (major & 0xFF) << 24 | (minor & 0xFF) << 16 | (patch & 0xFF) << 8 | (kind & 0xFF)
+
+
+class MavlinkService:
+    """The vehicle's MAVLink services on ``link``; call :meth:`poll` from the firmware loop.
+
+    ``params``: the store of the values in force (PARAM_* messages set it and tell the vehicle).
+    ``missions``: the mission micro-service (:class:`Missions`). ``sysid``/``compid`` must be the link's.
+    """
+
+    def __init__(
+        self,
+        link: MavlinkLink,
+        vehicle: VehicleApi,
+        params: ParamStore,
+        missions: Missions,
+        *,
+        sysid: int = 1,
+        compid: int = 1,
+    ) -> None:
+        if (getattr(link, "sysid", sysid), getattr(link, "compid", compid)) != (sysid, compid):
+            raise ValueError(
+                f"service ids {sysid}/{compid} differ from the link's {link.sysid}/{link.compid}: give both the same"
+            )
+        self._link = link
+        self._vehicle = vehicle
+        self._params = params
+        self._missions = missions
+        self.sysid, self.compid = sysid, compid
+        self._mav = M.MAVLink(None, sysid, compid)  # an encoder only; the link packs
+        self._origin = self._origin_from_params()
+        self._routes: dict[tuple[int, int], str] = {}  # (sysid, compid) -> link it was last heard on
+        self._builders: dict[int, Callable[[VehicleStatus], Any]] = {
+            M.MAVLINK_MSG_ID_HEARTBEAT: self._heartbeat,
+            M.MAVLINK_MSG_ID_SYS_STATUS: self._sys_status,
+            M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._extended_sys_state,
+            M.MAVLINK_MSG_ID_ATTITUDE: self._attitude,
+            M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self._global_position_int,
+            M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self._local_position_ned,
+            M.MAVLINK_MSG_ID_GPS_RAW_INT: self._gps_raw_int,
+            M.MAVLINK_MSG_ID_VFR_HUD: self._vfr_hud,
+            M.MAVLINK_MSG_ID_HOME_POSITION: self._home_position,
+            M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: self._gps_global_origin,
+            M.MAVLINK_MSG_ID_BATTERY_STATUS: self._battery_status,
+            M.MAVLINK_MSG_ID_MISSION_CURRENT: self._mission_current,
+            M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: self._nav_controller_output,
+            M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: self._servo_output_raw,
+            M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: self._actuator_output_status,
+            M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
+            300: self._protocol_version,
+        }
+        self._default_interval_s = {msg_id: 1.0 / hz for msg_id, hz in DEFAULT_RATES_HZ.items()}
+        self._interval_s: dict[int, float | None] = dict(self._default_interval_s)
+        self._next_due_s: dict[int, float] = {}
+        self._next_any_s = -math.inf  # the first poll sends every stream once
+        self._started = False
+        self._status_cache: VehicleStatus | None = None
+        self._heartbeat_now = False
+        self._param_queue: dict[str, int] = {}  # link -> next param_index of a PARAM_REQUEST_LIST
+        self._param_next_s = -math.inf
+        self._text_id = 0
+        self._uid = int.from_bytes(hashlib.sha256(f"vsbot/{vehicle.vehicle}/{sysid}".encode()).digest()[:8], "big") | 1
+        self._handlers: dict[int, Callable[[Received, float], None]] = {
+            M.MAVLINK_MSG_ID_COMMAND_LONG: self._on_command_long,
+            M.MAVLINK_MSG_ID_COMMAND_INT: self._on_command_int,
+            M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: self._on_param_request_list,
+            M.MAVLINK_MSG_ID_PARAM_REQUEST_READ: self._on_param_request_read,
+            M.MAVLINK_MSG_ID_PARAM_SET: self._on_param_set,
+            M.MAVLINK_MSG_ID_PING: self._on_ping,
+            M.MAVLINK_MSG_ID_TIMESYNC: self._on_timesync,
+            M.MAVLINK_MSG_ID_MISSION_SET_CURRENT: self._on_mission_set_current,
+            M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL: self._on_ftp,
+            # REQUEST_DATA_STREAM (MAVProxy at connect) is ignored on purpose: streams follow the interval
+            # table, and ignoring it never disturbs the heartbeat (checklist §3).
+        }
+        self._commands: dict[int, Callable[[_Command, float], int]] = {
+            M.MAV_CMD_COMPONENT_ARM_DISARM: self._cmd_arm_disarm,
+            M.MAV_CMD_DO_SET_MODE: self._cmd_set_mode,
+            M.MAV_CMD_DO_SET_STANDARD_MODE: self._cmd_set_standard_mode,
+            M.MAV_CMD_MISSION_START: self._cmd_mission_start,
+            M.MAV_CMD_DO_SET_MISSION_CURRENT: self._cmd_set_mission_current,
+            M.MAV_CMD_NAV_RETURN_TO_LAUNCH: self._cmd_return_to_launch,
+            M.MAV_CMD_DO_SET_HOME: self._cmd_set_home,
+            M.MAV_CMD_GET_HOME_POSITION: self._cmd_get_home_position,
+            M.MAV_CMD_REQUEST_MESSAGE: self._cmd_request_message,
+            M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._cmd_request_autopilot_capabilities,
+            M.MAV_CMD_REQUEST_PROTOCOL_VERSION: self._cmd_request_protocol_version,
+            M.MAV_CMD_SET_MESSAGE_INTERVAL: self._cmd_set_message_interval,
+            M.MAV_CMD_GET_MESSAGE_INTERVAL: self._cmd_get_message_interval,
+        }
+        self._after: list[tuple[Any, str | None]] = []  # messages to send after the COMMAND_ACK
+
+    # --- the loop's entry point ----------------------------------------------------------------------
+
+    def poll(self, now_s: float) -> None:
+        """Handle what arrived, run the mission service, report vehicle events, send what is due.
+
+        ``now_s``: the shell's monotonic wall time [s]; streams are scheduled on it.
+        """
+        self._status_cache = None
+        if not self._started:
+            self._started = True
+            # The vehicle learns the persisted values at its first tick boundary with a link.
+            self._vehicle.params_changed(self._params.values())
+        for rx in self._link.receive():
+            self._on_message(rx, now_s)
+        self._mission_output(self._missions.poll(now_s))
+        events = self._vehicle.drain_events()
+        if events:
+            self._on_events(events)
+        if self._param_queue and now_s >= self._param_next_s:
+            self._stream_params(now_s)
+        if now_s >= self._next_any_s:
+            self._send_due_streams(now_s)
+        if self._heartbeat_now:
+            self._heartbeat_now = False
+            self._status_cache = None  # the heartbeat reports the state after this poll's changes
+            self._broadcast(self._heartbeat(self._status()))
+
+    # --- helpers -------------------------------------------------------------------------------------
+
+    def _status(self) -> VehicleStatus:
+        if self._status_cache is None:
+            self._status_cache = self._vehicle.status()
+        return self._status_cache
+
+    def _broadcast(self, msg: Any) -> None:
+        if msg is not None:
+            self._link.send(msg)
+
+    def _reply(self, msg: Any, link: str) -> None:
+        if msg is not None and not self._link.send(msg, link):
+            log.debug("reply %s dropped: link %s is gone", msg.get_type(), link)
+
+    def _for_us(self, msg: Any) -> bool:
+        return msg.target_system in (0, self.sysid) and msg.target_component in (0, self.compid)
+
+    def statustext(self, severity: int, text: str, link: str | None = None) -> None:
+        """STATUSTEXT ``text`` (severity MAV_SEVERITY_*) to ``link`` (None: all); see :meth:`_statustext_msgs`."""
+        for msg in self._statustext_msgs(severity, text):
+            if link is None:
+                self._broadcast(msg)
+            else:
+                self._reply(msg, link)
+
+    def _statustext_msgs(self, severity: int, text: str) -> list[Any]:
+        """STATUSTEXT messages of ``text``: one when it fits in 50 characters, else chunks with a shared
+        nonzero ``id`` and ``chunk_seq`` 0, 1, ... (MAVLink 2; QGC reassembles), at most 8 chunks."""
+        data = text.encode("ascii", "replace")
+        if len(data) <= STATUSTEXT_LEN:
+            return [self._mav.statustext_encode(severity, data, 0, 0)]
+        data = data[: STATUSTEXT_LEN * STATUSTEXT_MAX_CHUNKS]
+        chunks = [data[i : i + STATUSTEXT_LEN] for i in range(0, len(data), STATUSTEXT_LEN)]
+        if len(chunks[-1]) == STATUSTEXT_LEN and len(chunks) < STATUSTEXT_MAX_CHUNKS:
+            chunks.append(b"")  # the receiver ends the text at a chunk shorter than 50
+        self._text_id = self._text_id % 0xFFFF + 1
+        return [self._mav.statustext_encode(severity, c, self._text_id, seq) for seq, c in enumerate(chunks)]
+
+    def _origin_from_params(self) -> Origin:
+        p = self._params
+        return Origin(p.get("ORIG_LAT"), p.get("ORIG_LON"), p.get("ORIG_ALT"))
+
+    def _lat_lon_e7(self, x_m: float, y_m: float) -> tuple[int, int]:
+        lat, lon = self._origin.to_global(x_m, y_m)
+        return round(lat * 1e7), round(lon * 1e7)
+
+    # --- received messages ---------------------------------------------------------------------------
+
+    def _on_message(self, rx: Received, now_s: float) -> None:
+        msg = rx.msg
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if src == (self.sysid, self.compid):
+            return  # our own packets echoed back (a UDP loop): never act on them
+        self._routes[src] = rx.link
+        msg_id = msg.get_msgId()
+        if msg_id in _MISSION_MSG_IDS:
+            if self._for_us(msg):
+                self._mission_output(self._missions.handle(msg, now_s))
+            return
+        handler = self._handlers.get(msg_id)
+        if handler is not None:
+            handler(rx, now_s)
+            self._status_cache = None  # a handler may have changed the vehicle
+
+    def _mission_output(self, out: MissionOutput | None) -> None:
+        if out is None:
+            return
+        for msg, target in out.messages:
+            link = self._routes.get(target)
+            if link is None or not self._link.send(msg, link):
+                self._link.send(msg)
+        if out.stored is not None:
+            self._vehicle.mission_replaced(out.stored)
+            self._status_cache = None
+            self._broadcast(self._mission_current(self._status()))
+        for severity, text in out.texts:
+            self.statustext(severity, text)
+
+    def _on_events(self, events: Sequence[VehicleEvent]) -> None:
+        for event in events:
+            if event.kind == "text":
+                self.statustext(event.severity, event.text)
+            elif event.kind == "item_reached":
+                self._broadcast(self._mav.mission_item_reached_encode(event.seq))
+            elif event.kind == "mission_current":
+                self._status_cache = None
+                self._broadcast(self._mission_current(self._status()))
+            elif event.kind == "mode":
+                self._heartbeat_now = True
+            elif event.kind == "params":
+                # The vehicle changed parameters itself; ground stations must hear the values (checklist §7).
+                for name in event.names:
+                    try:
+                        self._broadcast(self._param_value(self._params.index_of(name)))
+                    except ParamError:
+                        log.warning("vehicle reported a change of unknown parameter %r", name)
+            else:
+                log.debug("vehicle event %r ignored", event.kind)
+
+    # --- commands ------------------------------------------------------------------------------------
+
+    def _on_command_long(self, rx: Received, now_s: float) -> None:
+        m = rx.msg
+        if not self._for_us(m):
+            return
+        p = (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7)
+        self._command(_Command(m.command, p, False, 0, (m.get_srcSystem(), m.get_srcComponent()), rx.link), now_s)
+
+    def _on_command_int(self, rx: Received, now_s: float) -> None:
+        m = rx.msg
+        if not self._for_us(m):
+            return
+        p = (m.param1, m.param2, m.param3, m.param4, float(m.x), float(m.y), m.z)
+        cmd = _Command(m.command, p, True, m.frame, (m.get_srcSystem(), m.get_srcComponent()), rx.link)
+        self._command(cmd, now_s)
+
+    def _command(self, cmd: _Command, now_s: float) -> None:
+        self._after = []
+        handler = self._commands.get(cmd.command)
+        if handler is None:
+            result = M.MAV_RESULT_UNSUPPORTED
+        else:
+            try:
+                result = handler(cmd, now_s)
+            except (ValueError, OverflowError) as exc:  # a parameter no handler check foresaw: refuse, keep going
+                self._after = []
+                result = self._refuse(f"command {cmd.command} refused: bad parameter ({exc})")
+        ack = self._mav.command_ack_encode(cmd.command, result, 0, 0, cmd.sender[0], cmd.sender[1])
+        self._reply(ack, cmd.link)
+        for msg, link in self._after:
+            if link is None:
+                self._broadcast(msg)
+            else:
+                self._reply(msg, link)
+        self._after = []
+
+    def _refuse(self, text: str, result: int = M.MAV_RESULT_DENIED, severity: int = M.MAV_SEVERITY_WARNING) -> int:
+        """``result``, with a STATUSTEXT saying why, sent to every link after the COMMAND_ACK."""
+        self._after.extend((msg, None) for msg in self._statustext_msgs(severity, text))
+        return result
+
+    def _cmd_arm_disarm(self, cmd: _Command, _now_s: float) -> int:
+        p1, p2 = cmd.p[0], cmd.p[1]
+        if p1 not in (0.0, 1.0):
+            return self._refuse(f"ARM_DISARM: param1 must be 1 (arm) or 0 (disarm), not {p1:g}")
+        if not _finite(p2) or p2 == 0.0:
+            force = False
+        elif p2 in ARM_FORCE_MAGIC:
+            force = True
+        else:
+            return self._refuse(f"ARM_DISARM: param2 {p2:g} is neither 0 nor a force code (21196)")
+        arm = p1 == 1.0
+        reason = self._vehicle.arm(force) if arm else self._vehicle.disarm(force)
+        if reason:
+            # QGC shows "PreArm:" texts prominently; CRITICAL is what ArduPilot uses for them.
+            return self._refuse(reason, severity=M.MAV_SEVERITY_CRITICAL)
+        self._heartbeat_now = True
+        return M.MAV_RESULT_ACCEPTED
+
+    def _enter_mode(self, mode: Any) -> int:
+        reason = self._vehicle.set_mode(mode)
+        if reason:
+            return self._refuse(reason)
+        self._heartbeat_now = True  # QGC re-checks a mode change after 1.3 s; tell it at once
+        return M.MAV_RESULT_ACCEPTED
+
+    def _cmd_set_mode(self, cmd: _Command, _now_s: float) -> int:
+        try:
+            mode = decode_set_mode(cmd.p[0], cmd.p[1], cmd.p[2])
+        except ModeError as exc:
+            return self._refuse(str(exc))
+        return self._enter_mode(mode)
+
+    def _cmd_set_standard_mode(self, cmd: _Command, _now_s: float) -> int:
+        p1 = cmd.p[0]
+        try:
+            if not _finite(p1) or p1 != int(p1):
+                raise ModeError(f"DO_SET_STANDARD_MODE param1 {p1:g} is not a standard mode number")
+            mode = mode_by_standard_mode(int(p1))
+        except ModeError as exc:
+            return self._refuse(str(exc), M.MAV_RESULT_FAILED)
+        return self._enter_mode(mode)
+
+    def _cmd_return_to_launch(self, _cmd: _Command, _now_s: float) -> int:
+        return self._enter_mode(RETURN)
+
+    def _cmd_mission_start(self, cmd: _Command, _now_s: float) -> int:
+        p1, p2 = cmd.p[0], cmd.p[1]
+        first = 0 if not _finite(p1) else int(p1)
+        if first < 0:
+            return self._refuse(f"MISSION_START: first item {first} is negative")
+        # last item: NaN, <= 0 or before the first = to the end (MAVProxy sends 0, 0)
+        last = int(p2) if _finite(p2) and p2 > 0 and int(p2) >= first else None
+        reason = self._vehicle.mission_start(first, last)
+        if reason:
+            return self._refuse(reason)
+        self._heartbeat_now = True
+        self._after.append((self._mission_current(self._fresh_status()), None))
+        return M.MAV_RESULT_ACCEPTED
+
+    def _fresh_status(self) -> VehicleStatus:
+        self._status_cache = None
+        return self._status()
+
+    def _cmd_set_mission_current(self, cmd: _Command, _now_s: float) -> int:
+        p1 = cmd.p[0]
+        if _finite(p1) and p1 >= 0:
+            seq = int(p1)
+            reason = self._vehicle.set_mission_current(seq)
+            if reason:
+                return self._refuse(reason)
+        elif _finite(p1) and p1 != -1:
+            return self._refuse(f"DO_SET_MISSION_CURRENT: item {p1:g} is negative")
+        # -1 or NaN: no change; MAVSDK and MAVProxy learn the outcome from MISSION_CURRENT
+        self._after.append((self._mission_current(self._fresh_status()), None))
+        return M.MAV_RESULT_ACCEPTED
+
+    def _cmd_set_home(self, cmd: _Command, _now_s: float) -> int:
+        """p1=1: here; else lat/lon in p5/p6 (COMMAND_LONG: float32 degrees, about 0.5 m resolution;
+        COMMAND_INT: x/y in 1e-7 degrees, global frames only)."""
+        if cmd.p[0] == 1.0:
+            reason = self._vehicle.set_home(None, None)
+        else:
+            if cmd.is_int:
+                if cmd.frame not in _GLOBAL_FRAMES:
+                    return self._refuse(f"DO_SET_HOME: frame {cmd.frame} is not global; send lat/lon (frame 0 or 6)")
+                lat, lon = cmd.p[4] / 1e7, cmd.p[5] / 1e7
+            else:
+                lat, lon = cmd.p[4], cmd.p[5]
+            if not (_finite(lat) and _finite(lon) and -90 <= lat <= 90 and -180 <= lon <= 180) or lat == lon == 0:
+                return self._refuse("DO_SET_HOME: no valid lat/lon in param5/6; param1=1 uses the current position")
+            x_m, y_m = self._origin.to_local(lat, lon)
+            reason = self._vehicle.set_home(x_m, y_m)
+        if reason:
+            return self._refuse(reason)
+        self._after.append((self._home_position(self._fresh_status()), None))
+        return M.MAV_RESULT_ACCEPTED
+
+    def _cmd_get_home_position(self, cmd: _Command, _now_s: float) -> int:
+        home = self._home_position(self._status())
+        if home is None:
+            return M.MAV_RESULT_DENIED  # no text: MAVProxy asks every 2 s until it has a home
+        self._after.append((home, cmd.link))
+        return M.MAV_RESULT_ACCEPTED
+
+    def _cmd_request_message(self, cmd: _Command, _now_s: float) -> int:
+        p1 = cmd.p[0]
+        if not _finite(p1):
+            return M.MAV_RESULT_DENIED
+        msg_id = int(p1)
+        builder = self._builders.get(msg_id)
+        if builder is None:
+            return M.MAV_RESULT_UNSUPPORTED
+        msg = builder(self._status())
+        if msg is None:
+            return M.MAV_RESULT_DENIED  # e.g. HOME_POSITION before there is a home
+        # param7 (response target): 2 = broadcast; 0 (default) and 1 = the requester
+        self._after.append((msg, None if cmd.p[6] == 2.0 else cmd.link))
+        return M.MAV_RESULT_ACCEPTED
+
+    def _cmd_request_autopilot_capabilities(self, cmd: _Command, _now_s: float) -> int:
+        self._after.append((self._autopilot_version(self._status()), cmd.link))
+        return M.MAV_RESULT_ACCEPTED
+
+    def _cmd_request_protocol_version(self, cmd: _Command, _now_s: float) -> int:
+        self._after.append((self._protocol_version(self._status()), cmd.link))
+        return M.MAV_RESULT_ACCEPTED
+
+    def _cmd_set_message_interval(self, cmd: _Command, now_s: float) -> int:
+        p1, p2 = cmd.p[0], cmd.p[1]
+        if not (_finite(p1) and _finite(p2)):
+            return M.MAV_RESULT_DENIED
+        msg_id = int(p1)
+        if msg_id not in self._default_interval_s:
+            return M.MAV_RESULT_UNSUPPORTED
+        if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
+            return self._refuse("HEARTBEAT stays at 1 Hz: every ground station times out without it")
+        if p2 == -1:
+            interval: float | None = None
+        elif p2 == 0:
+            interval = self._default_interval_s[msg_id]
+        elif p2 > 0:
+            interval = max(p2 / 1e6, MIN_INTERVAL_S)
+        else:
+            return M.MAV_RESULT_DENIED
+        self._interval_s[msg_id] = interval
+        if interval is None:
+            self._next_due_s.pop(msg_id, None)
+        else:
+            self._next_due_s[msg_id] = now_s  # the new rate starts with one message now
+            self._next_any_s = min(self._next_any_s, now_s)
+        return M.MAV_RESULT_ACCEPTED
+
+    def _cmd_get_message_interval(self, cmd: _Command, _now_s: float) -> int:
+        p1 = cmd.p[0]
+        if not _finite(p1) or not 0 <= p1 <= 0xFFFF:
+            return M.MAV_RESULT_DENIED
+        msg_id = int(p1)
+        if msg_id not in self._interval_s:
+            interval_us = 0  # "not available"
+        else:
+            interval = self._interval_s[msg_id]
+            interval_us = -1 if interval is None else round(interval * 1e6)
+        self._after.append((self._mav.message_interval_encode(msg_id, interval_us), cmd.link))
+        return M.MAV_RESULT_ACCEPTED
+
+    # --- other messages ------------------------------------------------------------------------------
+
+    def _on_ping(self, rx: Received, _now_s: float) -> None:
+        m = rx.msg
+        if m.target_system == 0 and m.target_component == 0:  # a request (MAVSDK pings 0/0 every 5 s)
+            self._reply(self._mav.ping_encode(m.time_usec, m.seq, m.get_srcSystem(), m.get_srcComponent()), rx.link)
+
+    def _on_timesync(self, rx: Received, now_s: float) -> None:
+        m = rx.msg
+        if m.tc1 == 0:  # a request; tc1 != 0 would be an answer to a request we never send
+            self._reply(self._mav.timesync_encode(int(now_s * 1e9), m.ts1), rx.link)
+
+    def _on_mission_set_current(self, rx: Received, _now_s: float) -> None:
+        m = rx.msg
+        if not self._for_us(m):
+            return
+        reason = self._vehicle.set_mission_current(int(m.seq))
+        if reason:
+            self.statustext(M.MAV_SEVERITY_WARNING, reason)
+        # MAVSDK's set_current succeeds only when a MISSION_CURRENT with that seq arrives: answer at once.
+        self._broadcast(self._mission_current(self._fresh_status()))
+
+    def _on_ftp(self, rx: Received, _now_s: float) -> None:
+        m = rx.msg
+        if not self._for_us(m):
+            return
+        payload = bytes(m.payload)
+        seq, session, opcode = payload[0] | payload[1] << 8, payload[2], payload[3]
+        if opcode in (0, FTP_OPCODE_ACK, FTP_OPCODE_NAK):
+            return  # not a request
+        # No file system: NAK everything, so MAVProxy falls back to the parameter protocol within 1 s.
+        error = FTP_ERR_FILE_NOT_FOUND if opcode in (FTP_OPEN_FILE_RO, FTP_LIST_DIRECTORY) else FTP_ERR_UNKNOWN_COMMAND
+        reply = bytearray(251)
+        struct.pack_into("<HBBBBBBI", reply, 0, (seq + 1) & 0xFFFF, session, FTP_OPCODE_NAK, 1, opcode, 0, 0, 0)
+        reply[12] = error
+        msg = self._mav.file_transfer_protocol_encode(0, m.get_srcSystem(), m.get_srcComponent(), list(reply))
+        self._reply(msg, rx.link)
+
+    # --- parameters ----------------------------------------------------------------------------------
+
+    def _param_value(self, index: int) -> Any:
+        spec = self._params.specs[index]
+        value = self._params.get(spec.name)
+        return self._mav.param_value_encode(
+            spec.name.encode("ascii"), value, M.MAV_PARAM_TYPE_REAL32, len(self._params), index
+        )
+
+    def _param_error(self, rx: Received, name: str, index: int, error: int) -> None:
+        m = rx.msg
+        msg = self._mav.param_error_encode(
+            m.get_srcSystem(), m.get_srcComponent(), name.encode("ascii", "replace")[:16], index, error
+        )
+        self._reply(msg, rx.link)
+
+    def _on_param_request_list(self, rx: Received, _now_s: float) -> None:
+        if self._for_us(rx.msg):
+            self._param_queue[rx.link] = 0  # a repeated request restarts the list for that link
+
+    def _stream_params(self, now_s: float) -> None:
+        budget = PARAM_BURST
+        count = len(self._params)
+        for link, index in list(self._param_queue.items()):
+            while budget and index < count:
+                if not self._link.send(self._param_value(index), link):
+                    index = count  # the link is gone
+                    break
+                index += 1
+                budget -= 1
+            if index >= count:
+                del self._param_queue[link]
+            else:
+                self._param_queue[link] = index
+        self._param_next_s = now_s + PARAM_BURST_PERIOD_S
+
+    def _on_param_request_read(self, rx: Received, _now_s: float) -> None:
+        m = rx.msg
+        if not self._for_us(m):
+            return
+        try:
+            index = self._params.index_of(m.param_id) if m.param_index == -1 else int(m.param_index)
+            self._params.name_at(index)
+        except ParamError:
+            self._param_error(rx, m.param_id, m.param_index, M.MAV_PARAM_ERROR_DOES_NOT_EXIST)
+            return
+        self._reply(self._param_value(index), rx.link)
+
+    def _on_param_set(self, rx: Received, _now_s: float) -> None:
+        m = rx.msg
+        if not self._for_us(m):
+            return
+        name = m.param_id
+        try:
+            index = self._params.index_of(name)
+        except ParamError as exc:
+            self._param_error(rx, name, -1, M.MAV_PARAM_ERROR_DOES_NOT_EXIST)
+            self.statustext(M.MAV_SEVERITY_WARNING, f"PARAM_SET refused: {exc}")
+            return
+        old = self._params.get(name)
+        error = None
+        if m.param_type != M.MAV_PARAM_TYPE_REAL32:
+            error = PARAM_ERROR_TYPE_MISMATCH
+            text = f"PARAM_SET {name}: type {m.param_type} refused, all vsbot parameters are REAL32 (use float)"
+        else:
+            try:
+                new = self._params.set(name, m.param_value)
+            except ParamSaveError as exc:
+                error, text = M.MAV_PARAM_ERROR_PERMISSION_DENIED, str(exc)
+            except ParamError as exc:
+                error, text = M.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE, f"PARAM_SET refused: {exc}"
+            else:
+                if new != old:
+                    if name.startswith("ORIG_"):
+                        self._origin = self._origin_from_params()
+                    self._vehicle.params_changed(self._params.values())
+        # Always the value in force, to everyone (checklist §7): GCSs read the outcome from it.
+        self._broadcast(self._param_value(index))
+        if error is not None:
+            self._param_error(rx, name, index, error)
+            self.statustext(M.MAV_SEVERITY_WARNING, text)
+
+    # --- streams -------------------------------------------------------------------------------------
+
+    def _send_due_streams(self, now_s: float) -> None:
+        if not self._next_due_s and self._next_any_s == -math.inf:
+            self._next_due_s = {msg_id: now_s for msg_id, iv in self._interval_s.items() if iv is not None}
+        status = self._status()
+        next_any = math.inf
+        for msg_id, due_s in self._next_due_s.items():
+            if due_s <= now_s:
+                self._broadcast(self._builders[msg_id](status))
+                interval = self._interval_s[msg_id]
+                assert interval is not None
+                due_s += interval
+                if due_s <= now_s:  # the loop stalled: resume the rate, do not send a burst
+                    due_s = now_s + interval
+                self._next_due_s[msg_id] = due_s
+            next_any = min(next_any, due_s)
+        self._next_any_s = next_any
+
+    # --- message builders (status -> message, or None when there is nothing to say) ------------------
+
+    def _heartbeat(self, s: VehicleStatus) -> Any:
+        base_mode = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (M.MAV_MODE_FLAG_SAFETY_ARMED if s.armed else 0)
+        if s.failsafe:
+            system_status = M.MAV_STATE_CRITICAL
+        elif s.armed:
+            system_status = M.MAV_STATE_ACTIVE
+        else:
+            system_status = M.MAV_STATE_STANDBY
+        return self._mav.heartbeat_encode(
+            M.MAV_TYPE_GROUND_ROVER, M.MAV_AUTOPILOT_GENERIC, base_mode, s.mode.custom_mode, system_status, 3
+        )
+
+    def _sys_status(self, s: VehicleStatus) -> Any:
+        present = SENSORS | M.MAV_SYS_STATUS_PREARM_CHECK
+        health = M.MAV_SYS_STATUS_GEOFENCE  # no fence, so never breached (MAVProxy checks the health bit)
+        if s.sensors_ok:
+            health |= SENSORS
+        if s.sensors_ok and not s.failsafe and s.mode.allows_arming:
+            health |= M.MAV_SYS_STATUS_PREARM_CHECK
+        stats = getattr(self._link, "stats", None)
+        errors = min(getattr(stats, "bad_packets", 0), 0xFFFF)
+        return self._mav.sys_status_encode(
+            present, present, health, 0, BATTERY_VOLTAGE_MV, -1, BATTERY_REMAINING_PCT, 0, errors, 0, 0, 0, 0
+        )
+
+    def _extended_sys_state(self, _s: VehicleStatus) -> Any:
+        return self._mav.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, M.MAV_LANDED_STATE_ON_GROUND)
+
+    @staticmethod
+    def _time_boot_ms(s: VehicleStatus) -> int:
+        return int(s.time_s * 1000.0) & 0xFFFFFFFF
+
+    def _attitude(self, s: VehicleStatus) -> Any:
+        # NED yaw rate is clockwise-positive; the world's w is counter-clockwise-positive.
+        return self._mav.attitude_encode(
+            self._time_boot_ms(s), 0.0, 0.0, yaw_ned_rad(s.theta_rad), 0.0, 0.0, -s.w_radps
+        )
+
+    def _velocity_ned_mps(self, s: VehicleStatus) -> tuple[float, float]:
+        return s.v_mps * math.sin(s.theta_rad), s.v_mps * math.cos(s.theta_rad)  # (north, east)
+
+    def _local_position_ned(self, s: VehicleStatus) -> Any:
+        vn, ve = self._velocity_ned_mps(s)
+        return self._mav.local_position_ned_encode(self._time_boot_ms(s), s.y_m, s.x_m, 0.0, vn, ve, 0.0)
+
+    def _global_position_int(self, s: VehicleStatus) -> Any:
+        lat, lon = self._lat_lon_e7(s.x_m, s.y_m)
+        vn, ve = self._velocity_ned_mps(s)
+        return self._mav.global_position_int_encode(
+            self._time_boot_ms(s),
+            lat,
+            lon,
+            round(self._origin.alt_m * 1000.0),
+            0,
+            int(_clamp(vn * 100.0, -32767, 32767)),
+            int(_clamp(ve * 100.0, -32767, 32767)),
+            0,
+            _cdeg(yaw_ned_rad(s.theta_rad)),
+        )
+
+    def _gps_raw_int(self, s: VehicleStatus) -> Any:
+        lat, lon = self._lat_lon_e7(s.x_m, s.y_m)
+        heading = _cdeg(yaw_ned_rad(s.theta_rad))
+        cog = heading if s.v_mps >= 0 else (heading + 18000) % 36000  # course over ground follows motion
+        return self._mav.gps_raw_int_encode(
+            int(s.time_s * 1e6),
+            M.GPS_FIX_TYPE_3D_FIX,
+            lat,
+            lon,
+            round(self._origin.alt_m * 1000.0),
+            GPS_DOP_X100,
+            GPS_DOP_X100,
+            int(_clamp(abs(s.v_mps) * 100.0, 0, 65534)),
+            cog,
+            GPS_SATELLITES,
+        )
+
+    def _vfr_hud(self, s: VehicleStatus) -> Any:
+        limit = s.torque_limit_nm
+        throttle = 0 if limit <= 0 else round(_clamp(max(abs(s.tau_l_nm), abs(s.tau_r_nm)) / limit, 0, 1) * 100)
+        heading_deg = int(math.degrees(yaw_ned_rad(s.theta_rad))) % 360
+        return self._mav.vfr_hud_encode(0.0, abs(s.v_mps), heading_deg, throttle, self._origin.alt_m, 0.0)
+
+    def _home_position(self, s: VehicleStatus) -> Any:
+        if s.home_x_m is None or s.home_y_m is None:
+            return None
+        lat, lon = self._lat_lon_e7(s.home_x_m, s.home_y_m)
+        return self._mav.home_position_encode(
+            lat,
+            lon,
+            round(self._origin.alt_m * 1000.0),
+            s.home_y_m,  # NED x = north
+            s.home_x_m,
+            0.0,
+            [1.0, 0.0, 0.0, 0.0],
+            0.0,
+            0.0,
+            0.0,
+            int(s.time_s * 1e6),
+        )
+
+    def _gps_global_origin(self, s: VehicleStatus) -> Any:
+        o = self._origin
+        return self._mav.gps_global_origin_encode(
+            round(o.lat_deg * 1e7), round(o.lon_deg * 1e7), round(o.alt_m * 1000.0), int(s.time_s * 1e6)
+        )
+
+    def _battery_status(self, _s: VehicleStatus) -> Any:
+        voltages = [BATTERY_VOLTAGE_MV] + [0xFFFF] * 9  # unused cells: UINT16_MAX
+        return self._mav.battery_status_encode(
+            0,
+            M.MAV_BATTERY_FUNCTION_ALL,
+            M.MAV_BATTERY_TYPE_LIPO,
+            0x7FFF,  # temperature unknown
+            voltages,
+            -1,
+            -1,
+            -1,
+            BATTERY_REMAINING_PCT,
+            0,
+            M.MAV_BATTERY_CHARGE_STATE_OK,
+            [0, 0, 0, 0],
+            0,
+            0,
+        )
+
+    def _mission_current(self, s: VehicleStatus) -> Any:
+        if s.mission_total <= 0:
+            mission_mode = 0
+            state = MISSION_STATE_NO_MISSION if s.mission_state == 0 else s.mission_state
+        else:
+            mission_mode = 1 if s.mode == MISSION else 2  # 1: in a mission mode, 2: suspended
+            state = s.mission_state
+        return self._mav.mission_current_encode(
+            max(0, min(s.mission_seq, 0xFFFF)), max(0, min(s.mission_total, 0xFFFF)), state, mission_mode
+        )
+
+    def _nav_controller_output(self, s: VehicleStatus) -> Any:
+        if s.target_x_m is None or s.target_y_m is None:
+            return None  # not navigating
+        dx_e, dy_n = s.target_x_m - s.x_m, s.target_y_m - s.y_m
+        target_bearing = round(math.degrees(math.atan2(dx_e, dy_n))) % 360
+        nav_bearing = round(math.degrees(yaw_ned_rad(s.ref_theta_rad))) % 360
+        wp_dist = int(_clamp(math.hypot(dx_e, dy_n), 0, 65535))
+        return self._mav.nav_controller_output_encode(
+            0.0, 0.0, nav_bearing, target_bearing, wp_dist, 0.0, 0.0, s.y_ec_m
+        )
+
+    @staticmethod
+    def _normalised_torques(s: VehicleStatus) -> tuple[float, float]:
+        limit = s.torque_limit_nm
+        if limit <= 0:
+            return 0.0, 0.0
+        return _clamp(s.tau_l_nm / limit, -1.0, 1.0), _clamp(s.tau_r_nm / limit, -1.0, 1.0)
+
+    def _servo_output_raw(self, s: VehicleStatus) -> Any:
+        left, right = self._normalised_torques(s)
+        pwm_l, pwm_r = (round(1500 + 500 * u) for u in (left, right))
+        return self._mav.servo_output_raw_encode(int(s.time_s * 1e6) & 0xFFFFFFFF, 0, pwm_l, pwm_r, 0, 0, 0, 0, 0, 0)
+
+    def _actuator_output_status(self, s: VehicleStatus) -> Any:
+        left, right = self._normalised_torques(s)
+        return self._mav.actuator_output_status_encode(int(s.time_s * 1e6), 2, [left, right] + [0.0] * 30)
+
+    def _autopilot_version(self, _s: VehicleStatus) -> Any:
+        py = sys.version_info
+        return self._mav.autopilot_version_encode(
+            CAPABILITIES,
+            _version_word(*FIRMWARE_VERSION, FIRMWARE_VERSION_TYPE_OFFICIAL),
+            0,
+            _version_word(py.major, py.minor, py.micro, FIRMWARE_VERSION_TYPE_OFFICIAL),  # the OS is Python
+            0,
+            [0] * 8,
+            [0] * 8,
+            [0] * 8,
+            0,
+            0,
+            self._uid,
+            [0] * 18,
+        )
+
+    def _protocol_version(self, _s: VehicleStatus) -> Any:
+        return MAVLink_protocol_version_message(200, 100, 200)
