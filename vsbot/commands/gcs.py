@@ -165,6 +165,11 @@ def _fmt(value: float | None, unit: str = "", digits: int = 3) -> str:
     return "-" if value is None else f"{value:.{digits}f}{unit}"
 
 
+def _deg(theta_rad: float | None) -> str:
+    # round first, then + 0.0: a heading of -1e-9 rad shows as "0.0 deg", not "-0.0 deg".
+    return "-" if theta_rad is None else f"{round(math.degrees(theta_rad), 1) + 0.0:.1f} deg"
+
+
 def _status_lines(snap: dict) -> list[str]:
     pose, pos, home, mission = snap["pose"], snap["position"], snap["home"], snap["mission"]
     lines = [
@@ -174,7 +179,7 @@ def _status_lines(snap: dict) -> list[str]:
     ]
     if pose:
         theta = pose["theta_rad"]
-        heading = "-" if theta is None else f"{math.degrees(theta):.1f} deg"
+        heading = _deg(theta)
         lines.append(
             f"pose      x {_fmt(pose['x_east_m'], ' m')} east, y {_fmt(pose['y_north_m'], ' m')} north, "
             f"theta {heading} (ENU, CCW from east)"
@@ -224,8 +229,7 @@ def _watch_table(snap: dict):
         theta = pose["theta_rad"]
         table.add_row(
             "pose (ENU)",
-            f"x {_fmt(pose['x_east_m'], ' m')}  y {_fmt(pose['y_north_m'], ' m')}  "
-            f"theta {'-' if theta is None else f'{math.degrees(theta):.1f} deg'}",
+            f"x {_fmt(pose['x_east_m'], ' m')}  y {_fmt(pose['y_north_m'], ' m')}  theta {_deg(theta)}",
         )
     else:
         table.add_row("pose (ENU)", "-")
