@@ -14,6 +14,7 @@ from collections.abc import Callable, Sequence
 
 from protocol.bus import BusOpenError, BusSpecError
 from protocol.codec import VEHICLES
+from vsbot.commands import demo as demo_commands
 from vsbot.commands import gcs as gcs_commands
 from vsbot.commands import wmr as wmr_commands
 from vsbot.commands.errors import UserError
@@ -217,6 +218,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     wmr_commands.register(commands)
     gcs_commands.register(commands)
+    demo_commands.register(commands)
     return parser
 
 

@@ -266,6 +266,9 @@ def _start_mavlink(args: argparse.Namespace, case: wmr_cases.WmrCase, scenario: 
         if not host or not port.isdigit():
             raise UserError(f"--udp-out {text!r} is not HOST:PORT")
         targets.append(UdpTarget(host, int(port), 0 if args.udp_any_local_port else 18570 + index * 10))
+    default_targets = LinkConfig().udp_targets
+    if args.udp_any_local_port:
+        default_targets = tuple(dataclasses.replace(target, local_port=0) for target in default_targets)
     signing = SigningConfig(
         key_path=args.signing_key, require=frozenset(args.signing_require.split(",")) if args.signing_require else ()
     )
@@ -273,7 +276,7 @@ def _start_mavlink(args: argparse.Namespace, case: wmr_cases.WmrCase, scenario: 
         link_config = LinkConfig(
             host=args.mavlink_host,
             tcp_port=args.tcp_port,
-            udp_targets=tuple(targets) if args.udp_out else LinkConfig().udp_targets,
+            udp_targets=tuple(targets) if args.udp_out else default_targets,
             instance=args.instance,
             sysid=args.sysid,
             signing=signing,

@@ -1,0 +1,121 @@
+"""``vsbot demo``: the whole workflow once, as a newcomer would do it by hand.
+
+Starts ``vsbot firmware`` and ``vsbot plant`` as processes (real time, like ``vsbot up``), then drives them
+with the ground station's own commands, each a ``vsbot gcs`` process over MAVLink: upload an example
+mission, arm (retried while the pre-arm checks still wait for the gyro bias), start, wait until the mission
+completes; then stops both processes and prints the tracking summary and the run folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from protocol.bus import DEFAULT_BUS_SPEC
+from vsbot import wmr_cases, wmr_records, wmr_run
+from vsbot.commands.errors import UserError
+from vsbot.commands.wmr import RUNS_DIR, new_run_dir, start_stack, stop_stack
+
+MISSIONS_DIR = Path(__file__).resolve().parents[2] / "missions"
+ARM_RETRY_S = 10.0
+
+
+def _gcs(connect: str, *args: str, timeout_s: float = 30.0) -> subprocess.CompletedProcess:
+    command = [sys.executable, "-m", "vsbot", "gcs", "--connect", connect, "--quiet", *args]
+    try:
+        return subprocess.run(command, capture_output=True, text=True, timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        raise UserError(f"vsbot gcs {' '.join(args)} did not finish within {timeout_s:g} s") from None
+
+
+def _step(connect: str, what: str, *args: str, timeout_s: float = 30.0) -> None:
+    started = time.monotonic()
+    result = _gcs(connect, *args, timeout_s=timeout_s)
+    if result.returncode != 0:
+        reason = (result.stderr.strip() or result.stdout.strip() or f"exit code {result.returncode}").splitlines()[-1]
+        raise UserError(f"demo: {what} failed: {reason}")
+    print(f"vsbot demo: {what} ({time.monotonic() - started:.1f} s)", flush=True)
+
+
+def _arm(connect: str) -> None:
+    deadline = time.monotonic() + ARM_RETRY_S
+    while True:
+        result = _gcs(connect, "arm")
+        if result.returncode == 0:
+            print("vsbot demo: armed", flush=True)
+            return
+        reason = (result.stderr.strip() or result.stdout.strip()).splitlines()[-1:] or ["no answer"]
+        if time.monotonic() > deadline or "PreArm" not in reason[0]:
+            raise UserError(f"demo: arming failed: {reason[0]}")
+        time.sleep(0.5)
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    mission = args.mission if args.mission.suffix else MISSIONS_DIR / f"{args.mission}.plan"
+    if not mission.is_file():
+        choices = ", ".join(sorted(p.stem for p in MISSIONS_DIR.glob("*.plan")))
+        raise UserError(f"no mission file {mission}: give a .plan/.waypoints file or one of: {choices}")
+    case = wmr_cases.case("no_disturbance")
+    args.vehicle, args.bus, args.waypoints, args.udp_out = "wmr", DEFAULT_BUS_SPEC, None, []
+    args.no_mavlink, args.udp_any_local_port = False, True
+    args.mavlink_host, args.sysid, args.signing_key, args.signing_require = "127.0.0.1", 1, None, ""
+    run_dir = new_run_dir(args.runs, "wmr", "demo", mission.stem)
+    args.params = run_dir / "params.json"  # the demo runs on the defaults, whatever the user has tuned
+    connect = f"tcp:127.0.0.1:{args.tcp_port + 10 * args.instance}"
+    print(f"vsbot demo: mission {mission}; run folder {run_dir}", flush=True)
+    started = time.monotonic()
+    plant, firmware = start_stack(args, case, run_dir, realtime=True)
+    try:
+        _step(connect, "vehicle found", "wait", "--disarmed", "--timeout", "20", timeout_s=30)
+        _step(connect, f"mission {mission.name} uploaded", "mission", "upload", str(mission))
+        _arm(connect)
+        _step(connect, "mission started", "start")
+        _step(
+            connect, "mission complete", "wait", "--mission-complete", "--timeout", str(args.timeout),
+            timeout_s=args.timeout + 10,
+        )  # fmt: skip
+        _step(connect, "disarmed", "disarm")
+    finally:
+        codes = stop_stack((plant, firmware))
+    if any(code not in (0, 130) for code in codes):
+        raise UserError(f"demo: a process failed (plant exit {codes[0]}, firmware exit {codes[1]}); see {run_dir}")
+    truth = wmr_records.load(run_dir / "truth.npz")
+    telemetry = wmr_records.load(run_dir / "telemetry.npz")
+    metrics = wmr_records.metrics(truth, telemetry)
+    plant_stats = json.loads((run_dir / "plant.json").read_text())
+    summary = {"vehicle": "wmr", "scenario": "demo", "mission": str(mission), "wall_s": time.monotonic() - started}
+    summary |= {"metrics": metrics, "plant": plant_stats}
+    wmr_run.write_summary(run_dir / "metrics.json", summary)
+    print(
+        f"vsbot demo: done in {summary['wall_s']:.0f} s; tracking (robot against its reference): max |x_ec| "
+        f"{metrics['max_abs_x_ec'] * 1e3:.2f} mm, |y_ec| {metrics['max_abs_y_ec'] * 1e3:.2f} mm, "
+        f"|theta_ec| {metrics['max_abs_theta_ec'] * 1e3:.2f} mrad; "
+        f"{plant_stats['deadline_misses']} of {plant_stats['ticks']} ticks missed their deadline"
+    )
+    print(f"vsbot demo: records in {run_dir}")
+    return 0
+
+
+def register(commands) -> None:
+    demo = commands.add_parser(
+        "demo",
+        help="start plant and firmware, fly an example mission through the ground station, print a summary",
+        description=(
+            "Starts 'vsbot firmware' and 'vsbot plant' (real time), then over MAVLink with 'vsbot gcs': uploads "
+            "an example mission, arms, starts it, waits for it to complete; stops both and prints the tracking "
+            "summary and the run folder."
+        ),
+    )
+    demo.add_argument(
+        "--mission", type=Path, default=Path("square"), metavar="NAME|FILE",
+        help="an example (square, paper, figure_eight) or a .plan/.waypoints file (default square)",
+    )  # fmt: skip
+    demo.add_argument("--timeout", type=float, default=90.0, metavar="S", help="time the mission may take (90)")
+    demo.add_argument("--runs", type=Path, default=RUNS_DIR, metavar="DIR", help="where run folders go (default runs/)")
+    demo.add_argument("--tcp-port", type=int, default=5760, metavar="PORT", help="the firmware's TCP port (5760)")
+    demo.add_argument("--instance", type=int, default=0, metavar="N", help="port offset +10 N, for parallel demos")
+    demo.set_defaults(handler=cmd_demo, lockstep=False)
