@@ -86,9 +86,13 @@ class Event(NamedTuple):
 
 
 def initial_supervisor(pose: Posture, *, scenario: bool) -> Supervisor:
-    """Boot: in Scenario mode armed (the launch asked for it), otherwise disarmed in Hold."""
+    """Boot: in Scenario mode armed (the launch asked for it), otherwise disarmed in Hold.
+
+    Home is where the robot boots (its known start pose), so that ground stations have a home from the
+    first heartbeat on; DO_SET_HOME moves it.
+    """
     mode = modes.SCENARIO if scenario else modes.HOLD
-    return Supervisor(mode, scenario, pose, None)
+    return Supervisor(mode, scenario, pose, (pose.x_m, pose.y_m))
 
 
 def _rest(pose: Posture) -> ReferenceSample:

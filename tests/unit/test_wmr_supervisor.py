@@ -75,9 +75,9 @@ def test_force_arm_skips_the_checks():
     assert refused is None and sup.armed
 
 
-def test_arming_sets_home_and_holds_where_it_stands():
+def test_arming_sets_a_missing_home_and_holds_where_it_stands():
     pose = Posture(1.0, 2.0, 0.5)
-    sup, refused = sv.request_arm(booted(), ctx(pose=pose), NAV, force=False)
+    sup, refused = sv.request_arm(booted()._replace(home_xy_m=None), ctx(pose=pose), NAV, force=False)
     assert refused is None and sup.armed and sup.home_xy_m == (1.0, 2.0) and sup.hold == pose
     _, reference, _ = sv.reference_for_tick(sup, 1001, pose)
     assert (reference.x_m, reference.y_m, reference.theta_rad, reference.v_mps) == (1.0, 2.0, 0.5, 0.0)
@@ -98,8 +98,12 @@ def test_arm_in_mission_without_mission_is_refused():
     assert "no mission" in refused
 
 
+def test_home_is_where_it_boots():
+    assert sv.initial_supervisor(Posture(1.0, -2.0, 0.3), scenario=False).home_xy_m == (1.0, -2.0)
+
+
 def test_return_needs_home_and_armed():
-    _, refused, _ = sv.request_mode(booted(), modes.RETURN, ctx(), NAV)
+    _, refused, _ = sv.request_mode(booted()._replace(home_xy_m=None), modes.RETURN, ctx(), NAV)
     assert "home" in refused
     sup = sv.set_home(booted(), (0.0, 0.0))
     _, refused, _ = sv.request_mode(sup, modes.RETURN, ctx(), NAV)
