@@ -4,13 +4,15 @@
 
 - TCP server ``127.0.0.1:5760`` (ArduPilot SITL's SERIAL0): MAVProxy ``--master tcp:127.0.0.1:5760``, MAVSDK
   ``tcpout://127.0.0.1:5760``, the vsbot ground station. Several clients at once; reconnects are new clients.
-- UDP to ``127.0.0.1:14550`` (QGroundControl auto-connects there) sent from the fixed local port 18570, and
-  to ``127.0.0.1:14540`` (MAVSDK ``udpin://0.0.0.0:14540``) from 14580: the ports PX4 SITL uses. A UDP
-  output also answers whatever address sends to it (each such peer is a link of its own, forgotten after
-  ``UDP_PEER_TIMEOUT_S`` of silence).
-- **Instance offset +10 per instance** on every port, as ArduPilot SITL's ``-I N`` and ``sim_vehicle.py``
-  do (instance 1: tcp 5770, udp 18580 -> 14560 and 14590 -> 14550); +10 rather than PX4's +1 so that the
-  two UDP targets of one instance never meet the next instance's.
+- UDP to ``127.0.0.1:14550`` (QGroundControl auto-connects there) sent from the fixed local port 18570
+  (PX4 SITL's), and to ``127.0.0.1:14540`` (MAVSDK ``udpin://0.0.0.0:14540``) from 14530 (not PX4's 14580,
+  which instance 3's QGroundControl output would use here). A UDP output also answers whatever address
+  sends to it (each such peer is a link of its own, forgotten after ``UDP_PEER_TIMEOUT_S`` of silence).
+- **Instance offset** for several robots on one machine (instance 0..9): +10 per instance on the TCP
+  port, the QGroundControl output and its local port, as ArduPilot SITL's ``-I N`` and ``sim_vehicle.py``
+  do; +1 per instance on the MAVSDK output and its local port, as PX4 SITL does for 14540+i (MAVSDK users
+  connect instance i on ``udpin://0.0.0.0:1454i``). Instance 1: tcp 5770, udp 18580 -> 14560 and
+  14531 -> 14541. One step for all would collide: 14540 + 10 is instance 0's 14550.
 
 **Threads.** One I/O thread (``selectors``) accepts, reads and parses; each connection (a TCP client or a
 UDP peer) has its own pymavlink ``MAVLink`` object, hence its own parser state and signing state. Parsed
@@ -21,10 +23,12 @@ a TCP socket cannot take right now is left to the I/O thread.
 **Robustness.** Framing is done here, not by pymavlink's stream parser: a frame that fails to decode (bad
 CRC, bad length, bad flags) is counted in ``stats.bad_packets`` and the search for the next start byte
 resumes one byte after the bad one, so garbage costs at most the frames it overlaps. A UDP datagram's
-truncated tail is dropped with the datagram. Unknown message ids are counted and dropped.
+truncated tail is dropped with the datagram. A frame with a message id outside the common dialect is
+counted in ``stats.unknown_messages`` and skipped like a bad one (its CRC cannot be checked).
 
 **tlog.** With ``tlog=`` a binary file, every packet in and out is written as an 8-byte big-endian
-timestamp (µs since the Unix epoch) followed by the raw packet: MAVProxy's ``.tlog`` format, readable by
+timestamp (µs since the Unix epoch) followed by the raw packet (except SETUP_SIGNING, which carries
+the key): MAVProxy's ``.tlog`` format, readable by
 ``mavutil.mavlink_connection(path)`` and MAVExplorer. A broadcast is written once.
 """
 
@@ -54,6 +58,7 @@ from firmware.mavlink.signing import (
 log = logging.getLogger(__name__)
 
 INSTANCE_PORT_STEP = 10
+MAX_INSTANCE = 9  # 14540 + 9 stays below 14550 (see the module docstring)
 UDP_PEER_TIMEOUT_S = 10.0
 TCP_TX_LIMIT_BYTES = 1 << 20  # a client that stops reading loses packets beyond this, the others do not
 _HOUSEKEEPING_PERIOD_S = 1.0
@@ -75,17 +80,18 @@ class UdpTarget:
     port: int
     local_port: int
     label: str = ""  # who listens there, for ports_text()
+    instance_step: int = INSTANCE_PORT_STEP  # ports added per instance
 
 
 DEFAULT_UDP_TARGETS = (
     UdpTarget("127.0.0.1", 14550, 18570, "QGroundControl"),
-    UdpTarget("127.0.0.1", 14540, 14580, "MAVSDK udpin://0.0.0.0:14540"),
+    UdpTarget("127.0.0.1", 14540, 14530, "MAVSDK udpin://0.0.0.0:14540", instance_step=1),
 )
 
 
 @dataclass(frozen=True)
 class LinkConfig:
-    """Where the firmware listens and sends. Ports are before the instance offset (+10 per instance).
+    """Where the firmware listens and sends. Ports are before the instance offset (module docstring).
 
     ``host``: the address the TCP server and the UDP outputs bind (loopback by default; ``0.0.0.0`` to be
     reachable from other machines). ``tcp_port``: None = no TCP server, 0 = any free port (tests).
@@ -103,12 +109,12 @@ class LinkConfig:
     def __post_init__(self) -> None:
         if not 1 <= self.sysid <= 254 or self.sysid in (245, 255):
             raise ValueError(f"sysid {self.sysid} is not a vehicle id: use 1..254 except 245 (MAVSDK) and 255 (GCS)")
-        if not 0 <= self.instance <= 100:
-            raise ValueError(f"instance {self.instance} out of range 0..100")
+        if not 0 <= self.instance <= MAX_INSTANCE:
+            raise ValueError(f"instance {self.instance} out of range 0..{MAX_INSTANCE}")
 
-    def port(self, base: int) -> int:
-        """``base`` shifted by the instance offset (0 stays 0: any free port)."""
-        return base + INSTANCE_PORT_STEP * self.instance if base else 0
+    def port(self, base: int, step: int = INSTANCE_PORT_STEP) -> int:
+        """``base`` shifted by ``step`` per instance (0 stays 0: any free port)."""
+        return base + step * self.instance if base else 0
 
 
 @dataclass(frozen=True)
@@ -270,8 +276,8 @@ class MavlinkLink:
 
     def _open_udp(self, index: int, target: UdpTarget) -> None:
         cfg = self.config
-        local = (cfg.host, cfg.port(target.local_port))
-        remote = (socket.gethostbyname(target.host), cfg.port(target.port))
+        local = (cfg.host, cfg.port(target.local_port, target.instance_step))
+        remote = (socket.gethostbyname(target.host), cfg.port(target.port, target.instance_step))
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             sock.bind(local)
@@ -613,6 +619,13 @@ class MavlinkLink:
                 total = 6 + length + 2
             if n - i < total:
                 break
+            msg_id = buf[i + 7] | buf[i + 8] << 8 | buf[i + 9] << 16 if byte == _MARKER_V2 else buf[i + 5]
+            if msg_id not in mavlink2.mavlink_map:
+                # Its CRC cannot be checked (no CRC extra), so it may be noise that looks like a header:
+                # never let it swallow the bytes after it.
+                self.stats.unknown_messages += 1
+                i += 1
+                continue
             frame = buf[i : i + total]
             try:
                 msg = conn.mav.decode(frame)
@@ -634,15 +647,12 @@ class MavlinkLink:
         del buf[:i]
 
     def _deliver(self, conn: _Conn, msg: mavlink2.MAVLink_message) -> None:
-        if msg.get_msgId() == mavlink2.MAVLINK_MSG_ID_UNKNOWN or isinstance(msg, mavlink2.MAVLink_unknown):
-            self.stats.unknown_messages += 1
-            return
         self.stats.packets_in += 1
+        if msg.get_msgId() == mavlink2.MAVLINK_MSG_ID_SETUP_SIGNING:
+            self._setup_signing(conn, msg)  # handled here, never passed on, never logged (it holds the key)
+            return
         if self._tlog is not None:
             self._tlog_write(bytes(msg.get_msgbuf()))
-        if msg.get_msgId() == mavlink2.MAVLINK_MSG_ID_SETUP_SIGNING:
-            self._setup_signing(conn, msg)  # handled here, never passed on
-            return
         self._inbox.append(Received(msg, conn.key, bool(msg.get_signed())))
 
     def _setup_signing(self, conn: _Conn, msg: mavlink2.MAVLink_setup_signing_message) -> None:
@@ -676,8 +686,9 @@ class MavlinkLink:
         endpoints = {e.index: e for e in self._udp}
         for index, target in enumerate(cfg.udp_targets):
             endpoint = endpoints.get(index)
-            local = endpoint.sock.getsockname()[:2] if endpoint else (cfg.host, cfg.port(target.local_port))
-            remote = endpoint.target if endpoint else (target.host, cfg.port(target.port))
+            step = target.instance_step
+            local = endpoint.sock.getsockname()[:2] if endpoint else (cfg.host, cfg.port(target.local_port, step))
+            remote = endpoint.target if endpoint else (target.host, cfg.port(target.port, step))
             label = f"  ({target.label})" if target.label else ""
             lines.append(f"  udp{index} {local[0]}:{local[1]} -> {remote[0]}:{remote[1]}{label}")
         signing = "off"

@@ -1,0 +1,322 @@
+"""MavlinkLink over real loopback sockets: TCP clients, UDP outputs, framing robustness, signing, tlog."""
+
+from __future__ import annotations
+
+import hashlib
+import random
+import socket
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from pymavlink.dialects.v10 import common as mavlink1
+from pymavlink.dialects.v20 import common as mavlink2
+
+from firmware.mavlink.link import LinkConfig, LinkError, MavlinkLink, Received, UdpTarget
+from firmware.mavlink.signing import SigningConfig, key_from_text
+from tests.integration.mavlink_helpers import connect_tcp, free_udp_port, mavutil, recv_type, wait_for
+
+KEY = bytes(range(32))
+
+
+_unread: dict[int, list[Received]] = {}  # what receive_until drained but did not return yet, per link
+
+
+def receive_until(link: MavlinkLink, predicate: Callable[[Received], bool], timeout_s: float = 3.0) -> Received:
+    """The first received message ``predicate`` accepts; the ones before it are discarded."""
+    pending = _unread.setdefault(id(link), [])
+    deadline = time.monotonic() + timeout_s
+    while True:
+        pending += link.receive()
+        while pending:
+            rx = pending.pop(0)
+            if predicate(rx):
+                return rx
+        if time.monotonic() > deadline:
+            raise AssertionError(f"nothing matching received within {timeout_s} s")
+        time.sleep(0.002)
+
+
+def of_type(msg_type: str) -> Callable[[Received], bool]:
+    return lambda rx: rx.msg.get_type() == msg_type
+
+
+def heartbeat(link: MavlinkLink) -> Any:
+    return mavlink2.MAVLink_heartbeat_message(10, 0, 1, 0, 3, 3)
+
+
+def packet(msg: Any, sysid: int = 255, compid: int = 190, v1: bool = False) -> bytes:
+    dialect = mavlink1 if v1 else mavlink2
+    return msg.pack(dialect.MAVLink(None, sysid, compid))
+
+
+@pytest.fixture
+def make_link() -> Iterator[Callable[..., MavlinkLink]]:
+    """``make_link(**LinkConfig fields)``: a started link on free ports; closed at teardown."""
+    links: list[MavlinkLink] = []
+
+    def _make(tlog: Any = None, **fields: Any) -> MavlinkLink:
+        fields.setdefault("tcp_port", 0)
+        fields.setdefault("udp_targets", ())
+        link = MavlinkLink(LinkConfig(**fields), tlog=tlog).start()
+        links.append(link)
+        return link
+
+    yield _make
+    for link in links:
+        link.close()
+        _unread.pop(id(link), None)
+
+
+@pytest.fixture
+def clients() -> Iterator[list]:
+    opened: list = []
+    yield opened
+    for conn in opened:
+        conn.close()
+
+
+def raw_tcp(port: int) -> socket.socket:
+    sock = socket.create_connection(("127.0.0.1", port), timeout=2)
+    return sock
+
+
+def test_default_ports_and_the_instance_offset() -> None:
+    config = LinkConfig()
+    assert (config.host, config.port(config.tcp_port)) == ("127.0.0.1", 5760)
+    assert [(t.port, t.local_port) for t in config.udp_targets] == [(14550, 18570), (14540, 14530)]
+    second = LinkConfig(instance=1, tcp_port=None, udp_targets=())
+    assert second.port(5760) == 5770 and second.port(0) == 0
+    text = MavlinkLink(LinkConfig(instance=1)).ports_text()  # not started: describes the configuration
+    assert "tcp server 127.0.0.1:5770" in text
+    assert "127.0.0.1:18580 -> 127.0.0.1:14560" in text and "127.0.0.1:14531 -> 127.0.0.1:14541" in text
+    ports = set()
+    for instance in range(10):  # no two instances share a port
+        config = LinkConfig(instance=instance)
+        mine = {config.port(config.tcp_port)} | {
+            config.port(p, t.instance_step) for t in config.udp_targets for p in (t.port, t.local_port)
+        }
+        assert len(mine) == 5 and not mine & ports
+        ports |= mine
+    with pytest.raises(ValueError, match="instance"):
+        LinkConfig(instance=10)
+    with pytest.raises(ValueError, match="sysid"):
+        LinkConfig(sysid=255)
+
+
+def test_two_tcp_clients_at_once_and_a_reconnect(make_link, clients) -> None:
+    link = make_link()
+    port = link.tcp_address[1]
+    a, b = connect_tcp(port, 255, 190), connect_tcp(port, 254, 191)
+    clients += [a, b]
+    wait_for(lambda: len(link.links()) == 2, what="two clients")
+    link.send(heartbeat(link))
+    for conn in (a, b):
+        hb = recv_type(conn, "HEARTBEAT")
+        assert (hb.get_srcSystem(), hb.get_srcComponent()) == (1, 1)
+    a.mav.heartbeat_send(6, 8, 0, 0, 0)
+    b.mav.heartbeat_send(6, 8, 0, 0, 0)
+    senders = {receive_until(link, of_type("HEARTBEAT")).msg.get_srcSystem() for _ in range(2)}
+    assert senders == {255, 254}
+    a.close()
+    wait_for(lambda: len(link.links()) == 1, what="the closed client forgotten")
+    again = connect_tcp(port, 255, 190)
+    clients.append(again)
+    wait_for(lambda: len(link.links()) == 2, what="reconnect")
+    link.send(heartbeat(link))
+    recv_type(again, "HEARTBEAT")
+    recv_type(b, "HEARTBEAT")
+    assert link.stats.tcp_clients_accepted == 3
+
+
+def test_reply_goes_to_the_one_link_it_names(make_link, clients) -> None:
+    link = make_link()
+    a, b = connect_tcp(link.tcp_address[1], 255, 190), connect_tcp(link.tcp_address[1], 254, 191)
+    clients += [a, b]
+    a.mav.ping_send(1, 2, 0, 0)
+    rx = receive_until(link, of_type("PING"))
+    assert link.send(mavlink2.MAVLink_statustext_message(6, b"only for a", 0, 0), rx.link)
+    assert recv_type(a, "STATUSTEXT").text == "only for a"
+    time.sleep(0.05)
+    assert b.recv_match(type="STATUSTEXT", blocking=False) is None
+    assert not link.send(heartbeat(link), "tcp:127.0.0.1:1")  # no such link
+
+
+def test_udp_output_from_a_fixed_port_and_replies_to_any_sender(make_link) -> None:
+    target_port, local_port = free_udp_port(), free_udp_port()
+    link = make_link(tcp_port=None, udp_targets=(UdpTarget("127.0.0.1", target_port, local_port, "test"),))
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        gcs.bind(("127.0.0.1", target_port))
+        gcs.settimeout(2)
+        link.send(heartbeat(link))
+        data, source = gcs.recvfrom(4096)
+        assert source == ("127.0.0.1", local_port)  # sent from the fixed local port
+        assert data[0] == 0xFD
+        gcs.sendto(packet(mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3)), source)
+        rx = receive_until(link, of_type("HEARTBEAT"))
+        assert rx.link == f"udp0:127.0.0.1:{target_port}"
+        # a peer the link was not configured for is answered too, on a link of its own
+        stranger.bind(("127.0.0.1", 0))
+        stranger.settimeout(2)
+        stranger.sendto(packet(mavlink2.MAVLink_ping_message(5, 6, 0, 0), sysid=245), source)
+        rx = receive_until(link, of_type("PING"))
+        assert rx.link == f"udp0:127.0.0.1:{stranger.getsockname()[1]}"
+        link.send(heartbeat(link))  # broadcast: the target and the new peer
+        assert stranger.recvfrom(4096)[0][0] == 0xFD
+        assert gcs.recvfrom(4096)[0][0] == 0xFD
+    finally:
+        gcs.close()
+        stranger.close()
+
+
+def test_mavlink1_input_is_accepted(make_link) -> None:
+    link = make_link()
+    with raw_tcp(link.tcp_address[1]) as sock:
+        frame = packet(mavlink1.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3), v1=True)
+        assert frame[0] == 0xFE
+        sock.sendall(frame)
+        rx = receive_until(link, of_type("HEARTBEAT"))
+        assert rx.msg.get_srcSystem() == 255 and not rx.signed
+
+
+def test_a_truncated_frame_costs_only_itself(make_link) -> None:
+    link = make_link()
+    good = packet(mavlink2.MAVLink_ping_message(11, 12, 0, 0))
+    with raw_tcp(link.tcp_address[1]) as sock:
+        sock.sendall(good[:9] + good)  # the broken frame's length field swallows part of the good one
+        rx = receive_until(link, of_type("PING"))
+        assert rx.msg.seq == 12
+    assert link.stats.bad_packets >= 1
+
+
+def test_garbage_bytes_do_not_kill_the_link(make_link, clients) -> None:
+    link = make_link()
+    rng = random.Random(1234)
+    good = packet(mavlink2.MAVLink_ping_message(1, 99, 0, 0))
+    with raw_tcp(link.tcp_address[1]) as sock:
+        for _ in range(200):
+            junk = bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300)))
+            if rng.random() < 0.3:
+                junk = b"\xfd" + junk  # false start bytes, as line noise has
+            sock.sendall(junk + good)
+        received = 0
+        deadline = time.monotonic() + 3
+        while time.monotonic() < deadline and received < 100:
+            received += sum(rx.msg.get_type() == "PING" for rx in link.receive())  # link.receive: count all
+            time.sleep(0.005)
+        assert received >= 100  # most good frames survive the noise around them
+        # a false start with a long length can hold back what follows until enough bytes came: a GCS
+        # repeats itself (heartbeats), and the next frames get through
+        sock.sendall(b"\xfd\xff\x00" + good * 30)
+        receive_until(link, lambda rx: rx.msg.get_type() == "PING")
+    assert link.stats.bad_packets > 0
+    # the link still serves a well-behaved client
+    conn = connect_tcp(link.tcp_address[1])
+    clients.append(conn)
+    conn.mav.heartbeat_send(6, 8, 0, 0, 0)
+    receive_until(link, of_type("HEARTBEAT"))
+
+
+def test_signing_required_refuses_unsigned_and_accepts_signed(make_link, clients, tmp_path: Path) -> None:
+    key_file = tmp_path / "signing.key"
+    key_file.write_text(KEY.hex() + "\n")
+    link = make_link(signing=SigningConfig(key_path=key_file, require=frozenset({"tcp"})))
+    unsigned = connect_tcp(link.tcp_address[1], 255, 190)
+    clients.append(unsigned)
+    unsigned.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+    wait_for(lambda: link.stats.signing_refused >= 1, what="unsigned COMMAND_LONG refused")
+    assert [rx for rx in link.receive() if rx.msg.get_type() == "COMMAND_LONG"] == []
+    unsigned.mav.radio_status_send(100, 90, 50, 10, 10, 0, 0)  # radios cannot sign
+    assert not receive_until(link, of_type("RADIO_STATUS")).signed
+    signed = connect_tcp(link.tcp_address[1], 254, 190)
+    clients.append(signed)
+    signed.setup_signing(KEY, sign_outgoing=True)
+    signed.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+    rx = receive_until(link, of_type("COMMAND_LONG"))
+    assert rx.signed and rx.msg.get_srcSystem() == 254
+    wrong = connect_tcp(link.tcp_address[1], 253, 190)
+    clients.append(wrong)
+    wrong.setup_signing(bytes(31) + b"\x01", sign_outgoing=True)
+    refused = link.stats.signing_refused
+    wrong.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+    wait_for(lambda: link.stats.signing_refused > refused, what="badly signed COMMAND_LONG refused")
+    # and the vehicle signs what it sends
+    link.send(heartbeat(link))
+    hb = recv_type(signed, "HEARTBEAT")
+    assert hb.get_msgbuf()[2] & mavlink2.MAVLINK_IFLAG_SIGNED
+    assert "signing: on" in link.ports_text()
+
+
+def test_signing_not_required_accepts_unsigned_even_with_a_key(make_link, clients, tmp_path: Path) -> None:
+    key_file = tmp_path / "signing.key"
+    key_file.write_text("correct horse battery staple\n")  # a passphrase
+    link = make_link(signing=SigningConfig(key_path=key_file))
+    conn = connect_tcp(link.tcp_address[1])
+    clients.append(conn)
+    conn.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+    assert not receive_until(link, of_type("COMMAND_LONG")).signed
+    # MAVProxy's "signing setup PASSPHRASE" key: SHA-256 of the passphrase
+    conn.setup_signing(hashlib.sha256(b"correct horse battery staple").digest(), sign_outgoing=True)
+    conn.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+    assert receive_until(link, of_type("COMMAND_LONG")).signed
+
+
+def test_setup_signing_from_loopback_sets_and_persists_the_key(make_link, clients, tmp_path: Path) -> None:
+    key_file = tmp_path / "signing.key"
+    tlog = (tmp_path / "run.tlog").open("wb")
+    link = make_link(tlog=tlog, signing=SigningConfig(key_path=key_file, require=frozenset({"*"})))
+    conn = connect_tcp(link.tcp_address[1])
+    clients.append(conn)
+    conn.mav.setup_signing_send(1, 1, list(KEY), 1000)
+    wait_for(key_file.exists, what="key file written")
+    assert key_from_text(key_file.read_text()) == KEY
+    assert key_file.stat().st_mode & 0o077 == 0  # the key is private
+    conn.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+    wait_for(lambda: link.stats.signing_refused >= 1, what="unsigned refused once a key is set")
+    assert all(rx.msg.get_type() != "SETUP_SIGNING" for rx in link.receive())  # never passed on
+    link.close()
+    tlog.close()
+    assert int(key_file.with_name("signing.key.timestamp").read_text()) > 1000
+    assert KEY not in (tmp_path / "run.tlog").read_bytes()  # the key is never logged
+
+
+def test_tlog_holds_every_packet_in_and_out(make_link, clients, tmp_path: Path) -> None:
+    path = tmp_path / "run.tlog"
+    with path.open("wb") as tlog:
+        link = make_link(tlog=tlog)
+        conn = connect_tcp(link.tcp_address[1])
+        clients.append(conn)
+        wait_for(lambda: len(link.links()) == 1, what="client")
+        link.send(heartbeat(link))
+        recv_type(conn, "HEARTBEAT")
+        conn.mav.ping_send(5, 6, 0, 0)
+        receive_until(link, of_type("PING"))
+        link.close()
+    log = mavutil.mavlink_connection(str(path))
+    seen = []
+    while (msg := log.recv_match()) is not None:
+        seen.append((msg.get_type(), msg.get_srcSystem()))
+        assert abs(msg._timestamp - time.time()) < 60  # the 8-byte big-endian µs stamp
+    log.close()
+    assert ("HEARTBEAT", 1) in seen and ("PING", 255) in seen
+
+
+def test_a_taken_port_is_a_one_line_error(make_link) -> None:
+    link = make_link()
+    with pytest.raises(LinkError) as error:
+        MavlinkLink(LinkConfig(tcp_port=link.tcp_address[1], udp_targets=())).start()
+    assert "\n" not in str(error.value) and str(link.tcp_address[1]) in str(error.value)
+    assert "instance" in str(error.value)
+
+
+def test_ports_text_names_every_port(make_link) -> None:
+    target = free_udp_port()
+    link = make_link(udp_targets=(UdpTarget("127.0.0.1", target, 0, "QGroundControl"),))
+    text = link.ports_text()
+    assert f"tcp server 127.0.0.1:{link.tcp_address[1]}" in text
+    assert f"-> 127.0.0.1:{target}  (QGroundControl)" in text
+    assert "signing: off" in text
