@@ -1,0 +1,142 @@
+"""A real vehicle for system tests: ``vsbot firmware`` and ``vsbot plant`` as processes, on free ports.
+
+Each stack has its own zenoh endpoint, TCP port, UDP output and parameter file in a temporary folder, so
+tests never meet each other's robots or the user's files. ``gcs(...)`` runs ``vsbot gcs`` against it;
+``mavlink()`` opens a raw pymavlink connection as a ground station would.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil
+
+from tests.conftest import REPO_ROOT
+
+
+def free_port(kind: int = socket.SOCK_STREAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class VehicleStack:
+    def __init__(self, folder: Path, *, lockstep: bool = True, firmware_args: tuple[str, ...] = ()) -> None:
+        self.folder = folder
+        folder.mkdir(parents=True, exist_ok=True)
+        self.tcp_port = free_port()
+        self.udp_port = free_port(socket.SOCK_DGRAM)
+        self.zenoh = f"zenoh:tcp/127.0.0.1:{free_port()}"
+        self.params = folder / "params.json"
+        self.lockstep = lockstep
+        self.firmware_args = firmware_args
+        self.firmware: subprocess.Popen | None = None
+        self.plant: subprocess.Popen | None = None
+
+    @property
+    def connect(self) -> str:
+        return f"tcp:127.0.0.1:{self.tcp_port}"
+
+    def _spawn(self, role: str, *args: str) -> subprocess.Popen:
+        command = [sys.executable, "-m", "vsbot", role, "--vehicle", "wmr", "--bus", self.zenoh, "--channel", "sys"]
+        log = open(self.folder / f"{role}.log", "ab")  # noqa: SIM115 - closed with the process in stop()
+        return subprocess.Popen([*command, *args], stdout=log, stderr=subprocess.STDOUT, cwd=self.folder)
+
+    def start_firmware(self) -> None:
+        self.firmware = self._spawn(
+            "firmware",
+            "--tcp-port", str(self.tcp_port), "--udp-out", f"127.0.0.1:{self.udp_port}", "--udp-any-local-port",
+            "--params", str(self.params), "--out", str(self.folder / "fw"), *self.firmware_args,
+        )  # fmt: skip
+
+    def start_plant(self) -> None:
+        self.plant = self._spawn("plant", "--lockstep" if self.lockstep else "--realtime", "--wait-firmware", "60")
+
+    def start(self) -> VehicleStack:
+        self.start_firmware()
+        self.start_plant()
+        self.wait_heartbeat()
+        return self
+
+    def wait_heartbeat(self, timeout_s: float = 30.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if self.firmware is not None and self.firmware.poll() is not None:
+                raise AssertionError(f"firmware exited: {self.log('firmware')}")
+            try:
+                with socket.create_connection(("127.0.0.1", self.tcp_port), timeout=0.5):
+                    return
+            except OSError:
+                time.sleep(0.1)
+        raise AssertionError(f"no MAVLink server on {self.tcp_port}: {self.log('firmware')}")
+
+    def log(self, role: str) -> str:
+        path = self.folder / f"{role}.log"
+        return path.read_text(errors="replace")[-3000:] if path.exists() else ""
+
+    def stop_firmware(self) -> None:
+        _stop(self.firmware)
+        self.firmware = None
+
+    def stop(self) -> None:
+        _stop(self.plant)
+        _stop(self.firmware)
+        self.plant = self.firmware = None
+
+    def gcs(self, *args: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess:
+        command = [sys.executable, "-m", "vsbot", "gcs", "--connect", self.connect, "--quiet", *args]
+        return subprocess.run(command, capture_output=True, text=True, timeout=timeout_s, cwd=REPO_ROOT)
+
+    def mavlink(self, source_system: int = 255, source_component: int = 190):
+        """A raw ground-station connection that has seen the vehicle's heartbeat."""
+        link = mavutil.mavlink_connection(
+            self.connect, source_system=source_system, source_component=source_component, autoreconnect=False
+        )
+        if link.wait_heartbeat(timeout=10) is None:
+            raise AssertionError("no heartbeat")
+        return link
+
+
+def _stop(process: subprocess.Popen | None) -> None:
+    if process is None or process.poll() is not None:
+        return
+    process.send_signal(signal.SIGINT)
+    try:
+        process.wait(timeout=20)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()
+
+
+def recv(link, types, timeout_s: float = 5.0, predicate=lambda _m: True):
+    """The next message of ``types`` that satisfies ``predicate``, or None after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        msg = link.recv_match(type=types, blocking=True, timeout=max(0.01, deadline - time.monotonic()))
+        if msg is not None and predicate(msg):
+            return msg
+    return None
+
+
+def command(link, cmd: int, *params: float, target_system: int = 1, timeout_s: float = 5.0):
+    """COMMAND_LONG and its ACK; returns (ack, texts received meanwhile)."""
+    values = [*params, *[0.0] * (7 - len(params))]
+    link.mav.command_long_send(target_system, 1, cmd, 0, *values)
+    texts = []
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        msg = link.recv_match(type=["COMMAND_ACK", "STATUSTEXT"], blocking=True, timeout=0.2)
+        if msg is None:
+            continue
+        if msg.get_type() == "STATUSTEXT":
+            texts.append(msg.text)
+        elif msg.command == cmd:
+            return msg, texts
+    return None, texts
