@@ -258,7 +258,7 @@ class MavlinkService:
         self._default_interval_s = {msg_id: 1.0 / hz for msg_id, hz in DEFAULT_RATES_HZ.items()}
         self._interval_s: dict[int, float | None] = dict(self._default_interval_s)
         self._next_due_s: dict[int, float] = {}
-        self._next_any_s = -math.inf  # the first poll sends every stream once
+        self._next_any_s = math.inf  # set by the first poll
         self._started = False
         self._status_cache: VehicleStatus | None = None
         self._heartbeat_now = False
@@ -308,6 +308,9 @@ class MavlinkService:
             self._started = True
             # The vehicle learns the persisted values at its first tick boundary with a link.
             self._vehicle.params_changed(self._params.values())
+            # Every stream goes out once at the first poll, then at its rate.
+            self._next_due_s = {msg_id: now_s for msg_id, iv in self._interval_s.items() if iv is not None}
+            self._next_any_s = now_s
         for rx in self._link.receive():
             self._on_message(rx, now_s)
         self._mission_output(self._missions.poll(now_s))
@@ -753,8 +756,6 @@ class MavlinkService:
     # --- streams -------------------------------------------------------------------------------------
 
     def _send_due_streams(self, now_s: float) -> None:
-        if not self._next_due_s and self._next_any_s == -math.inf:
-            self._next_due_s = {msg_id: now_s for msg_id, iv in self._interval_s.items() if iv is not None}
         status = self._status()
         next_any = math.inf
         for msg_id, due_s in self._next_due_s.items():

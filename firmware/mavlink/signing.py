@@ -16,7 +16,9 @@ module only decides the policy and keeps the key file.
   ``signing setup PASSPHRASE`` and QGroundControl derive it;
 - 64 zeros: signing disabled (what an all-zero SETUP_SIGNING leaves behind).
 
-A SETUP_SIGNING from a secure link replaces the file with the new key in hex (mode 0600, atomic write).
+A SETUP_SIGNING is accepted only from a loopback peer, and on a link that requires signatures while a key
+is in force it must itself be signed with that key (so nobody can replace a key without knowing it). It
+replaces the file with the new key in hex (mode 0600, atomic write).
 The signing timestamp (10 µs units since 2015-01-01 UTC) is kept beside it in ``<key file>.timestamp``
 and written about once a minute, so that after a restart the vehicle never signs with a timestamp older
 than one it used before (replay protection); on start the timestamp is max(stored, clock). The key is

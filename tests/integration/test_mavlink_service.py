@@ -462,3 +462,88 @@ def test_the_service_refuses_ids_that_differ_from_the_links(tmp_path: Path) -> N
     link = MavlinkLink(LinkConfig(tcp_port=None, udp_targets=(), sysid=2))
     with pytest.raises(ValueError, match="differ"):
         MavlinkService(link, FakeVehicle(), ParamStore("wmr", None), FakeMissions(), sysid=1)
+
+
+# --- the poll itself, without sockets ------------------------------------------------------------------
+
+
+class RecordingLink(MavlinkLink):
+    """A link that is never started: hands out queued messages and records what is sent."""
+
+    def __init__(self) -> None:
+        super().__init__(LinkConfig(tcp_port=None, udp_targets=()))
+        self.inbox: list = []
+        self.sent: list = []
+
+    def receive(self) -> list:
+        out, self.inbox = self.inbox, []
+        return out
+
+    def send(self, msg: Any, link: str | None = None) -> bool:
+        self.sent.append((msg, link))
+        return True
+
+
+class CountingVehicle(FakeVehicle):
+    def __init__(self) -> None:
+        super().__init__()
+        self.status_calls = 0
+
+    def status(self):  # type: ignore[override]
+        self.status_calls += 1
+        return super().status()
+
+
+def _rx(msg: Any, link: str = "tcp:127.0.0.1:9") -> Any:
+    from firmware.mavlink.link import Received
+
+    msg.pack(M.MAVLink(None, GCS_SYSID, GCS_COMPID))  # sets the header (source ids) as a received one has
+    return Received(msg, link, False)
+
+
+def test_an_idle_poll_does_no_work_and_streams_keep_their_rates() -> None:
+    link, vehicle = RecordingLink(), CountingVehicle()
+    service = MavlinkService(link, vehicle, ParamStore("wmr", None), FakeMissions())
+    service.poll(100.0)
+    first = [m.get_type() for m, _ in link.sent]
+    assert {"HEARTBEAT", "SYS_STATUS", "ATTITUDE", "GLOBAL_POSITION_INT", "HOME_POSITION"} <= set(first)
+    link.sent.clear()
+    calls = vehicle.status_calls
+    for step in range(1, 60):  # 1 kHz polls for 59 ms: only ATTITUDE (15 Hz) falls due at 66.7 ms
+        service.poll(100.0 + step * 0.001)
+    assert link.sent == [] and vehicle.status_calls == calls
+    for step in range(60, 2005):  # to 2.004 s: clear of float rounding at the 2 s boundary
+        service.poll(100.0 + step * 0.001)
+    counts: dict[str, int] = {}
+    for msg, _ in link.sent:
+        counts[msg.get_type()] = counts.get(msg.get_type(), 0) + 1
+    assert counts["HEARTBEAT"] == 2 and counts["ATTITUDE"] == 30 and counts["GLOBAL_POSITION_INT"] == 10
+    assert counts["HOME_POSITION"] == 1 and "GPS_GLOBAL_ORIGIN" not in counts
+
+
+def test_set_message_interval_in_the_very_first_poll_keeps_the_other_streams() -> None:
+    link = RecordingLink()
+    service = MavlinkService(link, FakeVehicle(), ParamStore("wmr", None), FakeMissions())
+    link.inbox = [_rx(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 30, 1e6, 0, 0, 0, 0, 0))]
+    service.poll(0.0)
+    types = [m.get_type() for m, _ in link.sent]
+    assert types[0] == "COMMAND_ACK" and "HEARTBEAT" in types and "GLOBAL_POSITION_INT" in types
+    link.sent.clear()
+    for step in range(1, 1001):
+        service.poll(step * 0.001)
+    assert sum(m.get_type() == "ATTITUDE" for m, _ in link.sent) == 1  # 1 Hz now
+    assert sum(m.get_type() == "GLOBAL_POSITION_INT" for m, _ in link.sent) == 5
+
+
+def test_param_list_is_paced() -> None:
+    link = RecordingLink()
+    service = MavlinkService(link, FakeVehicle(), ParamStore("wmr", None), FakeMissions())
+    service.poll(0.0)
+    link.sent.clear()
+    link.inbox = [_rx(M.MAVLink_param_request_list_message(1, 1))]
+    service.poll(1.0)
+    assert sum(m.get_type() == "PARAM_VALUE" for m, _ in link.sent) == 10
+    service.poll(1.001)  # the next burst waits 50 ms
+    assert sum(m.get_type() == "PARAM_VALUE" for m, _ in link.sent) == 10
+    service.poll(1.06)
+    assert sum(m.get_type() == "PARAM_VALUE" for m, _ in link.sent) == 20
