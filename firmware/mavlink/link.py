@@ -154,7 +154,6 @@ class _Conn:
         "sock",
         "tcp",
         "txbuf",
-        "want_write",
         "writing",
     )
 
@@ -166,7 +165,6 @@ class _Conn:
         self.closed = False
         self.configured = False  # a configured UDP target: never forgotten
         self.last_heard_s = time.monotonic()
-        self.want_write = False  # the firmware thread left bytes in txbuf for the I/O thread
         self.writing = False  # registered for EVENT_WRITE
 
 
@@ -404,8 +402,7 @@ class MavlinkLink:
             return
         if sent < len(data):
             conn.txbuf += data[sent:]
-            conn.want_write = True
-            self._wake()
+            self._wake()  # the I/O thread registers for EVENT_WRITE and sends the rest
 
     def _wake(self) -> None:
         if self._wake_w is not None:
@@ -565,7 +562,6 @@ class MavlinkLink:
                 events = selectors.EVENT_READ | (selectors.EVENT_WRITE if want else 0)
                 self._selector.modify(conn.sock, events, ("tcp", conn))
                 conn.writing = want
-            conn.want_write = False
 
     def _drop_tcp(self, conn: _Conn) -> None:
         with self._lock:
