@@ -42,7 +42,10 @@ NODE_BOOT, NODE_OPERATIONAL, NODE_FAULT = 0, 1, 2
 class FirmwareTiming:
     period_s: float = 0.001
     sensor_fault_ticks: int = 20  # ticks in a row without valid sensor frames before FAILSAFE
-    sensor_timeout_s: float = 0.1  # wall-clock silence before FAILSAFE (process shell), real time
+    # Wall-clock silence before FAILSAFE (process shell), real time. A real ECU would trip sooner; on this
+    # project's shared 2-core machine two Python processes see gaps of up to ~110 ms between frames in
+    # healthy real-time runs (measured), so 0.25 s keeps false trips out and still stops a runaway quickly.
+    sensor_timeout_s: float = 0.25
     # In lockstep the plant may pause (it is a simulation on a shared machine) without the sensors
     # failing; a killed plant is still noticed, a little later.
     lockstep_sensor_timeout_s: float = 0.5
@@ -137,6 +140,8 @@ class WmrFirmwareNode:
         if fresh:
             self._last = (enc[1], enc[2], gyro[1])
             self._missing_in_a_row = 0
+            if self.vehicle is not None:
+                self._lost = False  # the vehicle decides whether the loss latched (armed) or not
         else:
             self.missing_sensor_ticks += 1
             self._missing_in_a_row += 1
@@ -171,6 +176,8 @@ class WmrFirmwareNode:
             self.events.append("sensor frames lost: FAILSAFE")
             if self.vehicle is not None:
                 self.vehicle.sensors_lost()
+        if self.vehicle is not None and not self.vehicle.failsafe:
+            return [self.heartbeat()]  # disarmed: the driver is off already; nothing latches
         self.state = self.state._replace(mode=WmrMode.FAILSAFE, tau_r_nm=0.0, tau_l_nm=0.0)
         return [
             self.encoder.message("WMR_WHEEL_CMD", {"Enable": 0, "TorqueRight_Nm": 0.0, "TorqueLeft_Nm": 0.0}),

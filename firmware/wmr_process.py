@@ -30,7 +30,8 @@ class FirmwareRunStats:
     e2e_errors: int = 0
     counter_jumps: int = 0
     missing_sensor_ticks: int = 0
-    failsafe: bool = False
+    failsafe: bool = False  # sensor frames were lost (for the timeout) at least once
+    sensor_losses: int = 0
     failsafe_reaction_s: float | None = None  # from the last valid frame to the zero command
     control_step_p50_us: float | None = None
     control_step_p99_us: float | None = None
@@ -60,11 +61,12 @@ def _run_firmware(
 
     ``between_ticks(now_s)`` (the MAVLink services) runs after each tick's command went out and whenever
     the bus is idle, so that ground-station requests apply at tick boundaries. With it the firmware
-    outlives a lost plant: it reports Failsafe to the ground stations until stopped.
+    outlives a lost plant and serves the ground stations until stopped.
     """
     stop = stop or threading.Event()
     stats = FirmwareRunStats()
     started = False
+    lost = False  # sensor frames silent for the timeout, not yet back
     last_valid = time.monotonic()
     next_announce = 0.0
     begin = time.monotonic()
@@ -84,25 +86,28 @@ def _run_firmware(
         if message is None and started and now - last_valid > node.sensor_timeout_s:
             # One last look: a frame that waited while this process itself was descheduled is no loss.
             message = bus.recv(0)
-            if message is None:
+            if message is None and not lost:
+                lost = True
                 for answer in node.sensors_lost():
                     bus.send(answer)
                 stats.failsafe = True
-                stats.failsafe_reaction_s = time.monotonic() - last_valid
-                stats.stopped_by = "sensor frames lost"
-                _linger(node, bus, linger_s, between_ticks)
+                stats.sensor_losses += 1
+                if stats.failsafe_reaction_s is None:
+                    stats.failsafe_reaction_s = time.monotonic() - last_valid
                 if between_ticks is None:
+                    stats.stopped_by = "sensor frames lost"
+                    _linger(node, bus, linger_s)
                     break
-                _serve_until_stopped(stop, between_ticks)
-                break
+                # With ground stations the firmware serves on: a disarmed robot recovers when the frames
+                # return, an armed one stays in Failsafe (the vehicle latches it) and reports it.
         if message is not None:
             errors_before = node.e2e_errors + node.counter_jumps
             answers = node.handle(message)
             if node.e2e_errors + node.counter_jumps == errors_before:
                 started = True
+                lost = False
                 last_valid = now
-            for answer in answers:
-                bus.send(answer)
+            _send_all(bus, answers)
             if answers and between_ticks is not None:  # a tick was handled: a tick boundary
                 between_ticks(now)
             if ticks is not None and node.telemetry and node.telemetry[-1].tick >= ticks - 1:
@@ -120,23 +125,26 @@ def _run_firmware(
     return stats
 
 
-def _linger(
-    node: WmrFirmwareNode, bus: can.BusABC, linger_s: float, between_ticks: Callable[[float], None] | None
-) -> None:
+def _send_all(bus: can.BusABC, messages: list[can.Message]) -> None:
+    """A tick's answers (the command, at times a heartbeat) in one write where the bus can batch.
+
+    Two small writes back to back on a TCP link can meet Nagle's algorithm and the peer's delayed ACK
+    (tens of milliseconds); one write cannot.
+    """
+    if len(messages) > 1 and (send_batch := getattr(bus, "send_batch", None)) is not None:
+        send_batch(messages)
+    else:
+        for message in messages:
+            bus.send(message)
+
+
+def _linger(node: WmrFirmwareNode, bus: can.BusABC, linger_s: float) -> None:
     """Keep commanding zero for a moment, so that a plant that is still there coasts to a stop."""
     end = time.monotonic() + linger_s
     while time.monotonic() < end:
         for answer in node.sensors_lost():
             bus.send(answer)
-        if between_ticks is not None:
-            between_ticks(time.monotonic())
         time.sleep(0.02)
-
-
-def _serve_until_stopped(stop: threading.Event, between_ticks: Callable[[float], None]) -> None:
-    """No plant any more: keep the ground stations served (Failsafe in every heartbeat) until stopped."""
-    while not stop.wait(0.01):
-        between_ticks(time.monotonic())
 
 
 @contextmanager

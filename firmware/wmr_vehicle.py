@@ -112,8 +112,8 @@ class WmrVehicle:
         """One tick: the supervisor picks the reference, the tracker makes the command."""
         self._tick = inputs.tick
         self._sensors_ok = not inputs.sensor_fault
-        if (inputs.sensor_fault or state.mode is WmrMode.FAILSAFE) and not self._failsafe:
-            self._enter_failsafe()
+        if inputs.sensor_fault and self.sup.armed and not self._failsafe:
+            self._enter_failsafe()  # disarmed, a fault only fails the pre-arm check until frames return
         if self.sup.mode is modes.SCENARIO and self.scenario is not None:
             state, command, telemetry, texts = control_step(state, inputs, self.scenario, self.config, self.dt_s)
         else:
@@ -128,11 +128,21 @@ class WmrVehicle:
         self._last = telemetry
         return state, command, telemetry, texts
 
+    @property
+    def failsafe(self) -> bool:
+        return self._failsafe
+
     def sensors_lost(self) -> None:
-        """The process saw no sensor frames for the timeout (there are no ticks to notice it)."""
-        if not self._failsafe:
-            self._sensors_ok = False
+        """The process saw no sensor frames for the timeout (there are no ticks to notice it).
+
+        Armed, that latches Failsafe; disarmed (zero torque already) it fails the pre-arm checks until
+        the frames return.
+        """
+        self._sensors_ok = False
+        if self.sup.armed and not self._failsafe:
             self._enter_failsafe()
+        elif not self._failsafe:
+            self._events.append(VehicleEvent("text", "sensor frames lost (disarmed)", sv.SEVERITY_WARNING))
 
     def _enter_failsafe(self) -> None:
         self._failsafe = True

@@ -85,7 +85,7 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("NAV_DDW_MAX", 4.0, 0.01, 40.0, "rad/s^3", "path generator: angular jerk limit"),
     ParamSpec("NAV_CORNER_TOL", 0.1, 0.005, 5.0, "m", "path generator: how far a cut corner may pass a waypoint"),
     ParamSpec("NAV_ACC_RAD", 0.2, 0.01, 100.0, "m", "waypoint acceptance radius when the item gives none"),
-    ParamSpec("FS_SENSOR_TO", 0.1, 0.01, 5.0, "s", "real time: silence of the sensor frames before FAILSAFE"),
+    ParamSpec("FS_SENSOR_TO", 0.25, 0.01, 5.0, "s", "real time: silence of the sensor frames before FAILSAFE"),
     ParamSpec("FS_LOCK_TO", 0.5, 0.05, 10.0, "s", "lockstep: silence of the sensor frames before FAILSAFE"),
     ParamSpec(
         "FS_SENSOR_TICKS", 20.0, 1.0, 1000.0, "ticks", "ticks with stale sensor frames before FAILSAFE", integer=True

@@ -2,7 +2,7 @@
 
 - Firmware killed: the plant stops waiting for commands after its lockstep timeout, and its motor
   driver's watchdog zeroes the torque ``watchdog_s`` (20 ms of plant time) after the last command.
-- Plant killed: the firmware sees no valid frame for ``sensor_timeout_s`` (0.1 s of wall time), enters
+- Plant killed: the firmware sees no valid frame for ``sensor_timeout_s`` of wall time (0.5 s in lockstep), enters
   FAILSAFE and commands zero torque with the driver disabled.
 """
 
