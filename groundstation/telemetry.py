@@ -2,9 +2,9 @@
 
 Frames: MAVLink's LOCAL_POSITION_NED (x north, y east) is turned into the world frame ENU of
 ``protocol.geo`` (x east, y north, theta CCW from east), so the numbers match the firmware's and the
-plant's logs. Wheel outputs: ACTUATOR_OUTPUT_STATUS.actuator[0], [1] are shown as the right and left wheel
-torques in N m (the order of ``VehicleStatus.tau_r_nm``, ``tau_l_nm``); SERVO_OUTPUT_RAW servo1/servo2 as
-the pseudo-PWM microseconds the vehicle sends for MAVProxy and QGroundControl.
+plant's logs. Wheel outputs as ``protocol.wheel_outputs`` defines them: ACTUATOR_OUTPUT_STATUS gives each
+wheel's torque as a fraction of the torque limit (left, right); SERVO_OUTPUT_RAW servo1/servo2 the same as
+pseudo-PWM microseconds.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ import math
 from typing import Any
 
 from groundstation.connection import VehicleLink, mavlink, short_enum_name
+from protocol import wheel_outputs
 from protocol.geo import theta_of_yaw
 from protocol.modes import mode_by_custom_mode
 
@@ -100,8 +101,8 @@ def snapshot(link: VehicleLink, recent_texts: int = 5) -> dict[str, Any]:
     actuators = latest.get("ACTUATOR_OUTPUT_STATUS")
     servo = latest.get("SERVO_OUTPUT_RAW")
     out["outputs"] = {
-        "tau_r_nm": actuators.actuator[0] if actuators is not None else None,
-        "tau_l_nm": actuators.actuator[1] if actuators is not None else None,
+        "torque_left": actuators.actuator[wheel_outputs.ACTUATOR_LEFT] if actuators is not None else None,
+        "torque_right": actuators.actuator[wheel_outputs.ACTUATOR_RIGHT] if actuators is not None else None,
         "servo1_us": servo.servo1_raw if servo is not None else None,
         "servo2_us": servo.servo2_raw if servo is not None else None,
     }

@@ -55,6 +55,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from firmware.mavlink.link import MavlinkLink, Received
 from firmware.mavlink.param_store import ParamError, ParamSaveError, ParamStore
 from firmware.vehicle_api import MISSION_STATE_NO_MISSION, VehicleApi, VehicleEvent, VehicleStatus
+from protocol import wheel_outputs
 from protocol.geo import Origin, yaw_ned_rad
 from protocol.modes import MISSION, RETURN, ModeError, decode_set_mode, mode_by_standard_mode
 
@@ -922,19 +923,20 @@ class MavlinkService:
 
     @staticmethod
     def _normalised_torques(s: VehicleStatus) -> tuple[float, float]:
+        """(left, right) as protocol.wheel_outputs defines them."""
         limit = s.torque_limit_nm
-        if limit <= 0:
-            return 0.0, 0.0
-        return _clamp(s.tau_l_nm / limit, -1.0, 1.0), _clamp(s.tau_r_nm / limit, -1.0, 1.0)
+        return wheel_outputs.normalised(s.tau_l_nm, limit), wheel_outputs.normalised(s.tau_r_nm, limit)
 
     def _servo_output_raw(self, s: VehicleStatus) -> Any:
         left, right = self._normalised_torques(s)
-        pwm_l, pwm_r = (round(1500 + 500 * u) for u in (left, right))
+        pwm_l, pwm_r = wheel_outputs.pwm_us(left), wheel_outputs.pwm_us(right)
         return self._mav.servo_output_raw_encode(int(s.time_s * 1e6) & 0xFFFFFFFF, 0, pwm_l, pwm_r, 0, 0, 0, 0, 0, 0)
 
     def _actuator_output_status(self, s: VehicleStatus) -> Any:
         left, right = self._normalised_torques(s)
-        return self._mav.actuator_output_status_encode(int(s.time_s * 1e6), 2, [left, right] + [0.0] * 30)
+        actuators = [0.0] * 32
+        actuators[wheel_outputs.ACTUATOR_LEFT], actuators[wheel_outputs.ACTUATOR_RIGHT] = left, right
+        return self._mav.actuator_output_status_encode(int(s.time_s * 1e6), 2, actuators)
 
     def _autopilot_version(self, _s: VehicleStatus) -> Any:
         py = sys.version_info

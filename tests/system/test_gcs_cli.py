@@ -282,5 +282,5 @@ def test_params(vehicle: FakeVehicle, home: Path) -> None:
 def test_watch_once(vehicle: FakeVehicle, home: Path) -> None:
     result = gcs("--connect", vehicle.url, "watch", "--once", home=home)
     assert result.returncode == 0, result.stderr
-    for expected in ("Hold", "cross-track 0.012 m", "tau_r 0.500 N m", "tau_l -0.250 N m", "1550/1475"):
+    for expected in ("Hold", "cross-track 0.012 m", "torque left +50 %", "right -25 %", "1550/1475"):
         assert expected in result.stdout

@@ -161,6 +161,10 @@ def _gather(link: VehicleLink, duration_s: float) -> None:
         link.poll(deadline - time.monotonic())
 
 
+def _percent(fraction: float | None) -> str:
+    return "-" if fraction is None else f"{100 * fraction:+.0f} %"
+
+
 def _fmt(value: float | None, unit: str = "", digits: int = 3) -> str:
     return "-" if value is None else f"{value:.{digits}f}{unit}"
 
@@ -244,7 +248,7 @@ def _watch_table(snap: dict):
     out = snap["outputs"]
     table.add_row(
         "wheels",
-        f"tau_r {_fmt(out['tau_r_nm'], ' N m')}  tau_l {_fmt(out['tau_l_nm'], ' N m')}  "
+        f"torque left {_percent(out['torque_left'])}  right {_percent(out['torque_right'])} of the limit  "
         f"servo {out['servo1_us'] if out['servo1_us'] is not None else '-'}/"
         f"{out['servo2_us'] if out['servo2_us'] is not None else '-'} us",
     )
