@@ -54,10 +54,10 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from firmware.mavlink.link import MavlinkLink, Received
 from firmware.mavlink.param_store import ParamError, ParamSaveError, ParamStore
-from firmware.vehicle_api import MISSION_STATE_NO_MISSION, VehicleApi, VehicleEvent, VehicleStatus
+from firmware.vehicle_api import MISSION_STATE_NO_MISSION, MISSION_STATE_PAUSED, VehicleApi, VehicleEvent, VehicleStatus
 from protocol import wheel_outputs
 from protocol.geo import Origin, yaw_ned_rad
-from protocol.modes import MISSION, RETURN, ModeError, decode_set_mode, mode_by_standard_mode
+from protocol.modes import HOLD, MISSION, RETURN, ModeError, decode_set_mode, mode_by_standard_mode
 
 log = logging.getLogger(__name__)
 
@@ -287,6 +287,7 @@ class MavlinkService:
             M.MAV_CMD_MISSION_START: self._cmd_mission_start,
             M.MAV_CMD_DO_SET_MISSION_CURRENT: self._cmd_set_mission_current,
             M.MAV_CMD_NAV_RETURN_TO_LAUNCH: self._cmd_return_to_launch,
+            M.MAV_CMD_DO_PAUSE_CONTINUE: self._cmd_pause_continue,
             M.MAV_CMD_DO_SET_HOME: self._cmd_set_home,
             M.MAV_CMD_GET_HOME_POSITION: self._cmd_get_home_position,
             M.MAV_CMD_REQUEST_MESSAGE: self._cmd_request_message,
@@ -513,6 +514,18 @@ class MavlinkService:
 
     def _cmd_return_to_launch(self, _cmd: _Command, _now_s: float) -> int:
         return self._enter_mode(RETURN)
+
+    def _cmd_pause_continue(self, cmd: _Command, _now_s: float) -> int:
+        """MAV_CMD_DO_PAUSE_CONTINUE: p1 = 0 holds where the robot is (the mission pauses), 1 resumes the
+        paused mission from its current item."""
+        p1 = cmd.p[0]
+        if p1 == 0:
+            return self._enter_mode(HOLD)
+        if p1 == 1:
+            if self._fresh_status().mission_state != MISSION_STATE_PAUSED:
+                return self._refuse("continue: no paused mission to continue")
+            return self._enter_mode(MISSION)
+        return self._refuse(f"DO_PAUSE_CONTINUE param1 must be 0 (pause) or 1 (continue), not {p1:g}")
 
     def _cmd_mission_start(self, cmd: _Command, _now_s: float) -> int:
         p1, p2 = cmd.p[0], cmd.p[1]

@@ -134,10 +134,22 @@ def test_arming_is_refused_with_a_reason_when_a_prearm_check_fails(stack):
     assert "Traceback" not in refused.stderr
 
 
-def test_a_mission_flown_through_the_ground_station(stack):
+def test_a_mission_flown_through_the_ground_station_with_a_pause(stack):
     ok(stack.gcs("mission", "upload", str(MISSIONS / "square.plan")))
     ok(stack.gcs("arm"))
     ok(stack.gcs("start"))
+    link = stack.mavlink()
+    try:
+        assert recv(link, "MISSION_ITEM_REACHED", 60.0) is not None
+        ack, _ = command(link, mav.MAV_CMD_DO_PAUSE_CONTINUE, 0)
+        assert ack.result == mav.MAV_RESULT_ACCEPTED
+        paused = recv(link, "MISSION_CURRENT", 5.0, lambda m: m.mission_state == 4)  # PAUSED
+        assert paused is not None and modes.mode_by_custom_mode(heartbeat(link).custom_mode) is modes.HOLD
+        ack, _ = command(link, mav.MAV_CMD_DO_PAUSE_CONTINUE, 1)
+        assert ack.result == mav.MAV_RESULT_ACCEPTED
+        assert modes.mode_by_custom_mode(heartbeat(link).custom_mode) is modes.MISSION
+    finally:
+        link.close()
     ok(stack.gcs("wait", "--mission-complete", "--timeout", "120", timeout_s=150))
     status = json.loads(ok(stack.gcs("status", "--json")))
     assert status["armed"] is True and status["mode"] == "Hold"
