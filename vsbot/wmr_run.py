@@ -116,12 +116,11 @@ def run_processes(case: WmrCase, out_dir: Path, *, bus: str, channel: str, scena
     out_dir.mkdir(parents=True, exist_ok=True)
     ticks = run_ticks(case, scenario)
     common = ["--vehicle", "wmr", "--scenario", scenario, "--case", case.name, "--bus", bus, "--channel", channel]
-    common += ["--no-mavlink"]  # a batch run: no ports to collide with another run's
     common += ["--seed", str(case.seed), "--ticks", str(ticks), "--out", str(out_dir)]
     command = [sys.executable, "-m", "vsbot"]
     start = time.perf_counter()
     firmware = subprocess.Popen(
-        [*command, "firmware", *common], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        [*command, "firmware", *common, "--no-mavlink"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
     plant = subprocess.Popen(
         [*command, "plant", "--lockstep", *common], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True

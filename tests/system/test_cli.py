@@ -9,7 +9,11 @@ import pytest
 
 from tests.conftest import run_vsbot
 
-SUBCOMMANDS = {"can": ["busload"], "bench": ["bus"], "plant": [], "firmware": [], "up": [], "paper": []}
+SUBCOMMANDS = {
+    "can": ["busload"], "bench": ["bus", "loop"], "plant": [], "firmware": [], "up": [], "paper": [],
+    "gcs": ["status", "mission", "arm", "disarm", "mode", "start", "param", "wait", "watch", "mode-map"],
+    "demo": [],
+}  # fmt: skip
 COMMANDS = [[group, command] for group, commands in SUBCOMMANDS.items() for command in commands] + [
     [group] for group, commands in SUBCOMMANDS.items() if not commands
 ]

@@ -523,8 +523,12 @@ def register(commands) -> None:
 
     up = commands.add_parser(
         "up",
-        help="start plant and firmware as two processes, run a scenario to its end, print a summary",
-        description="Starts 'vsbot plant' and 'vsbot firmware' over the bus, runs the scenario, stops both.",
+        help="start plant and firmware as two processes: a scenario to its end, or until Ctrl-C for ground stations",
+        description=(
+            "Starts 'vsbot plant' and 'vsbot firmware' over the bus. With --scenario or --waypoints: runs it to "
+            "its end, stops both and prints a summary. Without: both run in real time until Ctrl-C, the firmware "
+            "serving MAVLink ground stations (vsbot gcs, MAVProxy, QGroundControl, MAVSDK) on the printed ports."
+        ),
     )
     up.add_argument("--vehicle", required=True, choices=["wmr", "wmr-mj"], help="wmr, or wmr-mj: its MuJoCo plant")
     up.add_argument(
