@@ -134,26 +134,38 @@ def test_arming_is_refused_with_a_reason_when_a_prearm_check_fails(stack):
     assert "Traceback" not in refused.stderr
 
 
+def in_mode(link, mode, timeout_s: float = 5.0):
+    """The first heartbeat that reports ``mode`` (None when none does within ``timeout_s``)."""
+    return recv(
+        link,
+        "HEARTBEAT",
+        timeout_s,
+        lambda m: m.get_srcComponent() == 1 and modes.mode_by_custom_mode(m.custom_mode) is mode,
+    )
+
+
 def test_a_mission_flown_through_the_ground_station_with_a_pause(stack):
     ok(stack.gcs("mission", "upload", str(MISSIONS / "square.plan")))
     ok(stack.gcs("arm"))
-    ok(stack.gcs("start"))
-    link = stack.mavlink()
     try:
-        assert recv(link, "MISSION_ITEM_REACHED", 60.0) is not None
-        ack, _ = command(link, mav.MAV_CMD_DO_PAUSE_CONTINUE, 0)
-        assert ack.result == mav.MAV_RESULT_ACCEPTED
-        paused = recv(link, "MISSION_CURRENT", 5.0, lambda m: m.mission_state == 4)  # PAUSED
-        assert paused is not None and modes.mode_by_custom_mode(heartbeat(link).custom_mode) is modes.HOLD
-        ack, _ = command(link, mav.MAV_CMD_DO_PAUSE_CONTINUE, 1)
-        assert ack.result == mav.MAV_RESULT_ACCEPTED
-        assert modes.mode_by_custom_mode(heartbeat(link).custom_mode) is modes.MISSION
+        ok(stack.gcs("start"))
+        link = stack.mavlink()
+        try:
+            assert recv(link, "MISSION_ITEM_REACHED", 60.0) is not None
+            ack, _ = command(link, mav.MAV_CMD_DO_PAUSE_CONTINUE, 0)
+            assert ack.result == mav.MAV_RESULT_ACCEPTED
+            assert in_mode(link, modes.HOLD) is not None
+            assert recv(link, "MISSION_CURRENT", 5.0, lambda m: m.mission_state == 4) is not None  # PAUSED
+            ack, _ = command(link, mav.MAV_CMD_DO_PAUSE_CONTINUE, 1)
+            assert ack.result == mav.MAV_RESULT_ACCEPTED
+            assert in_mode(link, modes.MISSION) is not None
+        finally:
+            link.close()
+        ok(stack.gcs("wait", "--mission-complete", "--timeout", "120", timeout_s=150))
+        status = json.loads(ok(stack.gcs("status", "--json")))
+        assert status["armed"] is True and status["mode"] == "Hold"
     finally:
-        link.close()
-    ok(stack.gcs("wait", "--mission-complete", "--timeout", "120", timeout_s=150))
-    status = json.loads(ok(stack.gcs("status", "--json")))
-    assert status["armed"] is True and status["mode"] == "Hold"
-    ok(stack.gcs("disarm"))
+        ok(stack.gcs("disarm"))
 
 
 def test_bad_input_is_refused_with_the_specific_result_and_state_unchanged(stack):
