@@ -54,7 +54,14 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from firmware.mavlink.link import MavlinkLink, Received
 from firmware.mavlink.param_store import ParamError, ParamSaveError, ParamStore
-from firmware.vehicle_api import MISSION_STATE_NO_MISSION, MISSION_STATE_PAUSED, VehicleApi, VehicleEvent, VehicleStatus
+from firmware.vehicle_api import (
+    MISSION_STATE_COMPLETE,
+    MISSION_STATE_NO_MISSION,
+    MISSION_STATE_PAUSED,
+    VehicleApi,
+    VehicleEvent,
+    VehicleStatus,
+)
 from protocol import wheel_outputs
 from protocol.geo import Origin, yaw_ned_rad
 from protocol.modes import HOLD, MISSION, RETURN, ModeError, decode_set_mode, mode_by_standard_mode
@@ -418,6 +425,11 @@ class MavlinkService:
                 self._broadcast(self._mission_current(self._status()))
             elif event.kind == "mode":
                 self._heartbeat_now = True
+                self._status_cache = None
+                if self._status().mission_state == MISSION_STATE_COMPLETE:
+                    # The mode change that ends a mission: MISSION_CURRENT says COMPLETE at once, not up to 1 s
+                    # later; MAVSDK's is_mission_finished() is false until it sees that (checklist §6).
+                    self._broadcast(self._mission_current(self._status()))
             elif event.kind == "params":
                 # The vehicle changed parameters itself; ground stations must hear the values (checklist §7).
                 for name in event.names:
