@@ -55,7 +55,6 @@ from pymavlink.dialects.v20 import common as mavlink2
 from firmware.mavlink.link import MavlinkLink, Received
 from firmware.mavlink.param_store import ParamError, ParamSaveError, ParamStore
 from firmware.vehicle_api import (
-    MISSION_STATE_COMPLETE,
     MISSION_STATE_NO_MISSION,
     MISSION_STATE_PAUSED,
     VehicleApi,
@@ -426,10 +425,10 @@ class MavlinkService:
             elif event.kind == "mode":
                 self._heartbeat_now = True
                 self._status_cache = None
-                if self._status().mission_state == MISSION_STATE_COMPLETE:
-                    # The mode change that ends a mission: MISSION_CURRENT says COMPLETE at once, not up to 1 s
-                    # later; MAVSDK's is_mission_finished() is false until it sees that (checklist §6).
-                    self._broadcast(self._mission_current(self._status()))
+                # A mode change moves the mission state (ACTIVE, PAUSED, COMPLETE): MISSION_CURRENT says so at
+                # once (checklist §6: on every change), not up to 1 s later with the stream; MAVSDK's
+                # is_mission_finished() stays false until it sees COMPLETE.
+                self._broadcast(self._mission_current(self._status()))
             elif event.kind == "params":
                 # The vehicle changed parameters itself; ground stations must hear the values (checklist §7).
                 for name in event.names:

@@ -156,7 +156,13 @@ def test_a_mission_flown_through_the_ground_station_with_a_pause(stack):
             assert ack.result == mav.MAV_RESULT_ACCEPTED
             assert in_mode(link, modes.HOLD) is not None
             assert recv(link, "MISSION_CURRENT", 5.0, lambda m: m.mission_state == 4) is not None  # PAUSED
-            ack, _ = command(link, mav.MAV_CMD_DO_PAUSE_CONTINUE, 1)
+            deadline = time.monotonic() + 10.0
+            while True:  # continue is refused while the robot still brakes to its hold posture
+                ack, texts = command(link, mav.MAV_CMD_DO_PAUSE_CONTINUE, 1)
+                if ack.result == mav.MAV_RESULT_ACCEPTED or time.monotonic() > deadline:
+                    break
+                assert any("at rest" in text for text in texts), texts
+                time.sleep(0.2)
             assert ack.result == mav.MAV_RESULT_ACCEPTED
             assert in_mode(link, modes.MISSION) is not None
         finally:
