@@ -179,9 +179,8 @@ class WmrVehicle:
         t = self._last
         sup = self.sup
         if t is None:
-            pose, ref, zeros = self.config.start_pose, self.config.start_pose, (0.0,) * 7
+            pose = ref = self.config.start_pose  # before the first tick
             v = w = x_ec = y_ec = th_ec = v_e = w_e = tau_r = tau_l = 0.0
-            del zeros
         else:
             pose, ref = t.posture, t.reference.posture
             v, w, tau_r, tau_l = t.v_mps, t.w_radps, t.tau_r_nm, t.tau_l_nm
