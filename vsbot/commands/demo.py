@@ -1,6 +1,7 @@
 """``vsbot demo``: the whole workflow once, as a newcomer would do it by hand.
 
-Starts ``vsbot firmware`` and ``vsbot plant`` as processes (real time, like ``vsbot up``), then drives them
+Starts ``vsbot firmware`` and ``vsbot plant`` as processes (real time, like ``vsbot up``; ``--lockstep``
+for the tracker's accuracy without deadline misses), then drives them
 with the ground station's own commands, each a ``vsbot gcs`` process over MAVLink: upload an example
 mission, arm (retried while the pre-arm checks still wait for the gyro bias), start, wait until the mission
 completes; then stops both processes and prints the tracking summary and the run folder.
@@ -68,7 +69,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     connect = f"tcp:127.0.0.1:{args.tcp_port + 10 * args.instance}"
     print(f"vsbot demo: mission {mission}; run folder {run_dir}", flush=True)
     started = time.monotonic()
-    plant, firmware = start_stack(args, case, run_dir, realtime=True)
+    plant, firmware = start_stack(args, case, run_dir, realtime=not args.lockstep)
     try:
         _step(connect, "vehicle found", "wait", "--disarmed", "--timeout", "20", timeout_s=30)
         _step(connect, f"mission {mission.name} uploaded", "mission", "upload", str(mission))
@@ -118,4 +119,8 @@ def register(commands) -> None:
     demo.add_argument("--runs", type=Path, default=RUNS_DIR, metavar="DIR", help="where run folders go (default runs/)")
     demo.add_argument("--tcp-port", type=int, default=5760, metavar="PORT", help="the firmware's TCP port (5760)")
     demo.add_argument("--instance", type=int, default=0, metavar="N", help="port offset +10 N, for parallel demos")
-    demo.set_defaults(handler=cmd_demo, lockstep=False)
+    demo.add_argument(
+        "--lockstep", action="store_true",
+        help="plant in lockstep instead of real time: no deadline misses, the tracker's own accuracy",
+    )  # fmt: skip
+    demo.set_defaults(handler=cmd_demo)
