@@ -63,6 +63,11 @@ class WmrFirmwareNode:
         the node runs ``trajectory`` as a scenario from tick 0 (the lockstep cases)."""
         self.config = config
         self.vehicle = vehicle
+        # The asynchronous inputs applied, (tick, request, args) after that tick's command (-1: before the
+        # first tick): a vehicle's ground-station requests, and the shell's sensor losses; a replay applies
+        # them at the same places.
+        self.inputs: list[tuple[int, str, tuple]] = vehicle.inputs if vehicle is not None else []
+        self.last_tick = -1
         self.trajectory = trajectory
         self.timing = timing
         self.codec = Codec()
@@ -134,6 +139,7 @@ class WmrFirmwareNode:
         return []
 
     def _on_tick(self, tick: int) -> list[can.Message]:
+        self.last_tick = tick
         counter = tick % 16
         enc, gyro = self._enc, self._gyro
         fresh = enc is not None and enc[0] == counter and gyro is not None and gyro[0] == counter
@@ -173,6 +179,7 @@ class WmrFirmwareNode:
         """The process saw no valid frame for ``sensor_timeout_s``: FAILSAFE, and a zero command to send."""
         if not self._lost:
             self._lost = True
+            self.inputs.append((self.last_tick, "sensors_lost", ()))
             self.events.append("sensor frames lost: FAILSAFE")
             if self.vehicle is not None:
                 self.vehicle.sensors_lost()

@@ -100,6 +100,7 @@ class WmrVehicle:
         self._events: list[VehicleEvent] = []
         self._last: Telemetry | None = None
         self._tick = 0
+        self._last_tick = -1  # the last tick controlled; requests apply after it (-1: before the first)
         self._sensors_ok = False
         self._failsafe = False
         self.node = None  # the CAN node, whose failsafe timing the FS_* parameters set
@@ -110,7 +111,7 @@ class WmrVehicle:
         self, state: ControllerState, inputs: ControlInputs
     ) -> tuple[ControllerState, WheelCommand, Telemetry, tuple[str, ...]]:
         """One tick: the supervisor picks the reference, the tracker makes the command."""
-        self._tick = inputs.tick
+        self._tick = self._last_tick = inputs.tick
         self._sensors_ok = not inputs.sensor_fault
         if inputs.sensor_fault and self.sup.armed and not self._failsafe:
             self._enter_failsafe()  # disarmed, a fault only fails the pre-arm check until frames return
@@ -171,7 +172,7 @@ class WmrVehicle:
                 self._events.append(VehicleEvent(event.kind, seq=event.seq))
 
     def _record(self, request: str, *args) -> None:
-        self.inputs.append((self._tick, request, args))
+        self.inputs.append((self._last_tick, request, args))
 
     # -- VehicleApi ------------------------------------------------------------------------------------
 

@@ -17,6 +17,7 @@ import can
 from firmware.wmr_node import WmrFirmwareNode
 from plant_sim.wmr_plant import WmrPlant
 from protocol.bus import open_bus
+from vsbot.run_folder import LoggedFrame
 
 _channel_ids = itertools.count()
 
@@ -27,6 +28,9 @@ class LockstepResult:
     plant_frames: list[tuple[int, bytes]] = field(default_factory=list)  # (arbitration id, data), as sent
     firmware_frames: list[tuple[int, bytes]] = field(default_factory=list)
     missed_commands: int = 0
+    # Every frame in bus order as the firmware saw it (received: the plant's; sent: its own), stamped with
+    # the tick's simulated time: the run's CAN log, identical run after run.
+    log: list[LoggedFrame] = field(default_factory=list)
 
 
 def run_lockstep(
@@ -44,14 +48,17 @@ def run_lockstep(
     result = LockstepResult(ticks)
     plant_log = result.plant_frames if record_frames else None
     firmware_log = result.firmware_frames if record_frames else None
+    bus_log = result.log if record_frames else None
+    period_s = firmware.timing.period_s
     try:
-        _send(firmware_bus, firmware.heartbeat(), firmware_log)
-        for _ in range(ticks):
+        _send(firmware_bus, firmware.heartbeat(), firmware_log, bus_log, 0.0, False)
+        for tick in range(ticks):
+            t_s = tick * period_s
             for message in plant.sensor_frames():
-                _send(plant_bus, message, plant_log)
+                _send(plant_bus, message, plant_log, bus_log, t_s, True)
             while (message := firmware_bus.recv(0)) is not None:
                 for answer in firmware.handle(message):
-                    _send(firmware_bus, answer, firmware_log)
+                    _send(firmware_bus, answer, firmware_log, bus_log, t_s, False)
             answered = False
             while (message := plant_bus.recv(0)) is not None:
                 if plant.is_command(message):
@@ -64,7 +71,12 @@ def run_lockstep(
     return result
 
 
-def _send(bus: can.BusABC, message: can.Message, log: list | None) -> None:
+def _send(
+    bus: can.BusABC, message: can.Message, log: list | None, bus_log: list | None, t_s: float, to_firmware: bool
+) -> None:
     bus.send(message)
     if log is not None:
-        log.append((message.arbitration_id, bytes(message.data)))
+        data = bytes(message.data)
+        log.append((message.arbitration_id, data))
+        if bus_log is not None:
+            bus_log.append(LoggedFrame(t_s, message.arbitration_id, data, to_firmware))

@@ -10,7 +10,7 @@ import json
 import subprocess
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -40,6 +40,7 @@ class CaseRun:
     firmware_frames: list[tuple[int, bytes]]
     wall_s: float
     ticks: int
+    log: list = field(default_factory=list)  # the in-process run's CAN log (run_folder.LoggedFrame)
 
 
 WAYPOINTS_PREFIX = "waypoints:"
@@ -108,6 +109,7 @@ def run_inprocess(case: WmrCase, scenario: str = "paper", ticks: int | None = No
         result.firmware_frames,
         wall_s,
         ticks,
+        result.log,
     )
 
 

@@ -17,9 +17,9 @@ import time
 from pathlib import Path
 
 from protocol.bus import DEFAULT_BUS_SPEC
-from vsbot import wmr_cases, wmr_records, wmr_run
+from vsbot import run_folder, wmr_cases, wmr_records, wmr_run
 from vsbot.commands.errors import UserError
-from vsbot.commands.wmr import RUNS_DIR, new_run_dir, start_stack, stop_stack
+from vsbot.commands.wmr import RUNS_DIR, finish_run, new_run_dir, start_stack, stop_stack
 
 MISSIONS_DIR = Path(__file__).resolve().parents[2] / "missions"
 ARM_RETRY_S = 10.0
@@ -65,11 +65,13 @@ def cmd_demo(args: argparse.Namespace) -> int:
     args.no_mavlink, args.udp_any_local_port = False, True
     args.mavlink_host, args.sysid, args.signing_key, args.signing_require = "127.0.0.1", 1, None, ""
     run_dir = new_run_dir(args.runs, "wmr", "demo", mission.stem)
-    args.params = run_dir / "params.json"  # the demo runs on the defaults, whatever the user has tuned
+    args.params = run_dir / "param_store.json"  # the demo runs on the defaults, whatever the user has tuned
+    args.can_log_format = run_folder.DEFAULT_CAN_LOG_FORMAT
     connect = f"tcp:127.0.0.1:{args.tcp_port + 10 * args.instance}"
     print(f"vsbot demo: mission {mission}; run folder {run_dir}", flush=True)
     started = time.monotonic()
     plant, firmware = start_stack(args, case, run_dir, realtime=not args.lockstep)
+    result = "failed"
     try:
         _step(connect, "vehicle found", "wait", "--disarmed", "--timeout", "20", timeout_s=30)
         _step(connect, f"mission {mission.name} uploaded", "mission", "upload", str(mission))
@@ -80,8 +82,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
             timeout_s=args.timeout + 10,
         )  # fmt: skip
         _step(connect, "disarmed", "disarm")
+        result = "ok"
     finally:
         codes = stop_stack((plant, firmware))
+        finish_run(run_dir, started, result, mission=str(mission))
     if any(code not in (0, 130) for code in codes):
         raise UserError(f"demo: a process failed (plant exit {codes[0]}, firmware exit {codes[1]}); see {run_dir}")
     truth = wmr_records.load(run_dir / "truth.npz")

@@ -15,7 +15,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from protocol.bus import DEFAULT_BUS_SPEC, SPEC_HELP, open_bus
-from vsbot import wmr_cases, wmr_records, wmr_run
+from vsbot import run_folder, wmr_cases, wmr_records, wmr_run
 from vsbot.commands.errors import UserError
 
 RUNS_DIR = Path("runs")
@@ -118,6 +118,10 @@ def add_node_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--channel", default="vsbot", help="CAN channel name on a zenoh bus (default vsbot)")
     parser.add_argument("--ticks", type=int, default=None, help="run this many ticks (default: the scenario and 1 s)")
     parser.add_argument("--out", type=Path, default=None, metavar="DIR", help="write this node's records here")
+    parser.add_argument(
+        "--can-log-format", choices=sorted(run_folder.CAN_LOG_FORMATS), default=run_folder.DEFAULT_CAN_LOG_FORMAT,
+        help="the firmware's CAN log in the run folder: blf (default), asc, or log (candump)",
+    )  # fmt: skip
 
 
 def add_mavlink_arguments(parser: argparse.ArgumentParser) -> None:
@@ -158,15 +162,20 @@ def _stop_on_signals() -> threading.Event:
 
 
 class _RecordingBus:
-    """Passes frames to the bus and keeps (id, data) of each one sent."""
+    """Passes frames to the bus and keeps (id, data) of each one sent; with ``log``, also every frame received
+    and sent, in order with its wall time, for the run's CAN log (written when the process ends)."""
 
-    def __init__(self, bus) -> None:
+    def __init__(self, bus, *, log: bool = False) -> None:
         self.bus = bus
         self.sent: list[tuple[int, bytes]] = []
+        self.log: list[run_folder.LoggedFrame] | None = [] if log else None
 
     def send(self, message) -> None:
         self.bus.send(message)
-        self.sent.append((message.arbitration_id, bytes(message.data)))
+        data = bytes(message.data)
+        self.sent.append((message.arbitration_id, data))
+        if self.log is not None:
+            self.log.append(run_folder.LoggedFrame(time.time(), message.arbitration_id, data, False))
 
     def send_batch(self, messages) -> None:
         send_batch = getattr(self.bus, "send_batch", None)
@@ -175,10 +184,18 @@ class _RecordingBus:
                 self.bus.send(message)
         else:
             send_batch(messages)
-        self.sent.extend((message.arbitration_id, bytes(message.data)) for message in messages)
+        now = time.time()
+        for message in messages:
+            data = bytes(message.data)
+            self.sent.append((message.arbitration_id, data))
+            if self.log is not None:
+                self.log.append(run_folder.LoggedFrame(now, message.arbitration_id, data, False))
 
     def recv(self, timeout=None):
-        return self.bus.recv(timeout)
+        message = self.bus.recv(timeout)
+        if message is not None and self.log is not None:
+            self.log.append(run_folder.LoggedFrame(time.time(), message.arbitration_id, bytes(message.data), True))
+        return message
 
     def __getattr__(self, name: str):
         return getattr(self.bus, name)  # wait_for_peers, channel_info, ...
@@ -221,10 +238,14 @@ def cmd_firmware(args: argparse.Namespace) -> int:
     ticks = args.ticks if args.ticks is not None else scenario and wmr_run.run_ticks(case, scenario)
     stop = _stop_on_signals()
     mavlink = None
+    tlog = None
+    if args.out:
+        args.out.mkdir(parents=True, exist_ok=True)
     if args.no_mavlink:
         node = wmr_run.make_firmware(case, scenario)
     else:
-        mavlink = _start_mavlink(args, case, scenario)
+        tlog = open(args.out / run_folder.TLOG, "ab") if args.out else None  # noqa: SIM115 - closed below
+        mavlink = _start_mavlink(args, case, scenario, tlog)
         node = mavlink.node
     try:
         bus = open_bus(args.bus, channel=args.channel)
@@ -232,7 +253,7 @@ def cmd_firmware(args: argparse.Namespace) -> int:
         if mavlink is not None:
             mavlink.close()
         raise
-    recording = _RecordingBus(bus)
+    recording = _RecordingBus(bus, log=args.out is not None)
     print(f"firmware wmr ({case.name}, {case.controller}) on {bus.channel_info}", flush=True)
     try:
         between = mavlink.between_ticks if mavlink is not None else None
@@ -241,20 +262,31 @@ def cmd_firmware(args: argparse.Namespace) -> int:
         bus.shutdown()
         if mavlink is not None:
             mavlink.close()
+        if tlog is not None:
+            tlog.close()
     if args.out:
-        args.out.mkdir(parents=True, exist_ok=True)
         wmr_records.save(
             args.out / "telemetry.npz", wmr_records.telemetry_array(node.telemetry), wmr_records.TELEMETRY_COLUMNS
         )
         wmr_run.save_frames(args.out / "firmware_frames.npz", recording.sent)
         wmr_run.write_summary(args.out / "firmware.json", {**stats.as_dict(), "events": node.events})
+        run_folder.write_firmware_records(
+            args.out,
+            case,
+            scenario,
+            node.inputs,
+            recording.log or [],
+            mavlink=mavlink is not None,
+            params=mavlink.params.values() if mavlink is not None else None,
+            log_format=args.can_log_format,
+        )
     print(f"firmware: {json.dumps(stats.as_dict())}", flush=True)
     if stats.stopped_by == "no plant frames":
         raise UserError("no plant frames on the bus: start 'vsbot plant' with the same --bus and --channel")
     return 0
 
 
-def _start_mavlink(args: argparse.Namespace, case: wmr_cases.WmrCase, scenario: str | None):
+def _start_mavlink(args: argparse.Namespace, case: wmr_cases.WmrCase, scenario: str | None, tlog=None):
     from firmware import wmr_mavlink
     from firmware.mavlink.link import LinkConfig, LinkError, UdpTarget
     from firmware.mavlink.param_store import ParamFileError
@@ -292,6 +324,7 @@ def _start_mavlink(args: argparse.Namespace, case: wmr_cases.WmrCase, scenario: 
             link_config,
             scenario=trajectory,
             params_path=params_path,
+            tlog=tlog,
         )
     except (LinkError, ParamFileError) as error:
         raise UserError(str(error)) from None
@@ -309,7 +342,22 @@ def new_run_dir(root: Path, vehicle: str, scenario: str, case: str) -> Path:
         suffix += 1
         path = root / f"{stamp}-{vehicle}-{scenario}-{case}-{suffix}"
     path.mkdir(parents=True)
+    run_folder.write_manifest(
+        path, vehicle=vehicle, scenario=scenario, case=case, result="running", argv=sys.argv[1:], duration_s=None
+    )
     return path
+
+
+def finish_run(run_dir: Path, started_monotonic: float, result: str, **fields) -> None:
+    """The run's manifest gets its duration, result and what else the command knows."""
+    log = run_folder.find_can_log(run_dir)
+    run_folder.write_manifest(
+        run_dir,
+        duration_s=round(time.monotonic() - started_monotonic, 3),
+        result=result,
+        can_log=log.name if log else None,
+        **fields,
+    )
 
 
 MAVLINK_OPTIONS = (
@@ -328,6 +376,8 @@ def _mavlink_forward(args: argparse.Namespace) -> list[str]:
             forwarded += [flag, str(value)]
     for target in args.udp_out:
         forwarded += ["--udp-out", target]
+    if getattr(args, "can_log_format", None):
+        forwarded += ["--can-log-format", args.can_log_format]
     for name in ("no_mavlink", "udp_any_local_port"):
         if getattr(args, name, False):
             forwarded.append("--" + name.replace("_", "-"))
@@ -379,6 +429,7 @@ def _serve(args: argparse.Namespace, case: wmr_cases.WmrCase) -> int:
         "Ctrl-C stops both processes",
         flush=True,
     )
+    started = time.monotonic()
     plant, firmware = start_stack(args, case, run_dir, realtime=realtime)
     try:
         while plant.poll() is None and firmware.poll() is None:
@@ -387,6 +438,7 @@ def _serve(args: argparse.Namespace, case: wmr_cases.WmrCase) -> int:
         pass
     codes = stop_stack((plant, firmware))
     failed = [(name, code) for name, code in zip(("plant", "firmware"), codes, strict=True) if code not in (0, 130)]
+    finish_run(run_dir, started, f"{failed[0][0]} exited with code {failed[0][1]}" if failed else "stopped")
     if failed:
         raise UserError(f"vsbot up: {failed[0][0]} exited with code {failed[0][1]}; see {run_dir}")
     print(f"vsbot up: stopped; records in {run_dir}", flush=True)
@@ -413,6 +465,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         firmware_code = firmware.wait(timeout=30)
     except KeyboardInterrupt:
         stop_stack((plant, firmware))
+        finish_run(run_dir, start, "stopped")
         print("vsbot up: stopped", flush=True)
         return 130
     finally:
@@ -421,6 +474,7 @@ def cmd_up(args: argparse.Namespace) -> int:
                 process.kill()
                 process.wait()
     if plant_code or firmware_code:
+        finish_run(run_dir, start, f"failed (plant exit {plant_code}, firmware exit {firmware_code})")
         raise UserError(f"a process failed (plant exit {plant_code}, firmware exit {firmware_code}); see {run_dir}")
     truth = wmr_records.load(run_dir / "truth.npz")
     telemetry = wmr_records.load(run_dir / "telemetry.npz")
@@ -436,6 +490,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     }
     wmr_run.write_summary(run_dir / "metrics.json", summary)
     m = summary["metrics"]
+    finish_run(run_dir, start, "diverged" if m["diverged"] else "ok")
     print(
         f"vsbot up: done in {summary['wall_s']:.1f} s; max |x_ec| {m['max_abs_x_ec'] * 1e3:.3f} mm, "
         f"|y_ec| {m['max_abs_y_ec'] * 1e3:.3f} mm, |theta_ec| {m['max_abs_theta_ec'] * 1e3:.3f} mrad; "
@@ -476,6 +531,13 @@ def cmd_paper(args: argparse.Namespace) -> int:
             case_dir.mkdir(exist_ok=True)
             wmr_records.save(case_dir / "truth.npz", run.truth, wmr_records.TRUTH_COLUMNS)
             wmr_records.save(case_dir / "telemetry.npz", run.telemetry, wmr_records.TELEMETRY_COLUMNS)
+            run_folder.write_firmware_records(case_dir, case, "paper", [], run.log, mavlink=False, params=None)
+        run_folder.write_manifest(
+            args.out / case.name, vehicle=case.plant, scenario="paper", case=case.name, argv=sys.argv[1:],
+            duration_s=round(run.wall_s, 3), result="diverged" if run.metrics["diverged"] else "ok",
+            can_log=(log.name if (log := run_folder.find_can_log(args.out / case.name)) else None),
+        )  # fmt: skip
+        run_folder.write_json(args.out / case.name / run_folder.METRICS, run.metrics)
         if index == 1:
             wmr_plots.plot_trajectory(run.telemetry, args.out / "trajectory.png", "desired trajectory (cf. Fig. 4)")
         wmr_plots.plot_case(run.truth, run.telemetry, args.out / f"{case.name}.png", f"{case.name}: {case.description}")
@@ -544,6 +606,10 @@ def register(commands) -> None:
     up_timing.add_argument("--lockstep", action="store_true", help="deterministic, as fast as it goes (default)")
     up_timing.add_argument("--realtime", action="store_true", help="paced by the wall clock")
     add_mavlink_arguments(up)
+    up.add_argument(
+        "--can-log-format", choices=sorted(run_folder.CAN_LOG_FORMATS), default=run_folder.DEFAULT_CAN_LOG_FORMAT,
+        help="the run's CAN log: blf (default), asc, or log (candump)",
+    )  # fmt: skip
     up.set_defaults(handler=cmd_up)
 
     paper = commands.add_parser(

@@ -1,0 +1,189 @@
+"""The run folder: what every run leaves behind, so it can be listed, inspected and replayed.
+
+Layout (``FORMAT`` 1; every file optional except ``run.json``; names are constants below)::
+
+    RUN/
+      run.json              manifest: format, vehicle, scenario, case, started_utc, duration_s, result,
+                            dbc_sha256, can_log, argv
+      firmware_config.json  how to rebuild the firmware: vehicle, case (WmrCase fields), scenario (or null),
+                            mavlink (bool: a vehicle behind MAVLink services, or the plain scenario node)
+      inputs.json           the asynchronous inputs the firmware applied, in order:
+                            [{"tick": K, "request": NAME, "args": [...]}], applied after tick K's command
+                            (K = -1: before the first tick)
+      params.json           the parameters in force at the end (runs with MAVLink)
+      can.blf               every CAN frame the firmware received and sent, in order (BLF by default;
+                            can.asc or can.log, candump's format, on request)
+      mavlink.tlog          every MAVLink packet in and out (MAVProxy's tlog)
+      metrics.json          tracking metrics and the processes' statistics
+      truth.npz, telemetry.npz, plant.json, firmware.json, *_frames.npz   the processes' own records
+
+The CAN log's timestamps are wall time for runs of processes and tick x period for in-process lockstep runs
+(so those logs are identical run after run).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import math
+import os
+import tempfile
+from collections.abc import Iterable
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import can
+
+from protocol.dbc import dbc_sha256
+
+FORMAT = 1
+MANIFEST = "run.json"
+FIRMWARE_CONFIG = "firmware_config.json"
+INPUTS = "inputs.json"
+PARAMS = "params.json"
+METRICS = "metrics.json"
+TLOG = "mavlink.tlog"
+CAN_LOG_FORMATS = {"blf": "can.blf", "asc": "can.asc", "log": "can.log"}
+DEFAULT_CAN_LOG_FORMAT = "blf"
+
+
+class LoggedFrame(NamedTuple):
+    """One CAN frame as the firmware saw it: when, which, what, and whether it received it (or sent it)."""
+
+    timestamp_s: float
+    arbitration_id: int
+    data: bytes
+    is_rx: bool
+
+
+def write_json(path: Path, value: Any) -> None:
+    """JSON, atomically (a reader never sees half a file). NaN stays NaN (mission items carry it)."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            json.dump(value, f, indent=1)
+            f.write("\n")
+        os.chmod(tmp, 0o644)  # mkstemp makes it private; a run folder is for reading
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_can_log(path: Path, frames: Iterable[LoggedFrame], channel: str = "vsbot") -> int:
+    """Write ``frames`` with python-can's writer for the file's suffix (.blf, .asc, .log); returns the count."""
+    count = 0
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    with can.Logger(tmp) as writer:
+        for frame in frames:
+            writer.on_message_received(
+                can.Message(
+                    timestamp=frame.timestamp_s,
+                    arbitration_id=frame.arbitration_id,
+                    is_extended_id=False,
+                    data=frame.data,
+                    is_rx=frame.is_rx,
+                    channel=channel,
+                )
+            )
+            count += 1
+    tmp.replace(path)
+    return count
+
+
+def can_log_path(run_dir: Path, log_format: str = DEFAULT_CAN_LOG_FORMAT) -> Path:
+    return run_dir / CAN_LOG_FORMATS[log_format]
+
+
+def find_can_log(run_dir: Path) -> Path | None:
+    for name in CAN_LOG_FORMATS.values():
+        if (run_dir / name).is_file():
+            return run_dir / name
+    return None
+
+
+def firmware_config(case: Any, scenario: str | None, *, mavlink: bool, vehicle: str = "wmr") -> dict:
+    return {"vehicle": vehicle, "case": dataclasses.asdict(case), "scenario": scenario, "mavlink": mavlink}
+
+
+def inputs_json(entries: Iterable[tuple[int, str, tuple]]) -> list[dict]:
+    """The vehicle's recorded requests as JSON-ready rows (mission items become dicts of their fields)."""
+    return [{"tick": tick, "request": request, "args": _jsonable(args)} for tick, request, args in entries]
+
+
+def _jsonable(value: Any) -> Any:
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {"__item__": dataclasses.asdict(value)}
+    if isinstance(value, tuple | list):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return value  # json writes NaN/Infinity, and reads them back
+    return value
+
+
+def write_manifest(run_dir: Path, **fields: Any) -> dict:
+    """``run.json``: the fields given, on top of what every run has (format, DBC hash, when)."""
+    manifest = {"format": FORMAT, "dbc_sha256": dbc_sha256(), "started_utc": datetime.now(UTC).isoformat()}
+    path = run_dir / MANIFEST
+    if path.is_file():
+        with contextlib.suppress(ValueError):
+            manifest |= json.loads(path.read_text())
+    manifest |= fields
+    write_json(path, manifest)
+    return manifest
+
+
+class RunInfo(NamedTuple):
+    path: Path
+    vehicle: str
+    scenario: str
+    case: str
+    started_utc: str
+    duration_s: float | None
+    result: str
+
+
+def list_runs(root: Path) -> list[RunInfo]:
+    """Run folders under ``root`` (with a readable run.json), newest first."""
+    runs = []
+    if not root.is_dir():
+        return runs
+    for manifest_path in root.glob(f"*/{MANIFEST}"):
+        try:
+            m = json.loads(manifest_path.read_text())
+        except (OSError, ValueError):
+            continue
+        runs.append(
+            RunInfo(
+                manifest_path.parent,
+                str(m.get("vehicle", "?")),
+                str(m.get("scenario", "?")),
+                str(m.get("case", "")),
+                str(m.get("started_utc", "")),
+                m.get("duration_s"),
+                str(m.get("result", "unknown")),
+            )
+        )
+    runs.sort(key=lambda r: (r.started_utc, r.path.name), reverse=True)
+    return runs
+
+
+def write_firmware_records(
+    run_dir: Path,
+    case: Any,
+    scenario: str | None,
+    inputs: Iterable[tuple[int, str, tuple]],
+    log: Iterable[LoggedFrame],
+    *,
+    mavlink: bool,
+    params: dict[str, float] | None,
+    log_format: str = DEFAULT_CAN_LOG_FORMAT,
+) -> None:
+    """What the firmware process leaves in the run folder for a replay: config, inputs, CAN log, params."""
+    write_json(run_dir / FIRMWARE_CONFIG, firmware_config(case, scenario, mavlink=mavlink))
+    write_json(run_dir / INPUTS, inputs_json(inputs))
+    if params is not None:
+        write_json(run_dir / PARAMS, params)
+    write_can_log(can_log_path(run_dir, log_format), log)
