@@ -11,6 +11,7 @@ import math
 import time
 
 import pytest
+from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mav
 
 from protocol import modes
@@ -256,3 +257,27 @@ def test_signing_required_refuses_unsigned_commands(tmp_path):
             link.close()
     finally:
         vehicle.stop()
+
+
+def test_a_mavlink_run_leaves_its_tlog_inputs_and_parameters(tmp_path):
+    vehicle = VehicleStack(tmp_path / "recorded")
+    vehicle.start()
+    try:
+        ok(vehicle.gcs("param", "set", "VSC_K1", "2.5"))
+        ok(vehicle.gcs("mission", "upload", str(MISSIONS / "square.plan")))
+    finally:
+        vehicle.stop()
+    out = vehicle.folder / "fw"
+    packets = mavutil.mavlink_connection(str(out / "mavlink.tlog"))
+    seen = set()
+    while (msg := packets.recv_match()) is not None:
+        seen.add(msg.get_type())
+    assert {"HEARTBEAT", "PARAM_SET", "PARAM_VALUE", "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ACK"} <= seen
+    inputs = json.loads((out / "inputs.json").read_text())
+    requests = [row["request"] for row in inputs]
+    assert requests[0] == "params_changed" and inputs[0]["tick"] == -1  # the persisted values, before tick 0
+    assert "mission_replaced" in requests and requests.count("params_changed") >= 2
+    assert json.loads((out / "params.json").read_text())["VSC_K1"] == pytest.approx(2.5)
+    config = json.loads((out / "firmware_config.json").read_text())
+    assert config["mavlink"] is True and config["scenario"] is None
+    assert (out / "can.blf").stat().st_size > 0

@@ -4,9 +4,14 @@ from __future__ import annotations
 
 import json
 
+import can
 import pytest
 
+from protocol.codec import FrameDecoder
+from protocol.dbc import dbc_sha256
 from tests.conftest import run_vsbot
+
+DECODER = FrameDecoder()
 
 
 @pytest.mark.parametrize(
@@ -69,6 +74,22 @@ def test_up_runs_the_paper_scenario_as_two_processes(tmp_path) -> None:
     assert max(summary["metrics"]["max_abs_x_ec"], summary["metrics"]["max_abs_y_ec"]) < 1e-3
     for name in ("truth.npz", "telemetry.npz", "plant_frames.npz", "firmware_frames.npz"):
         assert (run_dir / name).stat().st_size > 0
+    manifest = json.loads((run_dir / "run.json").read_text())
+    assert (manifest["vehicle"], manifest["scenario"], manifest["result"], manifest["can_log"]) == (
+        "wmr", "paper", "ok", "can.blf",
+    )  # fmt: skip
+    assert manifest["dbc_sha256"] == dbc_sha256() and manifest["duration_s"] > 0
+    config = json.loads((run_dir / "firmware_config.json").read_text())
+    assert (config["case"]["name"], config["scenario"], config["mavlink"]) == ("no_disturbance", "paper", False)
+    assert json.loads((run_dir / "inputs.json").read_text()) == []
+    frames = list(can.LogReader(run_dir / "can.blf"))
+    names = {DECODER.codec.frame(f.arbitration_id).name for f in frames}
+    assert {"WMR_WHEEL_ENC", "GYRO", "PLANT_TICK", "WMR_WHEEL_CMD", "HB_CTRL"} <= names
+    ticks = summary["plant"]["ticks"]
+    commands = [f for f in frames if f.arbitration_id == DECODER.codec.frame("WMR_WHEEL_CMD").frame_id]
+    assert len(commands) == ticks, "one command per tick in the log"
+    listed = json.loads(run_vsbot("runs", "--root", str(tmp_path), "--json").stdout)
+    assert [entry["path"] for entry in listed] == [str(run_dir)]
 
 
 @pytest.mark.slow
