@@ -12,7 +12,7 @@ from tests.conftest import run_vsbot
 SUBCOMMANDS = {
     "can": ["busload"], "bench": ["bus", "loop"], "plant": [], "firmware": [], "up": [], "paper": [],
     "gcs": ["status", "mission", "arm", "disarm", "mode", "start", "param", "wait", "watch", "mode-map"],
-    "demo": [],
+    "demo": [], "runs": [],
 }  # fmt: skip
 COMMANDS = [[group, command] for group, commands in SUBCOMMANDS.items() for command in commands] + [
     [group] for group, commands in SUBCOMMANDS.items() if not commands
