@@ -3,6 +3,11 @@
 from __future__ import annotations
 
 import json
+import signal
+import socket
+import subprocess
+import sys
+import time
 
 import can
 import pytest
@@ -10,6 +15,7 @@ import pytest
 from protocol.codec import FrameDecoder
 from protocol.dbc import dbc_sha256
 from tests.conftest import run_vsbot
+from tests.system.stack import free_port
 
 DECODER = FrameDecoder()
 
@@ -110,3 +116,36 @@ def test_paper_json_and_figures(tmp_path) -> None:
         assert (tmp_path / f"{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert report["cases"]["payload_kanayama"]["controller"] == "kanayama"
     assert (tmp_path / "trajectory.png").exists()
+
+
+@pytest.mark.slow
+def test_up_without_a_scenario_serves_ground_stations_until_ctrl_c(tmp_path) -> None:
+    tcp_port, udp_port, zenoh_port = free_port(), free_port(socket.SOCK_DGRAM), free_port()
+    up = subprocess.Popen(
+        [sys.executable, "-m", "vsbot", "up", "--vehicle", "wmr", "--runs", str(tmp_path / "runs"),
+         "--bus", f"zenoh:tcp/127.0.0.1:{zenoh_port}", "--tcp-port", str(tcp_port),
+         "--udp-out", f"127.0.0.1:{udp_port}", "--udp-any-local-port", "--params", str(tmp_path / "params.json")],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path,
+    )  # fmt: skip
+    try:
+        status = None
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            status = run_vsbot("gcs", "--connect", f"tcp:127.0.0.1:{tcp_port}", "--timeout", "2", "status", "--json")
+            if status.returncode == 0:
+                break
+            time.sleep(0.5)
+        assert status is not None and status.returncode == 0, status.stderr
+        assert json.loads(status.stdout)["mode"] == "Hold"
+        up.send_signal(signal.SIGINT)
+        output, _ = up.communicate(timeout=60)
+    finally:
+        if up.poll() is None:
+            up.kill()
+            up.wait()
+    assert up.returncode == 0, output
+    assert f"tcp server 127.0.0.1:{tcp_port}" in output, "the ports are printed at start"
+    assert "vsbot up: stopped" in output
+    (run_dir,) = list((tmp_path / "runs").iterdir())
+    assert json.loads((run_dir / "run.json").read_text())["result"] == "stopped"
+    assert (run_dir / "can.blf").is_file() and (run_dir / "mavlink.tlog").is_file()
