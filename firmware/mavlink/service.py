@@ -12,7 +12,8 @@ poll costs a few attribute reads.
 ACTIVE (armed), CRITICAL (failsafe).
 
 **Streams** (default rates, checklist §8; any can be changed with SET_MESSAGE_INTERVAL except HEARTBEAT;
-the table is vehicle-wide, for every link): see :data:`DEFAULT_RATES_HZ`. Positions come from
+the table is vehicle-wide, for every link): see :data:`DEFAULT_RATES_HZ`; the messages themselves are built
+by ``firmware.mavlink.status_messages``. Positions come from
 :class:`~firmware.vehicle_api.VehicleStatus` (world ENU) through ``protocol.geo`` with the origin from the
 parameters ORIG_LAT/LON/ALT: LOCAL_POSITION_NED x north = y_m, y east = x_m; yaw = pi/2 - theta.
 Emulated values, stated so nobody mistakes them for measurements:
@@ -35,7 +36,7 @@ the reason.
 every PARAM_BURST_PERIOD_S; PARAM_SET always answers with the value in force, plus PARAM_ERROR and a
 STATUSTEXT when refused.
 
-**Missions** are another engineer's ``MissionTransfer``: mission messages are handed to ``missions.handle``
+**Missions**: mission messages go to ``missions.handle`` (``firmware.core.mission_transfer.MissionTransfer``)
 and ``missions.poll`` runs every poll; see :class:`Missions`.
 """
 
@@ -45,7 +46,6 @@ import hashlib
 import logging
 import math
 import struct
-import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -54,30 +54,19 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from firmware.mavlink.link import MavlinkLink, Received
 from firmware.mavlink.param_store import ParamError, ParamSaveError, ParamStore
+from firmware.mavlink.status_messages import StatusMessages
 from firmware.vehicle_api import (
-    MISSION_STATE_NO_MISSION,
     MISSION_STATE_PAUSED,
     VehicleApi,
     VehicleEvent,
     VehicleStatus,
 )
-from protocol import wheel_outputs
-from protocol.geo import Origin, yaw_ned_rad
+from protocol.geo import Origin
 from protocol.modes import HOLD, MISSION, RETURN, ModeError, decode_set_mode, mode_by_standard_mode
 
 log = logging.getLogger(__name__)
 
 M = mavlink2
-FIRMWARE_VERSION = (0, 1, 0)  # vsbot's version (pyproject.toml), reported in AUTOPILOT_VERSION
-FIRMWARE_VERSION_TYPE_OFFICIAL = 255
-
-CAPABILITIES = (
-    M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
-    | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-    | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST  # honest: every parameter is REAL32 (checklist §4)
-    | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-)
-
 DEFAULT_RATES_HZ: dict[int, float] = {
     M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
     M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
@@ -110,17 +99,6 @@ FTP_ERR_UNKNOWN_COMMAND, FTP_ERR_FILE_NOT_FOUND = 7, 10
 FTP_OPEN_FILE_RO, FTP_LIST_DIRECTORY = 4, 3
 
 ARM_FORCE_MAGIC = (21196.0, 2989.0)  # MAVProxy/MAVSDK/ArduPilot, and QGC's forceArm
-BATTERY_VOLTAGE_MV = 12000
-BATTERY_REMAINING_PCT = 100
-GPS_SATELLITES = 10
-GPS_DOP_X100 = 100  # HDOP/VDOP 1.0
-
-SENSORS = (
-    M.MAV_SYS_STATUS_SENSOR_3D_GYRO
-    | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-    | M.MAV_SYS_STATUS_SENSOR_3D_MAG
-    | M.MAV_SYS_STATUS_SENSOR_GPS
-)
 _GLOBAL_FRAMES = frozenset(
     {
         M.MAV_FRAME_GLOBAL,
@@ -145,28 +123,6 @@ _MISSION_MSG_IDS = frozenset(
         M.MAVLINK_MSG_ID_MISSION_CLEAR_ALL,
     }
 )
-
-
-class MAVLink_protocol_version_message(M.MAVLink_message):
-    """PROTOCOL_VERSION (300), missing from every pymavlink 2.4.50 dialect; send-only.
-
-    Layout and CRC extra (217) from the MAVLink definition (computed with pymavlink's own generator):
-    version, min_version, max_version (uint16), spec_version_hash, library_version_hash (uint8[8]).
-    """
-
-    id = 300
-    msgname = "PROTOCOL_VERSION"
-    crc_extra = 217
-    _struct = struct.Struct("<HHH8s8s")
-
-    def __init__(self, version: int, min_version: int, max_version: int) -> None:
-        super().__init__(self.id, self.msgname)
-        self._fieldnames = ["version", "min_version", "max_version"]
-        self.version, self.min_version, self.max_version = version, min_version, max_version
-
-    def pack(self, mav: M.MAVLink, force_mavlink1: bool = False) -> bytes:
-        payload = self._struct.pack(self.version, self.min_version, self.max_version, bytes(8), bytes(8))
-        return self._pack(mav, self.crc_extra, payload, force_mavlink1=force_mavlink1)
 
 
 class MissionOutput(Protocol):
@@ -205,15 +161,6 @@ def _clamp(value: float, lo: float, hi: float) -> float:
     return lo if value < lo else hi if value > hi else value
 
 
-def _cdeg(rad: float) -> int:
-    """Heading in centidegrees 0..35999 of an angle in radians (clockwise from north)."""
-    return round(math.degrees(rad) * 100.0) % 36000
-
-
-def _version_word(major: int, minor: int, patch: int, kind: int) -> int:
-    return (major & 0xFF) << 24 | (minor & 0xFF) << 16 | (patch & 0xFF) << 8 | (kind & 0xFF)
-
-
 class MavlinkService:
     """The vehicle's MAVLink services on ``link``; call :meth:`poll` from the firmware loop.
 
@@ -241,26 +188,27 @@ class MavlinkService:
         self._missions = missions
         self.sysid, self.compid = sysid, compid
         self._mav = M.MAVLink(None, sysid, compid)  # an encoder only; the link packs
-        self._origin = self._origin_from_params()
+        uid = int.from_bytes(hashlib.sha256(f"vsbot/{vehicle.vehicle}/{sysid}".encode()).digest()[:8], "big") | 1
+        self._msgs = StatusMessages(self._mav, self._origin_from_params(), uid, lambda: getattr(link, "stats", None))
         self._routes: dict[tuple[int, int], str] = {}  # (sysid, compid) -> link it was last heard on
         self._builders: dict[int, Callable[[VehicleStatus], Any]] = {
-            M.MAVLINK_MSG_ID_HEARTBEAT: self._heartbeat,
-            M.MAVLINK_MSG_ID_SYS_STATUS: self._sys_status,
-            M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._extended_sys_state,
-            M.MAVLINK_MSG_ID_ATTITUDE: self._attitude,
-            M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self._global_position_int,
-            M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self._local_position_ned,
-            M.MAVLINK_MSG_ID_GPS_RAW_INT: self._gps_raw_int,
-            M.MAVLINK_MSG_ID_VFR_HUD: self._vfr_hud,
-            M.MAVLINK_MSG_ID_HOME_POSITION: self._home_position,
-            M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: self._gps_global_origin,
-            M.MAVLINK_MSG_ID_BATTERY_STATUS: self._battery_status,
-            M.MAVLINK_MSG_ID_MISSION_CURRENT: self._mission_current,
-            M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: self._nav_controller_output,
-            M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: self._servo_output_raw,
-            M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: self._actuator_output_status,
-            M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
-            300: self._protocol_version,
+            M.MAVLINK_MSG_ID_HEARTBEAT: self._msgs.heartbeat,
+            M.MAVLINK_MSG_ID_SYS_STATUS: self._msgs.sys_status,
+            M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._msgs.extended_sys_state,
+            M.MAVLINK_MSG_ID_ATTITUDE: self._msgs.attitude,
+            M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self._msgs.global_position_int,
+            M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self._msgs.local_position_ned,
+            M.MAVLINK_MSG_ID_GPS_RAW_INT: self._msgs.gps_raw_int,
+            M.MAVLINK_MSG_ID_VFR_HUD: self._msgs.vfr_hud,
+            M.MAVLINK_MSG_ID_HOME_POSITION: self._msgs.home_position,
+            M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: self._msgs.gps_global_origin,
+            M.MAVLINK_MSG_ID_BATTERY_STATUS: self._msgs.battery_status,
+            M.MAVLINK_MSG_ID_MISSION_CURRENT: self._msgs.mission_current,
+            M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: self._msgs.nav_controller_output,
+            M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: self._msgs.servo_output_raw,
+            M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: self._msgs.actuator_output_status,
+            M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._msgs.autopilot_version,
+            300: self._msgs.protocol_version,
         }
         self._default_interval_s = {msg_id: 1.0 / hz for msg_id, hz in DEFAULT_RATES_HZ.items()}
         self._interval_s: dict[int, float | None] = dict(self._default_interval_s)
@@ -272,7 +220,6 @@ class MavlinkService:
         self._param_queue: dict[str, int] = {}  # link -> next param_index of a PARAM_REQUEST_LIST
         self._param_next_s = -math.inf
         self._text_id = 0
-        self._uid = int.from_bytes(hashlib.sha256(f"vsbot/{vehicle.vehicle}/{sysid}".encode()).digest()[:8], "big") | 1
         self._handlers: dict[int, Callable[[Received, float], None]] = {
             M.MAVLINK_MSG_ID_COMMAND_LONG: self._on_command_long,
             M.MAVLINK_MSG_ID_COMMAND_INT: self._on_command_int,
@@ -332,7 +279,7 @@ class MavlinkService:
         if self._heartbeat_now:
             self._heartbeat_now = False
             self._status_cache = None  # the heartbeat reports the state after this poll's changes
-            self._broadcast(self._heartbeat(self._status()))
+            self._broadcast(self._msgs.heartbeat(self._status()))
 
     # --- helpers -------------------------------------------------------------------------------------
 
@@ -377,10 +324,6 @@ class MavlinkService:
         p = self._params
         return Origin(p.get("ORIG_LAT"), p.get("ORIG_LON"), p.get("ORIG_ALT"))
 
-    def _lat_lon_e7(self, x_m: float, y_m: float) -> tuple[int, int]:
-        lat, lon = self._origin.to_global(x_m, y_m)
-        return round(lat * 1e7), round(lon * 1e7)
-
     # --- received messages ---------------------------------------------------------------------------
 
     def _on_message(self, rx: Received, now_s: float) -> None:
@@ -409,7 +352,7 @@ class MavlinkService:
         if out.stored is not None:
             self._vehicle.mission_replaced(out.stored)
             self._status_cache = None
-            self._broadcast(self._mission_current(self._status()))
+            self._broadcast(self._msgs.mission_current(self._status()))
         for severity, text in out.texts:
             self.statustext(severity, text)
 
@@ -421,14 +364,14 @@ class MavlinkService:
                 self._broadcast(self._mav.mission_item_reached_encode(event.seq))
             elif event.kind == "mission_current":
                 self._status_cache = None
-                self._broadcast(self._mission_current(self._status()))
+                self._broadcast(self._msgs.mission_current(self._status()))
             elif event.kind == "mode":
                 self._heartbeat_now = True
                 self._status_cache = None
                 # A mode change moves the mission state (ACTIVE, PAUSED, COMPLETE): MISSION_CURRENT says so at
                 # once (checklist §6: on every change), not up to 1 s later with the stream; MAVSDK's
                 # is_mission_finished() stays false until it sees COMPLETE.
-                self._broadcast(self._mission_current(self._status()))
+                self._broadcast(self._msgs.mission_current(self._status()))
             elif event.kind == "params":
                 # The vehicle changed parameters itself; ground stations must hear the values (checklist §7).
                 for name in event.names:
@@ -549,7 +492,7 @@ class MavlinkService:
         if reason:
             return self._refuse(reason)
         self._heartbeat_now = True
-        self._after.append((self._mission_current(self._fresh_status()), None))
+        self._after.append((self._msgs.mission_current(self._fresh_status()), None))
         return M.MAV_RESULT_ACCEPTED
 
     def _fresh_status(self) -> VehicleStatus:
@@ -566,7 +509,7 @@ class MavlinkService:
         elif _finite(p1) and p1 != -1:
             return self._refuse(f"DO_SET_MISSION_CURRENT: item {p1:g} is negative")
         # -1 or NaN: no change; MAVSDK and MAVProxy learn the outcome from MISSION_CURRENT
-        self._after.append((self._mission_current(self._fresh_status()), None))
+        self._after.append((self._msgs.mission_current(self._fresh_status()), None))
         return M.MAV_RESULT_ACCEPTED
 
     def _cmd_set_home(self, cmd: _Command, _now_s: float) -> int:
@@ -583,15 +526,15 @@ class MavlinkService:
                 lat, lon = cmd.p[4], cmd.p[5]
             if not (_finite(lat) and _finite(lon) and -90 <= lat <= 90 and -180 <= lon <= 180) or lat == lon == 0:
                 return self._refuse("DO_SET_HOME: no valid lat/lon in param5/6; param1=1 uses the current position")
-            x_m, y_m = self._origin.to_local(lat, lon)
+            x_m, y_m = self._msgs.origin.to_local(lat, lon)
             reason = self._vehicle.set_home(x_m, y_m)
         if reason:
             return self._refuse(reason)
-        self._after.append((self._home_position(self._fresh_status()), None))
+        self._after.append((self._msgs.home_position(self._fresh_status()), None))
         return M.MAV_RESULT_ACCEPTED
 
     def _cmd_get_home_position(self, cmd: _Command, _now_s: float) -> int:
-        home = self._home_position(self._status())
+        home = self._msgs.home_position(self._status())
         if home is None:
             return M.MAV_RESULT_DENIED  # no text: MAVProxy asks every 2 s until it has a home
         self._after.append((home, cmd.link))
@@ -613,11 +556,11 @@ class MavlinkService:
         return M.MAV_RESULT_ACCEPTED
 
     def _cmd_request_autopilot_capabilities(self, cmd: _Command, _now_s: float) -> int:
-        self._after.append((self._autopilot_version(self._status()), cmd.link))
+        self._after.append((self._msgs.autopilot_version(self._status()), cmd.link))
         return M.MAV_RESULT_ACCEPTED
 
     def _cmd_request_protocol_version(self, cmd: _Command, _now_s: float) -> int:
-        self._after.append((self._protocol_version(self._status()), cmd.link))
+        self._after.append((self._msgs.protocol_version(self._status()), cmd.link))
         return M.MAV_RESULT_ACCEPTED
 
     def _cmd_set_message_interval(self, cmd: _Command, now_s: float) -> int:
@@ -678,7 +621,7 @@ class MavlinkService:
         if reason:
             self.statustext(M.MAV_SEVERITY_WARNING, reason)
         # MAVSDK's set_current succeeds only when a MISSION_CURRENT with that seq arrives: answer at once.
-        self._broadcast(self._mission_current(self._fresh_status()))
+        self._broadcast(self._msgs.mission_current(self._fresh_status()))
 
     def _on_ftp(self, rx: Received, _now_s: float) -> None:
         m = rx.msg
@@ -770,7 +713,7 @@ class MavlinkService:
             else:
                 if new != old:
                     if name.startswith("ORIG_"):
-                        self._origin = self._origin_from_params()
+                        self._msgs.origin = self._origin_from_params()
                     self._vehicle.params_changed(self._params.values())
         # Always the value in force, to everyone (checklist §7): GCSs read the outcome from it.
         self._broadcast(self._param_value(index))
@@ -794,190 +737,3 @@ class MavlinkService:
                 self._next_due_s[msg_id] = due_s
             next_any = min(next_any, due_s)
         self._next_any_s = next_any
-
-    # --- message builders (status -> message, or None when there is nothing to say) ------------------
-
-    def _heartbeat(self, s: VehicleStatus) -> Any:
-        base_mode = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (M.MAV_MODE_FLAG_SAFETY_ARMED if s.armed else 0)
-        if s.failsafe:
-            system_status = M.MAV_STATE_CRITICAL
-        elif s.armed:
-            system_status = M.MAV_STATE_ACTIVE
-        else:
-            system_status = M.MAV_STATE_STANDBY
-        return self._mav.heartbeat_encode(
-            M.MAV_TYPE_GROUND_ROVER, M.MAV_AUTOPILOT_GENERIC, base_mode, s.mode.custom_mode, system_status, 3
-        )
-
-    def _sys_status(self, s: VehicleStatus) -> Any:
-        present = SENSORS | M.MAV_SYS_STATUS_PREARM_CHECK
-        health = M.MAV_SYS_STATUS_GEOFENCE  # no fence, so never breached (MAVProxy checks the health bit)
-        if s.sensors_ok:
-            health |= SENSORS
-        if s.sensors_ok and not s.failsafe and s.mode.allows_arming:
-            health |= M.MAV_SYS_STATUS_PREARM_CHECK
-        stats = getattr(self._link, "stats", None)
-        errors = min(getattr(stats, "bad_packets", 0), 0xFFFF)
-        return self._mav.sys_status_encode(
-            present, present, health, 0, BATTERY_VOLTAGE_MV, -1, BATTERY_REMAINING_PCT, 0, errors, 0, 0, 0, 0
-        )
-
-    def _extended_sys_state(self, _s: VehicleStatus) -> Any:
-        return self._mav.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, M.MAV_LANDED_STATE_ON_GROUND)
-
-    @staticmethod
-    def _time_boot_ms(s: VehicleStatus) -> int:
-        return int(s.time_s * 1000.0) & 0xFFFFFFFF
-
-    def _attitude(self, s: VehicleStatus) -> Any:
-        # NED yaw rate is clockwise-positive; the world's w is counter-clockwise-positive.
-        return self._mav.attitude_encode(
-            self._time_boot_ms(s), 0.0, 0.0, yaw_ned_rad(s.theta_rad), 0.0, 0.0, -s.w_radps
-        )
-
-    def _velocity_ned_mps(self, s: VehicleStatus) -> tuple[float, float]:
-        return s.v_mps * math.sin(s.theta_rad), s.v_mps * math.cos(s.theta_rad)  # (north, east)
-
-    def _local_position_ned(self, s: VehicleStatus) -> Any:
-        vn, ve = self._velocity_ned_mps(s)
-        return self._mav.local_position_ned_encode(self._time_boot_ms(s), s.y_m, s.x_m, 0.0, vn, ve, 0.0)
-
-    def _global_position_int(self, s: VehicleStatus) -> Any:
-        lat, lon = self._lat_lon_e7(s.x_m, s.y_m)
-        vn, ve = self._velocity_ned_mps(s)
-        return self._mav.global_position_int_encode(
-            self._time_boot_ms(s),
-            lat,
-            lon,
-            round(self._origin.alt_m * 1000.0),
-            0,
-            int(_clamp(vn * 100.0, -32767, 32767)),
-            int(_clamp(ve * 100.0, -32767, 32767)),
-            0,
-            _cdeg(yaw_ned_rad(s.theta_rad)),
-        )
-
-    def _gps_raw_int(self, s: VehicleStatus) -> Any:
-        lat, lon = self._lat_lon_e7(s.x_m, s.y_m)
-        heading = _cdeg(yaw_ned_rad(s.theta_rad))
-        cog = heading if s.v_mps >= 0 else (heading + 18000) % 36000  # course over ground follows motion
-        return self._mav.gps_raw_int_encode(
-            int(s.time_s * 1e6),
-            M.GPS_FIX_TYPE_3D_FIX,
-            lat,
-            lon,
-            round(self._origin.alt_m * 1000.0),
-            GPS_DOP_X100,
-            GPS_DOP_X100,
-            int(_clamp(abs(s.v_mps) * 100.0, 0, 65534)),
-            cog,
-            GPS_SATELLITES,
-        )
-
-    def _vfr_hud(self, s: VehicleStatus) -> Any:
-        limit = s.torque_limit_nm
-        throttle = 0 if limit <= 0 else round(_clamp(max(abs(s.tau_l_nm), abs(s.tau_r_nm)) / limit, 0, 1) * 100)
-        heading_deg = int(math.degrees(yaw_ned_rad(s.theta_rad))) % 360
-        return self._mav.vfr_hud_encode(0.0, abs(s.v_mps), heading_deg, throttle, self._origin.alt_m, 0.0)
-
-    def _home_position(self, s: VehicleStatus) -> Any:
-        if s.home_x_m is None or s.home_y_m is None:
-            return None
-        lat, lon = self._lat_lon_e7(s.home_x_m, s.home_y_m)
-        return self._mav.home_position_encode(
-            lat,
-            lon,
-            round(self._origin.alt_m * 1000.0),
-            s.home_y_m,  # NED x = north
-            s.home_x_m,
-            0.0,
-            [1.0, 0.0, 0.0, 0.0],
-            0.0,
-            0.0,
-            0.0,
-            int(s.time_s * 1e6),
-        )
-
-    def _gps_global_origin(self, s: VehicleStatus) -> Any:
-        o = self._origin
-        return self._mav.gps_global_origin_encode(
-            round(o.lat_deg * 1e7), round(o.lon_deg * 1e7), round(o.alt_m * 1000.0), int(s.time_s * 1e6)
-        )
-
-    def _battery_status(self, _s: VehicleStatus) -> Any:
-        voltages = [BATTERY_VOLTAGE_MV] + [0xFFFF] * 9  # unused cells: UINT16_MAX
-        return self._mav.battery_status_encode(
-            0,
-            M.MAV_BATTERY_FUNCTION_ALL,
-            M.MAV_BATTERY_TYPE_LIPO,
-            0x7FFF,  # temperature unknown
-            voltages,
-            -1,
-            -1,
-            -1,
-            BATTERY_REMAINING_PCT,
-            0,
-            M.MAV_BATTERY_CHARGE_STATE_OK,
-            [0, 0, 0, 0],
-            0,
-            0,
-        )
-
-    def _mission_current(self, s: VehicleStatus) -> Any:
-        if s.mission_total <= 0:
-            mission_mode = 0
-            state = MISSION_STATE_NO_MISSION if s.mission_state == 0 else s.mission_state
-        else:
-            mission_mode = 1 if s.mode == MISSION else 2  # 1: in a mission mode, 2: suspended
-            state = s.mission_state
-        return self._mav.mission_current_encode(
-            max(0, min(s.mission_seq, 0xFFFF)), max(0, min(s.mission_total, 0xFFFF)), state, mission_mode
-        )
-
-    def _nav_controller_output(self, s: VehicleStatus) -> Any:
-        if s.target_x_m is None or s.target_y_m is None:
-            return None  # not navigating
-        dx_e, dy_n = s.target_x_m - s.x_m, s.target_y_m - s.y_m
-        target_bearing = round(math.degrees(math.atan2(dx_e, dy_n))) % 360
-        nav_bearing = round(math.degrees(yaw_ned_rad(s.ref_theta_rad))) % 360
-        wp_dist = int(_clamp(math.hypot(dx_e, dy_n), 0, 65535))
-        return self._mav.nav_controller_output_encode(
-            0.0, 0.0, nav_bearing, target_bearing, wp_dist, 0.0, 0.0, s.y_ec_m
-        )
-
-    @staticmethod
-    def _normalised_torques(s: VehicleStatus) -> tuple[float, float]:
-        """(left, right) as protocol.wheel_outputs defines them."""
-        limit = s.torque_limit_nm
-        return wheel_outputs.normalised(s.tau_l_nm, limit), wheel_outputs.normalised(s.tau_r_nm, limit)
-
-    def _servo_output_raw(self, s: VehicleStatus) -> Any:
-        left, right = self._normalised_torques(s)
-        pwm_l, pwm_r = wheel_outputs.pwm_us(left), wheel_outputs.pwm_us(right)
-        return self._mav.servo_output_raw_encode(int(s.time_s * 1e6) & 0xFFFFFFFF, 0, pwm_l, pwm_r, 0, 0, 0, 0, 0, 0)
-
-    def _actuator_output_status(self, s: VehicleStatus) -> Any:
-        left, right = self._normalised_torques(s)
-        actuators = [0.0] * 32
-        actuators[wheel_outputs.ACTUATOR_LEFT], actuators[wheel_outputs.ACTUATOR_RIGHT] = left, right
-        return self._mav.actuator_output_status_encode(int(s.time_s * 1e6), 2, actuators)
-
-    def _autopilot_version(self, _s: VehicleStatus) -> Any:
-        py = sys.version_info
-        return self._mav.autopilot_version_encode(
-            CAPABILITIES,
-            _version_word(*FIRMWARE_VERSION, FIRMWARE_VERSION_TYPE_OFFICIAL),
-            0,
-            _version_word(py.major, py.minor, py.micro, FIRMWARE_VERSION_TYPE_OFFICIAL),  # the OS is Python
-            0,
-            [0] * 8,
-            [0] * 8,
-            [0] * 8,
-            0,
-            0,
-            self._uid,
-            [0] * 18,
-        )
-
-    def _protocol_version(self, _s: VehicleStatus) -> Any:
-        return MAVLink_protocol_version_message(200, 100, 200)

@@ -16,7 +16,8 @@ import pytest
 
 from firmware.mavlink.link import LinkConfig, MavlinkLink, UdpTarget
 from firmware.mavlink.param_store import ParamStore
-from firmware.mavlink.service import CAPABILITIES, MavlinkService
+from firmware.mavlink.service import MavlinkService
+from firmware.mavlink.status_messages import CAPABILITIES
 from firmware.vehicle_api import VehicleEvent
 from protocol.geo import Origin
 from protocol.modes import HOLD, MISSION, RETURN
