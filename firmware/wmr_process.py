@@ -56,12 +56,15 @@ def _run_firmware(
     linger_s: float = 0.3,
     stop: threading.Event | None = None,
     between_ticks: Callable[[float], None] | None = None,
+    after_tick: Callable[[], None] | None = None,
 ) -> FirmwareRunStats:
     """Serve the plant on ``bus`` until tick ``ticks - 1`` was handled (None: until ``stop``).
 
     ``between_ticks(now_s)`` (the MAVLink services) runs after each tick's command went out and whenever
     the bus is idle, so that ground-station requests apply at tick boundaries. With it the firmware
-    outlives a lost plant and serves the ground stations until stopped.
+    outlives a lost plant and serves the ground stations until stopped. ``after_tick()`` (telemetry) runs
+    after each tick's command went out (and after ``between_ticks``), never while idle, and does not
+    change when the loop ends: a scenario run with telemetry still stops when the plant falls silent.
     """
     stop = stop or threading.Event()
     stats = FirmwareRunStats()
@@ -110,6 +113,8 @@ def _run_firmware(
             _send_all(bus, answers)
             if answers and between_ticks is not None:  # a tick was handled: a tick boundary
                 between_ticks(now)
+            if answers and after_tick is not None:
+                after_tick()
             if ticks is not None and node.telemetry and node.telemetry[-1].tick >= ticks - 1:
                 break
     stats.ticks_handled = len(node.telemetry)
@@ -165,4 +170,3 @@ def no_gc_pauses():
         if was_enabled:
             gc.enable()
         gc.unfreeze()
-

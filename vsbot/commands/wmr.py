@@ -150,6 +150,31 @@ def add_mavlink_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
 
 
+def _rate(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value >= 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"{text!r} must be 0 (off) or a positive rate")
+    return value
+
+
+def add_telemetry_arguments(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group("zenoh telemetry (keys and schema: protocol/telemetry.py)")
+    group.add_argument(
+        "--telemetry-rate", type=_rate, default=50.0, metavar="HZ",
+        help="publish every stream at this rate, up to the control rate (default 50; 0 = off)",
+    )  # fmt: skip
+    group.add_argument(
+        "--zenoh", default=None, metavar="ENDPOINT",
+        help="zenoh meeting point for telemetry (default: the --bus's, else tcp/127.0.0.1:7447)",
+    )  # fmt: skip
+    group.add_argument(
+        "--robot-id", default=None, metavar="ID", help="telemetry keys vsbot/ID/telemetry/* (default wmr-SYSID)"
+    )
+
+
 def _stop_on_signals() -> threading.Event:
     stop = threading.Event()
 
@@ -229,6 +254,7 @@ def cmd_plant(args: argparse.Namespace) -> int:
 
 
 def cmd_firmware(args: argparse.Namespace) -> int:
+    from firmware.telemetry import after_tick_hook
     from firmware.wmr_process import run_firmware
 
     case = _case(args)
@@ -256,9 +282,19 @@ def cmd_firmware(args: argparse.Namespace) -> int:
     recording = _RecordingBus(bus, log=args.out is not None)
     print(f"firmware wmr ({case.name}, {case.controller}) on {bus.channel_info}", flush=True)
     try:
+        publisher = _start_telemetry(args, node)
+    except Exception:
+        bus.shutdown()
+        if mavlink is not None:
+            mavlink.close()
+        raise
+    try:
         between = mavlink.between_ticks if mavlink is not None else None
-        stats = run_firmware(node, recording, ticks, stop=stop, between_ticks=between)
+        after = after_tick_hook(publisher, node) if publisher is not None else None
+        stats = run_firmware(node, recording, ticks, stop=stop, between_ticks=between, after_tick=after)
     finally:
+        if publisher is not None:
+            publisher.close()
         bus.shutdown()
         if mavlink is not None:
             mavlink.close()
@@ -269,7 +305,10 @@ def cmd_firmware(args: argparse.Namespace) -> int:
             args.out / "telemetry.npz", wmr_records.telemetry_array(node.telemetry), wmr_records.TELEMETRY_COLUMNS
         )
         wmr_run.save_frames(args.out / "firmware_frames.npz", recording.sent)
-        wmr_run.write_summary(args.out / "firmware.json", {**stats.as_dict(), "events": node.events})
+        summary = {**stats.as_dict(), "events": node.events}
+        if publisher is not None:
+            summary["telemetry"] = publisher.summary()
+        wmr_run.write_summary(args.out / "firmware.json", summary)
         run_folder.write_firmware_records(
             args.out,
             case,
@@ -284,6 +323,30 @@ def cmd_firmware(args: argparse.Namespace) -> int:
     if stats.stopped_by == "no plant frames":
         raise UserError("no plant frames on the bus: start 'vsbot plant' with the same --bus and --channel")
     return 0
+
+
+def _start_telemetry(args: argparse.Namespace, node):
+    """The zenoh telemetry publisher the options ask for (None: ``--telemetry-rate 0``)."""
+    from firmware.telemetry import ZenohTelemetry
+    from protocol.bus import parse_bus_spec
+    from protocol.zenoh_session import ZenohEndpointError
+
+    if args.telemetry_rate == 0:
+        return None
+    endpoint = args.zenoh
+    if endpoint is None:  # the CAN bus's meeting point when the bus is zenoh, else the default one
+        endpoint = parse_bus_spec(args.bus).endpoint
+    robot_id = args.robot_id or f"wmr-{args.sysid}"
+    try:
+        publisher = ZenohTelemetry.open(endpoint, robot_id, rate_hz=args.telemetry_rate, period_s=node.timing.period_s)
+    except (ValueError, ZenohEndpointError) as error:
+        raise UserError(f"telemetry: {error}") from None
+    print(
+        f"firmware wmr: telemetry on vsbot/{robot_id}/telemetry/* every {publisher.decimation} ticks "
+        f"({1.0 / (publisher.decimation * node.timing.period_s):g} Hz)",
+        flush=True,
+    )
+    return publisher
 
 
 def _start_mavlink(args: argparse.Namespace, case: wmr_cases.WmrCase, scenario: str | None, tlog=None):
@@ -581,6 +644,7 @@ def register(commands) -> None:
     )
     add_node_arguments(firmware)
     add_mavlink_arguments(firmware)
+    add_telemetry_arguments(firmware)
     firmware.set_defaults(handler=cmd_firmware)
 
     up = commands.add_parser(

@@ -1,0 +1,211 @@
+"""``ZenohTelemetry``: the firmware's telemetry publisher on zenoh (keys and schema in protocol.telemetry).
+
+The shell calls :meth:`ZenohTelemetry.publish` once per handled tick, after that tick's command went out
+(``firmware.wmr_process.run_firmware``'s ``after_tick``), so publishing never delays a control step. On a
+tick that is not due it only updates a few counters; on a due tick it packs one sample per stream and puts
+them with congestion control DROP (a slow or absent subscriber never blocks the loop). Its own cost is
+measured per due tick (:attr:`publish_ns`) and reported in the next ``timing`` sample.
+"""
+
+from __future__ import annotations
+
+import math
+import secrets
+import time
+from array import array
+from collections.abc import Callable
+from typing import TYPE_CHECKING, NamedTuple
+
+import zenoh
+
+from protocol import modes
+from protocol import telemetry as schema
+from protocol.busload import vehicle_bus_load
+from protocol.zenoh_session import open_session
+
+if TYPE_CHECKING:
+    from firmware.core.wmr_controller import Telemetry
+    from firmware.vehicle_api import VehicleStatus
+    from firmware.wmr_node import WmrFirmwareNode
+
+
+class FirmwareCounters(NamedTuple):
+    """The CAN node's cumulative error counters at a tick."""
+
+    e2e_errors: int
+    counter_jumps: int
+    missing_sensor_ticks: int
+
+
+def telemetry_decimation(rate_hz: float, period_s: float) -> int:
+    """Publish every N-th tick for ``rate_hz``; ValueError when the rate is not in (0, control rate]."""
+    control_hz = 1.0 / period_s
+    if not (math.isfinite(rate_hz) and 0 < rate_hz <= control_hz * (1 + 1e-9)):
+        raise ValueError(f"telemetry rate {rate_hz:g} Hz must be above 0 and at most the control rate {control_hz:g}")
+    return max(1, round(control_hz / rate_hz))
+
+
+class ZenohTelemetry:
+    """Publishes a robot's telemetry streams on zenoh every ``decimation`` ticks; see the module docstring."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        robot_id: str,
+        *,
+        rate_hz: float,
+        period_s: float,
+        vehicle: str = "wmr",
+        owns_session: bool = False,
+        boot_id: int | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.robot_id = robot_id
+        self.decimation = telemetry_decimation(rate_hz, period_s)
+        self.period_s = period_s
+        self._period_us = round(period_s * 1e6)
+        self._period_ns = round(period_s * 1e9)
+        self.boot_id = secrets.randbits(32) if boot_id is None else boot_id
+        self._session = session
+        self._owns_session = owns_session
+        self._clock = clock
+        drop = zenoh.CongestionControl.DROP
+        self._publishers = {
+            s.name: session.declare_publisher(schema.stream_key(robot_id, s.name), congestion_control=drop)
+            for s in schema.STREAMS
+        }
+        load = vehicle_bus_load(vehicle, rate_hz=1.0 / period_s)
+        self._bits_per_tick = load.bits_per_tick_nominal
+        self._bitrate = load.bitrate
+        self.publish_ns = array("q")  # cost of each due publish
+        self.samples_published = 0
+        self._next_tick: int | None = None
+        self._last_tick: int | None = None
+        self._ticks_handled = 0
+        self._ticks_skipped = 0
+        self._overruns = 0
+        self._step_max_ns = 0
+        self._last_sample_tick: int | None = None
+        self._last_sample_wall = 0.0
+        self._ticks_since_sample = 0
+
+    @classmethod
+    def open(cls, endpoint: str | None, robot_id: str, *, rate_hz: float, period_s: float, **kwargs) -> ZenohTelemetry:
+        """A publisher with its own zenoh session on the vsbot mesh (ZenohEndpointError if it cannot join)."""
+        schema.stream_key(robot_id, "pose")  # a bad robot id fails before a session is opened
+        telemetry_decimation(rate_hz, period_s)
+        session, _info = open_session(endpoint)
+        try:
+            return cls(session, robot_id, rate_hz=rate_hz, period_s=period_s, owns_session=True, **kwargs)
+        except BaseException:
+            session.close()
+            raise
+
+    def publish(
+        self,
+        tick: int,
+        telemetry: Telemetry,
+        status: VehicleStatus | Callable[[], VehicleStatus | None] | None,
+        stats: FirmwareCounters | Callable[[], FirmwareCounters],
+        step_ns: int = 0,
+    ) -> bool:
+        """Account for tick ``tick`` and, if it is due, publish every stream; True when it published.
+
+        ``status`` and ``stats`` may be callables, evaluated only on a due tick (the cheap path does not
+        build them). ``step_ns``: this tick's control step, for the timing stream.
+        """
+        self._ticks_handled += 1
+        self._ticks_since_sample += 1
+        if self._last_tick is not None and tick > self._last_tick + 1:
+            self._ticks_skipped += tick - self._last_tick - 1
+        if self._last_tick is not None and tick < self._last_tick:
+            self._next_tick = None  # the plant restarted its counter: publish at once, then every N again
+        self._last_tick = tick
+        if step_ns > self._period_ns:
+            self._overruns += 1
+        if step_ns > self._step_max_ns:
+            self._step_max_ns = step_ns
+        if self._next_tick is not None and tick < self._next_tick:
+            return False
+        started = time.perf_counter_ns()
+        self._next_tick = tick + self.decimation
+        self._publish_all(
+            tick, telemetry, status() if callable(status) else status, stats() if callable(stats) else stats, step_ns
+        )
+        self.publish_ns.append(time.perf_counter_ns() - started)
+        return True
+
+    def _publish_all(
+        self, tick: int, t: Telemetry, status: VehicleStatus | None, stats: FirmwareCounters, step_ns: int
+    ) -> None:
+        now = self._clock()
+        if self._last_sample_tick is None or now <= self._last_sample_wall:
+            tick_rate_hz = 1.0 / self.period_s
+        else:
+            tick_rate_hz = self._ticks_since_sample / (now - self._last_sample_wall)
+        self._last_sample_tick, self._last_sample_wall, self._ticks_since_sample = tick, now, 0
+        ref = t.reference
+        if status is None:  # a scenario without MAVLink: armed at launch, in Scenario mode
+            armed, failsafe, sensors_ok = 1, int(t.mode.name == "FAILSAFE"), 1
+            custom = (modes.FAILSAFE if failsafe else modes.SCENARIO).custom_mode
+            mission = (0, 0, 0)
+        else:
+            armed, failsafe, sensors_ok = int(status.armed), int(status.failsafe), int(status.sensors_ok)
+            custom = status.mode.custom_mode
+            mission = (status.mission_seq & 0xFFFF, status.mission_total & 0xFFFF, status.mission_state & 0xFF)
+        last_publish_us = self.publish_ns[-1] / 1000.0 if self.publish_ns else 0.0
+        bodies = (
+            ("pose", (t.posture.x_m, t.posture.y_m, t.posture.theta_rad, ref.x_m, ref.y_m, ref.theta_rad,
+                      ref.v_mps, ref.w_radps)),
+            ("errors", (t.p_ec.x_m, t.p_ec.y_m, t.p_ec.theta_rad, t.v_e_mps, t.w_e_radps, t.s[0], t.s[1])),
+            ("torques", (t.tau_r_nm, t.tau_l_nm)),
+            ("estimator", (t.beta_rad, t.v_mps, t.w_radps)),
+            ("state", (t.mode.value, armed, failsafe, sensors_ok, custom, *mission)),
+            ("timing", (step_ns / 1000.0, self._step_max_ns / 1000.0, last_publish_us, tick_rate_hz,
+                        self._ticks_skipped, self._overruns, self._ticks_handled)),
+            ("bus", (self._bits_per_tick * tick_rate_hz / self._bitrate, stats.e2e_errors, stats.counter_jumps,
+                     stats.missing_sensor_ticks)),
+        )  # fmt: skip
+        self._step_max_ns = 0
+        for stream, values in bodies:
+            payload = schema.encode(stream, tick, values, period_us=self._period_us, boot_id=self.boot_id)
+            self._publishers[stream].put(payload)
+        self.samples_published += 1
+
+    def summary(self) -> dict:
+        """What the run's firmware.json records: samples, publishing cost p50/p99/max in microseconds."""
+        costs = sorted(self.publish_ns)
+        if not costs:
+            return {"robot_id": self.robot_id, "decimation": self.decimation, "samples": 0}
+        return {
+            "robot_id": self.robot_id,
+            "decimation": self.decimation,
+            "samples": self.samples_published,
+            "publish_p50_us": costs[len(costs) // 2] / 1000.0,
+            "publish_p99_us": costs[round(0.99 * (len(costs) - 1))] / 1000.0,
+            "publish_max_us": costs[-1] / 1000.0,
+            "ticks_skipped": self._ticks_skipped,
+            "overruns": self._overruns,
+        }
+
+    def close(self) -> None:
+        for publisher in self._publishers.values():
+            publisher.undeclare()
+        self._publishers = {}
+        if self._owns_session:
+            self._session.close()
+
+
+def after_tick_hook(publisher: ZenohTelemetry, node: WmrFirmwareNode) -> Callable[[], None]:
+    """The ``after_tick`` callable for ``run_firmware``: the node's last tick to ``publisher``."""
+    vehicle = node.vehicle
+    status = vehicle.status if vehicle is not None else None
+
+    def counters() -> FirmwareCounters:
+        return FirmwareCounters(node.e2e_errors, node.counter_jumps, node.missing_sensor_ticks)
+
+    def hook() -> None:
+        t = node.telemetry[-1]
+        publisher.publish(t.tick, t, status, counters, node.step_ns[-1])
+
+    return hook
