@@ -262,6 +262,8 @@ def _watch_table(snap: dict):
 
 
 def cmd_watch(args: argparse.Namespace) -> int:
+    if args.rerun is not None:
+        return _watch_rerun(args)
     from rich.console import Console
     from rich.live import Live
 
@@ -281,6 +283,83 @@ def cmd_watch(args: argparse.Namespace) -> int:
                         next_draw = time.monotonic() + WATCH_PERIOD_S
         except KeyboardInterrupt:
             return 0  # Ctrl-C is how watch ends
+
+
+RERUN_MODES = {"spawn": 0, "save": 1, "serve": 0}  # mode -> number of arguments
+
+
+def _watch_rerun(args: argparse.Namespace) -> int:
+    """``watch --rerun``: the firmware's zenoh telemetry into Rerun (spawned viewer, .rrd file, or served)."""
+    import signal
+    import threading
+
+    import rerun as rr
+
+    from groundstation import rerun_view
+    from protocol.telemetry import robot_key
+    from protocol.zenoh_session import ZenohEndpointError, check_endpoint, default_endpoint, open_session
+
+    mode, rest = args.rerun[0], args.rerun[1:]
+    if mode not in RERUN_MODES:
+        raise UserError(f"--rerun {mode!r}: use spawn, save FILE.rrd or serve")
+    if len(rest) != RERUN_MODES[mode]:
+        raise UserError("--rerun save takes one FILE.rrd" if mode == "save" else f"--rerun {mode} takes no argument")
+    try:
+        robot_key(args.robot)
+        endpoint = check_endpoint(args.zenoh or default_endpoint())
+    except ValueError as error:
+        raise UserError(str(error)) from None
+    try:
+        session, info = open_session(endpoint)
+    except ZenohEndpointError as error:
+        print(f"vsbot: error: {error}", file=sys.stderr)
+        return EXIT_FAILED
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    rec = rr.RecordingStream(rerun_view.APPLICATION_ID, recording_id=f"{args.robot}-{int(time.time())}")
+    rec.send_recording_name(f"vsbot {args.robot} live")
+    blueprint = rerun_view.blueprint()
+    if mode == "save":
+        destination = rest[0]
+        rec.save(destination, default_blueprint=blueprint)
+    elif mode == "spawn":
+        destination = "a spawned Rerun viewer"
+        rec.spawn(default_blueprint=blueprint)
+    else:
+        url = rec.serve_grpc(default_blueprint=blueprint)
+        rr.serve_web_viewer(connect_to=url, open_browser=False, web_port=args.web_port)
+        destination = f"{url} (web viewer http://127.0.0.1:{args.web_port}/?url={url})"
+
+    def report(message: str) -> None:
+        print(f"vsbot gcs watch: {message}", file=sys.stderr, flush=True)
+
+    report(f"zenoh {info.endpoint} ({info.role}); robot {args.robot}; logging to {destination}")
+    logger = rerun_view.SampleLogger(rec, robot_id=args.robot)
+    try:
+        result = rerun_view.watch(
+            session, args.robot, logger, endpoint=info.endpoint, timeout_s=args.watch_timeout_s,
+            idle_exit_s=args.until_idle_s, report=report, stop=stop.is_set,
+        )  # fmt: skip
+    except rerun_view.WatchTimeout as error:
+        print(f"vsbot: error: {error}", file=sys.stderr)
+        return EXIT_FAILED
+    finally:
+        rec.flush()
+        if mode == "save":
+            rec.disconnect()
+        session.close()
+    if result.samples == 0:
+        print(f"vsbot: error: no telemetry of {args.robot} arrived ({result.ended_by})", file=sys.stderr)
+        return EXIT_FAILED
+    report(
+        f"{result.samples} samples on {len(result.streams)} streams, {result.restarts} firmware restart(s); "
+        f"ended: {result.ended_by}"
+    )
+    if mode == "serve" and not stop.is_set():
+        report("serving until Ctrl-C")
+        stop.wait()
+    return 0
 
 
 # -- missions --------------------------------------------------------------------------------------------
@@ -695,6 +774,25 @@ def register(commands: argparse._SubParsersAction) -> None:
         "MISSION_CURRENT, STATUSTEXT). Ctrl-C exits.",
     )
     watch.add_argument("--once", action="store_true", help="print one snapshot after about 1 s and exit")
+    live = watch.add_argument_group("Rerun (the firmware's zenoh telemetry instead of MAVLink; protocol/telemetry.py)")
+    live.add_argument(
+        "--rerun", nargs="+", default=None, metavar="MODE",
+        help="spawn (a viewer), save FILE.rrd, or serve (gRPC and web viewer): map, paper 1's error plots, state",
+    )  # fmt: skip
+    live.add_argument(
+        "--zenoh", default=None, metavar="ENDPOINT", help="zenoh meeting point (default $VSBOT_ZENOH_ENDPOINT or "
+        "tcp/127.0.0.1:7447, the CAN bus's)",
+    )  # fmt: skip
+    live.add_argument("--robot", default="wmr-1", metavar="ID", help="robot id of the keys (default wmr-1)")
+    live.add_argument(
+        "--timeout", dest="watch_timeout_s", type=_positive_float, default=None, metavar="S",
+        help="exit 1 if no telemetry arrived within S seconds (default: keep waiting, saying for what)",
+    )  # fmt: skip
+    live.add_argument(
+        "--until-idle", dest="until_idle_s", type=_positive_float, default=None, metavar="S",
+        help="end when telemetry stopped for S seconds (e.g. the firmware ended; default: until Ctrl-C)",
+    )  # fmt: skip
+    live.add_argument("--web-port", type=int, default=9090, metavar="PORT", help="web viewer port for serve (9090)")
     watch.set_defaults(handler=_guarded(cmd_watch))
 
     mode_map = sub.add_parser(

@@ -1,0 +1,368 @@
+"""Firmware telemetry in Rerun: the blueprint, logging of live zenoh samples, and of a run's arrays.
+
+Entity paths and the timeline are constants of :mod:`protocol.telemetry` (``sim_time`` = tick x period).
+The same paths and blueprint serve the live view (``vsbot gcs watch --rerun``) and the ``.rrd`` a run folder
+holds, so a recording opened later with ``rerun FILE.rrd`` looks like the live view did:
+
+- a top-down map: reference path, actual (estimated) path, the robot's outline and heading, and the
+  reference pose; the paths are logged as the path so far, thinned to one point per
+  :data:`PATH_SPACING_M`, every :data:`PATH_SNAPSHOT_S` of sim time;
+- time series of x_ec, y_ec, theta_ec (paper 1 Fig. 5), v_e, w_e (Fig. 6), s1, s2, both torques (Fig. 7);
+- a state panel (controller state, vehicle mode, armed, mission item) and a log of its changes;
+- estimator internals, loop timing, CAN bus counters (tabs).
+
+When the firmware restarts (a new boot id, or the tick going back) the live view continues on the same
+timeline: the new boot's sim time starts where the old one ended, and the state log says so.
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from protocol import modes
+from protocol import telemetry as tm
+
+APPLICATION_ID = "vsbot"
+PATH_SPACING_M = 0.005  # path points closer than this to the previous one are dropped (the map's scale: metres)
+PATH_SNAPSHOT_S = 0.1  # re-log the path so far this often (sim time)
+_OUTLINE_POINTS = 33
+_REF_COLOR = (120, 120, 255)
+_ACTUAL_COLOR = (255, 140, 0)
+_ROBOT_COLOR = (40, 200, 40)
+
+
+def blueprint() -> rrb.Blueprint:
+    """The layout: map and state on top, the paper's error plots below, internals in tabs."""
+    series = [
+        rrb.TimeSeriesView(origin=tm.ENTITY_POSTURE_ERRORS, name="posture error p_ec: x_ec, y_ec [m], θ_ec [rad]"),
+        rrb.TimeSeriesView(origin=tm.ENTITY_VELOCITY_ERRORS, name="velocity error q_e: v_e [m/s], w_e [rad/s]"),
+        rrb.TimeSeriesView(origin=tm.ENTITY_SLIDING, name="sliding surface s1, s2"),
+        rrb.TimeSeriesView(origin=tm.ENTITY_TORQUES, name="wheel torques [N·m]"),
+    ]
+    internals = rrb.Tabs(
+        rrb.TimeSeriesView(origin=tm.ENTITY_ESTIMATOR, name="estimator: β [rad], v [m/s], w [rad/s]"),
+        rrb.TimeSeriesView(origin=tm.ENTITY_TIMING, name="loop timing"),
+        rrb.TimeSeriesView(origin=tm.ENTITY_BUS, name="CAN bus"),
+        rrb.TextLogView(origin=tm.ENTITY_STATE_LOG, name="state log"),
+    )
+    top = rrb.Horizontal(
+        rrb.Spatial2DView(origin=tm.ENTITY_MAP, name="map (top-down, ENU, metres)"),
+        rrb.Vertical(
+            rrb.TextDocumentView(origin=tm.ENTITY_STATE_SUMMARY, name="mode and state"),
+            internals,
+            row_shares=[1, 2],
+        ),
+        column_shares=[3, 2],
+    )
+    return rrb.Blueprint(
+        rrb.Vertical(top, rrb.Grid(*series, grid_columns=2), row_shares=[3, 2]),
+        rrb.TimePanel(state="expanded"),
+        collapse_panels=True,
+    )
+
+
+def robot_outline(x_m: float, y_m: float, theta_rad: float, diameter_m: float = tm.WMR_BODY_DIAMETER_M) -> list:
+    """Two strips: the body's circle and a heading line from the centre to the front [m]."""
+    r = diameter_m / 2
+    angles = np.linspace(0.0, 2 * math.pi, _OUTLINE_POINTS)
+    circle = np.column_stack([x_m + r * np.cos(angles), y_m + r * np.sin(angles)])
+    heading = np.array([[x_m, y_m], [x_m + 1.2 * r * math.cos(theta_rad), y_m + 1.2 * r * math.sin(theta_rad)]])
+    return [circle, heading]
+
+
+def _state_text(controller_state: int, custom_mode: int, armed: int, failsafe: int, sensors_ok: int, mission) -> str:
+    mode = modes.mode_by_custom_mode(int(custom_mode))
+    lines = [
+        f"**controller** {tm.CONTROLLER_STATES.get(int(controller_state), f'unknown ({controller_state})')}",
+        f"**mode** {mode.name if mode else f'0x{int(custom_mode):08x}'}",
+        f"**{'ARMED' if armed else 'disarmed'}**" + ("  **FAILSAFE**" if failsafe else ""),
+        f"**sensors** {'ok' if sensors_ok else 'LOST'}",
+    ]
+    if mission is not None and mission[1]:
+        lines.append(f"**mission** item {int(mission[0])} of {int(mission[1])}")
+    return "\n\n".join(lines)
+
+
+class _Path:
+    """A path thinned to one point per PATH_SPACING_M (the last point always kept as the tail)."""
+
+    def __init__(self) -> None:
+        self.points: list[tuple[float, float]] = []
+        self.tail: tuple[float, float] | None = None
+
+    def add(self, x: float, y: float) -> None:
+        if not (math.isfinite(x) and math.isfinite(y)):
+            return
+        if not self.points or math.dist(self.points[-1], (x, y)) >= PATH_SPACING_M:
+            self.points.append((x, y))
+            self.tail = None
+        else:
+            self.tail = (x, y)
+
+    def strip(self) -> list:
+        return [[*self.points, self.tail] if self.tail else list(self.points)]
+
+    def clear(self) -> None:
+        self.points.clear()
+        self.tail = None
+
+
+@dataclass
+class SampleLogger:
+    """Logs decoded telemetry samples to a recording stream, one robot; handles firmware restarts."""
+
+    rec: rr.RecordingStream
+    robot_id: str = "robot"
+    samples: int = 0
+    restarts: int = 0
+    streams_seen: set = field(default_factory=set)
+    _boot: int | None = None
+    _last_tick: int = -1
+    _offset_s: float = 0.0  # sim time of the current boot's tick 0 on the viewer's timeline
+    _last_time_s: float = 0.0
+    _next_snapshot_s: float = -math.inf
+    _ref: _Path = field(default_factory=_Path)
+    _actual: _Path = field(default_factory=_Path)
+    _state: tuple | None = None
+
+    def log(self, sample: tm.TelemetrySample) -> None:
+        """Log one sample at its sim time (continuing across restarts)."""
+        if self._boot is None:
+            self._boot = sample.boot_id
+            self._text(
+                sample.sim_time_s, f"{self.robot_id}: first sample at tick {sample.tick} (boot {sample.boot_id:08x})"
+            )
+        elif sample.boot_id != self._boot or sample.tick < self._last_tick - 1000:
+            # A restarted firmware counts from its own tick again: continue after the old boot's end.
+            self.restarts += 1
+            self._offset_s = self._last_time_s + sample.period_us * 1e-6 - sample.sim_time_s
+            self._boot = sample.boot_id
+            self._ref.clear()
+            self._actual.clear()
+            self._state = None
+            self._next_snapshot_s = -math.inf
+            self._text(
+                self._offset_s + sample.sim_time_s,
+                f"{self.robot_id}: firmware restarted (boot {sample.boot_id:08x}, tick {sample.tick}); "
+                "the timeline continues",
+                level="WARN",
+            )
+        self._last_tick = sample.tick
+        t_s = self._offset_s + sample.sim_time_s
+        self._last_time_s = max(self._last_time_s, t_s)
+        self.rec.set_time(tm.RERUN_TIMELINE, duration=t_s)
+        v = sample.values
+        self.samples += 1
+        self.streams_seen.add(sample.stream)
+        if sample.stream == "pose":
+            self._ref.add(v["x_r_m"], v["y_r_m"])
+            self._actual.add(v["x_m"], v["y_m"])
+            self.rec.log(tm.ENTITY_ROBOT, rr.LineStrips2D(robot_outline(v["x_m"], v["y_m"], v["theta_rad"]),
+                                                           colors=_ROBOT_COLOR))  # fmt: skip
+            self.rec.log(
+                tm.ENTITY_REFERENCE_ROBOT, rr.Points2D([[v["x_r_m"], v["y_r_m"]]], colors=_REF_COLOR, radii=0.02)
+            )
+            if t_s >= self._next_snapshot_s:
+                self._snapshot()
+                self._next_snapshot_s = t_s + PATH_SNAPSHOT_S
+        elif sample.stream == "state":
+            mission = (v["mission_seq"], v["mission_total"])
+            state = (v["controller_state"], v["custom_mode"], v["armed"], v["failsafe"], v["sensors_ok"], mission)
+            self.rec.log(tm.ENTITY_CONTROLLER_STATE, rr.Scalars(float(v["controller_state"])))
+            if state != self._state:
+                text = _state_text(*state)
+                self.rec.log(tm.ENTITY_STATE_SUMMARY, rr.TextDocument(text, media_type="text/markdown"))
+                self._text(t_s, text.replace("**", "").replace("\n\n", ", "))
+                self._state = state
+        elif sample.stream == "timing":
+            for name in ("control_step_us", "control_step_max_us", "publish_us", "tick_rate_hz"):
+                self.rec.log(tm.SERIES_ENTITIES[name], rr.Scalars(v[name]))
+            self.rec.log(tm.SERIES_ENTITIES["deadline_misses"], rr.Scalars(float(v["ticks_skipped"] + v["overruns"])))
+        else:
+            for name, value in v.items():
+                entity = tm.SERIES_ENTITIES.get(name)
+                if entity is not None:
+                    self.rec.log(entity, rr.Scalars(float(value)))
+
+    def _snapshot(self) -> None:
+        self.rec.log(tm.ENTITY_REFERENCE_PATH, rr.LineStrips2D(self._ref.strip(), colors=_REF_COLOR, radii=0.005))
+        self.rec.log(tm.ENTITY_ACTUAL_PATH, rr.LineStrips2D(self._actual.strip(), colors=_ACTUAL_COLOR, radii=0.005))
+
+    def finish(self) -> None:
+        """The final path (whatever arrived after the last snapshot)."""
+        if self.samples:
+            self.rec.set_time(tm.RERUN_TIMELINE, duration=self._last_time_s)
+            self._snapshot()
+
+    def _text(self, t_s: float, text: str, level: str = "INFO") -> None:
+        self.rec.set_time(tm.RERUN_TIMELINE, duration=t_s)
+        self.rec.log(tm.ENTITY_STATE_LOG, rr.TextLog(text, level=level))
+
+
+# -- a run's arrays (offline: vsbot paper, run folders) -----------------------------------------------------
+
+
+def log_run_arrays(rec: rr.RecordingStream, array: np.ndarray, columns: tuple[str, ...], period_s: float) -> None:
+    """Log a run's per-tick telemetry array (columns as vsbot.wmr_records.TELEMETRY_COLUMNS) to ``rec``.
+
+    The time series go in as columns (one call per entity); the map gets the robot every
+    :data:`PATH_SNAPSHOT_S` and the paths so far with it, as the live view logs them.
+    """
+    if len(array) == 0:
+        return
+    col = {name: array[:, i] for i, name in enumerate(columns)}
+    ticks = col["tick"].astype(np.int64)
+    times = rr.TimeColumn(tm.RERUN_TIMELINE, duration=ticks * period_s)
+    for name in ("x_ec_m", "y_ec_m", "theta_ec_rad", "v_e_mps", "w_e_radps", "s1", "s2", "tau_r_nm", "tau_l_nm",
+                 "beta_rad", "v_mps", "w_radps"):  # fmt: skip
+        rec.send_columns(tm.SERIES_ENTITIES[name], indexes=[times], columns=rr.Scalars.columns(scalars=col[name]))
+    rec.send_columns(tm.ENTITY_CONTROLLER_STATE, indexes=[times], columns=rr.Scalars.columns(scalars=col["mode"]))
+    logger = SampleLogger(rec, robot_id="run")
+    every = max(1, round(PATH_SNAPSHOT_S / period_s))
+    previous_mode = None
+    for i in range(len(array)):
+        t_s = ticks[i] * period_s
+        logger._ref.add(col["x_r_m"][i], col["y_r_m"][i])
+        logger._actual.add(col["x_m"][i], col["y_m"][i])
+        mode = int(col["mode"][i])
+        if mode != previous_mode:
+            rec.set_time(tm.RERUN_TIMELINE, duration=t_s)
+            text = f"**controller** {tm.CONTROLLER_STATES.get(mode, mode)}"
+            rec.log(tm.ENTITY_STATE_SUMMARY, rr.TextDocument(text, media_type="text/markdown"))
+            logger._text(t_s, f"controller {tm.CONTROLLER_STATES.get(mode, mode)} at tick {ticks[i]}")
+            previous_mode = mode
+        if i % every == 0 or i == len(array) - 1:
+            rec.set_time(tm.RERUN_TIMELINE, duration=t_s)
+            x, y, theta = col["x_m"][i], col["y_m"][i], col["theta_rad"][i]
+            rec.log(tm.ENTITY_ROBOT, rr.LineStrips2D(robot_outline(x, y, theta), colors=_ROBOT_COLOR))
+            rec.log(tm.ENTITY_REFERENCE_ROBOT, rr.Points2D([[col["x_r_m"][i], col["y_r_m"][i]]], colors=_REF_COLOR,
+                                                              radii=0.02))  # fmt: skip
+            logger._snapshot()
+
+
+def write_run_rrd(path, array: np.ndarray, columns: tuple[str, ...], period_s: float, name: str) -> None:
+    """A ``.rrd`` of a run's telemetry array with the live view's entity paths and blueprint."""
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=name)
+    rec.save(str(path), default_blueprint=blueprint())
+    rec.send_recording_name(name)
+    log_run_arrays(rec, array, columns, period_s)
+    rec.flush()
+    rec.disconnect()
+
+
+# -- live: zenoh samples to a recording -----------------------------------------------------------------------
+
+
+class WatchTimeout(Exception):
+    """Nothing usable arrived within the timeout; the message says what was waited for and what was seen."""
+
+
+@dataclass
+class WatchResult:
+    samples: int
+    restarts: int
+    streams: set
+    ended_by: str
+
+
+@dataclass
+class _Seen:
+    """What arrived that was not usable, for the waiting messages."""
+
+    other_robots: set = field(default_factory=set)
+    bad_versions: dict = field(default_factory=dict)  # key -> message
+    malformed: dict = field(default_factory=dict)
+
+
+def watch(
+    session,
+    robot_id: str,
+    logger: SampleLogger,
+    *,
+    endpoint: str,
+    timeout_s: float | None,
+    idle_exit_s: float | None,
+    report: Callable[[str], None],
+    stop: Callable[[], bool] = lambda: False,
+    wait_report_s: float = 2.0,
+) -> WatchResult:
+    """Subscribe to every robot's telemetry on ``session`` and log ``robot_id``'s samples until stopped.
+
+    Until the first usable sample it calls ``report`` with what it waits for (no zenoh peer; peers but
+    nothing for this robot, naming the robots seen; samples of an unknown schema version), whenever that
+    changes and every ``wait_report_s``; after ``timeout_s`` without one it raises :class:`WatchTimeout`.
+    Once samples flow, it ends after ``idle_exit_s`` without any (None: only when ``stop()``).
+    """
+    samples: queue.SimpleQueue = queue.SimpleQueue()
+    subscriber = session.declare_subscriber(
+        tm.all_robots_key(), lambda s: samples.put((str(s.key_expr), s.payload.to_bytes()))
+    )
+    seen = _Seen()
+    started = time.monotonic()
+    last_sample = None
+    last_message, next_message = "", 0.0
+    ended_by = "stopped"
+    try:
+        while not stop():
+            try:
+                key, payload = samples.get(timeout=0.1)
+            except queue.Empty:
+                key = None
+            now = time.monotonic()
+            if key is not None:
+                robot = tm.robot_of_key(key)
+                if robot != robot_id:
+                    if robot is not None:
+                        seen.other_robots.add(robot)
+                else:
+                    try:
+                        sample = tm.decode(payload)
+                    except tm.SchemaVersionError as error:
+                        seen.bad_versions[key] = str(error)
+                    except tm.TelemetryError as error:
+                        seen.malformed[key] = str(error)
+                    else:
+                        if last_sample is None:
+                            report(f"receiving telemetry of {robot_id} (boot {sample.boot_id:08x}, tick {sample.tick})")
+                        logger.log(sample)
+                        last_sample = now
+                        continue
+            if last_sample is None:
+                message = _waiting_message(session, robot_id, endpoint, seen)
+                if message != last_message or now >= next_message:
+                    report(message)
+                    last_message, next_message = message, now + wait_report_s
+                if timeout_s is not None and now - started > timeout_s:
+                    raise WatchTimeout(f"no telemetry after {timeout_s:g} s: {message}")
+            elif idle_exit_s is not None and now - last_sample > idle_exit_s:
+                ended_by = f"no telemetry for {idle_exit_s:g} s"
+                break
+    finally:
+        subscriber.undeclare()
+        logger.finish()
+    return WatchResult(logger.samples, logger.restarts, set(logger.streams_seen), ended_by)
+
+
+def _waiting_message(session, robot_id: str, endpoint: str, seen: _Seen) -> str:
+    key = tm.robot_key(robot_id)
+    if seen.bad_versions:
+        key_seen, text = next(iter(seen.bad_versions.items()))
+        return f"waiting for telemetry on {key}: samples on {key_seen} have {text}"
+    if seen.malformed:
+        key_seen, text = next(iter(seen.malformed.items()))
+        return f"waiting for telemetry on {key}: malformed samples on {key_seen} ({text})"
+    peers = list(session.info.peers_zid())
+    if not peers:
+        return f"waiting for telemetry on {key}: no zenoh peer at {endpoint} yet (is the firmware running?)"
+    if seen.other_robots:
+        others = ", ".join(sorted(seen.other_robots))
+        return f"waiting for telemetry on {key}: nothing from robot {robot_id}; robots publishing: {others}"
+    return f"waiting for telemetry on {key}: {len(peers)} zenoh peer(s) at {endpoint}, none publishing it"
