@@ -16,6 +16,7 @@ from protocol.bus import BusOpenError, BusSpecError
 from protocol.codec import VEHICLES
 from vsbot.commands import demo as demo_commands
 from vsbot.commands import gcs as gcs_commands
+from vsbot.commands import replay as replay_commands
 from vsbot.commands import runs as runs_commands
 from vsbot.commands import wmr as wmr_commands
 from vsbot.commands.errors import UserError
@@ -220,6 +221,7 @@ def build_parser() -> argparse.ArgumentParser:
     wmr_commands.register(commands)
     gcs_commands.register(commands)
     demo_commands.register(commands)
+    replay_commands.register(commands)
     runs_commands.register(commands)
     return parser
 

@@ -10,6 +10,7 @@ two) or written as a CAN log.
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import can
@@ -40,8 +41,13 @@ def run_lockstep(
     *,
     bus_spec: str | None = None,
     record_frames: bool = True,
+    between_ticks: Callable[[int], None] | None = None,
 ) -> LockstepResult:
-    """Run ``ticks`` control periods; the plant and firmware keep their own records (truth, telemetry)."""
+    """Run ``ticks`` control periods; the plant and firmware keep their own records (truth, telemetry).
+
+    ``between_ticks(tick)`` runs after the firmware answered ``tick``, where the firmware process applies
+    its asynchronous inputs (MAVLink requests): a driver of the vehicle in one process, deterministic.
+    """
     spec = bus_spec or f"virtual:vsbot-lockstep-{next(_channel_ids)}"
     plant_bus = open_bus(spec, receive_own_messages=False)
     firmware_bus = open_bus(spec, receive_own_messages=False)
@@ -59,6 +65,8 @@ def run_lockstep(
             while (message := firmware_bus.recv(0)) is not None:
                 for answer in firmware.handle(message):
                     _send(firmware_bus, answer, firmware_log, bus_log, t_s, False)
+            if between_ticks is not None:
+                between_ticks(tick)
             answered = False
             while (message := plant_bus.recv(0)) is not None:
                 if plant.is_command(message):

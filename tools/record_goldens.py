@@ -1,0 +1,161 @@
+"""Record the golden runs in ``tests/logs/`` that the suite replays (tests/integration/test_replay_goldens.py).
+
+Usage: ``.venv/bin/python tools/record_goldens.py [--check] [NAME ...]``. Without ``--check`` it (re)writes
+the run folders; with ``--check`` it writes nothing and exits 1 if a checked-in golden differs from what it
+records now (so a changed firmware or plant shows up as a stale golden, not as a silent re-recording).
+
+Each golden is a short run folder (vsbot/run_folder.py: run.json, firmware_config.json, inputs.json,
+can.blf; params.json for the MAVLink one) recorded in one process, plant and firmware in lockstep over
+python-can's virtual bus (vsbot/wmr_lockstep.py), so the CAN log is the same bytes run after run (simulated
+timestamps, seeded noise). ``started_utc`` in run.json is the one field that is not reproduced; --check
+ignores it and a re-recording keeps the old one when nothing else changed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+import sys
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO_ROOT))
+
+from firmware.core.mission import MissionItem  # noqa: E402
+from firmware.wmr_node import WmrFirmwareNode  # noqa: E402
+from firmware.wmr_vehicle import WmrVehicle, params_from_config  # noqa: E402
+from protocol import params  # noqa: E402
+from vsbot import run_folder, wmr_cases, wmr_run  # noqa: E402
+from vsbot.wmr_lockstep import run_lockstep  # noqa: E402
+
+LOGS_DIR = REPO_ROOT / "tests" / "logs"
+SCENARIO_TICKS = 2500  # 2.5 s: the 0.5 s standstill, then 2 s of the paper trajectory
+MISSION_TICKS = 3000
+MISSION_AT_TICK = 600  # after the standstill that learns the gyro bias (pre-arm check)
+FRAME_LOCAL_OFFSET_NED = 7  # MISSION_ITEM_INT x = north [m] * 1e4, y = east [m] * 1e4 from home
+NAV_WAYPOINT = 16
+
+KANAYAMA = dataclasses.replace(
+    wmr_cases.case("no_disturbance"),
+    name="kanayama_no_disturbance",
+    description="Kanayama baseline with computed torque, no disturbance",
+    controller="kanayama",
+)
+SCENARIO_GOLDENS = {
+    "vsc_no_disturbance": wmr_cases.case("no_disturbance"),
+    "vsc_disturbance": wmr_cases.case("disturbance_small"),
+    "kanayama_payload": wmr_cases.case("payload_kanayama"),
+    "kanayama_no_disturbance": KANAYAMA,
+}
+MISSION_GOLDEN = "vehicle_mission"
+
+
+def record_scenario(run_dir: Path, case: wmr_cases.WmrCase) -> None:
+    """The paper scenario through the plain scenario node (no vehicle), as ``vsbot paper`` runs it."""
+    run = wmr_run.run_inprocess(case, "paper", ticks=SCENARIO_TICKS)
+    run_folder.write_firmware_records(run_dir, case, "paper", [], run.log, mavlink=False, params=None)
+    _manifest(run_dir, case, "paper", SCENARIO_TICKS, diverged=bool(run.metrics["diverged"]))
+
+
+def record_mission(run_dir: Path) -> None:
+    """The MAVLink vehicle without a scenario (as ``vsbot firmware`` builds it, minus the link): a ground
+    station's requests made between lockstep ticks and recorded by the vehicle with their tick - parameters
+    before the first tick, then a one-waypoint mission uploaded, the robot armed and the mission started."""
+    case = wmr_cases.case("no_disturbance")
+    config = wmr_cases.firmware_config(case)
+    timing = wmr_cases.firmware_timing()
+    vehicle = WmrVehicle(config, timing.period_s, scenario=None)
+    node = WmrFirmwareNode(config, None, timing, vehicle=vehicle)
+    vehicle.node = node
+    values = params.defaults("wmr") | {n: params.float32(v) for n, v in params_from_config(config).items()}
+    vehicle.params_changed(values)  # what firmware/wmr_mavlink.build does with the parameter store's values
+    waypoint = MissionItem(0, FRAME_LOCAL_OFFSET_NED, NAV_WAYPOINT, param2=0.05, x=500, y=2500)  # 0.05 N, 0.25 E
+
+    def ground_station(tick: int) -> None:
+        if tick == MISSION_AT_TICK:
+            vehicle.mission_replaced([waypoint])
+            if (reason := vehicle.arm(False)) is not None:
+                raise RuntimeError(f"golden {MISSION_GOLDEN}: arm refused: {reason}")
+            if (reason := vehicle.mission_start(0, None)) is not None:
+                raise RuntimeError(f"golden {MISSION_GOLDEN}: mission start refused: {reason}")
+        elif tick == MISSION_AT_TICK + 1000:
+            vehicle.params_changed(values | {"VSC_K1": params.float32(2.0)})
+
+    result = run_lockstep(wmr_run.make_plant(case), node, MISSION_TICKS, between_ticks=ground_station)
+    status = vehicle.status()
+    if status.x_m < 0.1:
+        raise RuntimeError(f"golden {MISSION_GOLDEN}: the robot did not drive the mission (x = {status.x_m:.3f} m)")
+    run_folder.write_firmware_records(
+        run_dir, case, None, node.inputs, result.log, mavlink=True, params=values | {"VSC_K1": params.float32(2.0)}
+    )
+    _manifest(run_dir, case, "mavlink", MISSION_TICKS, diverged=False)
+
+
+def _manifest(run_dir: Path, case: wmr_cases.WmrCase, scenario: str, ticks: int, *, diverged: bool) -> None:
+    run_folder.write_manifest(
+        run_dir, vehicle="wmr", scenario=scenario, case=case.name, duration_s=None, sim_s=ticks * wmr_cases.PERIOD_S,
+        result="diverged" if diverged else "ok", can_log=run_folder.CAN_LOG_FORMATS["blf"],
+        argv=["tools/record_goldens.py"], recorded="in-process lockstep (deterministic; timestamps = tick x 1 ms)",
+    )  # fmt: skip
+
+
+GOLDENS: dict[str, Callable[[Path], None]] = {
+    **{name: (lambda d, c=case: record_scenario(d, c)) for name, case in SCENARIO_GOLDENS.items()},
+    MISSION_GOLDEN: record_mission,
+}
+
+
+def _comparable(run_dir: Path) -> dict[str, bytes]:
+    """The folder's files, run.json without the wall-clock start."""
+    files = {}
+    for path in sorted(run_dir.iterdir()):
+        data = path.read_bytes()
+        if path.name == run_folder.MANIFEST:
+            manifest = json.loads(data)
+            manifest.pop("started_utc", None)
+            data = json.dumps(manifest, sort_keys=True).encode()
+        files[path.name] = data
+    return files
+
+
+def main(argv: list[str]) -> int:
+    check = "--check" in argv
+    names = [a for a in argv if not a.startswith("--")] or list(GOLDENS)
+    unknown = [n for n in names if n not in GOLDENS]
+    if unknown:
+        sys.stderr.write(f"unknown golden(s) {', '.join(unknown)}: choose from {', '.join(GOLDENS)}\n")
+        return 2
+    stale = []
+    with tempfile.TemporaryDirectory(prefix="vsbot-goldens-") as tmp:
+        for name in names:
+            fresh = Path(tmp) / name
+            fresh.mkdir()
+            GOLDENS[name](fresh)
+            target = LOGS_DIR / name
+            same = target.is_dir() and _comparable(target) == _comparable(fresh)
+            if check:
+                if not same:
+                    stale.append(name)
+                continue
+            if same:
+                sys.stderr.write(f"{name}: unchanged\n")
+                continue
+            shutil.rmtree(target, ignore_errors=True)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copytree(fresh, target)
+            size = sum(p.stat().st_size for p in target.iterdir())
+            sys.stderr.write(f"{name}: recorded ({size / 1024:.0f} KiB)\n")
+    if stale:
+        sys.stderr.write(
+            f"stale goldens in tests/logs: {', '.join(stale)}: the firmware or plant changed; if on purpose, "
+            "re-record with .venv/bin/python tools/record_goldens.py\n"
+        )
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
