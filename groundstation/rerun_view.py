@@ -4,9 +4,9 @@ Entity paths and the timeline are constants of :mod:`protocol.telemetry` (``sim_
 The same paths and blueprint serve the live view (``vsbot gcs watch --rerun``) and the ``.rrd`` a run folder
 holds, so a recording opened later with ``rerun FILE.rrd`` looks like the live view did:
 
-- a top-down map: reference path, actual (estimated) path, the robot's outline and heading, and the
-  reference pose; the paths are logged as the path so far, thinned to one point per
-  :data:`PATH_SPACING_M`, every :data:`PATH_SNAPSHOT_S` of sim time;
+- a top-down map (a 3D view looking straight down on the ground plane, ENU): reference path, actual
+  (estimated) path, the robot's outline and heading, and the reference pose; the paths are logged as
+  the path so far, thinned to one point per :data:`PATH_SPACING_M`, every :data:`PATH_SNAPSHOT_S` of sim time;
 - time series of x_ec, y_ec, theta_ec (paper 1 Fig. 5), v_e, w_e (Fig. 6), s1, s2, both torques (Fig. 7);
 - a state panel (controller state, vehicle mode, armed, mission item) and a log of its changes;
 - estimator internals, loop timing, CAN bus counters (tabs).
@@ -54,7 +54,14 @@ def blueprint() -> rrb.Blueprint:
         rrb.TextLogView(origin=tm.ENTITY_STATE_LOG, name="state log"),
     )
     top = rrb.Horizontal(
-        rrb.Spatial2DView(origin=tm.ENTITY_MAP, name="map (top-down, ENU, metres)"),
+        rrb.Spatial3DView(
+            origin=tm.ENTITY_MAP,
+            name="map (top-down, ENU, metres)",
+            # Straight down on the paper's path; a 2D view would draw north downwards (image convention).
+            eye_controls=rrb.EyeControls3D(
+                kind=rrb.Eye3DKind.Orbital, position=[2.5, 1.6, 7.0], look_target=[2.5, 1.6, 0.0], eye_up=[0, 1, 0]
+            ),
+        ),
         rrb.Vertical(
             rrb.TextDocumentView(origin=tm.ENTITY_STATE_SUMMARY, name="mode and state"),
             internals,
@@ -70,11 +77,12 @@ def blueprint() -> rrb.Blueprint:
 
 
 def robot_outline(x_m: float, y_m: float, theta_rad: float, diameter_m: float = tm.WMR_BODY_DIAMETER_M) -> list:
-    """Two strips: the body's circle and a heading line from the centre to the front [m]."""
+    """Two strips on the ground plane (z = 0): the body's circle and a heading line to the front [m]."""
     r = diameter_m / 2
     angles = np.linspace(0.0, 2 * math.pi, _OUTLINE_POINTS)
-    circle = np.column_stack([x_m + r * np.cos(angles), y_m + r * np.sin(angles)])
-    heading = np.array([[x_m, y_m], [x_m + 1.2 * r * math.cos(theta_rad), y_m + 1.2 * r * math.sin(theta_rad)]])
+    circle = np.column_stack([x_m + r * np.cos(angles), y_m + r * np.sin(angles), np.zeros(_OUTLINE_POINTS)])
+    tip = [x_m + 1.2 * r * math.cos(theta_rad), y_m + 1.2 * r * math.sin(theta_rad), 0.0]
+    heading = np.array([[x_m, y_m, 0.0], tip])
     return [circle, heading]
 
 
@@ -108,7 +116,8 @@ class _Path:
             self.tail = (x, y)
 
     def strip(self) -> list:
-        return [[*self.points, self.tail] if self.tail else list(self.points)]
+        points = [*self.points, self.tail] if self.tail else list(self.points)
+        return [[(x, y, 0.0) for x, y in points]]
 
     def clear(self) -> None:
         self.points.clear()
@@ -137,6 +146,7 @@ class SampleLogger:
         """Log one sample at its sim time (continuing across restarts)."""
         if self._boot is None:
             self._boot = sample.boot_id
+            self.rec.log(tm.ENTITY_MAP, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)  # ENU: x east, y north
             self._text(
                 sample.sim_time_s, f"{self.robot_id}: first sample at tick {sample.tick} (boot {sample.boot_id:08x})"
             )
@@ -165,10 +175,10 @@ class SampleLogger:
         if sample.stream == "pose":
             self._ref.add(v["x_r_m"], v["y_r_m"])
             self._actual.add(v["x_m"], v["y_m"])
-            self.rec.log(tm.ENTITY_ROBOT, rr.LineStrips2D(robot_outline(v["x_m"], v["y_m"], v["theta_rad"]),
+            self.rec.log(tm.ENTITY_ROBOT, rr.LineStrips3D(robot_outline(v["x_m"], v["y_m"], v["theta_rad"]),
                                                            colors=_ROBOT_COLOR))  # fmt: skip
             self.rec.log(
-                tm.ENTITY_REFERENCE_ROBOT, rr.Points2D([[v["x_r_m"], v["y_r_m"]]], colors=_REF_COLOR, radii=0.02)
+                tm.ENTITY_REFERENCE_ROBOT, rr.Points3D([[v["x_r_m"], v["y_r_m"], 0.0]], colors=_REF_COLOR, radii=0.02)
             )
             if t_s >= self._next_snapshot_s:
                 self._snapshot()
@@ -193,8 +203,8 @@ class SampleLogger:
                     self.rec.log(entity, rr.Scalars(float(value)))
 
     def _snapshot(self) -> None:
-        self.rec.log(tm.ENTITY_REFERENCE_PATH, rr.LineStrips2D(self._ref.strip(), colors=_REF_COLOR, radii=0.005))
-        self.rec.log(tm.ENTITY_ACTUAL_PATH, rr.LineStrips2D(self._actual.strip(), colors=_ACTUAL_COLOR, radii=0.005))
+        self.rec.log(tm.ENTITY_REFERENCE_PATH, rr.LineStrips3D(self._ref.strip(), colors=_REF_COLOR, radii=0.005))
+        self.rec.log(tm.ENTITY_ACTUAL_PATH, rr.LineStrips3D(self._actual.strip(), colors=_ACTUAL_COLOR, radii=0.005))
 
     def finish(self) -> None:
         """The final path (whatever arrived after the last snapshot)."""
@@ -225,6 +235,7 @@ def log_run_arrays(rec: rr.RecordingStream, array: np.ndarray, columns: tuple[st
                  "beta_rad", "v_mps", "w_radps"):  # fmt: skip
         rec.send_columns(tm.SERIES_ENTITIES[name], indexes=[times], columns=rr.Scalars.columns(scalars=col[name]))
     rec.send_columns(tm.ENTITY_CONTROLLER_STATE, indexes=[times], columns=rr.Scalars.columns(scalars=col["mode"]))
+    rec.log(tm.ENTITY_MAP, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)  # ENU: x east, y north
     logger = SampleLogger(rec, robot_id="run")
     every = max(1, round(PATH_SNAPSHOT_S / period_s))
     previous_mode = None
@@ -242,8 +253,8 @@ def log_run_arrays(rec: rr.RecordingStream, array: np.ndarray, columns: tuple[st
         if i % every == 0 or i == len(array) - 1:
             rec.set_time(tm.RERUN_TIMELINE, duration=t_s)
             x, y, theta = col["x_m"][i], col["y_m"][i], col["theta_rad"][i]
-            rec.log(tm.ENTITY_ROBOT, rr.LineStrips2D(robot_outline(x, y, theta), colors=_ROBOT_COLOR))
-            rec.log(tm.ENTITY_REFERENCE_ROBOT, rr.Points2D([[col["x_r_m"][i], col["y_r_m"][i]]], colors=_REF_COLOR,
+            rec.log(tm.ENTITY_ROBOT, rr.LineStrips3D(robot_outline(x, y, theta), colors=_ROBOT_COLOR))
+            rec.log(tm.ENTITY_REFERENCE_ROBOT, rr.Points3D([[col["x_r_m"][i], col["y_r_m"][i], 0.0]], colors=_REF_COLOR,
                                                               radii=0.02))  # fmt: skip
             logger._snapshot()
 

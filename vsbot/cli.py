@@ -143,6 +143,33 @@ def cmd_bench_loop(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench_telemetry(args: argparse.Namespace) -> int:
+    from vsbot.bench.bus_bench import BenchError
+    from vsbot.bench.telemetry_bench import run_telemetry_bench
+
+    try:
+        result = run_telemetry_bench(
+            ticks=args.ticks, repeat=args.repeat, progress=_progress_printer(not args.json or sys.stderr.isatty())
+        )
+    except BenchError as error:
+        raise UserError(f"telemetry benchmark failed: {error}") from None
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    peer = result["peer_no_telemetry"]
+    print(f"wmr firmware in real time, {result['ticks']} ticks (medians of {result['repeat']} runs)")
+    print(
+        f"  telemetry at 1 kHz: {result['publish_rate_hz']:.0f} samples/s received, publish p50 "
+        f"{result['publish_p50_us']:.0f} us p99 {result['publish_p99_us']:.0f} us; control step p99 "
+        f"{result['control_step_p99_us']:.0f} us; deadline misses {100 * result['deadline_miss_ratio']:.1f} %"
+    )
+    print(
+        f"  without telemetry:  control step p99 {peer['control_step_p99_us']:.0f} us; "
+        f"deadline misses {100 * peer['deadline_miss_ratio']:.1f} %"
+    )
+    return 0
+
+
 # -- parser --------------------------------------------------------------------------------------------
 
 
@@ -217,6 +244,20 @@ def build_parser() -> argparse.ArgumentParser:
     bench_loop.add_argument("--repeat", type=_positive_int, default=3, help="runs of each measurement (default 3)")
     bench_loop.add_argument("--json", action="store_true", help="print one JSON object")
     bench_loop.set_defaults(handler=cmd_bench_loop)
+
+    bench_telemetry = bench_commands.add_parser(
+        "telemetry",
+        help="telemetry at the full control rate in a real-time run, against the same run without it",
+        description=(
+            "Runs plant and firmware in real time as two processes, with zenoh telemetry at 1 kHz and, as the "
+            "peer in the same run, without; reports publish_rate_hz (samples received by a subscriber), "
+            "deadline_miss_ratio and control_step_p99_us for both, medians over --repeat runs."
+        ),
+    )
+    bench_telemetry.add_argument("--ticks", type=_positive_int, default=5000, help="ticks per run (default 5000)")
+    bench_telemetry.add_argument("--repeat", type=_positive_int, default=3, help="runs of each (default 3)")
+    bench_telemetry.add_argument("--json", action="store_true", help="print one JSON object")
+    bench_telemetry.set_defaults(handler=cmd_bench_telemetry)
 
     wmr_commands.register(commands)
     gcs_commands.register(commands)

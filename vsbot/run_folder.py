@@ -15,6 +15,8 @@ Layout (``FORMAT`` 1; every file optional except ``run.json``; names are constan
                             can.asc or can.log, candump's format, on request)
       mavlink.tlog          every MAVLink packet in and out (MAVProxy's tlog)
       metrics.json          tracking metrics and the processes' statistics
+      telemetry.rrd         the firmware's telemetry for Rerun (``rerun telemetry.rrd``): the live view's
+                            entity paths and blueprint (groundstation.rerun_view)
       truth.npz, telemetry.npz, plant.json, firmware.json, *_frames.npz   the processes' own records
 
 The CAN log's timestamps are wall time for runs of processes and tick x period for in-process lockstep runs
@@ -45,6 +47,7 @@ INPUTS = "inputs.json"
 PARAMS = "params.json"
 METRICS = "metrics.json"
 TLOG = "mavlink.tlog"
+RRD = "telemetry.rrd"
 CAN_LOG_FORMATS = {"blf": "can.blf", "asc": "can.asc", "log": "can.log"}
 DEFAULT_CAN_LOG_FORMAT = "blf"
 
@@ -187,3 +190,13 @@ def write_firmware_records(
     if params is not None:
         write_json(run_dir / PARAMS, params)
     write_can_log(can_log_path(run_dir, log_format), log)
+
+
+def write_rerun(run_dir: Path, telemetry, *, name: str, period_s: float = 0.001) -> Path:
+    """``telemetry.rrd`` from the run's telemetry array (vsbot.wmr_records.TELEMETRY_COLUMNS)."""
+    from groundstation.rerun_view import write_run_rrd
+    from vsbot.wmr_records import TELEMETRY_COLUMNS
+
+    path = run_dir / RRD
+    write_run_rrd(path, telemetry, TELEMETRY_COLUMNS, period_s, name)
+    return path

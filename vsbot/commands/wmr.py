@@ -552,6 +552,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         "firmware": json.loads((run_dir / "firmware.json").read_text()),
     }
     wmr_run.write_summary(run_dir / "metrics.json", summary)
+    run_folder.write_rerun(run_dir, telemetry, name=run_dir.name)
     m = summary["metrics"]
     finish_run(run_dir, start, "diverged" if m["diverged"] else "ok")
     print(
@@ -601,6 +602,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
             can_log=(log.name if (log := run_folder.find_can_log(args.out / case.name)) else None),
         )  # fmt: skip
         run_folder.write_json(args.out / case.name / run_folder.METRICS, run.metrics)
+        run_folder.write_rerun(args.out / case.name, run.telemetry, name=f"paper-{case.name}")
         if index == 1:
             wmr_plots.plot_trajectory(run.telemetry, args.out / "trajectory.png", "desired trajectory (cf. Fig. 4)")
         wmr_plots.plot_case(run.truth, run.telemetry, args.out / f"{case.name}.png", f"{case.name}: {case.description}")

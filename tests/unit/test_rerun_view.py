@@ -1,0 +1,66 @@
+"""The Rerun logging of telemetry: live samples across a firmware restart, and a run's arrays (.rrd)."""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import rerun as rr
+from rerun.chunk import RrdReader
+
+from groundstation import rerun_view
+from protocol import telemetry as tm
+from vsbot import run_folder, wmr_cases, wmr_records, wmr_run
+
+SERIES = ("errors/posture/x_ec_m", "errors/posture/y_ec_m", "errors/posture/theta_ec_rad",
+          "errors/velocity/v_e_mps", "errors/velocity/w_e_radps", "sliding/s1", "sliding/s2",
+          "torques/tau_r_nm", "torques/tau_l_nm")  # fmt: skip
+
+
+def rows_per_entity(path) -> Counter:
+    rows: Counter = Counter()
+    for chunk in RrdReader(path).stream().collect().stream():
+        rows[chunk.entity_path.lstrip("/")] += chunk.num_rows
+    return rows
+
+
+def samples(boot: int, ticks):
+    for tick in ticks:
+        for spec in tm.STREAMS:
+            values = [tick // 20] * len(spec.fields)
+            if spec.name == "state":
+                values = [1, 1, 0, 1, 0x00080000, 0, 0, 0]
+            yield tm.decode(tm.encode(spec.name, tick, values, period_us=1000, boot_id=boot))
+
+
+def test_live_samples_continue_the_timeline_after_a_firmware_restart(tmp_path):
+    path = tmp_path / "live.rrd"
+    rec = rr.RecordingStream(rerun_view.APPLICATION_ID, recording_id="t")
+    rec.save(str(path), default_blueprint=rerun_view.blueprint())
+    logger = rerun_view.SampleLogger(rec, robot_id="wmr-1")
+    for sample in samples(1, range(0, 2000, 20)):
+        logger.log(sample)
+    end_first = logger._last_time_s
+    for sample in samples(2, range(0, 1000, 20)):
+        logger.log(sample)
+    logger.finish()
+    rec.flush()
+    rec.disconnect()
+    assert logger.restarts == 1
+    assert logger._last_time_s > end_first + 0.9  # the second boot's ticks land after the first's
+    rows = rows_per_entity(path)
+    for entity in SERIES:
+        assert rows[entity] == 150, entity
+    assert rows["map/robot"] == 150 and rows["map/actual_path"] > 0 and rows["state/log"] >= 2
+
+
+def test_a_runs_arrays_make_an_rrd_with_the_live_entity_paths(tmp_path):
+    run = wmr_run.run_inprocess(wmr_cases.case("no_disturbance"), ticks=1500)
+    path = run_folder.write_rerun(tmp_path, run.telemetry, name="unit")
+    assert path == tmp_path / "telemetry.rrd"
+    rows = rows_per_entity(path)
+    for entity in SERIES:
+        assert rows[entity] == len(run.telemetry) == 1500, entity
+    for entity in ("map/reference_path", "map/actual_path", "map/robot", "state/summary", "state/log"):
+        assert rows[entity] > 0, entity
+    assert len(RrdReader(path).blueprints()) == 1
+    assert wmr_records.TELEMETRY_COLUMNS[0] == "tick"
