@@ -267,12 +267,38 @@ def read_can_log(path: Path) -> list[can.Message]:
     """Every frame of the log at ``path`` (python-can's reader for its suffix); ReplayError if unreadable."""
     try:
         with can.LogReader(path) as reader:
-            return list(reader)
+            messages = list(reader)
+            blf_size = reader.file_size if isinstance(reader, can.BLFReader) else None
     # python-can's readers fail on a damaged file with whatever their parser meets (struct.error, zlib.error,
     # ValueError, BLFParseError, UnicodeDecodeError, IndexError, ...): all of them mean "unreadable".
     except Exception as error:
         detail = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
         raise ReplayError(f"{path}: unreadable CAN log ({type(error).__name__}: {detail})") from None
+    _check_complete(path, blf_size)
+    return messages
+
+
+def _check_complete(path: Path, blf_size: int | None) -> None:
+    """python-can reads a truncated log up to the cut without complaint: look for the format's end."""
+    if blf_size is not None:
+        actual = path.stat().st_size
+        if blf_size != actual:
+            # The writer fills in the header's file size when it closes the file.
+            raise ReplayError(
+                f"{path}: truncated or not closed by its writer (the BLF header says {blf_size} bytes, "
+                f"the file has {actual})"
+            )
+        return
+    suffix = path.suffix.lower()
+    if suffix not in (".asc", ".log"):
+        return
+    with path.open("rb") as f:
+        f.seek(max(0, path.stat().st_size - 64))
+        tail = f.read()
+    if suffix == ".asc" and b"End TriggerBlock" not in tail:
+        raise ReplayError(f"{path}: truncated (an ASC log ends with 'End TriggerBlock')")
+    if suffix == ".log" and tail and not tail.endswith(b"\n"):
+        raise ReplayError(f"{path}: truncated (its last line is cut off)")
 
 
 def _check_frames(log_path: Path, messages: Sequence[can.Message]) -> None:

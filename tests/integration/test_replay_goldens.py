@@ -1,0 +1,206 @@
+"""The golden runs in tests/logs replay frame for frame; a changed gain or control law makes them diverge.
+
+The goldens are written only by ``tools/record_goldens.py`` (on purpose, see README "Workflow: tests");
+these tests read them and write only into tmp_path.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+import subprocess
+import sys
+
+import can
+import pytest
+
+import firmware.core.wmr_controller as wmr_controller
+from protocol.codec import Codec
+from tests.conftest import REPO_ROOT, run_vsbot
+from vsbot import replay, run_folder, wmr_cases, wmr_run
+from vsbot.wmr_lockstep import run_lockstep
+
+LOGS = REPO_ROOT / "tests" / "logs"
+GOLDENS = ("vsc_no_disturbance", "vsc_disturbance", "kanayama_payload", "kanayama_no_disturbance", "vehicle_mission")
+CODEC = Codec()
+HB_CTRL = CODEC.frame("HB_CTRL").frame_id
+WMR_WHEEL_CMD = CODEC.frame("WMR_WHEEL_CMD").frame_id
+
+
+def _run(name: str, overrides: dict | None = None) -> replay.ReplayReport:
+    return replay.replay(replay.load_recording(LOGS / name), overrides)
+
+
+@pytest.mark.parametrize("name", GOLDENS)
+def test_each_golden_replays_ok(name):
+    report = _run(name)
+    assert report.ok, "\n".join(replay.format_report(report))
+    assert report.first_divergence is None and report.frames_differ == 0
+    assert report.ticks >= 2500 and report.first_tick == 0
+    # every firmware frame but the announce heartbeat was compared
+    messages = replay.read_can_log(run_folder.find_can_log(LOGS / name))
+    firmware_frames = sum(1 for m in messages if m.arbitration_id in (HB_CTRL, WMR_WHEEL_CMD))
+    assert report.frames_compared == firmware_frames - 1
+
+
+def test_the_mission_golden_applies_its_recorded_inputs():
+    report = _run("vehicle_mission")
+    requests = [row["request"] for row in json.loads((LOGS / "vehicle_mission" / "inputs.json").read_text())]
+    assert {"params_changed", "mission_replaced", "arm", "mission_start"} <= set(requests)
+    assert report.ok and report.inputs_applied == len(requests)
+
+
+def test_the_mission_golden_diverges_without_its_arm_request(tmp_path):
+    run_dir = tmp_path / "vehicle_mission"
+    shutil.copytree(LOGS / "vehicle_mission", run_dir)
+    rows = json.loads((run_dir / "inputs.json").read_text())
+    (run_dir / "inputs.json").write_text(json.dumps([r for r in rows if r["request"] != "arm"]))
+    report = replay.replay(replay.load_recording(run_dir))
+    assert not report.ok
+    assert report.first_divergence.frame == "WMR_WHEEL_CMD"
+    assert report.first_divergence.tick == 601  # the tick after the requests: the armed robot drives
+
+
+def test_a_changed_vsc_gain_diverges_with_a_report_naming_tick_frame_and_signal():
+    result = run_vsbot("replay", str(LOGS / "vsc_no_disturbance"), "--set", "VSC_K1=2")
+    assert result.returncode == 1, result.stderr
+    first = result.stdout.splitlines()[1]
+    assert first.startswith("DIVERGED at tick 501: WMR_WHEEL_CMD.Torque"), result.stdout
+    assert "recorded" in first and "replayed" in first
+    assert "max |recorded - replayed|" in result.stdout and "PLANT_TICK Lockstep=1 Tick=501" in result.stdout
+
+    as_json = json.loads(run_vsbot("replay", str(LOGS / "vsc_no_disturbance"), "--set", "VSC_K1=2", "--json").stdout)
+    assert as_json["ok"] is False and as_json["overrides"] == {"VSC_K1": 2.0}
+    divergence = as_json["first_divergence"]
+    assert (divergence["tick"], divergence["frame"]) == (501, "WMR_WHEEL_CMD")
+    assert divergence["signal"] in ("TorqueLeft_Nm", "TorqueRight_Nm")
+    assert divergence["recorded"] != divergence["replayed"]
+    drift = as_json["drift"]["WMR_WHEEL_CMD.TorqueLeft_Nm"]
+    assert drift["max_abs_diff"] > 0.5 and 0 < drift["frames_differ"] <= as_json["frames_compared"]
+
+
+@pytest.mark.parametrize(
+    ("name", "setting"), [("kanayama_no_disturbance", "KAN_KX=20"), ("kanayama_payload", "KAN_KY=30")]
+)
+def test_a_changed_kanayama_gain_diverges(name, setting):
+    report = _run(name, replay.parse_overrides([setting]))
+    assert not report.ok
+    d = report.first_divergence
+    assert d.frame == "WMR_WHEEL_CMD" and d.signal.startswith("Torque") and d.tick >= 500
+    assert report.ticks == 2500  # open loop: the whole log was fed, not just up to the divergence
+
+
+def test_a_changed_gain_through_the_vehicle_diverges_too():
+    report = _run("vehicle_mission", replay.parse_overrides(["VSC_K1=3"]))
+    assert not report.ok and report.first_divergence.tick == 602
+
+
+def test_a_monkeypatched_control_law_diverges(monkeypatch):
+    original = wmr_controller.vsc_torques
+
+    def k1_off_by_ten_percent(reference, posture, v_c, w_c, beta, gains, *args, **kwargs):
+        return original(
+            reference, posture, v_c, w_c, beta, dataclasses.replace(gains, k1=gains.k1 * 1.1), *args, **kwargs
+        )
+
+    monkeypatch.setattr(wmr_controller, "vsc_torques", k1_off_by_ten_percent)
+    report = _run("vsc_disturbance")
+    assert not report.ok
+    d = report.first_divergence
+    assert d.frame == "WMR_WHEEL_CMD" and d.signal.startswith("Torque") and d.tick >= 0  # the VSC acts at rest too
+
+
+def test_a_bare_log_of_a_whole_run_from_a_foreign_logger_replays_ok(tmp_path):
+    """A logger beside the firmware: every frame is 'received', and it started after the first announce."""
+    messages = replay.read_can_log(LOGS / "vsc_disturbance" / "can.blf")
+    first_cmd = next(i for i, m in enumerate(messages) if m.arbitration_id == WMR_WHEEL_CMD)
+    foreign = [m for i, m in enumerate(messages) if not (i < first_cmd and m.arbitration_id == HB_CTRL)]
+    log = tmp_path / "foreign.asc"
+    run_folder.write_can_log(
+        log, (run_folder.LoggedFrame(m.timestamp, m.arbitration_id, bytes(m.data), True) for m in foreign)
+    )
+    report = replay.replay(replay.load_recording(log, case="disturbance_small"))
+    assert report.ok, "\n".join(replay.format_report(report))
+    assert report.foreign and any("no DBC hash" in note for note in report.notes)
+    assert any("HB_CTRL's E2E counter taken from the log" in note for note in report.notes)
+
+
+def test_a_bare_log_starting_mid_run_says_so(tmp_path):
+    messages = replay.read_can_log(LOGS / "vsc_no_disturbance" / "can.blf")
+    tail = messages[len(messages) // 2 + 2 :]  # a cut in the middle of a tick
+    log = tmp_path / "tail.log"
+    run_folder.write_can_log(
+        log, (run_folder.LoggedFrame(m.timestamp, m.arbitration_id, bytes(m.data), True) for m in tail)
+    )
+    result = run_vsbot("replay", str(log), "--json")
+    report = json.loads(result.stdout)
+    assert report["first_tick"] > 1000
+    assert any(f"starts mid-run, at tick {report['first_tick']}" in note for note in report["notes"])
+    assert result.returncode == (0 if report["ok"] else 1)
+    text = run_vsbot("replay", str(log)).stdout
+    assert "starts mid-run" in text
+
+
+def test_a_sensor_loss_without_a_vehicle_is_compared_up_to_its_answer(tmp_path):
+    """The process stops at a sensor loss and sends zero commands for a while: compared up to the first."""
+    case = wmr_cases.case("no_disturbance")
+    node = wmr_run.make_firmware(case)
+    result = run_lockstep(wmr_run.make_plant(case), node, 700)
+    log = list(result.log)
+    for _ in range(3):  # the linger: a varying number of zero commands
+        log += [run_folder.LoggedFrame(0.7, m.arbitration_id, bytes(m.data), False) for m in node.sensors_lost()]
+    run_folder.write_firmware_records(tmp_path, case, "paper", node.inputs, log, mavlink=False, params=None)
+    run_folder.write_manifest(tmp_path, vehicle="wmr", scenario="paper", case=case.name)
+    assert json.loads((tmp_path / "inputs.json").read_text()) == [{"tick": 699, "request": "sensors_lost", "args": []}]
+    report = replay.replay(replay.load_recording(tmp_path))
+    assert report.ok, "\n".join(replay.format_report(report))
+    assert any("sensor loss after tick 699" in note for note in report.notes)
+    assert report.frames_compared == 700 + 7 + 2  # commands, heartbeats, the loss's command and heartbeat
+
+
+def test_replay_never_writes_into_the_run_folder(tmp_path):
+    run_dir = tmp_path / "run"
+    shutil.copytree(LOGS / "vsc_no_disturbance", run_dir)
+    before = {p.name: (p.stat().st_mtime_ns, p.read_bytes()) for p in run_dir.iterdir()}
+    assert run_vsbot("replay", str(run_dir), "--set", "VSC_K1=2").returncode == 1
+    assert {p.name: (p.stat().st_mtime_ns, p.read_bytes()) for p in run_dir.iterdir()} == before
+
+
+def test_cantools_decodes_every_frame_of_a_candump_log(tmp_path):
+    messages = replay.read_can_log(LOGS / "vehicle_mission" / "can.blf")
+    log = tmp_path / "can.log"
+    run_folder.write_can_log(
+        log, (run_folder.LoggedFrame(m.timestamp, m.arbitration_id, bytes(m.data), m.is_rx) for m in messages)
+    )
+    lines = log.read_text().splitlines()
+    assert lines[0].startswith("(") and "#" in lines[0]  # candump -L: (ts) channel ID#DATA
+    result = subprocess.run(
+        [sys.executable, "-m", "cantools", "decode", str(REPO_ROOT / "protocol" / "vsbot.dbc")],
+        input=log.read_text(), capture_output=True, text=True, timeout=120, cwd=tmp_path,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    out = result.stdout.splitlines()
+    assert "Unknown frame" not in result.stdout
+    frames = [line for line in out if line.startswith("(")]
+    assert len(frames) == len(lines) == len(messages)
+    names = {CODEC.frame(m.arbitration_id).name for m in messages}
+    assert all(any(f"{name}(" in line for line in out) for name in names)
+
+
+def test_the_goldens_are_current():
+    """tools/record_goldens.py --check records them again in memory and compares (writes nothing)."""
+    result = subprocess.run(
+        [sys.executable, str(REPO_ROOT / "tools" / "record_goldens.py"), "--check"],
+        capture_output=True, text=True, timeout=300, cwd=REPO_ROOT,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+
+
+def test_the_goldens_are_small():
+    for name in GOLDENS:
+        files = {p.name: p.stat().st_size for p in (LOGS / name).iterdir()}
+        assert {"run.json", "firmware_config.json", "inputs.json", "can.blf"} <= set(files)
+        assert sum(files.values()) < 200_000, (name, files)
+        messages = list(can.LogReader(LOGS / name / "can.blf"))
+        assert messages[-1].timestamp <= 3.0  # simulated seconds
