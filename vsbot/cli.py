@@ -170,6 +170,28 @@ def cmd_bench_telemetry(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench_replay(args: argparse.Namespace) -> int:
+    from vsbot.bench.replay_bench import run_replay_bench
+
+    result = run_replay_bench(
+        repeat=args.repeat, ticks=args.ticks, progress=_progress_printer(not args.json or sys.stderr.isatty())
+    )
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    print(
+        f"vsbot replay of the paper scenario's run folder ({result['frames']:,} frames, {result['ticks']:,} ticks, "
+        f"BLF; medians of {result['repeat']} runs)"
+    )
+    print(
+        f"  replay: {result['replay_frames_per_s']:>10,.0f} frames/s  ({result['wall_s']:.2f} s; "
+        f"target {result['target_frames_per_s']:,}: {'met' if result['meets_target'] else 'NOT met'})"
+    )
+    print(f"  of which reading the BLF {result['read_frames_per_s']:,.0f} frames/s, "
+          f"replaying and comparing {result['compare_frames_per_s']:,.0f} frames/s")  # fmt: skip
+    return 0
+
+
 # -- parser --------------------------------------------------------------------------------------------
 
 
@@ -244,6 +266,21 @@ def build_parser() -> argparse.ArgumentParser:
     bench_loop.add_argument("--repeat", type=_positive_int, default=3, help="runs of each measurement (default 3)")
     bench_loop.add_argument("--json", action="store_true", help="print one JSON object")
     bench_loop.set_defaults(handler=cmd_bench_loop)
+    bench_replay = bench_commands.add_parser(
+        "replay",
+        help="vsbot replay's speed: frames per second through reading, replaying and comparing a run's log",
+        description=(
+            "Records the paper scenario (case no_disturbance) in one process in lockstep into a temporary run "
+            "folder, then replays it --repeat times as 'vsbot replay' does (read the BLF, feed a fresh firmware, "
+            "compare every frame); reports frames per second, medians over the runs."
+        ),
+    )
+    bench_replay.add_argument("--repeat", type=_positive_int, default=5, help="replays to median over (default 5)")
+    bench_replay.add_argument(
+        "--ticks", type=_positive_int, default=None, help="record this many ticks (default: the whole scenario)"
+    )
+    bench_replay.add_argument("--json", action="store_true", help="print one JSON object")
+    bench_replay.set_defaults(handler=cmd_bench_replay)
 
     bench_telemetry = bench_commands.add_parser(
         "telemetry",

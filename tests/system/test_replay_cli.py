@@ -206,3 +206,12 @@ def test_a_firmware_only_folder_replays_and_says_the_dbc_is_unchecked(tmp_path):
     result = run_vsbot("replay", str(run_dir))
     assert result.returncode == 0, result.stderr
     assert "no run.json" in result.stdout and "DBC hash cannot be checked" in result.stdout
+
+
+def test_bench_replay_reports_frames_per_second():
+    result = run_vsbot("bench", "replay", "--json", "--repeat", "2", "--ticks", "1500")
+    assert result.returncode == 0, result.stderr
+    bench = json.loads(result.stdout)
+    assert bench["replay_frames_per_s"] > 0 and bench["ticks"] == 1500 and bench["repeat"] == 2
+    assert bench["frames"] > 4 * 1500 and bench["wall_s"] > 0
+    assert bench["frames"] / bench["wall_s"] == pytest.approx(bench["replay_frames_per_s"])

@@ -1,0 +1,79 @@
+"""python-can's ``can.player`` plays a golden log's plant frames into a running ``vsbot firmware`` process, and
+the firmware commands exactly what the golden recorded: a recorded run drives the real process too.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import pytest
+
+from protocol.codec import Codec
+from tests.conftest import REPO_ROOT, run_vsbot
+from vsbot import replay, run_folder
+
+GOLDEN = REPO_ROOT / "tests" / "logs" / "vsc_no_disturbance"
+TICKS = 2500  # the golden's
+LEAD_IN_S = 1.5  # before the first plant frame: the player's zenoh routes are up before it matters
+READY_TIMEOUT_S = 30.0
+CODEC = Codec()
+FIRMWARE_IDS = {f.frame_id for f in CODEC.frames if "CTRL" in f.senders}
+CMD, HB = CODEC.frame("WMR_WHEEL_CMD").frame_id, CODEC.frame("HB_CTRL").frame_id
+
+
+def _after_announces(frames: list[tuple[int, bytes]]) -> list[tuple[int, bytes]]:
+    """The firmware's frames from its first command on (the announce heartbeats before it depend on the clock)."""
+    first = next(i for i, (frame_id, _) in enumerate(frames) if frame_id == CMD)
+    return frames[first:]
+
+
+def _payload(frame_id: int, data: bytes) -> tuple:
+    """A frame without its E2E counter and CRC (HB_CTRL's counter counts the announces before it)."""
+    decoded = CODEC.decode(frame_id, data)
+    return frame_id, tuple(sorted(decoded.values.items()))
+
+
+@pytest.mark.slow
+def test_can_player_drives_the_firmware_process_as_recorded(tmp_path, endpoint, channel, spawn):
+    golden = replay.read_can_log(GOLDEN / "can.blf")
+    # can.player plays everything in a file: a temporary log with the plant's frames only, after a lead-in
+    # frame the firmware refuses (an identifier not in the DBC: it neither starts the firmware nor matters if
+    # lost), since the player starts sending before its zenoh routes to the firmware are declared.
+    plant_log = tmp_path / "plant_frames.asc"
+    lead_in = run_folder.LoggedFrame(0.0, 0x7FF, b"\x00", True)
+    plant = [
+        run_folder.LoggedFrame(LEAD_IN_S + m.timestamp, m.arbitration_id, bytes(m.data), True)
+        for m in golden
+        if m.arbitration_id not in FIRMWARE_IDS
+    ]
+    run_folder.write_can_log(plant_log, [lead_in, *plant], channel=channel)
+
+    out = tmp_path / "firmware"
+    firmware = spawn(
+        [
+            sys.executable, "-m", "vsbot", "firmware", "--vehicle", "wmr", "--scenario", "paper", "--no-mavlink",
+            "--bus", f"zenoh:{endpoint}", "--channel", channel, "--ticks", str(TICKS), "--out", str(out),
+        ],
+        "firmware",
+    )  # fmt: skip
+    firmware.wait_for_text("firmware wmr (", READY_TIMEOUT_S)
+    player = spawn(
+        [sys.executable, "-m", "can.player", "-i", "vsbot-zenoh", "-c", channel, str(plant_log)],
+        "can.player",
+        env={"VSBOT_ZENOH_ENDPOINT": endpoint},
+    )
+    assert player.wait(READY_TIMEOUT_S + LEAD_IN_S + 30) == 0, f"player failed: {player.stderr_tail()}"
+    assert firmware.wait(30) == 0, f"firmware failed: {firmware.stderr_tail()}"
+
+    recorded = replay.read_can_log(out / "can.blf")
+    sent = _after_announces([(m.arbitration_id, bytes(m.data)) for m in recorded if not m.is_rx])
+    expected = _after_announces([(m.arbitration_id, bytes(m.data)) for m in golden if m.arbitration_id in FIRMWARE_IDS])
+    commands = [frame for frame in sent if frame[0] == CMD]
+    assert len(commands) == TICKS
+    assert commands == [frame for frame in expected if frame[0] == CMD]  # byte for byte, E2E included
+    assert [_payload(*frame) for frame in sent] == [_payload(*frame) for frame in expected]
+
+    # and the process's own records replay, announce heartbeats (wall clock) and all
+    result = run_vsbot("replay", str(out))
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert result.stdout.startswith(f"OK: {len(expected)} firmware frames")
