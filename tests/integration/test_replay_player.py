@@ -4,7 +4,10 @@ the firmware commands exactly what the golden recorded: a recorded run drives th
 
 from __future__ import annotations
 
+import json
+import signal
 import sys
+import time
 
 import pytest
 
@@ -77,3 +80,32 @@ def test_can_player_drives_the_firmware_process_as_recorded(tmp_path, endpoint, 
     result = run_vsbot("replay", str(out))
     assert result.returncode == 0, result.stdout + result.stderr
     assert result.stdout.startswith(f"OK: {len(expected)} firmware frames")
+
+
+@pytest.mark.slow
+def test_a_foreign_logger_beside_plant_and_firmware_processes_replays_ok(tmp_path, endpoint, channel, spawn):
+    """``python -m can.logger`` records a lockstep run of the two processes from its start: the bare log (no
+    firmware_config.json, every frame 'received', wall-clock stamps) replays with the default firmware."""
+    log = tmp_path / "foreign.blf"
+    logger = spawn(
+        [sys.executable, "-m", "can.logger", "-i", "vsbot-zenoh", "-c", channel,
+         "--bus-kwargs", f"endpoint={endpoint}", "-f", str(log)],
+        "can.logger",
+    )  # fmt: skip
+    logger.wait_for_text("Connected to", READY_TIMEOUT_S)
+    common = ["--vehicle", "wmr", "--scenario", "paper", "--bus", f"zenoh:{endpoint}", "--channel", channel]
+    common += ["--ticks", str(TICKS)]
+    firmware = spawn([sys.executable, "-m", "vsbot", "firmware", *common, "--no-mavlink"], "firmware")
+    plant = spawn([sys.executable, "-m", "vsbot", "plant", "--lockstep", *common], "plant")
+    assert plant.wait(120) == 0, f"plant failed: {plant.stderr_tail()}"
+    assert firmware.wait(30) == 0, f"firmware failed: {firmware.stderr_tail()}"
+    time.sleep(0.5)  # the logger drains its bus within milliseconds
+    logger.process.send_signal(signal.SIGINT)
+    assert logger.wait(15.0) == 0, f"logger failed: {logger.stderr_tail()}"
+
+    result = run_vsbot("replay", str(log), "--json")
+    report = json.loads(result.stdout)
+    assert result.returncode == 0 and report["ok"], result.stdout + result.stderr
+    assert report["foreign"] and report["first_tick"] == 0 and report["ticks"] == TICKS
+    assert report["frames_compared"] >= TICKS
+    assert any("no DBC hash" in note for note in report["notes"])
