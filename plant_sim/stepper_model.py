@@ -52,12 +52,17 @@ SOLVER_TOLERANCE = 1e-8
 # research-robot tyre sits in the middle-to-upper part of that range). condim 3: point contact with a
 # friction cone; rolling and torsional friction are not modelled (planar motion, narrow tyres).
 TYRE_FRICTION = 0.9
-# Contact softness: a time constant of 10 ms, critically damped. A pneumatic-free rubber tyre of this size
-# deflects a few millimetres under 70 N and bounces at 10 - 20 Hz, heavily damped; MuJoCo's mass-normalised
-# spring-damper with a 10 ms time constant gives that order of deflection and frequency. It matters for the
-# trials: a rigid contact would turn every touch-down into a force spike no real tyre sees.
-CONTACT_TIMECONST_S = 0.010
-CONTACT_DAMPRATIO = 1.0
+# Contact softness: MuJoCo's contact is a mass-normalised spring-damper, natural frequency
+# 1 / (timeconst x dampratio x ~0.99) and damping ratio dampratio. 20 ms and 0.7 give 72 rad/s (11 Hz): for the
+# 6.8 kg a wheel pair carries that is a radial stiffness of about 35 kN/m, a 20 cm solid-rubber tyre pair;
+# rubber's hysteresis damps it heavily. It matters for the trials' touch-down force: the damping term makes
+# the force jump by m b v at first contact, so a stiffer contact turns every landing into a spike no tyre
+# sees (10 ms / 1.0: a 5 mm drop gives 6.5 x the static load; 20 ms / 0.7: 3.9 x; 2 mm: 2.8 x), and a softer
+# one lets a wheel held against a step creep (34 ms / 0.4: 9 - 11 mm/s at 3 N m; 20 ms / 0.7: 1.6 mm/s).
+# The static sink is only about 0.1 mm: MuJoCo's impedance (solimp near 1) holds a resting contact harder
+# than its spring; what a tyre's deflection would change at rest (a little pitch) is not modelled.
+CONTACT_TIMECONST_S = 0.020
+CONTACT_DAMPRATIO = 0.7
 # solimp (d0, d_width, width, midpoint, power): a constraint impedance near 1 keeps the soft friction
 # constraint's creep small when a wheel is held against a step under torque.
 CONTACT_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)

@@ -153,9 +153,10 @@ class StepperMujoco:
         """Simulated time since the last reset [s]."""
         return float(self.data.time)
 
-    def reset(self, x_m: float = 0.0, psi_rad: float = 0.0) -> None:
+    def reset(self, x_m: float = 0.0, psi_rad: float = 0.0, vx_mps: float = 0.0) -> None:
         """Stand the robot on its four wheels on the floor, the middle of its axles at ``x_m`` [m] and the
-        shear at ``psi_rad`` [rad], at rest (settled on the tyres with the shear locked, then released)."""
+        shear at ``psi_rad`` [rad] (settled on the tyres with the shear locked, then released), rolling
+        forward at ``vx_mps`` [m/s] (wheels turning at vx / r: no slip)."""
         model, data, body = self.model, self.data, self.body
         limit = body.struct_range_rad
         if not -limit <= psi_rad <= limit:
@@ -172,6 +173,8 @@ class StepperMujoco:
         q[self._x[0]] += x_m - self.axle_midpoint_x_m()
         q[self._wheel_front[0]] = q[self._wheel_rear[0]] = 0.0
         data.qvel[:] = 0.0
+        data.qvel[self._x[1]] = vx_mps
+        data.qvel[self._wheel_front[1]] = data.qvel[self._wheel_rear[1]] = vx_mps / body.wheel_radius_m
         data.time = 0.0
         self._push_left_s = 0.0
         self.applied = AppliedTorques()
