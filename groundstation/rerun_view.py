@@ -124,6 +124,23 @@ class _Path:
         self.tail = None
 
 
+# One colour per series of a plot, so that the two lines of a pair (s1/s2, the two torques) never share one
+# (Rerun's default colour comes from a hash of the entity path and may).
+SERIES_COLORS = {
+    "x_ec_m": (228, 26, 28), "y_ec_m": (77, 175, 74), "theta_ec_rad": (55, 126, 184),
+    "v_e_mps": (228, 26, 28), "w_e_radps": (55, 126, 184),
+    "s1": (255, 127, 0), "s2": (55, 126, 184),
+    "tau_r_nm": (228, 26, 28), "tau_l_nm": (55, 126, 184),
+    "beta_rad": (152, 78, 163), "v_mps": (228, 26, 28), "w_radps": (77, 175, 74),
+}  # fmt: skip
+
+
+def log_series_styles(rec: rr.RecordingStream) -> None:
+    """Static line colours and names of the time series (see :data:`SERIES_COLORS`)."""
+    for name, color in SERIES_COLORS.items():
+        rec.log(tm.SERIES_ENTITIES[name], rr.SeriesLines(colors=[color], names=[name]), static=True)
+
+
 @dataclass
 class SampleLogger:
     """Logs decoded telemetry samples to a recording stream, one robot; handles firmware restarts."""
@@ -147,6 +164,7 @@ class SampleLogger:
         if self._boot is None:
             self._boot = sample.boot_id
             self.rec.log(tm.ENTITY_MAP, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)  # ENU: x east, y north
+            log_series_styles(self.rec)
             self._text(
                 sample.sim_time_s, f"{self.robot_id}: first sample at tick {sample.tick} (boot {sample.boot_id:08x})"
             )
@@ -236,6 +254,7 @@ def log_run_arrays(rec: rr.RecordingStream, array: np.ndarray, columns: tuple[st
         rec.send_columns(tm.SERIES_ENTITIES[name], indexes=[times], columns=rr.Scalars.columns(scalars=col[name]))
     rec.send_columns(tm.ENTITY_CONTROLLER_STATE, indexes=[times], columns=rr.Scalars.columns(scalars=col["mode"]))
     rec.log(tm.ENTITY_MAP, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)  # ENU: x east, y north
+    log_series_styles(rec)
     logger = SampleLogger(rec, robot_id="run")
     every = max(1, round(PATH_SNAPSHOT_S / period_s))
     previous_mode = None

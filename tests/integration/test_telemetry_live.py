@@ -98,7 +98,8 @@ def test_watch_rerun_save_records_every_stream_of_a_lockstep_run(spawn, endpoint
     assert watch.wait(30) == 0, watch.stderr_tail()
     rows: Counter = Counter()
     for chunk in RrdReader(path).stream().collect().stream():
-        rows[chunk.entity_path.lstrip("/")] += chunk.num_rows
+        if not chunk.is_static:  # the series' static styles are not rows of the stream
+            rows[chunk.entity_path.lstrip("/")] += chunk.num_rows
     series = ["errors/posture/x_ec_m", "errors/posture/y_ec_m", "errors/posture/theta_ec_rad",
               "errors/velocity/v_e_mps", "errors/velocity/w_e_radps", "sliding/s1", "sliding/s2",
               "torques/tau_r_nm", "torques/tau_l_nm", "estimator/beta_rad", "timing/control_step_us",

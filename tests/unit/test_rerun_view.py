@@ -19,7 +19,8 @@ SERIES = ("errors/posture/x_ec_m", "errors/posture/y_ec_m", "errors/posture/thet
 def rows_per_entity(path) -> Counter:
     rows: Counter = Counter()
     for chunk in RrdReader(path).stream().collect().stream():
-        rows[chunk.entity_path.lstrip("/")] += chunk.num_rows
+        if not chunk.is_static:  # the series' static styles are not rows of the stream
+            rows[chunk.entity_path.lstrip("/")] += chunk.num_rows
     return rows
 
 
