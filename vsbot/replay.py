@@ -149,6 +149,8 @@ class ReplayReport:
     overrides: dict[str, float]
     foreign: bool
     notes: tuple[str, ...]
+    starts_mid_run: bool = False
+    warning: str | None = None  # what makes a divergence expected (a log that starts mid-run)
 
     def as_dict(self) -> dict:
         return {
@@ -167,6 +169,8 @@ class ReplayReport:
             "log": self.log,
             "foreign": self.foreign,
             "notes": list(self.notes),
+            "starts_mid_run": self.starts_mid_run,
+            "warning": self.warning,
         }
 
 
@@ -597,10 +601,11 @@ class _Replay:
         messages = recording.messages
         first_tick_index, first_tick = self._first_tick()
         mid_run = first_tick != 0
+        warning = None
         if mid_run:
             # Frames of the firmware before the first PLANT_TICK answer ticks this log does not hold.
             compare_from = first_tick_index
-            self.notes.append(
+            warning = (
                 f"the log starts mid-run, at tick {first_tick}: the replayed firmware starts there from its "
                 "initial state (estimator at the start pose, trajectory clock at zero), the recorded one was "
                 "in its state of that tick, so outputs are expected to differ; only a log from tick 0 replays "
@@ -618,6 +623,11 @@ class _Replay:
         inputs = recording.inputs
         next_input = 0
         applied = 0
+        if node.vehicle is not None and self.overrides and not any(i.request == "params_changed" for i in inputs):
+            # Normally the run's first input is the parameter store's values; without it, start from the
+            # configuration's parameters so that the overrides still apply.
+            node.vehicle.params_changed(_tracker_values(node.vehicle.config) | self.overrides)
+            self.notes.append("no recorded parameter set: the overrides applied before the first tick")
         while next_input < len(inputs) and inputs[next_input].tick < 0:
             _apply_input(node, inputs[next_input], self.overrides)
             next_input += 1
@@ -692,6 +702,8 @@ class _Replay:
             overrides=self.overrides,
             foreign=recording.foreign,
             notes=tuple(self.notes),
+            starts_mid_run=mid_run,
+            warning=warning,
         )
 
     def _is_firmware(self, message: can.Message) -> bool:
@@ -804,12 +816,16 @@ def format_report(report: ReplayReport) -> list[str]:
     if report.ok:
         lines.append(f"OK: {report.frames_compared} firmware frames equal the recorded ones, {ticks}, "
                      f"{report.frames} frames in {report.log}")  # fmt: skip
+        if report.warning:
+            lines.append(f"  WARNING: {report.warning}")
     else:
         d = report.first_divergence
         assert d is not None
         lines.append(
             f"DIVERGED at tick {d.tick}: {d.frame}.{d.signal} recorded {_fmt(d.recorded)}, replayed {_fmt(d.replayed)}"
         )
+        if report.warning:
+            lines.append(f"  WARNING: {report.warning}")
         lines.append("  context (log frames before it, then the two versions):")
         lines.extend(f"    {line}" for line in d.context)
         lines.append(

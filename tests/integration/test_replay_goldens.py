@@ -136,10 +136,10 @@ def test_a_bare_log_starting_mid_run_says_so(tmp_path):
     result = run_vsbot("replay", str(log), "--json")
     report = json.loads(result.stdout)
     assert report["first_tick"] > 1000
-    assert any(f"starts mid-run, at tick {report['first_tick']}" in note for note in report["notes"])
+    assert report["starts_mid_run"] and f"starts mid-run, at tick {report['first_tick']}" in report["warning"]
     assert result.returncode == (0 if report["ok"] else 1)
-    text = run_vsbot("replay", str(log)).stdout
-    assert "starts mid-run" in text
+    text = run_vsbot("replay", str(log)).stdout.splitlines()
+    assert text[1].startswith("  WARNING: the log starts mid-run")  # right under the headline
 
 
 def test_a_sensor_loss_without_a_vehicle_is_compared_up_to_its_answer(tmp_path):

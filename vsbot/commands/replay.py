@@ -42,7 +42,8 @@ def register(commands) -> None:
     parser.add_argument("source", type=Path, metavar="RUN_OR_LOG", help="a run folder, or a .blf/.asc/.log file")
     parser.add_argument(
         "--set", action="append", default=[], metavar="NAME=VALUE",
-        help="replay with this parameter (protocol/params.py names, e.g. VSC_K1=2); repeatable",
+        help="replay with this parameter (protocol/params.py names, e.g. VSC_K1=2; with a vehicle it overrides "
+        "every recorded parameter set); repeatable",
     )  # fmt: skip
     parser.add_argument(
         "--case", default=None, metavar="NAME",
