@@ -97,6 +97,22 @@ def test_positive_wheel_torque_drives_forward() -> None:
         assert not plant.contact_forces().body_contact
 
 
+def test_a_rolling_wheel_turns_by_its_encoder_angle_plus_the_shear_minus_the_pitch() -> None:
+    """Odometry for the firmware: the motor encoders measure the wheel against its leg, and the leg turns
+    with the shear and the pitch, so a wheel rolling without slip advances r (phi + psi - theta)."""
+    plant = StepperMujoco(terrain=FLAT)
+    s0, x0 = plant.state(), plant.axle_position_m("front")[0]
+    for k in range(3000):  # drive while the shear ramps to +0.4 rad and back to -0.2 rad
+        psi_ref = 0.4 * min(1.0, k / 1000) if k < 1500 else 0.4 - 0.6 * min(1.0, (k - 1500) / 1000)
+        plant.step(0.3, 0.3, hold_psi(plant, psi_ref), DT_S)
+    s, x = plant.state(), plant.axle_position_m("front")[0]
+    encoder_only = R_M * (s.wheel_front_rad - s0.wheel_front_rad)
+    rolled = encoder_only + R_M * ((s.psi_rad - s0.psi_rad) - (s.pitch_rad - s0.pitch_rad))
+    assert x - x0 > 1.0
+    assert rolled == pytest.approx(x - x0, abs=2e-3)
+    assert abs(encoder_only - (x - x0)) > 0.02  # the encoder alone is off by r x the shear
+
+
 def test_wheel_torque_reacts_on_the_legs_and_shears_an_unheld_pantograph() -> None:
     """Why the firmware must hold psi: 2 x 1 N m of forward wheel torque, structure motor off."""
     plant = StepperMujoco(terrain=FLAT)
