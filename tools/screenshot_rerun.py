@@ -15,6 +15,8 @@ saves ``rerun_paper_map.png`` (the whole layout: map, state, error plots) and ``
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 import socket
 import subprocess
 import sys
@@ -61,6 +63,7 @@ def shoot(files: list[str], png: Path, wait_s: float, size: tuple[int, int]) -> 
         [str(Path(sys.executable).with_name("rerun")), "--web-viewer", "--web-viewer-port", str(web),
          "--port", str(grpc), "--bind", "127.0.0.1", "--renderer", "webgl", *files],
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+        start_new_session=True,  # the rerun launcher starts the viewer binary as its child: stop the group
     )  # fmt: skip
     try:
         time.sleep(3)
@@ -81,7 +84,7 @@ def shoot(files: list[str], png: Path, wait_s: float, size: tuple[int, int]) -> 
         for line in errors[:5]:
             sys.stdout.write(f"  {line[:200]}\n")
     finally:
-        viewer.terminate()
+        os.killpg(viewer.pid, signal.SIGTERM)
         viewer.wait(timeout=10)
 
 
