@@ -176,3 +176,8 @@ def struct_gravity_torque_nm(params: StepperParams, psi_rad: float, pitch_rad: f
     eps = 1e-5
     mass = params.total_mass_kg
     return mass * GRAVITY_MPS2 * (height(psi_rad + eps) - height(psi_rad - eps)) / (2.0 * eps)
+
+
+def unwrap_delta(counts: int, last_counts: int) -> int:
+    """Signed increment [counts] between two readings of a 16-bit wrapping encoder counter."""
+    return (counts - last_counts + ENCODER_MODULO // 2) % ENCODER_MODULO - ENCODER_MODULO // 2
