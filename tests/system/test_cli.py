@@ -10,9 +10,10 @@ import pytest
 from tests.conftest import run_vsbot
 
 SUBCOMMANDS = {
-    "can": ["busload"], "bench": ["bus", "loop"], "plant": [], "firmware": [], "up": [], "paper": [],
+    "can": ["busload"], "bench": ["bus", "loop", "replay", "telemetry"],
+    "plant": [], "firmware": [], "up": [], "paper": [],
     "gcs": ["status", "mission", "arm", "disarm", "mode", "start", "param", "wait", "watch", "mode-map"],
-    "demo": [], "runs": [],
+    "demo": [], "runs": [], "replay": [],
 }  # fmt: skip
 COMMANDS = [[group, command] for group, commands in SUBCOMMANDS.items() for command in commands] + [
     [group] for group, commands in SUBCOMMANDS.items() if not commands
