@@ -308,7 +308,7 @@ def max_step_height_m(body: StepperBody, clearance_m: float = 0.02) -> float:
     for _ in range(60):
         mid = 0.5 * (low + high)
         psi = balance_structure_angle_rad(body, mid, "rear")
-        if math.isfinite(psi) and psi >= -margin:
+        if math.isfinite(psi) and -margin <= psi <= margin:  # inside the shear range, short of the switches
             low = mid
         else:
             high = mid
