@@ -147,15 +147,16 @@ def _confirm_heartbeat(link: VehicleLink, condition: Callable[[object], bool], w
 # -- status, watch ---------------------------------------------------------------------------------------
 
 
-def _gather(link: VehicleLink, duration_s: float) -> None:
-    """Listen for ``duration_s`` (stopping early once the usual telemetry is in), asking for home first."""
+def _gather(link: VehicleLink, duration_s: float, also: frozenset[str] = frozenset()) -> None:
+    """Listen for ``duration_s`` (stopping early once the usual telemetry and ``also`` are in), asking for
+    home first."""
     link.send(
         link.mav.command_long_encode(
             link.target_system, link.vehicle_compid, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
             mavlink.MAVLINK_MSG_ID_HOME_POSITION, 0, 0, 0, 0, 0, 0,
         )
     )  # fmt: skip
-    wanted = {"GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "HOME_POSITION", "MISSION_CURRENT", "SYS_STATUS"}
+    wanted = {"GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "HOME_POSITION", "MISSION_CURRENT", "SYS_STATUS"} | also
     deadline = time.monotonic() + duration_s
     while time.monotonic() < deadline and not wanted <= link.latest.keys():
         link.poll(deadline - time.monotonic())
@@ -269,8 +270,8 @@ def cmd_watch(args: argparse.Namespace) -> int:
 
     console = Console()
     with _open(args) as link:
-        if args.once:
-            _gather(link, 1.0)
+        if args.once:  # the wheel outputs stream at 1 Hz: wait up to 1.5 s for them
+            _gather(link, 1.5, frozenset({"ACTUATOR_OUTPUT_STATUS", "SERVO_OUTPUT_RAW"}))
             console.print(_watch_table(telemetry.snapshot(link)))
             return 0
         try:
@@ -773,7 +774,7 @@ def register(commands: argparse._SubParsersAction) -> None:
         "LOCAL_POSITION_NED, ATTITUDE, NAV_CONTROLLER_OUTPUT, ACTUATOR_OUTPUT_STATUS, SERVO_OUTPUT_RAW, "
         "MISSION_CURRENT, STATUSTEXT). Ctrl-C exits.",
     )
-    watch.add_argument("--once", action="store_true", help="print one snapshot after about 1 s and exit")
+    watch.add_argument("--once", action="store_true", help="print one snapshot (after at most 1.5 s) and exit")
     live = watch.add_argument_group("Rerun (the firmware's zenoh telemetry instead of MAVLink; protocol/telemetry.py)")
     live.add_argument(
         "--rerun", nargs="+", default=None, metavar="MODE",
