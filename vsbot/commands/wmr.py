@@ -501,7 +501,8 @@ def _serve(args: argparse.Namespace, case: wmr_cases.WmrCase) -> int:
         pass
     plant_code, firmware_code = stop_stack((plant, firmware))
     # The firmware first: when it fails (a MAVLink port taken) the plant then fails for want of it.
-    failed = [(name, code) for name, code in (("firmware", firmware_code), ("plant", plant_code)) if code not in (0, 130)]
+    exits = (("firmware", firmware_code), ("plant", plant_code))
+    failed = [(name, code) for name, code in exits if code not in (0, 130)]
     finish_run(run_dir, started, f"{failed[0][0]} exited with code {failed[0][1]}" if failed else "stopped")
     if failed:
         raise UserError(f"vsbot up: {failed[0][0]} exited with code {failed[0][1]}; see {run_dir}")
