@@ -1,0 +1,163 @@
+"""The stepper's step traverse, front half (firmware.core.stepper_traverse) against the MuJoCo stepper with
+the default step (0.12 m = 1.2 x the wheel radius, face at x = 1 m), in process, through the plant's sensor
+models (16-bit encoder counters on both wheel pairs and the shear, gyro with bias, drift and noise).
+
+From rest on four wheels 1 m before the step: approach on four wheels to a 0.25 m stand-off, swing up onto
+the rear wheels (firmware.core.stepper_swing_up), drive forward balancing until the front axle is ~0.1 m
+over the top, lower the front pair onto it, detect the touch-down and the height. Measured (seed 0): first
+lift at tick 5488, touch-down detected 6.36 s later; front touch-down force 0.53 x the static wheel load;
+height +2.2 mm (structure encoder), +0.4 mm (gyro). The 2 -> 4 hand-over after the touch-down and the
+rear's lift are not solved (firmware.core.stepper_traverse says why), so the run ends 0.2 s after it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from firmware.core import stepper_attitude as att
+from firmware.core import stepper_swing_up as su
+from firmware.core import stepper_traverse as tr
+from firmware.core.stepper_params import NOMINAL, unwrap_delta
+from plant_sim.stepper_model import DEFAULT_TERRAIN
+from plant_sim.stepper_mujoco import StepperMujoco
+from tests.integration.stepper_balance_rig import DT_S, GYRO, STRUCT_ENCODER, WHEEL_ENCODER, absolute_shear_rad
+
+STEP_H_M = DEFAULT_TERRAIN.step_height_m
+TARGET_PITCH_RAD = math.asin(0.14 / NOMINAL.wheelbase_m)  # front tyre 0.14 m up, 2 cm over the step
+
+
+class TraverseRig:
+    """Physics with the step, sensors, attitude and the traverse, from rest on four wheels at x = 0."""
+
+    def __init__(self, seed: int = 0, bias_error_radps: float = 0.0005) -> None:
+        self.plant = StepperMujoco(terrain=DEFAULT_TERRAIN)
+        self.plant.reset()
+        self.rng = np.random.default_rng(seed)
+        self.gyro_bias = GYRO.bias_radps
+        self.attitude = att.initial_attitude(self.plant.state().pitch_rad, self.gyro_bias + bias_error_radps)
+        self.att_params = att.AttitudeParams()
+        rear_x = self.plant.axle_position_m("rear")[0]
+        self.params = tr.TraverseParams(
+            step_face_x_m=DEFAULT_TERRAIN.step_x_m - rear_x, swing_up=su.swing_up_params("rear", TARGET_PITCH_RAD)
+        )
+        self.state = tr.initial_traverse()
+        self.counts = self.start_counts = self._counts()
+        self.angles = (0.0, 0.0, 0.0)
+        self.four_wheels = True
+        self.log: list[tuple[float, ...]] = []
+
+    def _counts(self) -> tuple[int, int, int]:
+        s = self.plant.state()
+        return (
+            WHEEL_ENCODER.counts(s.wheel_rear_rad),
+            WHEEL_ENCODER.counts(s.wheel_front_rad),
+            STRUCT_ENCODER.counts(s.psi_rad),
+        )
+
+    def tick(self) -> tr.TraversePhase:
+        plant = self.plant
+        gyro, _ = GYRO.measure(plant.state().pitch_rate_radps, self.gyro_bias, self.rng)
+        self.gyro_bias = GYRO.next_bias(self.gyro_bias, DT_S, self.rng)
+        counts = self._counts()
+        deltas = [unwrap_delta(c, last) for c, last in zip(counts, self.counts, strict=True)]
+        self.counts = counts
+        self.angles = (
+            self.angles[0] + deltas[0] * NOMINAL.wheel_rad_per_count,
+            self.angles[1] + deltas[1] * NOMINAL.wheel_rad_per_count,
+            self.angles[2] + deltas[2] * NOMINAL.struct_rad_per_count,
+        )
+        self.attitude = att.attitude_step(
+            self.attitude, att.AttitudeInputs(gyro, self.four_wheels, False), self.att_params, DT_S
+        )
+        psi_abs = self.angles[2] + absolute_shear_rad(self.start_counts[2])
+        inputs = tr.TraverseInputs(
+            self.attitude.pitch_rad, gyro - self.attitude.bias_radps, self.angles[0], self.angles[1], psi_abs
+        )
+        self.state, out = tr.traverse_step(self.state, inputs, self.params, DT_S)
+        self.four_wheels = out.four_wheels_expected
+        plant.step(out.front_nm, out.rear_nm, out.struct_nm, DT_S)
+        f = plant.contact_forces()
+        s = plant.state()
+        self.log.append(
+            (
+                out.phase.value,
+                s.pitch_rad,
+                s.psi_rad,
+                plant.axle_position_m("rear")[0],
+                plant.axle_position_m("front")[0],
+                f.front_floor_n,
+                f.front_step_n,
+                f.rear_floor_n,
+                f.rear_step_n,
+                float(f.body_contact),
+                out.front_nm,
+                out.rear_nm,
+                out.struct_nm,
+                self.attitude.pitch_rad,
+            )
+        )
+        return out.phase
+
+
+(PHASE, PITCH, PSI, REAR_X, FRONT_X, FF_N, FS_N, RF_N, RS_N, BODY, TAU_F, TAU_R, TAU_S, PITCH_EST) = range(14)
+
+
+def run_to_touch_down(seed: int = 0, bias_error_radps: float = 0.0005) -> tuple[TraverseRig, np.ndarray]:
+    """From rest on four wheels at x = 0 until 0.2 s after the detected touch-down (at most 20 s)."""
+    rig = TraverseRig(seed=seed, bias_error_radps=bias_error_radps)
+    while rig.state.touch_tick < 0:
+        rig.tick()
+        assert len(rig.log) < 20000, f"no touch-down within 20 s (phase {rig.state.phase})"
+    for _ in range(200):
+        rig.tick()
+    return rig, np.array(rig.log)
+
+
+def test_approaches_swings_up_drives_over_the_step_and_lands_the_front_wheels_softly_on_top() -> None:
+    rig, log = run_to_touch_down()
+    state, static_n = rig.state, NOMINAL.static_wheel_load_n
+    phases = log[:, PHASE].astype(int)
+    first = {p: int(np.argmax(phases == p.value)) for p in tr.TraversePhase}
+    assert first[tr.TraversePhase.APPROACH] == 0
+    assert 0 < first[tr.TraversePhase.SWING_UP] < first[tr.TraversePhase.DRIVE] < first[tr.TraversePhase.LAND]
+    assert np.all(np.diff(phases) >= 0)  # the phases in order, none skipped back
+    assert log[:, BODY].max() == 0.0  # no body contact with floor or step, all along
+    assert np.degrees(np.abs(log[:, PITCH])).max() < 31.0  # never tipped: at most 3 deg past the target
+
+    # (1) Approach on four wheels to the stand-off: front tyre 0.25 m short of the face, both pairs down.
+    approach = log[: first[tr.TraversePhase.SWING_UP]]
+    assert approach[:, FF_N].min() > 0.0 and approach[:, RF_N].min() > 0.0
+    assert abs(approach[-1, REAR_X] - (DEFAULT_TERRAIN.step_x_m - 0.30 - 0.10 - 0.25)) < 0.025  # 2 cm tolerance
+    # (2) + (3) Swing-up and drive: the front pair never touches the step's face or top before landing.
+    assert log[: first[tr.TraversePhase.LAND], FS_N].max() == 0.0
+    assert log[first[tr.TraversePhase.DRIVE] : first[tr.TraversePhase.LAND], FF_N].max() == 0.0
+    land = log[first[tr.TraversePhase.LAND]]
+    assert land[FRONT_X] > DEFAULT_TERRAIN.step_x_m + 0.05  # the front axle over the top
+    assert land[REAR_X] < DEFAULT_TERRAIN.step_x_m - NOMINAL.wheel_radius_m - 0.03  # the rear tyre short of it
+
+    # (4) Soft landing on top, detected from gyro and structure encoder, the height from the pitch.
+    touch = state.touch_tick - 1  # log row of the detecting tick
+    on_step = log[first[tr.TraversePhase.LAND] : touch + 1, FS_N]
+    assert on_step.max() > 0.0 and log[touch - 50 : touch + 1, FS_N].max() > 0.0  # it touched just before
+    assert log[first[tr.TraversePhase.LAND] : touch + 1, FF_N].max() == 0.0  # on top, not on the floor
+    ratio = log[first[tr.TraversePhase.LAND] : touch + 1, FS_N].max() / static_n
+    assert ratio < 1.0  # measured 0.53 (seed 0; 0.50-0.60 over seeds 0-5): the target is <= 2
+    # The height from the structure encoder (the balance pitch of the measured shear): +2.2 mm (seed 0;
+    # +1.4..+2.4 over seeds 0-5). The gyro's integrated pitch drifts: -5.8..+2.7 mm over the same seeds.
+    assert abs(state.height_m - STEP_H_M) < 0.004
+    assert abs(state.gyro_height_m - STEP_H_M) < 0.010
+    # Time from the first lift (the swing-up's hand-over) to the detected touch-down: 6.36 s (seed 0;
+    # 6.28-6.51 over seeds 0-5). Over the paper's 4 s for the whole step, and the rear is not up yet.
+    lift_to_touch_s = (state.touch_tick - state.lift_tick) * DT_S
+    assert 5.5 < lift_to_touch_s < 7.0
+
+
+def test_touch_down_stays_soft_in_another_seed_with_the_bias_error_of_the_other_sign() -> None:
+    rig, log = run_to_touch_down(seed=2, bias_error_radps=-0.0005)
+    phases = log[:, PHASE].astype(int)
+    land = int(np.argmax(phases == tr.TraversePhase.LAND.value))
+    assert log[:, BODY].max() == 0.0 and log[:land, FS_N].max() == 0.0
+    assert log[land:, FS_N].max() / NOMINAL.static_wheel_load_n < 2.0  # measured 1.53, 0.2 s after the touch
+    assert abs(rig.state.height_m - STEP_H_M) < 0.004  # measured +2.4 mm
