@@ -29,14 +29,13 @@ from typing import NamedTuple
 import can
 import numpy as np
 
+from plant_sim.can_node import CommandChecks, plant_heartbeats
 from plant_sim.sensors import EncoderModel, GyroModel
 from plant_sim.stepper_model import DEFAULT_BODY, DEFAULT_TERRAIN, PHYSICS_DT_S, StepperBody, Terrain
 from plant_sim.stepper_mujoco import AppliedTorques, StepperMujoco, StepperState
 from protocol.codec import Codec, FrameEncoder
 from protocol.dbc import protocol_hash16
-from protocol.errors import FrameError
 
-NODE_OPERATIONAL = 1
 DRV_DISABLED, DRV_ENABLED, DRV_FAULT = 0, 1, 2
 BUS_VOLTAGE_V = 24.0  # the battery the drivers report (no discharge model)
 DRIVER_TEMP_DEGC = 35  # no thermal model
@@ -137,7 +136,7 @@ class StepperTruth(NamedTuple):
     tau_struct_nm: float
 
 
-class StepperPlant:
+class StepperPlant(CommandChecks):
     """Physics + sensors + motor drivers of one stepper, speaking CAN frames (the loop of
     plant_sim.wmr_process drives it like the wmr: sensor_frames, is_command/take_command, advance)."""
 
@@ -284,30 +283,14 @@ class StepperPlant:
         )
 
     def _heartbeats(self) -> list[can.Message]:
-        uptime_s = int(self.tick * self.config.period_s) % 65536
-        common = {"NodeState": NODE_OPERATIONAL, "Uptime_s": uptime_s, "ProtocolHash": self._hash}
-        period_us = max(1, min(65535, round(self.config.period_s * 1e6)))
-        return [
-            self.encoder.message("HB_DRV", common),
-            self.encoder.message("HB_IMU", common),
-            self.encoder.message("HB_SIM", {**common, "Period_us": period_us}),
-        ]
+        return plant_heartbeats(self.encoder, self.tick, self.config.period_s, self._hash)
 
     # -- 2. commands --------------------------------------------------------------------------------
 
-    def is_command(self, message: can.Message) -> bool:
-        return message.arbitration_id == self._cmd_id and not message.is_extended_id
-
     def take_command(self, message: can.Message) -> bool:
         """Apply an STP_MOTOR_CMD if it is valid (DLC, CRC, ranges) and answers this tick; True when it did."""
-        try:
-            frame = self.codec.decode(message.arbitration_id, bytes(message.data))
-        except FrameError:
-            self.bad_commands += 1
-            self.fault_cmd_e2e = True
-            return False
-        if frame.counter != self.tick % 16:
-            self.stale_commands += 1
+        frame = self._checked_command(message)
+        if frame is None:
             return False
         v = frame.values
         command = StepperCommand(

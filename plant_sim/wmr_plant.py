@@ -21,12 +21,12 @@ from typing import Protocol
 import can
 import numpy as np
 
+from plant_sim.can_node import CommandChecks, plant_heartbeats
 from plant_sim.disturbance import TorqueNoise
 from plant_sim.sensors import EncoderModel, GyroModel
 from plant_sim.wmr_physics import WmrBody, WmrState, rk4_step
 from protocol.codec import Codec, FrameEncoder
 from protocol.dbc import protocol_hash16
-from protocol.errors import FrameError
 
 
 class Physics(Protocol):
@@ -55,7 +55,7 @@ class AnalyticPhysics:
     def state(self) -> WmrState:
         return self._state
 
-NODE_OPERATIONAL = 1
+
 DRV_DISABLED, DRV_ENABLED, DRV_FAULT = 0, 1, 2
 
 
@@ -85,7 +85,7 @@ class WmrPlantConfig:
             raise ValueError("the control period must be a whole, positive number of physics steps")
 
 
-class WmrPlant:
+class WmrPlant(CommandChecks):
     """Physics + sensors + motor driver of one wmr, speaking CAN frames."""
 
     def __init__(self, config: WmrPlantConfig, physics: Physics | None = None) -> None:
@@ -159,30 +159,14 @@ class WmrPlant:
         )
 
     def _heartbeats(self) -> list[can.Message]:
-        uptime_s = int(self.tick * self.config.period_s) % 65536
-        common = {"NodeState": NODE_OPERATIONAL, "Uptime_s": uptime_s, "ProtocolHash": self._hash}
-        period_us = max(1, min(65535, round(self.config.period_s * 1e6)))
-        return [
-            self.encoder.message("HB_DRV", common),
-            self.encoder.message("HB_IMU", common),
-            self.encoder.message("HB_SIM", {**common, "Period_us": period_us}),
-        ]
+        return plant_heartbeats(self.encoder, self.tick, self.config.period_s, self._hash)
 
     # -- 2. commands --------------------------------------------------------------------------------
 
-    def is_command(self, message: can.Message) -> bool:
-        return message.arbitration_id == self._cmd_id and not message.is_extended_id
-
     def take_command(self, message: can.Message) -> bool:
         """Apply a WMR_WHEEL_CMD if it is valid and answers this tick; True when it did."""
-        try:
-            frame = self.codec.decode(message.arbitration_id, bytes(message.data))
-        except FrameError:
-            self.bad_commands += 1
-            self.fault_cmd_e2e = True
-            return False
-        if frame.counter != self.tick % 16:
-            self.stale_commands += 1
+        frame = self._checked_command(message)
+        if frame is None:
             return False
         values = frame.values
         self.command = (bool(values["Enable"]), values["TorqueRight_Nm"], values["TorqueLeft_Nm"])
