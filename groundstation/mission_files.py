@@ -285,11 +285,8 @@ def _xy_text(value: float, frame: int) -> str:
     return str(int(value))
 
 
-# ------------------------------------------------------------------------------------------ .plan
-
-
-def read_plan(path: Path) -> Mission:
-    """Read a QGroundControl ``.plan`` file (fileType Plan, SimpleItem items only)."""
+def _read_text(path: Path) -> str:
+    """The file's text, or MissionFileError naming the file and why it cannot be read."""
     name = str(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -297,7 +294,15 @@ def read_plan(path: Path) -> Mission:
         raise MissionFileError(f"{name}: cannot read: {error.strerror or error}") from None
     except UnicodeDecodeError:
         raise MissionFileError(f"{name}: not a UTF-8 text file") from None
-    return parse_plan(text, name)
+    return text
+
+
+# ------------------------------------------------------------------------------------------ .plan
+
+
+def read_plan(path: Path) -> Mission:
+    """Read a QGroundControl ``.plan`` file (fileType Plan, SimpleItem items only)."""
+    return parse_plan(_read_text(path), str(path))
 
 
 def _reject_constant(token: str) -> float:
@@ -398,14 +403,7 @@ def _fallback_home(mission: Mission) -> Home:
 
 def read_waypoints(path: Path) -> Mission:
     """Read a QGC WPL 110 file; line 0 is home, line k >= 1 is the vehicle's seq k - 1."""
-    name = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as error:
-        raise MissionFileError(f"{name}: cannot read: {error.strerror or error}") from None
-    except UnicodeDecodeError:
-        raise MissionFileError(f"{name}: not a UTF-8 text file") from None
-    return parse_waypoints(text, name)
+    return parse_waypoints(_read_text(path), str(path))
 
 
 def _wpl_number(where: str, column: str, text: str) -> float:
