@@ -269,6 +269,11 @@ def wheel_torque_bounds_nm(model: StepperParams, speed_radps: float) -> tuple[fl
     return _bounds(model.wheel_peak_torque_nm, speed_radps / model.wheel_no_load_speed_radps)
 
 
+def struct_torque_bounds_nm(model: StepperParams, psi_rate_radps: float) -> tuple[float, float]:
+    """(low, high) torque [N m] the structure motor can give at this shear rate (the same DC-motor law)."""
+    return _bounds(model.struct_peak_torque_nm, psi_rate_radps / model.struct_no_load_speed_radps)
+
+
 def _bounds(peak: float, ratio: float) -> tuple[float, float]:
     return max(-peak, -peak * (1.0 + ratio)), min(peak, peak * (1.0 - ratio))
 
@@ -314,7 +319,7 @@ def balancer_step(
     if params.reaction_feedforward:
         struct += front + rear
     struct += params.psi_kp_nm_per_rad * (inputs.psi_ref_rad - inputs.psi_rad) - params.psi_kd_nm_per_radps * psi_rate
-    s_low, s_high = _bounds(model.struct_peak_torque_nm, psi_rate / model.struct_no_load_speed_radps)
+    s_low, s_high = struct_torque_bounds_nm(model, psi_rate)
     struct = max(s_low, min(s_high, struct))
     new_state = BalancerState(
         True, inputs.wheel_rad, inputs.psi_rad, wheel_rate, psi_rate, x, speed, x_ref, speed_ref, pitch0

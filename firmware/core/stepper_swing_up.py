@@ -125,10 +125,6 @@ def ramp_rad(start_rad: float, end_rad: float, elapsed_s: float, duration_s: flo
     return start_rad + (end_rad - start_rad) * s, (end_rad - start_rad) * ds / duration_s
 
 
-def _bounds(peak: float, ratio: float) -> tuple[float, float]:
-    return max(-peak, -peak * (1.0 + ratio)), min(peak, peak * (1.0 - ratio))
-
-
 def swing_up_step(
     state: SwingUpState, inputs: SwingUpInputs, params: SwingUpParams, dt_s: float
 ) -> tuple[SwingUpState, SwingUpOutput]:
@@ -163,13 +159,13 @@ def swing_up_step(
             )
             speed = r * (wheel_rate + psi_rate - inputs.pitch_rate_radps)
             wanted = -params.hold_kp_nm_per_m * (x - state.hold_x_m) - params.hold_kd_nm_per_mps * speed
-            low, high = _bounds(model.wheel_peak_torque_nm, wheel_rate / model.wheel_no_load_speed_radps)
+            low, high = bal.wheel_torque_bounds_nm(model, wheel_rate)
             wheel = max(low, min(high, wanted))
             struct = struct_gravity_torque_nm(model, inputs.psi_rad, inputs.pitch_rad, params.on)
             struct += wheel  # the wheel motor's reaction on its leg (generalized force -tau on psi)
             struct += params.psi_kp_nm_per_rad * (psi_ref - inputs.psi_rad)
             struct += params.psi_kd_nm_per_radps * (psi_ref_rate - psi_rate)
-            s_low, s_high = _bounds(model.struct_peak_torque_nm, psi_rate / model.struct_no_load_speed_radps)
+            s_low, s_high = bal.struct_torque_bounds_nm(model, psi_rate)
             struct = max(s_low, min(s_high, struct))
             front, rear = (0.0, wheel) if params.on == "rear" else (wheel, 0.0)
             state = state._replace(phase_ticks=state.phase_ticks + 1)

@@ -159,10 +159,6 @@ def initial_traverse() -> TraverseState:
     return TraverseState()
 
 
-def _bounds(peak: float, ratio: float) -> tuple[float, float]:
-    return max(-peak, -peak * (1.0 + ratio)), min(peak, peak * (1.0 - ratio))
-
-
 def _clip(value: float, limit: float) -> float:
     return max(-limit, min(limit, value))
 
@@ -175,12 +171,12 @@ def _four_wheel_struct(
     struct += wheels_nm  # both wheel motors' reaction on the legs
     struct += params.psi_kp_nm_per_rad * (psi_ref - inputs.psi_rad)
     struct += params.psi_kd_nm_per_radps * (rate - state.psi_rate_radps)
-    low, high = _bounds(model.struct_peak_torque_nm, state.psi_rate_radps / model.struct_no_load_speed_radps)
+    low, high = bal.struct_torque_bounds_nm(model, state.psi_rate_radps)
     return max(low, min(high, struct))
 
 
 def _share(model: StepperParams, total_nm: float, wheel_rate_radps: float) -> float:
-    low, high = _bounds(model.wheel_peak_torque_nm, wheel_rate_radps / model.wheel_no_load_speed_radps)
+    low, high = bal.wheel_torque_bounds_nm(model, wheel_rate_radps)
     return max(low, min(high, total_nm / 2.0))
 
 
