@@ -13,6 +13,7 @@ import pytest
 
 from protocol.codec import Codec
 from tests.conftest import REPO_ROOT, run_vsbot
+from tests.firmware_frames import comparable, from_first_command
 from vsbot import replay, run_folder
 
 GOLDEN = REPO_ROOT / "tests" / "logs" / "vsc_no_disturbance"
@@ -21,19 +22,7 @@ LEAD_IN_S = 1.5  # before the first plant frame: the player's zenoh routes are u
 READY_TIMEOUT_S = 30.0
 CODEC = Codec()
 FIRMWARE_IDS = {f.frame_id for f in CODEC.frames if "CTRL" in f.senders}
-CMD, HB = CODEC.frame("WMR_WHEEL_CMD").frame_id, CODEC.frame("HB_CTRL").frame_id
-
-
-def _after_announces(frames: list[tuple[int, bytes]]) -> list[tuple[int, bytes]]:
-    """The firmware's frames from its first command on (the announce heartbeats before it depend on the clock)."""
-    first = next(i for i, (frame_id, _) in enumerate(frames) if frame_id == CMD)
-    return frames[first:]
-
-
-def _payload(frame_id: int, data: bytes) -> tuple:
-    """A frame without its E2E counter and CRC (HB_CTRL's counter counts the announces before it)."""
-    decoded = CODEC.decode(frame_id, data)
-    return frame_id, tuple(sorted(decoded.values.items()))
+CMD = CODEC.frame("WMR_WHEEL_CMD").frame_id
 
 
 @pytest.mark.slow
@@ -69,12 +58,13 @@ def test_can_player_drives_the_firmware_process_as_recorded(tmp_path, endpoint, 
     assert firmware.wait(30) == 0, f"firmware failed: {firmware.stderr_tail()}"
 
     recorded = replay.read_can_log(out / "can.blf")
-    sent = _after_announces([(m.arbitration_id, bytes(m.data)) for m in recorded if not m.is_rx])
-    expected = _after_announces([(m.arbitration_id, bytes(m.data)) for m in golden if m.arbitration_id in FIRMWARE_IDS])
+    sent = from_first_command([(m.arbitration_id, bytes(m.data)) for m in recorded if not m.is_rx])
+    golden_sent = [(m.arbitration_id, bytes(m.data)) for m in golden if m.arbitration_id in FIRMWARE_IDS]
+    expected = from_first_command(golden_sent)
     commands = [frame for frame in sent if frame[0] == CMD]
     assert len(commands) == TICKS
     assert commands == [frame for frame in expected if frame[0] == CMD]  # byte for byte, E2E included
-    assert [_payload(*frame) for frame in sent] == [_payload(*frame) for frame in expected]
+    assert comparable(sent) == comparable(expected)
 
     # and the process's own records replay, announce heartbeats (wall clock) and all
     result = run_vsbot("replay", str(out))

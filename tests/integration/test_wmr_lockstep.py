@@ -7,6 +7,7 @@ import dataclasses
 import pytest
 
 from protocol.codec import Codec
+from tests.firmware_frames import COMMAND_ID, comparable, from_first_command
 from vsbot import wmr_cases, wmr_run
 
 SHORT_TICKS = 3000  # 3 s: the standstill, the start and the first straight
@@ -39,21 +40,15 @@ def test_the_firmware_answers_every_tick_with_the_ticks_counter() -> None:
     assert counters == [tick % 16 for tick in range(500)]
 
 
-def _from_first_command(frames: list[tuple[int, bytes]]) -> list[tuple[int, bytes]]:
-    # Before tick 0 the firmware process announces itself as often as it takes the plant to start;
-    # from the first command on both runs must match frame for frame.
-    command_id = Codec().frame("WMR_WHEEL_CMD").frame_id
-    start = next(i for i, (frame_id, _) in enumerate(frames) if frame_id == command_id)
-    return frames[start:]
-
-
 @pytest.mark.slow
 def test_two_processes_give_the_frames_of_one_process(tmp_path, endpoint) -> None:
     case = dataclasses.replace(wmr_cases.case("disturbance_small"), seed=3)
     inprocess = wmr_run.run_inprocess(case)
     processes = wmr_run.run_processes(case, tmp_path / "run", bus=f"zenoh:{endpoint}", channel="lockstep-test")
     assert processes.plant_frames == inprocess.plant_frames
-    assert _from_first_command(processes.firmware_frames) == _from_first_command(inprocess.firmware_frames)
+    commands = [frame for frame in from_first_command(processes.firmware_frames) if frame[0] == COMMAND_ID]
+    assert commands == [frame for frame in from_first_command(inprocess.firmware_frames) if frame[0] == COMMAND_ID]
+    assert comparable(processes.firmware_frames) == comparable(inprocess.firmware_frames)
     assert processes.metrics == inprocess.metrics
 
 
