@@ -24,6 +24,9 @@ BOUNDARY_LAYER = 0.05  # phi for the *_bl cases: |s| stays within ~phi, the swit
 # sliding mode is lost there (|s_2| up to 3) and the errors grow to 16 mm. k1 = 10 holds it; k1 = 20
 # chatters unstably at the 1 ms period (the switching step k1 dt against C's 100 1/s).
 PAYLOAD_K1 = 10.0
+# Noise of the disturbance_heavy_* cases [N m, N^2 m^2], per wheel and control period (see BEYOND_CASES).
+HEAVY_NOISE_MEAN_NM = 0.5
+HEAVY_NOISE_VARIANCE_NM2 = 1.0
 
 
 @dataclass(frozen=True)
@@ -99,6 +102,23 @@ BEYOND_CASES: tuple[WmrCase, ...] = (
         noise_variance_nm2=0.005,
     ),
     WmrCase("mujoco_vsc", "the MuJoCo plant (contacts, slip, caster) with the VSC", plant="wmr-mj"),
+    # The paper's point behind Fig. 7 ("if the bound of disturbance becomes larger, the system with k1 = 1
+    # becomes unstable"), which its own noise (mean 0.01, variance 0.01 N m) does not show on this robot:
+    # there eta = H^-1 nu stays far below k1 = 1. Fifty times the mean and a hundred times the variance
+    # push eta past 1 often enough that k1 = 1 loses the sliding mode; k1 = 10 keeps it.
+    WmrCase(
+        "disturbance_heavy_k1_1",
+        "noise mean 0.5, variance 1.0 (beyond k1 = 1's bound) with k1 = 1",
+        noise_mean_nm=HEAVY_NOISE_MEAN_NM,
+        noise_variance_nm2=HEAVY_NOISE_VARIANCE_NM2,
+    ),
+    WmrCase(
+        "disturbance_heavy_k1_10",
+        "noise mean 0.5, variance 1.0 with k1 = 10",
+        k1=10.0,
+        noise_mean_nm=HEAVY_NOISE_MEAN_NM,
+        noise_variance_nm2=HEAVY_NOISE_VARIANCE_NM2,
+    ),
 )
 CASES = {case.name: case for case in (*PAPER_CASES, *BEYOND_CASES)}
 

@@ -68,3 +68,18 @@ def test_paper_expectations_hold() -> None:
     assert position(metrics["payload_vsc"]) <= position(metrics["payload_kanayama"]) / 3
     assert metrics["payload_vsc_bl"]["torque_tv"] * 10 <= metrics["payload_vsc"]["torque_tv"]
     assert position(metrics["payload_vsc_bl"]) <= 2 * position(metrics["payload_vsc"])
+
+
+@pytest.mark.slow
+def test_a_disturbance_beyond_k1_1s_bound_needs_k1_10() -> None:
+    """The paper's point behind Fig. 7: k1 = 1 loses the sliding mode under a larger disturbance, k1 = 10 holds."""
+    k1_1, k1_10 = (
+        wmr_run.run_inprocess(wmr_cases.case(name)).metrics
+        for name in ("disturbance_heavy_k1_1", "disturbance_heavy_k1_10")
+    )
+
+    def position(m: dict) -> float:
+        return max(m["max_abs_x_ec"], m["max_abs_y_ec"])
+
+    assert position(k1_10) < 2e-3  # measured 0.8 mm
+    assert position(k1_1) > 50 * position(k1_10)  # measured 0.25 m: the trajectory is lost

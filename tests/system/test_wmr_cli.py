@@ -101,8 +101,9 @@ def test_up_runs_the_paper_scenario_as_two_processes(tmp_path) -> None:
 @pytest.mark.slow
 def test_paper_json_and_figures(tmp_path) -> None:
     result = run_vsbot(
-        "paper", "--out", str(tmp_path), "--json", "--cases", "no_disturbance,payload_kanayama", timeout=300
-    )
+        "paper", "--out", str(tmp_path), "--json", "--cases", "no_disturbance,payload_kanayama", "--seed", "3",
+        timeout=300,
+    )  # fmt: skip
     assert result.returncode == 0, result.stderr
     report = json.loads(result.stdout)
     keys = {
@@ -115,6 +116,7 @@ def test_paper_json_and_figures(tmp_path) -> None:
         assert case["diverged"] is False
         assert (tmp_path / f"{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert report["cases"]["payload_kanayama"]["controller"] == "kanayama"
+    assert {case["seed"] for case in report["cases"].values()} == {3}
     assert (tmp_path / "trajectory.png").exists()
 
 

@@ -13,6 +13,7 @@ def test_every_paper_case_is_there() -> None:
     expected = {
         "no_disturbance", "disturbance_small", "disturbance_large_k1_1", "disturbance_large_k1_10", "initial_error",
         "payload_vsc", "payload_vsc_bl", "payload_kanayama", "disturbance_small_vsc_bl", "mujoco_vsc",
+        "disturbance_heavy_k1_1", "disturbance_heavy_k1_10",
     }  # fmt: skip
     assert set(wmr_cases.CASES) == expected
 

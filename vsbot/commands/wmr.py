@@ -580,9 +580,10 @@ def cmd_paper(args: argparse.Namespace) -> int:
     cases = []
     for name in names:
         try:
-            cases.append(wmr_cases.case(name.strip()))
+            case = wmr_cases.case(name.strip())
         except wmr_cases.UnknownCaseError as error:
             raise UserError(str(error)) from None
+        cases.append(case if args.seed is None else wmr_cases.with_seed(case, args.seed))
     args.out.mkdir(parents=True, exist_ok=True)
     report: dict = {"cases": {}}
     for index, case in enumerate(cases, start=1):
@@ -609,6 +610,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
             wmr_plots.plot_trajectory(run.telemetry, args.out / "trajectory.png", "desired trajectory (cf. Fig. 4)")
         wmr_plots.plot_case(run.truth, run.telemetry, args.out / f"{case.name}.png", f"{case.name}: {case.description}")
         entry = {"controller": case.controller, "plant": case.plant, **{k: run.metrics[k] for k in PAPER_KEYS}}
+        entry["seed"] = case.seed
         entry["wall_s"] = run.wall_s
         report["cases"][case.name] = entry
     wmr_run.write_summary(args.out / "paper.json", report)
@@ -693,4 +695,12 @@ def register(commands) -> None:
     paper.add_argument("--processes", action="store_true", help="each case as two OS processes over --bus")
     paper.add_argument("--bus", default=DEFAULT_BUS_SPEC, metavar="SPEC", help="bus for --processes (default zenoh)")
     paper.add_argument("--cases", default=None, metavar="A,B", help="only these cases (default: all)")
+    paper.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        metavar="S",
+        help="seed of the plant's noise for every case (default: each case's own, 1); a seed sweep shows "
+        "which differences between cases are systematic",
+    )
     paper.set_defaults(handler=cmd_paper)
