@@ -298,6 +298,33 @@ class Codec:
         return DecodedFrame(frame.name, frame_id, values, data[1] & 0x0F)
 
 
+class WireMessage(can.Message):
+    """A python-can message that is cheap to copy.
+
+    python-can's virtual bus deep-copies every message for every receiver, through ``copy.deepcopy`` and
+    ``Message.__init__``: about half of what a frame costs on an in-process lockstep bus. The copy here
+    is the same field for field (its data a new bytearray), built without either.
+    """
+
+    __slots__ = ()
+
+    def __deepcopy__(self, memo: dict | None) -> WireMessage:
+        twin = object.__new__(WireMessage)
+        twin.timestamp = self.timestamp
+        twin.arbitration_id = self.arbitration_id
+        twin.is_extended_id = self.is_extended_id
+        twin.is_remote_frame = self.is_remote_frame
+        twin.is_error_frame = self.is_error_frame
+        twin.channel = self.channel
+        twin.dlc = self.dlc
+        twin.data = bytearray(self.data)
+        twin.is_fd = self.is_fd
+        twin.is_rx = self.is_rx
+        twin.bitrate_switch = self.bitrate_switch
+        twin.error_state_indicator = self.error_state_indicator
+        return twin
+
+
 class FrameEncoder:
     """Encodes frames into python-can messages, keeping one E2E rolling counter per frame."""
 
@@ -318,7 +345,7 @@ class FrameEncoder:
     def message(self, name: str, values: Mapping[str, float | int], *, counter: int | None = None) -> can.Message:
         """A python-can message for the next transmission of ``name`` (classic CAN, 11-bit identifier)."""
         data = self.encode(name, values, counter=counter)
-        return can.Message(arbitration_id=self.codec.frame(name).frame_id, data=data, is_extended_id=False)
+        return WireMessage(arbitration_id=self.codec.frame(name).frame_id, data=data, is_extended_id=False)
 
 
 class FrameDecoder:

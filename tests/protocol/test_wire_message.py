@@ -1,0 +1,41 @@
+"""FrameEncoder's messages: python-can messages whose copies (python-can's virtual bus makes one per receiver) are cheap."""
+
+from __future__ import annotations
+
+import copy
+
+import can
+
+from protocol.bus import open_bus
+from protocol.codec import FrameDecoder, FrameEncoder, WireMessage
+
+
+def _command() -> can.Message:
+    return FrameEncoder().message("WMR_WHEEL_CMD", {"Enable": 1, "TorqueRight_Nm": 1.5, "TorqueLeft_Nm": -0.25})
+
+
+def test_a_copy_equals_the_message_field_for_field_and_owns_its_data() -> None:
+    message = _command()
+    message.timestamp, message.channel, message.is_rx = 12.5, "vcan-x", True
+    twin = copy.deepcopy(message)
+    assert isinstance(twin, WireMessage) and twin is not message
+    assert twin.equals(message, timestamp_delta=None, check_channel=True, check_direction=True)
+    assert twin.data is not message.data
+    twin.data[2] ^= 0xFF
+    assert message.data != twin.data
+
+
+def test_it_crosses_python_cans_virtual_bus_and_decodes() -> None:
+    sender = open_bus("virtual:vsbot-test-wire-message", receive_own_messages=False)
+    receiver = open_bus("virtual:vsbot-test-wire-message", receive_own_messages=False)
+    try:
+        message = _command()
+        sender.send(message)
+        received = receiver.recv(1.0)
+    finally:
+        sender.shutdown()
+        receiver.shutdown()
+    assert received is not None and received is not message
+    assert bytes(received.data) == bytes(message.data)
+    values = FrameDecoder().decode_message(received).values
+    assert (values["Enable"], values["TorqueRight_Nm"], values["TorqueLeft_Nm"]) == (1, 1.5, -0.25)
