@@ -140,6 +140,9 @@ def cmd_bench_loop(args: argparse.Namespace) -> int:
         f"  firmware control step:           p50 {result['control_step_p50_us']:.0f} us, "
         f"p99 {result['control_step_p99_us']:.0f} us"
     )
+    parts = ", ".join(f"{name} {us:.1f}" for name, us in result["tick_breakdown_us"].items())
+    print(f"  one in-process tick, mean us:    {parts}")
+    print(f"  plant step + control step alone would allow {result['rtf_ceiling_compute']:.1f} x real time")
     return 0
 
 

@@ -1,4 +1,4 @@
-"""FrameEncoder's messages: python-can messages whose copies (python-can's virtual bus makes one per receiver) are cheap."""
+"""FrameEncoder's messages are cheap to copy (python-can's virtual bus copies each one per receiver)."""
 
 from __future__ import annotations
 

@@ -6,6 +6,11 @@
   default bus, each on its own zenoh endpoint on a free loopback port.
 - ``control_step_p50_us`` / ``p99_us``: the firmware's control step alone (estimator, reference, VSC),
   timed by the firmware's shell around the pure core, over the in-process runs.
+- ``tick_breakdown_us``: where an in-process tick goes (means over a separate, instrumented run): the
+  plant's sensor frames (sensor models and encoding), its command intake (decoding and checks), its step
+  (RK4, noise, motor driver); the firmware's control step and the rest of its frame handling (decoding,
+  E2E, encoding the command); the bus and the loop (what remains of the wall time). ``rtf_ceiling_compute``
+  is what the plant's step and the control step alone would allow with a free bus and codec.
 
 Each figure is the median over ``repeat`` runs.
 """
@@ -22,6 +27,44 @@ from pathlib import Path
 from vsbot import wmr_cases, wmr_run
 from vsbot.bench.bus_bench import free_port
 from vsbot.wmr_lockstep import run_lockstep
+
+
+def tick_breakdown(ticks: int = 6000) -> dict:
+    """Mean microseconds per tick of each part of an in-process lockstep run (see the module docstring)."""
+    case = wmr_cases.case("no_disturbance")
+    plant, firmware = wmr_run.make_plant(case), wmr_run.make_firmware(case)
+    spent = {"plant_sensor_frames": 0, "plant_take_command": 0, "plant_step": 0, "firmware_handle": 0}
+
+    def timed(part: str, method: Callable) -> Callable:
+        def call(*args):
+            started = time.perf_counter_ns()
+            try:
+                return method(*args)
+            finally:
+                spent[part] += time.perf_counter_ns() - started
+
+        return call
+
+    # Instance attributes shadow the methods run_lockstep calls, so the loop measured is the real one.
+    plant.sensor_frames = timed("plant_sensor_frames", plant.sensor_frames)
+    plant.take_command = timed("plant_take_command", plant.take_command)
+    plant.advance = timed("plant_step", plant.advance)
+    firmware.handle = timed("firmware_handle", firmware.handle)
+    start = time.perf_counter_ns()
+    run_lockstep(plant, firmware, ticks, record_frames=False)
+    wall_ns = time.perf_counter_ns() - start
+    control_ns = sum(firmware.step_ns)
+    parts_ns = {
+        "plant_sensor_frames": spent["plant_sensor_frames"],
+        "plant_take_command": spent["plant_take_command"],
+        "plant_step": spent["plant_step"],
+        "firmware_control_step": control_ns,
+        "firmware_frames": spent["firmware_handle"] - control_ns,
+    }
+    parts_ns["bus_and_loop"] = wall_ns - sum(parts_ns.values())
+    breakdown = {name: ns / ticks / 1000.0 for name, ns in parts_ns.items()}
+    breakdown["total"] = wall_ns / ticks / 1000.0
+    return breakdown
 
 
 def run_loop_bench(repeat: int = 3, progress: Callable[[str], None] = lambda _step: None) -> dict:
@@ -45,6 +88,9 @@ def run_loop_bench(repeat: int = 3, progress: Callable[[str], None] = lambda _st
             )
             loop_wall_s = json.loads((Path(tmp) / "plant.json").read_text())["loop_wall_s"]
         two_process.append(result.ticks * wmr_cases.PERIOD_S / loop_wall_s)
+    progress("instrumented run: where a tick goes")
+    breakdown = tick_breakdown()
+    compute_us = breakdown["plant_step"] + breakdown["firmware_control_step"]
     return {
         "rtf_inprocess": statistics.median(inprocess),
         "rtf_two_process": statistics.median(two_process),
@@ -57,4 +103,6 @@ def run_loop_bench(repeat: int = 3, progress: Callable[[str], None] = lambda _st
         "statistic": "median over repeats",
         "runs": {"rtf_inprocess": inprocess, "rtf_two_process": two_process},
         "two_process_note": "wall time of the plant's loop, tick 0 to the end (process start-up excluded)",
+        "tick_breakdown_us": breakdown,
+        "rtf_ceiling_compute": wmr_cases.PERIOD_S * 1e6 / compute_us,
     }
