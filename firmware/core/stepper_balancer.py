@@ -237,6 +237,10 @@ class BalancerInputs(NamedTuple):
     psi_rad: float  # unwrapped structure encoder: the shear
     psi_ref_rad: float  # the shear to hold (it sets the balance pitch)
     speed_cmd_mps: float = 0.0  # velocity command, positive forward
+    # The pitch to hold [rad]; NaN (default): the balance pitch of the measured shear. Set when another
+    # support holds the pitch (the other wheel pair landed on a step): the balancer then holds it there
+    # against the shear's reaction while the shear moves the CoG off the rolling axle.
+    pitch0_rad: float = math.nan
 
 
 class BalancerState(NamedTuple):
@@ -302,7 +306,9 @@ def balancer_step(
     x_ref = x + max(-bound, min(bound, state.x_ref_m + speed_ref * dt_s - x))
 
     # The CoG is where the measured shear puts it, so the equilibrium follows the measured psi.
-    pitch0 = balance_pitch_rad(model, inputs.psi_rad, params.on)
+    pitch0 = inputs.pitch0_rad
+    if not math.isfinite(pitch0):
+        pitch0 = balance_pitch_rad(model, inputs.psi_rad, params.on)
     k_pitch, k_rate, k_x, k_v = params.gains.at(inputs.psi_rad)
     error = (inputs.pitch_rad - pitch0, inputs.pitch_rate_radps, x - x_ref, speed - speed_ref)
     wanted = -(k_pitch * error[0] + k_rate * error[1] + k_x * error[2] + k_v * error[3])

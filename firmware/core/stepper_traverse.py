@@ -25,23 +25,27 @@ One pure step function (:func:`traverse_step`), its phases in the state, ticks c
   taken as the balance pitch of the measured shear (structure encoder: the balancer holds the robot at
   its equilibrium while it descends) and averaged over the detection window; the gyro's integrated pitch
   gives ``gyro_height_m`` for comparison (it drifts with the gyro's bias walk over the ~6 s on two wheels).
-- **TOUCHED_DOWN**: the balancer stays on the rear wheels, the shear held where the front touched.
+- **TOUCHED_DOWN** (2 -> 4 astride the edge): the balancer is switched off (with the pitch held by the
+  step its speed loop runs the rear wheel away); both axles are held where they stand (a PD on each axle's
+  odometry), and the shear moves the CoG forward on a minimum-jerk ramp (``shift_duration_s``) to
+  ``shift_fraction`` of the way from the rear axle to the front one. At the touch-down the CoG is over the
+  rear axle (the balancer held it there), so only a few newtons hold the front down, and statics admit no
+  wheel torque that loads the front pair (moments about the rear contact: B cos(pitch) N = h f, and
+  friction would need mu h / (B cos(pitch)) >= 1: 0.39 here): only the shear can, and shearing forward
+  accelerates the beam forward, whose reaction lifts the nose. The balancer's pitch and pitch-rate gains
+  alone act on the rear wheel (:func:`_nose_down_nm`): a rising nose gets a backward torque whose
+  reaction on the leg pitches the body down again. A slower ramp lifts the nose less: 1.5 s lifts it
+  2.2 deg and it re-lands at 2.3 x the static wheel load; 2.5 s: 1.1 deg, 1.4 x (seed 0).
+- **STANCE**: four wheels down, front on the step, rear on the ground, both axles and the shear held.
 
 Measured in closed loop (tests/integration/test_stepper_traverse.py, default step 0.12 m, seeds 0-5):
 first lift to touch-down 6.28-6.51 s (the swing-up's RISE alone is 3 s, DRIVE ~2.4 s, LAND ~1 s); front
 touch-down force before the detection 0.50-0.60 x the static wheel load; height +1.4..+2.4 mm from the
-structure encoder (gyro: -5.8..+2.7 mm); no body contact; the front tyre untouched before LAND.
+structure encoder (gyro: -5.8..+2.7 mm); no body contact; the front tyre untouched before LAND. The
+hand-over to STANCE (seeds 0 and 2): nose lifted 1.1 / 0.7 deg, front re-landing 1.36 / 1.10 x the static
+load, then 67 / 66 N on the front and rear pairs.
 
-Not solved: the 2 -> 4 hand-over after the touch-down, and with it the rear's lift and landing. At the
-touch-down the CoG sits over the rear axle (the balancer held it there), and statics say no wheel torque
-can then load the front pair (moments about the rear contact: B cos(pitch) N = h f, and friction needs
-mu h / (B cos(pitch)) >= 1: 0.39 here); only the shear can move the CoG forward, and shearing against
-held wheels accelerates the beam forward by a ground force below the CoG, which lifts the nose. Tried:
-holding the wheels (PD) with the shear at 0.1-0.2 rad/s (front lifts 1-4 deg and re-lands at up to
-2.1 x the static load, or the robot tips back, depending on the touch-down's details), wheels free while
-shearing, the balancer with its equilibrium frozen. TOUCHED_DOWN therefore keeps balancing: safe, but the
-front pair then drifts off the step backwards (~0.4 m in 5 s) with the robot still balanced at ~24 deg;
-the test stops 0.2 s after the detection (front force there up to 1.53 x the static load).
+Not solved yet: the rear's lift and landing.
 
 Units: rad, rad/s, m, m/s, N m. Signs as in protocol/vsbot.dbc (pitch positive front up).
 """
@@ -55,7 +59,13 @@ from typing import NamedTuple
 
 from firmware.core import stepper_balancer as bal
 from firmware.core import stepper_swing_up as su
-from firmware.core.stepper_params import NOMINAL, StepperParams, balance_pitch_rad, struct_gravity_torque_nm
+from firmware.core.stepper_params import (
+    NOMINAL,
+    StepperParams,
+    balance_pitch_rad,
+    cog_in_axle_frame_m,
+    struct_gravity_torque_nm,
+)
 
 
 class TraversePhase(enum.Enum):
@@ -64,6 +74,7 @@ class TraversePhase(enum.Enum):
     DRIVE = 2
     LAND = 3
     TOUCHED_DOWN = 4
+    STANCE = 5
 
 
 @dataclass(frozen=True)
@@ -94,7 +105,16 @@ class TraverseParams:
     arm_ticks: int = 100
     psi_kp_nm_per_rad: float = 400.0
     psi_kd_nm_per_radps: float = 40.0
+    struct_inertia_kgm2: float = 1.0  # beam and legs on the shear joint, for the acceleration feedforward
     speed_filter_s: float = 0.005
+    # TOUCHED_DOWN (2 -> 4 with the front on the step): the CoG sheared forward to this fraction of the way
+    # from the rear axle to the front one (horizontally), on a minimum-jerk ramp, under the balancer.
+    shift_fraction: float = 0.5
+    shift_duration_s: float = 2.5
+    shift_settle_s: float = 0.2
+    press_pitch_rad: float = 0.0
+    hold_kp_nm_per_m: float = 300.0
+    hold_kd_nm_per_mps: float = 30.0
     balancer: bal.BalancerParams = field(init=False)
 
     def __post_init__(self) -> None:
@@ -145,6 +165,12 @@ class TraverseState(NamedTuple):
     psi_ref_rad: float = 0.0
     height_m: float = math.nan  # the detected step height, from the structure encoder (balance pitch)
     gyro_height_m: float = math.nan  # the same from the gyro's integrated pitch (drifts: for comparison)
+    last_front_rad: float = 0.0
+    front_rate_radps: float = 0.0  # filtered front wheel rate against its leg
+    hold_rear_x_m: float = 0.0  # axle positions held on four wheels (odometry, absolute)
+    hold_front_x_m: float = 0.0
+    psi_to_rad: float = 0.0  # the end of the current shear ramp
+    touch_pitch_rad: float = 0.0  # the gyro's pitch at the touch-down (the step holds it there)
 
 
 class TraverseOutput(NamedTuple):
@@ -152,7 +178,8 @@ class TraverseOutput(NamedTuple):
     rear_nm: float
     struct_nm: float
     phase: TraversePhase
-    four_wheels_expected: bool  # four wheels on flat ground (APPROACH, SHEAR): the attitude may use pitch 0
+    four_wheels_expected: bool  # four wheels down (APPROACH, SHEAR, SHIFT...): the attitude may use the ground
+    reference_pitch_rad: float = 0.0  # the pitch four wheels down imply (0 on the floor, asin(h / B) astride)
 
 
 def initial_traverse() -> TraverseState:
@@ -164,13 +191,20 @@ def _clip(value: float, limit: float) -> float:
 
 
 def _four_wheel_struct(
-    params: TraverseParams, state: TraverseState, inputs: TraverseInputs, wheels_nm: float, psi_ref: float, rate: float
+    params: TraverseParams,
+    state: TraverseState,
+    inputs: TraverseInputs,
+    wheels_nm: float,
+    psi_ref: float,
+    rate: float,
+    accel: float = 0.0,
 ) -> float:
     model = params.model
     struct = struct_gravity_torque_nm(model, inputs.psi_rad, inputs.pitch_rad, "rear")
     struct += wheels_nm  # both wheel motors' reaction on the legs
     struct += params.psi_kp_nm_per_rad * (psi_ref - inputs.psi_rad)
     struct += params.psi_kd_nm_per_radps * (rate - state.psi_rate_radps)
+    struct += params.struct_inertia_kgm2 * accel
     low, high = bal.struct_torque_bounds_nm(model, state.psi_rate_radps)
     return max(low, min(high, struct))
 
@@ -194,12 +228,16 @@ def traverse_step(
             last_wheel_rad=inputs.wheel_rear_rad,
             last_psi_rad=inputs.psi_rad,
             psi_hold_rad=inputs.psi_rad,
+            last_front_rad=inputs.wheel_front_rad,
         )
     alpha = dt_s / (params.speed_filter_s + dt_s)
     wheel_rate = state.wheel_rate_radps + alpha * (
         (inputs.wheel_rear_rad - state.last_wheel_rad) / dt_s - state.wheel_rate_radps
     )
     psi_rate = state.psi_rate_radps + alpha * ((inputs.psi_rad - state.last_psi_rad) / dt_s - state.psi_rate_radps)
+    front_rate = state.front_rate_radps + alpha * (
+        (inputs.wheel_front_rad - state.last_front_rad) / dt_s - state.front_rate_radps
+    )
     state = state._replace(
         tick=state.tick + 1,
         phase_ticks=state.phase_ticks + 1,
@@ -207,6 +245,8 @@ def traverse_step(
         last_psi_rad=inputs.psi_rad,
         wheel_rate_radps=wheel_rate,
         psi_rate_radps=psi_rate,
+        last_front_rad=inputs.wheel_front_rad,
+        front_rate_radps=front_rate,
     )
     x = x_abs - state.x0_m
     speed = r * (wheel_rate + psi_rate - inputs.pitch_rate_radps)
@@ -275,23 +315,101 @@ def traverse_step(
             state = state._replace(touch_count=0, touch_pitch_sum_rad=0.0, touch_balance_sum_rad=0.0)
         if state.touch_count >= params.touch_ticks:
             pitch = state.touch_balance_sum_rad / state.touch_count
+            height = model.wheelbase_m * math.sin(pitch)
             state = state._replace(
                 phase=TraversePhase.TOUCHED_DOWN,
                 phase_ticks=0,
                 touch_tick=state.tick,
-                height_m=model.wheelbase_m * math.sin(pitch),
+                height_m=height,
                 gyro_height_m=model.wheelbase_m * math.sin(state.touch_pitch_sum_rad / state.touch_count),
                 psi_hold_rad=inputs.psi_rad,
                 psi_ref_rad=inputs.psi_rad,
+                psi_to_rad=four_wheel_psi_rad(model, math.asin(height / model.wheelbase_m), params.shift_fraction),
+                touch_pitch_rad=inputs.pitch_rad,
+                hold_rear_x_m=x_abs,
+                hold_front_x_m=r * (inputs.wheel_front_rad + inputs.psi_rad - inputs.pitch_rad),
             )
         return state, TraverseOutput(out.front_nm, out.rear_nm, out.struct_nm, TraversePhase.LAND, False)
 
-    # TOUCHED_DOWN: the balancer stays on the rear wheels with the shear held where the front pair touched
-    # (its equilibrium is the landed pitch, the front pair resting on the step with a few newtons). Moving
-    # the CoG forward onto the front pair from here is not solved yet (see the module docstring).
-    bal_inputs = bal.BalancerInputs(
-        inputs.pitch_rad, inputs.pitch_rate_radps, inputs.wheel_rear_rad, inputs.psi_rad, state.psi_hold_rad, 0.0
-    )
-    balancer, out = bal.balancer_step(state.swing_up.balancer, bal_inputs, b, dt_s)
-    state = state._replace(swing_up=state.swing_up._replace(balancer=balancer))
-    return state, TraverseOutput(out.front_nm, out.rear_nm, out.struct_nm, TraversePhase.TOUCHED_DOWN, False)
+    pitch_ref = _astride_pitch_rad(model, state.height_m)
+    rear, front = _hold_axles(params, state, inputs, speed)
+    if state.phase is TraversePhase.TOUCHED_DOWN:
+        # 2 -> 4: both axles held, the CoG sheared forward on a minimum-jerk ramp, and the rear wheel's
+        # torque keeps the nose on the step (see _nose_down_nm).
+        elapsed = state.phase_ticks * dt_s
+        psi_ref, rate = su.ramp_rad(state.psi_hold_rad, state.psi_to_rad, elapsed, params.shift_duration_s)
+        rear += _nose_down_nm(params, state, inputs)
+        low, high = bal.wheel_torque_bounds_nm(model, state.wheel_rate_radps)
+        rear = max(low, min(high, rear))
+        struct = _four_wheel_struct(params, state, inputs, rear + front, psi_ref, rate)
+        state = state._replace(psi_ref_rad=psi_ref)
+        if elapsed >= params.shift_duration_s + params.shift_settle_s:
+            state = state._replace(phase=TraversePhase.STANCE, phase_ticks=0, psi_hold_rad=state.psi_to_rad)
+        return state, TraverseOutput(front, rear, struct, TraversePhase.TOUCHED_DOWN, False)
+
+    # STANCE: four wheels down astride the step's edge, both axles held where they stand, the shear held.
+    # The attitude is not pulled to the astride pitch: asin(h / B) with the detected h is ~0.4 deg off (its
+    # +2 mm), more than the gyro has drifted since the touch-down.
+    struct = _four_wheel_struct(params, state, inputs, rear + front, state.psi_hold_rad, 0.0)
+    return state, TraverseOutput(front, rear, struct, TraversePhase.STANCE, False, pitch_ref)
+
+
+def _nose_down_nm(params: TraverseParams, state: TraverseState, inputs: TraverseInputs) -> float:
+    """Rear wheel torque [N m] that keeps the front pair on the step during the 2 -> 4 hand-over.
+
+    Why: at the touch-down the CoG is over the rear axle (the balancer held it there), so only a few
+    newtons hold the front down, and shearing forward (the only way to load the front pair: statics admit
+    no wheel torque that does) accelerates the beam forward, whose reaction lifts the nose. The balancer
+    itself cannot stay on: with the pitch held by the step its speed loop runs the rear wheel away. So
+    only its pitch and pitch-rate gains act, on the pitch above the touch-down pitch (less
+    ``press_pitch_rad``): a rising nose gets a backward rear torque, whose reaction on the leg pitches
+    the body down again; the axle holds take the steady part.
+    """
+    k_pitch, k_rate, _, _ = params.balancer.gains.at(inputs.psi_rad)
+    lift = inputs.pitch_rad - (state.touch_pitch_rad - params.press_pitch_rad)
+    return -(k_pitch * lift + k_rate * inputs.pitch_rate_radps)
+
+
+def _astride_pitch_rad(model: StepperParams, height_m: float) -> float:
+    """The pitch [rad] four wheels down imply with the front pair on top of a step ``height_m`` high."""
+    return math.asin(max(-1.0, min(1.0, height_m / model.wheelbase_m)))
+
+
+def four_wheel_psi_rad(model: StepperParams, pitch_rad: float, fraction: float) -> float:
+    """The shear [rad] that puts the CoG, four wheels down at beam pitch ``pitch_rad``, ``fraction`` of the
+    way (horizontally) from the rear axle (0) to the front axle (1). Bisection over [-0.5 rad, the range]:
+    the horizontal offset rises with psi there (the CoG moves forward along the axle line and sinks)."""
+    c, s = math.cos(pitch_rad), math.sin(pitch_rad)
+    half = model.wheelbase_m / 2.0
+
+    def excess(psi: float) -> float:
+        x, z = cog_in_axle_frame_m(model, psi)
+        return (x + half) * c - z * s - fraction * model.wheelbase_m * c
+
+    low, high = -0.5, model.struct_range_rad - model.struct_limit_switch_rad
+    if excess(low) > 0.0 or excess(high) < 0.0:
+        return math.nan
+    for _ in range(60):
+        mid = 0.5 * (low + high)
+        if excess(mid) > 0.0:
+            high = mid
+        else:
+            low = mid
+    return 0.5 * (low + high)
+
+
+def _hold_axles(
+    params: TraverseParams, state: TraverseState, inputs: TraverseInputs, rear_speed_mps: float
+) -> tuple[float, float]:
+    """(rear, front) wheel torques [N m] holding each axle at its held odometry position (PD)."""
+    model = params.model
+    r = model.wheel_radius_m
+    x_rear = r * (inputs.wheel_rear_rad + inputs.psi_rad - inputs.pitch_rad)
+    x_front = r * (inputs.wheel_front_rad + inputs.psi_rad - inputs.pitch_rad)
+    front_speed = r * (state.front_rate_radps + state.psi_rate_radps - inputs.pitch_rate_radps)
+    kp, kd = params.hold_kp_nm_per_m, params.hold_kd_nm_per_mps
+    rear = -kp * (x_rear - state.hold_rear_x_m) - kd * rear_speed_mps
+    front = -kp * (x_front - state.hold_front_x_m) - kd * front_speed
+    low, high = bal.wheel_torque_bounds_nm(model, state.wheel_rate_radps)
+    f_low, f_high = bal.wheel_torque_bounds_nm(model, state.front_rate_radps)
+    return max(low, min(high, rear)), max(f_low, min(f_high, front))

@@ -46,6 +46,7 @@ class TraverseRig:
         self.counts = self.start_counts = self._counts()
         self.angles = (0.0, 0.0, 0.0)
         self.four_wheels = True
+        self.reference_pitch_rad = 0.0
         self.log: list[tuple[float, ...]] = []
 
     def _counts(self) -> tuple[int, int, int]:
@@ -69,7 +70,10 @@ class TraverseRig:
             self.angles[2] + deltas[2] * NOMINAL.struct_rad_per_count,
         )
         self.attitude = att.attitude_step(
-            self.attitude, att.AttitudeInputs(gyro, self.four_wheels, False), self.att_params, DT_S
+            self.attitude,
+            att.AttitudeInputs(gyro, self.four_wheels, False, self.reference_pitch_rad),
+            self.att_params,
+            DT_S,
         )
         psi_abs = self.angles[2] + absolute_shear_rad(self.start_counts[2])
         inputs = tr.TraverseInputs(
@@ -77,6 +81,7 @@ class TraverseRig:
         )
         self.state, out = tr.traverse_step(self.state, inputs, self.params, DT_S)
         self.four_wheels = out.four_wheels_expected
+        self.reference_pitch_rad = out.reference_pitch_rad
         plant.step(out.front_nm, out.rear_nm, out.struct_nm, DT_S)
         f = plant.contact_forces()
         s = plant.state()
@@ -161,3 +166,26 @@ def test_touch_down_stays_soft_in_another_seed_with_the_bias_error_of_the_other_
     assert log[:, BODY].max() == 0.0 and log[:land, FS_N].max() == 0.0
     assert log[land:, FS_N].max() / NOMINAL.static_wheel_load_n < 2.0  # measured 1.53, 0.2 s after the touch
     assert abs(rig.state.height_m - STEP_H_M) < 0.004  # measured +2.4 mm
+
+
+def test_after_the_front_touch_down_the_cog_is_sheared_forward_onto_a_four_wheel_stance_astride_the_edge() -> None:
+    rig = TraverseRig()
+    while rig.state.phase is not tr.TraversePhase.STANCE:
+        rig.tick()
+        assert len(rig.log) < 20000, f"no stance within 20 s (phase {rig.state.phase})"
+    for _ in range(500):
+        rig.tick()
+    log, static_n = np.array(rig.log), NOMINAL.static_wheel_load_n
+    touch = rig.state.touch_tick - 1
+    after = log[touch:]
+    assert log[:, BODY].max() == 0.0
+    # The nose lifts a little while the shear moves the CoG forward (measured 1.1 deg, seed 0) and the front
+    # pair re-lands softly (measured 1.36 x the static wheel load).
+    assert np.degrees(after[:, PITCH].max() - log[touch, PITCH]) < 2.0
+    assert after[:, FS_N].max() / static_n < 2.0
+    # The last 0.5 s: four wheels down astride the edge, the weight shared (measured 67 N front, 66 N rear),
+    # at rest, the rear tyre short of the face.
+    stance = log[-500:]
+    assert stance[:, FS_N].min() > 0.6 * static_n and stance[:, RF_N].min() > 0.6 * static_n
+    assert stance[:, FF_N].max() == 0.0 and stance[:, RS_N].max() == 0.0
+    assert np.ptp(stance[:, REAR_X]) < 0.002 and np.ptp(stance[:, PITCH]) < 0.002
