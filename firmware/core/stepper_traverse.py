@@ -1,4 +1,4 @@
-"""The stepper's step traverse (paper 2 and its sequel), front half: up to the front wheels landed on top.
+"""The stepper's step traverse (paper 2 and its sequel): from four wheels on the floor to four on top of the step.
 
 One pure step function (:func:`traverse_step`), its phases in the state, ticks counted (no clock, no I/O):
 
@@ -37,15 +37,36 @@ One pure step function (:func:`traverse_step`), its phases in the state, ticks c
   reaction on the leg pitches the body down again. A slower ramp lifts the nose less: 1.5 s lifts it
   2.2 deg and it re-lands at 2.3 x the static wheel load; 2.5 s: 1.1 deg, 1.4 x (seed 0).
 - **STANCE**: four wheels down, front on the step, rear on the ground, both axles and the shear held.
+- **CLIMB** (the rear's lift): the shear moves the CoG to ``climb_fraction`` (0.8) of the way to the front
+  axle (a minimum-jerk ramp, ``climb_shear_s``), which leaves the rear pair ~20 % of the weight; then both
+  pairs drive forward, the front with ``climb_front_ratio`` (1.6) x the rear's torque from a speed PI on
+  the rear odometry: the rear tyre meets the face, and the front pair's push presses it against the face
+  while its own torque rolls it up the face (the face's friction lifts it: needs front push x mu >= the
+  rear's share, hence the ratio > 1 / mu) and over the edge. The pitch falls from the astride pitch to 0
+  meanwhile, which would carry the CoG over the front axle (it sits above the axle line): the shear is
+  scheduled on the gyro's pitch to keep it at ``climb_fraction``. Left once the pitch has fallen by
+  ``on_top_drop`` of the astride pitch (relative to the touch-down's gyro pitch, so the gyro's drift since
+  then hardly counts) and stopped falling.
+  Why not a swing-up onto the front wheels (the paper's way, the mirror of the front's): astride a 0.12 m
+  step the beam is pitched asin(0.12 / 0.3) = 23.6 deg nose up, and on the front wheels the robot
+  balances only at pitches up to 10.6 deg (psi at its limit switch); at 23.6 deg the CoG stays at least
+  3.7 cm behind the front axle at any shear. So the front pair cannot carry the robot alone until the
+  rear is already ~6 cm up; a dynamic swing over that hump was not tried.
+- **ON_TOP**: both pairs drive on by ``on_top_advance_m`` so the rear tyre rolls off the edge onto the
+  top, then the axles are held (``on_top_held``); the shear goes back to the CoG midway (psi 0); the
+  attitude is pulled to the level ground's pitch 0 again.
 
 Measured in closed loop (tests/integration/test_stepper_traverse.py, default step 0.12 m, seeds 0-5):
 first lift to touch-down 6.28-6.51 s (the swing-up's RISE alone is 3 s, DRIVE ~2.4 s, LAND ~1 s); front
 touch-down force before the detection 0.50-0.60 x the static wheel load; height +1.4..+2.4 mm from the
-structure encoder (gyro: -5.8..+2.7 mm); no body contact; the front tyre untouched before LAND. The
-hand-over to STANCE (seeds 0 and 2): nose lifted 1.1 / 0.7 deg, front re-landing 1.36 / 1.10 x the static
-load, then 67 / 66 N on the front and rear pairs.
+structure encoder (gyro: -5.8..+2.7 mm); no body contact; the front tyre untouched before LAND. Seed 0
+on: hand-over 2.7 s (nose up 1.1 deg, front re-landing 1.39 x the static load), stance 67 N / 66 N, climb
+3.4 s (rear contact with the step at most 1.47 x, the front pair at most 2.03 x carrying ~85 % of the
+weight), all four wheels on top 12.88 s after the first lift (seeds 1-3: 13.19, 12.76, 12.89 s); max
+pitch 30.9 deg (DRIVE), no body contact.
 
-Not solved yet: the rear's lift and landing.
+Not solved: the time. The 4 s target from the first lift to four wheels on top is missed by 3 x; the
+front half alone is 6.4 s (swing-up RISE 3 s, DRIVE 2.4 s).
 
 Units: rad, rad/s, m, m/s, N m. Signs as in protocol/vsbot.dbc (pitch positive front up).
 """
@@ -75,6 +96,8 @@ class TraversePhase(enum.Enum):
     LAND = 3
     TOUCHED_DOWN = 4
     STANCE = 5
+    CLIMB = 6
+    ON_TOP = 7
 
 
 @dataclass(frozen=True)
@@ -113,6 +136,24 @@ class TraverseParams:
     shift_duration_s: float = 2.5
     shift_settle_s: float = 0.2
     press_pitch_rad: float = 0.0
+    stance_ticks: int = 200
+    # CLIMB: the CoG sheared to this fraction of the way to the front axle (scheduled on the pitch), then
+    # both pairs drive forward, the front with ``climb_front_ratio`` x the rear's torque (a speed PI on the
+    # rear odometry): the rear tyre rolls up the face and over its edge.
+    climb_fraction: float = 0.8
+    climb_shear_s: float = 1.0
+    climb_psi_rate_radps: float = 0.5
+    climb_psi_filter_s: float = 0.1  # the scheduled shear follows the pitch through this low-pass
+    climb_speed_mps: float = 0.1
+    climb_accel_mps2: float = 0.5
+    climb_front_ratio: float = 1.6
+    climb_max_torque_nm: float = 8.0
+    climb_ki_nm_per_m: float = 60.0
+    on_top_drop: float = 0.9  # the pitch down by this share of the astride pitch ...
+    on_top_rate_radps: float = 0.02  # ... and slower than this for ``on_top_ticks``
+    on_top_ticks: int = 50
+    on_top_advance_m: float = 0.1
+    level_duration_s: float = 1.0  # ON_TOP: the shear back to the CoG midway between the axles
     hold_kp_nm_per_m: float = 300.0
     hold_kd_nm_per_mps: float = 30.0
     balancer: bal.BalancerParams = field(init=False)
@@ -171,6 +212,9 @@ class TraverseState(NamedTuple):
     hold_front_x_m: float = 0.0
     psi_to_rad: float = 0.0  # the end of the current shear ramp
     touch_pitch_rad: float = 0.0  # the gyro's pitch at the touch-down (the step holds it there)
+    on_top_held: bool = False  # ON_TOP: advanced onto the top, axles held
+    on_top_count: int = 0
+    on_top_tick: int = -1
 
 
 class TraverseOutput(NamedTuple):
@@ -347,11 +391,94 @@ def traverse_step(
             state = state._replace(phase=TraversePhase.STANCE, phase_ticks=0, psi_hold_rad=state.psi_to_rad)
         return state, TraverseOutput(front, rear, struct, TraversePhase.TOUCHED_DOWN, False)
 
-    # STANCE: four wheels down astride the step's edge, both axles held where they stand, the shear held.
-    # The attitude is not pulled to the astride pitch: asin(h / B) with the detected h is ~0.4 deg off (its
-    # +2 mm), more than the gyro has drifted since the touch-down.
-    struct = _four_wheel_struct(params, state, inputs, rear + front, state.psi_hold_rad, 0.0)
-    return state, TraverseOutput(front, rear, struct, TraversePhase.STANCE, False, pitch_ref)
+    if state.phase is TraversePhase.STANCE:
+        # Four wheels down astride the step's edge, both axles and the shear held. The attitude is not
+        # pulled to the astride pitch: asin(h / B) with the detected h is ~0.4 deg off (its +2 mm), more
+        # than the gyro has drifted since the touch-down.
+        struct = _four_wheel_struct(params, state, inputs, rear + front, state.psi_hold_rad, 0.0)
+        if state.phase_ticks >= params.stance_ticks:
+            state = state._replace(
+                phase=TraversePhase.CLIMB,
+                phase_ticks=0,
+                psi_ref_rad=state.psi_hold_rad,
+                psi_to_rad=four_wheel_psi_rad(model, inputs.pitch_rad, params.climb_fraction),
+                speed_ref_mps=0.0,
+                speed_integral_m=0.0,
+            )
+        return state, TraverseOutput(front, rear, struct, TraversePhase.STANCE, False, pitch_ref)
+
+    if state.phase is TraversePhase.CLIMB:
+        elapsed = state.phase_ticks * dt_s
+        if elapsed < params.climb_shear_s:
+            # The CoG forward to just behind the front axle: the rear pair unloaded to ~20 % of the weight.
+            psi_ref, rate = su.ramp_rad(state.psi_hold_rad, state.psi_to_rad, elapsed, params.climb_shear_s)
+        else:
+            # The pitch falls as the rear climbs, which brings the CoG forward over the axles: the shear is
+            # scheduled on the gyro's pitch to keep it at ``climb_fraction`` (short of the front axle).
+            target = four_wheel_psi_rad(model, max(0.0, inputs.pitch_rad), params.climb_fraction)
+            step = params.climb_psi_rate_radps * dt_s
+            move = (target - state.psi_ref_rad) * dt_s / params.climb_psi_filter_s
+            psi_ref = state.psi_ref_rad + _clip(move, step)
+            rate = (psi_ref - state.psi_ref_rad) / dt_s
+        state = state._replace(psi_ref_rad=psi_ref)
+        if elapsed >= params.climb_shear_s:
+            wanted = params.climb_speed_mps
+            step = params.climb_accel_mps2 * dt_s
+            speed_ref = state.speed_ref_mps + _clip(wanted - state.speed_ref_mps, step)
+            error = speed_ref - speed
+            integral = state.speed_integral_m + error * dt_s
+            limit = params.climb_max_torque_nm / params.climb_ki_nm_per_m
+            integral = max(-limit, min(limit, integral))
+            total = params.speed_kp_nm_per_mps * error + params.climb_ki_nm_per_m * integral
+            total = max(-params.climb_max_torque_nm, min(params.climb_max_torque_nm, total))
+            low, high = bal.wheel_torque_bounds_nm(model, state.wheel_rate_radps)
+            rear = max(low, min(high, total))
+            low, high = bal.wheel_torque_bounds_nm(model, state.front_rate_radps)
+            front = max(low, min(high, params.climb_front_ratio * total))
+            state = state._replace(speed_ref_mps=speed_ref, speed_integral_m=integral)
+        struct = _four_wheel_struct(params, state, inputs, rear + front, psi_ref, rate)
+        # On top: the pitch has come down by most of the astride pitch (relative to the touch-down's, so the
+        # gyro's drift over the ~15 s since the lift does not count) and stopped falling.
+        dropped = state.touch_pitch_rad - inputs.pitch_rad > params.on_top_drop * pitch_ref
+        still = abs(inputs.pitch_rate_radps) < params.on_top_rate_radps
+        count = state.on_top_count + 1 if dropped and still else 0
+        state = state._replace(on_top_count=count)
+        if count >= params.on_top_ticks:
+            x_front = r * (inputs.wheel_front_rad + inputs.psi_rad - inputs.pitch_rad)
+            state = state._replace(
+                phase=TraversePhase.ON_TOP,
+                phase_ticks=0,
+                on_top_tick=state.tick,
+                hold_rear_x_m=x_abs,
+                hold_front_x_m=x_front,
+                psi_hold_rad=inputs.psi_rad,
+                psi_to_rad=four_wheel_psi_rad(model, 0.0, 0.5),
+                speed_ref_mps=max(0.0, speed),
+                speed_integral_m=0.0,
+            )
+        return state, TraverseOutput(front, rear, struct, TraversePhase.CLIMB, False, pitch_ref)
+
+    # ON_TOP: four wheels on the step, the rear pair just over the edge: both pairs drive on by
+    # ``on_top_advance_m`` (the speed PI, torque shared) so the rear tyre rolls off the edge onto the top,
+    # then the axles are held; the shear goes back to the CoG midway between the axles; the attitude may use
+    # the level ground again.
+    elapsed = state.phase_ticks * dt_s
+    psi_ref, rate = su.ramp_rad(state.psi_hold_rad, state.psi_to_rad, elapsed, params.level_duration_s)
+    advanced = x_abs - state.hold_rear_x_m
+    if advanced < params.on_top_advance_m and not state.on_top_held:
+        wanted = _clip(params.approach_position_gain_per_s * (params.on_top_advance_m - advanced), 0.2)
+        step = params.approach_accel_mps2 * dt_s
+        speed_ref = state.speed_ref_mps + _clip(wanted - state.speed_ref_mps, step)
+        error = speed_ref - speed
+        integral = state.speed_integral_m + error * dt_s
+        total = params.speed_kp_nm_per_mps * error + params.speed_ki_nm_per_m * integral
+        rear = front = _share(model, total, wheel_rate)
+        state = state._replace(speed_ref_mps=speed_ref, speed_integral_m=integral)
+        if abs(params.on_top_advance_m - advanced) < 0.005 and abs(speed) < params.arrive_speed_mps:
+            x_front = r * (inputs.wheel_front_rad + inputs.psi_rad - inputs.pitch_rad)
+            state = state._replace(on_top_held=True, hold_rear_x_m=x_abs, hold_front_x_m=x_front)
+    struct = _four_wheel_struct(params, state, inputs, rear + front, psi_ref, rate)
+    return state, TraverseOutput(front, rear, struct, TraversePhase.ON_TOP, True, 0.0)
 
 
 def _nose_down_nm(params: TraverseParams, state: TraverseState, inputs: TraverseInputs) -> float:

@@ -1,13 +1,13 @@
-"""The stepper's step traverse, front half (firmware.core.stepper_traverse) against the MuJoCo stepper with
-the default step (0.12 m = 1.2 x the wheel radius, face at x = 1 m), in process, through the plant's sensor
-models (16-bit encoder counters on both wheel pairs and the shear, gyro with bias, drift and noise).
+"""The stepper's step traverse (firmware.core.stepper_traverse) against the MuJoCo stepper with the default
+step (0.12 m = 1.2 x the wheel radius, face at x = 1 m), in process, through the plant's sensor models
+(16-bit encoder counters on both wheel pairs and the shear, gyro with bias, drift and noise).
 
 From rest on four wheels 1 m before the step: approach on four wheels to a 0.25 m stand-off, swing up onto
 the rear wheels (firmware.core.stepper_swing_up), drive forward balancing until the front axle is ~0.1 m
-over the top, lower the front pair onto it, detect the touch-down and the height. Measured (seed 0): first
-lift at tick 5488, touch-down detected 6.36 s later; front touch-down force 0.53 x the static wheel load;
-height +2.2 mm (structure encoder), +0.4 mm (gyro). The 2 -> 4 hand-over after the touch-down and the
-rear's lift are not solved (firmware.core.stepper_traverse says why), so the run ends 0.2 s after it.
+over the top, lower the front pair onto it, detect the touch-down and the height (first two tests: seed 0,
+touch-down 6.36 s after the first lift, 0.53 x the static wheel load, height +2.2 mm). Then (the slow
+test): the CoG sheared forward onto a four-wheel stance astride the edge, the rear tyre rolled up the face
+with the CoG just behind the front axle, four wheels on top 12.88 s after the first lift.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from firmware.core import stepper_attitude as att
 from firmware.core import stepper_swing_up as su
@@ -168,24 +169,56 @@ def test_touch_down_stays_soft_in_another_seed_with_the_bias_error_of_the_other_
     assert abs(rig.state.height_m - STEP_H_M) < 0.004  # measured +2.4 mm
 
 
-def test_after_the_front_touch_down_the_cog_is_sheared_forward_onto_a_four_wheel_stance_astride_the_edge() -> None:
-    rig = TraverseRig()
-    while rig.state.phase is not tr.TraversePhase.STANCE:
+def all_four_on_top(log: np.ndarray) -> np.ndarray:
+    """Per log row: both pairs on the step's top (the rear axle past the face), none on the floor."""
+    on_step = (log[:, FS_N] > 0.0) & (log[:, RS_N] > 0.0)
+    return on_step & (log[:, FF_N] == 0.0) & (log[:, RF_N] == 0.0) & (log[:, REAR_X] > DEFAULT_TERRAIN.step_x_m)
+
+
+def run_over_the_step(seed: int = 0, bias_error_radps: float = 0.0005) -> tuple[TraverseRig, np.ndarray]:
+    """From rest on four wheels at x = 0 until 1 s after it holds still on top (at most 30 s)."""
+    rig = TraverseRig(seed=seed, bias_error_radps=bias_error_radps)
+    while not rig.state.on_top_held:
         rig.tick()
-        assert len(rig.log) < 20000, f"no stance within 20 s (phase {rig.state.phase})"
-    for _ in range(500):
+        assert len(rig.log) < 30000, f"not over the step within 30 s (phase {rig.state.phase})"
+    for _ in range(1000):
         rig.tick()
-    log, static_n = np.array(rig.log), NOMINAL.static_wheel_load_n
-    touch = rig.state.touch_tick - 1
-    after = log[touch:]
-    assert log[:, BODY].max() == 0.0
-    # The nose lifts a little while the shear moves the CoG forward (measured 1.1 deg, seed 0) and the front
-    # pair re-lands softly (measured 1.36 x the static wheel load).
-    assert np.degrees(after[:, PITCH].max() - log[touch, PITCH]) < 2.0
-    assert after[:, FS_N].max() / static_n < 2.0
-    # The last 0.5 s: four wheels down astride the edge, the weight shared (measured 67 N front, 66 N rear),
-    # at rest, the rear tyre short of the face.
-    stance = log[-500:]
+    return rig, np.array(rig.log)
+
+
+@pytest.mark.slow
+def test_the_whole_step_front_landed_cog_sheared_forward_rear_climbs_the_face_and_all_four_end_on_top() -> None:
+    rig, log = run_over_the_step()
+    state, static_n = rig.state, NOMINAL.static_wheel_load_n
+    phases = log[:, PHASE].astype(int)
+    assert np.all(np.diff(phases) >= 0) and phases[-1] == tr.TraversePhase.ON_TOP.value
+    first = {p: int(np.argmax(phases == p.value)) for p in tr.TraversePhase}
+    assert log[:, BODY].max() == 0.0  # no body contact with floor or step, all along
+    assert np.degrees(log[:, PITCH].max()) < 31.0  # never tipped (measured 30.9 deg, in DRIVE)
+
+    # 2 -> 4 astride the edge: the nose lifts a little while the shear moves the CoG forward (measured
+    # 1.1 deg) and the front pair re-lands softly (1.39 x the static wheel load).
+    touch = state.touch_tick - 1
+    handover = log[touch : first[tr.TraversePhase.STANCE]]
+    assert np.degrees(handover[:, PITCH].max() - log[touch, PITCH]) < 2.0
+    assert handover[:, FS_N].max() / static_n < 2.0
+    # The stance: four wheels down astride the edge, the weight shared (measured 67 N front, 66 N rear).
+    stance = log[first[tr.TraversePhase.STANCE] : first[tr.TraversePhase.CLIMB]]
     assert stance[:, FS_N].min() > 0.6 * static_n and stance[:, RF_N].min() > 0.6 * static_n
     assert stance[:, FF_N].max() == 0.0 and stance[:, RS_N].max() == 0.0
-    assert np.ptp(stance[:, REAR_X]) < 0.002 and np.ptp(stance[:, PITCH]) < 0.002
+
+    # The climb: the rear tyre rolls up the face and over its edge; its contact with the step (face, edge,
+    # top) peaks at 1.47 x the static wheel load, the front pair, carrying ~85 % of the weight, at 2.03 x.
+    climb = log[first[tr.TraversePhase.CLIMB] :]
+    assert climb[:, RS_N].max() / static_n < 2.0
+    assert climb[:, FS_N].max() / static_n < 2.5
+
+    # All four on top: from the first lift 12.88 s (seed 0; the front half alone 6.36 s). Over the 4 s target.
+    on_top = all_four_on_top(log)
+    assert on_top[-1000:].all()
+    lift_to_top_s = (int(np.argmax(on_top)) + 1 - state.lift_tick) * DT_S
+    assert lift_to_top_s < 14.0
+    end = log[-500:]
+    assert end[:, FS_N].min() > 0.6 * static_n and end[:, RS_N].min() > 0.6 * static_n  # 67 N / 66 N
+    assert np.abs(np.degrees(end[:, PITCH])).max() < 0.5 and np.ptp(end[:, REAR_X]) < 0.002
+    assert abs(state.height_m - STEP_H_M) < 0.004  # measured +2.2 mm
