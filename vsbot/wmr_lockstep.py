@@ -1,4 +1,7 @@
-"""Plant and firmware of the wmr in lockstep in one process, exchanging CAN frames over a python-can bus.
+"""Plant and firmware in lockstep in one process, exchanging CAN frames over a python-can bus.
+
+Written for the wmr and used unchanged for the stepper: any plant and firmware node with the methods of
+:class:`LockstepPlant` and :class:`LockstepFirmware` run here.
 
 The two nodes take turns on a real python-can bus (python-can's ``virtual`` by default): the plant sends
 the tick's sensor frames, the firmware answers each PLANT_TICK with its command, the plant takes it and
@@ -12,15 +15,32 @@ from __future__ import annotations
 import itertools
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import can
 
-from firmware.wmr_node import WmrFirmwareNode
-from plant_sim.wmr_plant import WmrPlant
 from protocol.bus import open_bus
 from vsbot.run_folder import LoggedFrame
 
 _channel_ids = itertools.count()
+
+
+class LockstepPlant(Protocol):
+    def sensor_frames(self) -> list[can.Message]: ...
+    def is_command(self, message: can.Message) -> bool: ...
+    def take_command(self, message: can.Message) -> bool: ...
+    def advance(self) -> None: ...
+
+
+class _Timing(Protocol):
+    period_s: float
+
+
+class LockstepFirmware(Protocol):
+    timing: _Timing
+
+    def heartbeat(self, tick: int = 0) -> can.Message: ...
+    def handle(self, message: can.Message) -> list[can.Message]: ...
 
 
 @dataclass
@@ -35,8 +55,8 @@ class LockstepResult:
 
 
 def run_lockstep(
-    plant: WmrPlant,
-    firmware: WmrFirmwareNode,
+    plant: LockstepPlant,
+    firmware: LockstepFirmware,
     ticks: int,
     *,
     bus_spec: str | None = None,

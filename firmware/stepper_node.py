@@ -1,0 +1,139 @@
+"""The stepper firmware's CAN node: decodes the plant's frames, runs the control core per tick, sends commands.
+
+The imperative shell around :func:`firmware.core.stepper_controller.control_step`, as
+firmware.wmr_node is for the wmr: the E2E decoder (CRC, DLC, range, counter checks), each tick's sample
+assembled from STP_MOTOR_ENC and GYRO whose counters equal PLANT_TICK's tick mod 16, and the answer,
+STP_MOTOR_CMD with the same counter, plus HB_CTRL every 100 ms. ``sensor_fault_ticks`` ticks in a row
+without a fresh, valid sample latch SAFE in the core; a traverse request is queued and handed to the core
+at the next tick boundary (DESIGN.md: asynchronous inputs apply between ticks).
+"""
+
+from __future__ import annotations
+
+import time
+from array import array
+from dataclasses import dataclass
+
+import can
+
+from firmware.core import stepper_controller as ctl
+from firmware.core.stepper_modes import StepperMode
+from protocol.codec import Codec, FrameDecoder, FrameEncoder
+from protocol.dbc import protocol_hash16
+from protocol.errors import CounterJumpError, FrameError
+
+NODE_BOOT, NODE_OPERATIONAL, NODE_FAULT = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class StepperTiming:
+    period_s: float = 0.001
+    sensor_fault_ticks: int = 20  # ticks in a row without a valid sample before SAFE
+    sensor_timeout_s: float = 0.25  # wall-clock silence before SAFE (process shell), as the wmr's
+    lockstep_sensor_timeout_s: float = 0.5
+
+
+class StepperFirmwareNode:
+    def __init__(self, timing: StepperTiming | None = None) -> None:
+        self.timing = timing or StepperTiming()
+        self.codec = Codec()
+        self.decoder = FrameDecoder(self.codec)
+        self.encoder = FrameEncoder(self.codec)
+        self.state = ctl.initial_controller()
+        self.telemetry: list[ctl.StepperTelemetry] = []
+        self.events: list[str] = []
+        # Asynchronous inputs applied, (tick after which it applied, name, args): what a replay re-applies.
+        self.inputs: list[tuple[int, str, tuple]] = []
+        self.step_ns = array("q")  # wall time of each control step (the shell measures; the core has no clock)
+        self.e2e_errors = 0
+        self.counter_jumps = 0
+        self.missing_sensor_ticks = 0
+        self.last_tick = -1
+        self.lockstep = False
+        self._missing_in_a_row = 0
+        self._enc: tuple[int, int, int, int] | None = None  # (counter, front, rear, struct)
+        self._gyro: tuple[int, float] | None = None
+        self._last: tuple[int, int, int, float] | None = None
+        self._pending: ctl.TraverseRequest | None = None
+        self._hb_every = max(1, round(self.codec.frame("HB_CTRL").cycle_time_ms * 1e-3 / self.timing.period_s))
+        self._hash = protocol_hash16()
+        ids = {n: self.codec.frame(n).frame_id for n in ("STP_MOTOR_ENC", "GYRO", "PLANT_TICK")}
+        self._enc_id, self._gyro_id, self._tick_id = ids["STP_MOTOR_ENC"], ids["GYRO"], ids["PLANT_TICK"]
+
+    @property
+    def mode(self) -> StepperMode:
+        return self.state.mode
+
+    def request_traverse(self, request: ctl.TraverseRequest) -> str | None:
+        """Queue a traverse for the next tick; returns the refusal (and queues nothing) if it cannot start."""
+        refusal = ctl.traverse_refusal(self.state, request)
+        if refusal is None:
+            self._pending = request
+        return refusal
+
+    def heartbeat(self, tick: int = 0) -> can.Message:
+        state = NODE_FAULT if self.state.safe else NODE_OPERATIONAL if self.telemetry else NODE_BOOT
+        uptime_s = int(tick * self.timing.period_s) % 65536
+        return self.encoder.message("HB_CTRL", {"NodeState": state, "Uptime_s": uptime_s, "ProtocolHash": self._hash})
+
+    def handle(self, message: can.Message) -> list[can.Message]:
+        """Process one received frame; returns the frames to send in answer (the tick's command)."""
+        try:
+            frame = self.decoder.decode_message(message)
+        except CounterJumpError:
+            self.counter_jumps += 1
+            return []
+        except FrameError:
+            self.e2e_errors += 1
+            return []
+        if frame.frame_id == self._enc_id:
+            v = frame.values
+            self._enc = (frame.counter, v["EncFront_cnt"], v["EncRear_cnt"], v["EncStruct_cnt"])
+        elif frame.frame_id == self._gyro_id:
+            valid = frame.values["GyroValid"] and not frame.values["GyroSaturated"]
+            self._gyro = (frame.counter, frame.values["GyroRate_radps"]) if valid else None
+        elif frame.frame_id == self._tick_id:
+            self.lockstep = bool(frame.values["Lockstep"])
+            return self._on_tick(frame.values["Tick"])
+        return []
+
+    def _on_tick(self, tick: int) -> list[can.Message]:
+        self.last_tick = tick
+        counter = tick % 16
+        enc, gyro = self._enc, self._gyro
+        self._enc = self._gyro = None
+        if enc is not None and enc[0] == counter and gyro is not None and gyro[0] == counter:
+            self._last = (enc[1], enc[2], enc[3], gyro[1])
+            self._missing_in_a_row = 0
+        else:
+            self.missing_sensor_ticks += 1
+            self._missing_in_a_row += 1
+        request, self._pending = self._pending, None
+        if request is not None:
+            self.inputs.append((tick - 1, "traverse", (request.face_ahead_m, request.height_m)))
+        if self._last is None:  # nothing valid since boot: no odometry to start from
+            return [self._command(ctl.StepperCommand(False, False, 0.0, 0.0, 0.0), counter)]
+        ok = self._missing_in_a_row < self.timing.sensor_fault_ticks
+        inputs = ctl.StepperInputs(tick, *self._last, sensors_ok=ok)
+        started = time.perf_counter_ns()
+        self.state, command, telemetry, events = ctl.control_step(self.state, inputs, request, self.timing.period_s)
+        self.step_ns.append(time.perf_counter_ns() - started)
+        self.telemetry.append(telemetry)
+        self.events.extend(events)
+        out = [self._command(command, counter)]
+        if tick % self._hb_every == 0:
+            out.append(self.heartbeat(tick))
+        return out
+
+    def _command(self, command: ctl.StepperCommand, counter: int) -> can.Message:
+        return self.encoder.message(
+            "STP_MOTOR_CMD",
+            {
+                "EnableWheels": int(command.enable_wheels),
+                "EnableStruct": int(command.enable_struct),
+                "TorqueFront_Nm": command.front_nm,
+                "TorqueRear_Nm": command.rear_nm,
+                "TorqueStruct_Nm": command.struct_nm,
+            },
+            counter=counter,
+        )
