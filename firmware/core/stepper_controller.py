@@ -130,6 +130,7 @@ class StepperTelemetry(NamedTuple):
     rear_nm: float
     struct_nm: float
     height_m: float  # the detected step height (NaN before the touch-down)
+    step_face_x_m: float  # the step's face in the rear axle's odometry frame (NaN: no traverse)
 
 
 class StepperControllerState(NamedTuple):
@@ -259,6 +260,7 @@ def control_step(
         command.rear_nm,
         command.struct_nm,
         state.traverse.height_m if state.traverse is not None else math.nan,
+        state.traverse_params.step_face_x_m if state.traverse_params is not None else math.nan,
     )
     return state, command, telemetry, tuple(events)
 
