@@ -5,6 +5,11 @@ The shell calls :meth:`ZenohTelemetry.publish` once per handled tick, after that
 tick that is not due it only updates a few counters; on a due tick it packs one sample per stream and puts
 them with congestion control DROP (a slow or absent subscriber never blocks the loop). Its own cost is
 measured per due tick (:attr:`publish_ns`) and reported in the next ``timing`` sample.
+
+The stepper's: :class:`StepperZenohTelemetry` (the same, with the stepper's streams, fed a
+firmware.core.stepper_controller.StepperTelemetry), :func:`stepper_after_tick_hook` for a
+firmware.stepper_node.StepperFirmwareNode, and the pure :func:`stepper_bodies` / :func:`stepper_rows` (one
+record to the streams' values; a run's records to the flat array groundstation.rerun_view writes a .rrd of).
 """
 
 from __future__ import annotations
@@ -13,18 +18,23 @@ import math
 import secrets
 import time
 from array import array
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, NamedTuple
 
+import numpy as np
 import zenoh
 
+from firmware.core.stepper_params import NOMINAL, StepperParams
+from firmware.stepper_geometry import believed_side_links
 from protocol import modes
 from protocol import telemetry as schema
 from protocol.busload import vehicle_bus_load
 from protocol.zenoh_session import open_session
 
 if TYPE_CHECKING:
+    from firmware.core.stepper_controller import StepperTelemetry
     from firmware.core.wmr_controller import Telemetry
+    from firmware.stepper_node import StepperFirmwareNode
     from firmware.vehicle_api import VehicleStatus
     from firmware.wmr_node import WmrFirmwareNode
 
@@ -70,9 +80,10 @@ class ZenohTelemetry:
         self._owns_session = owns_session
         self._clock = clock
         drop = zenoh.CongestionControl.DROP
+        self.streams = schema.VEHICLE_STREAMS[vehicle]
         self._publishers = {
-            s.name: session.declare_publisher(schema.stream_key(robot_id, s.name), congestion_control=drop)
-            for s in schema.STREAMS
+            name: session.declare_publisher(schema.stream_key(robot_id, name), congestion_control=drop)
+            for name in self.streams
         }
         load = vehicle_bus_load(vehicle, rate_hz=1.0 / period_s)
         self._bits_per_tick = load.bits_per_tick_nominal
@@ -144,23 +155,9 @@ class ZenohTelemetry:
         else:
             tick_rate_hz = self._ticks_since_sample / (now - self._last_sample_wall)
         self._last_sample_tick, self._last_sample_wall, self._ticks_since_sample = tick, now, 0
-        ref = t.reference
-        if status is None:  # a scenario without MAVLink: armed at launch, in Scenario mode
-            armed, failsafe, sensors_ok = 1, int(t.mode.name == "FAILSAFE"), 1
-            custom = (modes.FAILSAFE if failsafe else modes.SCENARIO).custom_mode
-            mission = (0, 0, 0)
-        else:
-            armed, failsafe, sensors_ok = int(status.armed), int(status.failsafe), int(status.sensors_ok)
-            custom = status.mode.custom_mode
-            mission = (status.mission_seq & 0xFFFF, status.mission_total & 0xFFFF, status.mission_state & 0xFF)
         last_publish_us = self.publish_ns[-1] / 1000.0 if self.publish_ns else 0.0
         bodies = (
-            ("pose", (t.posture.x_m, t.posture.y_m, t.posture.theta_rad, ref.x_m, ref.y_m, ref.theta_rad,
-                      ref.v_mps, ref.w_radps)),
-            ("errors", (t.p_ec.x_m, t.p_ec.y_m, t.p_ec.theta_rad, t.v_e_mps, t.w_e_radps, t.s[0], t.s[1])),
-            ("torques", (t.tau_r_nm, t.tau_l_nm)),
-            ("estimator", (t.beta_rad, t.v_mps, t.w_radps)),
-            ("state", (t.mode.value, armed, failsafe, sensors_ok, custom, *mission)),
+            *self._vehicle_bodies(t, status),
             ("timing", (step_ns / 1000.0, self._step_max_ns / 1000.0, last_publish_us, tick_rate_hz,
                         self._ticks_skipped, self._overruns, self._ticks_handled)),
             ("bus", (self._bits_per_tick * tick_rate_hz / self._bitrate, stats.e2e_errors, stats.counter_jumps,
@@ -171,6 +168,26 @@ class ZenohTelemetry:
             payload = schema.encode(stream, tick, values, period_us=self._period_us, boot_id=self.boot_id)
             self._publishers[stream].put(payload)
         self.samples_published += 1
+
+    def _vehicle_bodies(self, t: Telemetry, status: VehicleStatus | None) -> tuple[tuple[str, tuple], ...]:
+        """The wmr's own streams (the common timing and bus follow in :meth:`_publish_all`)."""
+        ref = t.reference
+        if status is None:  # a scenario without MAVLink: armed at launch, in Scenario mode
+            armed, failsafe, sensors_ok = 1, int(t.mode.name == "FAILSAFE"), 1
+            custom = (modes.FAILSAFE if failsafe else modes.SCENARIO).custom_mode
+            mission = (0, 0, 0)
+        else:
+            armed, failsafe, sensors_ok = int(status.armed), int(status.failsafe), int(status.sensors_ok)
+            custom = status.mode.custom_mode
+            mission = (status.mission_seq & 0xFFFF, status.mission_total & 0xFFFF, status.mission_state & 0xFF)
+        return (
+            ("pose", (t.posture.x_m, t.posture.y_m, t.posture.theta_rad, ref.x_m, ref.y_m, ref.theta_rad,
+                      ref.v_mps, ref.w_radps)),
+            ("errors", (t.p_ec.x_m, t.p_ec.y_m, t.p_ec.theta_rad, t.v_e_mps, t.w_e_radps, t.s[0], t.s[1])),
+            ("torques", (t.tau_r_nm, t.tau_l_nm)),
+            ("estimator", (t.beta_rad, t.v_mps, t.w_radps)),
+            ("state", (t.mode.value, armed, failsafe, sensors_ok, custom, *mission)),
+        )  # fmt: skip
 
     def summary(self) -> dict:
         """What the run's firmware.json records: samples, publishing cost p50/p99/max in microseconds."""
@@ -207,5 +224,88 @@ def after_tick_hook(publisher: ZenohTelemetry, node: WmrFirmwareNode) -> Callabl
     def hook() -> None:
         t = node.telemetry[-1]
         publisher.publish(t.tick, t, status, counters, node.step_ns[-1])
+
+    return hook
+
+
+# -- the stepper ---------------------------------------------------------------------------------------------
+
+
+def stepper_bodies(
+    t: StepperTelemetry, sensors_ok: bool = True, params: StepperParams = NOMINAL
+) -> tuple[tuple[str, tuple], ...]:
+    """The stepper streams' (name, values in the documented order) for one tick's record (timing and bus
+    aside: they are the publisher's). ``sensors_ok``: this tick's sensor frames arrived valid (the record
+    does not say). The side view's points: firmware.stepper_geometry.believed_side_links."""
+    links = believed_side_links(t.rear_x_m, t.pitch_rad, t.psi_rad, t.height_m, params)
+    phase = schema.NO_PHASE if t.phase is None else t.phase.value
+    return (
+        ("balance", (t.pitch_rad, t.pitch_rate_radps, t.gyro_bias_radps)),
+        ("structure", (t.psi_rad, t.struct_nm)),
+        ("stepper_state", (t.mode.value, phase, int(t.four_wheels_down), int(sensors_ok))),
+        ("stepper_torques", (t.front_nm, t.rear_nm)),
+        ("side", (*links.flat(), t.step_face_x_m, t.height_m)),
+    )
+
+
+def stepper_payloads(t: StepperTelemetry, sensors_ok: bool = True, *, period_us: int, boot_id: int) -> dict:
+    """The stepper streams' payloads (stream name -> bytes) of one record, as the publisher puts them."""
+    return {
+        stream: schema.encode(stream, t.tick, values, period_us=period_us, boot_id=boot_id)
+        for stream, values in stepper_bodies(t, sensors_ok)
+    }
+
+
+def stepper_rows(telemetry: Sequence[StepperTelemetry], sensors_ok: Sequence[bool] | None = None) -> np.ndarray:
+    """A run's records as one float64 array, columns protocol.telemetry.STEPPER_COLUMNS (the tick, then
+    the stepper streams' fields): what groundstation.rerun_view.write_stepper_rrd takes.
+
+    ``sensors_ok``: per record (None: all 1; a StepperFirmwareNode's records do not say).
+    """
+    rows = np.empty((len(telemetry), len(schema.STEPPER_COLUMNS)), dtype=np.float64)
+    for i, t in enumerate(telemetry):
+        ok = True if sensors_ok is None else sensors_ok[i]
+        rows[i, 0] = t.tick
+        rows[i, 1:] = [v for _stream, values in stepper_bodies(t, ok) for v in values]
+    return rows
+
+
+class StepperZenohTelemetry(ZenohTelemetry):
+    """The stepper's telemetry publisher: the streams of ``VEHICLE_STREAMS["stepper"]``.
+
+    :meth:`publish` as the wmr's, with ``telemetry`` a StepperTelemetry and ``status`` the tick's
+    ``sensors_ok`` (a bool, or a callable returning one; None: 1).
+    """
+
+    def __init__(self, session: zenoh.Session, robot_id: str, *, vehicle: str = "stepper", **kwargs) -> None:
+        super().__init__(session, robot_id, vehicle=vehicle, **kwargs)
+
+    def _vehicle_bodies(self, t, status) -> tuple[tuple[str, tuple], ...]:  # type: ignore[override]
+        return stepper_bodies(t, True if status is None else bool(status))
+
+
+def stepper_after_tick_hook(publisher: StepperZenohTelemetry, node: StepperFirmwareNode) -> Callable[[], None]:
+    """The ``after_tick`` callable for a StepperFirmwareNode: its last record to ``publisher``.
+
+    Reads only the node's public record (``telemetry``, ``step_ns``, the error counters). A tick whose
+    control step did not run (no valid sensor sample since boot) publishes nothing; ``sensors_ok`` is 0 on
+    a tick that added to the node's ``missing_sensor_ticks``.
+    """
+    last = {"tick": None, "missing": node.missing_sensor_ticks}
+
+    def counters() -> FirmwareCounters:
+        return FirmwareCounters(node.e2e_errors, node.counter_jumps, node.missing_sensor_ticks)
+
+    def hook() -> None:
+        missing = node.missing_sensor_ticks
+        sensors_ok = missing == last["missing"]
+        last["missing"] = missing
+        if not node.telemetry:
+            return
+        t = node.telemetry[-1]
+        if t.tick == last["tick"]:  # the node answered a tick without running its control step
+            return
+        last["tick"] = t.tick
+        publisher.publish(t.tick, t, sensors_ok, counters, node.step_ns[-1])
 
     return hook

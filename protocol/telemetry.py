@@ -55,10 +55,39 @@ id  stream      body         fields
                              missing_sensor_ticks (ticks without fresh encoders and gyro) (cumulative)
 ==  ==========  ===========  =====================================================================
 
-Deadline misses are ``ticks_skipped + overruns``. Ids 1..31 are common or wmr streams; 32..63 are kept
-for the stepper's own (balance: pitch, pitch rate, gyro; structure: pantograph angle and torque; running
-mode), with the same header, so a reader skips a stream id it does not know. A new field or a changed
-layout is a new schema version; streams are never renumbered and retired ids stay listed here.
+Deadline misses are ``ticks_skipped + overruns``. Ids 1..31 are common or wmr streams; 32..63 are the
+stepper's own. A vehicle publishes its streams (:data:`VEHICLE_STREAMS`): the wmr 1..7, the stepper the
+common ``timing`` and ``bus`` (6, 7) and 32..36. Every stream has the same header, so a reader skips a
+stream id it does not know. A new field or a changed layout is a new schema version; a new stream id is
+not (the stepper's were added in version 1); streams are never renumbered and retired ids stay listed here.
+
+Stepper streams (paper 2). Sagittal plane, x forward, z up (protocol/vsbot.dbc): pitch positive when the
+front rises, psi (pantograph shear) positive when it moves the beam forward over the axles, torques
+positive rolling forward. The side view's frame is the firmware's belief: x from the rear axle's
+odometry (0 where the firmware started, ``rear_x_m = r (phi_rear + psi - pitch)``), z = 0 on the floor:
+
+==  ===============  ========  ==================================================================
+id  stream           body      fields
+==  ===============  ========  ==================================================================
+32  balance          ``<3f``   pitch_rad, pitch_rate_radps (gyro less its bias), gyro_bias_radps
+                               (the attitude's bias estimate, learnt at standstill on four wheels)
+33  structure        ``<2f``   psi_rad (pantograph shear), struct_nm (commanded structure torque)
+34  stepper_state    ``<4B``   mode (:data:`STEPPER_MODES`), phase (:data:`TRAVERSE_PHASES`, 255 =
+                               :data:`NO_PHASE`: no traverse), four_wheels_down (0/1: the controller
+                               expects four wheels down), sensors_ok (0/1: this tick's encoder and gyro
+                               frames arrived valid)
+35  stepper_torques  ``<2f``   front_nm, rear_nm (commanded wheel-pair torques)
+36  side             ``<14f``  rear_axle_x_m, rear_axle_z_m, front_axle_x_m, front_axle_z_m,
+                               rear_pivot_x_m, rear_pivot_z_m, front_pivot_x_m, front_pivot_z_m (the
+                               beam's pivots), rear_link_x_m, rear_link_z_m, front_link_x_m,
+                               front_link_z_m (the lower link's ends on the legs), step_face_x_m (NaN:
+                               no traverse), height_m (detected step height; NaN before the front
+                               touches down on it)
+==  ===============  ========  ==================================================================
+
+``side``: rear_axle_x_m is the rear axle's odometry; the rear axle is at wheel-radius height while the
+step height is unknown, afterwards the front axle is taken as on the step (z = r + height) and the rear
+one B sin(pitch) below it. The wheels are circles of :data:`STEPPER_WHEEL_RADIUS_M` about the axles.
 """
 
 from __future__ import annotations
@@ -121,6 +150,32 @@ STREAMS: tuple[StreamSpec, ...] = (
         ),
     ),
     StreamSpec(7, "bus", "<f3I", ("bus_load", "e2e_errors", "counter_jumps", "missing_sensor_ticks")),
+    # -- the stepper's (32..63) ---------------------------------------------------------------------------
+    StreamSpec(32, "balance", "<3f", ("pitch_rad", "pitch_rate_radps", "gyro_bias_radps")),
+    StreamSpec(33, "structure", "<2f", ("psi_rad", "struct_nm")),
+    StreamSpec(34, "stepper_state", "<4B", ("mode", "phase", "four_wheels_down", "sensors_ok")),
+    StreamSpec(35, "stepper_torques", "<2f", ("front_nm", "rear_nm")),
+    StreamSpec(
+        36,
+        "side",
+        "<14f",
+        (
+            "rear_axle_x_m",
+            "rear_axle_z_m",
+            "front_axle_x_m",
+            "front_axle_z_m",
+            "rear_pivot_x_m",
+            "rear_pivot_z_m",
+            "front_pivot_x_m",
+            "front_pivot_z_m",
+            "rear_link_x_m",
+            "rear_link_z_m",
+            "front_link_x_m",
+            "front_link_z_m",
+            "step_face_x_m",
+            "height_m",
+        ),
+    ),
 )
 STREAM_BY_NAME = {s.name: s for s in STREAMS}
 STREAM_BY_ID = {s.stream_id: s for s in STREAMS}
@@ -128,6 +183,25 @@ STREAM_BY_ID = {s.stream_id: s for s in STREAMS}
 CONTROLLER_STATES = {0: "IDLE", 1: "TRACKING", 2: "HOLDING", 3: "FAILSAFE"}
 # Paper 1, Table 1: the body's diameter (= track width) [m], for drawing the robot's outline.
 WMR_BODY_DIAMETER_M = 0.5
+
+COMMON_STREAMS = ("timing", "bus")
+WMR_STREAMS = ("pose", "errors", "torques", "estimator", "state", *COMMON_STREAMS)
+STEPPER_OWN_STREAMS = ("balance", "structure", "stepper_state", "stepper_torques", "side")
+STEPPER_STREAMS = (*STEPPER_OWN_STREAMS, *COMMON_STREAMS)
+VEHICLE_STREAMS = {"wmr": WMR_STREAMS, "stepper": STEPPER_STREAMS}
+# The stepper's running modes and traverse phases by number (firmware.core.stepper_modes.StepperMode and
+# firmware.core.stepper_traverse.TraversePhase; a test keeps them equal). NO_PHASE: no traverse running.
+STEPPER_MODES = {0: "FOUR_WHEEL", 1: "SWING_UP", 2: "TWO_WHEEL", 3: "LANDING", 4: "SAFE"}
+TRAVERSE_PHASES = {0: "APPROACH", 1: "SWING_UP", 2: "DRIVE", 3: "LAND", 4: "TOUCHED_DOWN", 5: "STANCE", 6: "CLIMB",
+                   7: "ON_TOP"}  # fmt: skip
+NO_PHASE = 255
+# Paper 2's robot as the firmware's nominal model has it [m], for drawing the side view
+# (firmware.core.stepper_params.NOMINAL; a test keeps them equal).
+STEPPER_WHEEL_RADIUS_M = 0.10
+STEPPER_WHEELBASE_M = 0.30
+# The flat columns of a stepper run's per-tick array (groundstation.rerun_view.write_stepper_rrd): the tick,
+# then every stepper stream's fields in the order of STEPPER_STREAMS (timing and bus left out).
+STEPPER_COLUMNS: tuple[str, ...] = ("tick", *(f for s in STEPPER_OWN_STREAMS for f in STREAM_BY_NAME[s].fields))
 
 # header + body in one struct per stream: one pack call per sample on the firmware's side.
 _PACKERS = {s.stream_id: struct.Struct("<BBHII" + s.body[1:]) for s in STREAMS}
@@ -250,3 +324,27 @@ SERIES_ENTITIES = {
 ENTITY_STATE_SUMMARY = f"{ENTITY_STATE}/summary"
 ENTITY_STATE_LOG = f"{ENTITY_STATE}/log"
 ENTITY_CONTROLLER_STATE = f"{ENTITY_STATE}/controller_state"
+
+# The stepper's (same timeline; ``timing`` and ``bus`` as above, ``state/summary`` and ``state/log`` too).
+ENTITY_SIDE = "side"  # side view, sagittal plane x forward z up, drawn at y = 0 (metres)
+ENTITY_SIDE_ROBOT = f"{ENTITY_SIDE}/robot"  # beam, legs and lower link (line strips), latest only
+ENTITY_SIDE_WHEELS = f"{ENTITY_SIDE}/wheels"  # both wheels (circles), latest only
+ENTITY_SIDE_TERRAIN = f"{ENTITY_SIDE}/terrain"  # the floor, and the step once its face (and height) is known
+ENTITY_BALANCE = "balance"  # pitch_rad, pitch_rate_radps
+ENTITY_STRUCTURE = "structure"  # psi_rad
+ENTITY_GYRO = "gyro"  # bias_radps
+ENTITY_STEPPER_MODE = f"{ENTITY_STATE}/mode"  # scalar: the STEPPER_MODES number
+ENTITY_TRAVERSE_PHASE = f"{ENTITY_STATE}/phase"  # scalar: TRAVERSE_PHASES number, -1 without a traverse
+ENTITY_FOUR_WHEELS_DOWN = f"{ENTITY_STATE}/four_wheels_down"  # scalar 0/1
+STEPPER_SERIES_ENTITIES = {
+    "pitch_rad": f"{ENTITY_BALANCE}/pitch_rad",
+    "pitch_rate_radps": f"{ENTITY_BALANCE}/pitch_rate_radps",
+    "gyro_bias_radps": f"{ENTITY_GYRO}/bias_radps",
+    "psi_rad": f"{ENTITY_STRUCTURE}/psi_rad",
+    "front_nm": f"{ENTITY_TORQUES}/front_nm",
+    "rear_nm": f"{ENTITY_TORQUES}/rear_nm",
+    "struct_nm": f"{ENTITY_TORQUES}/struct_nm",
+    "mode": ENTITY_STEPPER_MODE,
+    "phase": ENTITY_TRAVERSE_PHASE,
+    "four_wheels_down": ENTITY_FOUR_WHEELS_DOWN,
+}

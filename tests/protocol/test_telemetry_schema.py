@@ -7,6 +7,9 @@ import struct
 
 import pytest
 
+from firmware.core.stepper_modes import StepperMode
+from firmware.core.stepper_params import NOMINAL
+from firmware.core.stepper_traverse import TraversePhase
 from firmware.core.wmr_controller import WmrMode
 from firmware.core.wmr_model import NominalWmr
 from protocol import telemetry as tm
@@ -29,10 +32,43 @@ def test_every_stream_round_trips(spec):
     assert len(tm.encode(spec.name, 7, values, period_us=1000, boot_id=1)) == 12 + struct.calcsize(spec.body)
 
 
-def test_stream_ids_and_names_are_unique_and_leave_the_stepper_range_free():
+def test_stream_ids_and_names_are_unique_and_the_stepper_keeps_to_its_range():
     ids = [s.stream_id for s in tm.STREAMS]
-    assert len(set(ids)) == len(ids) and all(1 <= i < 32 for i in ids)
+    assert len(set(ids)) == len(ids) and all(1 <= i < 64 for i in ids)
     assert len({s.name for s in tm.STREAMS}) == len(ids)
+    for name in tm.STEPPER_OWN_STREAMS:
+        assert 32 <= tm.STREAM_BY_NAME[name].stream_id < 64, name
+    for name in tm.WMR_STREAMS:
+        assert tm.STREAM_BY_NAME[name].stream_id < 32, name
+    # Every stream belongs to a vehicle; the common ones to both.
+    assert set(tm.WMR_STREAMS) | set(tm.STEPPER_STREAMS) == set(tm.STREAM_BY_NAME)
+    assert set(tm.WMR_STREAMS) & set(tm.STEPPER_STREAMS) == set(tm.COMMON_STREAMS)
+
+
+def test_the_wmr_streams_keep_their_ids_and_layouts_in_schema_version_1():
+    """Adding the stepper's streams changed nothing a version-1 reader of the wmr relies on."""
+    assert tm.SCHEMA_VERSION == 1
+    layout = {s.name: (s.stream_id, s.body) for s in tm.STREAMS if s.stream_id < 32}
+    assert layout == {"pose": (1, "<6d2f"), "errors": (2, "<7f"), "torques": (3, "<2f"), "estimator": (4, "<3f"),
+                      "state": (5, "<4BI2HB3x"), "timing": (6, "<4f3I"), "bus": (7, "<f3I")}  # fmt: skip
+
+
+def test_stepper_golden_bytes():
+    payload = tm.encode("stepper_state", 0x10, (2, tm.NO_PHASE, 0, 1), period_us=1000, boot_id=7)
+    assert payload == bytes.fromhex("01 22 e803 07000000 10000000 02 ff 00 01")
+    assert tm.decode(payload).values == {"mode": 2, "phase": 255, "four_wheels_down": 0, "sensors_ok": 1}
+    balance = tm.encode("balance", 1, (0.5, -1.0, 0.25), period_us=1000, boot_id=7)
+    assert balance[:2] == bytes([1, 32]) and balance[12:] == struct.pack("<3f", 0.5, -1.0, 0.25)
+    side = tm.STREAM_BY_NAME["side"]
+    assert (side.stream_id, side.body, len(side.fields)) == (36, "<14f", 14)
+    assert side.fields[-2:] == ("step_face_x_m", "height_m")
+
+
+def test_stepper_columns_are_the_tick_then_the_stepper_streams_fields():
+    fields = [f for name in tm.STEPPER_OWN_STREAMS for f in tm.STREAM_BY_NAME[name].fields]
+    assert ("tick", *fields) == tm.STEPPER_COLUMNS
+    assert len(set(tm.STEPPER_COLUMNS)) == len(tm.STEPPER_COLUMNS)
+    assert set(tm.STEPPER_SERIES_ENTITIES) <= set(tm.STEPPER_COLUMNS)
 
 
 def test_unknown_version_stream_and_bad_length_are_refused_with_reasons():
@@ -59,3 +95,8 @@ def test_keys():
 def test_tables_mirror_the_firmware():
     assert {m.value: m.name for m in WmrMode} == tm.CONTROLLER_STATES
     assert math.isclose(tm.WMR_BODY_DIAMETER_M, NominalWmr().D)
+    assert {m.value: m.name for m in StepperMode} == tm.STEPPER_MODES
+    assert {p.value: p.name for p in TraversePhase} == tm.TRAVERSE_PHASES
+    assert tm.NO_PHASE not in tm.TRAVERSE_PHASES and 0 <= tm.NO_PHASE <= 255
+    assert math.isclose(tm.STEPPER_WHEEL_RADIUS_M, NOMINAL.wheel_radius_m)
+    assert math.isclose(tm.STEPPER_WHEELBASE_M, NOMINAL.wheelbase_m)
