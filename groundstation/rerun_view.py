@@ -13,6 +13,16 @@ holds, so a recording opened later with ``rerun FILE.rrd`` looks like the live v
 
 When the firmware restarts (a new boot id, or the tick going back) the live view continues on the same
 timeline: the new boot's sim time starts where the old one ended, and the state log says so.
+
+The stepper (paper 2) has its own layout, :func:`stepper_blueprint` (the live logger sends it when the first
+stepper stream arrives; :func:`write_stepper_rrd` saves a run's arrays with it):
+
+- a side view (the sagittal plane, x forward, z up, drawn at y = 0 in a 3D view seen from the robot's right:
+  a 2D view would draw z downwards): the beam, legs and lower link where the firmware believes they are,
+  both wheels, the floor, and the step once the traverse knows its face (and, after the touch-down, height);
+- time series of pitch and pitch rate, the shear psi, the three torques;
+- a mode panel (running mode, traverse phase, four wheels down, sensors) and the state log; the mode and
+  phase numbers, gyro bias, loop timing and CAN bus counters in tabs.
 """
 
 from __future__ import annotations
@@ -37,6 +47,13 @@ _OUTLINE_POINTS = 33
 _REF_COLOR = (120, 120, 255)
 _ACTUAL_COLOR = (255, 140, 0)
 _ROBOT_COLOR = (40, 200, 40)
+_WHEEL_COLOR = (90, 90, 90)
+_TERRAIN_COLOR = (150, 110, 70)
+SIDE_SNAPSHOT_S = 0.02  # a run's arrays: the side view every this much sim time (the live view: every sample)
+FLOOR_BEHIND_M = 0.5  # the floor drawn from this far behind the start
+STEP_DEPTH_DRAWN_M = 0.8  # the step's top drawn this far past its face
+FLOOR_AHEAD_M = 2.0  # without a known step, the floor drawn this far ahead of the start
+STEP_FACE_MARK_M = 0.04  # a face of unknown height: a mark this high
 
 
 def blueprint() -> rrb.Blueprint:
@@ -158,13 +175,24 @@ class SampleLogger:
     _ref: _Path = field(default_factory=_Path)
     _actual: _Path = field(default_factory=_Path)
     _state: tuple | None = None
+    _styled: set = field(default_factory=set)  # the vehicles whose static styles (and blueprint) went out
+    _terrain: tuple | None = None
+
+    def _style(self, vehicle: str) -> None:
+        if vehicle in self._styled:
+            return
+        self._styled.add(vehicle)
+        if vehicle == "wmr":
+            self.rec.log(tm.ENTITY_MAP, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)  # ENU: x east, y north
+            log_series_styles(self.rec)
+        else:
+            log_stepper_styles(self.rec)
+            self.rec.send_blueprint(stepper_blueprint())
 
     def log(self, sample: tm.TelemetrySample) -> None:
         """Log one sample at its sim time (continuing across restarts)."""
         if self._boot is None:
             self._boot = sample.boot_id
-            self.rec.log(tm.ENTITY_MAP, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)  # ENU: x east, y north
-            log_series_styles(self.rec)
             self._text(
                 sample.sim_time_s, f"{self.robot_id}: first sample at tick {sample.tick} (boot {sample.boot_id:08x})"
             )
@@ -176,6 +204,7 @@ class SampleLogger:
             self._ref.clear()
             self._actual.clear()
             self._state = None
+            self._terrain = None
             self._next_snapshot_s = -math.inf
             self._text(
                 self._offset_s + sample.sim_time_s,
@@ -190,6 +219,12 @@ class SampleLogger:
         v = sample.values
         self.samples += 1
         self.streams_seen.add(sample.stream)
+        if sample.stream in _STEPPER_OWN:
+            self._style("stepper")
+            self._log_stepper(t_s, sample.stream, v)
+            return
+        if sample.stream not in tm.COMMON_STREAMS:
+            self._style("wmr")
         if sample.stream == "pose":
             self._ref.add(v["x_r_m"], v["y_r_m"])
             self._actual.add(v["x_m"], v["y_m"])
@@ -220,13 +255,41 @@ class SampleLogger:
                 if entity is not None:
                     self.rec.log(entity, rr.Scalars(float(value)))
 
+    def _log_stepper(self, t_s: float, stream: str, v: dict) -> None:
+        if stream == "side":
+            strips, wheels = stepper_side_strips(v)
+            self.rec.log(tm.ENTITY_SIDE_ROBOT, rr.LineStrips3D(strips, colors=_ROBOT_COLOR, radii=0.006))
+            self.rec.log(tm.ENTITY_SIDE_WHEELS, rr.LineStrips3D(wheels, colors=_WHEEL_COLOR, radii=0.004))
+            terrain = _terrain_key(v["step_face_x_m"], v["height_m"])
+            if terrain != self._terrain:
+                self.rec.log(tm.ENTITY_SIDE_TERRAIN, rr.LineStrips3D(terrain_strips(*terrain), colors=_TERRAIN_COLOR,
+                                                                      radii=0.004))  # fmt: skip
+                self._terrain = terrain
+        elif stream == "stepper_state":
+            phase = v["phase"]
+            self.rec.log(tm.ENTITY_STEPPER_MODE, rr.Scalars(float(v["mode"])))
+            self.rec.log(tm.ENTITY_TRAVERSE_PHASE, rr.Scalars(-1.0 if phase == tm.NO_PHASE else float(phase)))
+            self.rec.log(tm.ENTITY_FOUR_WHEELS_DOWN, rr.Scalars(float(v["four_wheels_down"])))
+            terrain = self._terrain or _terrain_key(math.nan, math.nan)  # the step as the last side sample had it
+            state = (v["mode"], phase, v["four_wheels_down"], v["sensors_ok"], terrain)
+            if state != self._state:
+                text = stepper_state_text(*state[:4], *terrain)
+                self.rec.log(tm.ENTITY_STATE_SUMMARY, rr.TextDocument(text, media_type="text/markdown"))
+                self._text(t_s, text.replace("**", "").replace("\n\n", ", "))
+                self._state = state
+        else:
+            for name, value in v.items():
+                entity = tm.STEPPER_SERIES_ENTITIES.get(name)
+                if entity is not None:
+                    self.rec.log(entity, rr.Scalars(float(value)))
+
     def _snapshot(self) -> None:
         self.rec.log(tm.ENTITY_REFERENCE_PATH, rr.LineStrips3D(self._ref.strip(), colors=_REF_COLOR, radii=0.005))
         self.rec.log(tm.ENTITY_ACTUAL_PATH, rr.LineStrips3D(self._actual.strip(), colors=_ACTUAL_COLOR, radii=0.005))
 
     def finish(self) -> None:
         """The final path (whatever arrived after the last snapshot)."""
-        if self.samples:
+        if self.samples and "wmr" in self._styled:
             self.rec.set_time(tm.RERUN_TIMELINE, duration=self._last_time_s)
             self._snapshot()
 
@@ -284,6 +347,187 @@ def write_run_rrd(path, array: np.ndarray, columns: tuple[str, ...], period_s: f
     rec.save(str(path), default_blueprint=blueprint())
     rec.send_recording_name(name)
     log_run_arrays(rec, array, columns, period_s)
+    rec.flush()
+    rec.disconnect()
+
+
+# -- the stepper --------------------------------------------------------------------------------------------
+
+_STEPPER_OWN = frozenset(tm.STEPPER_OWN_STREAMS)
+STEPPER_SERIES_COLORS = {
+    "pitch_rad": (228, 26, 28), "pitch_rate_radps": (55, 126, 184), "psi_rad": (152, 78, 163),
+    "front_nm": (228, 26, 28), "rear_nm": (55, 126, 184), "struct_nm": (77, 175, 74),
+    "gyro_bias_radps": (255, 127, 0), "mode": (228, 26, 28), "phase": (55, 126, 184),
+    "four_wheels_down": (77, 175, 74),
+}  # fmt: skip
+
+
+def log_stepper_styles(rec: rr.RecordingStream) -> None:
+    """Static: the side view's axes (x forward, z up) and the stepper series' colours and names."""
+    rec.log(tm.ENTITY_SIDE, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    for name, color in STEPPER_SERIES_COLORS.items():
+        rec.log(tm.STEPPER_SERIES_ENTITIES[name], rr.SeriesLines(colors=[color], names=[name]), static=True)
+
+
+def stepper_blueprint() -> rrb.Blueprint:
+    """The stepper's layout: side view and mode panel on top, pitch, shear and torques below."""
+    side = rrb.Spatial3DView(
+        origin=tm.ENTITY_SIDE,
+        name="side view (x forward, z up, metres; the firmware's belief)",
+        # From the robot's right (-y) onto the x-z plane, the step's face in the middle of the picture.
+        eye_controls=rrb.EyeControls3D(
+            kind=rrb.Eye3DKind.Orbital, position=[0.8, -2.6, 0.3], look_target=[0.8, 0.0, 0.3], eye_up=[0, 0, 1]
+        ),
+    )
+    internals = rrb.Tabs(
+        rrb.TextLogView(origin=tm.ENTITY_STATE_LOG, name="state log"),
+        rrb.TimeSeriesView(origin=tm.ENTITY_STATE, name="mode, phase (-1: none), four wheels down"),
+        rrb.TimeSeriesView(origin=tm.ENTITY_GYRO, name="gyro bias estimate [rad/s]"),
+        rrb.TimeSeriesView(origin=tm.ENTITY_TIMING, name="loop timing"),
+        rrb.TimeSeriesView(origin=tm.ENTITY_BUS, name="CAN bus"),
+    )
+    top = rrb.Horizontal(
+        side,
+        rrb.Vertical(
+            rrb.TextDocumentView(origin=tm.ENTITY_STATE_SUMMARY, name="mode and state"), internals, row_shares=[1, 2]
+        ),
+        column_shares=[3, 2],
+    )
+    series = rrb.Grid(
+        rrb.TimeSeriesView(origin=tm.ENTITY_BALANCE, name="pitch [rad] (front up), pitch rate [rad/s]"),
+        rrb.TimeSeriesView(origin=tm.ENTITY_STRUCTURE, name="pantograph shear ψ [rad]"),
+        rrb.TimeSeriesView(origin=tm.ENTITY_TORQUES, name="torques: front, rear, structure [N·m]"),
+        grid_columns=3,
+    )
+    return rrb.Blueprint(
+        rrb.Vertical(top, series, row_shares=[3, 2]), rrb.TimePanel(state="expanded"), collapse_panels=True
+    )
+
+
+def _xz(x: float, z: float) -> tuple[float, float, float]:
+    return (float(x), 0.0, float(z))
+
+
+def stepper_side_strips(v, wheel_radius_m: float = tm.STEPPER_WHEEL_RADIUS_M) -> tuple[list, list]:
+    """(links, wheels) as 3D line strips at y = 0 from a ``side`` sample's values (a dict by field name):
+    the beam (pivot to pivot), both legs (axle to pivot), the lower link; each wheel a circle about its axle."""
+
+    def p(name: str) -> tuple[float, float, float]:
+        return _xz(v[f"{name}_x_m"], v[f"{name}_z_m"])
+
+    links = [
+        [p("rear_pivot"), p("front_pivot")],
+        [p("rear_axle"), p("rear_pivot")],
+        [p("front_axle"), p("front_pivot")],
+        [p("rear_link"), p("front_link")],
+    ]
+    angles = np.linspace(0.0, 2 * math.pi, _OUTLINE_POINTS)
+    wheels = []
+    for axle in ("rear_axle", "front_axle"):
+        x, z = float(v[f"{axle}_x_m"]), float(v[f"{axle}_z_m"])
+        wheels.append(np.column_stack([x + wheel_radius_m * np.cos(angles), np.zeros(_OUTLINE_POINTS),
+                                       z + wheel_radius_m * np.sin(angles)]))  # fmt: skip
+    return links, wheels
+
+
+def _terrain_key(step_face_x_m: float, height_m: float) -> tuple[float, float]:
+    """What the terrain drawing depends on, to the millimetre (NaN: unknown)."""
+    face = round(float(step_face_x_m), 3) if math.isfinite(step_face_x_m) else math.nan
+    height = round(float(height_m), 3) if math.isfinite(height_m) else math.nan
+    return face, height
+
+
+def terrain_strips(step_face_x_m: float, height_m: float) -> list:
+    """The floor (z = 0) and the step as line strips at y = 0 [m]: without a face, the floor alone; with a
+    face of unknown height, the floor to it and a mark :data:`STEP_FACE_MARK_M` high; with both, the profile."""
+    if not math.isfinite(step_face_x_m):
+        return [[_xz(-FLOOR_BEHIND_M, 0.0), _xz(FLOOR_AHEAD_M, 0.0)]]
+    face = float(step_face_x_m)
+    if not math.isfinite(height_m):
+        return [[_xz(-FLOOR_BEHIND_M, 0.0), _xz(face, 0.0)], [_xz(face, 0.0), _xz(face, STEP_FACE_MARK_M)]]
+    return [[_xz(-FLOOR_BEHIND_M, 0.0), _xz(face, 0.0), _xz(face, height_m), _xz(face + STEP_DEPTH_DRAWN_M, height_m)]]
+
+
+def stepper_state_text(
+    mode: int, phase: int, four_wheels_down: int, sensors_ok: int, step_face_x_m: float = math.nan,
+    height_m: float = math.nan,
+) -> str:  # fmt: skip
+    """The mode panel's markdown for a ``stepper_state`` sample (and the step as the side stream knows it)."""
+    mode, phase = int(mode), int(phase)
+    lines = [
+        f"**mode** {tm.STEPPER_MODES.get(mode, f'unknown ({mode})')}",
+        "**traverse** " + ("none" if phase == tm.NO_PHASE else tm.TRAVERSE_PHASES.get(phase, f"unknown ({phase})")),
+        f"**wheels** {'four down' if four_wheels_down else 'two (balancing or lifting)'}",
+        f"**sensors** {'ok' if sensors_ok else 'LOST'}",
+    ]
+    if math.isfinite(step_face_x_m):
+        height = f"{height_m:.3f} m" if math.isfinite(height_m) else "not detected yet"
+        lines.append(f"**step** face at x = {step_face_x_m:.3f} m, height {height}")
+    return "\n\n".join(lines)
+
+
+def log_stepper_arrays(rec: rr.RecordingStream, rows: np.ndarray, columns: tuple[str, ...], period_s: float) -> None:
+    """Log a stepper run's per-tick array to ``rec``, the live view's entity paths.
+
+    ``rows``: one row per tick, ``columns`` naming them; it needs the ``tick`` and the fields of
+    protocol.telemetry.STEPPER_COLUMNS (firmware.telemetry.stepper_rows makes exactly that). Time series as
+    columns (every row); the side view every :data:`SIDE_SNAPSHOT_S`; the terrain, the mode panel and the
+    state log when they change.
+    """
+    if len(rows) == 0:
+        return
+    col = {name: np.asarray(rows[:, i], dtype=np.float64) for i, name in enumerate(columns)}
+    missing = [name for name in tm.STEPPER_COLUMNS if name not in col]
+    if missing:
+        raise ValueError(f"stepper rows lack the columns {', '.join(missing)} (see protocol.telemetry.STEPPER_COLUMNS)")
+    ticks = col["tick"].astype(np.int64)
+    times = rr.TimeColumn(tm.RERUN_TIMELINE, duration=ticks * period_s)
+    log_stepper_styles(rec)
+    phase = np.where(col["phase"] == tm.NO_PHASE, -1.0, col["phase"])
+    for name, entity in tm.STEPPER_SERIES_ENTITIES.items():
+        values = phase if name == "phase" else col[name]
+        rec.send_columns(entity, indexes=[times], columns=rr.Scalars.columns(scalars=values))
+    side_fields = tm.STREAM_BY_NAME["side"].fields
+    every = max(1, round(SIDE_SNAPSHOT_S / period_s))
+    logger = SampleLogger(rec, robot_id="run")
+    previous_state = previous_terrain = None
+    for i in range(len(rows)):
+        t_s = ticks[i] * period_s
+        terrain = _terrain_key(col["step_face_x_m"][i], col["height_m"][i])
+        state = (*(int(col[f][i]) for f in ("mode", "phase", "four_wheels_down", "sensors_ok")), terrain)
+        if i % every and i != len(rows) - 1 and state == previous_state:
+            continue
+        rec.set_time(tm.RERUN_TIMELINE, duration=t_s)
+        side = {f: col[f][i] for f in side_fields}
+        if i % every == 0 or i == len(rows) - 1:
+            strips, wheels = stepper_side_strips(side)
+            rec.log(tm.ENTITY_SIDE_ROBOT, rr.LineStrips3D(strips, colors=_ROBOT_COLOR, radii=0.006))
+            rec.log(tm.ENTITY_SIDE_WHEELS, rr.LineStrips3D(wheels, colors=_WHEEL_COLOR, radii=0.004))
+        if terrain != previous_terrain:
+            rec.log(tm.ENTITY_SIDE_TERRAIN, rr.LineStrips3D(terrain_strips(*terrain), colors=_TERRAIN_COLOR,
+                                                             radii=0.004))  # fmt: skip
+            previous_terrain = terrain
+        if state != previous_state:
+            text = stepper_state_text(*state[:4], *terrain)
+            rec.log(tm.ENTITY_STATE_SUMMARY, rr.TextDocument(text, media_type="text/markdown"))
+            logger._text(t_s, f"tick {ticks[i]}: " + text.replace("**", "").replace("\n\n", ", "))
+            previous_state = state
+
+
+def write_stepper_rrd(
+    path, rows: np.ndarray, columns: tuple[str, ...] = tm.STEPPER_COLUMNS, period_s: float = 0.001,
+    name: str = "stepper",
+) -> None:  # fmt: skip
+    """A ``.rrd`` of a stepper run with the live view's entity paths and :func:`stepper_blueprint`.
+
+    ``rows``/``columns``: as :func:`log_stepper_arrays` (``firmware.telemetry.stepper_rows(node.telemetry)``
+    and protocol.telemetry.STEPPER_COLUMNS); ``period_s``: the control period (sim time = tick x period);
+    ``name``: the recording's id and name.
+    """
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=name)
+    rec.save(str(path), default_blueprint=stepper_blueprint())
+    rec.send_recording_name(name)
+    log_stepper_arrays(rec, rows, columns, period_s)
     rec.flush()
     rec.disconnect()
 
