@@ -64,6 +64,20 @@ class StepperFirmwareNode:
     def mode(self) -> StepperMode:
         return self.state.mode
 
+    @property
+    def sensor_timeout_s(self) -> float:
+        return self.timing.lockstep_sensor_timeout_s if self.lockstep else self.timing.sensor_timeout_s
+
+    def sensors_lost(self) -> list[can.Message]:
+        """The process saw no valid frame for ``sensor_timeout_s``: SAFE latched, every motor disabled (the
+        shear's encoder is silent too, so SAFE's gentle recentring has nothing to act on)."""
+        if not self.state.safe:
+            self.state = self.state._replace(safe=True, safe_reason="sensor frames lost")
+            self.inputs.append((self.last_tick, "sensors_lost", ()))
+            self.events.append("sensor frames lost: SAFE")
+        stop = ctl.StepperCommand(False, False, 0.0, 0.0, 0.0)
+        return [self._command(stop, (self.last_tick + 1) % 16), self.heartbeat()]
+
     def request_traverse(self, request: ctl.TraverseRequest) -> str | None:
         """Queue a traverse for the next tick; returns the refusal (and queues nothing) if it cannot start."""
         refusal = ctl.traverse_refusal(self.state, request)

@@ -18,8 +18,9 @@ from vsbot.commands import demo as demo_commands
 from vsbot.commands import gcs as gcs_commands
 from vsbot.commands import replay as replay_commands
 from vsbot.commands import runs as runs_commands
+from vsbot.commands import stepper as stepper_commands
 from vsbot.commands import wmr as wmr_commands
-from vsbot.commands.errors import UserError
+from vsbot.commands.errors import UserError, positive_int
 from vsbot.wmr_run import RunError
 
 EXIT_USAGE = 2
@@ -39,16 +40,6 @@ def _positive_float(text: str) -> float:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
     if not value > 0 or value == float("inf"):
         raise argparse.ArgumentTypeError(f"{text!r} must be a positive finite number")
-    return value
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"{text!r} must be positive")
     return value
 
 
@@ -229,7 +220,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--rate", type=_positive_float, default=1000.0, metavar="HZ", help="control rate (default 1000)"
     )
     busload.add_argument(
-        "--bitrate", type=_positive_int, default=1_000_000, metavar="BPS", help="bus bitrate in bit/s (default 1000000)"
+        "--bitrate", type=positive_int, default=1_000_000, metavar="BPS", help="bus bitrate in bit/s (default 1000000)"
     )
     busload.add_argument("--json", action="store_true", help="print one JSON object (loads as fractions 0..1)")
     busload.set_defaults(handler=cmd_can_busload)
@@ -251,10 +242,10 @@ def build_parser() -> argparse.ArgumentParser:
         ),
     )
     bench_bus.add_argument(
-        "--frames", type=_positive_int, default=100_000, help="frames per one-way run (default 100000)"
+        "--frames", type=positive_int, default=100_000, help="frames per one-way run (default 100000)"
     )
-    bench_bus.add_argument("--rounds", type=_positive_int, default=3_000, help="ticks per ping-pong run (default 3000)")
-    bench_bus.add_argument("--repeat", type=_positive_int, default=3, help="runs of each measurement (default 3)")
+    bench_bus.add_argument("--rounds", type=positive_int, default=3_000, help="ticks per ping-pong run (default 3000)")
+    bench_bus.add_argument("--repeat", type=positive_int, default=3, help="runs of each measurement (default 3)")
     bench_bus.add_argument("--json", action="store_true", help="print one JSON object")
     bench_bus.set_defaults(handler=cmd_bench_bus)
     bench_loop = bench_commands.add_parser(
@@ -266,7 +257,7 @@ def build_parser() -> argparse.ArgumentParser:
             "control-step time p50/p99 in microseconds, medians over --repeat runs."
         ),
     )
-    bench_loop.add_argument("--repeat", type=_positive_int, default=3, help="runs of each measurement (default 3)")
+    bench_loop.add_argument("--repeat", type=positive_int, default=3, help="runs of each measurement (default 3)")
     bench_loop.add_argument("--json", action="store_true", help="print one JSON object")
     bench_loop.set_defaults(handler=cmd_bench_loop)
     bench_replay = bench_commands.add_parser(
@@ -278,9 +269,9 @@ def build_parser() -> argparse.ArgumentParser:
             "compare every frame); reports frames per second, medians over the runs."
         ),
     )
-    bench_replay.add_argument("--repeat", type=_positive_int, default=5, help="replays to median over (default 5)")
+    bench_replay.add_argument("--repeat", type=positive_int, default=5, help="replays to median over (default 5)")
     bench_replay.add_argument(
-        "--ticks", type=_positive_int, default=None, help="record this many ticks (default: the whole scenario)"
+        "--ticks", type=positive_int, default=None, help="record this many ticks (default: the whole scenario)"
     )
     bench_replay.add_argument("--json", action="store_true", help="print one JSON object")
     bench_replay.set_defaults(handler=cmd_bench_replay)
@@ -294,8 +285,8 @@ def build_parser() -> argparse.ArgumentParser:
             "deadline_miss_ratio and control_step_p99_us for both, medians over --repeat runs."
         ),
     )
-    bench_telemetry.add_argument("--ticks", type=_positive_int, default=5000, help="ticks per run (default 5000)")
-    bench_telemetry.add_argument("--repeat", type=_positive_int, default=3, help="runs of each (default 3)")
+    bench_telemetry.add_argument("--ticks", type=positive_int, default=5000, help="ticks per run (default 5000)")
+    bench_telemetry.add_argument("--repeat", type=positive_int, default=3, help="runs of each (default 3)")
     bench_telemetry.add_argument("--json", action="store_true", help="print one JSON object")
     bench_telemetry.set_defaults(handler=cmd_bench_telemetry)
 
@@ -304,6 +295,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo_commands.register(commands)
     replay_commands.register(commands)
     runs_commands.register(commands)
+    stepper_commands.register(commands)
     return parser
 
 

@@ -62,11 +62,14 @@ def run_lockstep(
     bus_spec: str | None = None,
     record_frames: bool = True,
     between_ticks: Callable[[int], None] | None = None,
+    until: Callable[[], bool] | None = None,
 ) -> LockstepResult:
     """Run ``ticks`` control periods; the plant and firmware keep their own records (truth, telemetry).
 
     ``between_ticks(tick)`` runs after the firmware answered ``tick``, where the firmware process applies
     its asynchronous inputs (MAVLink requests): a driver of the vehicle in one process, deterministic.
+    ``until()``, checked after each tick, ends the run early when it returns True (``ticks`` is then a
+    limit); ``result.ticks`` is the number run.
     """
     spec = bus_spec or f"virtual:vsbot-lockstep-{next(_channel_ids)}"
     plant_bus = open_bus(spec, receive_own_messages=False)
@@ -93,6 +96,9 @@ def run_lockstep(
                     answered |= plant.take_command(message)
             result.missed_commands += not answered
             plant.advance()
+            if until is not None and until():
+                result.ticks = tick + 1
+                break
     finally:
         plant_bus.shutdown()
         firmware_bus.shutdown()

@@ -13,7 +13,7 @@ SUBCOMMANDS = {
     "can": ["busload"], "bench": ["bus", "loop", "replay", "telemetry"],
     "plant": [], "firmware": [], "up": [], "paper": [],
     "gcs": ["status", "mission", "arm", "disarm", "mode", "start", "param", "wait", "watch", "mode-map"],
-    "demo": [], "runs": [], "replay": [],
+    "demo": [], "runs": [], "replay": [], "stepper-trials": [],
 }  # fmt: skip
 COMMANDS = [[group, command] for group, commands in SUBCOMMANDS.items() for command in commands] + [
     [group] for group, commands in SUBCOMMANDS.items() if not commands
@@ -23,7 +23,7 @@ COMMANDS = [[group, command] for group, commands in SUBCOMMANDS.items() for comm
 def test_help_lists_only_working_subcommands() -> None:
     result = run_vsbot("--help")
     assert result.returncode == 0
-    listed = {m.group(1) for line in result.stdout.splitlines() if (m := re.match(r"^ {4}(\S+) {2,}", line))}
+    listed = {m.group(1) for line in result.stdout.splitlines() if (m := re.match(r"^ {4}(\S+)(?: {2,}|$)", line))}
     assert listed == set(SUBCOMMANDS)
 
 

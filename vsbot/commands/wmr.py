@@ -104,8 +104,9 @@ def add_node_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--vehicle",
         required=True,
-        choices=["wmr", "wmr-mj"],
-        help="the robot: wmr, or wmr-mj for its MuJoCo plant (contacts, slip; the firmware is the same)",
+        choices=["wmr", "wmr-mj", "stepper"],
+        help="the robot: wmr, or wmr-mj for its MuJoCo plant (contacts, slip; the firmware is the same), or "
+        "stepper (paper 2's step-climbing robot; its options below)",
     )
     parser.add_argument(
         "--scenario",
@@ -229,6 +230,11 @@ class _RecordingBus:
 def cmd_plant(args: argparse.Namespace) -> int:
     from plant_sim.wmr_process import run_plant
 
+    if args.vehicle == "stepper":
+        from vsbot.commands.stepper import cmd_stepper_plant
+
+        return cmd_stepper_plant(args)
+
     case = _case(args)
     lockstep = not args.realtime
     plant = wmr_run.make_plant(case, lockstep=lockstep)
@@ -257,6 +263,10 @@ def cmd_firmware(args: argparse.Namespace) -> int:
     from firmware.telemetry import after_tick_hook
     from firmware.wmr_process import run_firmware
 
+    if args.vehicle == "stepper":
+        from vsbot.commands.stepper import cmd_stepper_firmware
+
+        return cmd_stepper_firmware(args)
     case = _case(args)
     scenario = _scenario(args)
     if scenario is None and args.no_mavlink:
@@ -511,6 +521,10 @@ def _serve(args: argparse.Namespace, case: wmr_cases.WmrCase) -> int:
 
 
 def cmd_up(args: argparse.Namespace) -> int:
+    if args.vehicle == "stepper":
+        from vsbot.commands.stepper import cmd_stepper_up
+
+        return cmd_stepper_up(args)
     if args.scenario is None and not args.waypoints:
         return _serve(args, _case(args))
     args.scenario = args.scenario or "paper"
@@ -629,10 +643,13 @@ def cmd_paper(args: argparse.Namespace) -> int:
 
 
 def register(commands) -> None:
+    from vsbot.commands.stepper import add_stepper_arguments
+
     plant = commands.add_parser(
         "plant",
         help="run the plant simulator as its own process (the robot's motor driver, gyro and physics)",
-        description="The wmr plant: eq. (5) physics, encoders, gyro, motor driver; it is the time master.",
+        description="The plant: the wmr's eq. (5) physics (or MuJoCo, wmr-mj), or the stepper's MuJoCo model with "
+        "a step; encoders, gyro, motor drivers. It is the time master.",
     )
     add_node_arguments(plant)
     timing = plant.add_mutually_exclusive_group()
@@ -641,16 +658,20 @@ def register(commands) -> None:
     plant.add_argument(
         "--wait-firmware", type=float, default=30.0, metavar="S", help="seconds to wait for the firmware (default 30)"
     )
+    add_stepper_arguments(plant)
     plant.set_defaults(handler=cmd_plant)
 
     firmware = commands.add_parser(
         "firmware",
         help="run the firmware as its own process (estimator, path generator, VSC or Kanayama, failsafe)",
-        description="The wmr firmware: it sees only CAN frames and answers every tick with wheel torques.",
+        description="The firmware: it sees only CAN frames and answers every tick with motor torques. wmr: "
+        "estimator, path generator, VSC or Kanayama, MAVLink. stepper: attitude, balancer, step traverse "
+        "(--traverse; no MAVLink yet).",
     )
     add_node_arguments(firmware)
     add_mavlink_arguments(firmware)
     add_telemetry_arguments(firmware)
+    add_stepper_arguments(firmware)
     firmware.set_defaults(handler=cmd_firmware)
 
     up = commands.add_parser(
@@ -662,7 +683,10 @@ def register(commands) -> None:
             "serving MAVLink ground stations (vsbot gcs, MAVProxy, QGroundControl, MAVSDK) on the printed ports."
         ),
     )
-    up.add_argument("--vehicle", required=True, choices=["wmr", "wmr-mj"], help="wmr, or wmr-mj: its MuJoCo plant")
+    up.add_argument(
+        "--vehicle", required=True, choices=["wmr", "wmr-mj", "stepper"],
+        help="wmr, or wmr-mj: its MuJoCo plant; stepper: pass the step (--traverse) and stop on top",
+    )  # fmt: skip
     up.add_argument(
         "--scenario",
         choices=wmr_run.SCENARIOS,
@@ -680,6 +704,7 @@ def register(commands) -> None:
         "--can-log-format", choices=sorted(run_folder.CAN_LOG_FORMATS), default=run_folder.DEFAULT_CAN_LOG_FORMAT,
         help="the run's CAN log: blf (default), asc, or log (candump)",
     )  # fmt: skip
+    add_stepper_arguments(up)
     up.set_defaults(handler=cmd_up)
 
     paper = commands.add_parser(

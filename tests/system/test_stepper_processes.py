@@ -1,0 +1,38 @@
+"""The stepper as two OS processes over the default bus (vsbot-zenoh), as a user starts them."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from tests.conftest import run_vsbot
+from vsbot.bench.bus_bench import free_port
+
+
+@pytest.mark.slow
+def test_up_passes_the_step_as_two_processes_and_stops_both(tmp_path) -> None:
+    bus = f"zenoh:tcp/127.0.0.1:{free_port()}"
+    result = run_vsbot("up", "--vehicle", "stepper", "--bus", bus, "--runs", str(tmp_path), timeout=280)
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
+    (run_dir,) = tmp_path.iterdir()
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    assert metrics["result"] == "on top" and metrics["phase"] == "ON_TOP"
+    assert abs(metrics["detected_height_m"] - 0.12) < 0.005  # measured +2.2 mm
+    assert (metrics["firmware_exit"], metrics["plant_exit"]) == (0, 0)
+    firmware = json.loads((run_dir / "firmware.json").read_text())
+    assert firmware["e2e_errors"] == firmware["counter_jumps"] == firmware["missing_sensor_ticks"] == 0
+    assert (run_dir / "can.blf").stat().st_size > 0
+    assert json.loads((run_dir / "run.json").read_text())["result"] == "on top"
+
+
+@pytest.mark.parametrize(
+    ("traverse", "reason"),
+    [("0.75,0", "step height 0.0 m"), ("0.75,nan", "step height nan m"), ("0.75,0.4", "up to 0.247 m"),
+     ("0.1", "step face distance 0.1 m"), ("far", "give FACE_M or FACE_M,HEIGHT_M")],
+)  # fmt: skip
+def test_a_traverse_the_robot_cannot_do_is_refused_before_anything_starts(traverse: str, reason: str, tmp_path) -> None:
+    result = run_vsbot("up", "--vehicle", "stepper", "--traverse", traverse, "--runs", str(tmp_path))
+    assert result.returncode == 2
+    assert reason in result.stderr and "Traceback" not in result.stderr
+    assert not tmp_path.exists() or not any(tmp_path.iterdir())

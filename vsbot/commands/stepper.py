@@ -1,0 +1,307 @@
+"""``vsbot stepper-trials``: the stepper's step traverse, N seeded trials in lockstep, per run and in total."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+from vsbot import run_folder
+from vsbot.commands.errors import UserError, positive_int
+from vsbot.commands.wmr import RUNS_DIR, new_run_dir
+
+
+def cmd_stepper_trials(args: argparse.Namespace) -> int:
+    from firmware.core.stepper_controller import max_step_height_m
+    from vsbot import stepper_trials as st
+
+    limit = max_step_height_m()
+    if not (math.isfinite(args.height) and 0.0 < args.height <= limit):
+        raise UserError(f"--height {args.height!r} m: the stepper passes steps above 0 up to {limit:.3f} m")
+    if args.out is not None:
+        out = args.out
+        out.mkdir(parents=True, exist_ok=True)
+    else:
+        out = new_run_dir(RUNS_DIR, "stepper", "step-trials", f"seed{args.seed}")
+    started = time.monotonic()
+    show = not args.json or sys.stderr.isatty()
+
+    def progress(index: int, trial: st.Trial) -> None:
+        m = trial.metrics
+        run_dir = out / f"run{trial.setup.run:02d}"
+        run_dir.mkdir(exist_ok=True)
+        run_folder.write_can_log(run_folder.can_log_path(run_dir), trial.log)
+        run_folder.write_json(run_dir / run_folder.METRICS, m)
+        if index == 0:
+            st.plot_traverse(trial, out / "traverse.png")
+        if show:
+            done = index + 1
+            bar = "#" * round(20 * done / args.runs)
+            result = "ok" if m["success"] else "FAILED"
+            print(f"[{bar:<20}] {done}/{args.runs} run {trial.setup.run}: {result}", file=sys.stderr, flush=True)
+
+    trials = st.run_trials(args.runs, args.seed, args.height, progress)
+    report = {"runs": [t.metrics for t in trials], "summary": st.summary(trials, args.height)}
+    run_folder.write_json(out / "trials.json", report)
+    summary = report["summary"]
+    run_folder.write_manifest(
+        out, vehicle="stepper", scenario="step-trials", case=f"seed{args.seed}", argv=sys.argv[1:],
+        duration_s=round(time.monotonic() - started, 3),
+        result="ok" if summary["successes"] == summary["runs"] else "failed", can_log=None,
+    )  # fmt: skip
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        _print_table(report, out)
+    return 0 if summary["successes"] == summary["runs"] else 1
+
+
+def _fmt(value: float | None, spec: str) -> str:
+    return "-" if value is None else format(value, spec)
+
+
+def _print_table(report: dict, out: Path) -> None:
+    print("run  result   lift->top s  touchdown x static  max pitch deg  energy J  height error mm")
+    for m in report["runs"]:
+        error_mm = None if m["height_error_m"] is None else m["height_error_m"] * 1000
+        result = "ok" if m["success"] else "FAILED"
+        print(
+            f"{m['run']:>3}  {result:<7}  {_fmt(m['traverse_time_s'], '11.2f')}  {m['touchdown_ratio']:18.2f}  "
+            f"{m['max_pitch_deg']:13.1f}  {m['energy_j']:8.1f}  {_fmt(error_mm, '+15.1f')}"
+        )
+    s = report["summary"]
+    error_mm = None if s["max_height_error_m"] is None else s["max_height_error_m"] * 1000
+    print(
+        f"{s['successes']}/{s['runs']} over a {s['step_height_m'] * 1000:.0f} mm step (wheel radius "
+        f"{s['wheel_radius_m'] * 1000:.0f} mm): max lift->top {_fmt(s['max_traverse_time_s'], '.2f')} s, "
+        f"touch-down {_fmt(s['max_touchdown_ratio'], '.2f')} x static, height error {_fmt(error_mm, '.1f')} mm"
+    )
+    print(f"records: {out}  (traverse.png: run 0 over time)")
+
+
+# -- vsbot plant / firmware --vehicle stepper ----------------------------------------------------------------
+
+
+def add_stepper_arguments(parser: argparse.ArgumentParser) -> None:
+    """The stepper's own options of ``vsbot plant`` and ``vsbot firmware`` (the wmr's are ignored for it)."""
+    from vsbot.stepper_trials import DEFAULT_HEIGHT_M
+
+    group = parser.add_argument_group("stepper (--vehicle stepper)")
+    group.add_argument(
+        "--step-height", type=float, default=DEFAULT_HEIGHT_M, metavar="H_M",
+        help=f"plant: the step's height [m] (default {DEFAULT_HEIGHT_M:g}; 0: flat ground)",
+    )  # fmt: skip
+    group.add_argument(
+        "--step-x", type=float, default=None, metavar="X_M",
+        help="plant: the step's face [m] ahead of the axles' midpoint at the start (default 1.0)",
+    )  # fmt: skip
+    group.add_argument(
+        "--traverse", default=None, metavar="FACE_M[,HEIGHT_M]",
+        help="firmware: pass the step whose face is FACE_M ahead of the front tyre (height detected unless "
+        "given) as soon as the gyro bias is learnt, then stop 1 s after all four wheels are on top",
+    )  # fmt: skip
+
+
+def parse_traverse(text: str):
+    """``FACE_M[,HEIGHT_M]`` -> TraverseRequest, refused (UserError) if the robot could not do it."""
+    from firmware.core import stepper_controller as ctl
+
+    parts = text.split(",")
+    try:
+        numbers = [float(p) for p in parts]
+    except ValueError:
+        raise UserError(f"--traverse {text!r}: give FACE_M or FACE_M,HEIGHT_M in metres") from None
+    if len(numbers) not in (1, 2):
+        raise UserError(f"--traverse {text!r}: give FACE_M or FACE_M,HEIGHT_M in metres")
+    request = ctl.TraverseRequest(numbers[0], numbers[1] if len(numbers) == 2 else None)
+    refusal = ctl.traverse_refusal(ctl.StepperControllerState(started=True), request)
+    if refusal is not None and not refusal.startswith("gyro bias not learnt"):
+        raise UserError(f"--traverse {text!r}: {refusal}")
+    return request
+
+
+def cmd_stepper_plant(args: argparse.Namespace) -> int:
+    from plant_sim.stepper_model import DEFAULT_TERRAIN
+    from plant_sim.stepper_plant import StepperPlant, StepperPlantConfig
+    from plant_sim.wmr_process import run_plant
+    from protocol.bus import open_bus
+    from vsbot.commands.wmr import _RecordingBus, _stop_on_signals
+
+    terrain = DEFAULT_TERRAIN._replace(step_height_m=args.step_height)
+    if args.step_x is not None:
+        terrain = terrain._replace(step_x_m=args.step_x)
+    lockstep = not args.realtime
+    try:
+        config = StepperPlantConfig(terrain=terrain, seed=args.seed or 0, lockstep=lockstep)
+    except ValueError as error:
+        raise UserError(f"stepper plant: {error}") from None
+    plant = StepperPlant(config)
+    stop = _stop_on_signals()
+    bus = open_bus(args.bus, channel=args.channel)
+    recording = _RecordingBus(bus)
+    mode = "lockstep" if lockstep else "real time"
+    step = f"step {terrain.step_height_m:g} m at x = {terrain.step_x_m:g} m"
+    print(f"plant stepper ({step}, {mode}) on {bus.channel_info}", flush=True)
+    try:
+        stats = run_plant(plant, recording, args.ticks, stop=stop, start_timeout_s=args.wait_firmware)
+    finally:
+        bus.shutdown()
+    if args.out:
+        args.out.mkdir(parents=True, exist_ok=True)
+        truth = [t._asdict() for t in plant.truth[-1:]]
+        run_folder.write_json(args.out / "plant.json", {**stats.as_dict(), "final_truth": truth})
+    print(f"plant: {json.dumps(stats.as_dict())}", flush=True)
+    if not stats.firmware_seen:
+        raise UserError("no firmware heartbeat on the bus: start 'vsbot firmware' with the same --bus and --channel")
+    return 0
+
+
+def cmd_stepper_firmware(args: argparse.Namespace) -> int:
+    from firmware.stepper_node import StepperFirmwareNode
+    from firmware.wmr_process import run_firmware
+    from protocol.bus import open_bus
+    from vsbot.commands.wmr import _RecordingBus, _stop_on_signals
+
+    request = parse_traverse(args.traverse) if args.traverse else None
+    node = StepperFirmwareNode()
+    stop = _stop_on_signals()
+    hold_ticks = round(1.0 / node.timing.period_s)
+    on_top_tick: list[int] = []
+
+    def after_tick() -> None:
+        state = node.state
+        if request is not None and state.traverse is None and not state.safe and node.last_tick >= 0:
+            node.request_traverse(request)  # refused until the gyro bias is learnt, then queued
+        if state.traverse is not None and state.traverse.on_top_held and not on_top_tick:
+            on_top_tick.append(node.last_tick)
+            print(f"firmware stepper: all four wheels on top at tick {node.last_tick}", flush=True)
+        if on_top_tick and node.last_tick >= on_top_tick[0] + hold_ticks:
+            stop.set()
+
+    bus = open_bus(args.bus, channel=args.channel)
+    recording = _RecordingBus(bus, log=args.out is not None)
+    print(f"firmware stepper on {bus.channel_info}", flush=True)
+    try:
+        stats = run_firmware(node, recording, args.ticks, stop=stop, after_tick=after_tick)
+    finally:
+        bus.shutdown()
+    if on_top_tick and stats.stopped_by == "stopped":
+        stats.stopped_by = "on top"
+    if args.out:
+        args.out.mkdir(parents=True, exist_ok=True)
+        run_folder.write_can_log(run_folder.can_log_path(args.out, args.can_log_format), recording.log or [])
+        traverse = node.state.traverse
+        summary = {
+            **stats.as_dict(),
+            "mode": node.mode.name,
+            "phase": traverse.phase.name if traverse is not None else None,
+            "detected_height_m": traverse.height_m if traverse is not None else None,
+            "events": node.events,
+        }
+        run_folder.write_json(args.out / "firmware.json", summary)
+        run_folder.write_json(args.out / run_folder.INPUTS, run_folder.inputs_json(node.inputs))
+    print(f"firmware: {json.dumps(stats.as_dict())}", flush=True)
+    for event in node.events:
+        print(f"firmware stepper: {event}", flush=True)
+    if stats.stopped_by == "no plant frames":
+        raise UserError("no plant frames on the bus: start 'vsbot plant' with the same --bus and --channel")
+    return 0
+
+
+def cmd_stepper_up(args: argparse.Namespace) -> int:
+    """``vsbot up --vehicle stepper``: plant and firmware as two processes, the firmware passing the step."""
+    import os
+    import subprocess
+
+    from vsbot.commands.wmr import new_run_dir, stop_stack
+
+    traverse = args.traverse or _default_traverse()
+    parse_traverse(traverse)  # refused here, before anything starts
+    run_dir = new_run_dir(args.runs, "stepper", "traverse", f"h{args.step_height:g}")
+    mode = "--realtime" if args.realtime else "--lockstep"
+    print(f"vsbot up: stepper, traverse {traverse}, {mode[2:]}; run folder {run_dir}", flush=True)
+    common = ["--vehicle", "stepper", "--bus", args.bus, "--channel", f"up-{os.getpid()}"]
+    common += ["--step-height", repr(args.step_height)]
+    if args.step_x is not None:
+        common += ["--step-x", repr(args.step_x)]
+    command = [sys.executable, "-m", "vsbot"]
+    started = time.monotonic()
+    firmware = subprocess.Popen([*command, "firmware", *common, "--traverse", traverse, "--out", str(run_dir)])
+    plant = subprocess.Popen([*command, "plant", mode, *common, "--out", str(run_dir)])
+    try:
+        firmware_code = firmware.wait(timeout=MAX_UP_S)
+    except KeyboardInterrupt:
+        stop_stack((firmware, plant))
+        print("vsbot up: stopped", flush=True)
+        return 130
+    except subprocess.TimeoutExpired:
+        firmware_code = None
+    plant_code, *_ = stop_stack((plant, firmware))  # the plant runs until stopped: the firmware ended the run
+    fw = json.loads((run_dir / "firmware.json").read_text()) if (run_dir / "firmware.json").exists() else {}
+    pl = json.loads((run_dir / "plant.json").read_text()) if (run_dir / "plant.json").exists() else {}
+    on_top = fw.get("stopped_by") == "on top"
+    truth = (pl.get("final_truth") or [{}])[-1]
+    wheels_on_top = truth.get("front_step_n", 0) > 0 and truth.get("rear_step_n", 0) > 0
+    result = "on top" if on_top and wheels_on_top else "failed"
+    summary = {
+        "vehicle": "stepper",
+        "traverse": traverse,
+        "result": result,
+        "phase": fw.get("phase"),
+        "detected_height_m": fw.get("detected_height_m"),
+        "step_height_m": args.step_height,
+        "ticks": pl.get("ticks"),
+        "firmware_exit": firmware_code,
+        "plant_exit": plant_code,
+    }
+    run_folder.write_json(run_dir / run_folder.METRICS, summary)
+    log = run_folder.find_can_log(run_dir)
+    run_folder.write_manifest(
+        run_dir, duration_s=round(time.monotonic() - started, 3), result=result, can_log=log.name if log else None
+    )
+    print(json.dumps(summary, indent=2), flush=True)
+    if result != "on top":
+        raise UserError(f"vsbot up: the stepper did not end on top of the step ({fw.get('phase')}); see {run_dir}")
+    return 0
+
+
+MAX_UP_S = 600.0  # a lockstep traverse takes about 30 s here; a firmware still running after this has hung
+
+
+def _default_traverse() -> str:
+    from plant_sim.stepper_model import DEFAULT_BODY, DEFAULT_TERRAIN
+
+    return f"{DEFAULT_TERRAIN.step_x_m - DEFAULT_BODY.wheelbase_m / 2 - DEFAULT_BODY.wheel_radius_m:g}"
+
+
+def register(commands: argparse._SubParsersAction) -> None:
+    from vsbot.stepper_trials import DEFAULT_HEIGHT_M
+
+    trials = commands.add_parser(
+        "stepper-trials",
+        help="the stepper passes a step: N seeded trials in lockstep, success, time, touch-down force, height",
+        description=(
+            "Runs N trials of the stepper's step traverse, plant (MuJoCo) and firmware exchanging CAN frames in "
+            "lockstep in one process. Per trial the robot's mass (+-10 %), the gyro's bias and the step's "
+            "position (+-2 cm) vary, seeded and unknown to the firmware, which is told the nominal distance to "
+            "the step and detects its height. Reports per run and in total: success (all four wheels on top, "
+            "no body contact, never tipped), time from the first lift to all four on top, peak touch-down "
+            "force over the static wheel load, max pitch, energy used and the height error. Writes each run's "
+            "CAN log and metrics and a plot of run 0 to the records folder. Exit 0 when every run succeeded."
+        ),
+    )
+    trials.add_argument("--runs", type=positive_int, default=20, metavar="N", help="number of trials (default 20)")
+    trials.add_argument(
+        "--height", type=float, default=DEFAULT_HEIGHT_M, metavar="H_M",
+        help=f"the step's height [m] (default {DEFAULT_HEIGHT_M:g}: 1.2 x the wheel radius)",
+    )  # fmt: skip
+    trials.add_argument("--seed", type=int, default=0, help="seed of the variations and the sensors (default 0)")
+    trials.add_argument("--json", action="store_true", help='print {"runs": [...], "summary": {...}}')
+    trials.add_argument(
+        "--out", type=Path, default=None, metavar="DIR",
+        help="records folder (default: a new run folder under runs/, listed by vsbot runs)",
+    )  # fmt: skip
+    trials.set_defaults(handler=cmd_stepper_trials)
