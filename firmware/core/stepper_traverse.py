@@ -9,7 +9,8 @@ One pure step function (:func:`traverse_step`), its phases in the state, ticks c
   feedforward (struct_gravity_torque_nm), the wheel motors' reaction (their torque acts on the legs) and a
   PD. The stand-off is 0.25 m: the swing-up's RISE creeps ~0.19 m forward (its balancer), and with 0.05 m
   the front tyre struck the step's edge at 13 deg of pitch.
-- **SWING_UP** (4 -> 2 onto the rear wheels): firmware.core.stepper_swing_up unchanged; its SHEAR -> RISE
+- **SWING_UP** (4 -> 2 onto the rear wheels): firmware.core.stepper_swing_up, its RISE in 2 s
+  (:func:`traverse_params`; 1.5 s left the balancer ringing in DRIVE in one seed); its SHEAR -> RISE
   hand-over is the "first lift" (``lift_tick``). Four wheels are down during SHEAR, so the output lets the
   attitude use the ground's pitch until then. Left when it reports BALANCED.
 - **DRIVE**: the swing-up's own balancer state goes on, the shear held at the swing-up's target, with a
@@ -26,19 +27,23 @@ One pure step function (:func:`traverse_step`), its phases in the state, ticks c
   its equilibrium while it descends) and averaged over the detection window; the gyro's integrated pitch
   gives ``gyro_height_m`` for comparison (it drifts with the gyro's bias walk over the ~6 s on two wheels).
 - **TOUCHED_DOWN** (2 -> 4 astride the edge): the balancer is switched off (with the pitch held by the
-  step its speed loop runs the rear wheel away); both axles are held where they stand (a PD on each axle's
-  odometry), and the shear moves the CoG forward on a minimum-jerk ramp (``shift_duration_s``) to
-  ``shift_fraction`` of the way from the rear axle to the front one. At the touch-down the CoG is over the
-  rear axle (the balancer held it there), so only a few newtons hold the front down, and statics admit no
-  wheel torque that loads the front pair (moments about the rear contact: B cos(pitch) N = h f, and
-  friction would need mu h / (B cos(pitch)) >= 1: 0.39 here): only the shear can, and shearing forward
-  accelerates the beam forward, whose reaction lifts the nose. The balancer's pitch and pitch-rate gains
-  alone act on the rear wheel (:func:`_nose_down_nm`): a rising nose gets a backward torque whose
-  reaction on the leg pitches the body down again. A slower ramp lifts the nose less: 1.5 s lifts it
-  2.2 deg and it re-lands at 2.3 x the static wheel load; 2.5 s: 1.1 deg, 1.4 x (seed 0).
-- **STANCE**: four wheels down, front on the step, rear on the ground, both axles and the shear held.
-- **CLIMB** (the rear's lift): the shear moves the CoG to ``climb_fraction`` (0.8) of the way to the front
-  axle (a minimum-jerk ramp, ``climb_shear_s``), which leaves the rear pair ~20 % of the weight; then both
+  step its speed loop runs the rear wheel away: odometry at -1.8 m/s, the robot rolled back off the step);
+  both axles are held where they stand (a PD on each axle's odometry), and the shear moves the CoG forward
+  on a minimum-jerk ramp (``shift_duration_s``, 2 s) to ``shift_fraction`` (0.8, the climb's) of the way
+  from the rear axle to the front one. At the touch-down the CoG is over the rear axle (the balancer held
+  it there), so only a few newtons hold the front down, and statics admit no wheel torque that loads the
+  front pair (moments about the rear contact: B cos(pitch) N = h f, and friction would need
+  mu h / (B cos(pitch)) >= 1: 0.39 here): only the shear can, and shearing forward accelerates the beam
+  forward, whose reaction lifts the nose. So the balancer's pitch and pitch-rate gains alone act on the
+  rear wheel (:func:`_nose_down_nm`): a rising nose gets a backward torque whose reaction on the leg
+  pitches the body down again, and the rear axle's hold fades out as the nose rises
+  (``hold_fade_pitch_rad``), else it cancels that torque (the front then bounced off at the touch-down and
+  re-landed at 2.4 x the static wheel load, seed 1). Measured: the nose rises 0.2-0.4 deg.
+- **STANCE**: four wheels down astride the edge, both axles and the shear held (``stance_ticks``, 0 by
+  default: the hand-over already ends at the climb's shear).
+- **CLIMB** (the rear's lift): with the CoG at ``climb_fraction`` (0.8) of the way to the front axle (the
+  hand-over put it there; ``climb_shear_s`` > 0 ramps to it first), the rear pair has ~20 % of the
+  weight; both
   pairs drive forward, the front with ``climb_front_ratio`` (1.6) x the rear's torque from a speed PI on
   the rear odometry: the rear tyre meets the face, and the front pair's push presses it against the face
   while its own torque rolls it up the face (the face's friction lifts it: needs front push x mu >= the
@@ -56,17 +61,16 @@ One pure step function (:func:`traverse_step`), its phases in the state, ticks c
   top, then the axles are held (``on_top_held``); the shear goes back to the CoG midway (psi 0); the
   attitude is pulled to the level ground's pitch 0 again.
 
-Measured in closed loop (tests/integration/test_stepper_traverse.py, default step 0.12 m, seeds 0-5):
-first lift to touch-down 6.28-6.51 s (the swing-up's RISE alone is 3 s, DRIVE ~2.4 s, LAND ~1 s); front
-touch-down force before the detection 0.50-0.60 x the static wheel load; height +1.4..+2.4 mm from the
-structure encoder (gyro: -5.8..+2.7 mm); no body contact; the front tyre untouched before LAND. Seed 0
-on: hand-over 2.7 s (nose up 1.1 deg, front re-landing 1.39 x the static load), stance 67 N / 66 N, climb
-3.4 s (rear contact with the step at most 1.47 x, the front pair at most 2.03 x carrying ~85 % of the
-weight), all four wheels on top 12.88 s after the first lift (seeds 1-3: 13.19, 12.76, 12.89 s); max
-pitch 30.9 deg (DRIVE), no body contact.
+Measured in closed loop (tests/integration/test_stepper_traverse.py, default step 0.12 m, seed 0; seeds
+0-5 in brackets): first lift to front touch-down 5.31 s [5.24-5.39] (RISE 2 s, DRIVE 2.3 s, LAND 1 s);
+front touch-down force 0.62 x the static wheel load [0.55-0.62]; height +1.9 mm [+1.5..+2.1] from the
+structure encoder; hand-over 2 s, nose up 0.26 deg [0.22-0.43], front force 1.60 x [1.58-1.82] where 80 %
+of the weight is on it (1.6 x); climb 1.97 s [1.94-2.26], the rear's contact with the step <= 1.99 x
+[1.82-2.25] (pressed against the face), 1.16 x once its axle is over the edge; all four wheels on top
+9.28 s after the first lift [9.18-9.62]; max pitch 31.0 deg (DRIVE); no body contact.
 
-Not solved: the time. The 4 s target from the first lift to four wheels on top is missed by 3 x; the
-front half alone is 6.4 s (swing-up RISE 3 s, DRIVE 2.4 s).
+Not solved: the time. The 4 s target from the first lift to four wheels on top is missed by 2.3 x; the
+front half alone is 5.3 s. DRIVE (2.3 s) is the balancer's slow position loop (a faster outer law rang).
 
 Units: rad, rad/s, m, m/s, N m. Signs as in protocol/vsbot.dbc (pitch positive front up).
 """
@@ -131,24 +135,24 @@ class TraverseParams:
     struct_inertia_kgm2: float = 1.0  # beam and legs on the shear joint, for the acceleration feedforward
     speed_filter_s: float = 0.005
     # TOUCHED_DOWN (2 -> 4 with the front on the step): the CoG sheared forward to this fraction of the way
-    # from the rear axle to the front one (horizontally), on a minimum-jerk ramp, under the balancer.
-    shift_fraction: float = 0.5
-    shift_duration_s: float = 2.5
-    shift_settle_s: float = 0.2
-    press_pitch_rad: float = 0.0
-    stance_ticks: int = 200
+    # from the rear axle to the front one (horizontally), on a minimum-jerk ramp; 0.8 is the climb's.
+    shift_fraction: float = 0.8
+    shift_duration_s: float = 2.0
+    shift_settle_s: float = 0.0
+    hold_fade_pitch_rad: float = 0.005  # the rear axle hold fades out as the nose rises by this much
+    stance_ticks: int = 0  # the hand-over already ends at the climb's shear
     # CLIMB: the CoG sheared to this fraction of the way to the front axle (scheduled on the pitch), then
     # both pairs drive forward, the front with ``climb_front_ratio`` x the rear's torque (a speed PI on the
     # rear odometry): the rear tyre rolls up the face and over its edge.
     climb_fraction: float = 0.8
-    climb_shear_s: float = 1.0
+    climb_shear_s: float = 0.0  # a ramp to the climb's shear first (none: the hand-over went there)
     climb_psi_rate_radps: float = 0.5
     climb_psi_filter_s: float = 0.1  # the scheduled shear follows the pitch through this low-pass
-    climb_speed_mps: float = 0.1
+    climb_speed_mps: float = 0.15
     climb_accel_mps2: float = 0.5
     climb_front_ratio: float = 1.6
     climb_max_torque_nm: float = 8.0
-    climb_ki_nm_per_m: float = 60.0
+    climb_ki_nm_per_m: float = 120.0
     on_top_drop: float = 0.9  # the pitch down by this share of the astride pitch ...
     on_top_rate_radps: float = 0.02  # ... and slower than this for ``on_top_ticks``
     on_top_ticks: int = 50
@@ -173,6 +177,16 @@ class TraverseParams:
     def drive_x_m(self) -> float:
         """Rear axle when the front lands: its tyre ``drive_gap_m`` short of the face."""
         return self.step_face_x_m - self.model.wheel_radius_m - self.drive_gap_m
+
+
+RISE_DURATION_S = 2.0  # the swing-up's RISE for the traverse (its own default, 3 s, is for the hold test)
+
+
+def traverse_params(step_face_x_m: float, target_pitch_rad: float, **kwargs: float) -> TraverseParams:
+    """The traverse onto the rear wheels to ``target_pitch_rad`` with its swing-up's RISE in
+    :data:`RISE_DURATION_S` (``kwargs`` override TraverseParams' defaults)."""
+    swing_up = su.swing_up_params("rear", target_pitch_rad, rise_duration_s=RISE_DURATION_S)
+    return TraverseParams(step_face_x_m=step_face_x_m, swing_up=swing_up, **kwargs)  # type: ignore[arg-type]
 
 
 class TraverseInputs(NamedTuple):
@@ -382,6 +396,10 @@ def traverse_step(
         # torque keeps the nose on the step (see _nose_down_nm).
         elapsed = state.phase_ticks * dt_s
         psi_ref, rate = su.ramp_rad(state.psi_hold_rad, state.psi_to_rad, elapsed, params.shift_duration_s)
+        # The axle hold would cancel the nose-down torque (it moves the axle back): it fades out while the
+        # nose is up.
+        lift = inputs.pitch_rad - state.touch_pitch_rad
+        rear = rear * max(0.0, min(1.0, 1.0 - lift / params.hold_fade_pitch_rad))
         rear += _nose_down_nm(params, state, inputs)
         low, high = bal.wheel_torque_bounds_nm(model, state.wheel_rate_radps)
         rear = max(low, min(high, rear))
@@ -488,12 +506,12 @@ def _nose_down_nm(params: TraverseParams, state: TraverseState, inputs: Traverse
     newtons hold the front down, and shearing forward (the only way to load the front pair: statics admit
     no wheel torque that does) accelerates the beam forward, whose reaction lifts the nose. The balancer
     itself cannot stay on: with the pitch held by the step its speed loop runs the rear wheel away. So
-    only its pitch and pitch-rate gains act, on the pitch above the touch-down pitch (less
-    ``press_pitch_rad``): a rising nose gets a backward rear torque, whose reaction on the leg pitches
-    the body down again; the axle holds take the steady part.
+    only its pitch and pitch-rate gains act, on the pitch above the touch-down pitch: a rising nose gets a
+    backward rear torque, whose reaction on the leg pitches the body down again; the axle holds take the
+    steady part.
     """
     k_pitch, k_rate, _, _ = params.balancer.gains.at(inputs.psi_rad)
-    lift = inputs.pitch_rad - (state.touch_pitch_rad - params.press_pitch_rad)
+    lift = inputs.pitch_rad - state.touch_pitch_rad
     return -(k_pitch * lift + k_rate * inputs.pitch_rate_radps)
 
 
