@@ -87,7 +87,8 @@ id  stream           body      fields
 
 ``side``: rear_axle_x_m is the rear axle's odometry; the rear axle is at wheel-radius height while the
 step height is unknown, afterwards the front axle is taken as on the step (z = r + height) and the rear
-one B sin(pitch) below it. The wheels are circles of :data:`STEPPER_WHEEL_RADIUS_M` about the axles.
+one B sin(pitch) below it (firmware.stepper_geometry; the odometry over-counts while the rear wheel rolls
+up the face). The wheels are circles of :data:`STEPPER_WHEEL_RADIUS_M` about the axles.
 """
 
 from __future__ import annotations
