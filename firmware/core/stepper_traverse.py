@@ -55,7 +55,7 @@ One pure step function (:func:`traverse_step`), its phases in the state, ticks c
   Why not a swing-up onto the front wheels (the paper's way, the mirror of the front's): astride a 0.12 m
   step the beam is pitched asin(0.12 / 0.3) = 23.6 deg nose up, and on the front wheels the robot
   balances only at pitches up to 10.6 deg (psi at its limit switch); at 23.6 deg the CoG stays at least
-  3.7 cm behind the front axle at any shear. So the front pair cannot carry the robot alone until the
+  3.3 cm behind the front axle at any shear. So the front pair cannot carry the robot alone until the
   rear is already ~6 cm up; a dynamic swing over that hump was not tried.
 - **ON_TOP**: both pairs drive on by ``on_top_advance_m`` so the rear tyre rolls off the edge onto the
   top, then the axles are held (``on_top_held``); the shear goes back to the CoG midway (psi 0); the
