@@ -17,7 +17,7 @@ slow subscriber loses samples, it never slows the control loop.
 Rate: every ``N``-th control tick, ``N = round(control rate / telemetry rate)`` (``vsbot firmware
 --telemetry-rate HZ``, default 50, at most the control rate; 0 turns telemetry off). The rate is in ticks,
 so a lockstep run (faster than real time) publishes the same ticks as a real-time one. Each due tick
-publishes one sample on every stream.
+publishes one sample on every stream of its vehicle.
 
 Payload: little-endian, a 12-byte header and a fixed body per stream::
 
