@@ -50,6 +50,7 @@ class StepperFirmwareNode:
         self.missing_sensor_ticks = 0
         self.last_tick = -1
         self.lockstep = False
+        self.armed = True  # batch runs (trials, --traverse) start armed; a MAVLink vehicle boots disarmed
         self._missing_in_a_row = 0
         self._enc: tuple[int, int, int, int] | None = None  # (counter, front, rear, struct)
         self._gyro: tuple[int, float] | None = None
@@ -130,7 +131,9 @@ class StepperFirmwareNode:
         ok = self._missing_in_a_row < self.timing.sensor_fault_ticks
         inputs = ctl.StepperInputs(tick, *self._last, sensors_ok=ok)
         started = time.perf_counter_ns()
-        self.state, command, telemetry, events = ctl.control_step(self.state, inputs, request, self.timing.period_s)
+        self.state, command, telemetry, events = ctl.control_step(
+            self.state, inputs, request, self.timing.period_s, armed=self.armed
+        )
         self.step_ns.append(time.perf_counter_ns() - started)
         self.telemetry.append(telemetry)
         self.events.extend(events)

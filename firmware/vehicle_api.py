@@ -100,3 +100,7 @@ class VehicleApi(Protocol):
         """The parameters in force now (all of them, float32 values): apply at this tick boundary."""
 
     def drain_events(self) -> list[VehicleEvent]: ...
+
+    # Optional: a vehicle with commands of its own lists them in ``commands`` (MAV_CMD numbers) and answers
+    # them in ``command(command, params) -> str | None`` (None: accepted; else the reason it refused). The
+    # stepper's step traverse (protocol.stepper_commands) is one.

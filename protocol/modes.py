@@ -21,6 +21,11 @@ PX4_MAIN_MANUAL, PX4_MAIN_AUTO = 1, 4
 PX4_SUB_AUTO_LOITER, PX4_SUB_AUTO_MISSION, PX4_SUB_AUTO_RTL = 3, 4, 5
 # vsbot's own main modes start at 8, above every PX4 main mode (PX4 uses 1..7), so no tool mistakes them.
 VSBOT_MAIN_SCENARIO, VSBOT_MAIN_FAILSAFE = 8, 9
+# The stepper's running control modes during a step traverse (paper 2): main mode 10, the sub mode the
+# mode-transfer state machine's state (firmware.core.stepper_modes.StepperMode's numbers; a test keeps them
+# equal). Entered by the traverse command (protocol.stepper_commands), never selected directly.
+VSBOT_MAIN_STEPPER_TRAVERSE = 10
+STEPPER_SUB_FOUR_WHEEL, STEPPER_SUB_SWING_UP, STEPPER_SUB_TWO_WHEEL, STEPPER_SUB_LANDING = 0, 1, 2, 3
 
 # MAV_STANDARD_MODE (devguide services/standard_modes.md), for AVAILABLE_MODES and DO_SET_STANDARD_MODE.
 STANDARD_MODE_NON_STANDARD = 0
@@ -79,6 +84,7 @@ MODES: tuple[Mode, ...] = (
         requires_home=False,
         user_selectable=True,
         standard_mode=STANDARD_MODE_MISSION,
+        vehicles=("wmr",),
     ),
     Mode(
         "Return",
@@ -90,6 +96,7 @@ MODES: tuple[Mode, ...] = (
         requires_home=True,
         user_selectable=True,
         standard_mode=STANDARD_MODE_SAFE_RECOVERY,
+        vehicles=("wmr",),
     ),
     Mode(
         "Scenario",
@@ -100,6 +107,7 @@ MODES: tuple[Mode, ...] = (
         requires_mission=False,
         requires_home=False,
         user_selectable=False,
+        vehicles=("wmr",),
     ),
     Mode(
         "Failsafe",
@@ -110,6 +118,25 @@ MODES: tuple[Mode, ...] = (
         requires_mission=False,
         requires_home=False,
         user_selectable=False,
+    ),
+    *(
+        Mode(
+            name,
+            VSBOT_MAIN_STEPPER_TRAVERSE,
+            sub,
+            description,
+            allows_arming=True,
+            requires_mission=False,
+            requires_home=False,
+            user_selectable=False,
+            vehicles=("stepper",),
+        )
+        for name, sub, description in (
+            ("FourWheel", STEPPER_SUB_FOUR_WHEEL, "step traverse, on four wheels: approaching, or astride the edge"),
+            ("SwingUp", STEPPER_SUB_SWING_UP, "step traverse, 4 -> 2: the structure motor lifts the front wheels"),
+            ("TwoWheel", STEPPER_SUB_TWO_WHEEL, "step traverse, balancing on the rear wheels (gyro balancer)"),
+            ("Landing", STEPPER_SUB_LANDING, "step traverse, 2 -> 4: the front wheels lowered onto the step"),
+        )
     ),
 )
 

@@ -88,11 +88,11 @@ def traverse_refusal(
         return "a traverse is already running"
     if not (math.isfinite(face) and MIN_FACE_AHEAD_M <= face <= MAX_FACE_AHEAD_M):
         span = f"{MIN_FACE_AHEAD_M:g} to {MAX_FACE_AHEAD_M:g} m"
-        return f"step face distance {face!r} m: give {span} ahead of the front tyre"
+        return f"step face distance {face:g} m: give {span} ahead of the front tyre"
     if height is not None:
         limit = max_step_height_m(model)
         if not (math.isfinite(height) and 0.0 < height <= limit):
-            return f"step height {height!r} m: the geometry passes steps above 0 up to {limit:.3f} m"
+            return f"step height {height:g} m: the geometry passes steps above 0 up to {limit:.3f} m"
     if not state.started or not att.bias_learnt(state.attitude, attitude_params):
         seconds = attitude_params.bias_window_ticks / 1000.0
         return f"gyro bias not learnt yet: let the robot stand still on four wheels for {seconds:g} s"
@@ -186,9 +186,11 @@ def control_step(
     dt_s: float,
     model: StepperParams = NOMINAL,
     attitude_params: att.AttitudeParams = ATTITUDE,
+    armed: bool = True,
 ) -> tuple[StepperControllerState, StepperCommand, StepperTelemetry, tuple[str, ...]]:
     """One tick. ``request`` (at most one per tick) starts a traverse unless :func:`traverse_refusal` says why
-    not; the refusal is then one of the events and the robot goes on as it was."""
+    not; the refusal is then one of the events and the robot goes on as it was. Not ``armed``: every motor
+    off (the estimates run on)."""
     counts = (inputs.enc_front_counts, inputs.enc_rear_counts, inputs.enc_struct_counts)
     if not state.started:
         psi = absolute_shear_rad(counts[2], model)
@@ -226,7 +228,10 @@ def control_step(
             height = "detected" if request.height_m is None else f"{request.height_m:.3f} m"
             events.append(f"traverse: step face {request.face_ahead_m:.3f} m ahead, height {height}")
 
-    if state.safe:
+    if not armed:
+        command = StepperCommand(False, False, 0.0, 0.0, 0.0)
+        four_wheels, reference_pitch = state.four_wheels, state.reference_pitch_rad
+    elif state.safe:
         out = safe_output(state.psi_rad, state.psi_rate_radps, inputs.sensors_ok)
         command = StepperCommand(*out)
         four_wheels, reference_pitch = state.four_wheels, state.reference_pitch_rad

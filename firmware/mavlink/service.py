@@ -402,6 +402,8 @@ class MavlinkService:
     def _command(self, cmd: _Command, now_s: float) -> None:
         self._after = []
         handler = self._commands.get(cmd.command)
+        if handler is None and cmd.command in getattr(self._vehicle, "commands", ()):
+            handler = self._cmd_vehicle
         if handler is None:
             result = M.MAV_RESULT_UNSUPPORTED
         else:
@@ -418,6 +420,14 @@ class MavlinkService:
             else:
                 self._reply(msg, link)
         self._after = []
+
+    def _cmd_vehicle(self, cmd: _Command, _now_s: float) -> int:
+        """A command of the vehicle's own (VehicleApi.commands, e.g. the stepper's step traverse)."""
+        reason = self._vehicle.command(cmd.command, cmd.p)
+        if reason:
+            return self._refuse(reason)
+        self._heartbeat_now = True
+        return M.MAV_RESULT_ACCEPTED
 
     def _refuse(self, text: str, result: int = M.MAV_RESULT_DENIED, severity: int = M.MAV_SEVERITY_WARNING) -> int:
         """``result``, with a STATUSTEXT saying why, sent to every link after the COMMAND_ACK."""

@@ -28,8 +28,11 @@ def free_port(kind: int = socket.SOCK_STREAM) -> int:
 
 
 class VehicleStack:
-    def __init__(self, folder: Path, *, lockstep: bool = True, firmware_args: tuple[str, ...] = ()) -> None:
+    def __init__(
+        self, folder: Path, *, lockstep: bool = True, firmware_args: tuple[str, ...] = (), vehicle: str = "wmr"
+    ) -> None:
         self.folder = folder
+        self.vehicle = vehicle
         folder.mkdir(parents=True, exist_ok=True)
         self.tcp_port = free_port()
         self.udp_port = free_port(socket.SOCK_DGRAM)
@@ -45,7 +48,8 @@ class VehicleStack:
         return f"tcp:127.0.0.1:{self.tcp_port}"
 
     def _spawn(self, role: str, *args: str) -> subprocess.Popen:
-        command = [sys.executable, "-m", "vsbot", role, "--vehicle", "wmr", "--bus", self.zenoh, "--channel", "sys"]
+        command = [sys.executable, "-m", "vsbot", role, "--vehicle", self.vehicle]
+        command += ["--bus", self.zenoh, "--channel", "sys"]
         log = open(self.folder / f"{role}.log", "ab")  # noqa: SIM115 - closed with the process in stop()
         return subprocess.Popen([*command, *args], stdout=log, stderr=subprocess.STDOUT, cwd=self.folder)
 

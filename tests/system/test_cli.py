@@ -12,7 +12,7 @@ from tests.conftest import run_vsbot
 SUBCOMMANDS = {
     "can": ["busload"], "bench": ["bus", "loop", "replay", "telemetry"],
     "plant": [], "firmware": [], "up": [], "paper": [],
-    "gcs": ["status", "mission", "arm", "disarm", "mode", "start", "param", "wait", "watch", "mode-map"],
+    "gcs": ["status", "mission", "arm", "disarm", "mode", "start", "traverse", "param", "wait", "watch", "mode-map"],
     "demo": [], "runs": [], "replay": [], "stepper-trials": [],
 }  # fmt: skip
 COMMANDS = [[group, command] for group, commands in SUBCOMMANDS.items() for command in commands] + [

@@ -28,7 +28,7 @@ def test_up_passes_the_step_as_two_processes_and_stops_both(tmp_path) -> None:
 
 @pytest.mark.parametrize(
     ("traverse", "reason"),
-    [("0.75,0", "step height 0.0 m"), ("0.75,nan", "step height nan m"), ("0.75,0.4", "up to 0.247 m"),
+    [("0.75,0", "step height 0 m"), ("0.75,nan", "step height nan m"), ("0.75,0.4", "up to 0.247 m"),
      ("0.1", "step face distance 0.1 m"), ("far", "give FACE_M or FACE_M,HEIGHT_M")],
 )  # fmt: skip
 def test_a_traverse_the_robot_cannot_do_is_refused_before_anything_starts(traverse: str, reason: str, tmp_path) -> None:

@@ -48,7 +48,7 @@ def test_the_max_step_height_is_the_geometrys() -> None:
 @pytest.mark.parametrize(
     ("request_", "reason"),
     [
-        (ctl.TraverseRequest(0.75, 0.0), "step height 0.0 m"),
+        (ctl.TraverseRequest(0.75, 0.0), "step height 0 m"),
         (ctl.TraverseRequest(0.75, math.nan), "step height nan m"),
         (ctl.TraverseRequest(0.75, -0.1), "step height -0.1 m"),
         (ctl.TraverseRequest(0.75, 0.30), "the geometry passes steps above 0 up to 0.247 m"),

@@ -25,6 +25,7 @@ from groundstation.connection import (
     GCS_COMPID,
     GCS_SYSID,
     CommandRefused,
+    CommandTimeout,
     LinkError,
     LinkUsageError,
     VehicleLink,
@@ -469,6 +470,34 @@ def cmd_start(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_traverse(args: argparse.Namespace) -> int:
+    from protocol.modes import HOLD
+    from protocol.stepper_commands import HEIGHT_DETECT, MAV_CMD_STEP_TRAVERSE, decode_step_traverse
+
+    height = HEIGHT_DETECT if args.height is None else args.height
+    try:
+        decode_step_traverse(args.distance, height)  # the vehicle refuses these too; say so before sending
+    except ValueError as error:
+        raise UserError(str(error)) from None
+    with _open(args) as link:
+        link.command_ok(MAV_CMD_STEP_TRAVERSE, [args.distance, height], what="the step traverse")
+        if not args.quiet:
+            print("step traverse accepted", flush=True)
+        if args.wait:
+            hold = HOLD.custom_mode
+            if link.wait_for(["HEARTBEAT"], args.wait_s, lambda hb: hb.custom_mode != hold) is None:
+                raise CommandTimeout(f"the robot did not start the traverse within {args.wait_s:g} s")
+            if link.wait_for(["HEARTBEAT"], args.wait_s, lambda hb: hb.custom_mode == hold) is None:
+                shown = telemetry.mode_name(link.heartbeat.custom_mode) if link.heartbeat else "nothing"
+                raise CommandTimeout(f"the traverse did not end within {args.wait_s:g} s (mode {shown})")
+            for text in link.texts_since(0):
+                if "height" in text or "ON_TOP" in text:
+                    print(text)
+    if not args.quiet and args.wait:
+        print("traverse done: Hold")
+    return 0
+
+
 # -- parameters --------------------------------------------------------------------------------------------
 
 
@@ -721,6 +750,19 @@ def register(commands: argparse._SubParsersAction) -> None:
     start.add_argument("--first", type=_seq, default=0, metavar="SEQ", help="first item (default 0)")
     start.add_argument("--last", type=_seq, default=None, metavar="SEQ", help="last item (default: the end)")
     start.set_defaults(handler=_guarded(cmd_start))
+
+    traverse = sub.add_parser(
+        "traverse",
+        help="stepper: pass the step ahead (MAV_CMD_USER_1, protocol/stepper_commands.py)",
+        description="The stepper's step traverse (MAV_CMD_USER_1 = 31010): param1 the distance from the front tyre "
+        "to the step's face, param2 its height (-1: the robot detects it). The robot must be armed, at rest on "
+        "four wheels, its gyro bias learnt; a refusal prints the robot's reason (exit 1).",
+    )
+    traverse.add_argument("distance", type=float, metavar="DISTANCE_M", help="front tyre to the step's face [m]")
+    traverse.add_argument("--height", type=float, default=None, metavar="H_M", help="step height (default: detect)")
+    traverse.add_argument("--wait", action="store_true", help="wait until the robot is back in Hold on top")
+    traverse.add_argument("--wait-timeout", dest="wait_s", type=float, default=120.0, metavar="S", help="for --wait")
+    traverse.set_defaults(handler=_guarded(cmd_traverse))
 
     param = sub.add_parser(
         "param",

@@ -166,14 +166,24 @@ def cmd_stepper_firmware(args: argparse.Namespace) -> int:
     from vsbot.commands.wmr import _RecordingBus, _stop_on_signals
 
     request = parse_traverse(args.traverse) if args.traverse else None
-    node = StepperFirmwareNode()
+    mavlink = None
+    tlog = None
+    if args.out:
+        args.out.mkdir(parents=True, exist_ok=True)
+    if args.no_mavlink:
+        node = StepperFirmwareNode()
+    else:
+        tlog = open(args.out / run_folder.TLOG, "ab") if args.out else None  # noqa: SIM115 - closed below
+        mavlink = _start_stepper_mavlink(args, tlog)
+        node = mavlink.node
+        node.armed = request is not None  # a launch-time traverse is armed at launch, as a wmr scenario
     stop = _stop_on_signals()
     hold_ticks = round(1.0 / node.timing.period_s)
     on_top_tick: list[int] = []
 
-    def after_tick() -> None:
+    def check_traverse() -> None:
         state = node.state
-        if request is not None and state.traverse is None and not state.safe and node.last_tick >= 0:
+        if state.traverse is None and not state.safe and node.last_tick >= 0:
             node.request_traverse(request)  # refused until the gyro bias is learnt, then queued
         if state.traverse is not None and state.traverse.on_top_held and not on_top_tick:
             on_top_tick.append(node.last_tick)
@@ -181,28 +191,41 @@ def cmd_stepper_firmware(args: argparse.Namespace) -> int:
         if on_top_tick and node.last_tick >= on_top_tick[0] + hold_ticks:
             stop.set()
 
-    bus = open_bus(args.bus, channel=args.channel)
+    try:
+        bus = open_bus(args.bus, channel=args.channel)
+    except Exception:
+        if mavlink is not None:
+            mavlink.close()
+        raise
     recording = _RecordingBus(bus, log=args.out is not None)
     print(f"firmware stepper on {bus.channel_info}", flush=True)
+    publisher = None
     try:
-        stats = run_firmware(node, recording, args.ticks, stop=stop, after_tick=after_tick)
+        publisher = _start_stepper_telemetry(args, node)
+        hooks = [check_traverse] if request is not None else []
+        if publisher is not None:
+            from firmware.telemetry import stepper_after_tick_hook
+
+            hooks.append(stepper_after_tick_hook(publisher, node))
+
+        def after_tick() -> None:
+            for hook in hooks:
+                hook()
+
+        between = mavlink.between_ticks if mavlink is not None else None
+        stats = run_firmware(node, recording, args.ticks, stop=stop, between_ticks=between, after_tick=after_tick)
     finally:
+        if publisher is not None:
+            publisher.close()
         bus.shutdown()
+        if mavlink is not None:
+            mavlink.close()
+        if tlog is not None:
+            tlog.close()
     if on_top_tick and stats.stopped_by == "stopped":
         stats.stopped_by = "on top"
     if args.out:
-        args.out.mkdir(parents=True, exist_ok=True)
-        run_folder.write_can_log(run_folder.can_log_path(args.out, args.can_log_format), recording.log or [])
-        traverse = node.state.traverse
-        summary = {
-            **stats.as_dict(),
-            "mode": node.mode.name,
-            "phase": traverse.phase.name if traverse is not None else None,
-            "detected_height_m": traverse.height_m if traverse is not None else None,
-            "events": node.events,
-        }
-        run_folder.write_json(args.out / "firmware.json", summary)
-        run_folder.write_json(args.out / run_folder.INPUTS, run_folder.inputs_json(node.inputs))
+        _write_stepper_firmware_records(args, node, recording, stats, publisher)
     print(f"firmware: {json.dumps(stats.as_dict())}", flush=True)
     for event in node.events:
         print(f"firmware stepper: {event}", flush=True)
@@ -211,12 +234,68 @@ def cmd_stepper_firmware(args: argparse.Namespace) -> int:
     return 0
 
 
+def _write_stepper_firmware_records(args, node, recording, stats, publisher) -> None:
+    from firmware.telemetry import stepper_rows
+    from groundstation.rerun_view import write_stepper_rrd
+
+    run_folder.write_can_log(run_folder.can_log_path(args.out, args.can_log_format), recording.log or [])
+    traverse = node.state.traverse
+    summary = {
+        **stats.as_dict(),
+        "mode": node.mode.name,
+        "phase": traverse.phase.name if traverse is not None else None,
+        "detected_height_m": traverse.height_m if traverse is not None else None,
+        "events": node.events,
+    }
+    if publisher is not None:
+        summary["telemetry"] = publisher.summary()
+    run_folder.write_json(args.out / "firmware.json", summary)
+    run_folder.write_json(args.out / run_folder.INPUTS, run_folder.inputs_json(node.inputs))
+    if node.telemetry:
+        write_stepper_rrd(args.out / "telemetry.rrd", stepper_rows(node.telemetry), name="stepper")
+
+
+def _start_stepper_mavlink(args: argparse.Namespace, tlog):
+    from firmware import stepper_mavlink
+    from firmware.mavlink.link import LinkError
+    from firmware.mavlink.param_store import ParamFileError
+    from vsbot.commands.wmr import link_config
+
+    params_path = args.params or Path(f"vsbot-params-stepper-{args.instance}.json")
+    try:
+        firmware = stepper_mavlink.build(link_config(args), params_path=params_path, tlog=tlog)
+    except (LinkError, ParamFileError) as error:
+        raise UserError(str(error)) from None
+    print(f"firmware stepper: MAVLink {firmware.link.ports_text()}", flush=True)
+    return firmware
+
+
+def _start_stepper_telemetry(args: argparse.Namespace, node):
+    """The stepper's zenoh telemetry publisher the options ask for (None: ``--telemetry-rate 0``)."""
+    from firmware.telemetry import StepperZenohTelemetry
+    from protocol.bus import parse_bus_spec
+    from protocol.zenoh_session import ZenohEndpointError
+
+    if args.telemetry_rate == 0:
+        return None
+    endpoint = args.zenoh if args.zenoh is not None else parse_bus_spec(args.bus).endpoint
+    robot_id = args.robot_id or f"stepper-{args.sysid}"
+    try:
+        publisher = StepperZenohTelemetry.open(
+            endpoint, robot_id, rate_hz=args.telemetry_rate, period_s=node.timing.period_s
+        )
+    except (ValueError, ZenohEndpointError) as error:
+        raise UserError(f"telemetry: {error}") from None
+    print(f"firmware stepper: telemetry on vsbot/{robot_id}/telemetry/* every {publisher.decimation} ticks", flush=True)
+    return publisher
+
+
 def cmd_stepper_up(args: argparse.Namespace) -> int:
     """``vsbot up --vehicle stepper``: plant and firmware as two processes, the firmware passing the step."""
     import os
     import subprocess
 
-    from vsbot.commands.wmr import new_run_dir, stop_stack
+    from vsbot.commands.wmr import _mavlink_forward, new_run_dir, stop_stack
 
     traverse = args.traverse or _default_traverse()
     parse_traverse(traverse)  # refused here, before anything starts
@@ -229,7 +308,8 @@ def cmd_stepper_up(args: argparse.Namespace) -> int:
         common += ["--step-x", repr(args.step_x)]
     command = [sys.executable, "-m", "vsbot"]
     started = time.monotonic()
-    firmware = subprocess.Popen([*command, "firmware", *common, "--traverse", traverse, "--out", str(run_dir)])
+    firmware_args = [*common, "--traverse", traverse, "--out", str(run_dir), *_mavlink_forward(args)]
+    firmware = subprocess.Popen([*command, "firmware", *firmware_args])
     plant = subprocess.Popen([*command, "plant", mode, *common, "--out", str(run_dir)])
     try:
         firmware_code = firmware.wait(timeout=MAX_UP_S)

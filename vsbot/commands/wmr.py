@@ -359,10 +359,9 @@ def _start_telemetry(args: argparse.Namespace, node):
     return publisher
 
 
-def _start_mavlink(args: argparse.Namespace, case: wmr_cases.WmrCase, scenario: str | None, tlog=None):
-    from firmware import wmr_mavlink
-    from firmware.mavlink.link import LinkConfig, LinkError, UdpTarget
-    from firmware.mavlink.param_store import ParamFileError
+def link_config(args: argparse.Namespace):
+    """The MAVLink links the options ask for (UserError for a malformed one)."""
+    from firmware.mavlink.link import LinkConfig, UdpTarget
     from firmware.mavlink.signing import SigningConfig
 
     targets = []
@@ -378,7 +377,7 @@ def _start_mavlink(args: argparse.Namespace, case: wmr_cases.WmrCase, scenario: 
         key_path=args.signing_key, require=frozenset(args.signing_require.split(",")) if args.signing_require else ()
     )
     try:
-        link_config = LinkConfig(
+        return LinkConfig(
             host=args.mavlink_host,
             tcp_port=args.tcp_port,
             udp_targets=tuple(targets) if args.udp_out else default_targets,
@@ -388,13 +387,21 @@ def _start_mavlink(args: argparse.Namespace, case: wmr_cases.WmrCase, scenario: 
         )
     except ValueError as error:
         raise UserError(str(error)) from None
+
+
+def _start_mavlink(args: argparse.Namespace, case: wmr_cases.WmrCase, scenario: str | None, tlog=None):
+    from firmware import wmr_mavlink
+    from firmware.mavlink.link import LinkError
+    from firmware.mavlink.param_store import ParamFileError
+
+    link = link_config(args)
     params_path = args.params or Path(f"vsbot-params-wmr-{args.instance}.json")
     trajectory = wmr_run.trajectory_for(scenario) if scenario is not None else None
     try:
         firmware = wmr_mavlink.build(
             wmr_cases.firmware_config(case),
             wmr_cases.firmware_timing(),
-            link_config,
+            link,
             scenario=trajectory,
             params_path=params_path,
             tlog=tlog,

@@ -1,0 +1,179 @@
+"""The stepper as the MAVLink services see it (firmware.vehicle_api.VehicleApi), and its traverse command.
+
+What a ground station can do with the stepper today: arm and disarm it, see it (HEARTBEAT custom_mode
+from protocol.modes: Hold at rest, FourWheel / SwingUp / TwoWheel / Landing while it passes a step,
+Failsafe when its sensors were lost; position along its path; STATUSTEXT for every traverse event), and
+command a step traverse with ``MAV_CMD_USER_1`` (protocol.stepper_commands). It runs no missions yet.
+
+Disarmed, every motor is off (the pantograph at its centre needs no holding torque on four wheels);
+armed, the firmware holds the shear and the wheels coast until a traverse is commanded. Requests are
+applied at tick boundaries (the MAVLink services call in between two control steps).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from firmware.core import stepper_controller as ctl
+from firmware.core.stepper_modes import StepperMode
+from firmware.core.stepper_params import NOMINAL
+from firmware.stepper_node import StepperFirmwareNode
+from firmware.vehicle_api import MISSION_STATE_NO_MISSION, VehicleEvent, VehicleStatus
+from protocol.modes import FAILSAFE, HOLD, Mode, mode_by_name
+from protocol.stepper_commands import MAV_CMD_STEP_TRAVERSE, decode_step_traverse
+
+MAV_SEVERITY_WARNING, MAV_SEVERITY_INFO = 4, 6
+
+_RUNNING_MODES = {
+    StepperMode.FOUR_WHEEL: mode_by_name("FourWheel"),
+    StepperMode.SWING_UP: mode_by_name("SwingUp"),
+    StepperMode.TWO_WHEEL: mode_by_name("TwoWheel"),
+    StepperMode.LANDING: mode_by_name("Landing"),
+}
+
+
+class StepperVehicle:
+    vehicle = "stepper"
+    commands = (MAV_CMD_STEP_TRAVERSE,)
+
+    def __init__(self, node: StepperFirmwareNode) -> None:
+        self.node = node
+        node.armed = False  # a ground station's robot boots disarmed
+        self._events: list[VehicleEvent] = []
+        self._events_seen = 0
+        self._last_mode: Mode = HOLD
+        self._home = (0.0, 0.0)
+        self._last_x: tuple[int, float] | None = None
+
+    # -- what the robot is doing ---------------------------------------------------------------------
+
+    @property
+    def traversing(self) -> bool:
+        traverse = self.node.state.traverse
+        return traverse is not None and not traverse.on_top_held
+
+    def mode(self) -> Mode:
+        state = self.node.state
+        if state.safe:
+            return FAILSAFE
+        if self.traversing:
+            return _RUNNING_MODES.get(state.mode, _RUNNING_MODES[StepperMode.FOUR_WHEEL])
+        return HOLD
+
+    def status(self) -> VehicleStatus:
+        node = self.node
+        t = node.telemetry[-1] if node.telemetry else None
+        tick = t.tick if t is not None else 0
+        # The axles' midpoint along the path (x east, the robot heads east): the rear axle's odometry plus
+        # half the wheelbase; the stepper moves in its sagittal plane only (y = 0, heading 0).
+        x = (t.rear_x_m if t is not None else 0.0) + NOMINAL.wheelbase_m / 2.0
+        v = 0.0
+        if self._last_x is not None and tick > self._last_x[0]:
+            v = (x - self._last_x[1]) / ((tick - self._last_x[0]) * node.timing.period_s)
+        self._last_x = (tick, x)
+        return VehicleStatus(
+            tick=tick,
+            time_s=tick * node.timing.period_s,
+            mode=self.mode(),
+            armed=node.armed,
+            failsafe=node.state.safe,
+            sensors_ok=not node.state.safe,
+            x_m=x,
+            y_m=0.0,
+            theta_rad=0.0,
+            v_mps=v,
+            w_radps=0.0,
+            ref_x_m=x,
+            ref_y_m=0.0,
+            ref_theta_rad=0.0,
+            x_ec_m=0.0,
+            y_ec_m=0.0,
+            theta_ec_rad=0.0,
+            v_e_mps=0.0,
+            w_e_radps=0.0,
+            tau_r_nm=t.front_nm if t is not None else 0.0,  # the services' two wheel outputs: front, rear
+            tau_l_nm=t.rear_nm if t is not None else 0.0,
+            torque_limit_nm=NOMINAL.wheel_peak_torque_nm,
+            home_x_m=self._home[0],
+            home_y_m=self._home[1],
+            mission_seq=0,
+            mission_total=0,
+            mission_state=MISSION_STATE_NO_MISSION,
+        )
+
+    # -- requests ------------------------------------------------------------------------------------
+
+    def arm(self, force: bool) -> str | None:
+        node = self.node
+        if node.armed:
+            return None
+        if node.state.safe and not force:
+            return f"PreArm: the robot is in Failsafe ({node.state.safe_reason}); restart the firmware"
+        if not node.telemetry and not force:
+            return "PreArm: no sensor frames from the plant yet"
+        node.armed = True
+        self._record("arm", (force,))
+        return None
+
+    def disarm(self, force: bool) -> str | None:
+        if self.traversing and not force:
+            return "disarm refused while passing a step: it would drop the robot (force to disarm anyway)"
+        self.node.armed = False
+        self._record("disarm", (force,))
+        return None
+
+    def set_mode(self, mode: Mode) -> str | None:
+        if mode is HOLD and not self.traversing:
+            return None
+        if mode is HOLD:
+            return "Hold refused while passing a step: the traverse ends in Hold on top"
+        return f"mode {mode.name} is not one the stepper can be put in: it holds (Hold) or passes a step"
+
+    def mission_start(self, first_seq: int, last_seq: int | None) -> str | None:
+        return "the stepper runs no missions yet: command the step traverse (MAV_CMD_USER_1, vsbot gcs traverse)"
+
+    def set_mission_current(self, seq: int) -> str | None:
+        return "the stepper runs no missions yet"
+
+    def set_home(self, x_m: float | None, y_m: float | None) -> str | None:
+        status = self.status()
+        self._home = (status.x_m, 0.0) if x_m is None or y_m is None else (x_m, y_m)
+        return None
+
+    def mission_replaced(self, items: Sequence) -> None:
+        if items:
+            self._events.append(VehicleEvent("text", "stepper: a mission is stored but not run", MAV_SEVERITY_WARNING))
+
+    def params_changed(self, values: dict[str, float]) -> None:
+        """The stepper's controller takes no parameters from the table yet (its gains are in firmware.core)."""
+
+    def command(self, command: int, params: Sequence[float]) -> str | None:
+        """A vehicle-specific command (one of :attr:`commands`): None when accepted, else the reason."""
+        if command != MAV_CMD_STEP_TRAVERSE:
+            return f"command {command} is not the stepper's"
+        try:
+            args = decode_step_traverse(params[0], params[1])
+        except ValueError as error:
+            return str(error)
+        if not self.node.armed:
+            return "STEP_TRAVERSE refused: arm the robot first"
+        refusal = self.node.request_traverse(ctl.TraverseRequest(args.face_ahead_m, args.height_m))
+        if refusal is not None:
+            return f"STEP_TRAVERSE refused: {refusal}"
+        return None  # the node records the request with the tick it applies at
+
+    def drain_events(self) -> list[VehicleEvent]:
+        events = self.node.events
+        for text in events[self._events_seen :]:
+            severity = MAV_SEVERITY_WARNING if "refused" in text or "SAFE" in text else MAV_SEVERITY_INFO
+            self._events.append(VehicleEvent("text", f"stepper: {text}", severity))
+        self._events_seen = len(events)
+        mode = self.mode()
+        if mode is not self._last_mode:
+            self._last_mode = mode
+            self._events.append(VehicleEvent("mode"))
+        out, self._events = self._events, []
+        return out
+
+    def _record(self, name: str, args: tuple) -> None:
+        self.node.inputs.append((self.node.last_tick, name, args))
