@@ -29,6 +29,7 @@ def test_one_trial_passes_the_step_and_reports_every_figure(tmp_path) -> None:
     assert json.loads((tmp_path / "trials.json").read_text()) == report
     assert (tmp_path / "traverse.png").read_bytes()[:4] == b"\x89PNG"
     assert (tmp_path / "run00" / "can.blf").stat().st_size > 0
+    assert (tmp_path / "run00" / "telemetry.rrd").stat().st_size > 0
     assert json.loads((tmp_path / "run.json").read_text())["vehicle"] == "stepper"
 
 

@@ -26,7 +26,7 @@ def rows_per_entity(path) -> Counter:
 
 def samples(boot: int, ticks):
     for tick in ticks:
-        for spec in tm.STREAMS:
+        for spec in (s for s in tm.STREAMS if s.name in tm.WMR_STREAMS):  # a wmr sends only its own
             values = [tick // 20] * len(spec.fields)
             if spec.name == "state":
                 values = [1, 1, 0, 1, 0x00080000, 0, 0, 0]

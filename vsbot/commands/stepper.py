@@ -35,8 +35,12 @@ def cmd_stepper_trials(args: argparse.Namespace) -> int:
         run_dir.mkdir(exist_ok=True)
         run_folder.write_can_log(run_folder.can_log_path(run_dir), trial.log)
         run_folder.write_json(run_dir / run_folder.METRICS, m)
-        if index == 0:
+        if index == 0:  # one recording and one plot: every run's would be ~4 MB more
+            from firmware.telemetry import stepper_rows
+            from groundstation.rerun_view import write_stepper_rrd
+
             st.plot_traverse(trial, out / "traverse.png")
+            write_stepper_rrd(run_dir / "telemetry.rrd", stepper_rows(trial.firmware.telemetry), name="trial-0")
         if show:
             done = index + 1
             bar = "#" * round(20 * done / args.runs)
@@ -370,7 +374,8 @@ def register(commands: argparse._SubParsersAction) -> None:
             "the step and detects its height. Reports per run and in total: success (all four wheels on top, "
             "no body contact, never tipped), time from the first lift to all four on top, peak touch-down "
             "force over the static wheel load, max pitch, energy used and the height error. Writes each run's "
-            "CAN log and metrics and a plot of run 0 to the records folder. Exit 0 when every run succeeded."
+            "CAN log and metrics, and run 0's plot (traverse.png) and Rerun recording (run00/telemetry.rrd), to "
+            "the records folder. Exit 0 when every run succeeded."
         ),
     )
     trials.add_argument("--runs", type=positive_int, default=20, metavar="N", help="number of trials (default 20)")
