@@ -219,7 +219,11 @@ def plot_traverse(trial: Trial, path: Path) -> Path:
 
     truth, telemetry = trial.plant.truth, trial.firmware.telemetry
     t_s = np.arange(len(truth)) * PERIOD_S
-    fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True)
+    fig = plt.figure(figsize=(9, 12))
+    grid = fig.add_gridspec(5, 1, height_ratios=(1.6, 1, 1, 1, 1))
+    _side_view(fig.add_subplot(grid[0]), trial)
+    first = fig.add_subplot(grid[1])
+    axes = [first, *(fig.add_subplot(grid[k], sharex=first) for k in range(2, 5))]
     axes[0].plot(t_s, np.degrees([s.pitch_rad for s in truth]), label="pitch (true)")
     axes[0].plot(
         [m.tick * PERIOD_S for m in telemetry], np.degrees([m.pitch_rad for m in telemetry]), "--", label="estimate"
@@ -243,6 +247,8 @@ def plot_traverse(trial: Trial, path: Path) -> Path:
         ax.legend(loc="upper left", fontsize=8)
     for ax in axes:
         ax.grid(True, alpha=0.3)
+    for ax in axes[:-1]:
+        ax.tick_params(labelbottom=False)
     m = trial.metrics
     fig.suptitle(
         f"stepper over a {trial.setup.step_height_m * 1000:.0f} mm step, run {trial.setup.run}: "
@@ -253,3 +259,38 @@ def plot_traverse(trial: Trial, path: Path) -> Path:
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return path
+
+
+SIDE_VIEW_EVERY_S = 1.0
+
+
+def _side_view(ax, trial: Trial) -> None:
+    """The robot from its right side every SIDE_VIEW_EVERY_S (ground truth): wheels, the axle line, the step."""
+    from matplotlib.patches import Circle, Rectangle
+
+    truth, body = trial.plant.truth, trial.plant.config.body
+    terrain = trial.plant.config.terrain
+    r = body.wheel_radius_m
+    ax.add_patch(Rectangle((terrain.step_x_m, 0.0), 1.0, terrain.step_height_m, color="0.8", zorder=0))
+    ax.axhline(0.0, color="0.4", lw=1)
+    every = round(SIDE_VIEW_EVERY_S / PERIOD_S)
+    snapshots = [*truth[::every], truth[-1]]
+    colours = plt_colours(len(snapshots))
+    for s, colour in zip(snapshots, colours, strict=True):
+        ax.plot([s.rear_axle_x_m, s.front_axle_x_m], [s.rear_axle_z_m, s.front_axle_z_m], color=colour, lw=2)
+        ax.plot([s.rear_axle_x_m, s.x_m, s.front_axle_x_m], [s.rear_axle_z_m, s.z_m, s.front_axle_z_m],
+                color=colour, lw=0.8, alpha=0.6)  # fmt: skip
+        for x, z in ((s.rear_axle_x_m, s.rear_axle_z_m), (s.front_axle_x_m, s.front_axle_z_m)):
+            ax.add_patch(Circle((x, z), r, fill=False, color=colour, lw=1))
+    ax.set_aspect("equal")
+    ax.set_xlim(min(s.rear_axle_x_m for s in truth) - 0.15, max(s.front_axle_x_m for s in truth) + 0.15)
+    ax.set_ylim(-0.05, 0.75)
+    ax.set_xlabel("x [m]  (side view, one pose per second, light to dark; grey: the step)")
+    ax.set_ylabel("z [m]")
+
+
+def plt_colours(n: int) -> list:
+    import matplotlib
+
+    cmap = matplotlib.colormaps["viridis"]
+    return [cmap(0.9 - 0.8 * k / max(1, n - 1)) for k in range(n)]
