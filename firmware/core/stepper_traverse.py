@@ -7,8 +7,9 @@ One pure step function (:func:`traverse_step`), its phases in the state, ticks c
   the stand-off (rear axle with the front tyre ``standoff_gap_m`` short of the face; the face's distance
   comes from the mission), ramped at ``approach_accel_mps2``. The structure motor holds psi with the gravity
   feedforward (struct_gravity_torque_nm), the wheel motors' reaction (their torque acts on the legs) and a
-  PD. The stand-off is 0.25 m: the swing-up's RISE creeps ~0.19 m forward (its balancer), and with 0.05 m
-  the front tyre struck the step's edge at 13 deg of pitch.
+  PD. The stand-off is 0.18 m: the swing-up's RISE creeps ~0.2 m forward (its balancer), and the front
+  tyre still stays >= 7.6 cm short of the face while it is lower than the step's top (0.15 m: 5.1 cm;
+  with 0.05 m it struck the step's edge at 13 deg of pitch; 0.25 m costs ~0.1 s more).
 - **SWING_UP** (4 -> 2 onto the rear wheels): firmware.core.stepper_swing_up, its RISE in 2 s
   (:func:`traverse_params`; 1.5 s left the balancer ringing in DRIVE in one seed); its SHEAR -> RISE
   hand-over is the "first lift" (``lift_tick``). Four wheels are down during SHEAR, so the output lets the
@@ -62,15 +63,18 @@ One pure step function (:func:`traverse_step`), its phases in the state, ticks c
   attitude is pulled to the level ground's pitch 0 again.
 
 Measured in closed loop (tests/integration/test_stepper_traverse.py, default step 0.12 m, seed 0; seeds
-0-5 in brackets): first lift to front touch-down 5.31 s [5.24-5.39] (RISE 2 s, DRIVE 2.3 s, LAND 1 s);
-front touch-down force 0.62 x the static wheel load [0.55-0.62]; height +1.9 mm [+1.5..+2.1] from the
-structure encoder; hand-over 2 s, nose up 0.26 deg [0.22-0.43], front force 1.60 x [1.58-1.82] where 80 %
-of the weight is on it (1.6 x); climb 1.97 s [1.94-2.26], the rear's contact with the step <= 1.99 x
-[1.82-2.25] (pressed against the face), 1.16 x once its axle is over the edge; all four wheels on top
-9.28 s after the first lift [9.18-9.62]; max pitch 31.0 deg (DRIVE); no body contact.
+0-5 in brackets): first lift to front touch-down 5.19 s [5.13-5.27] (RISE 2 s, DRIVE 2.2 s, LAND 1 s);
+front touch-down force 0.54 x the static wheel load [0.54-0.61]; height +1.9 mm [+1.5..+2.1] from the
+structure encoder; hand-over 2 s, nose up 0.26 deg [0.21-0.44], front force 1.61 x [1.58-1.84] where 80 %
+of the weight is on it (1.6 x); climb 1.77 s, the rear's contact with the step <= 1.89 x [1.69-1.96]
+(pressed against the face), 1.17 x once its axle is over the edge; all four wheels on top 8.97 s after
+the first lift [8.88-9.28]; max pitch 31.0 deg (DRIVE); no body contact.
 
-Not solved: the time. The 4 s target from the first lift to four wheels on top is missed by 2.3 x; the
-front half alone is 5.3 s. DRIVE (2.3 s) is the balancer's slow position loop (a faster outer law rang).
+Not solved: the time. The 4 s target from the first lift to four wheels on top is missed by 2.2 x; the
+front half alone is 5.2 s. DRIVE (2.2 s) is the balancer's slow position loop: a braking law on the
+measured or the planned position rang or overshot, starting DRIVE from where RISE crept to overshot.
+A faster landing (-0.15 rad/s: 0.72 s) gave 1.1 x at the touch-down and a harder hand-over (2.0-2.3 x),
+a faster hand-over (1.5 s) 2.0-2.2 x, a faster climb (0.2 m/s) failed in two seeds of four.
 
 Units: rad, rad/s, m, m/s, N m. Signs as in protocol/vsbot.dbc (pitch positive front up).
 """
@@ -111,18 +115,21 @@ class TraverseParams:
     step_face_x_m: float
     swing_up: su.SwingUpParams
     model: StepperParams = NOMINAL
-    standoff_gap_m: float = 0.25  # front tyre to the step face at the stand-off
-    drive_gap_m: float = 0.06  # rear tyre to the step face when the front is landed
+    standoff_gap_m: float = 0.18  # front tyre to the step face at the stand-off
+    drive_gap_m: float = 0.03  # rear tyre to the step face when the front is landed (then the climb's start)
     # APPROACH: speed command from the distance, a speed PI on the rear axle, torque shared by both pairs.
     approach_speed_mps: float = 0.4
     approach_accel_mps2: float = 0.5
     approach_position_gain_per_s: float = 1.5
+    approach_tolerance_m: float = 0.02
     speed_kp_nm_per_mps: float = 8.0  # 14 kg at 0.1 m: ~5 rad/s of speed bandwidth
     speed_ki_nm_per_m: float = 15.0
     # DRIVE: the balancer's speed command from the distance.
     drive_speed_mps: float = 0.3
     drive_position_gain_per_s: float = 1.2
-    arrive_tolerance_m: float = 0.02
+    # 4 cm: with the gyro's pitch drifting on two wheels the balancer can settle a few cm short (seed 1 with
+    # the 0.15 m stand-off stalled 2.4 cm short for 20 s with 2 cm).
+    arrive_tolerance_m: float = 0.04
     arrive_speed_mps: float = 0.05
     # LAND.
     land_psi_rate_radps: float = -0.1
@@ -319,7 +326,7 @@ def traverse_step(
         wheel = _share(model, total, wheel_rate)
         struct = _four_wheel_struct(params, state, inputs, 2.0 * wheel, state.psi_hold_rad, 0.0)
         state = state._replace(speed_ref_mps=speed_ref, speed_integral_m=integral)
-        if abs(params.standoff_x_m - x) < params.arrive_tolerance_m and abs(speed) < params.arrive_speed_mps:
+        if abs(params.standoff_x_m - x) < params.approach_tolerance_m and abs(speed) < params.arrive_speed_mps:
             state = state._replace(phase=TraversePhase.SWING_UP, phase_ticks=0)
         return state, TraverseOutput(wheel, wheel, struct, TraversePhase.APPROACH, True)
 

@@ -2,12 +2,12 @@
 step (0.12 m = 1.2 x the wheel radius, face at x = 1 m), in process, through the plant's sensor models
 (16-bit encoder counters on both wheel pairs and the shear, gyro with bias, drift and noise).
 
-From rest on four wheels 1 m before the step: approach on four wheels to a 0.25 m stand-off, swing up onto
+From rest on four wheels 1 m before the step: approach on four wheels to a 0.18 m stand-off, swing up onto
 the rear wheels (firmware.core.stepper_swing_up), drive forward balancing until the front axle is ~0.1 m
 over the top, lower the front pair onto it, detect the touch-down and the height (first two tests: seed 0,
-touch-down 5.31 s after the first lift, 0.62 x the static wheel load, height +1.9 mm). Then (the slow
+touch-down 5.19 s after the first lift, 0.54 x the static wheel load, height +1.9 mm). Then (the slow
 test): the CoG sheared forward until 80 % of the weight is on the front pair (four wheels astride the
-edge), the rear tyre rolled up the face and over its edge, four wheels on top 9.28 s after the first lift.
+edge), the rear tyre rolled up the face and over its edge, four wheels on top 8.97 s after the first lift.
 """
 
 from __future__ import annotations
@@ -129,16 +129,21 @@ def test_approaches_swings_up_drives_over_the_step_and_lands_the_front_wheels_so
     assert log[:, BODY].max() == 0.0  # no body contact with floor or step, all along
     assert np.degrees(np.abs(log[:, PITCH])).max() < 32.0  # never tipped: 31.0 deg, 3 deg past the target
 
-    # (1) Approach on four wheels to the stand-off: front tyre 0.25 m short of the face, both pairs down.
+    # (1) Approach on four wheels to the stand-off: front tyre 0.18 m short of the face, both pairs down.
     approach = log[: first[tr.TraversePhase.SWING_UP]]
     assert approach[:, FF_N].min() > 0.0 and approach[:, RF_N].min() > 0.0
-    assert abs(approach[-1, REAR_X] - (DEFAULT_TERRAIN.step_x_m - 0.30 - 0.10 - 0.25)) < 0.025  # 2 cm tolerance
-    # (2) + (3) Swing-up and drive: the front pair never touches the step's face or top before landing.
+    standoff = DEFAULT_TERRAIN.step_x_m - 0.30 - 0.10 - rig.params.standoff_gap_m
+    assert abs(approach[-1, REAR_X] - standoff) < 0.025  # 2 cm tolerance
+    # (2) + (3) Swing-up and drive: the front pair never touches the step's face or top before landing, and
+    # stays 5 cm short of the face while its tyre is lower than the top (measured 7.6 cm; 8.1 in seed 1).
     assert log[: first[tr.TraversePhase.LAND], FS_N].max() == 0.0
+    low = NOMINAL.wheelbase_m * np.sin(log[: first[tr.TraversePhase.LAND], PITCH]) < STEP_H_M
+    front_tyre_x = log[: first[tr.TraversePhase.LAND], FRONT_X][low] + NOMINAL.wheel_radius_m
+    assert (DEFAULT_TERRAIN.step_x_m - front_tyre_x).min() > 0.05
     assert log[first[tr.TraversePhase.DRIVE] : first[tr.TraversePhase.LAND], FF_N].max() == 0.0
     land = log[first[tr.TraversePhase.LAND]]
     assert land[FRONT_X] > DEFAULT_TERRAIN.step_x_m + 0.05  # the front axle over the top
-    assert land[REAR_X] < DEFAULT_TERRAIN.step_x_m - NOMINAL.wheel_radius_m - 0.03  # the rear tyre short of it
+    assert land[REAR_X] < DEFAULT_TERRAIN.step_x_m - NOMINAL.wheel_radius_m  # the rear tyre short of it
 
     # (4) Soft landing on top, detected from gyro and structure encoder, the height from the pitch.
     touch = state.touch_tick - 1  # log row of the detecting tick
@@ -146,13 +151,13 @@ def test_approaches_swings_up_drives_over_the_step_and_lands_the_front_wheels_so
     assert on_step.max() > 0.0 and log[touch - 50 : touch + 1, FS_N].max() > 0.0  # it touched just before
     assert log[first[tr.TraversePhase.LAND] : touch + 1, FF_N].max() == 0.0  # on top, not on the floor
     ratio = log[first[tr.TraversePhase.LAND] : touch + 1, FS_N].max() / static_n
-    assert ratio < 1.0  # measured 0.62 (seed 0; 0.55-0.62 over seeds 0-5): the target is <= 2
+    assert ratio < 1.0  # measured 0.54 (seed 0; 0.54-0.61 over seeds 0-5): the target is <= 2
     # The height from the structure encoder (the balance pitch of the measured shear): +1.9 mm (seed 0;
     # +1.5..+2.1 over seeds 0-5). The gyro's integrated pitch drifts: +0.4 mm here, more in other seeds.
     assert abs(state.height_m - STEP_H_M) < 0.004
     assert abs(state.gyro_height_m - STEP_H_M) < 0.010
-    # Time from the first lift (the swing-up's hand-over) to the detected touch-down: 5.31 s (seed 0;
-    # 5.24-5.39 over seeds 0-5; RISE 2 s, DRIVE 2.3 s, LAND 1 s). The paper's 4 s are for the whole step.
+    # Time from the first lift (the swing-up's hand-over) to the detected touch-down: 5.19 s (seed 0;
+    # 5.13-5.27 over seeds 0-5; RISE 2 s, DRIVE 2.2 s, LAND 1 s). The paper's 4 s are for the whole step.
     lift_to_touch_s = (state.touch_tick - state.lift_tick) * DT_S
     assert 4.8 < lift_to_touch_s < 5.8
 
@@ -194,28 +199,28 @@ def test_the_whole_step_front_landed_cog_sheared_forward_rear_climbs_the_face_an
     assert np.degrees(log[:, PITCH].max()) < 32.0  # never tipped (measured 31.0 deg, in DRIVE)
 
     # 2 -> 4 astride the edge (2 s): the nose lifts a little while the shear moves the CoG forward (measured
-    # 0.26 deg) and the front pair takes the weight softly: its force peaks at 1.60 x the static wheel load,
+    # 0.26 deg) and the front pair takes the weight softly: its force peaks at 1.61 x the static wheel load,
     # where the shear leaves 80 % of the weight on it (1.6 x), i.e. no re-landing impact.
     touch = state.touch_tick - 1
     handover = log[touch : first[tr.TraversePhase.STANCE]]
     assert np.degrees(handover[:, PITCH].max() - log[touch, PITCH]) < 1.0
     assert handover[:, FS_N].max() / static_n < 1.8
-    # At its end four wheels are down astride the edge (measured >= 99 N front, >= 29 N rear).
+    # At its end four wheels are down astride the edge (measured >= 98 N front, >= 28 N rear).
     end_of_handover = log[first[tr.TraversePhase.STANCE] - 100 : first[tr.TraversePhase.STANCE]]
     assert end_of_handover[:, FS_N].min() > 1.2 * static_n and end_of_handover[:, RF_N].min() > 0.3 * static_n
     assert end_of_handover[:, FF_N].max() == 0.0 and end_of_handover[:, RS_N].max() == 0.0
 
-    # The climb (1.97 s): the rear tyre rolls up the face and over its edge; its contact with the step (face,
-    # edge, top) peaks at 1.99 x the static wheel load (pressed against the face by the front pair's push),
+    # The climb (1.77 s): the rear tyre rolls up the face and over its edge; its contact with the step (face,
+    # edge, top) peaks at 1.89 x the static wheel load (pressed against the face by the front pair's push),
     # 1.16 x once its axle is over the edge (its landing on top); the front pair, carrying ~80 % of the
-    # weight, at 2.09 x.
+    # weight, at 2.13 x.
     climb = log[first[tr.TraversePhase.CLIMB] :]
     assert climb[:, RS_N].max() / static_n < 2.3
     assert climb[:, FS_N].max() / static_n < 2.5
     over_the_edge = log[:, REAR_X] > DEFAULT_TERRAIN.step_x_m - 0.005
     assert log[over_the_edge, RS_N].max() / static_n < 1.5
 
-    # All four on top: 9.28 s after the first lift (seed 0; 9.18-9.62 over seeds 0-5). Over the 4 s target.
+    # All four on top: 8.97 s after the first lift (seed 0; 8.88-9.28 over seeds 0-5). Over the 4 s target.
     on_top = all_four_on_top(log)
     assert on_top[-1000:].all()
     lift_to_top_s = (int(np.argmax(on_top)) + 1 - state.lift_tick) * DT_S
