@@ -43,6 +43,9 @@ LIFT_CLEARANCE_M = 0.02
 UNKNOWN_HEIGHT_LIFT_M = 0.12
 
 ATTITUDE = att.AttitudeParams()
+# The abort path: a pitch beyond this is no manoeuvre any more (the traverse peaks at ~31 deg nose up on the
+# rear wheels, the swing-up's limit is its target + 10 deg): SAFE, every wheel coasting, as a crash check.
+TIP_PITCH_RAD = math.radians(42.0)
 HOLD_KP_NM_PER_RAD = 400.0  # the shear held on four wheels at rest (the traverse's own gains)
 HOLD_KD_NM_PER_RADPS = 40.0
 
@@ -218,6 +221,10 @@ def control_step(
     if not inputs.sensors_ok and not state.safe:
         state = state._replace(safe=True, safe_reason="sensor frames lost")
         events.append("SAFE: sensor frames lost")
+    if abs(attitude.pitch_rad) > TIP_PITCH_RAD and not state.safe:
+        reason = f"tipping: pitch {math.degrees(attitude.pitch_rad):.0f} deg"
+        state = state._replace(safe=True, safe_reason=reason)
+        events.append(f"SAFE: {reason}")
     if request is not None:
         refusal = traverse_refusal(state, request, model, attitude_params)
         if refusal is not None:

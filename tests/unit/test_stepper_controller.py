@@ -104,3 +104,11 @@ def test_lost_sensors_latch_safe_which_disables_the_wheels() -> None:
     state, command, _, _ = ctl.control_step(state, ctl.StepperInputs(10000, 0, 0, 0, 0.01), None, DT_S)
     assert state.mode is StepperMode.SAFE  # latched: sensors back do not leave SAFE
     assert not command.enable_wheels and command.enable_struct
+
+
+def test_a_pitch_past_the_tip_limit_aborts_into_safe() -> None:
+    state = _ready_state()
+    state = state._replace(attitude=state.attitude._replace(pitch_rad=ctl.TIP_PITCH_RAD + 0.01))
+    state, command, telemetry, events = ctl.control_step(state, ctl.StepperInputs(9999, 0, 0, 0, 0.01), None, DT_S)
+    assert telemetry.mode is StepperMode.SAFE and events == ("SAFE: tipping: pitch 42 deg",)  # rounded
+    assert not command.enable_wheels and command.front_nm == command.rear_nm == 0.0
