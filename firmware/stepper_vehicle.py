@@ -3,7 +3,10 @@
 What a ground station can do with the stepper today: arm and disarm it, see it (HEARTBEAT custom_mode
 from protocol.modes: Hold at rest, FourWheel / SwingUp / TwoWheel / Landing while it passes a step,
 Failsafe when its sensors were lost; position along its path; STATUSTEXT for every traverse event), and
-command a step traverse with ``MAV_CMD_USER_1`` (protocol.stepper_commands). It runs no missions yet.
+command a step traverse with ``MAV_CMD_USER_1`` (protocol.stepper_commands), directly or as a mission item:
+MISSION_START runs the first STEP_TRAVERSE item from the start item on (other items are stored and
+skipped: the stepper drives only straight ahead to its step), with MISSION_CURRENT ACTIVE while it runs,
+MISSION_ITEM_REACHED and COMPLETE once all four wheels are on top.
 
 Disarmed, every motor is off (the pantograph at its centre needs no holding torque on four wheels);
 armed, the firmware holds the shear and the wheels coast until a traverse is commanded. Requests are
@@ -18,7 +21,14 @@ from firmware.core import stepper_controller as ctl
 from firmware.core.stepper_modes import StepperMode
 from firmware.core.stepper_params import NOMINAL
 from firmware.stepper_node import StepperFirmwareNode
-from firmware.vehicle_api import MISSION_STATE_NO_MISSION, VehicleEvent, VehicleStatus
+from firmware.vehicle_api import (
+    MISSION_STATE_ACTIVE,
+    MISSION_STATE_COMPLETE,
+    MISSION_STATE_NO_MISSION,
+    MISSION_STATE_NOT_STARTED,
+    VehicleEvent,
+    VehicleStatus,
+)
 from protocol.modes import FAILSAFE, HOLD, Mode, mode_by_name
 from protocol.stepper_commands import MAV_CMD_STEP_TRAVERSE, decode_step_traverse
 
@@ -44,6 +54,9 @@ class StepperVehicle:
         self._last_mode: Mode = HOLD
         self._home = (0.0, 0.0)
         self._last_x: tuple[int, float] | None = None
+        self._mission: list = []
+        self._mission_seq = 0
+        self._mission_state = MISSION_STATE_NO_MISSION
 
     # -- what the robot is doing ---------------------------------------------------------------------
 
@@ -96,9 +109,9 @@ class StepperVehicle:
             torque_limit_nm=NOMINAL.wheel_peak_torque_nm,
             home_x_m=self._home[0],
             home_y_m=self._home[1],
-            mission_seq=0,
-            mission_total=0,
-            mission_state=MISSION_STATE_NO_MISSION,
+            mission_seq=self._mission_seq,
+            mission_total=len(self._mission),
+            mission_state=self._mission_state,
         )
 
     # -- requests ------------------------------------------------------------------------------------
@@ -130,10 +143,25 @@ class StepperVehicle:
         return f"mode {mode.name} is not one the stepper can be put in: it holds (Hold) or passes a step"
 
     def mission_start(self, first_seq: int, last_seq: int | None) -> str | None:
-        return "the stepper runs no missions yet: command the step traverse (MAV_CMD_USER_1, vsbot gcs traverse)"
+        last = len(self._mission) - 1 if last_seq is None else min(last_seq, len(self._mission) - 1)
+        seq = next((i for i in range(first_seq, last + 1) if self._mission[i].command == MAV_CMD_STEP_TRAVERSE), None)
+        if seq is None:
+            return f"no STEP_TRAVERSE item ({MAV_CMD_STEP_TRAVERSE}) in the stored mission from item {first_seq} on"
+        item = self._mission[seq]
+        reason = self.command(MAV_CMD_STEP_TRAVERSE, (item.param1, item.param2))
+        if reason is None:
+            self._mission_seq, self._mission_state = seq, MISSION_STATE_ACTIVE
+            self._events.append(VehicleEvent("mission_current", seq=seq))
+        return reason
 
     def set_mission_current(self, seq: int) -> str | None:
-        return "the stepper runs no missions yet"
+        if self.traversing:
+            return "the current item cannot change while passing a step"
+        if not 0 <= seq < len(self._mission):
+            return f"item {seq} is not in the stored mission of {len(self._mission)} items"
+        self._mission_seq = seq
+        self._events.append(VehicleEvent("mission_current", seq=seq))
+        return None
 
     def set_home(self, x_m: float | None, y_m: float | None) -> str | None:
         status = self.status()
@@ -141,8 +169,9 @@ class StepperVehicle:
         return None
 
     def mission_replaced(self, items: Sequence) -> None:
-        if items:
-            self._events.append(VehicleEvent("text", "stepper: a mission is stored but not run", MAV_SEVERITY_WARNING))
+        self._mission = list(items)
+        self._mission_seq = 0
+        self._mission_state = MISSION_STATE_NOT_STARTED if items else MISSION_STATE_NO_MISSION
 
     def params_changed(self, values: dict[str, float]) -> None:
         """The stepper's controller takes no parameters from the table yet (its gains are in firmware.core)."""
@@ -168,6 +197,11 @@ class StepperVehicle:
             severity = MAV_SEVERITY_WARNING if "refused" in text or "SAFE" in text else MAV_SEVERITY_INFO
             self._events.append(VehicleEvent("text", f"stepper: {text}", severity))
         self._events_seen = len(events)
+        traverse = self.node.state.traverse
+        if self._mission_state == MISSION_STATE_ACTIVE and traverse is not None and traverse.on_top_held:
+            self._mission_state = MISSION_STATE_COMPLETE
+            self._events.append(VehicleEvent("item_reached", seq=self._mission_seq))
+            self._events.append(VehicleEvent("mission_current", seq=self._mission_seq))
         mode = self.mode()
         if mode is not self._last_mode:
             self._last_mode = mode

@@ -35,6 +35,7 @@ GCS_SYSID, GCS_COMPID = 255, 190  # QGroundControl's ids (checklist §1)
 AUTOPILOT_COMPID = 1
 DEFAULT_HEARTBEAT_TIMEOUT_S = 5.0
 HEARTBEAT_PERIOD_S = 1.0
+STATUSTEXT_CHUNK_LEN, STATUSTEXT_MAX_CHUNKS = 50, 8  # MAVLink 2's long texts (common.xml STATUSTEXT)
 # After a refusal the vehicle's STATUSTEXT reason may follow the ACK; wait this long for it.
 REASON_GRACE_S = 0.3
 
@@ -131,6 +132,7 @@ class VehicleLink:
         self.heartbeat = None  # the vehicle's last HEARTBEAT
         self.latest: dict[str, object] = {}  # last message of each type from the vehicle
         self.texts: list[tuple[int, str]] = []  # (severity, text) of every STATUSTEXT, in arrival order
+        self._text_chunks: dict[int, list[str]] = {}  # a long STATUSTEXT's chunks so far, by its id
         self._conn = None
         self._send_lock = threading.Lock()
         self._stop = threading.Event()
@@ -247,10 +249,22 @@ class VehicleLink:
                 if kind == "HEARTBEAT":
                     self.heartbeat = msg
                 elif kind == "STATUSTEXT":
-                    self.texts.append((msg.severity, msg.text))
+                    self._on_statustext(msg)
                 return msg
             if remaining <= 0:
                 return None
+
+    def _on_statustext(self, msg) -> None:
+        """One STATUSTEXT, or the chunks of a long one (MAVLink 2: a shared nonzero ``id``, ``chunk_seq`` 0, 1,
+        ...; the text ends at a chunk shorter than 50 characters or after 8) joined back into one text."""
+        text, ident = msg.text, getattr(msg, "id", 0)
+        if not ident:
+            self.texts.append((msg.severity, text))
+            return
+        chunks = self._text_chunks.setdefault(ident, [])
+        chunks.append(text)
+        if len(text) < STATUSTEXT_CHUNK_LEN or len(chunks) >= STATUSTEXT_MAX_CHUNKS:
+            self.texts.append((msg.severity, "".join(self._text_chunks.pop(ident))))
 
     def wait_for(
         self,

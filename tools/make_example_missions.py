@@ -27,6 +27,7 @@ sys.path.insert(0, str(REPO_ROOT))
 from groundstation.mission_files import Home, Mission, MissionItem, checked_item, mission_text  # noqa: E402
 from protocol import params  # noqa: E402
 from protocol.geo import Origin  # noqa: E402
+from protocol.stepper_commands import HEIGHT_DETECT, MAV_CMD_STEP_TRAVERSE  # noqa: E402
 
 MISSIONS_DIR = REPO_ROOT / "missions"
 CRUISE_MPS = 0.4  # paper 1's nominal speed
@@ -113,6 +114,17 @@ def mission_of(points: list[tuple[float, float]], origin: Origin) -> Mission:
     return Mission(tuple(items), Home.quantized(origin.lat_deg, origin.lon_deg, origin.alt_m))
 
 
+# The stepper's: pass the default step (its face 0.75 m ahead of the front tyre at the start), the height
+# left to the robot to detect.
+STEPPER_STEP_FACE_AHEAD_M = 0.75
+
+
+def stepper_step(origin: Origin) -> Mission:
+    params7 = [STEPPER_STEP_FACE_AHEAD_M, HEIGHT_DETECT, 0, 0, 0, 0, 0]
+    item = checked_item("step traverse", MAV_CMD_STEP_TRAVERSE, MAV_FRAME_MISSION, params7, True)
+    return Mission((item,), Home.quantized(origin.lat_deg, origin.lon_deg, origin.alt_m))
+
+
 def generated() -> dict[Path, str]:
     origin = default_origin()
     files = {}
@@ -123,6 +135,9 @@ def generated() -> dict[Path, str]:
         for suffix in (".plan", ".waypoints"):
             path = MISSIONS_DIR / f"{name}{suffix}"
             files[path] = mission_text(mission, path)
+    for suffix in (".plan", ".waypoints"):
+        path = MISSIONS_DIR / f"stepper_step{suffix}"
+        files[path] = mission_text(stepper_step(origin), path)
     return files
 
 

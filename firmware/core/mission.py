@@ -44,6 +44,7 @@ from firmware.core.trajectory import (
 )
 from firmware.vehicle_api import MISSION_STATE_ACTIVE, MISSION_STATE_COMPLETE
 from protocol.geo import Origin
+from protocol.stepper_commands import MAV_CMD_STEP_TRAVERSE, decode_step_traverse
 
 # ---------------------------------------------------------------------------------------------- items
 
@@ -230,6 +231,12 @@ def validate_item(item: MissionItem, max_items: int) -> None:
         _check_speed(item, where)
     elif command == NAV_RETURN_TO_LAUNCH:
         return
+    elif command == MAV_CMD_STEP_TRAVERSE:  # the stepper's (protocol.stepper_commands); a wmr skips it
+        try:
+            decode_step_traverse(item.param1, item.param2)
+        except ValueError as error:
+            param = mavlink.MAV_MISSION_INVALID_PARAM1 if "param1" in str(error) else mavlink.MAV_MISSION_INVALID_PARAM2
+            raise MissionItemError(param, f"{where}: {error}") from None
     elif NAV_FIRST <= command <= NAV_LAST or command not in mavlink.enums["MAV_CMD"]:
         raise MissionItemError(
             mavlink.MAV_MISSION_UNSUPPORTED,

@@ -8,6 +8,7 @@ import pytest
 
 from protocol.modes import HOLD, mode_by_name
 from protocol.stepper_commands import MAV_CMD_STEP_TRAVERSE
+from tests.conftest import REPO_ROOT
 from tests.system.stack import VehicleStack, recv
 from tests.system.stack import command as command_ack
 
@@ -68,3 +69,28 @@ def test_gcs_traverse_passes_the_step_reporting_the_running_modes(stepper: Vehic
     assert firmware["phase"] == "ON_TOP" and abs(firmware["detected_height_m"] - 0.12) < 0.005
     inputs = json.loads((stepper.folder / "fw" / "inputs.json").read_text())
     assert [entry["request"] for entry in inputs][:2] == ["arm", "traverse"]
+
+
+def test_the_traverse_as_a_mission_item_is_checked_at_upload_and_run_by_mission_start(
+    stepper: VehicleStack, tmp_path
+) -> None:
+    plan = REPO_ROOT / "missions" / "stepper_step.plan"
+    bad = tmp_path / "bad.plan"
+    text = json.loads(plan.read_text())
+    text["mission"]["items"][0]["params"][1] = 0  # a height of zero
+    bad.write_text(json.dumps(text))
+    assert stepper.gcs("mission", "upload", str(plan)).returncode == 0
+    refused = stepper.gcs("mission", "upload", str(bad))
+    assert refused.returncode == 1 and "param2 (step height)" in refused.stderr
+    kept = stepper.gcs("mission", "download", str(tmp_path / "kept.waypoints"))
+    assert kept.returncode == 0
+    assert "31010\t0.75\t-1" in (tmp_path / "kept.waypoints").read_text()  # the old mission, as it was
+    assert stepper.gcs("arm").returncode == 0
+    link = stepper.mavlink()
+    ack, _ = command(link, 300, 0, 0)  # MAV_CMD_MISSION_START
+    assert ack.result == MAV_RESULT_ACCEPTED
+    current = recv(link, ["MISSION_CURRENT"], timeout_s=5.0, predicate=lambda m: m.mission_state == 3)  # ACTIVE
+    assert current is not None and current.seq == 0
+    leaves_hold = recv(link, ["HEARTBEAT"], timeout_s=10.0, predicate=lambda m: m.custom_mode != HOLD.custom_mode)
+    running = {mode_by_name(n).custom_mode for n in ("FourWheel", "SwingUp", "TwoWheel", "Landing")}
+    assert leaves_hold is not None and leaves_hold.custom_mode in running
