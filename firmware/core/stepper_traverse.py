@@ -39,12 +39,14 @@ One pure step function (:func:`traverse_step`), its phases in the state, ticks c
   rear wheel (:func:`_nose_down_nm`): a rising nose gets a backward torque whose reaction on the leg
   pitches the body down again, and the rear axle's hold fades out as the nose rises
   (``hold_fade_pitch_rad``), else it cancels that torque (the front then bounced off at the touch-down and
-  re-landed at 2.4 x the static wheel load, seed 1). Measured: the nose rises 0.2-0.4 deg.
-- **STANCE**: four wheels down astride the edge, both axles and the shear held (``stance_ticks``, 0 by
-  default: the hand-over already ends at the climb's shear).
+  re-landed at 2.4 x the static wheel load, seed 1). Measured: the nose rises 0.2-0.4 deg. Left for CLIMB
+  ``climb_overlap_s`` (0.8 s) before the ramp ends: the climb drives while the shear finishes (1.0 s works
+  too, 1.5 s fails: the rear is still too heavy to climb).
+- **STANCE** (only with ``climb_overlap_s`` = 0): four wheels down astride the edge, both axles and the
+  shear held for ``stance_ticks`` (0 by default: the hand-over already ends at the climb's shear).
 - **CLIMB** (the rear's lift): with the CoG at ``climb_fraction`` (0.8) of the way to the front axle (the
-  hand-over put it there; ``climb_shear_s`` > 0 ramps to it first), the rear pair has ~20 % of the
-  weight; both
+  hand-over's ramp puts it there, finishing inside CLIMB; from STANCE ``climb_shear_s`` > 0 ramps to it
+  first), the rear pair has ~20 % of the weight; both
   pairs drive forward, the front with ``climb_front_ratio`` (1.6) x the rear's torque from a speed PI on
   the rear odometry: the rear tyre meets the face, and the front pair's push presses it against the face
   while its own torque rolls it up the face (the face's friction lifts it: needs front push x mu >= the
@@ -65,12 +67,14 @@ One pure step function (:func:`traverse_step`), its phases in the state, ticks c
 Measured in closed loop (tests/integration/test_stepper_traverse.py, default step 0.12 m, seed 0; seeds
 0-5 in brackets): first lift to front touch-down 5.19 s [5.13-5.27] (RISE 2 s, DRIVE 2.2 s, LAND 1 s);
 front touch-down force 0.54 x the static wheel load [0.54-0.61]; height +1.9 mm [+1.5..+2.1] from the
-structure encoder; hand-over 2 s, nose up 0.26 deg [0.21-0.44], front force 1.61 x [1.58-1.84] where 80 %
-of the weight is on it (1.6 x); climb 1.77 s, the rear's contact with the step <= 1.89 x [1.69-1.96]
-(pressed against the face), 1.17 x once its axle is over the edge; all four wheels on top 8.97 s after
-the first lift [8.88-9.28]; max pitch 31.0 deg (DRIVE); no body contact.
+structure encoder; hand-over 1.2 s, nose up 0.26 deg [0.21-0.44], front force <= 1.10 x [1.00-1.84];
+climb 1.76 s, the rear's contact with the step <= 1.49 x [1.49-1.78] (pressed against the face), 1.17 x
+once its axle is over the edge; the front pair during the climb (~80 % of the weight and the push)
+<= 2.27 x [2.13-2.54]; all four wheels on top 8.13 s after the first lift [8.07-8.37]; max pitch 31.0 deg
+(DRIVE); no body contact. Seed 0 with the robot's mass x 0.9 / 1.1: 8.18 / 8.06 s; steps of 0.10 / 0.13 m:
+8.61 / 7.81 s (height +1.3 / -0.1 mm). A 0.08 m step fails (body contact in the climb; height +7 mm).
 
-Not solved: the time. The 4 s target from the first lift to four wheels on top is missed by 2.2 x; the
+Not solved: the time. The 4 s target from the first lift to four wheels on top is missed by 2 x; the
 front half alone is 5.2 s. DRIVE (2.2 s) is the balancer's slow position loop: a braking law on the
 measured or the planned position rang or overshot, starting DRIVE from where RISE crept to overshot.
 A faster landing (-0.15 rad/s: 0.72 s) gave 1.1 x at the touch-down and a harder hand-over (2.0-2.3 x),
@@ -153,6 +157,7 @@ class TraverseParams:
     # rear odometry): the rear tyre rolls up the face and over its edge.
     climb_fraction: float = 0.8
     climb_shear_s: float = 0.0  # a ramp to the climb's shear first (none: the hand-over went there)
+    climb_overlap_s: float = 0.8  # > 0: the climb drives this long before the hand-over's ramp ends (1.5: fails)
     climb_psi_rate_radps: float = 0.5
     climb_psi_filter_s: float = 0.1  # the scheduled shear follows the pitch through this low-pass
     climb_speed_mps: float = 0.15
@@ -233,6 +238,8 @@ class TraverseState(NamedTuple):
     hold_front_x_m: float = 0.0
     psi_to_rad: float = 0.0  # the end of the current shear ramp
     touch_pitch_rad: float = 0.0  # the gyro's pitch at the touch-down (the step holds it there)
+    ramp_elapsed0_s: float = 0.0  # CLIMB: where on its shear ramp it started [s] ...
+    ramp_duration_s: float = 0.0  # ... and that ramp's length (0: none)
     on_top_held: bool = False  # ON_TOP: advanced onto the top, axles held
     on_top_count: int = 0
     on_top_tick: int = -1
@@ -412,7 +419,17 @@ def traverse_step(
         rear = max(low, min(high, rear))
         struct = _four_wheel_struct(params, state, inputs, rear + front, psi_ref, rate)
         state = state._replace(psi_ref_rad=psi_ref)
-        if elapsed >= params.shift_duration_s + params.shift_settle_s:
+        if params.climb_overlap_s > 0.0 and elapsed >= params.shift_duration_s - params.climb_overlap_s:
+            # The climb's drive starts while the shear still finishes its ramp (the rear is light already).
+            state = state._replace(
+                phase=TraversePhase.CLIMB,
+                phase_ticks=0,
+                ramp_elapsed0_s=elapsed,
+                ramp_duration_s=params.shift_duration_s,
+                speed_ref_mps=0.0,
+                speed_integral_m=0.0,
+            )
+        elif elapsed >= params.shift_duration_s + params.shift_settle_s:
             state = state._replace(phase=TraversePhase.STANCE, phase_ticks=0, psi_hold_rad=state.psi_to_rad)
         return state, TraverseOutput(front, rear, struct, TraversePhase.TOUCHED_DOWN, False)
 
@@ -429,14 +446,17 @@ def traverse_step(
                 psi_to_rad=four_wheel_psi_rad(model, inputs.pitch_rad, params.climb_fraction),
                 speed_ref_mps=0.0,
                 speed_integral_m=0.0,
+                ramp_elapsed0_s=0.0,
+                ramp_duration_s=params.climb_shear_s,
             )
         return state, TraverseOutput(front, rear, struct, TraversePhase.STANCE, False, pitch_ref)
 
     if state.phase is TraversePhase.CLIMB:
         elapsed = state.phase_ticks * dt_s
-        if elapsed < params.climb_shear_s:
+        ramp = state.ramp_elapsed0_s + elapsed  # on the shear ramp: the climb's own, or the hand-over's
+        if ramp < state.ramp_duration_s:
             # The CoG forward to just behind the front axle: the rear pair unloaded to ~20 % of the weight.
-            psi_ref, rate = su.ramp_rad(state.psi_hold_rad, state.psi_to_rad, elapsed, params.climb_shear_s)
+            psi_ref, rate = su.ramp_rad(state.psi_hold_rad, state.psi_to_rad, ramp, state.ramp_duration_s)
         else:
             # The pitch falls as the rear climbs, which brings the CoG forward over the axles: the shear is
             # scheduled on the gyro's pitch to keep it at ``climb_fraction`` (short of the front axle).
@@ -446,7 +466,7 @@ def traverse_step(
             psi_ref = state.psi_ref_rad + _clip(move, step)
             rate = (psi_ref - state.psi_ref_rad) / dt_s
         state = state._replace(psi_ref_rad=psi_ref)
-        if elapsed >= params.climb_shear_s:
+        if ramp >= state.ramp_duration_s - params.climb_overlap_s:
             wanted = params.climb_speed_mps
             step = params.climb_accel_mps2 * dt_s
             speed_ref = state.speed_ref_mps + _clip(wanted - state.speed_ref_mps, step)

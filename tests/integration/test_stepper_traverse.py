@@ -6,8 +6,9 @@ From rest on four wheels 1 m before the step: approach on four wheels to a 0.18 
 the rear wheels (firmware.core.stepper_swing_up), drive forward balancing until the front axle is ~0.1 m
 over the top, lower the front pair onto it, detect the touch-down and the height (first two tests: seed 0,
 touch-down 5.19 s after the first lift, 0.54 x the static wheel load, height +1.9 mm). Then (the slow
-test): the CoG sheared forward until 80 % of the weight is on the front pair (four wheels astride the
-edge), the rear tyre rolled up the face and over its edge, four wheels on top 8.97 s after the first lift.
+test): the CoG sheared forward towards 80 % of the weight on the front pair (four wheels astride the
+edge), the rear tyre rolled up the face and over its edge (driving from 0.8 s before the shear ends),
+four wheels on top 8.13 s after the first lift.
 """
 
 from __future__ import annotations
@@ -198,33 +199,33 @@ def test_the_whole_step_front_landed_cog_sheared_forward_rear_climbs_the_face_an
     assert log[:, BODY].max() == 0.0  # no body contact with floor or step, all along
     assert np.degrees(log[:, PITCH].max()) < 32.0  # never tipped (measured 31.0 deg, in DRIVE)
 
-    # 2 -> 4 astride the edge (2 s): the nose lifts a little while the shear moves the CoG forward (measured
-    # 0.26 deg) and the front pair takes the weight softly: its force peaks at 1.61 x the static wheel load,
-    # where the shear leaves 80 % of the weight on it (1.6 x), i.e. no re-landing impact.
+    # 2 -> 4 astride the edge (1.2 s, then the climb drives while the shear finishes its 2 s ramp): the nose
+    # lifts a little while the shear moves the CoG forward (measured 0.26 deg) and the front pair takes the
+    # weight softly (its force peaks at 1.10 x the static wheel load).
     touch = state.touch_tick - 1
-    handover = log[touch : first[tr.TraversePhase.STANCE]]
+    handover = log[touch : first[tr.TraversePhase.CLIMB]]
     assert np.degrees(handover[:, PITCH].max() - log[touch, PITCH]) < 1.0
-    assert handover[:, FS_N].max() / static_n < 1.8
-    # At its end four wheels are down astride the edge (measured >= 98 N front, >= 28 N rear).
-    end_of_handover = log[first[tr.TraversePhase.STANCE] - 100 : first[tr.TraversePhase.STANCE]]
-    assert end_of_handover[:, FS_N].min() > 1.2 * static_n and end_of_handover[:, RF_N].min() > 0.3 * static_n
+    assert handover[:, FS_N].max() / static_n < 1.5
+    # At its end four wheels are down astride the edge, the weight shared (measured >= 52 N front, >= 65 N rear).
+    end_of_handover = log[first[tr.TraversePhase.CLIMB] - 100 : first[tr.TraversePhase.CLIMB]]
+    assert end_of_handover[:, FS_N].min() > 0.6 * static_n and end_of_handover[:, RF_N].min() > 0.6 * static_n
     assert end_of_handover[:, FF_N].max() == 0.0 and end_of_handover[:, RS_N].max() == 0.0
 
-    # The climb (1.77 s): the rear tyre rolls up the face and over its edge; its contact with the step (face,
-    # edge, top) peaks at 1.89 x the static wheel load (pressed against the face by the front pair's push),
-    # 1.16 x once its axle is over the edge (its landing on top); the front pair, carrying ~80 % of the
-    # weight, at 2.13 x.
+    # The climb (1.76 s): the rear tyre rolls up the face and over its edge; its contact with the step (face,
+    # edge, top) peaks at 1.49 x the static wheel load (pressed against the face by the front pair's push),
+    # 1.17 x once its axle is over the edge (its landing on top); the front pair, carrying ~80 % of the
+    # weight and pushing, at 2.27 x.
     climb = log[first[tr.TraversePhase.CLIMB] :]
-    assert climb[:, RS_N].max() / static_n < 2.3
-    assert climb[:, FS_N].max() / static_n < 2.5
+    assert climb[:, RS_N].max() / static_n < 2.0
+    assert climb[:, FS_N].max() / static_n < 2.7
     over_the_edge = log[:, REAR_X] > DEFAULT_TERRAIN.step_x_m - 0.005
     assert log[over_the_edge, RS_N].max() / static_n < 1.5
 
-    # All four on top: 8.97 s after the first lift (seed 0; 8.88-9.28 over seeds 0-5). Over the 4 s target.
+    # All four on top: 8.13 s after the first lift (seed 0; 8.07-8.37 over seeds 0-5). Over the 4 s target.
     on_top = all_four_on_top(log)
     assert on_top[-1000:].all()
     lift_to_top_s = (int(np.argmax(on_top)) + 1 - state.lift_tick) * DT_S
-    assert lift_to_top_s < 10.0
+    assert lift_to_top_s < 9.0
     end = log[-500:]
     assert end[:, FS_N].min() > 0.6 * static_n and end[:, RS_N].min() > 0.6 * static_n  # 66 N / 66 N
     assert np.abs(np.degrees(end[:, PITCH])).max() < 0.5 and np.ptp(end[:, REAR_X]) < 0.002

@@ -94,18 +94,23 @@ def test_the_hand_over_holds_still_at_rest_and_drives_the_rear_back_when_the_nos
     assert out.rear_nm < -1.0
 
 
-def test_the_hand_over_shears_forward_and_ends_at_the_climb_shear():
+def test_the_hand_over_shears_forward_to_the_climb_shear_and_the_climb_drives_before_the_ramp_ends():
     at_rest = inputs(psi=-0.22)
     target = tr.four_wheel_psi_rad(NOMINAL, ASTRIDE_RAD, PARAMS.shift_fraction)
     state = state_in(tr.TraversePhase.TOUCHED_DOWN, at_rest, psi_to_rad=target)
-    refs = []
+    refs, phases, rear = [], [], []
     for _ in range(round(PARAMS.shift_duration_s / DT) + 1):
         state, out = tr.traverse_step(state, at_rest, PARAMS, DT)
         refs.append(state.psi_ref_rad)
-    assert refs[0] == pytest.approx(-0.22, abs=1e-6) and refs[-1] == pytest.approx(target, abs=1e-9)
-    assert all(b >= a for a, b in itertools.pairwise(refs))  # forward only
-    assert out.struct_nm > 0.0 or state.phase is not tr.TraversePhase.TOUCHED_DOWN
-    assert state.phase in (tr.TraversePhase.STANCE, tr.TraversePhase.CLIMB)
+        phases.append(out.phase)
+        rear.append(out.rear_nm)
+    assert refs[0] == pytest.approx(-0.22, abs=1e-6) and refs[-1] == pytest.approx(target, abs=1e-6)
+    assert all(b >= a - 1e-12 for a, b in itertools.pairwise(refs))  # forward only, one ramp across phases
+    # The climb takes over ``climb_overlap_s`` before the ramp ends and drives forward (stalled here: the
+    # speed PI's torque grows).
+    switch = phases.index(tr.TraversePhase.CLIMB)
+    assert switch * DT == pytest.approx(PARAMS.shift_duration_s - PARAMS.climb_overlap_s, abs=2 * DT)
+    assert set(phases[:switch]) == {tr.TraversePhase.TOUCHED_DOWN} and rear[-1] > 0.5
 
 
 def test_the_climb_pushes_the_front_harder_than_the_rear_climbs():
