@@ -173,7 +173,7 @@ def traverse_params(request: TraverseRequest, model: StepperParams = NOMINAL) ->
     target_pitch = math.asin(min(0.95, (height + LIFT_CLEARANCE_M) / model.wheelbase_m))
     return tr.TraverseParams(
         step_face_x_m=request.face_ahead_m + model.wheelbase_m + model.wheel_radius_m,
-        swing_up=su.swing_up_params("rear", target_pitch),
+        swing_up=su.swing_up_params("rear", target_pitch, rise_duration_s=tr.RISE_DURATION_S),
         model=model,
     )
 
