@@ -47,11 +47,12 @@ def test_examples_exist() -> None:
 @pytest.mark.parametrize("path", MISSIONS, ids=lambda p: p.name)
 def test_example_reads_and_writes_back_identically(path: Path) -> None:
     mission = read_mission(path)
-    assert mission.home is not None and len(mission.items) >= 4
+    # A path needs a speed and at least three corners; the stepper's is its one traverse item.
+    assert mission.home is not None and len(mission.items) >= (1 if path.stem.startswith("stepper") else 4)
     assert mission_text(mission, path) == path.read_text(encoding="utf-8")
 
 
-@pytest.mark.parametrize("shape", ["paper", "square", "figure_eight"])
+@pytest.mark.parametrize("shape", ["paper", "square", "figure_eight", "stepper_step"])
 def test_plan_and_waypoints_of_an_example_hold_the_same_mission(shape: str) -> None:
     plan = read_mission(REPO_ROOT / "missions" / f"{shape}.plan")
     wpl = read_mission(REPO_ROOT / "missions" / f"{shape}.waypoints")
