@@ -77,9 +77,9 @@ class StepperVehicle:
         node = self.node
         t = node.telemetry[-1] if node.telemetry else None
         tick = t.tick if t is not None else 0
-        # The axles' midpoint along the path (x east, the robot heads east): the rear axle's odometry plus
-        # half the wheelbase; the stepper moves in its sagittal plane only (y = 0, heading 0).
-        x = (t.rear_x_m if t is not None else 0.0) + NOMINAL.wheelbase_m / 2.0
+        # Distance travelled along the path from the boot position (x east: the robot heads east), from the
+        # rear axle's odometry; the stepper moves in its sagittal plane only (y = 0, heading 0).
+        x = t.rear_x_m if t is not None else 0.0
         v = 0.0
         if self._last_x is not None and tick > self._last_x[0]:
             v = (x - self._last_x[1]) / ((tick - self._last_x[0]) * node.timing.period_s)
