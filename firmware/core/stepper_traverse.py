@@ -77,6 +77,9 @@ once its axle is over the edge; the front pair during the climb (~80 % of the we
 Not solved: the time. The 4 s target from the first lift to four wheels on top is missed by 2 x; the
 front half alone is 5.2 s. DRIVE (2.2 s) is the balancer's slow position loop: a braking law on the
 measured or the planned position rang or overshot, starting DRIVE from where RISE crept to overshot.
+A tighter balancer position bound (``position_bound_m``) and a slower contact with the face
+(``climb_contact_speed_mps``) are there but off: see their comments. The on-top detection has a distance
+guard (``climb_max_m``): without it one trial drove on over the far end of the step.
 A faster landing (-0.15 rad/s: 0.72 s) gave 1.1 x at the touch-down and a harder hand-over (2.0-2.3 x),
 a faster hand-over (1.5 s) 2.0-2.2 x, a faster climb (0.2 m/s) failed in two seeds of four.
 
@@ -87,7 +90,7 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
 from firmware.core import stepper_balancer as bal
@@ -161,23 +164,33 @@ class TraverseParams:
     climb_psi_rate_radps: float = 0.5
     climb_psi_filter_s: float = 0.1  # the scheduled shear follows the pitch through this low-pass
     climb_speed_mps: float = 0.15
+    climb_contact_speed_mps: float = 0.15  # until the pitch has fallen by ``climbing_pitch_rad`` (0.1: -> 8.4 s)
+    climbing_pitch_rad: float = math.radians(0.5)
     climb_accel_mps2: float = 0.5
     climb_front_ratio: float = 1.6
     climb_max_torque_nm: float = 8.0
     climb_ki_nm_per_m: float = 120.0
-    on_top_drop: float = 0.9  # the pitch down by this share of the astride pitch ...
+    on_top_drop: float = 0.8  # the pitch down by this share of the astride pitch ...
     on_top_rate_radps: float = 0.02  # ... and slower than this for ``on_top_ticks``
+    climb_max_m: float = 0.6  # or the rear rolled this far since the touch-down (~0.35 m to be on top)
     on_top_ticks: int = 50
     on_top_advance_m: float = 0.1
     level_duration_s: float = 1.0  # ON_TOP: the shear back to the CoG midway between the axles
     hold_kp_nm_per_m: float = 300.0
     hold_kd_nm_per_mps: float = 30.0
+    position_bound_m: float = 0.3  # the balancer's max_position_error_m on two wheels (see __post_init__)
     balancer: bal.BalancerParams = field(init=False)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.step_face_x_m) and self.step_face_x_m > 0.0):
             raise ValueError(f"the step face must be a finite distance ahead, not {self.step_face_x_m} m")
-        object.__setattr__(self, "balancer", self.swing_up.balancer)
+        # The balancer's position error bound, for the swing-up's RISE and DRIVE alike: RISE creeps ~0.2 m
+        # forward while its position reference stays at the lift, and with the default 0.3 m bound DRIVE
+        # first rolls back towards it. 0.05 m: DRIVE 2.2 -> 1.7 s, but in vsbot stepper-trials (20 runs,
+        # seed 0) two heights came out +6.0 and +8.1 mm off (0.1 m: +6.1; 0.3 m: <= +3.0), so 0.3 it is.
+        balancer = replace(self.swing_up.balancer, max_position_error_m=self.position_bound_m)
+        object.__setattr__(self, "swing_up", replace(self.swing_up, balancer=balancer))
+        object.__setattr__(self, "balancer", balancer)
 
     @property
     def standoff_x_m(self) -> float:
@@ -467,7 +480,12 @@ def traverse_step(
             rate = (psi_ref - state.psi_ref_rad) / dt_s
         state = state._replace(psi_ref_rad=psi_ref)
         if ramp >= state.ramp_duration_s - params.climb_overlap_s:
-            wanted = params.climb_speed_mps
+            # Into the face at the contact speed, the climbing speed once the pitch falls (the rear is going
+            # up). Both 0.15 m/s by default: 0.1 m/s into the face lowered the rear's contact force in 5 of 6
+            # seeds (1.33-1.42 x the static wheel load instead of 1.49-1.78 x) but cost 0.3 s; it matters
+            # more when the rear meets the face early (0.05 m position bound: 2.6 x at 0.15 m/s).
+            climbing = state.touch_pitch_rad - inputs.pitch_rad > params.climbing_pitch_rad
+            wanted = params.climb_speed_mps if climbing else params.climb_contact_speed_mps
             step = params.climb_accel_mps2 * dt_s
             speed_ref = state.speed_ref_mps + _clip(wanted - state.speed_ref_mps, step)
             error = speed_ref - speed
@@ -483,10 +501,14 @@ def traverse_step(
             state = state._replace(speed_ref_mps=speed_ref, speed_integral_m=integral)
         struct = _four_wheel_struct(params, state, inputs, rear + front, psi_ref, rate)
         # On top: the pitch has come down by most of the astride pitch (relative to the touch-down's, so the
-        # gyro's drift over the ~15 s since the lift does not count) and stopped falling.
+        # gyro's drift over the ~15 s since the lift does not count) and stopped falling. Or, whatever the
+        # pitch says, the rear has rolled ``climb_max_m`` since the touch-down: with 0.9 of an astride pitch
+        # 8 mm too high (a trial's height error) the drift left it undetected and the robot drove on over
+        # the far end of the step.
         dropped = state.touch_pitch_rad - inputs.pitch_rad > params.on_top_drop * pitch_ref
         still = abs(inputs.pitch_rate_radps) < params.on_top_rate_radps
-        count = state.on_top_count + 1 if dropped and still else 0
+        rolled_far = x_abs - state.hold_rear_x_m > params.climb_max_m
+        count = state.on_top_count + 1 if (dropped and still) or rolled_far else 0
         state = state._replace(on_top_count=count)
         if count >= params.on_top_ticks:
             x_front = r * (inputs.wheel_front_rad + inputs.psi_rad - inputs.pitch_rad)

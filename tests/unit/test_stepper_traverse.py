@@ -130,18 +130,32 @@ def test_on_top_is_the_pitch_down_by_most_of_the_astride_pitch_relative_to_the_t
     touch_pitch = ASTRIDE_RAD + math.radians(1.5)  # the gyro's pitch at the touch-down, 1.5 deg off
     start = inputs(pitch_rad=touch_pitch)
     state = state_in(tr.TraversePhase.CLIMB, start, phase_ticks=10)
-    # Level by the gyro, but only 85 % of the astride pitch below the touch-down's: still climbing.
-    low = inputs(pitch_rad=touch_pitch - 0.85 * ASTRIDE_RAD)
+    # Level by the gyro, but only 75 % of the astride pitch below the touch-down's: still climbing.
+    low = inputs(pitch_rad=touch_pitch - 0.75 * ASTRIDE_RAD)
     for _ in range(200):
         state, out = tr.traverse_step(state, low, PARAMS, DT)
     assert state.phase is tr.TraversePhase.CLIMB
-    down = inputs(pitch_rad=touch_pitch - 0.95 * ASTRIDE_RAD)
+    down = inputs(pitch_rad=touch_pitch - 0.9 * ASTRIDE_RAD)
     for _ in range(PARAMS.on_top_ticks):
         state, out = tr.traverse_step(state, down, PARAMS, DT)
     assert state.phase is tr.TraversePhase.ON_TOP and state.on_top_tick == state.tick
     state, out = tr.traverse_step(state, down, PARAMS, DT)
     assert out.four_wheels_expected and out.reference_pitch_rad == 0.0  # level ground again
     assert state.psi_to_rad == pytest.approx(0.0, abs=1e-12)  # the CoG back midway
+
+
+def test_on_top_also_when_the_rear_has_rolled_far_whatever_the_pitch_says():
+    """A height estimate too high (or the gyro's drift) can hide the pitch's drop: the distance the rear
+    rolled since the touch-down ends the climb anyway (a trial drove on over the far end without this)."""
+    start = inputs()
+    state = state_in(tr.TraversePhase.CLIMB, start, phase_ticks=10)
+    near = 0.5 * PARAMS.climb_max_m  # rolled half the limit [m]: pitch unchanged, still climbing
+    far = PARAMS.climb_max_m + 0.01
+    state, _ = tr.traverse_step(state, start._replace(wheel_rear_rad=near / R), PARAMS, DT)
+    assert state.phase is tr.TraversePhase.CLIMB and state.on_top_count == 0
+    for _ in range(PARAMS.on_top_ticks):
+        state, _ = tr.traverse_step(state, start._replace(wheel_rear_rad=far / R), PARAMS, DT)
+    assert state.phase is tr.TraversePhase.ON_TOP
 
 
 def test_the_balancer_holds_an_overridden_equilibrium_pitch():
