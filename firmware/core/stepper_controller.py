@@ -58,7 +58,7 @@ _PHASE_MODE = {
 
 
 SHEAR_MARGIN_RAD = math.radians(5.0)  # room the balancer needs between a balance shear and the limit switch
-MIN_FACE_AHEAD_M = 0.25  # the approach's stand-off (front tyre to face) must lie ahead of the start
+MIN_FACE_AHEAD_M = tr.STANDOFF_GAP_M  # the approach's stand-off (front tyre to face) must lie ahead of the start
 MAX_FACE_AHEAD_M = 20.0  # a step further away than this is not "the step ahead"
 
 

@@ -103,6 +103,8 @@ from firmware.core.stepper_params import (
     struct_gravity_torque_nm,
 )
 
+STANDOFF_GAP_M = 0.18  # the front tyre's distance to the face where the approach ends (the default)
+
 
 class TraversePhase(enum.Enum):
     APPROACH = 0
@@ -122,7 +124,7 @@ class TraverseParams:
     step_face_x_m: float
     swing_up: su.SwingUpParams
     model: StepperParams = NOMINAL
-    standoff_gap_m: float = 0.18  # front tyre to the step face at the stand-off
+    standoff_gap_m: float = STANDOFF_GAP_M  # front tyre to the step face at the stand-off
     drive_gap_m: float = 0.03  # rear tyre to the step face when the front is landed (then the climb's start)
     # APPROACH: speed command from the distance, a speed PI on the rear axle, torque shared by both pairs.
     approach_speed_mps: float = 0.4
