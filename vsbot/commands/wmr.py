@@ -673,7 +673,7 @@ def register(commands) -> None:
         help="run the firmware as its own process (estimator, path generator, VSC or Kanayama, failsafe)",
         description="The firmware: it sees only CAN frames and answers every tick with motor torques. wmr: "
         "estimator, path generator, VSC or Kanayama, MAVLink. stepper: attitude, balancer, step traverse "
-        "(--traverse; no MAVLink yet).",
+        "(--traverse, or MAV_CMD_USER_1 over MAVLink: vsbot gcs traverse).",
     )
     add_node_arguments(firmware)
     add_mavlink_arguments(firmware)
