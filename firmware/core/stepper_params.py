@@ -19,6 +19,7 @@ The axle line is parallel to the beam and B long at every shear.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
@@ -144,11 +145,14 @@ def balance_psi_rad(params: StepperParams, pitch_rad: float, on: WheelPair) -> f
     (a forward shear moves the CoG ahead of the axle; the body tips nose up to bring it over it again).
     On the rear wheels psi = 0 balances at about 32 deg nose up, psi = -43 deg level.
     """
-    low, high = -params.struct_range_rad, params.struct_range_rad
+    return root_of_increasing(
+        lambda psi: balance_pitch_rad(params, psi, on) - pitch_rad, -params.struct_range_rad, params.struct_range_rad
+    )
 
-    def excess(psi: float) -> float:
-        return balance_pitch_rad(params, psi, on) - pitch_rad  # increasing in psi
 
+def root_of_increasing(excess: Callable[[float], float], low: float, high: float) -> float:
+    """Where the increasing ``excess`` crosses zero in [low, high], by bisection (60 halvings: below 1e-15 of
+    the interval); NaN when it does not cross there."""
     if excess(low) > 0.0 or excess(high) < 0.0:
         return math.nan
     for _ in range(60):

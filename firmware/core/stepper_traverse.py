@@ -100,6 +100,7 @@ from firmware.core.stepper_params import (
     StepperParams,
     balance_pitch_rad,
     cog_in_axle_frame_m,
+    root_of_increasing,
     struct_gravity_torque_nm,
 )
 
@@ -582,16 +583,7 @@ def four_wheel_psi_rad(model: StepperParams, pitch_rad: float, fraction: float) 
         x, z = cog_in_axle_frame_m(model, psi)
         return (x + half) * c - z * s - fraction * model.wheelbase_m * c
 
-    low, high = -0.5, model.struct_range_rad - model.struct_limit_switch_rad
-    if excess(low) > 0.0 or excess(high) < 0.0:
-        return math.nan
-    for _ in range(60):
-        mid = 0.5 * (low + high)
-        if excess(mid) > 0.0:
-            high = mid
-        else:
-            low = mid
-    return 0.5 * (low + high)
+    return root_of_increasing(excess, -0.5, model.struct_range_rad - model.struct_limit_switch_rad)
 
 
 def _hold_axles(
