@@ -11,35 +11,15 @@ those values in memory only, so a scenario run never rewrites the user's paramet
 
 from __future__ import annotations
 
-import time
-from dataclasses import dataclass
 from pathlib import Path
 
-from firmware.core.mission_transfer import MissionTransfer
 from firmware.core.trajectory import Trajectory
 from firmware.core.wmr_controller import WmrControllerConfig
-from firmware.mavlink.link import LinkConfig, MavlinkLink
+from firmware.mavlink.composition import MavlinkFirmware, start
+from firmware.mavlink.link import LinkConfig
 from firmware.mavlink.param_store import ParamStore
-from firmware.mavlink.service import MavlinkService
 from firmware.wmr_node import FirmwareTiming, WmrFirmwareNode
 from firmware.wmr_vehicle import WmrVehicle, params_from_config
-
-MAX_MISSION_ITEMS = 500
-
-
-@dataclass
-class MavlinkFirmware:
-    node: WmrFirmwareNode
-    vehicle: WmrVehicle
-    link: MavlinkLink
-    service: MavlinkService
-    params: ParamStore
-
-    def between_ticks(self, now_s: float) -> None:
-        self.service.poll(now_s)
-
-    def close(self) -> None:
-        self.link.close()
 
 
 def build(
@@ -62,8 +42,4 @@ def build(
     node = WmrFirmwareNode(config, scenario, timing, vehicle=vehicle)
     vehicle.node = node
     vehicle.params_changed(params.values())
-    link = MavlinkLink(link_config, tlog=tlog).start()
-    missions = MissionTransfer(link_config.sysid, link_config.compid, max_items=MAX_MISSION_ITEMS)
-    service = MavlinkService(link, vehicle, params, missions, sysid=link_config.sysid, compid=link_config.compid)
-    service.poll(time.monotonic())
-    return MavlinkFirmware(node, vehicle, link, service, params)
+    return start(node, vehicle, params, link_config, tlog)

@@ -1,0 +1,42 @@
+"""A vehicle's firmware with its MAVLink link: the CAN node, the vehicle, the services and the links, composed.
+
+The same for every vehicle: firmware.wmr_mavlink and firmware.stepper_mavlink build their node and vehicle
+and hand them to :func:`start`. The services run at tick boundaries (``run_firmware``'s ``between_ticks``).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from firmware.core.mission_transfer import MissionTransfer
+from firmware.mavlink.link import LinkConfig, MavlinkLink
+from firmware.mavlink.param_store import ParamStore
+from firmware.mavlink.service import MavlinkService
+
+MAX_MISSION_ITEMS = 500
+
+
+@dataclass
+class MavlinkFirmware:
+    node: Any  # the vehicle's CAN node, which run_firmware drives
+    vehicle: Any  # its firmware.vehicle_api.VehicleApi
+    link: MavlinkLink
+    service: MavlinkService
+    params: ParamStore
+
+    def between_ticks(self, now_s: float) -> None:
+        self.service.poll(now_s)
+
+    def close(self) -> None:
+        self.link.close()
+
+
+def start(node: Any, vehicle: Any, params: ParamStore, link_config: LinkConfig, tlog=None) -> MavlinkFirmware:
+    """Open the links (LinkError when a port is taken) and the services around ``vehicle``."""
+    link = MavlinkLink(link_config, tlog=tlog).start()
+    missions = MissionTransfer(link_config.sysid, link_config.compid, max_items=MAX_MISSION_ITEMS)
+    service = MavlinkService(link, vehicle, params, missions, sysid=link_config.sysid, compid=link_config.compid)
+    service.poll(time.monotonic())
+    return MavlinkFirmware(node, vehicle, link, service, params)
