@@ -16,13 +16,11 @@ from dataclasses import dataclass
 
 import can
 
+from firmware.can_node import NODE_BOOT, NODE_FAULT, NODE_OPERATIONAL, controller_heartbeat, decode_counted
 from firmware.core import stepper_controller as ctl
 from firmware.core.stepper_modes import StepperMode
 from protocol.codec import Codec, FrameDecoder, FrameEncoder
 from protocol.dbc import protocol_hash16
-from protocol.errors import CounterJumpError, FrameError
-
-NODE_BOOT, NODE_OPERATIONAL, NODE_FAULT = 0, 1, 2
 
 
 @dataclass(frozen=True)
@@ -88,18 +86,12 @@ class StepperFirmwareNode:
 
     def heartbeat(self, tick: int = 0) -> can.Message:
         state = NODE_FAULT if self.state.safe else NODE_OPERATIONAL if self.telemetry else NODE_BOOT
-        uptime_s = int(tick * self.timing.period_s) % 65536
-        return self.encoder.message("HB_CTRL", {"NodeState": state, "Uptime_s": uptime_s, "ProtocolHash": self._hash})
+        return controller_heartbeat(self.encoder, state, tick, self.timing.period_s, self._hash)
 
     def handle(self, message: can.Message) -> list[can.Message]:
         """Process one received frame; returns the frames to send in answer (the tick's command)."""
-        try:
-            frame = self.decoder.decode_message(message)
-        except CounterJumpError:
-            self.counter_jumps += 1
-            return []
-        except FrameError:
-            self.e2e_errors += 1
+        frame = decode_counted(self, message)
+        if frame is None:
             return []
         if frame.frame_id == self._enc_id:
             v = frame.values

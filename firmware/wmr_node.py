@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING
 
 import can
 
+from firmware.can_node import NODE_BOOT, NODE_FAULT, NODE_OPERATIONAL, controller_heartbeat, decode_counted
 from firmware.core.wmr_controller import (
     ControlInputs,
     Telemetry,
@@ -30,12 +31,9 @@ from firmware.core.wmr_controller import (
 )
 from protocol.codec import Codec, FrameDecoder, FrameEncoder
 from protocol.dbc import protocol_hash16
-from protocol.errors import CounterJumpError, FrameError
 
 if TYPE_CHECKING:
     from firmware.wmr_vehicle import WmrVehicle
-
-NODE_BOOT, NODE_OPERATIONAL, NODE_FAULT = 0, 1, 2
 
 
 @dataclass(frozen=True)
@@ -112,18 +110,12 @@ class WmrFirmwareNode:
 
     def heartbeat(self, tick: int = 0) -> can.Message:
         state = NODE_FAULT if self.state.mode is WmrMode.FAILSAFE else NODE_OPERATIONAL if self.telemetry else NODE_BOOT
-        uptime_s = int(tick * self.timing.period_s) % 65536
-        return self.encoder.message("HB_CTRL", {"NodeState": state, "Uptime_s": uptime_s, "ProtocolHash": self._hash})
+        return controller_heartbeat(self.encoder, state, tick, self.timing.period_s, self._hash)
 
     def handle(self, message: can.Message) -> list[can.Message]:
         """Process one received frame; returns the frames to send in answer (the tick's command)."""
-        try:
-            frame = self.decoder.decode_message(message)
-        except CounterJumpError:
-            self.counter_jumps += 1
-            return []
-        except FrameError:
-            self.e2e_errors += 1
+        frame = decode_counted(self, message)
+        if frame is None:
             return []
         frame_id = frame.frame_id
         if frame_id == self._enc_id:
