@@ -22,7 +22,15 @@ import math
 from dataclasses import dataclass, replace
 from typing import NamedTuple
 
-from plant_sim.wmr_model_generated import coriolis_vector, inertia_matrix, kinetic_energy_matrix
+from plant_sim.wmr_model_generated import (
+    coriolis_vector,
+    coriolis_vector_constants,
+    coriolis_vector_with,
+    inertia_matrix,
+    inertia_matrix_constants,
+    inertia_matrix_with,
+    kinetic_energy_matrix,
+)
 
 COULOMB_SMOOTHING_RADPS = 0.01
 
@@ -62,6 +70,21 @@ class WmrBody:
             self.caster_rod_m,
             self.caster_radius_m,
             self.caster_mass_kg,
+        )
+
+    @functools.cached_property
+    def rates_constants(self) -> tuple:
+        """What the integrator's inner loop reads of the body, gathered once (it runs four times a step):
+        (r, B, has friction, d, l, H's constants, G's constants) (plant_sim.wmr_model_generated)."""
+        params = self.model_params
+        return (
+            self.wheel_radius_m,
+            self.half_track_m,
+            bool(self.wheel_viscous_nm_per_radps or self.wheel_coulomb_nm),
+            self.caster_rod_m,
+            self.caster_offset_m,
+            inertia_matrix_constants(params),
+            coriolis_vector_constants(params),
         )
 
     def with_payload(self, extra_mass_fraction: float, cog_scale: float) -> WmrBody:
@@ -106,8 +129,12 @@ def friction_torques_nm(phi_r_dot: float, phi_l_dot: float, body: WmrBody) -> tu
 
 def accelerations(beta: float, v: float, w: float, tau_r: float, tau_l: float, params: tuple) -> tuple[float, float]:
     """q_dot = H(beta)^-1 (tau - G(beta, q)) for wheel torques (tau_R, tau_L) [N m]."""
-    (h11, h12), (h21, h22) = inertia_matrix(beta, params)
-    (g1,), (g2,) = coriolis_vector(beta, v, w, params)
+    return _accelerations(inertia_matrix(beta, params), coriolis_vector(beta, v, w, params), tau_r, tau_l)
+
+
+def _accelerations(h: tuple, g: tuple, tau_r: float, tau_l: float) -> tuple[float, float]:
+    (h11, h12), (h21, h22) = h
+    (g1,), (g2,) = g
     f1, f2 = tau_r - g1, tau_l - g2
     det = h11 * h22 - h12 * h21
     return (h22 * f1 - h12 * f2) / det, (h11 * f2 - h21 * f1) / det
@@ -116,35 +143,40 @@ def accelerations(beta: float, v: float, w: float, tau_r: float, tau_l: float, p
 def derivative(state: WmrState, tau_r_nm: float, tau_l_nm: float, body: WmrBody) -> tuple[float, ...]:
     """d(state)/dt for motor torques (tau_R, tau_L); friction is added here."""
     return _rates(
-        state.theta_rad, state.v_mps, state.w_radps, state.beta_rad, tau_r_nm, tau_l_nm, body, body.model_params
+        state.theta_rad, state.v_mps, state.w_radps, state.beta_rad, tau_r_nm, tau_l_nm, body, body.rates_constants
     )
 
 
 def _rates(
-    theta: float, v: float, w: float, beta: float, tau_r: float, tau_l: float, body: WmrBody, params: tuple
+    theta: float, v: float, w: float, beta: float, tau_r: float, tau_l: float, body: WmrBody, constants: tuple
 ) -> tuple[float, float, float, float, float, float, float, float]:
-    """d(state)/dt on plain floats: the integrator's inner loop, and what :func:`derivative` returns."""
-    r, half = body.wheel_radius_m, body.half_track_m
+    """d(state)/dt on plain floats: the integrator's inner loop, and what :func:`derivative` returns.
+
+    ``constants``: ``body.rates_constants``, passed in so that the loop does not look it up four times.
+    """
+    r, half, has_friction, d, l_caster, h_constants, g_constants = constants
     phi_r_dot, phi_l_dot = (v + half * w) / r, (v - half * w) / r
-    if body.wheel_viscous_nm_per_radps or body.wheel_coulomb_nm:
+    if has_friction:
         fric_r, fric_l = friction_torques_nm(phi_r_dot, phi_l_dot, body)
         tau_r, tau_l = tau_r + fric_r, tau_l + fric_l
-    v_dot, w_dot = accelerations(beta, v, w, tau_r, tau_l, params)
-    d = body.caster_rod_m
-    sin_b, cos_b = math.sin(beta), math.cos(beta)
-    beta_dot = (sin_b * v - (d + body.caster_offset_m * cos_b) * w) / d
+    h = inertia_matrix_with(beta, h_constants)
+    g = coriolis_vector_with(beta, v, w, g_constants)
+    v_dot, w_dot = _accelerations(h, g, tau_r, tau_l)
+    beta_dot = (math.sin(beta) * v - (d + l_caster * math.cos(beta)) * w) / d
     return v * math.cos(theta), v * math.sin(theta), w, v_dot, w_dot, beta_dot, phi_r_dot, phi_l_dot
 
 
 def rk4_step(state: WmrState, tau_r_nm: float, tau_l_nm: float, dt_s: float, body: WmrBody) -> WmrState:
     """One classic Runge-Kutta step of length ``dt_s`` with the torques held constant over it."""
-    params = body.model_params
+    constants = body.rates_constants
     x, y, th, v, w, be, pr, pl = state
     h = 0.5 * dt_s
-    a = _rates(th, v, w, be, tau_r_nm, tau_l_nm, body, params)
-    b = _rates(th + h * a[2], v + h * a[3], w + h * a[4], be + h * a[5], tau_r_nm, tau_l_nm, body, params)
-    c = _rates(th + h * b[2], v + h * b[3], w + h * b[4], be + h * b[5], tau_r_nm, tau_l_nm, body, params)
-    e = _rates(th + dt_s * c[2], v + dt_s * c[3], w + dt_s * c[4], be + dt_s * c[5], tau_r_nm, tau_l_nm, body, params)
+    a = _rates(th, v, w, be, tau_r_nm, tau_l_nm, body, constants)
+    b = _rates(th + h * a[2], v + h * a[3], w + h * a[4], be + h * a[5], tau_r_nm, tau_l_nm, body, constants)
+    c = _rates(th + h * b[2], v + h * b[3], w + h * b[4], be + h * b[5], tau_r_nm, tau_l_nm, body, constants)
+    e = _rates(
+        th + dt_s * c[2], v + dt_s * c[3], w + dt_s * c[4], be + dt_s * c[5], tau_r_nm, tau_l_nm, body, constants
+    )
     k = dt_s / 6.0
     return WmrState(
         x + k * (a[0] + 2.0 * b[0] + 2.0 * c[0] + e[0]),

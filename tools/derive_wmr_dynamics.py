@@ -32,6 +32,8 @@ J = [[1/r, 1/r], [B/r, -B/r]]; the paper's H and G are J^-1 Hq and J^-1 Gq.
 
 from __future__ import annotations
 
+import ast
+import itertools
 import sys
 from pathlib import Path
 
@@ -164,7 +166,77 @@ def _emit_function(name: str, doc: str, args: str, matrix: sp.Matrix) -> list[st
         row = code[i * matrix.cols : (i + 1) * matrix.cols]
         rows.append("(" + ", ".join(row) + ("," if len(row) == 1 else "") + ")")
     lines.append("    return (" + ", ".join(rows) + ")")
-    return [*lines, "", ""]
+    return _split_constants("\n".join(lines), name, doc, tuple(a for a in args.split(", ") if a != "params"))
+
+
+def _names(node: ast.AST) -> set[str]:
+    return {n.id for n in ast.walk(node) if isinstance(n, ast.Name)}
+
+
+def _split_constants(source: str, name: str, doc: str, args: tuple[str, ...]) -> list[str]:
+    """Split one straight-line function of (args, params) into what depends on params only and the rest.
+
+    The plant and the firmware evaluate H and G several times per tick with the same parameters, and half
+    of the arithmetic depends on the parameters alone. Every such subexpression (a subtree of the
+    function's syntax tree, so evaluated exactly as before: the same bits) moves into
+    ``{name}_constants(params)``, computed once per parameter set; ``{name}_with(args, constants)`` does
+    the rest per call, and ``{name}(args, params)`` composes the two.
+    """
+    func = ast.parse(source).body[0]
+    known = set(PARAMETERS)  # names whose value depends on params only
+    hoisted: list[str] = []  # the assignments of the constants function, in order
+    numbers = itertools.count()
+
+    def fold(node: ast.AST) -> ast.AST:
+        names = _names(node)
+        if isinstance(node, ast.BinOp | ast.UnaryOp) and names and names <= known:
+            symbol = f"k{next(numbers)}"
+            hoisted.append(f"{symbol} = {ast.unparse(node)}")
+            known.add(symbol)
+            return ast.Name(symbol, ast.Load())
+        for field, value in ast.iter_fields(node):
+            if isinstance(value, ast.AST):
+                setattr(node, field, fold(value))
+            elif isinstance(value, list):
+                setattr(node, field, [fold(v) if isinstance(v, ast.AST) else v for v in value])
+        return node
+
+    per_call: list[ast.stmt] = []
+    for statement in func.body:
+        if isinstance(statement, ast.Expr) or (
+            isinstance(statement, ast.Assign) and isinstance(statement.targets[0], ast.Tuple)
+        ):
+            continue  # the docstring and the unpacking of params
+        if isinstance(statement, ast.Assign) and _names(statement.value) <= known:
+            target = statement.targets[0].id
+            hoisted.append(f"{target} = {ast.unparse(statement.value)}")
+            known.add(target)
+            continue
+        per_call.append(fold(statement))
+    needed = {n for s in per_call for n in _names(s)} & known
+    order = [*PARAMETERS, *(h.split(" = ")[0] for h in hoisted)]
+    constants = ", ".join(n for n in order if n in needed)
+    arglist = ", ".join(args)
+    return [
+        f"def {name}_constants(params):",
+        f'    """What {name}_with needs of params: evaluate once per parameter set."""',
+        "    " + ", ".join(PARAMETERS) + " = params",
+        *(f"    {h}" for h in hoisted),
+        f"    return ({constants})",
+        "",
+        "",
+        f"def {name}_with({arglist}, constants):",
+        f'    """{doc} ``constants``: {name}_constants(params)."""',
+        f"    {constants} = constants",
+        *(f"    {ast.unparse(s)}" for s in per_call),
+        "",
+        "",
+        f"def {name}({arglist}, params):",
+        f'    """{doc}"""',
+        f"    return {name}_with({arglist}, {name}_constants(params))",
+        "",
+        "",
+    ]
 
 
 def generate() -> str:
@@ -175,6 +247,9 @@ def generate() -> str:
         "tau = H(beta) q_dot + G(beta, q); q = (v [m/s], w [rad/s]); tau = (tau_R, tau_L) [N m], positive driving",
         "forward; kinetic energy T = q^T K(beta) q / 2 [J]. params = (M, D, a, b, r, m, l, d, r_A, m_A) in SI units",
         "(Table 1 of paper 1). Model and every assumption: tools/derive_wmr_dynamics.py.",
+        "",
+        "Each f(..., params) is f_with(..., f_constants(params)): a loop that evaluates f many times with the",
+        "same parameters computes f_constants once (the same bits as f, about half the work per call).",
         '"""',
         "",
         "# ruff: noqa",

@@ -7,10 +7,16 @@ H and G come from the same derivation as the plant's (tools/derive_wmr_dynamics.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
-from firmware.core.wmr_model_generated import coriolis_vector, inertia_matrix
+from firmware.core.wmr_model_generated import (
+    coriolis_vector_constants,
+    coriolis_vector_with,
+    inertia_matrix_constants,
+    inertia_matrix_with,
+)
 
 
 @dataclass(frozen=True)
@@ -36,13 +42,18 @@ class NominalWmr:
     def half_track_m(self) -> float:
         return self.D / 2.0
 
+    @functools.cached_property
+    def _constants(self) -> tuple[tuple, tuple]:
+        """What H and G need of the parameters (firmware.core.wmr_model_generated), computed once."""
+        return inertia_matrix_constants(self.params), coriolis_vector_constants(self.params)
+
     def h(self, beta_rad: float) -> tuple[tuple[float, float], tuple[float, float]]:
         """H(beta): wheel torques (tau_R, tau_L) [N m] per unit (v_dot, w_dot)."""
-        return inertia_matrix(beta_rad, self.params)
+        return inertia_matrix_with(beta_rad, self._constants[0])
 
     def g(self, beta_rad: float, v_mps: float, w_radps: float) -> tuple[float, float]:
         """G(beta, q) [N m]: the torques that hold q against Coriolis and centripetal effects."""
-        (g1,), (g2,) = coriolis_vector(beta_rad, v_mps, w_radps, self.params)
+        (g1,), (g2,) = coriolis_vector_with(beta_rad, v_mps, w_radps, self._constants[1])
         return g1, g2
 
     def torques(self, beta_rad: float, v_mps: float, w_radps: float, v_dot: float, w_dot: float) -> tuple[float, float]:

@@ -3,77 +3,130 @@
 tau = H(beta) q_dot + G(beta, q); q = (v [m/s], w [rad/s]); tau = (tau_R, tau_L) [N m], positive driving
 forward; kinetic energy T = q^T K(beta) q / 2 [J]. params = (M, D, a, b, r, m, l, d, r_A, m_A) in SI units
 (Table 1 of paper 1). Model and every assumption: tools/derive_wmr_dynamics.py.
+
+Each f(..., params) is f_with(..., f_constants(params)): a loop that evaluates f many times with the
+same parameters computes f_constants once (the same bits as f, about half the work per call).
 """
 
 # ruff: noqa
 from math import cos, sin
 
 
+def inertia_matrix_constants(params):
+    """What inertia_matrix_with needs of params: evaluate once per parameter set."""
+    M, D, a, b, r, m, l, d, r_A, m_A = params
+    c0 = m_A * r_A ** 2
+    c3 = d ** 2
+    k0 = 8 * M * b
+    c6 = 12 * m
+    k1 = 4 * M + c6
+    c9 = r / (D * c3)
+    c10 = 1 / 8 * c9
+    c11 = l ** 2
+    k2 = 4 * c0 * c11
+    c15 = D ** 2
+    c16 = 16 * M
+    k3 = 2 * M * c15 + a ** 2 * c16 + b ** 2 * c16
+    k4 = 24 * c11
+    k5 = c15 * c6
+    k6 = 8 * m * r ** 2
+    c18 = 1 / 16 * c9
+    return (D, l, m_A, c0, c3, k0, k1, c10, k2, k3, k4, k5, k6, c18)
+
+
+def inertia_matrix_with(beta, constants):
+    """H(beta) [kg m] as ((H11, H12), (H21, H22)). ``constants``: inertia_matrix_constants(params)."""
+    D, l, m_A, c0, c3, k0, k1, c10, k2, k3, k4, k5, k6, c18 = constants
+    c1 = sin(2 * beta)
+    c2 = c0 * c1 * l
+    c4 = k0 - 6 * c1 * l * m_A
+    c5 = sin(beta) ** 2
+    c7 = cos(beta) ** 2
+    c8 = D * (c0 * c5 + c3 * (k1 + 6 * c7 * m_A))
+    c12 = k2 * c7
+    c13 = c2 + c3 * c4
+    c14 = D * c13
+    c17 = k3 + k4 * c5 * m_A + k5 + k6
+    return ((c10 * (-c2 - c3 * c4 + c8), c18 * (c12 - c14 + c17 * c3)), (c10 * (c13 + c8), c18 * (-c12 - c14 - c17 * c3)))
+
+
 def inertia_matrix(beta, params):
     """H(beta) [kg m] as ((H11, H12), (H21, H22))."""
+    return inertia_matrix_with(beta, inertia_matrix_constants(params))
+
+
+def coriolis_vector_constants(params):
+    """What coriolis_vector_with needs of params: evaluate once per parameter set."""
     M, D, a, b, r, m, l, d, r_A, m_A = params
-    c0 = m_A*r_A**2
-    c1 = sin(2*beta)
-    c2 = c0*c1*l
-    c3 = d**2
-    c4 = 8*M*b - 6*c1*l*m_A
-    c5 = sin(beta)**2
-    c6 = 12*m
-    c7 = cos(beta)**2
-    c8 = D*(c0*c5 + c3*(4*M + c6 + 6*c7*m_A))
-    c9 = r/(D*c3)
-    c10 = (1/8)*c9
-    c11 = l**2
-    c12 = 4*c0*c11*c7
-    c13 = c2 + c3*c4
-    c14 = D*c13
-    c15 = D**2
-    c16 = 16*M
-    c17 = 2*M*c15 + a**2*c16 + b**2*c16 + 24*c11*c5*m_A + c15*c6 + 8*m*r**2
-    c18 = (1/16)*c9
-    return ((c10*(-c2 - c3*c4 + c8), c18*(c12 - c14 + c17*c3)), (c10*(c13 + c8), c18*(-c12 - c14 - c17*c3)))
+    k0 = d ** 2 * m_A
+    c9 = m_A * r_A ** 2
+    c10 = c9 * d
+    c11 = d ** 3
+    c13 = M * a
+    c14 = 3 * m_A
+    k1 = l ** 2
+    k2 = 2 * c11
+    c20 = c14 * l
+    k3 = 4 * c13
+    c22 = 1 / 16 * r / (D * c11)
+    return (D, l, k0, c9, c10, c11, c13, c14, k1, k2, c20, k3, c22)
+
+
+def coriolis_vector_with(beta, v, w, constants):
+    """G(beta, q) [N m] as ((G1,), (G2,)). ``constants``: coriolis_vector_constants(params)."""
+    D, l, k0, c9, c10, c11, c13, c14, k1, k2, c20, k3, c22 = constants
+    c0 = cos(beta)
+    c1 = sin(beta)
+    c2 = l * w
+    c3 = k0 * (c0 * c2 - c1 * v) ** 2
+    c4 = 2 * beta
+    c5 = sin(c4)
+    c6 = c5 * v
+    c7 = cos(c4)
+    c8 = c2 * c7
+    c12 = 4 * w
+    c15 = c7 * v
+    c16 = 2 * c2
+    c17 = c5 * k1
+    c18 = c9 * (c15 * c16 + c17 * w ** 2 - c5 * v ** 2)
+    c19 = D * (12 * c0 * c3 + c1 * c18 + c10 * w * (c2 + c6 - c8) + k2 * w * (c12 * c13 + c14 * c2 - c14 * c6 + c14 * c8))
+    c21 = 2 * c0 * c18 * l - 24 * c1 * c3 * l + c10 * c16 * (c15 + c2 * c5 + v) + c11 * c12 * (k3 * v - c14 * c17 * w - c15 * c20 + c20 * v)
+    return ((c22 * (-c19 + c21),), (c22 * (-c19 - c21),))
 
 
 def coriolis_vector(beta, v, w, params):
     """G(beta, q) [N m] as ((G1,), (G2,))."""
+    return coriolis_vector_with(beta, v, w, coriolis_vector_constants(params))
+
+
+def kinetic_energy_matrix_constants(params):
+    """What kinetic_energy_matrix_with needs of params: evaluate once per parameter set."""
     M, D, a, b, r, m, l, d, r_A, m_A = params
-    c0 = cos(beta)
-    c1 = sin(beta)
-    c2 = l*w
-    c3 = d**2*m_A*(c0*c2 - c1*v)**2
-    c4 = 2*beta
-    c5 = sin(c4)
-    c6 = c5*v
-    c7 = cos(c4)
-    c8 = c2*c7
-    c9 = m_A*r_A**2
-    c10 = c9*d
-    c11 = d**3
-    c12 = 4*w
-    c13 = M*a
-    c14 = 3*m_A
-    c15 = c7*v
-    c16 = 2*c2
-    c17 = c5*l**2
-    c18 = c9*(c15*c16 + c17*w**2 - c5*v**2)
-    c19 = D*(12*c0*c3 + c1*c18 + c10*w*(c2 + c6 - c8) + 2*c11*w*(c12*c13 + c14*c2 - c14*c6 + c14*c8))
-    c20 = c14*l
-    c21 = 2*c0*c18*l - 24*c1*c3*l + c10*c16*(c15 + c2*c5 + v) + c11*c12*(4*c13*v - c14*c17*w - c15*c20 + c20*v)
-    c22 = (1/16)*r/(D*c11)
-    return ((c22*(-c19 + c21),), (c22*(-c19 - c21),))
+    c1 = d ** 2
+    c2 = 1 / c1
+    c3 = r_A ** 2
+    c6 = 1 / 8 * c2
+    k0 = -M * b
+    c8 = l ** 2
+    c9 = D ** 2
+    k1 = 1 / 4 * c2 * c3
+    k2 = 3 * m
+    k3 = M * c9 + 8 * M * (a ** 2 + b ** 2)
+    k4 = 6 * c9 * m
+    k5 = 4 * m * r ** 2
+    return (M, l, m_A, c1, c3, c6, k0, c8, k1, k2, k3, k4, k5)
+
+
+def kinetic_energy_matrix_with(beta, constants):
+    """K(beta) [kg, kg m, kg m^2]: T = q^T K q / 2. ``constants``: kinetic_energy_matrix_constants(params)."""
+    M, l, m_A, c1, c3, c6, k0, c8, k1, k2, k3, k4, k5 = constants
+    c0 = m_A * cos(beta) ** 2
+    c4 = m_A * sin(beta) ** 2
+    c5 = sin(2 * beta)
+    c7 = k0 - c3 * c5 * c6 * l * m_A + 3 / 4 * c5 * l * m_A
+    return ((M + 3 / 2 * c0 + k1 * c4 + k2, c7), (c7, c6 * (2 * c0 * c3 * c8 + c1 * (k3 + 12 * c4 * c8 + k4 + k5))))
 
 
 def kinetic_energy_matrix(beta, params):
     """K(beta) [kg, kg m, kg m^2]: T = q^T K q / 2."""
-    M, D, a, b, r, m, l, d, r_A, m_A = params
-    c0 = m_A*cos(beta)**2
-    c1 = d**2
-    c2 = 1/c1
-    c3 = r_A**2
-    c4 = m_A*sin(beta)**2
-    c5 = sin(2*beta)
-    c6 = (1/8)*c2
-    c7 = -M*b - c3*c5*c6*l*m_A + (3/4)*c5*l*m_A
-    c8 = l**2
-    c9 = D**2
-    return ((M + (3/2)*c0 + (1/4)*c2*c3*c4 + 3*m, c7), (c7, c6*(2*c0*c3*c8 + c1*(M*c9 + 8*M*(a**2 + b**2) + 12*c4*c8 + 6*c9*m + 4*m*r**2))))
+    return kinetic_energy_matrix_with(beta, kinetic_energy_matrix_constants(params))
