@@ -161,12 +161,12 @@ class Trajectory:
 
     @property
     def start(self) -> ReferenceSample:
-        return ReferenceSample(*self.table[0].tolist())
+        return self._rows[0]
 
     @property
     def end(self) -> ReferenceSample:
         """The final rest state, held for every t >= duration_s."""
-        return ReferenceSample(*self.table[-1].tolist())
+        return self._rows[-1]
 
     def sample(self, t_s: float) -> ReferenceSample:
         """The reference at ``t_s`` [s] from the start; the start state before 0, the rest state after the end."""
@@ -177,23 +177,34 @@ class Trajectory:
         if t_s >= self.duration_s:
             return self.end
         # The grid row at or before t_s (t_s / dt_s may round either way across a grid time).
-        k = min(int(t_s / self.dt_s), len(self.times_s) - 1)
-        while k > 0 and self.times_s[k] > t_s:
+        times = self._times
+        k = min(int(t_s / self.dt_s), len(times) - 1)
+        while k > 0 and times[k] > t_s:
             k -= 1
-        while k + 1 < len(self.times_s) and self.times_s[k + 1] <= t_s:
+        while k + 1 < len(times) and times[k + 1] <= t_s:
             k += 1
-        t_k = float(self.times_s[k])
-        row = self.table[k]
+        t_k = times[k]
+        row = self._rows[k]
         if t_k == t_s:
-            return ReferenceSample(*row.tolist())
+            return row
         dx, dy = _advance(self.phases, t_k, t_s)
         phase = self.phases[max(bisect_right(self._starts, t_s) - 1, 0)]
         theta, v, w, v_dot, w_dot = phase.evaluate(t_s - phase.t0_s)
-        return ReferenceSample(float(row[0]) + dx, float(row[1]) + dy, theta, v, w, v_dot, w_dot)
+        return ReferenceSample(row.x_m + dx, row.y_m + dy, theta, v, w, v_dot, w_dot)
 
     @cached_property
     def _starts(self) -> tuple[float, ...]:
         return tuple(p.t0_s for p in self.phases)
+
+    # The grid as Python floats and rows, built once: sample runs every control tick, and indexing numpy
+    # arrays element by element costs more than the rest of it (the values are the same).
+    @cached_property
+    def _times(self) -> list[float]:
+        return self.times_s.tolist()
+
+    @cached_property
+    def _rows(self) -> tuple[ReferenceSample, ...]:
+        return tuple(ReferenceSample(*row) for row in self.table.tolist())
 
 
 def _advance(phases: Sequence[Phase], ta_s: float, tb_s: float) -> tuple[float, float]:
