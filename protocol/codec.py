@@ -176,26 +176,33 @@ class Codec:
             crc, counter = frame.signal(CRC_SIGNAL), frame.signal(COUNTER_SIGNAL)
             if (crc.start, crc.length, counter.start, counter.length) != (0, 8, _COUNTER_SHIFT, 4):
                 raise ValueError(f"{frame.name}: E2E_CRC must be bits 0..7 and E2E_Counter bits 8..11")
-        # Compiled tuples for the hot path: (name, start, mask, signed, scale, offset, raw_min, raw_max,
-        # minimum, maximum, identity).
-        self._enc = {f.name: (f, self._compile(f)) for f in self.frames}
-        self._dec = {f.frame_id: (f, self._compile(f)) for f in self.frames}
+        # Compiled records for the hot path, per frame: (spec, identifier, DLC, signals), each signal a
+        # flat tuple in the order the loops below unpack it.
+        self._enc = {f.name: (f, f.frame_id, f.dlc, self._compile_encode(f)) for f in self.frames}
+        self._dec = {f.frame_id: (f, f.name, f.dlc, self._compile_decode(f)) for f in self.frames}
 
     @staticmethod
-    def _compile(frame: FrameSpec) -> tuple[tuple, ...]:
+    def _compile_encode(frame: FrameSpec) -> tuple[tuple, ...]:
+        # (name, start, mask, scale, offset, minimum, maximum, identity)
+        return tuple(
+            (s.name, s.start, (1 << s.length) - 1, s.scale, s.offset, s.minimum, s.maximum, s.is_identity)
+            for s in frame.payload
+        )
+
+    @staticmethod
+    def _compile_decode(frame: FrameSpec) -> tuple[tuple, ...]:
+        # (name, start, mask, sign bit (0: unsigned), 1 << length, scale, offset, raw_min, raw_max, identity)
         return tuple(
             (
                 s.name,
                 s.start,
                 (1 << s.length) - 1,
-                s.is_signed,
-                s.length,
+                1 << (s.length - 1) if s.is_signed else 0,
+                1 << s.length,
                 s.scale,
                 s.offset,
                 s.raw_min,
                 s.raw_max,
-                s.minimum,
-                s.maximum,
                 s.is_identity,
             )
             for s in frame.payload
@@ -224,33 +231,32 @@ class Codec:
         outside the DBC's [minimum, maximum], NaN or infinite.
         """
         try:
-            frame, compiled = self._enc[name]
+            frame, frame_id, dlc, compiled = self._enc[name]
         except KeyError:
             raise UnknownFrameError(repr(name), None, "not a frame of vsbot.dbc") from None
         if len(values) != len(compiled):
             unknown = sorted(set(values) - {c[0] for c in compiled})
             if unknown:
-                raise SignalError(frame.name, frame.frame_id, f"unknown signal(s) {', '.join(unknown)}")
+                raise SignalError(frame.name, frame_id, f"unknown signal(s) {', '.join(unknown)}")
         word = (counter % COUNTER_MODULO) << _COUNTER_SHIFT
-        for sig_name, start, mask, _signed, _length, scale, offset, _lo, _hi, minimum, maximum, identity in compiled:
+        for sig_name, start, mask, scale, offset, minimum, maximum, identity in compiled:
             try:
                 value = values[sig_name]
             except KeyError:
                 unknown = sorted(set(values) - {c[0] for c in compiled})
                 also = f" (given unknown {', '.join(unknown)})" if unknown else ""
-                raise SignalError(frame.name, frame.frame_id, f"signal {sig_name} missing{also}") from None
+                raise SignalError(frame.name, frame_id, f"signal {sig_name} missing{also}") from None
             if not minimum <= value <= maximum:  # also False for NaN
                 raise RangeError(
                     frame.name,
-                    frame.frame_id,
+                    frame_id,
                     sig_name,
                     f"cannot encode {sig_name} = {value!r}: outside [{minimum:g}, {maximum:g}]",
                 )
             raw = round(value) if identity else round((value - offset) / scale)
             word |= (raw & mask) << start
-        data = bytearray(word.to_bytes(frame.dlc, "little"))
-        data[0] = frame_crc(frame.frame_id, data)
-        return bytes(data)
+        # Byte 0 (the CRC) is still zero here, and the CRC does not cover it.
+        return (word | frame_crc(frame_id, word.to_bytes(dlc, "little"))).to_bytes(dlc, "little")
 
     def decode(self, frame_id: int, data: bytes | bytearray) -> DecodedFrame:
         """Check and decode one frame: DLC, then CRC, then every signal's range.
@@ -259,43 +265,30 @@ class Codec:
         The rolling counter is returned, not checked (that needs state: :class:`FrameDecoder`).
         """
         try:
-            frame, compiled = self._dec[frame_id]
+            frame, name, dlc, compiled = self._dec[frame_id]
         except KeyError:
             raise UnknownFrameError(f"0x{frame_id:03X}", None, "identifier not in vsbot.dbc") from None
-        if len(data) != frame.dlc:
-            raise DlcError(frame.name, frame_id, f"DLC {len(data)}, the DBC says {frame.dlc}")
+        if len(data) != dlc:
+            raise DlcError(name, frame_id, f"DLC {len(data)}, the DBC says {dlc}")
         expected = frame_crc(frame_id, data)
         if data[0] != expected:
-            raise CrcError(frame.name, frame_id, f"CRC mismatch: received 0x{data[0]:02X}, computed 0x{expected:02X}")
+            raise CrcError(name, frame_id, f"CRC mismatch: received 0x{data[0]:02X}, computed 0x{expected:02X}")
         word = int.from_bytes(data, "little")
         values: dict[str, float | int] = {}
-        for (
-            sig_name,
-            start,
-            mask,
-            signed,
-            length,
-            scale,
-            offset,
-            raw_min,
-            raw_max,
-            minimum,
-            maximum,
-            identity,
-        ) in compiled:
+        for sig_name, start, mask, sign_bit, span, scale, offset, raw_min, raw_max, identity in compiled:
             raw = (word >> start) & mask
-            if signed and raw >> (length - 1):
-                raw -= 1 << length
+            if raw & sign_bit:
+                raw -= span
             if not raw_min <= raw <= raw_max:
-                physical = raw * scale + offset
+                signal = frame.signal(sig_name)
                 raise RangeError(
-                    frame.name,
+                    name,
                     frame_id,
                     sig_name,
-                    f"{sig_name} = {physical:g} out of range [{minimum:g}, {maximum:g}]",
+                    f"{sig_name} = {raw * scale + offset:g} out of range [{signal.minimum:g}, {signal.maximum:g}]",
                 )
             values[sig_name] = raw if identity else raw * scale + offset
-        return DecodedFrame(frame.name, frame_id, values, data[1] & 0x0F)
+        return DecodedFrame(name, frame_id, values, data[1] & 0x0F)
 
 
 class WireMessage(can.Message):
@@ -307,6 +300,26 @@ class WireMessage(can.Message):
     """
 
     __slots__ = ()
+
+    @classmethod
+    def classic(cls, arbitration_id: int, data: bytes | bytearray) -> WireMessage:
+        """A classic CAN 2.0A data frame: what ``WireMessage(arbitration_id=..., data=..., is_extended_id=False)``
+        builds, field for field, without ``Message.__init__``'s keyword handling (a frame is built per
+        signal frame per tick)."""
+        message = object.__new__(cls)
+        message.timestamp = 0.0
+        message.arbitration_id = arbitration_id
+        message.is_extended_id = False
+        message.is_remote_frame = False
+        message.is_error_frame = False
+        message.channel = None
+        message.dlc = len(data)
+        message.data = bytearray(data)
+        message.is_fd = False
+        message.is_rx = True
+        message.bitrate_switch = False
+        message.error_state_indicator = False
+        return message
 
     def __deepcopy__(self, memo: dict | None) -> WireMessage:
         twin = object.__new__(WireMessage)
@@ -331,6 +344,7 @@ class FrameEncoder:
     def __init__(self, codec: Codec | None = None) -> None:
         self.codec = codec if codec is not None else Codec()
         self._counters: dict[str, int] = {}
+        self._ids = {frame.name: frame.frame_id for frame in self.codec.frames}
 
     def encode(self, name: str, values: Mapping[str, float | int], *, counter: int | None = None) -> bytes:
         """Bytes of the next transmission of ``name``. ``counter`` overrides the rolling counter
@@ -344,8 +358,8 @@ class FrameEncoder:
 
     def message(self, name: str, values: Mapping[str, float | int], *, counter: int | None = None) -> can.Message:
         """A python-can message for the next transmission of ``name`` (classic CAN, 11-bit identifier)."""
-        data = self.encode(name, values, counter=counter)
-        return WireMessage(arbitration_id=self.codec.frame(name).frame_id, data=data, is_extended_id=False)
+        data = self.encode(name, values, counter=counter)  # raises UnknownFrameError for a name not in the DBC
+        return WireMessage.classic(self._ids[name], data)
 
 
 class FrameDecoder:
