@@ -47,7 +47,7 @@ class CommandChecks:
     def _checked_command(self, message: can.Message) -> DecodedFrame | None:
         """The decoded command if it is valid and answers this tick; None (counted) otherwise."""
         try:
-            frame = self.codec.decode(message.arbitration_id, bytes(message.data))
+            frame = self.codec.decode(message.arbitration_id, message.data)
         except FrameError:
             self.bad_commands += 1
             self.fault_cmd_e2e = True

@@ -201,7 +201,8 @@ class WmrPlant(CommandChecks):
         for _ in range(cfg.substeps):
             self.physics.step(tau_r + nu_r, tau_l + nu_l, dt)
         s = self.physics.state()
-        if not all(math.isfinite(value) for value in s):
+        # The sum is finite when every value is (it may overflow for finite ones: then look at each).
+        if not math.isfinite(sum(s)) and not all(math.isfinite(value) for value in s):
             raise FloatingPointError(f"plant state diverged at tick {self.tick}: {s}")
         self.state = s
         self.gyro_bias = cfg.gyro.next_bias(self.gyro_bias, cfg.period_s, self.rng)

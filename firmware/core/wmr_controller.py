@@ -148,9 +148,9 @@ def control_step(
     if mode is not state.mode:
         events = (f"mode {state.mode.name} -> {mode.name} at tick {inputs.tick}",)
     reference = trajectory.sample(max(0.0, t_s))
-    new_state, command, telemetry = tracker_step(
-        state._replace(start_tick=start_tick), inputs, reference, t_s, mode, True, config, dt_s
-    )
+    if start_tick != state.start_tick:
+        state = state._replace(start_tick=start_tick)
+    new_state, command, telemetry = tracker_step(state, inputs, reference, t_s, mode, True, config, dt_s)
     return new_state, command, telemetry, events
 
 
