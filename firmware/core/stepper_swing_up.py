@@ -17,7 +17,8 @@ step function (:func:`swing_up_step`), ticks counted in the state (no clock):
   stop with the balance pitch below zero and psi stepped to the target, was 27 deg off and fell). Its
   shear reference then follows a second quintic ramp, ``rise_duration_s`` long, from the shear at
   hand-over to the target shear balance_psi_rad(target pitch, on); the balancer's equilibrium follows
-  the measured psi, so the pitch rises with it.
+  the measured psi, so the pitch rises with it. A velocity command (``SwingUpInputs.speed_cmd_mps``) drives
+  meanwhile: the step traverse rises while it rolls towards the step.
 - **BALANCED**: the ramp done, the shear is held at the target: the 2-wheeled mode's balance.
 
 Units: rad, rad/s, m, m/s, N m, s. Signs as in protocol/vsbot.dbc (pitch positive front up).
@@ -82,6 +83,9 @@ class SwingUpInputs(NamedTuple):
     pitch_rate_radps: float  # gyro minus its bias estimate
     wheel_rad: float  # unwrapped encoder angle of the ``on`` wheel pair against its leg
     psi_rad: float  # the shear, absolute
+    # RISE and BALANCED: the balancer's velocity command [m/s], positive forward (the traverse drives
+    # towards the step while it rises; 0: rise on the spot).
+    speed_cmd_mps: float = 0.0
 
 
 class SwingUpState(NamedTuple):
@@ -180,7 +184,12 @@ def swing_up_step(
     b = params.balancer
     lead = b.psi_kd_nm_per_radps / b.psi_kp_nm_per_rad * psi_ref_rate
     balancer_inputs = bal.BalancerInputs(
-        inputs.pitch_rad, inputs.pitch_rate_radps, inputs.wheel_rad, inputs.psi_rad, psi_ref + lead
+        inputs.pitch_rad,
+        inputs.pitch_rate_radps,
+        inputs.wheel_rad,
+        inputs.psi_rad,
+        psi_ref + lead,
+        inputs.speed_cmd_mps,
     )
     balancer, out = bal.balancer_step(state.balancer, balancer_inputs, b, dt_s)
     phase = state.phase

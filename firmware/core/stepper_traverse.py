@@ -13,10 +13,16 @@ One pure step function (:func:`traverse_step`), its phases in the state, ticks c
 - **SWING_UP** (4 -> 2 onto the rear wheels): firmware.core.stepper_swing_up, its RISE in 2 s
   (:func:`traverse_params`; 1.5 s left the balancer ringing in DRIVE in one seed); its SHEAR -> RISE
   hand-over is the "first lift" (``lift_tick``). Four wheels are down during SHEAR, so the output lets the
-  attitude use the ground's pitch until then. Left when it reports BALANCED.
+  attitude use the ground's pitch until then. The RISE drives towards ``drive_x_m`` meanwhile
+  (:func:`_rise_speed_cmd_mps`: DRIVE's law with a higher gain, bounded so that the front tyre keeps
+  ``rise_face_gap_m`` from the step's edge while it is lower than the lift height): it ends within a few
+  centimetres of it instead of 0.2 m short (the rise's creep) and rolling back. Left when it reports
+  BALANCED: for LAND at once if there, slow and settled (:func:`_balance_settled`), else for DRIVE; the
+  balancer's position reference restarts at the robot (it lags by the rise's creep).
 - **DRIVE**: the swing-up's own balancer state goes on, the shear held at the swing-up's target, with a
-  speed command from the distance to ``drive_x_m`` (rear tyre ``drive_gap_m`` short of the face, the
-  front axle then ~0.1 m over the top). Left once within ``arrive_tolerance_m`` and nearly still.
+  speed command from the planned distance to ``drive_x_m`` (rear tyre ``drive_gap_m`` short of the face,
+  the front axle then ~0.05 m over the top: LAND creeps on by ~8 cm before the touch-down). Left once
+  within ``arrive_tolerance_m``, nearly still and settled on the balance pitch.
 - **LAND** (2 -> 4, soft): the balancer's shear reference is lowered at ``land_psi_rate_radps`` (with the
   swing-up's lead term), so its equilibrium pitch and the robot with it come down slowly (about
   0.09 rad/s: the front tyre descends at ~25 mm/s), creeping forward at ``land_speed_mps``. Touch-down,
@@ -64,19 +70,26 @@ One pure step function (:func:`traverse_step`), its phases in the state, ticks c
   top, then the axles are held (``on_top_held``); the shear goes back to the CoG midway (psi 0); the
   attitude is pulled to the level ground's pitch 0 again.
 
-Measured in closed loop (tests/integration/test_stepper_traverse.py, default step 0.12 m, seed 0; seeds
-0-5 in brackets): first lift to front touch-down 5.19 s [5.13-5.27] (RISE 2 s, DRIVE 2.2 s, LAND 1 s);
-front touch-down force 0.54 x the static wheel load [0.54-0.61]; height +1.9 mm [+1.5..+2.1] from the
-structure encoder; hand-over 1.2 s, nose up 0.26 deg [0.21-0.44], front force <= 1.10 x [1.00-1.84];
-climb 1.76 s, the rear's contact with the step <= 1.49 x [1.49-1.78] (pressed against the face), 1.17 x
-once its axle is over the edge; the front pair during the climb (~80 % of the weight and the push)
-<= 2.27 x [2.13-2.54]; all four wheels on top 8.13 s after the first lift [8.07-8.37]; max pitch 31.0 deg
-(DRIVE); no body contact. Seed 0 with the robot's mass x 0.9 / 1.1: 8.18 / 8.06 s; steps of 0.10 / 0.13 m:
-8.61 / 7.81 s (height +1.3 / -0.1 mm). A 0.08 m step fails (body contact in the climb; height +7 mm).
+Measured in closed loop (tests/integration/test_stepper_traverse.py, default step 0.12 m, seed 0): first
+lift to front touch-down 3.27 s (RISE 2 s driving, DRIVE 0.26 s, LAND 1 s; 5.19 s with DRIVE after a
+RISE on the spot); the front tyre >= 16.8 mm from the step's edge before the landing; front touch-down
+force 0.54 x the static wheel load; height +1.6 mm from the structure encoder; hand-over 1.2 s, nose up
+0.21 deg, front force <= 1.03 x; climb 2.08 s (the rear lands ~9 cm from the face), the rear's contact
+with the step <= 1.83 x (pressed against the face), 1.17 x once its axle is over the edge; the front pair
+during the climb (~80 % of the weight and the push) <= 2.08 x; all four wheels on top 6.55 s after the
+first lift (8.13 s before); max pitch 30.6 deg (the rise's end); no body contact. vsbot stepper-trials
+--runs 20 --seed 0: 20/20, 6.37-6.80 s (8.01-8.57 s before), touch-down <= 1.24 x, height <= 2.6 mm,
+max pitch 31.7 deg; the front tyre's clearance from the edge 7.5 mm in run 0 (the face 1.8 cm nearer
+than the mission says). Before the rise drove: seed 0 with the robot's mass x 0.9 / 1.1: 8.18 / 8.06 s;
+steps of 0.10 / 0.13 m: 8.61 / 7.81 s (height +1.3 / -0.1 mm); a 0.08 m step failed (body contact in the
+climb; height +7 mm).
 
-Not solved: the time. The 4 s target from the first lift to four wheels on top is missed by 2 x; the
-front half alone is 5.2 s. DRIVE (2.2 s) is the balancer's slow position loop: a braking law on the
-measured or the planned position rang or overshot, starting DRIVE from where RISE crept to overshot.
+Not solved: the time. The 4 s target from the first lift to four wheels on top is missed by 1.7 x: the
+rise (2 s), the landing (1 s), the hand-over (1.2 s) and the climb (~2 s) still run one after the other.
+DRIVE was the balancer's slow position loop after a rise on the spot (2.2 s, mostly rolling back to the
+position reference the rise's creep had left behind); a braking law on the measured position overshot
+once that reference restarts at the robot (the rear tyre met the face while landing), hence DRIVE's law
+on the planned position (the balancer's reference).
 A tighter balancer position bound (``position_bound_m``) and a slower contact with the face
 (``climb_contact_speed_mps``) are there but off: see their comments. The on-top detection has a distance
 guard (``climb_max_m``): without it one trial drove on over the far end of the step.
@@ -126,7 +139,7 @@ class TraverseParams:
     swing_up: su.SwingUpParams
     model: StepperParams = NOMINAL
     standoff_gap_m: float = STANDOFF_GAP_M  # front tyre to the step face at the stand-off
-    drive_gap_m: float = 0.03  # rear tyre to the step face when the front is landed (then the climb's start)
+    drive_gap_m: float = 0.09  # rear tyre to the step face when the front is landed (then the climb's start)
     # APPROACH: speed command from the distance, a speed PI on the rear axle, torque shared by both pairs.
     approach_speed_mps: float = 0.4
     approach_accel_mps2: float = 0.5
@@ -136,12 +149,22 @@ class TraverseParams:
     speed_ki_nm_per_m: float = 15.0
     # DRIVE: the balancer's speed command from the distance.
     drive_speed_mps: float = 0.3
+    # SWING_UP's RISE drives too (see _rise_speed_cmd_mps): the front tyre kept ``rise_face_gap_m`` from the
+    # step's edge, the edge taken ``rise_clear_margin_m`` below the lift height (the tallest step).
+    rise_face_gap_m: float = 0.04
+    rise_clear_margin_m: float = 0.02
+    rise_lookahead_s: float = 0.3
+    rise_limit_gain_per_s: float = 2.0
+    rise_position_gain_per_s: float = 2.5
+    rise_land_speed_mps: float = 0.15  # the rise ended this slow within ``arrive_tolerance_m``: LAND at once
     drive_position_gain_per_s: float = 1.2
     # 4 cm: with the gyro's pitch drifting on two wheels the balancer can settle a few cm short (seed 1 with
     # the 0.15 m stand-off stalled 2.4 cm short for 20 s with 2 cm).
     arrive_tolerance_m: float = 0.04
     arrive_speed_mps: float = 0.05
-    # LAND.
+    # LAND, from DRIVE or the rise, once the pitch is this near the balance pitch and this still.
+    land_settled_rad: float = math.radians(1.0)
+    land_settled_rate_radps: float = 0.05
     land_psi_rate_radps: float = -0.1
     land_speed_mps: float = 0.08  # creep forward while landing (lowering the shear alone moves the axle back)
     touch_rate_radps: float = -0.03
@@ -354,26 +377,53 @@ def traverse_step(
         return state, TraverseOutput(wheel, wheel, struct, TraversePhase.APPROACH, True)
 
     if state.phase is TraversePhase.SWING_UP:
-        su_inputs = su.SwingUpInputs(inputs.pitch_rad, inputs.pitch_rate_radps, inputs.wheel_rear_rad, inputs.psi_rad)
+        command = 0.0
+        if state.swing_up.phase is not su.SwingUpPhase.SHEAR:
+            command = _rise_speed_cmd_mps(params, x, speed, inputs.pitch_rad)
+        su_inputs = su.SwingUpInputs(
+            inputs.pitch_rad, inputs.pitch_rate_radps, inputs.wheel_rear_rad, inputs.psi_rad, command
+        )
         sw, out = su.swing_up_step(state.swing_up, su_inputs, params.swing_up, dt_s)
         state = state._replace(swing_up=sw)
         if state.lift_tick < 0 and sw.phase is not su.SwingUpPhase.SHEAR:
             state = state._replace(lift_tick=state.tick)
         if sw.phase is su.SwingUpPhase.BALANCED:
-            state = state._replace(phase=TraversePhase.DRIVE, phase_ticks=0, psi_ref_rad=params.swing_up.psi_target_rad)
+            # The balancer's position reference restarts where the robot is: the rise creeps ahead of it
+            # (the lean it takes), and DRIVE or LAND's constant creep then first rolled back towards it
+            # (0.3 m of bound: ~0.7 s lost).
+            sw = sw._replace(balancer=sw.balancer._replace(x_ref_m=sw.balancer.x_m))
+            state = state._replace(
+                phase=TraversePhase.DRIVE, phase_ticks=0, psi_ref_rad=params.swing_up.psi_target_rad, swing_up=sw
+            )
+            # The rise drove there: DRIVE skipped, if the balancer has settled (see _balance_settled).
+            there = abs(params.drive_x_m - x) < params.arrive_tolerance_m and abs(speed) < params.rise_land_speed_mps
+            settled = _balance_settled(params, inputs)
+            if there and settled:
+                state = state._replace(phase=TraversePhase.LAND)
         shear = sw.phase is su.SwingUpPhase.SHEAR  # four wheels still down: the attitude may use the ground
         return state, TraverseOutput(out.front_nm, out.rear_nm, out.struct_nm, TraversePhase.SWING_UP, shear)
 
     b = params.balancer
     if state.phase is TraversePhase.DRIVE:
-        command = _clip(params.drive_position_gain_per_s * (params.drive_x_m - x), params.drive_speed_mps)
+        # The command from the balancer's own position reference (the plan), not the measured position:
+        # the plan converges on drive_x without overshoot and the balancer tracks the plan; the same law on
+        # the measured position overshot by 3 cm once the reference no longer lagged (the rear tyre met
+        # the face while landing).
+        planned = state.swing_up.balancer.x_ref_m - state.x0_m
+        command = _clip(params.drive_position_gain_per_s * (params.drive_x_m - planned), params.drive_speed_mps)
         bal_inputs = bal.BalancerInputs(
             inputs.pitch_rad, inputs.pitch_rate_radps, inputs.wheel_rear_rad, inputs.psi_rad, state.psi_ref_rad, command
         )
         balancer, out = bal.balancer_step(state.swing_up.balancer, bal_inputs, b, dt_s)
         state = state._replace(swing_up=state.swing_up._replace(balancer=balancer))
-        if abs(params.drive_x_m - x) < params.arrive_tolerance_m and abs(speed) < params.arrive_speed_mps:
-            state = state._replace(phase=TraversePhase.LAND, phase_ticks=0)
+        there = abs(params.drive_x_m - x) < params.arrive_tolerance_m and abs(speed) < params.arrive_speed_mps
+        if there and _balance_settled(params, inputs):
+            # The position reference restarts where the robot is (as from the rise, see SWING_UP): it may
+            # still lag by the rise's creep, and LAND would roll back towards it.
+            balancer = balancer._replace(x_ref_m=balancer.x_m)
+            state = state._replace(
+                phase=TraversePhase.LAND, phase_ticks=0, swing_up=state.swing_up._replace(balancer=balancer)
+            )
         return state, TraverseOutput(out.front_nm, out.rear_nm, out.struct_nm, TraversePhase.DRIVE, False)
 
     if state.phase is TraversePhase.LAND:
@@ -549,6 +599,38 @@ def traverse_step(
             state = state._replace(on_top_held=True, hold_rear_x_m=x_abs, hold_front_x_m=x_front)
     struct = _four_wheel_struct(params, state, inputs, rear + front, psi_ref, rate)
     return state, TraverseOutput(front, rear, struct, TraversePhase.ON_TOP, True, 0.0)
+
+
+def _balance_settled(params: TraverseParams, inputs: TraverseInputs) -> bool:
+    """On two wheels, near the balance pitch of the measured shear and still: LAND may start. The touch-down
+    detector reads a pause in the falling pitch as the step; landing from the rise's pitch overshoot, still
+    0.1 rad/s up, it fired 0.1 s before the touch (+8.7 mm of height)."""
+    off = inputs.pitch_rad - balance_pitch_rad(params.model, inputs.psi_rad, "rear")
+    return abs(off) < params.land_settled_rad and abs(inputs.pitch_rate_radps) < params.land_settled_rate_radps
+
+
+def _rise_speed_cmd_mps(params: TraverseParams, x_m: float, speed_mps: float, pitch_rad: float) -> float:
+    """The balancer's speed command [m/s] while the swing-up rises: DRIVE's, towards ``drive_x_m``, from the
+    first lift on, so that the robot is there (or nearly) when the rise ends instead of starting from rest.
+
+    Bounded by the front tyre's clearance from the step's edge: with the front axle r + B sin(pitch) up and
+    the edge at the tallest step the lift is for (``rise_clear_margin_m`` below the tyre's bottom at the
+    swing-up's target pitch), the tyre touches the edge once its axle is nearer than
+    sqrt(r^2 - (r + B sin(pitch) - h)^2) to the face; the axle is held ``rise_face_gap_m`` short of that (the
+    mission's face is +-2 cm), with the position taken ``rise_lookahead_s`` ahead at the measured speed: the
+    balancer answers a command within a few tenths of a second, and the rise itself creeps forward.
+    """
+    model = params.model
+    r, base = model.wheel_radius_m, model.wheelbase_m
+    command = _clip(params.rise_position_gain_per_s * (params.drive_x_m - x_m), params.drive_speed_mps)
+    edge_m = base * math.sin(params.swing_up.target_pitch_rad) - params.rise_clear_margin_m
+    below_m = r + base * math.sin(pitch_rad) - edge_m  # the front axle's height over the edge
+    if below_m < r:
+        reach_m = math.sqrt(r**2 - max(0.0, below_m) ** 2)
+        limit = params.step_face_x_m - params.rise_face_gap_m - reach_m - base * math.cos(pitch_rad)
+        ahead = x_m + params.rise_lookahead_s * max(0.0, speed_mps)
+        command = min(command, params.rise_limit_gain_per_s * (limit - ahead))
+    return command
 
 
 def _nose_down_nm(params: TraverseParams, state: TraverseState, inputs: TraverseInputs) -> float:

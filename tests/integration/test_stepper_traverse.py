@@ -3,12 +3,13 @@ step (0.12 m = 1.2 x the wheel radius, face at x = 1 m), in process, through the
 (16-bit encoder counters on both wheel pairs and the shear, gyro with bias, drift and noise).
 
 From rest on four wheels 1 m before the step: approach on four wheels to a 0.18 m stand-off, swing up onto
-the rear wheels (firmware.core.stepper_swing_up), drive forward balancing until the front axle is ~0.1 m
-over the top, lower the front pair onto it, detect the touch-down and the height (first two tests: seed 0,
-touch-down 5.19 s after the first lift, 0.54 x the static wheel load, height +1.9 mm). Then (the slow
-test): the CoG sheared forward towards 80 % of the weight on the front pair (four wheels astride the
-edge), the rear tyre rolled up the face and over its edge (driving from 0.8 s before the shear ends),
-four wheels on top 8.13 s after the first lift.
+the rear wheels (firmware.core.stepper_swing_up) while driving towards the step (the front tyre kept clear
+of the edge), the last centimetres balancing (DRIVE, 0.26 s), lower the front pair onto the top while
+creeping on, detect the touch-down and the height (first two tests: seed 0, touch-down 3.27 s after the
+first lift, 0.54 x the static wheel load, height +1.6 mm). Then (the slow test): the CoG sheared forward
+towards 80 % of the weight on the front pair (four wheels astride the edge), the rear tyre rolled up the
+face and over its edge (driving from 0.8 s before the shear ends), four wheels on top 6.55 s after the
+first lift.
 """
 
 from __future__ import annotations
@@ -125,10 +126,10 @@ def test_approaches_swings_up_drives_over_the_step_and_lands_the_front_wheels_so
     phases = log[:, PHASE].astype(int)
     first = {p: int(np.argmax(phases == p.value)) for p in tr.TraversePhase}
     assert first[tr.TraversePhase.APPROACH] == 0
-    assert 0 < first[tr.TraversePhase.SWING_UP] < first[tr.TraversePhase.DRIVE] < first[tr.TraversePhase.LAND]
+    assert 0 < first[tr.TraversePhase.SWING_UP] < first[tr.TraversePhase.LAND]  # DRIVE may be skipped
     assert np.all(np.diff(phases) >= 0)  # the phases in order, none skipped back
     assert log[:, BODY].max() == 0.0  # no body contact with floor or step, all along
-    assert np.degrees(np.abs(log[:, PITCH])).max() < 32.0  # never tipped: 31.0 deg, 3 deg past the target
+    assert np.degrees(np.abs(log[:, PITCH])).max() < 32.0  # never tipped: 30.6 deg, 3 deg past the target
 
     # (1) Approach on four wheels to the stand-off: front tyre 0.18 m short of the face, both pairs down.
     approach = log[: first[tr.TraversePhase.SWING_UP]]
@@ -136,14 +137,20 @@ def test_approaches_swings_up_drives_over_the_step_and_lands_the_front_wheels_so
     standoff = DEFAULT_TERRAIN.step_x_m - 0.30 - 0.10 - rig.params.standoff_gap_m
     assert abs(approach[-1, REAR_X] - standoff) < 0.025  # 2 cm tolerance
     # (2) + (3) Swing-up and drive: the front pair never touches the step's face or top before landing, and
-    # stays 5 cm short of the face while its tyre is lower than the top (measured 7.6 cm; 8.1 in seed 1).
-    assert log[: first[tr.TraversePhase.LAND], FS_N].max() == 0.0
-    low = NOMINAL.wheelbase_m * np.sin(log[: first[tr.TraversePhase.LAND], PITCH]) < STEP_H_M
-    front_tyre_x = log[: first[tr.TraversePhase.LAND], FRONT_X][low] + NOMINAL.wheel_radius_m
-    assert (DEFAULT_TERRAIN.step_x_m - front_tyre_x).min() > 0.05
-    assert log[first[tr.TraversePhase.DRIVE] : first[tr.TraversePhase.LAND], FF_N].max() == 0.0
+    # its tyre stays 1 cm clear of the step's edge (the distance from the tyre's circle to the edge;
+    # measured 16.8 mm: the rise drives towards the step, its clearance law keeps 4 cm for the mission's
+    # +-2 cm of face and the lag; 7.5 mm in vsbot stepper-trials' run 0, the face 1.8 cm nearer).
+    before = slice(0, first[tr.TraversePhase.LAND])
+    assert log[before, FS_N].max() == 0.0
+    dx = log[before, FRONT_X] - DEFAULT_TERRAIN.step_x_m
+    dz = NOMINAL.wheel_radius_m + NOMINAL.wheelbase_m * np.sin(log[before, PITCH]) - STEP_H_M
+    clearance = np.where(dx < 0.0, np.where(dz > 0.0, np.hypot(dx, dz), -dx), dz) - NOMINAL.wheel_radius_m
+    assert clearance.min() > 0.01
+    lifted = first[tr.TraversePhase.SWING_UP] + int(np.argmax(log[first[tr.TraversePhase.SWING_UP] :, FF_N] == 0.0))
+    assert log[lifted + 100 : first[tr.TraversePhase.LAND], FF_N].max() == 0.0
     land = log[first[tr.TraversePhase.LAND]]
-    assert land[FRONT_X] > DEFAULT_TERRAIN.step_x_m + 0.05  # the front axle over the top
+    assert land[FRONT_X] > DEFAULT_TERRAIN.step_x_m + 0.04  # the front axle over the top (measured 4.7 cm) ...
+    assert log[rig.state.touch_tick - 1, FRONT_X] > DEFAULT_TERRAIN.step_x_m + 0.08  # ... and more at the touch
     assert land[REAR_X] < DEFAULT_TERRAIN.step_x_m - NOMINAL.wheel_radius_m  # the rear tyre short of it
 
     # (4) Soft landing on top, detected from gyro and structure encoder, the height from the pitch.
@@ -153,14 +160,15 @@ def test_approaches_swings_up_drives_over_the_step_and_lands_the_front_wheels_so
     assert log[first[tr.TraversePhase.LAND] : touch + 1, FF_N].max() == 0.0  # on top, not on the floor
     ratio = log[first[tr.TraversePhase.LAND] : touch + 1, FS_N].max() / static_n
     assert ratio < 1.0  # measured 0.54 (seed 0; 0.54-0.61 over seeds 0-5): the target is <= 2
-    # The height from the structure encoder (the balance pitch of the measured shear): +1.9 mm (seed 0;
-    # +1.5..+2.1 over seeds 0-5). The gyro's integrated pitch drifts: +0.4 mm here, more in other seeds.
+    # The height from the structure encoder (the balance pitch of the measured shear): +1.6 mm (seed 0).
+    # The gyro's integrated pitch drifts: +0.1 mm here, more in other seeds.
     assert abs(state.height_m - STEP_H_M) < 0.004
     assert abs(state.gyro_height_m - STEP_H_M) < 0.010
-    # Time from the first lift (the swing-up's hand-over) to the detected touch-down: 5.19 s (seed 0;
-    # 5.13-5.27 over seeds 0-5; RISE 2 s, DRIVE 2.2 s, LAND 1 s). The paper's 4 s are for the whole step.
+    # Time from the first lift (the swing-up's hand-over) to the detected touch-down: 3.27 s (seed 0; RISE
+    # 2 s driving, DRIVE 0.26 s, LAND 1 s; it was 5.19 s with DRIVE after the rise). The paper's 4 s are for
+    # the whole step.
     lift_to_touch_s = (state.touch_tick - state.lift_tick) * DT_S
-    assert 4.8 < lift_to_touch_s < 5.8
+    assert 2.9 < lift_to_touch_s < 3.7
 
 
 def test_touch_down_stays_soft_in_another_seed_with_the_bias_error_of_the_other_sign() -> None:
@@ -197,36 +205,37 @@ def test_the_whole_step_front_landed_cog_sheared_forward_rear_climbs_the_face_an
     assert np.all(np.diff(phases) >= 0) and phases[-1] == tr.TraversePhase.ON_TOP.value
     first = {p: int(np.argmax(phases == p.value)) for p in tr.TraversePhase}
     assert log[:, BODY].max() == 0.0  # no body contact with floor or step, all along
-    assert np.degrees(log[:, PITCH].max()) < 32.0  # never tipped (measured 31.0 deg, in DRIVE)
+    assert np.degrees(log[:, PITCH].max()) < 32.0  # never tipped (measured 30.6 deg, at the rise's end)
 
     # 2 -> 4 astride the edge (1.2 s, then the climb drives while the shear finishes its 2 s ramp): the nose
-    # lifts a little while the shear moves the CoG forward (measured 0.26 deg) and the front pair takes the
-    # weight softly (its force peaks at 1.10 x the static wheel load).
+    # lifts a little while the shear moves the CoG forward (measured 0.21 deg) and the front pair takes the
+    # weight softly (its force peaks at 1.03 x the static wheel load).
     touch = state.touch_tick - 1
     handover = log[touch : first[tr.TraversePhase.CLIMB]]
     assert np.degrees(handover[:, PITCH].max() - log[touch, PITCH]) < 1.0
     assert handover[:, FS_N].max() / static_n < 1.5
-    # At its end four wheels are down astride the edge, the weight shared (measured >= 52 N front, >= 65 N rear).
+    # At its end four wheels are down astride the edge, the weight shared (measured >= 0.81 x front, 0.93 x rear).
     end_of_handover = log[first[tr.TraversePhase.CLIMB] - 100 : first[tr.TraversePhase.CLIMB]]
     assert end_of_handover[:, FS_N].min() > 0.6 * static_n and end_of_handover[:, RF_N].min() > 0.6 * static_n
     assert end_of_handover[:, FF_N].max() == 0.0 and end_of_handover[:, RS_N].max() == 0.0
 
-    # The climb (1.76 s): the rear tyre rolls up the face and over its edge; its contact with the step (face,
-    # edge, top) peaks at 1.49 x the static wheel load (pressed against the face by the front pair's push),
-    # 1.17 x once its axle is over the edge (its landing on top); the front pair, carrying ~80 % of the
-    # weight and pushing, at 2.27 x.
+    # The climb (2.08 s: the rear tyre lands ~9 cm from the face, 3 cm before): the rear tyre rolls up the
+    # face and over its edge; its contact with the step (face, edge, top) peaks at 1.83 x the static wheel
+    # load (pressed against the face by the front pair's push), 1.17 x once its axle is over the edge (its
+    # landing on top); the front pair, carrying ~80 % of the weight and pushing, at 2.08 x.
     climb = log[first[tr.TraversePhase.CLIMB] :]
     assert climb[:, RS_N].max() / static_n < 2.0
     assert climb[:, FS_N].max() / static_n < 2.7
     over_the_edge = log[:, REAR_X] > DEFAULT_TERRAIN.step_x_m - 0.005
     assert log[over_the_edge, RS_N].max() / static_n < 1.5
 
-    # All four on top: 8.13 s after the first lift (seed 0; 8.07-8.37 over seeds 0-5). Over the 4 s target.
+    # All four on top: 6.55 s after the first lift (seed 0; 8.13 s with DRIVE after the rise). Over the 4 s
+    # target.
     on_top = all_four_on_top(log)
     assert on_top[-1000:].all()
     lift_to_top_s = (int(np.argmax(on_top)) + 1 - state.lift_tick) * DT_S
-    assert lift_to_top_s < 9.0
+    assert lift_to_top_s < 7.2
     end = log[-500:]
     assert end[:, FS_N].min() > 0.6 * static_n and end[:, RS_N].min() > 0.6 * static_n  # 66 N / 66 N
     assert np.abs(np.degrees(end[:, PITCH])).max() < 0.5 and np.ptp(end[:, REAR_X]) < 0.002
-    assert abs(state.height_m - STEP_H_M) < 0.004  # measured +1.9 mm
+    assert abs(state.height_m - STEP_H_M) < 0.004  # measured +1.6 mm
