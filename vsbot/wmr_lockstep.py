@@ -3,9 +3,10 @@
 Written for the wmr and used unchanged for the stepper: any plant and firmware node with the methods of
 :class:`LockstepPlant` and :class:`LockstepFirmware` run here.
 
-The two nodes take turns on a real python-can bus (python-can's ``virtual`` by default): the plant sends
-the tick's sensor frames, the firmware answers each PLANT_TICK with its command, the plant takes it and
-steps. No node reads the other's state; only frames cross. Each side's sent frames are kept, as the
+The two nodes take turns on a python-can bus (by default :class:`protocol.lockstep_bus.LockstepBus`, an
+in-process bus for nodes that take turns in one thread; ``bus_spec`` names any other, e.g. ``virtual:NAME``):
+the plant sends the tick's sensor frames, the firmware answers each PLANT_TICK with its command, the plant
+takes it and steps. No node reads the other's state; only frames cross. Each side's sent frames are kept, as the
 two-process run keeps them, so runs can be compared frame by frame (determinism, one process against
 two) or written as a CAN log.
 """
@@ -20,6 +21,7 @@ from typing import Protocol
 import can
 
 from protocol.bus import open_bus
+from protocol.lockstep_bus import LockstepBus
 from vsbot.run_folder import LoggedFrame
 
 _channel_ids = itertools.count()
@@ -71,9 +73,11 @@ def run_lockstep(
     ``until()``, checked after each tick, ends the run early when it returns True (``ticks`` is then a
     limit); ``result.ticks`` is the number run.
     """
-    spec = bus_spec or f"virtual:vsbot-lockstep-{next(_channel_ids)}"
-    plant_bus = open_bus(spec, receive_own_messages=False)
-    firmware_bus = open_bus(spec, receive_own_messages=False)
+    if bus_spec is None:
+        plant_bus, firmware_bus = LockstepBus.pair(f"vsbot-lockstep-{next(_channel_ids)}")
+    else:
+        plant_bus = open_bus(bus_spec, receive_own_messages=False)
+        firmware_bus = open_bus(bus_spec, receive_own_messages=False)
     result = LockstepResult(ticks)
     plant_log = result.plant_frames if record_frames else None
     firmware_log = result.firmware_frames if record_frames else None

@@ -39,3 +39,11 @@ def test_it_crosses_python_cans_virtual_bus_and_decodes() -> None:
     assert bytes(received.data) == bytes(message.data)
     values = FrameDecoder().decode_message(received).values
     assert (values["Enable"], values["TorqueRight_Nm"], values["TorqueLeft_Nm"]) == (1, 1.5, -0.25)
+
+
+def test_classic_builds_what_the_constructor_builds() -> None:
+    data = bytes(range(8))
+    built = WireMessage.classic(0x123, data)
+    reference = WireMessage(arbitration_id=0x123, data=data, is_extended_id=False)
+    assert built.equals(reference, timestamp_delta=0.0, check_channel=True, check_direction=True)
+    assert isinstance(built.data, bytearray) and built.dlc == 8 and not built.is_fd

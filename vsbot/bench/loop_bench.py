@@ -1,7 +1,9 @@
 """``vsbot bench loop``: how fast the wmr's lockstep loop runs, in one process and as two processes.
 
 - ``rtf_inprocess``: simulated seconds per wall second of the paper scenario (no_disturbance), plant and
-  firmware in one process over python-can's virtual bus, as ``vsbot paper`` runs them.
+  firmware in one process, as ``vsbot paper`` runs them: over the lockstep loop's in-process bus
+  (protocol.lockstep_bus). ``rtf_inprocess_virtual_bus`` is the same run over python-can's ``virtual``
+  bus (what the lockstep used before; its locked queues and copies cost about a quarter of a tick).
 - ``rtf_two_process``: the same as two OS processes (``vsbot plant`` and ``vsbot firmware``) over the
   default bus, each on its own zenoh endpoint on a free loopback port.
 - ``control_step_p50_us`` / ``p99_us``: the firmware's control step alone (estimator, reference, VSC),
@@ -69,7 +71,7 @@ def tick_breakdown(ticks: int = 6000) -> dict:
 
 def run_loop_bench(repeat: int = 3, progress: Callable[[str], None] = lambda _step: None) -> dict:
     case = wmr_cases.case("no_disturbance")
-    inprocess, two_process, p50, p99 = [], [], [], []
+    inprocess, on_virtual, two_process, p50, p99 = [], [], [], [], []
     for run in range(repeat):
         progress(f"run {run + 1}/{repeat}: one process")
         plant, firmware = wmr_run.make_plant(case), wmr_run.make_firmware(case)
@@ -81,6 +83,11 @@ def run_loop_bench(repeat: int = 3, progress: Callable[[str], None] = lambda _st
         steps = sorted(firmware.step_ns)
         p50.append(steps[len(steps) // 2] / 1000.0)
         p99.append(steps[round(0.99 * (len(steps) - 1))] / 1000.0)
+        progress(f"run {run + 1}/{repeat}: one process, python-can's virtual bus")
+        plant, firmware = wmr_run.make_plant(case), wmr_run.make_firmware(case)
+        start = time.perf_counter()
+        run_lockstep(plant, firmware, ticks, bus_spec=f"virtual:vsbot-bench-loop-{run}", record_frames=False)
+        on_virtual.append(ticks * wmr_cases.PERIOD_S / (time.perf_counter() - start))
         progress(f"run {run + 1}/{repeat}: two processes")
         with tempfile.TemporaryDirectory(prefix="vsbot-bench-loop-") as tmp:
             result = wmr_run.run_processes(
@@ -94,6 +101,7 @@ def run_loop_bench(repeat: int = 3, progress: Callable[[str], None] = lambda _st
     return {
         "rtf_inprocess": statistics.median(inprocess),
         "rtf_two_process": statistics.median(two_process),
+        "rtf_inprocess_virtual_bus": statistics.median(on_virtual),
         "control_step_p50_us": statistics.median(p50),
         "control_step_p99_us": statistics.median(p99),
         "scenario": "paper",
@@ -101,7 +109,7 @@ def run_loop_bench(repeat: int = 3, progress: Callable[[str], None] = lambda _st
         "sim_s": wmr_run.run_ticks(case) * wmr_cases.PERIOD_S,
         "repeat": repeat,
         "statistic": "median over repeats",
-        "runs": {"rtf_inprocess": inprocess, "rtf_two_process": two_process},
+        "runs": {"rtf_inprocess": inprocess, "rtf_inprocess_virtual_bus": on_virtual, "rtf_two_process": two_process},
         "two_process_note": "wall time of the plant's loop, tick 0 to the end (process start-up excluded)",
         "tick_breakdown_us": breakdown,
         "rtf_ceiling_compute": wmr_cases.PERIOD_S * 1e6 / compute_us,
