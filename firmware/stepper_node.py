@@ -4,7 +4,8 @@ The imperative shell around :func:`firmware.core.stepper_controller.control_step
 firmware.wmr_node is for the wmr: the E2E decoder (CRC, DLC, range, counter checks), each tick's sample
 assembled from STP_MOTOR_ENC and GYRO whose counters equal PLANT_TICK's tick mod 16, and the answer,
 STP_MOTOR_CMD with the same counter, plus HB_CTRL every 100 ms. ``sensor_fault_ticks`` ticks in a row
-without a fresh, valid sample latch SAFE in the core; a traverse request is queued and handed to the core
+without a fresh, valid sample latch SAFE in the core; a traverse request, and the operator's abort or reset
+for the core's mode-transfer supervisor (firmware.core.stepper_modes), are queued and handed to the core
 at the next tick boundary (DESIGN.md: asynchronous inputs apply between ticks).
 """
 
@@ -18,7 +19,7 @@ import can
 
 from firmware.can_node import NODE_BOOT, NODE_FAULT, NODE_OPERATIONAL, controller_heartbeat, decode_counted
 from firmware.core import stepper_controller as ctl
-from firmware.core.stepper_modes import StepperMode
+from firmware.core.stepper_modes import RequestKind, StepperMode
 from protocol.codec import Codec, FrameDecoder, FrameEncoder
 from protocol.dbc import protocol_hash16
 
@@ -54,6 +55,7 @@ class StepperFirmwareNode:
         self._gyro: tuple[int, float] | None = None
         self._last: tuple[int, int, int, float] | None = None
         self._pending: ctl.TraverseRequest | None = None
+        self._operator = RequestKind.NONE  # the operator's ABORT or RESET for the next tick
         self._hb_every = max(1, round(self.codec.frame("HB_CTRL").cycle_time_ms * 1e-3 / self.timing.period_s))
         self._hash = protocol_hash16()
         ids = {n: self.codec.frame(n).frame_id for n in ("STP_MOTOR_ENC", "GYRO", "PLANT_TICK")}
@@ -71,9 +73,9 @@ class StepperFirmwareNode:
         """The process saw no valid frame for ``sensor_timeout_s``: SAFE latched, every motor disabled (the
         shear's encoder is silent too, so SAFE's gentle recentring has nothing to act on)."""
         if not self.state.safe:
-            self.state = self.state._replace(safe=True, safe_reason="sensor frames lost")
+            self.state, events = ctl.latch_safe(self.state, self.last_tick, "sensor frames lost")
             self.inputs.append((self.last_tick, "sensors_lost", ()))
-            self.events.append("sensor frames lost: SAFE")
+            self.events.extend(events)
         stop = ctl.StepperCommand(False, False, 0.0, 0.0, 0.0)
         return [self._command(stop, (self.last_tick + 1) % 16), self.heartbeat()]
 
@@ -82,6 +84,19 @@ class StepperFirmwareNode:
         refusal = ctl.traverse_refusal(self.state, request)
         if refusal is None:
             self._pending = request
+        return refusal
+
+    def request_abort(self) -> None:
+        """The operator's abort: SAFE at the next tick (from any mode; nothing changes in SAFE)."""
+        if not self.state.safe:
+            self._operator = RequestKind.ABORT
+
+    def request_reset(self) -> str | None:
+        """The operator's reset out of SAFE, queued for the next tick; returns why it cannot leave SAFE (and
+        queues nothing) when the supervisor's guard refuses it on the last tick's estimates."""
+        refusal = ctl.reset_refusal(self.state)
+        if refusal is None:
+            self._operator = RequestKind.RESET
         return refusal
 
     def heartbeat(self, tick: int = 0) -> can.Message:
@@ -120,11 +135,14 @@ class StepperFirmwareNode:
             self.inputs.append((tick - 1, "traverse", (request.face_ahead_m, request.height_m)))
         if self._last is None:  # nothing valid since boot: no odometry to start from
             return [self._command(ctl.StepperCommand(False, False, 0.0, 0.0, 0.0), counter)]
+        operator, self._operator = self._operator, RequestKind.NONE
+        if operator is not RequestKind.NONE:
+            self.inputs.append((tick - 1, operator.name.lower(), ()))
         ok = self._missing_in_a_row < self.timing.sensor_fault_ticks
         inputs = ctl.StepperInputs(tick, *self._last, sensors_ok=ok)
         started = time.perf_counter_ns()
         self.state, command, telemetry, events = ctl.control_step(
-            self.state, inputs, request, self.timing.period_s, armed=self.armed
+            self.state, inputs, request, self.timing.period_s, armed=self.armed, operator=operator
         )
         self.step_ns.append(time.perf_counter_ns() - started)
         self.telemetry.append(telemetry)

@@ -5,15 +5,26 @@ the enable bits out, with the tick's telemetry. It owns the shell-free parts the
 
 - **odometry**: the three 16-bit counters unwrapped into angles (wheel angles against their legs; the
   shear absolute: the structure encoder is homed at psi = 0 and its counter wraps every 115 deg, beyond
-  the +-55 deg range, so the first reading is absolute);
+  the +-55 deg range, so the first reading is absolute), and each axle's rolling speed r (phi + psi -
+  pitch)' low-passed over ``SPEED_FILTER_S``;
 - **attitude** (firmware.core.stepper_attitude): pitch from the gyro with its bias learnt at standstill on
   four wheels;
+- **the supervisor**: the mode-transfer state machine (firmware.core.stepper_modes.mode_step) runs every
+  tick on the estimates (:func:`mode_inputs`) and decides the running mode: it is what telemetry,
+  HEARTBEAT and the events report. The traverse (firmware.core.stepper_traverse) is the manoeuvre; it
+  issues the machine's requests at its phase changes (:func:`traverse_request`): the swing-up's SHEAR ->
+  RISE hand-over asks for LIFT on the rear wheels to its target pitch, entering LAND asks for LAND, its
+  touch-down detector for TOUCH_DOWN. The hand-over astride the edge, the climb and on top are FOUR_WHEEL
+  (the ground's pitch asin(h / B) astride, anywhere down to 0 while the rear climbs, 0 on top). A refused
+  request, or SAFE entered by any of the machine's guards (tipping, the shear at its limit switch, a
+  swing-up overshooting or timing out, a landing timing out, a sensor fault) or by the operator's ABORT,
+  ends the traverse and commands firmware.core.stepper_modes.safe_output; RESET leaves SAFE only as the
+  machine's guard allows (four wheels down, at rest, sensors healthy);
 - **what drives the motors**: standing on four wheels, the wheels coast and the shear is held where it
-  was (gravity feedforward and a PD); a traverse request runs firmware.core.stepper_traverse from there;
-  lost sensors or a fault latch SAFE (firmware.core.stepper_modes.safe_output).
+  was (gravity feedforward and a PD); a traverse runs firmware.core.stepper_traverse from there; SAFE:
+  safe_output.
 
-The reported mode follows the traverse's phase (the mode table's FOUR_WHEEL, SWING_UP, TWO_WHEEL, LANDING,
-SAFE). Units: rad, rad/s, m, N m; pitch positive front up (protocol/vsbot.dbc).
+Units: rad, rad/s, m, m/s, N m; pitch positive front up (protocol/vsbot.dbc).
 """
 
 from __future__ import annotations
@@ -23,6 +34,7 @@ from typing import NamedTuple
 
 from firmware.core import stepper_attitude as att
 from firmware.core import stepper_balancer as bal
+from firmware.core import stepper_modes as sm
 from firmware.core import stepper_swing_up as su
 from firmware.core import stepper_traverse as tr
 from firmware.core.stepper_modes import StepperMode, safe_output
@@ -43,18 +55,25 @@ LIFT_CLEARANCE_M = 0.02
 UNKNOWN_HEIGHT_LIFT_M = 0.12
 
 ATTITUDE = att.AttitudeParams()
-# The abort path: a pitch beyond this is no manoeuvre any more (the traverse peaks at ~31 deg nose up on the
-# rear wheels, the swing-up's limit is its target + 10 deg): SAFE, every wheel coasting, as a crash check.
-TIP_PITCH_RAD = math.radians(42.0)
+MODES = sm.ModeParams()
 HOLD_KP_NM_PER_RAD = 400.0  # the shear held on four wheels at rest (the traverse's own gains)
 HOLD_KD_NM_PER_RADPS = 40.0
-
-_PHASE_MODE = {
-    tr.TraversePhase.APPROACH: StepperMode.FOUR_WHEEL,
-    tr.TraversePhase.SWING_UP: StepperMode.SWING_UP,
-    tr.TraversePhase.DRIVE: StepperMode.TWO_WHEEL,
-    tr.TraversePhase.LAND: StepperMode.LANDING,
-}
+# SAFE entered on two wheels with the sensors healthy: the descent first. Why: with the wheels coasting the
+# robot fell over backwards onto its body in closed loop from the rise, DRIVE and LAND alike (an operator's
+# abort, seed 0): an inverted pendulum has no passive safe state, and moving the shear with the wheels free
+# pitches the beam up by reaction. A descent on the balancer alone got the front pair down without body
+# contact, but stopping there tipped the robot back (the CoG is over the rear axle at the touch-down), and
+# shearing forward with the axles held lifted the nose. So the descent is the traverse's own LAND and
+# hand-over (firmware.core.stepper_traverse: the shear lowered on the balancer, the touch-down detector,
+# then the axles held while the shear moves the CoG forward with the nose kept down), stopped before it
+# would climb: then SAFE holds the robot where it stands on four wheels.
+DESCENT_MAX_TICKS = (
+    15_000  # a descent still going after 15 s is held where it is (the landing timeout's 10 s + the hand-over)
+)
+_DESCENT_END = (tr.TraversePhase.STANCE, tr.TraversePhase.CLIMB, tr.TraversePhase.ON_TOP)
+# The axles' rolling speeds for the contact inference: one count a tick is 10 mm/s at the 0.1 m tyre, so
+# they are low-passed (20 ms: still well inside the tyres' ~20 ms rebound and the machine's 0.2 s window).
+SPEED_FILTER_S = 0.02
 
 
 SHEAR_MARGIN_RAD = math.radians(5.0)  # room the balancer needs between a balance shear and the limit switch
@@ -87,6 +106,8 @@ def traverse_refusal(
     face, height = request.face_ahead_m, request.height_m
     if state.safe:
         return f"the robot is in SAFE ({state.safe_reason}); reset it first"
+    if state.mode is not StepperMode.FOUR_WHEEL:
+        return f"the robot is in {state.mode.name}, not FOUR_WHEEL"
     if state.traverse is not None:
         return "a traverse is already running"
     if not (math.isfinite(face) and MIN_FACE_AHEAD_M <= face <= MAX_FACE_AHEAD_M):
@@ -149,16 +170,28 @@ class StepperControllerState(NamedTuple):
     reference_pitch_rad: float = 0.0
     traverse: tr.TraverseState | None = None
     traverse_params: tr.TraverseParams | None = None
-    safe: bool = False
-    safe_reason: str = ""
+    step_height_m: float = math.nan  # the height the traverse was given (NaN: to be detected)
+    modes: sm.ModeState = sm.ModeState()  # the supervisor
+    front_x_m: float = math.nan  # each axle's odometry r (phi + psi - pitch) at the last tick
+    rear_x_m: float = math.nan
+    front_speed_mps: float = 0.0  # their rates, low-passed (SPEED_FILTER_S)
+    rear_speed_mps: float = 0.0
+    last_mode_inputs: sm.ModeInputs | None = None  # what the supervisor saw last (judges a reset in advance)
+    descent: tr.TraverseState | None = None  # SAFE on two wheels: the traverse's LAND and hand-over first
+    descent_ticks: int = 0
+    safe_hold: sm.SafeHold | None = None  # SAFE on four wheels: where it holds the robot
 
     @property
     def mode(self) -> StepperMode:
-        if self.safe:
-            return StepperMode.SAFE
-        if self.traverse is None:
-            return StepperMode.FOUR_WHEEL
-        return _PHASE_MODE.get(self.traverse.phase, StepperMode.FOUR_WHEEL)
+        return self.modes.mode
+
+    @property
+    def safe(self) -> bool:
+        return self.modes.mode is StepperMode.SAFE
+
+    @property
+    def safe_reason(self) -> str:
+        return self.modes.reason
 
 
 def absolute_shear_rad(counts: int, model: StepperParams = NOMINAL) -> float:
@@ -182,6 +215,114 @@ def initial_controller() -> StepperControllerState:
     return StepperControllerState()
 
 
+def ground_pitch_rad(
+    state: StepperControllerState, pitch_rad: float, model: StepperParams = NOMINAL
+) -> tuple[float, float]:
+    """(pitch [rad] four wheels down imply here, span [rad] above it) for the supervisor's contact inference
+    and its four-wheel tip guard. 0 on the floor and on top; with the front axle over the step (past its
+    face) asin(h / B) where h is known (given, or detected at the touch-down), NaN where not; while the
+    rear pair climbs the face anywhere from 0 up to the astride pitch."""
+    traverse, params = state.traverse, state.traverse_params
+    if traverse is None or params is None:
+        return 0.0, 0.0  # standing where it started (or after SAFE ended a traverse): the floor
+    phase = traverse.phase
+    if phase in (tr.TraversePhase.APPROACH, tr.TraversePhase.ON_TOP):
+        return 0.0, 0.0
+    height = traverse.height_m if math.isfinite(traverse.height_m) else state.step_height_m
+    astride = math.asin(max(-1.0, min(1.0, height / model.wheelbase_m))) if math.isfinite(height) else math.nan
+    if phase is tr.TraversePhase.CLIMB:
+        return 0.0, astride if math.isfinite(astride) else 0.0
+    if phase in (tr.TraversePhase.TOUCHED_DOWN, tr.TraversePhase.STANCE):
+        return astride, 0.0
+    # SWING_UP, DRIVE, LAND: over the floor until the front axle is past the step's face.
+    x_rel = state.rear_x_m - traverse.x0_m
+    front_over_step = traverse.initialized and x_rel + model.wheelbase_m * math.cos(pitch_rad) > params.step_face_x_m
+    return (astride if front_over_step else 0.0), 0.0
+
+
+def traverse_request(before: tr.TraverseState, after: tr.TraverseState, params: tr.TraverseParams) -> sm.Request:
+    """The supervisor's request a traverse tick ``before`` -> ``after`` makes (NO_REQUEST: none)."""
+    if before.lift_tick < 0 <= after.lift_tick:  # the swing-up's SHEAR -> RISE hand-over: the first lift
+        return sm.Request(sm.RequestKind.LIFT, params.swing_up.on, params.swing_up.target_pitch_rad)
+    if after.phase is tr.TraversePhase.LAND and before.phase is not tr.TraversePhase.LAND:
+        return sm.Request(sm.RequestKind.LAND)
+    if after.phase is tr.TraversePhase.TOUCHED_DOWN and before.phase is not tr.TraversePhase.TOUCHED_DOWN:
+        return sm.Request(sm.RequestKind.TOUCH_DOWN)
+    return sm.NO_REQUEST
+
+
+def reset_refusal(state: StepperControllerState, mode_params: sm.ModeParams = MODES) -> str | None:
+    """Why the operator's RESET would be refused now (None: it would leave SAFE), judged on the last
+    tick's estimates; the next tick judges it again (and reports a refusal as an event)."""
+    if not state.safe:
+        return "the robot is not in SAFE"
+    if state.last_mode_inputs is None:
+        return "no sensor sample yet"
+    return sm.reset_refusal(state.modes, state.last_mode_inputs, mode_params)
+
+
+def latch_safe(state: StepperControllerState, tick: int, reason: str) -> tuple[StepperControllerState, tuple[str, ...]]:
+    """SAFE now for a fault the shell sees between ticks (the sensor frames silent): the traverse ends."""
+    modes, mode_events = sm.enter_safe(state.modes, tick, reason)
+    state, events = _end_traverse_if_safe(state._replace(modes=modes), tuple(_mode_texts(mode_events, tick)), False)
+    return state._replace(descent=None), events
+
+
+def _mode_texts(events: tuple[sm.ModeEvent, ...], tick: int) -> list[str]:
+    return [f"mode {e.text} at tick {tick}" if e.kind == "mode" else f"{e.text} at tick {tick}" for e in events]
+
+
+def _end_traverse_if_safe(
+    state: StepperControllerState, events: tuple[str, ...], sensors_ok: bool = True, model: StepperParams = NOMINAL
+) -> tuple[StepperControllerState, tuple[str, ...]]:
+    """SAFE ends the traverse; one balancing on the rear wheels goes on as SAFE's descent (its LAND) unless
+    the sensors fail or the shear is at its limit switch (the landing lowers it further: SAFE holds it)."""
+    traverse = state.traverse
+    if not state.safe or traverse is None:
+        return state, events
+    text = f"traverse ended in {traverse.phase.name}: SAFE ({state.safe_reason})"
+    rise = traverse.phase is tr.TraversePhase.SWING_UP and traverse.swing_up.phase is not su.SwingUpPhase.SHEAR
+    balancing = rise or traverse.phase in (tr.TraversePhase.DRIVE, tr.TraversePhase.LAND)
+    inside = abs(state.psi_rad) <= model.struct_range_rad - model.struct_limit_switch_rad
+    if not (balancing and sensors_ok and inside and state.traverse_params is not None):
+        return state._replace(traverse=None), (*events, text)
+    descent = traverse
+    if traverse.phase is not tr.TraversePhase.LAND:
+        balancer = traverse.swing_up.balancer
+        balancer = balancer._replace(x_ref_m=balancer.x_m, speed_ref_mps=0.0)  # from where it stands
+        descent = traverse._replace(
+            phase=tr.TraversePhase.LAND,
+            phase_ticks=0,
+            falling_ticks=0,
+            touch_count=0,
+            touch_pitch_sum_rad=0.0,
+            touch_balance_sum_rad=0.0,
+            psi_ref_rad=state.psi_rad,
+            swing_up=traverse.swing_up._replace(balancer=balancer),
+        )
+    state = state._replace(traverse=None, descent=descent, descent_ticks=0)
+    return state, (*events, f"{text}; coming down onto four wheels (the traverse's landing)")
+
+
+def _descent_step(
+    state: StepperControllerState, pitch_rate_radps: float, sensors_ok: bool, tick: int, dt_s: float
+) -> tuple[StepperControllerState, tr.TraverseOutput | None, tuple[str, ...]]:
+    """One tick of SAFE's descent: the traverse's output, or None once it is over (then SAFE holds)."""
+    d, params = state.descent, state.traverse_params
+    if d is None or params is None:
+        return state, None, ()
+    if not sensors_ok:
+        return state._replace(descent=None), None, (f"SAFE descent abandoned: sensor fault at tick {tick}",)
+    t_inputs = tr.TraverseInputs(
+        state.attitude.pitch_rad, pitch_rate_radps, state.wheel_rear_rad, state.wheel_front_rad, state.psi_rad
+    )
+    descent, out = tr.traverse_step(d, t_inputs, params, dt_s)
+    if descent.phase in _DESCENT_END or state.descent_ticks + 1 >= DESCENT_MAX_TICKS:
+        why = "down" if descent.phase in _DESCENT_END else "timed out"
+        return state._replace(descent=None), None, (f"SAFE descent {why}: held on four wheels at tick {tick}",)
+    return state._replace(descent=descent, descent_ticks=state.descent_ticks + 1), out, ()
+
+
 def control_step(
     state: StepperControllerState,
     inputs: StepperInputs,
@@ -190,10 +331,13 @@ def control_step(
     model: StepperParams = NOMINAL,
     attitude_params: att.AttitudeParams = ATTITUDE,
     armed: bool = True,
+    operator: sm.RequestKind = sm.RequestKind.NONE,
+    mode_params: sm.ModeParams = MODES,
 ) -> tuple[StepperControllerState, StepperCommand, StepperTelemetry, tuple[str, ...]]:
     """One tick. ``request`` (at most one per tick) starts a traverse unless :func:`traverse_refusal` says why
-    not; the refusal is then one of the events and the robot goes on as it was. Not ``armed``: every motor
-    off (the estimates run on)."""
+    not; the refusal is then one of the events and the robot goes on as it was. ``operator``: ABORT (SAFE
+    now) or RESET (leave SAFE, if its guard allows) for the supervisor. Not ``armed``: every motor off (the
+    estimates and the supervisor run on)."""
     counts = (inputs.enc_front_counts, inputs.enc_rear_counts, inputs.enc_struct_counts)
     if not state.started:
         psi = absolute_shear_rad(counts[2], model)
@@ -217,44 +361,75 @@ def control_step(
     )
     state = state._replace(attitude=attitude)
     pitch_rate = inputs.gyro_radps - attitude.bias_radps
+    state = _rolling_speeds(state, attitude.pitch_rad, model, dt_s)
 
-    if not inputs.sensors_ok and not state.safe:
-        state = state._replace(safe=True, safe_reason="sensor frames lost")
-        events.append("SAFE: sensor frames lost")
-    if abs(attitude.pitch_rad) > TIP_PITCH_RAD and not state.safe:
-        reason = f"tipping: pitch {math.degrees(attitude.pitch_rad):.0f} deg"
-        state = state._replace(safe=True, safe_reason=reason)
-        events.append(f"SAFE: {reason}")
     if request is not None:
         refusal = traverse_refusal(state, request, model, attitude_params)
         if refusal is not None:
             events.append(f"traverse refused: {refusal}")
         else:
             params = traverse_params(request, model)
-            state = state._replace(traverse=tr.initial_traverse(), traverse_params=params)
-            height = "detected" if request.height_m is None else f"{request.height_m:.3f} m"
-            events.append(f"traverse: step face {request.face_ahead_m:.3f} m ahead, height {height}")
+            height = math.nan if request.height_m is None else request.height_m
+            state = state._replace(traverse=tr.initial_traverse(), traverse_params=params, step_height_m=height)
+            given = "detected" if request.height_m is None else f"{request.height_m:.3f} m"
+            events.append(f"traverse: step face {request.face_ahead_m:.3f} m ahead, height {given}")
+
+    # The manoeuvre: its torques for this tick, and the request its phase change makes.
+    out: tr.TraverseOutput | None = None
+    asked = sm.NO_REQUEST
+    if state.traverse is not None and not state.safe and armed:
+        assert state.traverse_params is not None
+        before = state.traverse
+        t_inputs = tr.TraverseInputs(
+            attitude.pitch_rad, pitch_rate, state.wheel_rear_rad, state.wheel_front_rad, state.psi_rad
+        )
+        traverse, out = tr.traverse_step(before, t_inputs, state.traverse_params, dt_s)
+        state = state._replace(traverse=traverse)
+        if traverse.phase is not before.phase:
+            events.append(f"traverse phase {before.phase.name} -> {traverse.phase.name} at tick {inputs.tick}")
+        asked = traverse_request(before, traverse, state.traverse_params)
+    if operator is not sm.RequestKind.NONE:
+        asked = sm.Request(operator)  # the operator's ABORT or RESET goes first
+
+    # The supervisor.
+    m_inputs = mode_inputs(state, inputs, pitch_rate, asked, attitude_params, model)
+    modes, mode_events = sm.mode_step(state.modes, m_inputs, mode_params)
+    state = state._replace(modes=modes, last_mode_inputs=m_inputs._replace(request=sm.NO_REQUEST))
+    events.extend(_mode_texts(mode_events, inputs.tick))
+    refused = any(e.kind == "refused" for e in mode_events)
+    if refused and asked.kind in (sm.RequestKind.LIFT, sm.RequestKind.LAND, sm.RequestKind.TOUCH_DOWN):
+        # The manoeuvre went where the supervisor does not follow: stop it, safely.
+        modes, safe_events = sm.enter_safe(state.modes, inputs.tick, f"the traverse's {asked.kind.name} refused")
+        state = state._replace(modes=modes)
+        events.extend(_mode_texts(safe_events, inputs.tick))
+    if (
+        operator is sm.RequestKind.RESET
+        and state.mode is StepperMode.FOUR_WHEEL
+        and any(e.kind == "mode" for e in mode_events)
+    ):
+        state = state._replace(psi_hold_rad=state.psi_rad, safe_hold=None, descent=None)  # hold the shear there
+    state, ended = _end_traverse_if_safe(state, (), inputs.sensors_ok, model)
+    events.extend(ended)
 
     if not armed:
         command = StepperCommand(False, False, 0.0, 0.0, 0.0)
         four_wheels, reference_pitch = state.four_wheels, state.reference_pitch_rad
     elif state.safe:
-        out = safe_output(state.psi_rad, state.psi_rate_radps, inputs.sensors_ok)
-        command = StepperCommand(*out)
-        four_wheels, reference_pitch = state.four_wheels, state.reference_pitch_rad
-    elif state.traverse is None:
+        state, descending, descent_events = _descent_step(state, pitch_rate, inputs.sensors_ok, inputs.tick, dt_s)
+        events.extend(descent_events)
+        if descending is not None:
+            command = StepperCommand(True, True, descending.front_nm, descending.rear_nm, descending.struct_nm)
+            four_wheels, reference_pitch = descending.four_wheels_expected, descending.reference_pitch_rad
+        else:
+            if state.safe_hold is None:  # SAFE on four wheels from here: held where it stands
+                state = state._replace(safe_hold=sm.SafeHold(state.psi_rad, state.front_x_m, state.rear_x_m))
+            assert state.safe_hold is not None
+            command = StepperCommand(*safe_output(_safe_measured(state), state.safe_hold, inputs.sensors_ok, model))
+            four_wheels, reference_pitch = state.four_wheels, state.reference_pitch_rad
+    elif out is None:
         command = _hold(state, model)
         four_wheels, reference_pitch = True, 0.0
     else:
-        assert state.traverse_params is not None
-        before = state.traverse.phase
-        t_inputs = tr.TraverseInputs(
-            attitude.pitch_rad, pitch_rate, state.wheel_rear_rad, state.wheel_front_rad, state.psi_rad
-        )
-        traverse, out = tr.traverse_step(state.traverse, t_inputs, state.traverse_params, dt_s)
-        state = state._replace(traverse=traverse)
-        if traverse.phase is not before:
-            events.append(f"traverse phase {before.name} -> {traverse.phase.name} at tick {inputs.tick}")
         command = StepperCommand(True, True, out.front_nm, out.rear_nm, out.struct_nm)
         four_wheels, reference_pitch = out.four_wheels_expected, out.reference_pitch_rad
     state = state._replace(four_wheels=four_wheels, reference_pitch_rad=reference_pitch)
@@ -267,7 +442,7 @@ def control_step(
         state.psi_rad,
         attitude.bias_radps,
         four_wheels,
-        model.wheel_radius_m * (state.wheel_rear_rad + state.psi_rad - attitude.pitch_rad),
+        state.rear_x_m,
         command.front_nm,
         command.rear_nm,
         command.struct_nm,
@@ -275,6 +450,59 @@ def control_step(
         state.traverse_params.step_face_x_m if state.traverse_params is not None else math.nan,
     )
     return state, command, telemetry, tuple(events)
+
+
+def _safe_measured(state: StepperControllerState) -> sm.SafeMeasured:
+    return sm.SafeMeasured(
+        state.psi_rad,
+        state.psi_rate_radps,
+        state.attitude.pitch_rad,
+        state.front_x_m,
+        state.rear_x_m,
+        state.front_speed_mps,
+        state.rear_speed_mps,
+    )
+
+
+def mode_inputs(
+    state: StepperControllerState,
+    inputs: StepperInputs,
+    pitch_rate_radps: float,
+    request: sm.Request = sm.NO_REQUEST,
+    attitude_params: att.AttitudeParams = ATTITUDE,
+    model: StepperParams = NOMINAL,
+) -> sm.ModeInputs:
+    """The supervisor's view of this tick: the estimates (no ground truth) and the request."""
+    pitch = state.attitude.pitch_rad
+    ground, span = ground_pitch_rad(state, pitch, model)
+    return sm.ModeInputs(
+        tick=inputs.tick,
+        pitch_rad=pitch,
+        pitch_rate_radps=pitch_rate_radps,
+        psi_rad=state.psi_rad,
+        front_speed_mps=state.front_speed_mps,
+        rear_speed_mps=state.rear_speed_mps,
+        ground_pitch_rad=ground,
+        sensors_ok=inputs.sensors_ok,
+        bias_ready=att.bias_learnt(state.attitude, attitude_params),
+        request=request,
+        ground_span_rad=span,
+    )
+
+
+def _rolling_speeds(
+    state: StepperControllerState, pitch_rad: float, model: StepperParams, dt_s: float
+) -> StepperControllerState:
+    """Each axle's odometry r (phi + psi - pitch) and its low-passed rate."""
+    r = model.wheel_radius_m
+    front_x = r * (state.wheel_front_rad + state.psi_rad - pitch_rad)
+    rear_x = r * (state.wheel_rear_rad + state.psi_rad - pitch_rad)
+    if not math.isfinite(state.rear_x_m):
+        return state._replace(front_x_m=front_x, rear_x_m=rear_x)
+    alpha = dt_s / (SPEED_FILTER_S + dt_s)
+    front = state.front_speed_mps + alpha * ((front_x - state.front_x_m) / dt_s - state.front_speed_mps)
+    rear = state.rear_speed_mps + alpha * ((rear_x - state.rear_x_m) / dt_s - state.rear_speed_mps)
+    return state._replace(front_x_m=front_x, rear_x_m=rear_x, front_speed_mps=front, rear_speed_mps=rear)
 
 
 def _hold(state: StepperControllerState, model: StepperParams) -> StepperCommand:

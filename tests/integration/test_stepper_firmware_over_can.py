@@ -73,11 +73,27 @@ def test_over_can_the_robot_lifts_its_front_and_lands_it_on_the_step_measuring_t
     assert refusals[BIAS_LEARNT_TICK] is None
     assert result.missed_commands == 0
     phases = [t.phase for t in firmware.telemetry if t.phase is not None]
-    order = [TraversePhase.APPROACH, TraversePhase.SWING_UP, TraversePhase.DRIVE, TraversePhase.LAND]
-    seen = list(dict.fromkeys(phases))
+    # DRIVE may be skipped: a rise that drives there lands at once.
+    order = [TraversePhase.APPROACH, TraversePhase.SWING_UP, TraversePhase.LAND, TraversePhase.TOUCHED_DOWN]
+    seen = [p for p in dict.fromkeys(phases) if p is not TraversePhase.DRIVE]
     assert seen[: len(order)] == order, seen
-    modes = list(dict.fromkeys(t.mode for t in firmware.telemetry))
-    assert modes[:4] == [StepperMode.FOUR_WHEEL, StepperMode.SWING_UP, StepperMode.TWO_WHEEL, StepperMode.LANDING]
+    # The supervisor's modes, as it ran them: every transition of the mode table's path, never SAFE.
+    modes = [
+        m for i, m in enumerate(t.mode for t in firmware.telemetry) if i == 0 or m is not firmware.telemetry[i - 1].mode
+    ]
+    four, swing, two, landing = StepperMode.FOUR_WHEEL, StepperMode.SWING_UP, StepperMode.TWO_WHEEL, StepperMode.LANDING
+    assert modes == [four, swing, two, landing, four], modes
+    transitions = [e.split(" at tick")[0] for e in firmware.events if e.startswith("mode ")]
+    assert transitions == [
+        "mode FOUR_WHEEL -> SWING_UP: lift on the rear wheels",
+        "mode SWING_UP -> TWO_WHEEL: caught at the balance pitch",
+        "mode TWO_WHEEL -> LANDING: landing",
+        "mode LANDING -> FOUR_WHEEL: touch-down",
+    ]
+    # The lift is asked for at the swing-up's hand-over, the landing as the traverse enters LAND.
+    by_tick = {t.tick: t for t in firmware.telemetry}
+    lift = next(e for e in firmware.events if e.startswith("mode FOUR_WHEEL -> SWING_UP"))
+    assert by_tick[int(lift.rsplit(" ", 1)[1])].phase is TraversePhase.SWING_UP
     truth = plant.truth
     assert not any(t.body_contact for t in truth)
     assert max(t.front_step_n for t in truth) > 0.0  # the front pair landed on the step's top
@@ -93,7 +109,72 @@ def test_frames_lost_for_twenty_ticks_latch_safe_with_the_wheels_disabled() -> N
     answers = []
     for tick in range(200, 225):  # PLANT_TICK alone: the encoder and gyro frames are missing
         answers = firmware.handle(encoder.message("PLANT_TICK", {"Lockstep": 1, "Tick": tick}, counter=tick % 16))
-    assert firmware.mode is StepperMode.SAFE and firmware.state.safe_reason == "sensor frames lost"
+    assert firmware.mode is StepperMode.SAFE and firmware.state.safe_reason == "sensor fault"  # the supervisor's
     command = Codec().decode(answers[0].arbitration_id, answers[0].data).values
     assert command["EnableWheels"] == 0
     assert firmware.request_traverse(ctl.TraverseRequest(FACE_AHEAD_M)).startswith("the robot is in SAFE")
+
+
+def _run_with_abort(abort_when, reset_after_ticks: int, ticks: int = 20000):
+    """A traverse from BIAS_LEARNT_TICK, the operator's abort (the node's request_abort, as MAVLink's
+    DO_SET_MODE Safe makes it) once ``abort_when(firmware)``, a reset asked for ``reset_after_ticks`` later."""
+    plant, firmware = StepperPlant(StepperPlantConfig(seed=0)), StepperFirmwareNode()
+    aborted: list[int] = []
+    reset: list[str | None] = []
+
+    def between(tick: int) -> None:
+        if tick == BIAS_LEARNT_TICK:
+            assert firmware.request_traverse(ctl.TraverseRequest(FACE_AHEAD_M)) is None
+        if tick > BIAS_LEARNT_TICK and not aborted and abort_when(firmware):
+            firmware.request_abort()
+            aborted.append(tick)
+        if aborted and tick == aborted[0] + reset_after_ticks:
+            reset.append(firmware.request_reset())
+
+    def until() -> bool:
+        return bool(reset) and firmware.last_tick >= aborted[0] + reset_after_ticks + 10
+
+    run_lockstep(plant, firmware, ticks, between_ticks=between, until=until, record_frames=False)
+    assert aborted and reset, "the abort or the reset never came"
+    return plant, firmware, aborted[0], reset[0]
+
+
+@pytest.mark.slow
+def test_the_operator_aborts_on_the_way_to_the_step_and_a_reset_brings_the_robot_back() -> None:
+    """ABORT while driving to the step on four wheels: SAFE holds both axles and the shear where they were
+    (the robot brakes to a stop); once four wheels are down and still, RESET is accepted and the robot holds
+    on four wheels again, ready for a new traverse."""
+    plant, firmware, aborted, reset = _run_with_abort(
+        lambda fw: fw.state.traverse is not None and fw.state.traverse.tick > 500, reset_after_ticks=3000
+    )
+    assert any(e.startswith("mode FOUR_WHEEL -> SAFE: abort requested") for e in firmware.events)
+    assert any(e.startswith("traverse ended in APPROACH: SAFE (abort requested)") for e in firmware.events)
+    truth = plant.truth[aborted : aborted + 3000]
+    # The stop is hard (one pair unloaded for ~30 ms at 0.18 m/s, the pitch within 0.1 deg), then four down.
+    assert all(t.front_floor_n > 0.0 and t.rear_floor_n > 0.0 for t in truth[100:])
+    assert max(abs(t.pitch_rad) for t in truth) < math.radians(0.5)
+    assert not any(t.body_contact for t in truth)
+    assert abs(truth[-1].rear_axle_x_m - truth[-200].rear_axle_x_m) < 1e-3  # stopped
+    assert reset is None
+    assert firmware.mode is StepperMode.FOUR_WHEEL and not firmware.state.safe
+    assert any(e.startswith("mode SAFE -> FOUR_WHEEL: reset") for e in firmware.events)
+    assert firmware.state.traverse is None  # a new traverse may be commanded
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("when", [StepperMode.TWO_WHEEL, StepperMode.LANDING])
+def test_the_operator_aborts_on_two_wheels_and_the_robot_comes_down_onto_four(when: StepperMode) -> None:
+    """ABORT just caught on two wheels, or landing: no coasting (an inverted pendulum falls), SAFE's descent
+    (the traverse's LAND and hand-over) sets the front pair down and SAFE holds the robot astride the edge.
+    There, with the traverse ended, the supervisor does not know the ground's pitch: the reset is refused."""
+    plant, firmware, aborted, reset = _run_with_abort(lambda fw: fw.mode is when, reset_after_ticks=6000)
+    assert any(e.startswith(f"mode {when.name} -> SAFE: abort requested") for e in firmware.events)
+    assert any(e.startswith("SAFE descent down: held on four wheels") for e in firmware.events), firmware.events
+    truth = plant.truth[aborted : aborted + 6000]
+    assert not any(t.body_contact for t in truth)
+    static = plant.config.body.static_wheel_load_n
+    assert max(t.front_step_n for t in truth) < 3.0 * static  # measured 2.5 x
+    assert truth[-1].front_step_n > 0.0 and truth[-1].rear_floor_n > 0.0
+    assert abs(truth[-1].rear_axle_x_m - truth[-200].rear_axle_x_m) < 1e-3  # held
+    assert reset == "reset refused: four wheels not down and at rest"
+    assert firmware.state.safe
