@@ -1,12 +1,17 @@
 """The stepper as the MAVLink services see it (firmware.vehicle_api.VehicleApi), and its traverse command.
 
 What a ground station can do with the stepper today: arm and disarm it, see it (HEARTBEAT custom_mode
-from protocol.modes: Hold at rest, FourWheel / SwingUp / TwoWheel / Landing while it passes a step,
-Failsafe when its sensors were lost; position along its path; STATUSTEXT for every traverse event), and
+from protocol.modes: Hold at rest, FourWheel / SwingUp / TwoWheel / Landing while it passes a step: the
+mode-transfer supervisor's mode (firmware.core.stepper_modes), Safe once it is in SAFE; position along
+its path; STATUSTEXT for every mode transition, refusal and traverse event), abort it at any time with
+``MAV_CMD_DO_SET_MODE`` Safe (the supervisor's ABORT: the traverse ends, a robot on two wheels comes down
+onto four, then it is held) and leave Safe with DO_SET_MODE Hold (the supervisor's RESET: refused with
+the reason unless four wheels are down, at rest, sensors healthy), and
 command a step traverse with ``MAV_CMD_USER_1`` (protocol.stepper_commands), directly or as a mission item:
 MISSION_START runs the first STEP_TRAVERSE item from the start item on (other items are stored and
 skipped: the stepper drives only straight ahead to its step), with MISSION_CURRENT ACTIVE while it runs,
-MISSION_ITEM_REACHED and COMPLETE once all four wheels are on top.
+MISSION_ITEM_REACHED and COMPLETE once all four wheels are on top; SAFE during a mission sets it back to
+NOT_STARTED.
 
 Disarmed, every motor is off (the pantograph at its centre needs no holding torque on four wheels);
 armed, the firmware holds the shear and the wheels coast until a traverse is commanded. Requests are
@@ -29,7 +34,7 @@ from firmware.vehicle_api import (
     VehicleEvent,
     VehicleStatus,
 )
-from protocol.modes import FAILSAFE, HOLD, Mode, mode_by_name
+from protocol.modes import HOLD, STEPPER_SAFE, Mode, mode_by_name
 from protocol.stepper_commands import MAV_CMD_STEP_TRAVERSE, decode_step_traverse
 
 MAV_SEVERITY_WARNING, MAV_SEVERITY_INFO = 4, 6
@@ -62,13 +67,15 @@ class StepperVehicle:
 
     @property
     def traversing(self) -> bool:
-        traverse = self.node.state.traverse
-        return traverse is not None and not traverse.on_top_held
+        """A traverse is running, or SAFE's descent onto four wheels (both balance on two wheels)."""
+        state = self.node.state
+        traverse = state.traverse
+        return (traverse is not None and not traverse.on_top_held) or state.descent is not None
 
     def mode(self) -> Mode:
         state = self.node.state
         if state.safe:
-            return FAILSAFE
+            return STEPPER_SAFE
         if self.traversing:
             return _RUNNING_MODES.get(state.mode, _RUNNING_MODES[StepperMode.FOUR_WHEEL])
         return HOLD
@@ -90,7 +97,7 @@ class StepperVehicle:
             mode=self.mode(),
             armed=node.armed,
             failsafe=node.state.safe,
-            sensors_ok=not node.state.safe,
+            sensors_ok=_sensors_ok(node),
             x_m=x,
             y_m=0.0,
             theta_rad=0.0,
@@ -121,7 +128,7 @@ class StepperVehicle:
         if node.armed:
             return None
         if node.state.safe and not force:
-            return f"PreArm: the robot is in Failsafe ({node.state.safe_reason}); restart the firmware"
+            return f"PreArm: the robot is in Safe ({node.state.safe_reason}); select Hold to reset it first"
         if not node.telemetry and not force:
             return "PreArm: no sensor frames from the plant yet"
         node.armed = True
@@ -136,11 +143,23 @@ class StepperVehicle:
         return None
 
     def set_mode(self, mode: Mode) -> str | None:
+        """Safe: the supervisor's ABORT (always accepted). Hold: at rest, nothing to do; in Safe, the
+        supervisor's RESET, refused with its guard's reason; while passing a step, refused."""
+        node = self.node
+        if mode is STEPPER_SAFE:
+            if not node.state.safe:
+                node.request_abort()  # the node records it with the tick it applies at
+            return None
+        if mode is HOLD and node.state.safe:
+            refusal = node.request_reset()
+            if refusal is not None:
+                return f"Hold refused: {refusal}"
+            return None
         if mode is HOLD and not self.traversing:
             return None
         if mode is HOLD:
-            return "Hold refused while passing a step: the traverse ends in Hold on top"
-        return f"mode {mode.name} is not one the stepper can be put in: it holds (Hold) or passes a step"
+            return "Hold refused while passing a step: the traverse ends in Hold on top (select Safe to abort)"
+        return f"mode {mode.name} is not one the stepper can be put in: Hold, or Safe to abort"
 
     def mission_start(self, first_seq: int, last_seq: int | None) -> str | None:
         last = len(self._mission) - 1 if last_seq is None else min(last_seq, len(self._mission) - 1)
@@ -198,6 +217,9 @@ class StepperVehicle:
             self._events.append(VehicleEvent("text", f"stepper: {text}", severity))
         self._events_seen = len(events)
         traverse = self.node.state.traverse
+        if self._mission_state == MISSION_STATE_ACTIVE and self.node.state.safe:
+            self._mission_state = MISSION_STATE_NOT_STARTED  # aborted: the stored mission may start again
+            self._events.append(VehicleEvent("mission_current", seq=self._mission_seq))
         if self._mission_state == MISSION_STATE_ACTIVE and traverse is not None and traverse.on_top_held:
             self._mission_state = MISSION_STATE_COMPLETE
             self._events.append(VehicleEvent("item_reached", seq=self._mission_seq))
@@ -211,3 +233,9 @@ class StepperVehicle:
 
     def _record(self, name: str, args: tuple) -> None:
         self.node.inputs.append((self.node.last_tick, name, args))
+
+
+def _sensors_ok(node: StepperFirmwareNode) -> bool:
+    """The supervisor's last view: the sensor frames fresh and valid (SAFE for another reason keeps them so)."""
+    last = node.state.last_mode_inputs
+    return node.state.safe_reason != "sensor frames lost" and (last is None or last.sensors_ok)

@@ -23,9 +23,12 @@ PX4_SUB_AUTO_LOITER, PX4_SUB_AUTO_MISSION, PX4_SUB_AUTO_RTL = 3, 4, 5
 VSBOT_MAIN_SCENARIO, VSBOT_MAIN_FAILSAFE = 8, 9
 # The stepper's running control modes during a step traverse (paper 2): main mode 10, the sub mode the
 # mode-transfer state machine's state (firmware.core.stepper_modes.StepperMode's numbers; a test keeps them
-# equal). Entered by the traverse command (protocol.stepper_commands), never selected directly.
+# equal). Entered by the traverse command (protocol.stepper_commands), never selected directly. Its SAFE
+# state (sub mode 4) is the stepper's Safe mode: the operator's abort (DO_SET_MODE Safe), also entered by
+# the machine's guards; Hold leaves it when the machine's reset guard allows (four wheels down, at rest).
 VSBOT_MAIN_STEPPER_TRAVERSE = 10
 STEPPER_SUB_FOUR_WHEEL, STEPPER_SUB_SWING_UP, STEPPER_SUB_TWO_WHEEL, STEPPER_SUB_LANDING = 0, 1, 2, 3
+STEPPER_SUB_SAFE = 4
 
 # MAV_STANDARD_MODE (devguide services/standard_modes.md), for AVAILABLE_MODES and DO_SET_STANDARD_MODE.
 STANDARD_MODE_NON_STANDARD = 0
@@ -138,11 +141,24 @@ MODES: tuple[Mode, ...] = (
             ("Landing", STEPPER_SUB_LANDING, "step traverse, 2 -> 4: the front wheels lowered onto the step"),
         )
     ),
+    Mode(
+        "Safe",
+        VSBOT_MAIN_STEPPER_TRAVERSE,
+        STEPPER_SUB_SAFE,
+        "abort: the traverse ends, a robot on two wheels comes down onto four, then wheels and shear are held "
+        "where they are; select Hold to leave it (four wheels down, at rest, sensors healthy)",
+        allows_arming=False,
+        requires_mission=False,
+        requires_home=False,
+        user_selectable=True,
+        vehicles=("stepper",),
+    ),
 )
 
 _BY_NAME = {mode.name.lower(): mode for mode in MODES}
 _BY_CUSTOM = {mode.custom_mode: mode for mode in MODES}
 HOLD, MISSION, RETURN, SCENARIO, FAILSAFE = (_BY_NAME[n] for n in ("hold", "mission", "return", "scenario", "failsafe"))
+STEPPER_SAFE = _BY_NAME["safe"]
 
 
 class ModeError(ValueError):

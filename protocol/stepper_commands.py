@@ -16,7 +16,14 @@ param  meaning
 The robot must be armed, at rest on four wheels (Hold) with its gyro bias learnt; otherwise, and for any
 bad parameter, the command is refused (COMMAND_ACK DENIED, and a STATUSTEXT with the reason). Accepted,
 the robot runs the traverse by itself, reporting its running mode in HEARTBEAT.custom_mode
-(protocol.modes: FourWheel, SwingUp, TwoWheel, Landing), and is back in Hold on top of the step.
+(protocol.modes: FourWheel, SwingUp, TwoWheel, Landing: the mode-transfer supervisor's modes), and is
+back in Hold on top of the step.
+
+Aborting: ``MAV_CMD_DO_SET_MODE`` to Safe (protocol.modes.STEPPER_SAFE; ``vsbot gcs mode Safe``) at any
+time, armed or not: the traverse ends, a robot on two wheels comes down onto four (the traverse's own
+landing), then its wheels and shear are held where they are. The supervisor enters the same Safe mode by
+itself when one of its guards fails (STATUSTEXT gives the reason). DO_SET_MODE Hold leaves Safe once four
+wheels are down on the floor, at rest, with the sensors healthy; otherwise it is refused with the reason.
 """
 
 from __future__ import annotations

@@ -20,8 +20,16 @@ def test_the_running_modes_carry_the_state_machines_numbers_as_sub_modes() -> No
         assert modes.mode_by_custom_mode(mode.custom_mode) is mode
 
 
+def test_the_safe_mode_is_the_state_machines_safe_state_and_selectable_to_abort() -> None:
+    safe = modes.mode_by_name("Safe")
+    assert safe is modes.STEPPER_SAFE
+    assert safe.custom_mode == modes.custom_mode_of(modes.VSBOT_MAIN_STEPPER_TRAVERSE, StepperMode.SAFE.value)
+    assert safe.vehicles == ("stepper",) and safe.user_selectable and not safe.allows_arming
+    assert modes.decode_set_mode(1, safe.custom_mode, 0) is safe
+
+
 def test_each_vehicle_selects_only_its_own_modes() -> None:
-    assert modes.selectable_names("stepper") == ["Hold"]
+    assert modes.selectable_names("stepper") == ["Hold", "Safe"]
     assert modes.selectable_names("wmr") == ["Hold", "Mission", "Return"]
     assert len({m.custom_mode for m in modes.MODES}) == len(modes.MODES)
 

@@ -94,3 +94,42 @@ def test_the_traverse_as_a_mission_item_is_checked_at_upload_and_run_by_mission_
     leaves_hold = recv(link, ["HEARTBEAT"], timeout_s=10.0, predicate=lambda m: m.custom_mode != HOLD.custom_mode)
     running = {mode_by_name(n).custom_mode for n in ("FourWheel", "SwingUp", "TwoWheel", "Landing")}
     assert leaves_hold is not None and leaves_hold.custom_mode in running
+
+
+def test_safe_aborts_a_traverse_and_hold_resets_once_four_wheels_are_down(stepper: VehicleStack) -> None:
+    """DO_SET_MODE Safe is the supervisor's ABORT (here on the way to the step: the robot brakes and is held),
+    DO_SET_MODE Hold its RESET, refused with the reason until four wheels are down and at rest."""
+    link = stepper.mavlink()
+    safe = mode_by_name("Safe")
+    assert stepper.gcs("arm").returncode == 0
+    assert stepper.gcs("traverse", "0.75").returncode == 0
+    running = {mode_by_name(n).custom_mode for n in ("FourWheel", "SwingUp", "TwoWheel", "Landing")}
+    leaves_hold = recv(link, ["HEARTBEAT"], timeout_s=15.0, predicate=lambda m: m.custom_mode in running)
+    assert leaves_hold is not None
+    result = stepper.gcs("mode", "Safe")
+    assert result.returncode == 0, result.stderr
+    texts, in_safe = [], False
+    for _ in range(40):  # the texts around the abort, and a heartbeat in Safe
+        msg = recv(link, ["HEARTBEAT", "STATUSTEXT"], timeout_s=1.0)
+        if msg is None or (in_safe and "abort requested" in "".join(texts)):
+            break
+        if msg.get_type() == "STATUSTEXT":
+            texts.append(msg.text)
+        elif msg.get_srcSystem() == 1:
+            in_safe = in_safe or msg.custom_mode == safe.custom_mode
+    assert in_safe
+    assert "abort requested" in "".join(texts)
+    ack, texts = command(link, MAV_CMD_STEP_TRAVERSE, 0.75, -1)
+    assert ack.result == MAV_RESULT_DENIED and "in SAFE (abort requested)" in "".join(texts)
+    refusals = []
+    for _ in range(40):  # the reset guard wants four wheels down and still for 0.2 s
+        result = stepper.gcs("mode", "Hold")
+        if result.returncode == 0:
+            break
+        refusals.append(result.stderr)
+        assert "Hold refused: reset refused" in result.stderr, result.stderr
+    assert result.returncode == 0, refusals
+    heartbeat = recv(
+        link, ["HEARTBEAT"], predicate=lambda m: m.get_srcSystem() == 1 and m.custom_mode == HOLD.custom_mode
+    )
+    assert heartbeat is not None
