@@ -10,19 +10,22 @@ One pure step function (:func:`traverse_step`), its phases in the state, ticks c
   PD. The stand-off is 0.18 m: the swing-up's RISE creeps ~0.2 m forward (its balancer), and the front
   tyre still stays >= 7.6 cm short of the face while it is lower than the step's top (0.15 m: 5.1 cm;
   with 0.05 m it struck the step's edge at 13 deg of pitch; 0.25 m costs ~0.1 s more).
-- **SWING_UP** (4 -> 2 onto the rear wheels): firmware.core.stepper_swing_up, its RISE in 2 s
-  (:func:`traverse_params`; 1.5 s left the balancer ringing in DRIVE in one seed); its SHEAR -> RISE
+- **SWING_UP** (4 -> 2 onto the rear wheels): firmware.core.stepper_swing_up, its RISE in 1.6 s
+  (:data:`RISE_DURATION_S`; 1.3 s: one run in four crashed, 2 s: 0.4 s slower); its SHEAR -> RISE
   hand-over is the "first lift" (``lift_tick``). Four wheels are down during SHEAR, so the output lets the
   attitude use the ground's pitch until then. The RISE drives towards ``drive_x_m`` meanwhile
-  (:func:`_rise_speed_cmd_mps`: DRIVE's law with a higher gain, bounded so that the front tyre keeps
-  ``rise_face_gap_m`` from the step's edge while it is lower than the lift height): it ends within a few
-  centimetres of it instead of 0.2 m short (the rise's creep) and rolling back. Left when it reports
+  (:func:`_rise_speed_cmd_mps`: DRIVE's law with a higher gain and a 0.1 s look-ahead on the speed, without
+  which the 1.6 s rise overshot by 3.4 cm and the rear tyre met the face at the touch-down; bounded so
+  that the front tyre keeps ``rise_face_gap_m`` from the step's edge while it is lower than the lift
+  height): it ends within a few centimetres of it instead of 0.2 m short (the rise's creep) and rolling
+  back. Left when it reports
   BALANCED: for LAND at once if there, slow and settled (:func:`_balance_settled`), else for DRIVE; the
   balancer's position reference restarts at the robot (it lags by the rise's creep).
 - **DRIVE**: the swing-up's own balancer state goes on, the shear held at the swing-up's target, with a
   speed command from the planned distance to ``drive_x_m`` (rear tyre ``drive_gap_m`` short of the face,
   the front axle then ~0.05 m over the top: LAND creeps on by ~8 cm before the touch-down). Left once
-  within ``arrive_tolerance_m``, nearly still and settled on the balance pitch.
+  within ``arrive_tolerance_m`` by the measured or the planned position, nearly still and settled on the
+  balance pitch.
 - **LAND** (2 -> 4, soft): the balancer's shear reference is lowered at ``land_psi_rate_radps`` (with the
   swing-up's lead term), so its equilibrium pitch and the robot with it come down slowly (about
   0.09 rad/s: the front tyre descends at ~25 mm/s), creeping forward at ``land_speed_mps``. Touch-down,
@@ -71,21 +74,21 @@ One pure step function (:func:`traverse_step`), its phases in the state, ticks c
   attitude is pulled to the level ground's pitch 0 again.
 
 Measured in closed loop (tests/integration/test_stepper_traverse.py, default step 0.12 m, seed 0): first
-lift to front touch-down 3.27 s (RISE 2 s driving, DRIVE 0.26 s, LAND 1 s; 5.19 s with DRIVE after a
-RISE on the spot); the front tyre >= 16.8 mm from the step's edge before the landing; front touch-down
-force 0.54 x the static wheel load; height +1.6 mm from the structure encoder; hand-over 1.2 s, nose up
-0.21 deg, front force <= 1.03 x; climb 2.08 s (the rear lands ~9 cm from the face), the rear's contact
-with the step <= 1.83 x (pressed against the face), 1.17 x once its axle is over the edge; the front pair
-during the climb (~80 % of the weight and the push) <= 2.08 x; all four wheels on top 6.55 s after the
-first lift (8.13 s before); max pitch 30.6 deg (the rise's end); no body contact. vsbot stepper-trials
---runs 20 --seed 0: 20/20, 6.37-6.80 s (8.01-8.57 s before), touch-down <= 1.24 x, height <= 2.6 mm,
-max pitch 31.7 deg; the front tyre's clearance from the edge 7.5 mm in run 0 (the face 1.8 cm nearer
-than the mission says). Before the rise drove: seed 0 with the robot's mass x 0.9 / 1.1: 8.18 / 8.06 s;
-steps of 0.10 / 0.13 m: 8.61 / 7.81 s (height +1.3 / -0.1 mm); a 0.08 m step failed (body contact in the
-climb; height +7 mm).
+lift to front touch-down 2.99 s (RISE 1.6 s driving, DRIVE 0.4 s, LAND 1 s; 5.19 s with DRIVE after a
+2 s RISE on the spot); the front tyre >= 22.5 mm from the step's edge before the landing; front
+touch-down force 0.41 x the static wheel load; height +2.2 mm from the structure encoder; hand-over
+1.2 s, nose up 0.24 deg, front force <= 1.04 x; climb 1.98 s (the rear lands ~9 cm from the face), the
+rear's contact with the step <= 1.90 x (pressed against the face), 1.16 x once its axle is over the edge;
+the front pair during the climb (~80 % of the weight and the push) <= 2.13 x; all four wheels on top
+6.16 s after the first lift (8.13 s before); max pitch 34.1 deg (the rise braking at its end; 31.0 deg
+before); no body contact. vsbot stepper-trials --runs 20 --seed 0: 20/20, 5.95-6.43 s (8.01-8.57 s
+before), touch-down <= 1.16 x, height <= 3.1 mm, max pitch 34.3 deg. Before the rise drove (not
+re-measured since): seed 0 with the robot's mass x 0.9 / 1.1: 8.18 / 8.06 s; steps of 0.10 / 0.13 m:
+8.61 / 7.81 s (height +1.3 / -0.1 mm); a 0.08 m step failed (body contact in the climb; height +7 mm).
 
 Not solved: the time. The 4 s target from the first lift to four wheels on top is missed by 1.7 x: the
-rise (2 s), the landing (1 s), the hand-over (1.2 s) and the climb (~2 s) still run one after the other.
+rise (1.6 s + DRIVE 0.4 s), the landing (1 s), the hand-over (1.2 s) and the climb (~2 s) still run one
+after the other.
 DRIVE was the balancer's slow position loop after a rise on the spot (2.2 s, mostly rolling back to the
 position reference the rise's creep had left behind); a braking law on the measured position overshot
 once that reference restarts at the robot (the rear tyre met the face while landing), hence DRIVE's law
@@ -156,6 +159,7 @@ class TraverseParams:
     rise_lookahead_s: float = 0.3
     rise_limit_gain_per_s: float = 2.0
     rise_position_gain_per_s: float = 2.5
+    rise_target_lookahead_s: float = 0.1
     rise_land_speed_mps: float = 0.15  # the rise ended this slow within ``arrive_tolerance_m``: LAND at once
     drive_position_gain_per_s: float = 1.2
     # 4 cm: with the gyro's pitch drifting on two wheels the balancer can settle a few cm short (seed 1 with
@@ -230,7 +234,7 @@ class TraverseParams:
         return self.step_face_x_m - self.model.wheel_radius_m - self.drive_gap_m
 
 
-RISE_DURATION_S = 2.0  # the swing-up's RISE for the traverse (its own default, 3 s, is for the hold test)
+RISE_DURATION_S = 1.6  # the swing-up's RISE for the traverse (its own default, 3 s, is for the hold test)
 
 
 def traverse_params(step_face_x_m: float, target_pitch_rad: float, **kwargs: float) -> TraverseParams:
@@ -416,8 +420,11 @@ def traverse_step(
         )
         balancer, out = bal.balancer_step(state.swing_up.balancer, bal_inputs, b, dt_s)
         state = state._replace(swing_up=state.swing_up._replace(balancer=balancer))
-        there = abs(params.drive_x_m - x) < params.arrive_tolerance_m and abs(speed) < params.arrive_speed_mps
-        if there and _balance_settled(params, inputs):
+        # There by the measured or the planned position: the balancer holds the robot a few centimetres
+        # off its reference where its pitch offset (the CoG the model does not know) asks for it, and with
+        # the command on the plan nothing drives that error away (seed 0, run 8: stalled 4.1 cm past).
+        near = min(abs(params.drive_x_m - x), abs(params.drive_x_m - planned)) < params.arrive_tolerance_m
+        if near and abs(speed) < params.arrive_speed_mps and _balance_settled(params, inputs):
             # The position reference restarts where the robot is (as from the rise, see SWING_UP): it may
             # still lag by the rise's creep, and LAND would roll back towards it.
             balancer = balancer._replace(x_ref_m=balancer.x_m)
@@ -622,7 +629,10 @@ def _rise_speed_cmd_mps(params: TraverseParams, x_m: float, speed_mps: float, pi
     """
     model = params.model
     r, base = model.wheel_radius_m, model.wheelbase_m
-    command = _clip(params.rise_position_gain_per_s * (params.drive_x_m - x_m), params.drive_speed_mps)
+    command = _clip(
+        params.rise_position_gain_per_s * (params.drive_x_m - x_m - params.rise_target_lookahead_s * speed_mps),
+        params.drive_speed_mps,
+    )
     edge_m = base * math.sin(params.swing_up.target_pitch_rad) - params.rise_clear_margin_m
     below_m = r + base * math.sin(pitch_rad) - edge_m  # the front axle's height over the edge
     if below_m < r:
