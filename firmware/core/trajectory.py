@@ -155,7 +155,7 @@ class Trajectory:
     waypoints_m: tuple[tuple[float, float], ...] = ()
     corner_tolerance_m: float = 0.0  # the largest distance the path passes from an interior waypoint
 
-    @property
+    @cached_property
     def duration_s(self) -> float:
         return self.phases[-1].t1_s
 
