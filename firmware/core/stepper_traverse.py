@@ -49,8 +49,8 @@ One pure step function (:func:`traverse_step`), its phases in the state, ticks c
   pitches the body down again, and the rear axle's hold fades out as the nose rises
   (``hold_fade_pitch_rad``), else it cancels that torque (the front then bounced off at the touch-down and
   re-landed at 2.4 x the static wheel load, seed 1). Measured: the nose rises 0.2-0.4 deg. Left for CLIMB
-  ``climb_overlap_s`` (0.8 s) before the ramp ends: the climb drives while the shear finishes (1.0 s works
-  too, 1.5 s fails: the rear is still too heavy to climb).
+  ``climb_overlap_s`` (1.0 s) before the ramp ends: the climb drives while the shear finishes (0.8 s was
+  0.2 s slower; 1.2 s: one run in four tipped, 1.5 s failed: the rear is still too heavy to climb).
 - **STANCE** (only with ``climb_overlap_s`` = 0): four wheels down astride the edge, both axles and the
   shear held for ``stance_ticks`` (0 by default: the hand-over already ends at the climb's shear).
 - **CLIMB** (the rear's lift): with the CoG at ``climb_fraction`` (0.8) of the way to the front axle (the
@@ -77,17 +77,17 @@ Measured in closed loop (tests/integration/test_stepper_traverse.py, default ste
 lift to front touch-down 2.99 s (RISE 1.6 s driving, DRIVE 0.4 s, LAND 1 s; 5.19 s with DRIVE after a
 2 s RISE on the spot); the front tyre >= 22.5 mm from the step's edge before the landing; front
 touch-down force 0.41 x the static wheel load; height +2.2 mm from the structure encoder; hand-over
-1.2 s, nose up 0.24 deg, front force <= 1.04 x; climb 1.98 s (the rear lands ~9 cm from the face), the
-rear's contact with the step <= 1.90 x (pressed against the face), 1.16 x once its axle is over the edge;
-the front pair during the climb (~80 % of the weight and the push) <= 2.13 x; all four wheels on top
-6.16 s after the first lift (8.13 s before); max pitch 34.1 deg (the rise braking at its end; 31.0 deg
-before); no body contact. vsbot stepper-trials --runs 20 --seed 0: 20/20, 5.95-6.43 s (8.01-8.57 s
+1.0 s, nose up 0.24 deg, front force <= 0.84 x; climb 2.18 s (the rear lands ~9 cm from the face), the
+rear's contact with the step <= 1.71 x (pressed against the face), 1.17 x once its axle is over the edge;
+the front pair during the climb (~80 % of the weight and the push) <= 2.22 x; all four wheels on top
+5.93 s after the first lift (8.13 s before); max pitch 34.1 deg (the rise braking at its end; 31.0 deg
+before); no body contact. vsbot stepper-trials --runs 20 --seed 0: 20/20, 5.78-6.28 s (8.01-8.57 s
 before), touch-down <= 1.16 x, height <= 3.1 mm, max pitch 34.3 deg. Before the rise drove (not
 re-measured since): seed 0 with the robot's mass x 0.9 / 1.1: 8.18 / 8.06 s; steps of 0.10 / 0.13 m:
 8.61 / 7.81 s (height +1.3 / -0.1 mm); a 0.08 m step failed (body contact in the climb; height +7 mm).
 
 Not solved: the time. The 4 s target from the first lift to four wheels on top is missed by 1.7 x: the
-rise (1.6 s + DRIVE 0.4 s), the landing (1 s), the hand-over (1.2 s) and the climb (~2 s) still run one
+rise (1.6 s + DRIVE 0.4 s), the landing (1 s), the hand-over (1.0 s) and the climb (~2 s) still run one
 after the other.
 DRIVE was the balancer's slow position loop after a rise on the spot (2.2 s, mostly rolling back to the
 position reference the rise's creep had left behind); a braking law on the measured position overshot
@@ -190,7 +190,7 @@ class TraverseParams:
     # rear odometry): the rear tyre rolls up the face and over its edge.
     climb_fraction: float = 0.8
     climb_shear_s: float = 0.0  # a ramp to the climb's shear first (none: the hand-over went there)
-    climb_overlap_s: float = 0.8  # > 0: the climb drives this long before the hand-over's ramp ends (1.5: fails)
+    climb_overlap_s: float = 1.0  # > 0: the climb drives this long before the hand-over's ramp ends (1.2: tips)
     climb_psi_rate_radps: float = 0.5
     climb_psi_filter_s: float = 0.1  # the scheduled shear follows the pitch through this low-pass
     climb_speed_mps: float = 0.15

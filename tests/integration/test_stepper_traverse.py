@@ -8,7 +8,7 @@ of the edge), the last centimetres balancing (DRIVE, 0.4 s), lower the front pai
 creeping on, detect the touch-down and the height (first two tests: seed 0, touch-down 2.99 s after the
 first lift, 0.41 x the static wheel load, height +2.2 mm). Then (the slow test): the CoG sheared forward
 towards 80 % of the weight on the front pair (four wheels astride the edge), the rear tyre rolled up the
-face and over its edge (driving from 0.8 s before the shear ends), four wheels on top 6.16 s after the
+face and over its edge (driving from 1.0 s before the shear ends), four wheels on top 5.93 s after the
 first lift.
 """
 
@@ -207,34 +207,35 @@ def test_the_whole_step_front_landed_cog_sheared_forward_rear_climbs_the_face_an
     assert log[:, BODY].max() == 0.0  # no body contact with floor or step, all along
     assert np.degrees(log[:, PITCH].max()) < 36.0  # never tipped (measured 34.1 deg, at the rise's end)
 
-    # 2 -> 4 astride the edge (1.2 s, then the climb drives while the shear finishes its 2 s ramp): the nose
+    # 2 -> 4 astride the edge (1.0 s, then the climb drives while the shear finishes its 2 s ramp): the nose
     # lifts a little while the shear moves the CoG forward (measured 0.24 deg) and the front pair takes the
-    # weight softly (its force peaks at 1.04 x the static wheel load).
+    # weight softly (its force peaks at 0.84 x the static wheel load).
     touch = state.touch_tick - 1
     handover = log[touch : first[tr.TraversePhase.CLIMB]]
     assert np.degrees(handover[:, PITCH].max() - log[touch, PITCH]) < 1.0
     assert handover[:, FS_N].max() / static_n < 1.5
-    # At its end four wheels are down astride the edge, the weight shared (measured >= 0.84 x front, 0.92 x rear).
+    # At its end four wheels are down astride the edge, the weight shared (measured >= 0.65 x front, 1.19 x
+    # rear: 1 s before the shear's ramp ends).
     end_of_handover = log[first[tr.TraversePhase.CLIMB] - 100 : first[tr.TraversePhase.CLIMB]]
-    assert end_of_handover[:, FS_N].min() > 0.6 * static_n and end_of_handover[:, RF_N].min() > 0.6 * static_n
+    assert end_of_handover[:, FS_N].min() > 0.5 * static_n and end_of_handover[:, RF_N].min() > 0.6 * static_n
     assert end_of_handover[:, FF_N].max() == 0.0 and end_of_handover[:, RS_N].max() == 0.0
 
-    # The climb (1.98 s: the rear tyre lands ~9 cm from the face, 3 cm before): the rear tyre rolls up the
-    # face and over its edge; its contact with the step (face, edge, top) peaks at 1.90 x the static wheel
-    # load (pressed against the face by the front pair's push), 1.16 x once its axle is over the edge (its
-    # landing on top); the front pair, carrying ~80 % of the weight and pushing, at 2.13 x.
+    # The climb (2.18 s: the rear tyre lands ~9 cm from the face, 3 cm before): the rear tyre rolls up the
+    # face and over its edge; its contact with the step (face, edge, top) peaks at 1.71 x the static wheel
+    # load (pressed against the face by the front pair's push), 1.17 x once its axle is over the edge (its
+    # landing on top); the front pair, carrying ~80 % of the weight and pushing, at 2.22 x.
     climb = log[first[tr.TraversePhase.CLIMB] :]
     assert climb[:, RS_N].max() / static_n < 2.0
     assert climb[:, FS_N].max() / static_n < 2.7
     over_the_edge = log[:, REAR_X] > DEFAULT_TERRAIN.step_x_m - 0.005
     assert log[over_the_edge, RS_N].max() / static_n < 1.5
 
-    # All four on top: 6.16 s after the first lift (seed 0; 8.13 s with DRIVE after the rise). Over the 4 s
+    # All four on top: 5.93 s after the first lift (seed 0; 8.13 s with DRIVE after the rise). Over the 4 s
     # target.
     on_top = all_four_on_top(log)
     assert on_top[-1000:].all()
     lift_to_top_s = (int(np.argmax(on_top)) + 1 - state.lift_tick) * DT_S
-    assert lift_to_top_s < 6.8
+    assert lift_to_top_s < 6.5
     end = log[-500:]
     assert end[:, FS_N].min() > 0.6 * static_n and end[:, RS_N].min() > 0.6 * static_n  # 66 N / 66 N
     assert np.abs(np.degrees(end[:, PITCH])).max() < 0.5 and np.ptp(end[:, REAR_X]) < 0.002
