@@ -59,9 +59,11 @@ One pure step function (:func:`traverse_step`), its phases in the state, ticks c
   pairs drive forward, the front with ``climb_front_ratio`` (1.6) x the rear's torque from a speed PI on
   the rear odometry: the rear tyre meets the face, and the front pair's push presses it against the face
   while its own torque rolls it up the face (the face's friction lifts it: needs front push x mu >= the
-  rear's share, hence the ratio > 1 / mu) and over the edge. The pitch falls from the astride pitch to 0
-  meanwhile, which would carry the CoG over the front axle (it sits above the axle line): the shear is
-  scheduled on the gyro's pitch to keep it at ``climb_fraction``. Left once the pitch has fallen by
+  rear's share, hence the ratio > 1 / mu) and over the edge; at ``climb_approach_speed_mps`` while the
+  rear tyre is more than ``climb_near_gap_m`` short of the mission's face (it lands 3-12 cm from it since
+  the rise drives). The pitch falls from the astride pitch to 0 meanwhile, which would carry the CoG over
+  the front axle (it sits above the axle line): the shear is scheduled on the gyro's pitch to keep it at
+  ``climb_fraction``. Left once the pitch has fallen by
   ``on_top_drop`` of the astride pitch (relative to the touch-down's gyro pitch, so the gyro's drift since
   then hardly counts) and stopped falling.
   Why not a swing-up onto the front wheels (the paper's way, the mirror of the front's): astride a 0.12 m
@@ -78,10 +80,10 @@ lift to front touch-down 2.99 s (RISE 1.6 s driving, DRIVE 0.4 s, LAND 1 s; 5.19
 2 s RISE on the spot); the front tyre >= 22.5 mm from the step's edge before the landing; front
 touch-down force 0.41 x the static wheel load; height +2.2 mm from the structure encoder; hand-over
 1.0 s, nose up 0.24 deg, front force <= 0.84 x; climb 2.18 s (the rear lands ~9 cm from the face), the
-rear's contact with the step <= 1.71 x (pressed against the face), 1.17 x once its axle is over the edge;
+rear's contact with the step <= 1.77 x (pressed against the face), 1.17 x once its axle is over the edge;
 the front pair during the climb (~80 % of the weight and the push) <= 2.22 x; all four wheels on top
-5.93 s after the first lift (8.13 s before); max pitch 34.1 deg (the rise braking at its end; 31.0 deg
-before); no body contact. vsbot stepper-trials --runs 20 --seed 0: 20/20, 5.78-6.28 s (8.01-8.57 s
+5.91 s after the first lift (8.13 s before); max pitch 34.1 deg (the rise braking at its end; 31.0 deg
+before); no body contact. vsbot stepper-trials --runs 20 --seed 0: 20/20, 5.73-6.04 s (8.01-8.57 s
 before), touch-down <= 1.16 x, height <= 3.1 mm, max pitch 34.3 deg. Before the rise drove (not
 re-measured since): seed 0 with the robot's mass x 0.9 / 1.1: 8.18 / 8.06 s; steps of 0.10 / 0.13 m:
 8.61 / 7.81 s (height +1.3 / -0.1 mm); a 0.08 m step failed (body contact in the climb; height +7 mm).
@@ -196,6 +198,8 @@ class TraverseParams:
     climb_speed_mps: float = 0.15
     climb_contact_speed_mps: float = 0.15  # until the pitch has fallen by ``climbing_pitch_rad`` (0.1: -> 8.4 s)
     climbing_pitch_rad: float = math.radians(0.5)
+    climb_approach_speed_mps: float = 0.25  # while the rear tyre is farther than ``climb_near_gap_m`` ...
+    climb_near_gap_m: float = 0.05  # ... from the mission's face (its +-2 cm, and the braking's margin)
     climb_accel_mps2: float = 0.5
     climb_front_ratio: float = 1.6
     climb_max_torque_nm: float = 8.0
@@ -546,6 +550,10 @@ def traverse_step(
             # more when the rear meets the face early (0.05 m position bound: 2.6 x at 0.15 m/s).
             climbing = state.touch_pitch_rad - inputs.pitch_rad > params.climbing_pitch_rad
             wanted = params.climb_speed_mps if climbing else params.climb_contact_speed_mps
+            # Faster while the rear tyre is still well short of the face by the mission's distance (its
+            # +-2 cm and a margin): the rear lands 3-12 cm from it, 0.15 m/s took up to 0.8 s to get there.
+            if not climbing and params.step_face_x_m - r - x > params.climb_near_gap_m:
+                wanted = params.climb_approach_speed_mps
             step = params.climb_accel_mps2 * dt_s
             speed_ref = state.speed_ref_mps + _clip(wanted - state.speed_ref_mps, step)
             error = speed_ref - speed
