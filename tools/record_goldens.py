@@ -6,9 +6,10 @@ records now (so a changed firmware or plant shows up as a stale golden, not as a
 
 Each golden is a short run folder (vsbot/run_folder.py: run.json, firmware_config.json, inputs.json,
 can.blf; params.json for the MAVLink one) recorded in one process, plant and firmware in lockstep over
-python-can's virtual bus (vsbot/wmr_lockstep.py), so the CAN log is the same bytes run after run (simulated
-timestamps, seeded noise). ``started_utc`` in run.json is the one field that is not reproduced; --check
-ignores it and a re-recording keeps the old one when nothing else changed.
+the loop's in-process bus (vsbot/wmr_lockstep.py; python-can's virtual bus gives the same bytes), so the
+CAN log is the same bytes run after run (simulated timestamps, seeded noise). ``started_utc`` in run.json
+is the one field that is not reproduced; --check ignores it and a re-recording keeps the old one when
+nothing else changed.
 """
 
 from __future__ import annotations

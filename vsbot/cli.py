@@ -125,7 +125,8 @@ def cmd_bench_loop(args: argparse.Namespace) -> int:
         print(json.dumps(result, indent=2))
         return 0
     print(f"wmr lockstep loop, paper scenario ({result['sim_s']:.1f} s simulated; medians of {result['repeat']} runs)")
-    print(f"  one process (virtual bus):       {result['rtf_inprocess']:6.1f} x real time")
+    print(f"  one process (lockstep bus):      {result['rtf_inprocess']:6.1f} x real time")
+    print(f"  one process (python-can virtual): {result['rtf_inprocess_virtual_bus']:5.1f} x real time")
     print(f"  two processes (vsbot-zenoh):     {result['rtf_two_process']:6.1f} x real time")
     print(
         f"  firmware control step:           p50 {result['control_step_p50_us']:.0f} us, "
@@ -252,9 +253,11 @@ def build_parser() -> argparse.ArgumentParser:
         "loop",
         help="the wmr lockstep loop: sim-seconds per wall-second in one process and as two, control-step time",
         description=(
-            "Runs the paper scenario (case no_disturbance) in lockstep: in one process over python-can's virtual bus, "
-            "and as two OS processes over the default bus; reports real-time factors and the firmware's "
-            "control-step time p50/p99 in microseconds, medians over --repeat runs."
+            "Runs the paper scenario (case no_disturbance) in lockstep: in one process over the lockstep loop's "
+            "in-process bus (protocol.lockstep_bus; rtf_inprocess) and over python-can's virtual bus "
+            "(rtf_inprocess_virtual_bus), and as two OS processes over the default bus; reports real-time factors, "
+            "the firmware's control-step time p50/p99 in microseconds (medians over --repeat runs) and where one "
+            "in-process tick goes."
         ),
     )
     bench_loop.add_argument("--repeat", type=positive_int, default=3, help="runs of each measurement (default 3)")

@@ -25,6 +25,9 @@ from protocol.lockstep_bus import LockstepBus
 from vsbot.run_folder import LoggedFrame
 
 _channel_ids = itertools.count()
+# The in-process buses by name: protocol.lockstep_bus (the default) and python-can's own ``virtual``.
+LOCKSTEP_BUS = "lockstep"
+VIRTUAL_BUS = "virtual"
 
 
 class LockstepPlant(Protocol):
@@ -71,10 +74,15 @@ def run_lockstep(
     ``between_ticks(tick)`` runs after the firmware answered ``tick``, where the firmware process applies
     its asynchronous inputs (MAVLink requests): a driver of the vehicle in one process, deterministic.
     ``until()``, checked after each tick, ends the run early when it returns True (``ticks`` is then a
-    limit); ``result.ticks`` is the number run.
+    limit); ``result.ticks`` is the number run. ``bus_spec``: None or ``"lockstep"`` (protocol.lockstep_bus),
+    ``"virtual"`` (python-can's virtual bus on a fresh channel), or any spec protocol.bus.open_bus takes.
     """
-    if bus_spec is None:
+    if bus_spec is None or bus_spec == LOCKSTEP_BUS:
         plant_bus, firmware_bus = LockstepBus.pair(f"vsbot-lockstep-{next(_channel_ids)}")
+    elif bus_spec == VIRTUAL_BUS:
+        spec = f"virtual:vsbot-lockstep-{next(_channel_ids)}"  # a channel of its own: runs never share frames
+        plant_bus = open_bus(spec, receive_own_messages=False)
+        firmware_bus = open_bus(spec, receive_own_messages=False)
     else:
         plant_bus = open_bus(bus_spec, receive_own_messages=False)
         firmware_bus = open_bus(bus_spec, receive_own_messages=False)

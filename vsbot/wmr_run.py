@@ -1,4 +1,4 @@
-"""Running a wmr case: in one process over python-can's virtual bus, or as two OS processes over a bus.
+"""Running a wmr case: in one process (vsbot.wmr_lockstep's in-process buses), or as two OS processes over a bus.
 
 Both paths build the same plant and firmware from the case (vsbot.wmr_cases) and leave the same
 records: the plant's ground truth, the firmware's telemetry, and the frames each side sent.
@@ -92,11 +92,14 @@ def make_firmware(case: WmrCase, scenario: str = "paper") -> WmrFirmwareNode:
     return WmrFirmwareNode(wmr_cases.firmware_config(case), trajectory_for(scenario), wmr_cases.firmware_timing())
 
 
-def run_inprocess(case: WmrCase, scenario: str = "paper", ticks: int | None = None) -> CaseRun:
+def run_inprocess(
+    case: WmrCase, scenario: str = "paper", ticks: int | None = None, bus_spec: str | None = None
+) -> CaseRun:
+    """The case in one process, lockstep; ``bus_spec`` as vsbot.wmr_lockstep.run_lockstep takes it."""
     plant, firmware = make_plant(case), make_firmware(case, scenario)
     ticks = ticks if ticks is not None else run_ticks(case, scenario)
     start = time.perf_counter()
-    result = run_lockstep(plant, firmware, ticks)
+    result = run_lockstep(plant, firmware, ticks, bus_spec=bus_spec)
     wall_s = time.perf_counter() - start
     truth = wmr_records.truth_array(plant.truth)
     telemetry = wmr_records.telemetry_array(firmware.telemetry)

@@ -1,6 +1,6 @@
 """The stepper's firmware node against its plant over a python-can bus, in lockstep in one process.
 
-Only CAN frames cross (vsbot.wmr_lockstep.run_lockstep, python-can's virtual bus): the plant's
+Only CAN frames cross (vsbot.wmr_lockstep.run_lockstep, its in-process bus): the plant's
 STP_MOTOR_ENC, GYRO and PLANT_TICK in, the firmware's STP_MOTOR_CMD and HB_CTRL out. The plant's ground
 truth is read for the assertions only.
 """

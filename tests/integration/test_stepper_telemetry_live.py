@@ -1,6 +1,6 @@
 """The stepper's telemetry on zenoh: a plain zenoh subscriber decodes every stream with ``struct`` alone.
 
-The firmware node runs in process against its plant (python-can's virtual bus, lockstep, as
+The firmware node runs in process against its plant (the lockstep loop's in-process bus, as
 test_stepper_firmware_over_can), its records published by firmware.telemetry's StepperZenohTelemetry on a
 zenoh session of this test's own loopback endpoint (no multicast). The subscriber imports nothing from
 vsbot: the keys and struct layouts are copied from the docstring of protocol/telemetry.py, so an

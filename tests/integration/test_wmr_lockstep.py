@@ -9,6 +9,7 @@ import pytest
 from protocol.codec import Codec
 from tests.firmware_frames import COMMAND_ID, comparable, from_first_command
 from vsbot import wmr_cases, wmr_run
+from vsbot.wmr_lockstep import LOCKSTEP_BUS, VIRTUAL_BUS
 
 SHORT_TICKS = 3000  # 3 s: the standstill, the start and the first straight
 
@@ -50,6 +51,16 @@ def test_two_processes_give_the_frames_of_one_process(tmp_path, endpoint) -> Non
     assert commands == [frame for frame in from_first_command(inprocess.firmware_frames) if frame[0] == COMMAND_ID]
     assert comparable(processes.firmware_frames) == comparable(inprocess.firmware_frames)
     assert processes.metrics == inprocess.metrics
+
+
+def test_python_cans_virtual_bus_and_the_lockstep_bus_carry_the_same_frames() -> None:
+    """vsbot paper runs on python-can's virtual bus by default, the bench and the trials on LockstepBus."""
+    case = wmr_cases.case("disturbance_small")
+    on_virtual = wmr_run.run_inprocess(case, ticks=1500, bus_spec=VIRTUAL_BUS)
+    on_lockstep = wmr_run.run_inprocess(case, ticks=1500, bus_spec=LOCKSTEP_BUS)
+    assert len(on_virtual.firmware_frames) > 1500
+    assert on_virtual.plant_frames == on_lockstep.plant_frames
+    assert on_virtual.firmware_frames == on_lockstep.firmware_frames
 
 
 @pytest.mark.slow

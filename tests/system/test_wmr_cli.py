@@ -56,6 +56,13 @@ def test_unknown_scenario_is_refused() -> None:
     assert "invalid choice: 'moon'" in result.stderr
 
 
+def test_paper_in_one_process_refuses_a_bus_it_cannot_run_on(tmp_path) -> None:
+    result = run_vsbot("paper", "--out", str(tmp_path / "out"), "--bus", "zenoh", "--cases", "no_disturbance")
+    assert result.returncode == 2
+    assert "in one process the bus is virtual or lockstep; give --processes" in result.stderr
+    assert "Traceback" not in result.stderr and not (tmp_path / "out").exists()
+
+
 def test_a_lone_plant_says_what_is_missing(tmp_path) -> None:
     # No firmware on this channel: the plant waits for its heartbeat, then says what to start.
     result = run_vsbot(

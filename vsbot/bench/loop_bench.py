@@ -1,9 +1,9 @@
 """``vsbot bench loop``: how fast the wmr's lockstep loop runs, in one process and as two processes.
 
 - ``rtf_inprocess``: simulated seconds per wall second of the paper scenario (no_disturbance), plant and
-  firmware in one process, as ``vsbot paper`` runs them: over the lockstep loop's in-process bus
-  (protocol.lockstep_bus). ``rtf_inprocess_virtual_bus`` is the same run over python-can's ``virtual``
-  bus (what the lockstep used before; its locked queues and copies cost about a quarter of a tick).
+  firmware in one process over the lockstep loop's in-process bus (protocol.lockstep_bus; ``vsbot paper
+  --bus lockstep``). ``rtf_inprocess_virtual_bus`` is the same run over python-can's ``virtual`` bus, as
+  ``vsbot paper`` runs by default (its locked queues and copies cost about a quarter of a tick).
 - ``rtf_two_process``: the same as two OS processes (``vsbot plant`` and ``vsbot firmware``) over the
   default bus, each on its own zenoh endpoint on a free loopback port.
 - ``control_step_p50_us`` / ``p99_us``: the firmware's control step alone (estimator, reference, VSC),
@@ -28,7 +28,7 @@ from pathlib import Path
 
 from vsbot import wmr_cases, wmr_run
 from vsbot.bench.bus_bench import free_port
-from vsbot.wmr_lockstep import run_lockstep
+from vsbot.wmr_lockstep import VIRTUAL_BUS, run_lockstep
 
 
 def tick_breakdown(ticks: int = 6000) -> dict:
@@ -86,7 +86,7 @@ def run_loop_bench(repeat: int = 3, progress: Callable[[str], None] = lambda _st
         progress(f"run {run + 1}/{repeat}: one process, python-can's virtual bus")
         plant, firmware = wmr_run.make_plant(case), wmr_run.make_firmware(case)
         start = time.perf_counter()
-        run_lockstep(plant, firmware, ticks, bus_spec=f"virtual:vsbot-bench-loop-{run}", record_frames=False)
+        run_lockstep(plant, firmware, ticks, bus_spec=VIRTUAL_BUS, record_frames=False)
         on_virtual.append(ticks * wmr_cases.PERIOD_S / (time.perf_counter() - start))
         progress(f"run {run + 1}/{repeat}: two processes")
         with tempfile.TemporaryDirectory(prefix="vsbot-bench-loop-") as tmp:

@@ -17,6 +17,7 @@ from pathlib import Path
 from protocol.bus import DEFAULT_BUS_SPEC, SPEC_HELP, open_bus
 from vsbot import run_folder, wmr_cases, wmr_records, wmr_run
 from vsbot.commands.errors import UserError
+from vsbot.wmr_lockstep import LOCKSTEP_BUS, VIRTUAL_BUS
 
 RUNS_DIR = Path("runs")
 
@@ -605,16 +606,21 @@ def cmd_paper(args: argparse.Namespace) -> int:
         except wmr_cases.UnknownCaseError as error:
             raise UserError(str(error)) from None
         cases.append(case if args.seed is None else wmr_cases.with_seed(case, args.seed))
+    inprocess_bus = args.bus or VIRTUAL_BUS
+    if not args.processes and inprocess_bus not in (VIRTUAL_BUS, LOCKSTEP_BUS):
+        raise UserError(
+            f"--bus {args.bus}: in one process the bus is {VIRTUAL_BUS} or {LOCKSTEP_BUS}; "
+            "give --processes to run over another bus"
+        )
     args.out.mkdir(parents=True, exist_ok=True)
     report: dict = {"cases": {}}
     for index, case in enumerate(cases, start=1):
         print(f"[{index}/{len(cases)}] {case.name}: {case.description}", file=sys.stderr, flush=True)
         if args.processes:
-            run = wmr_run.run_processes(
-                case, args.out / case.name, bus=args.bus, channel=f"paper-{os.getpid()}-{index}"
-            )
+            bus = args.bus or DEFAULT_BUS_SPEC
+            run = wmr_run.run_processes(case, args.out / case.name, bus=bus, channel=f"paper-{os.getpid()}-{index}")
         else:
-            run = wmr_run.run_inprocess(case)
+            run = wmr_run.run_inprocess(case, bus_spec=inprocess_bus)
             case_dir = args.out / case.name
             case_dir.mkdir(exist_ok=True)
             wmr_records.save(case_dir / "truth.npz", run.truth, wmr_records.TRUTH_COLUMNS)
@@ -719,13 +725,18 @@ def register(commands) -> None:
         help="run paper 1's cases and the ones beyond it; figures like Figs. 4-8 and a JSON summary",
         description=(
             "Runs each case as plant + firmware exchanging CAN frames in lockstep: in one process over python-can's "
-            "virtual bus (default) or, with --processes, as two OS processes over --bus."
+            "virtual bus (default; --bus lockstep: vsbot's in-process bus for nodes taking turns in one thread, "
+            "the same frames a quarter faster) or, with --processes, as two OS processes over --bus (default zenoh)."
         ),
     )
     paper.add_argument("--out", type=Path, required=True, metavar="DIR", help="folder for figures and records")
     paper.add_argument("--json", action="store_true", help='print {"cases": {NAME: {...}}} (SI units)')
     paper.add_argument("--processes", action="store_true", help="each case as two OS processes over --bus")
-    paper.add_argument("--bus", default=DEFAULT_BUS_SPEC, metavar="SPEC", help="bus for --processes (default zenoh)")
+    paper.add_argument(
+        "--bus", default=None, metavar="SPEC",
+        help="in one process: virtual (python-can's, default) or lockstep; with --processes: "
+        f"{SPEC_HELP} (default zenoh)",
+    )  # fmt: skip
     paper.add_argument("--cases", default=None, metavar="A,B", help="only these cases (default: all)")
     paper.add_argument(
         "--seed",
