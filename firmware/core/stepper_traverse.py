@@ -7,9 +7,11 @@ One pure step function (:func:`traverse_step`), its phases in the state, ticks c
   the stand-off (rear axle with the front tyre ``standoff_gap_m`` short of the face; the face's distance
   comes from the mission), ramped at ``approach_accel_mps2``. The structure motor holds psi with the gravity
   feedforward (struct_gravity_torque_nm), the wheel motors' reaction (their torque acts on the legs) and a
-  PD. The stand-off is 0.18 m: the swing-up's RISE creeps ~0.2 m forward (its balancer), and the front
-  tyre still stays >= 7.6 cm short of the face while it is lower than the step's top (0.15 m: 5.1 cm;
-  with 0.05 m it struck the step's edge at 13 deg of pitch; 0.25 m costs ~0.1 s more).
+  PD. The stand-off is 0.18 m (chosen when the RISE rose on the spot, creeping ~0.2 m forward: the front
+  tyre then stayed >= 7.6 cm short of the face while lower than the step's top; 0.15 m: 5.1 cm; 0.05 m
+  struck the edge at 13 deg of pitch). Since the RISE drives, the distance after the lift is driven on
+  two wheels (the clock runs from the lift): a shorter stand-off would shorten the traverse only if the
+  RISE's clearance law still let the tyre pass the edge.
 - **SWING_UP** (4 -> 2 onto the rear wheels): firmware.core.stepper_swing_up, its RISE in 1.6 s
   (:data:`RISE_DURATION_S`; 1.3 s: one run in four crashed, 2 s: 0.4 s slower); its SHEAR -> RISE
   hand-over is the "first lift" (``lift_tick``). Four wheels are down during SHEAR, so the output lets the
