@@ -130,3 +130,4 @@ def kinetic_energy_matrix_with(beta, constants):
 def kinetic_energy_matrix(beta, params):
     """K(beta) [kg, kg m, kg m^2]: T = q^T K q / 2."""
     return kinetic_energy_matrix_with(beta, kinetic_energy_matrix_constants(params))
+# stamp: derivation sha256 776cf88ec015337a8fbe62a825ad99b01df6389e153c163a7645c171f06f5881, code sha256 759f0d720ae654bc2b31d69b05b19e546e3a6867a04d84d12d630081bdc1ac3d
