@@ -81,17 +81,33 @@ Measured in closed loop (tests/integration/test_stepper_traverse.py, default ste
 lift to front touch-down 2.99 s (RISE 1.6 s driving, DRIVE 0.4 s, LAND 1 s; 5.19 s with DRIVE after a
 2 s RISE on the spot); the front tyre >= 22.5 mm from the step's edge before the landing; front
 touch-down force 0.41 x the static wheel load; height +2.2 mm from the structure encoder; hand-over
-1.0 s, nose up 0.24 deg, front force <= 0.84 x; climb 2.18 s (the rear lands ~9 cm from the face), the
-rear's contact with the step <= 1.77 x (pressed against the face), 1.17 x once its axle is over the edge;
-the front pair during the climb (~80 % of the weight and the push) <= 2.22 x; all four wheels on top
-5.91 s after the first lift (8.13 s before); max pitch 34.1 deg (the rise braking at its end; 31.0 deg
-before); no body contact. vsbot stepper-trials --runs 20 --seed 0: 20/20, 5.73-6.04 s (8.01-8.57 s
-before), touch-down <= 1.16 x, height <= 3.1 mm, max pitch 34.3 deg. Before the rise drove (not
-re-measured since): seed 0 with the robot's mass x 0.9 / 1.1: 8.18 / 8.06 s; steps of 0.10 / 0.13 m:
-8.61 / 7.81 s (height +1.3 / -0.1 mm); a 0.08 m step failed (body contact in the climb; height +7 mm).
+1.0 s, nose up 0.24 deg, front force <= 0.84 x; climb 1.85 s (the rear lands ~9 cm from the face; 2.18 s
+with the climb's acceleration at 0.5 m/s^2), the rear's contact with the step <= 1.45 x (pressed against
+the face), 1.05 x once its axle is over the edge; the front pair during the climb (~80 % of the weight
+and the push) <= 2.43 x; all four wheels on top 5.81 s after the first lift (5.91 s with 0.5 m/s^2,
+8.13 s before the rise drove); max pitch 34.1 deg (the rise braking at its end; 31.0 deg before); no body
+contact. vsbot stepper-trials --runs 20 --seed 0: 20/20, 5.57-5.91 s (5.73-6.04 s with 0.5 m/s^2,
+8.01-8.57 s before the rise drove), touch-down <= 1.16 x, height <= 3.1 mm, max pitch 34.3 deg; run 0:
+RISE 1.6 s, DRIVE 0.40 s, LAND 0.95 s, hand-over 1.0 s, climb 1.71 s (1.80 s). Seed 7, runs 0-3:
+5.57-5.94 s. Before the rise drove (not re-measured since): seed 0 with the robot's mass x 0.9 / 1.1:
+8.18 / 8.06 s; steps of 0.10 / 0.13 m: 8.61 / 7.81 s (height +1.3 / -0.1 mm); a 0.08 m step failed
+(body contact in the climb; height +7 mm).
+Tried and left: a lift clearance of 1 cm (LIFT_CLEARANCE_M with ``rise_clear_margin_m``): LAND 0.95 ->
+0.45 s, 20/20 in 5.27-5.64 s, touch-down <= 1.62 x, height <= 3.3 mm, but the operator's abort caught at
+the rise's end (tests/integration/test_stepper_firmware_over_can.py, TWO_WHEEL) then ended in body
+contact: SAFE's descent (this LAND from the rise, still rolling at 0.4 m/s) met the top within 0.5 s, the
+front bounced off, and the hand-over held the robot balanced on the rear wheels with the nose 1 mm over
+the top while it rolled back off the step. That test fails with 2 cm too (the same bounce and roll-back,
+the front then re-landing at 4.2 x the static wheel load; it asks < 3 x), since the rise drives. Holding
+LAND's shear in SAFE's descent until the balance settled made it worse (the pitch sank to the top
+meanwhile, the detector unarmed). With the 1 cm lift ``drive_gap_m`` 0.05 m (to make up for LAND's
+shorter creep: the rear then lands ~11 cm from the face): DRIVE 0.6-0.9 s, touch-down 3.5 x in two runs
+of four. The climb's acceleration at 1.0 m/s^2: 5.56-5.91 s but one run of 20 hopped its rear pair over
+the edge (off 0.73 s, landing at 4.1 x); its ``climb_ki_nm_per_m`` 200 (the torque against the face builds
+sooner): no clearer gain (5.53-5.91 s, touch-down 1.45 x); ``climb_approach_speed_mps`` 0.35: 2.2 x at one landing.
 
-Not solved: the time. The 4 s target from the first lift to four wheels on top is missed by 1.7 x: the
-rise (1.6 s + DRIVE 0.4 s), the landing (1 s), the hand-over (1.0 s) and the climb (~2 s) still run one
+Not solved: the time. The 4 s target from the first lift to four wheels on top is missed by 1.5 x: the
+rise (1.6 s + DRIVE 0.4 s), the landing (1 s), the hand-over (1.0 s) and the climb (~1.8 s) still run one
 after the other.
 DRIVE was the balancer's slow position loop after a rise on the spot (2.2 s, mostly rolling back to the
 position reference the rise's creep had left behind); a braking law on the measured position overshot
@@ -202,7 +218,8 @@ class TraverseParams:
     climbing_pitch_rad: float = math.radians(0.5)
     climb_approach_speed_mps: float = 0.25  # while the rear tyre is farther than ``climb_near_gap_m`` ...
     climb_near_gap_m: float = 0.05  # ... from the mission's face (its +-2 cm, and the braking's margin)
-    climb_accel_mps2: float = 0.5
+    # 0.75: 0.1-0.2 s sooner at the face than 0.5; 1.0 hopped the rear pair over the edge in one run of 20.
+    climb_accel_mps2: float = 0.75
     climb_front_ratio: float = 1.6
     climb_max_torque_nm: float = 8.0
     climb_ki_nm_per_m: float = 120.0
@@ -211,7 +228,10 @@ class TraverseParams:
     climb_max_m: float = 0.6  # or the rear rolled this far since the touch-down (~0.35 m to be on top)
     on_top_ticks: int = 50
     on_top_advance_m: float = 0.1
-    level_duration_s: float = 1.0  # ON_TOP: the shear back to the CoG midway between the axles
+    # ON_TOP: the shear back to the CoG midway between the axles, this slowly: its reaction unloads a pair, and
+    # with the rear on top but light a contact flickered off (1.0 s: +0.43 s to all four on top in one run of
+    # four with the climb at 1.0 m/s^2; 0.5 s: +0.35-0.4 s in every run).
+    level_duration_s: float = 2.0
     hold_kp_nm_per_m: float = 300.0
     hold_kd_nm_per_mps: float = 30.0
     position_bound_m: float = 0.3  # the balancer's max_position_error_m on two wheels (see __post_init__)

@@ -8,7 +8,7 @@ of the edge), the last centimetres balancing (DRIVE, 0.4 s), lower the front pai
 creeping on, detect the touch-down and the height (first two tests: seed 0, touch-down 2.99 s after the
 first lift, 0.41 x the static wheel load, height +2.2 mm). Then (the slow test): the CoG sheared forward
 towards 80 % of the weight on the front pair (four wheels astride the edge), the rear tyre rolled up the
-face and over its edge (driving from 1.0 s before the shear ends), four wheels on top 5.91 s after the
+face and over its edge (driving from 1.0 s before the shear ends), four wheels on top 5.81 s after the
 first lift.
 """
 
@@ -220,23 +220,23 @@ def test_the_whole_step_front_landed_cog_sheared_forward_rear_climbs_the_face_an
     assert end_of_handover[:, FS_N].min() > 0.5 * static_n and end_of_handover[:, RF_N].min() > 0.6 * static_n
     assert end_of_handover[:, FF_N].max() == 0.0 and end_of_handover[:, RS_N].max() == 0.0
 
-    # The climb (~2.1 s: the rear tyre lands ~9 cm from the face, 3 cm before; 0.25 m/s until 5 cm from
-    # the mission's face): the rear tyre rolls up the face and over its edge; its contact with the step
-    # (face, edge, top) peaks at 1.77 x the static wheel
-    # load (pressed against the face by the front pair's push), 1.17 x once its axle is over the edge (its
-    # landing on top); the front pair, carrying ~80 % of the weight and pushing, at 2.22 x.
+    # The climb (1.85 s: the rear tyre lands ~9 cm from the face; 0.25 m/s, reached at 0.75 m/s^2, until
+    # 5 cm from the mission's face): the rear tyre rolls up the face and over its edge; its contact with the
+    # step (face, edge, top) peaks at 1.45 x the static wheel load (pressed against the face by the front
+    # pair's push), 1.05 x once its axle is over the edge (its landing on top); the front pair, carrying
+    # ~80 % of the weight and pushing, at 2.43 x.
     climb = log[first[tr.TraversePhase.CLIMB] :]
     assert climb[:, RS_N].max() / static_n < 2.0
     assert climb[:, FS_N].max() / static_n < 2.7
     over_the_edge = log[:, REAR_X] > DEFAULT_TERRAIN.step_x_m - 0.005
     assert log[over_the_edge, RS_N].max() / static_n < 1.5
 
-    # All four on top: 5.91 s after the first lift (seed 0; 8.13 s with DRIVE after the rise). Over the 4 s
-    # target.
+    # All four on top: 5.81 s after the first lift (seed 0; 5.91 s with the climb's acceleration at
+    # 0.5 m/s^2, 8.13 s with DRIVE after the rise). Over the 4 s target.
     on_top = all_four_on_top(log)
     assert on_top[-1000:].all()
     lift_to_top_s = (int(np.argmax(on_top)) + 1 - state.lift_tick) * DT_S
-    assert lift_to_top_s < 6.5
+    assert lift_to_top_s < 6.2
     end = log[-500:]
     assert end[:, FS_N].min() > 0.6 * static_n and end[:, RS_N].min() > 0.6 * static_n  # 66 N / 66 N
     assert np.abs(np.degrees(end[:, PITCH])).max() < 0.5 and np.ptp(end[:, REAR_X]) < 0.002
