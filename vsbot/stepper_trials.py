@@ -1,6 +1,7 @@
 """``vsbot stepper-trials``: seeded traverses of a step by the stepper, plant and firmware over CAN in lockstep.
 
-Each trial is one process-free lockstep run (vsbot.wmr_lockstep.run_lockstep over its in-process bus): the plant (plant_sim.stepper_plant, MuJoCo) with this trial's robot and step, the firmware node
+Each trial is one process-free lockstep run (vsbot.wmr_lockstep.run_lockstep over its in-process bus):
+the plant (plant_sim.stepper_plant, MuJoCo) with this trial's robot and step, the firmware node
 (firmware.stepper_node) told only the mission's nominal distance to the step and not its height. Varied
 per trial, from ``numpy.random.default_rng([seed, run])``, unknown to the firmware:
 
