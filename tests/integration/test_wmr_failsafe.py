@@ -9,9 +9,11 @@
 from __future__ import annotations
 
 import json
+import queue
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -30,11 +32,26 @@ def _start(role: str, endpoint: str, channel: str, out: Path, *extra: str) -> su
     return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _wait_running(process: subprocess.Popen, seconds: float) -> None:
-    """Let the run get going (the plant waits for the firmware, then both run at several x real time)."""
+def _first_line(process: subprocess.Popen, timeout_s: float = 60.0) -> str:
+    """The process's first line of output (its banner: it prints it once its bus is open), read by a thread
+    so a silent process cannot hang the test."""
+    lines: queue.Queue[str] = queue.Queue()
+    threading.Thread(target=lambda: lines.put(process.stdout.readline()), daemon=True).start()
+    try:
+        return lines.get(timeout=timeout_s)
+    except queue.Empty:
+        raise AssertionError(f"no banner from {process.args[3]} within {timeout_s} s") from None
+
+
+def _wait_running(processes: tuple[subprocess.Popen, ...], seconds: float) -> None:
+    """Let the run get going: both buses open (their banners; start-up takes seconds on a loaded machine),
+    then ``seconds`` in which the plant meets the firmware and both run at several x real time."""
+    for process in processes:
+        assert _first_line(process), process.stderr.read() if process.stderr else ""
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
-        assert process.poll() is None, process.stderr.read() if process.stderr else ""
+        for process in processes:
+            assert process.poll() is None, process.stderr.read() if process.stderr else ""
         time.sleep(0.1)
 
 
@@ -51,7 +68,7 @@ def test_killing_the_firmware_trips_the_plants_watchdog(tmp_path, endpoint, chan
     firmware = _start("firmware", endpoint, channel, tmp_path / "fw")
     plant = _start("plant", endpoint, channel, tmp_path / "plant", "--lockstep")
     try:
-        _wait_running(plant, 2.5)
+        _wait_running((firmware, plant), 2.0)
         firmware.send_signal(signal.SIGKILL)
         _finish(plant)
     finally:
@@ -70,6 +87,7 @@ def test_killing_the_firmware_trips_the_plants_watchdog(tmp_path, endpoint, chan
     truth = wmr_records.load(tmp_path / "plant" / "truth.npz")
     tau = truth[:, wmr_records.TRUTH_COLUMNS.index("tau_r_nm")], truth[:, wmr_records.TRUTH_COLUMNS.index("tau_l_nm")]
     moving = np.nonzero((np.abs(tau[0]) > 0) | (np.abs(tau[1]) > 0))[0]
+    assert moving.size, "the firmware was killed before it commanded any torque"
     last_torque_tick = int(moving[-1])
     # The driver applied the last command until its 20 ms watchdog ran out, then nothing.
     assert trip - last_torque_tick <= 21
@@ -80,7 +98,7 @@ def test_killing_the_plant_puts_the_firmware_in_failsafe(tmp_path, endpoint, cha
     firmware = _start("firmware", endpoint, channel, tmp_path / "fw")
     plant = _start("plant", endpoint, channel, tmp_path / "plant", "--lockstep")
     try:
-        _wait_running(firmware, 2.5)
+        _wait_running((firmware, plant), 2.0)
         plant.send_signal(signal.SIGKILL)
         _finish(firmware, timeout=30.0)
     finally:
