@@ -38,7 +38,7 @@ from plant_sim.stepper_plant import StepperPlant, StepperPlantConfig
 from vsbot.wmr_lockstep import run_lockstep
 
 PERIOD_S = 0.001
-DEFAULT_HEIGHT_M = 1.2 * DEFAULT_BODY.wheel_radius_m  # the step: 1.2 x the wheel radius
+DEFAULT_HEIGHT_M = DEFAULT_TERRAIN.step_height_m  # the step: 1.2 x the wheel radius
 MASS_SPREAD = 0.10
 GYRO_BIAS_SPREAD_RADPS = 0.02
 STEP_X_SPREAD_M = 0.02

@@ -9,6 +9,8 @@ import sys
 import time
 from pathlib import Path
 
+# plain dataclasses; the plant itself (MuJoCo) is imported only by the commands that run it
+from plant_sim.stepper_model import DEFAULT_BODY, DEFAULT_TERRAIN
 from vsbot import run_folder
 from vsbot.commands.errors import UserError, positive_int
 from vsbot.commands.wmr import RUNS_DIR, new_run_dir
@@ -91,12 +93,11 @@ def _print_table(report: dict, out: Path) -> None:
 
 def add_stepper_arguments(parser: argparse.ArgumentParser) -> None:
     """The stepper's own options of ``vsbot plant`` and ``vsbot firmware`` (the wmr's are ignored for it)."""
-    from vsbot.stepper_trials import DEFAULT_HEIGHT_M
-
+    height_m = DEFAULT_TERRAIN.step_height_m
     group = parser.add_argument_group("stepper (--vehicle stepper)")
     group.add_argument(
-        "--step-height", type=float, default=DEFAULT_HEIGHT_M, metavar="H_M",
-        help=f"plant: the step's height [m] (default {DEFAULT_HEIGHT_M:g}; 0: flat ground)",
+        "--step-height", type=float, default=height_m, metavar="H_M",
+        help=f"plant: the step's height [m] (default {height_m:g}; 0: flat ground)",
     )  # fmt: skip
     group.add_argument(
         "--step-x", type=float, default=None, metavar="X_M",
@@ -128,7 +129,6 @@ def parse_traverse(text: str):
 
 
 def cmd_stepper_plant(args: argparse.Namespace) -> int:
-    from plant_sim.stepper_model import DEFAULT_TERRAIN
     from plant_sim.stepper_plant import StepperPlant, StepperPlantConfig
     from plant_sim.wmr_process import run_plant
     from protocol.bus import open_bus
@@ -356,14 +356,12 @@ MAX_UP_S = 600.0  # a lockstep traverse takes about 30 s here; a firmware still 
 
 
 def _default_traverse() -> str:
-    from plant_sim.stepper_model import DEFAULT_BODY, DEFAULT_TERRAIN
 
     return f"{DEFAULT_TERRAIN.step_x_m - DEFAULT_BODY.wheelbase_m / 2 - DEFAULT_BODY.wheel_radius_m:g}"
 
 
 def register(commands: argparse._SubParsersAction) -> None:
-    from vsbot.stepper_trials import DEFAULT_HEIGHT_M
-
+    height_m = DEFAULT_TERRAIN.step_height_m
     trials = commands.add_parser(
         "stepper-trials",
         help="the stepper passes a step: N seeded trials in lockstep, success, time, touch-down force, height",
@@ -380,8 +378,8 @@ def register(commands: argparse._SubParsersAction) -> None:
     )
     trials.add_argument("--runs", type=positive_int, default=20, metavar="N", help="number of trials (default 20)")
     trials.add_argument(
-        "--height", type=float, default=DEFAULT_HEIGHT_M, metavar="H_M",
-        help=f"the step's height [m] (default {DEFAULT_HEIGHT_M:g}: 1.2 x the wheel radius)",
+        "--height", type=float, default=height_m, metavar="H_M",
+        help=f"the step's height [m] (default {height_m:g}: 1.2 x the wheel radius)",
     )  # fmt: skip
     trials.add_argument("--seed", type=int, default=0, help="seed of the variations and the sensors (default 0)")
     trials.add_argument("--json", action="store_true", help='print {"runs": [...], "summary": {...}}')
