@@ -78,19 +78,20 @@ One pure step function (:func:`traverse_step`), its phases in the state, ticks c
   attitude is pulled to the level ground's pitch 0 again.
 
 Measured in closed loop (tests/integration/test_stepper_traverse.py, default step 0.12 m, seed 0): first
-lift to front touch-down 2.99 s (RISE 1.6 s driving, DRIVE 0.4 s, LAND 1 s; 5.19 s with DRIVE after a
-2 s RISE on the spot); the front tyre >= 22.5 mm from the step's edge before the landing; front
-touch-down force 0.41 x the static wheel load; height +2.2 mm from the structure encoder; hand-over
-1.0 s, nose up 0.24 deg, front force <= 0.84 x; climb 1.85 s (the rear lands ~9 cm from the face; 2.18 s
-with the climb's acceleration at 0.5 m/s^2), the rear's contact with the step <= 1.45 x (pressed against
-the face), 1.05 x once its axle is over the edge; the front pair during the climb (~80 % of the weight
-and the push) <= 2.43 x; all four wheels on top 5.81 s after the first lift (5.91 s with 0.5 m/s^2,
-8.13 s before the rise drove); max pitch 34.1 deg (the rise braking at its end; 31.0 deg before); no body
-contact. vsbot stepper-trials --runs 20 --seed 0: 20/20, 5.57-5.91 s (5.73-6.04 s with 0.5 m/s^2,
-8.01-8.57 s before the rise drove), touch-down <= 1.16 x, height <= 3.1 mm, max pitch 34.3 deg; run 0:
-RISE 1.6 s, DRIVE 0.40 s, LAND 0.95 s, hand-over 1.0 s, climb 1.71 s (1.80 s). Seed 7, runs 0-3:
-5.57-5.94 s. Before the rise drove (not re-measured since): seed 0 with the robot's mass x 0.9 / 1.1:
-8.18 / 8.06 s; steps of 0.10 / 0.13 m: 8.61 / 7.81 s (height +1.3 / -0.1 mm); a 0.08 m step failed
+lift to front touch-down 2.81 s (RISE 1.6 s driving, DRIVE 0.22 s, LAND 0.98 s; 2.99 s with LAND only
+from a pitch settled to 1 deg and 0.05 rad/s, 5.19 s with DRIVE after a 2 s RISE on the spot); the front
+tyre >= 27.5 mm from the step's edge before the landing; front touch-down force 0.47 x the static wheel
+load; height +2.1 mm from the structure encoder; hand-over 1.0 s, nose up 0.24 deg, front force
+<= 0.89 x; climb 1.84 s (the rear lands ~8 cm from the face; 2.18 s with the climb's acceleration at
+0.5 m/s^2), the rear's contact with the step <= 1.42 x (pressed against the face), 1.05 x once its axle
+is over the edge; the front pair during the climb (~80 % of the weight and the push) <= 2.47 x; all four
+wheels on top 5.62 s after the first lift (5.91 s before these two changes, 8.13 s before the rise drove);
+max pitch 34.1 deg (the rise braking at its end; 31.0 deg before); no body contact. vsbot stepper-trials
+--runs 20 --seed 0: 20/20, 5.33-5.74 s (5.57-5.91 s with the settling as before, 5.73-6.04 s with the
+climb at 0.5 m/s^2 too, 8.01-8.57 s before the rise drove), touch-down <= 1.16 x, height <= 3.4 mm, max
+pitch 34.3 deg; run 0: RISE 1.6 s, DRIVE 0.24 s, LAND 0.95 s, hand-over 1.0 s, climb 1.55 s. Seed 7, runs
+0-3: 5.40-5.76 s. Before the rise drove (not re-measured since): seed 0 with the robot's mass x 0.9 /
+1.1: 8.18 / 8.06 s; steps of 0.10 / 0.13 m: 8.61 / 7.81 s (height +1.3 / -0.1 mm); a 0.08 m step failed
 (body contact in the climb; height +7 mm).
 Tried and left: a lift clearance of 1 cm (LIFT_CLEARANCE_M with ``rise_clear_margin_m``): LAND 0.95 ->
 0.45 s, 20/20 in 5.27-5.64 s, touch-down <= 1.62 x, height <= 3.3 mm, but the operator's abort caught at
@@ -106,9 +107,9 @@ of four. The climb's acceleration at 1.0 m/s^2: 5.56-5.91 s but one run of 20 ho
 the edge (off 0.73 s, landing at 4.1 x); its ``climb_ki_nm_per_m`` 200 (the torque against the face builds
 sooner): no clearer gain (5.53-5.91 s, touch-down 1.45 x); ``climb_approach_speed_mps`` 0.35: 2.2 x at one landing.
 
-Not solved: the time. The 4 s target from the first lift to four wheels on top is missed by 1.5 x: the
-rise (1.6 s + DRIVE 0.4 s), the landing (1 s), the hand-over (1.0 s) and the climb (~1.8 s) still run one
-after the other.
+Not solved: the time. The 4 s target from the first lift to four wheels on top is missed by 1.45 x: the
+rise (1.6 s + DRIVE 0.2-0.3 s), the landing (1 s), the hand-over (1.0 s) and the climb (~1.8 s) still run
+one after the other.
 DRIVE was the balancer's slow position loop after a rise on the spot (2.2 s, mostly rolling back to the
 position reference the rise's creep had left behind); a braking law on the measured position overshot
 once that reference restarts at the robot (the rear tyre met the face while landing), hence DRIVE's law
@@ -186,9 +187,13 @@ class TraverseParams:
     # the 0.15 m stand-off stalled 2.4 cm short for 20 s with 2 cm).
     arrive_tolerance_m: float = 0.04
     arrive_speed_mps: float = 0.05
-    # LAND, from DRIVE or the rise, once the pitch is this near the balance pitch and this still.
-    land_settled_rad: float = math.radians(1.0)
+    # LAND, from DRIVE or the rise, once the pitch is this near the balance pitch, rising slower than
+    # ``land_settled_rate_radps`` and falling slower than ``land_settled_fall_radps`` (LAND lowers it anyway:
+    # 2.5 deg / 0.2 rad/s, the rise's overshoot still settling, DRIVE 0.40 -> 0.21-0.27 s with the heights
+    # unchanged; 1 deg / 0.05 rad/s either way before).
+    land_settled_rad: float = math.radians(2.5)
     land_settled_rate_radps: float = 0.05
+    land_settled_fall_radps: float = 0.2
     land_psi_rate_radps: float = -0.1
     land_speed_mps: float = 0.08  # creep forward while landing (lowering the shear alone moves the axle back)
     touch_rate_radps: float = -0.03
@@ -641,9 +646,11 @@ def traverse_step(
 def _balance_settled(params: TraverseParams, inputs: TraverseInputs) -> bool:
     """On two wheels, near the balance pitch of the measured shear and still: LAND may start. The touch-down
     detector reads a pause in the falling pitch as the step; landing from the rise's pitch overshoot, still
-    0.1 rad/s up, it fired 0.1 s before the touch (+8.7 mm of height)."""
+    0.1 rad/s up, it fired 0.1 s before the touch (+8.7 mm of height). Falling it may be faster: LAND lowers
+    the pitch anyway."""
     off = inputs.pitch_rad - balance_pitch_rad(params.model, inputs.psi_rad, "rear")
-    return abs(off) < params.land_settled_rad and abs(inputs.pitch_rate_radps) < params.land_settled_rate_radps
+    still = -params.land_settled_fall_radps < inputs.pitch_rate_radps < params.land_settled_rate_radps
+    return abs(off) < params.land_settled_rad and still
 
 
 def _rise_speed_cmd_mps(params: TraverseParams, x_m: float, speed_mps: float, pitch_rad: float) -> float:
