@@ -117,8 +117,9 @@ class Child:
         try:
             return self.process.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
+            tail = self.stderr_tail()  # before kill() closes the file
             self.kill()
-            pytest.fail(f"{self.name} did not exit within {timeout:.0f} s; stderr: {self.stderr_tail()}")
+            pytest.fail(f"{self.name} did not exit within {timeout:.0f} s; stderr: {tail}")
 
     def kill(self) -> None:
         if self.process.poll() is None:
