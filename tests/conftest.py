@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -9,6 +10,14 @@ from pathlib import Path
 import pytest
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    # A runner started in the background by a non-interactive shell (``pytest &``, nohup) inherits SIGINT
+    # ignored, and an ignored signal stays ignored across exec: every child the tests stop with SIGINT, as a
+    # user's Ctrl-C would (python-can's logger, vsbot up), would then never stop. A handler is not inherited.
+    if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture(scope="session")
