@@ -79,13 +79,11 @@ def run_lockstep(
     """
     if bus_spec is None or bus_spec == LOCKSTEP_BUS:
         plant_bus, firmware_bus = LockstepBus.pair(f"vsbot-lockstep-{next(_channel_ids)}")
-    elif bus_spec == VIRTUAL_BUS:
-        spec = f"virtual:vsbot-lockstep-{next(_channel_ids)}"  # a channel of its own: runs never share frames
+    else:
+        # python-can's virtual bus on a channel of its own: runs never share frames.
+        spec = f"virtual:vsbot-lockstep-{next(_channel_ids)}" if bus_spec == VIRTUAL_BUS else bus_spec
         plant_bus = open_bus(spec, receive_own_messages=False)
         firmware_bus = open_bus(spec, receive_own_messages=False)
-    else:
-        plant_bus = open_bus(bus_spec, receive_own_messages=False)
-        firmware_bus = open_bus(bus_spec, receive_own_messages=False)
     result = LockstepResult(ticks)
     plant_log = result.plant_frames if record_frames else None
     firmware_log = result.firmware_frames if record_frames else None
