@@ -5,11 +5,16 @@ the run folders; with ``--check`` it writes nothing and exits 1 if a checked-in 
 records now (so a changed firmware or plant shows up as a stale golden, not as a silent re-recording).
 
 Each golden is a short run folder (vsbot/run_folder.py: run.json, firmware_config.json, inputs.json,
-can.blf; params.json for the MAVLink one) recorded in one process, plant and firmware in lockstep over
+can.blf; params.json for the wmr's MAVLink one) recorded in one process, plant and firmware in lockstep over
 the loop's in-process bus (vsbot/wmr_lockstep.py; python-can's virtual bus gives the same bytes), so the
 CAN log is the same bytes run after run (simulated timestamps, seeded noise). ``started_utc`` in run.json
 is the one field that is not reproduced; --check ignores it and a re-recording keeps the old one when
 nothing else changed.
+
+``stepper_traverse_abort`` is the stepper's (firmware/stepper_node.py behind its MAVLink vehicle, the MuJoCo
+plant): armed, a traverse commanded, the operator's abort (DO_SET_MODE Safe) on the approach, the reset
+(Hold in Safe) once at rest, and a second traverse - every kind of input the stepper's shell records but a
+sensor loss.
 """
 
 from __future__ import annotations
@@ -26,9 +31,13 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO_ROOT))
 
 from firmware.core.mission import MissionItem  # noqa: E402
+from firmware.stepper_node import StepperFirmwareNode  # noqa: E402
+from firmware.stepper_vehicle import StepperVehicle  # noqa: E402
 from firmware.wmr_node import WmrFirmwareNode  # noqa: E402
 from firmware.wmr_vehicle import WmrVehicle, params_from_config  # noqa: E402
 from protocol import params  # noqa: E402
+from protocol.modes import HOLD, STEPPER_SAFE  # noqa: E402
+from protocol.stepper_commands import HEIGHT_DETECT, MAV_CMD_STEP_TRAVERSE  # noqa: E402
 from vsbot import run_folder, wmr_cases, wmr_run  # noqa: E402
 from vsbot.wmr_lockstep import run_lockstep  # noqa: E402
 
@@ -52,6 +61,11 @@ SCENARIO_GOLDENS = {
     "kanayama_no_disturbance": KANAYAMA,
 }
 MISSION_GOLDEN = "vehicle_mission"
+STEPPER_GOLDEN = "stepper_traverse_abort"
+STEPPER_TICKS = 3000
+STEPPER_ARM_TICK = 500  # the traverse is commanded from here on, refused until the gyro bias is learnt
+STEPPER_ABORT_TICK = 1500  # on the approach, driving towards the step on four wheels
+STEPPER_SECOND_TRAVERSE_AFTER = 200  # ticks after the reset
 
 
 def record_scenario(run_dir: Path, case: wmr_cases.WmrCase) -> None:
@@ -95,6 +109,51 @@ def record_mission(run_dir: Path) -> None:
     _manifest(run_dir, case, "mavlink", MISSION_TICKS, diverged=False)
 
 
+def record_stepper(run_dir: Path) -> None:
+    """The stepper behind its MAVLink vehicle (as ``firmware/stepper_mavlink.build`` composes it, minus the
+    link) on its default plant (step 0.12 m at 1 m, seed 0): a ground station's requests between lockstep
+    ticks, recorded by the node with the tick after which they applied."""
+    from plant_sim.stepper_plant import StepperPlant, StepperPlantConfig
+    from vsbot.commands.stepper import _default_traverse
+
+    node = StepperFirmwareNode()
+    vehicle = StepperVehicle(node)  # boots disarmed
+    armed_at_start = node.armed
+    face_m = float(_default_traverse())
+    done: dict[str, int] = {}
+
+    def traverse() -> bool:  # refused (and not recorded) until the gyro bias is learnt
+        return vehicle.command(MAV_CMD_STEP_TRAVERSE, (face_m, HEIGHT_DETECT)) is None
+
+    def ground_station(tick: int) -> None:
+        if tick == STEPPER_ARM_TICK and (reason := vehicle.arm(False)) is not None:
+            raise RuntimeError(f"golden {STEPPER_GOLDEN}: arm refused: {reason}")
+        if tick >= STEPPER_ARM_TICK and "traverse" not in done and traverse():
+            done["traverse"] = tick
+        if tick == STEPPER_ABORT_TICK:
+            vehicle.set_mode(STEPPER_SAFE)
+        # Hold in Safe is refused until four wheels are down and at rest
+        if tick > STEPPER_ABORT_TICK and node.state.safe and "reset" not in done and vehicle.set_mode(HOLD) is None:
+            done["reset"] = tick
+        second = done.get("reset", STEPPER_TICKS) + STEPPER_SECOND_TRAVERSE_AFTER
+        if tick >= second and "second" not in done and not node.state.safe and traverse():
+            done["second"] = tick
+
+    plant = StepperPlant(StepperPlantConfig(seed=0))
+    result = run_lockstep(plant, node, STEPPER_TICKS, between_ticks=ground_station)
+    requests = [name for _, name, _ in node.inputs]
+    if requests != ["arm", "traverse", "abort", "reset", "traverse"]:
+        raise RuntimeError(f"golden {STEPPER_GOLDEN}: the ground station's requests were not all taken: {requests}")
+    run_folder.write_stepper_firmware_records(
+        run_dir, node.inputs, mavlink=True, armed=armed_at_start, timing=node.timing, log=result.log
+    )
+    run_folder.write_manifest(
+        run_dir, vehicle="stepper", scenario="traverse-abort-reset", case="seed0", duration_s=None,
+        sim_s=STEPPER_TICKS * node.timing.period_s, result="ok", can_log=run_folder.CAN_LOG_FORMATS["blf"],
+        argv=["tools/record_goldens.py"], recorded="in-process lockstep (deterministic; timestamps = tick x 1 ms)",
+    )  # fmt: skip
+
+
 def _manifest(run_dir: Path, case: wmr_cases.WmrCase, scenario: str, ticks: int, *, diverged: bool) -> None:
     run_folder.write_manifest(
         run_dir, vehicle="wmr", scenario=scenario, case=case.name, duration_s=None, sim_s=ticks * wmr_cases.PERIOD_S,
@@ -106,6 +165,7 @@ def _manifest(run_dir: Path, case: wmr_cases.WmrCase, scenario: str, ticks: int,
 GOLDENS: dict[str, Callable[[Path], None]] = {
     **{name: (lambda d, c=case: record_scenario(d, c)) for name, case in SCENARIO_GOLDENS.items()},
     MISSION_GOLDEN: record_mission,
+    STEPPER_GOLDEN: record_stepper,
 }
 
 

@@ -1,12 +1,14 @@
 """Replay a recorded CAN log into a fresh firmware and compare every frame it sends with the recorded one.
 
 The engine behind ``vsbot replay`` (the CLI is ``vsbot/commands/replay.py``). No plant, no network, no
-clock: the recorded plant frames go into a new :class:`firmware.wmr_node.WmrFirmwareNode`, one by one in log
+clock: the recorded plant frames go into a new firmware node of the run's vehicle
+(:class:`firmware.wmr_node.WmrFirmwareNode` or :class:`firmware.stepper_node.StepperFirmwareNode`), one by one in log
 order, and the recorded asynchronous inputs (``inputs.json``) are applied after the tick they followed
 (DESIGN.md "Time"). Open loop: the recorded plant frames are fed whatever the replayed firmware answers, so
 a changed gain (``--set``) shows how far the outputs would have moved on the same sensor data.
 
-What is compared: the firmware's own frames (the DBC's sender CTRL: WMR_WHEEL_CMD, HB_CTRL), classified by
+What is compared: the firmware's own frames (the DBC's sender CTRL: WMR_WHEEL_CMD or STP_MOTOR_CMD, HB_CTRL),
+classified by
 identifier, not by ``is_rx`` (a foreign logger sees the firmware's frames as received too). The recorded
 and the replayed firmware frames are matched as two streams in order, so the interleaving of plant and
 firmware frames in the log does not matter (a logger between two processes may see them cross).
@@ -19,8 +21,16 @@ zero commands).
 Sources (:func:`load_recording`): a run folder (``vsbot/run_folder.py``: run.json with the DBC hash,
 firmware_config.json, inputs.json and the CAN log) or a bare log (BLF, ASC, candump .log: anything
 ``can.LogReader`` reads), whose firmware is then the default one (``DEFAULT_CASE``, ``DEFAULT_SCENARIO``, no
-vehicle) unless the caller names a case and scenario. A bare log may start mid-run: comparison starts at its
-first PLANT_TICK, and the report says that the replayed firmware then starts from its initial state.
+vehicle) unless the caller names a case and scenario. A bare log of the stepper (STP_MOTOR_CMD frames, no
+WMR_WHEEL_CMD) gets the stepper's batch node, armed and without a vehicle, and no inputs. A bare log may start
+mid-run: comparison starts at its first PLANT_TICK, and the report says that the replayed firmware then starts
+from its initial state.
+
+The stepper (``firmware_config.json`` vehicle "stepper", :func:`vsbot.run_folder.stepper_firmware_config`):
+its node with the recorded timing, armed as it started, with :class:`firmware.stepper_vehicle.StepperVehicle`
+when the run had MAVLink; its inputs are the node's own records (``STEPPER_REQUESTS``): a traverse request,
+the operator's abort (DO_SET_MODE Safe) and reset (Hold in Safe), arm/disarm and a sensor loss. Its controller
+takes no parameters from the table, so ``--set`` is refused for it.
 
 Everything wrong with the input raises :class:`ReplayError`, one line naming the file and the problem.
 """
@@ -37,7 +47,10 @@ from typing import Any, NamedTuple
 
 import can
 
+from firmware.core import stepper_controller as stepper_ctl
 from firmware.core.mission import MissionItem
+from firmware.stepper_node import StepperFirmwareNode, StepperTiming
+from firmware.stepper_vehicle import StepperVehicle
 from firmware.wmr_node import FirmwareTiming, WmrFirmwareNode
 from firmware.wmr_vehicle import WmrVehicle, config_from_params, params_from_config
 from protocol import modes, params
@@ -54,6 +67,11 @@ REQUESTS = (
     "arm", "disarm", "set_mode", "mission_start", "set_mission_current", "set_home",
     "mission_replaced", "params_changed", "sensors_lost",
 )  # fmt: skip
+# The stepper's recorded requests (firmware/stepper_node.py, firmware/stepper_vehicle.py) and their arity;
+# those marked False need its MAVLink vehicle.
+STEPPER_REQUESTS = {"traverse": 2, "abort": 0, "reset": 0, "sensors_lost": 0, "arm": 1, "disarm": 1}
+STEPPER_VEHICLE_REQUESTS = frozenset({"arm", "disarm"})
+COMMAND_FRAMES = {"wmr": "WMR_WHEEL_CMD", "stepper": "STP_MOTOR_CMD"}  # each vehicle's per-tick answer
 
 
 class ReplayError(ValueError):
@@ -77,6 +95,21 @@ class FirmwareSpec:
     scenario: str | None
     mavlink: bool
 
+    vehicle = "wmr"  # not a field: the class names its vehicle
+
+
+@dataclasses.dataclass(frozen=True)
+class StepperFirmwareSpec:
+    """What rebuilds the stepper's firmware: the node's timing, whether it started armed, whether its MAVLink
+    vehicle (:class:`firmware.stepper_vehicle.StepperVehicle`) ran, and the launch's traverse (for reports)."""
+
+    timing: StepperTiming
+    mavlink: bool
+    armed: bool
+    traverse: tuple | None = None
+
+    vehicle = "stepper"
+
 
 @dataclasses.dataclass(frozen=True)
 class Recording:
@@ -85,7 +118,7 @@ class Recording:
     source: Path  # what the user named: a run folder or a log file
     log_path: Path
     messages: Sequence[can.Message]
-    firmware: FirmwareSpec
+    firmware: FirmwareSpec | StepperFirmwareSpec
     inputs: tuple[Input, ...]
     foreign: bool  # a bare log: no firmware_config.json, no inputs.json, no DBC hash
     notes: tuple[str, ...] = ()
@@ -231,16 +264,24 @@ def _load_run_folder(run_dir: Path) -> Recording:
     firmware = _firmware_spec(_read_json(config_path, f"{config_path}: missing (cannot rebuild the firmware)"),
                               config_path)  # fmt: skip
     inputs_path = run_dir / run_folder.INPUTS
-    inputs = _inputs(_read_json(inputs_path, f"{inputs_path}: missing (the run's inputs are unknown)"), inputs_path)
-    if not firmware.mavlink and any(i.request != "sensors_lost" for i in inputs):
+    rows = _read_json(inputs_path, f"{inputs_path}: missing (the run's inputs are unknown)")
+    inputs = _inputs(rows, inputs_path, firmware.vehicle)
+    if firmware.vehicle == "stepper":
+        without_vehicle = {"traverse", "abort", "reset", "sensors_lost"}
+    else:
+        without_vehicle = {"sensors_lost"}
+    if not firmware.mavlink and any(i.request not in without_vehicle for i in inputs):
         raise ReplayError(f"{inputs_path}: ground-station requests in a run without a vehicle (mavlink false)")
     messages = read_can_log(log_path)
-    _check_frames(log_path, messages)
+    _check_frames(log_path, messages, firmware.vehicle)
     notes.append(f"inputs: {len(inputs)} from {run_folder.INPUTS}")
     return Recording(run_dir, log_path, messages, firmware, inputs, foreign=False, notes=tuple(notes))
 
 
 def _load_bare_log(log_path: Path, case: str | None, scenario: str | None) -> Recording:
+    messages = read_can_log(log_path)
+    if _vehicle_of(messages) == "stepper":
+        return _load_bare_stepper_log(log_path, messages, case, scenario)
     try:
         case_ = wmr_cases.case(case or DEFAULT_CASE)
     except wmr_cases.UnknownCaseError as error:
@@ -250,7 +291,6 @@ def _load_bare_log(log_path: Path, case: str | None, scenario: str | None) -> Re
         wmr_run.trajectory_for(scenario)
     except ValueError as error:
         raise ReplayError(f"--scenario: {error}") from None
-    messages = read_can_log(log_path)
     _check_frames(log_path, messages)
     notes = [
         f"bare log: no {run_folder.FIRMWARE_CONFIG}, so the firmware is case {case_.name}, scenario {scenario}, "
@@ -265,6 +305,34 @@ def _load_bare_log(log_path: Path, case: str | None, scenario: str | None) -> Re
         notes.append(f"this log belongs to the run folder {parent}: replay the folder to use its configuration")
     firmware = FirmwareSpec(case_, scenario, mavlink=False)
     return Recording(log_path, log_path, messages, firmware, (), foreign=True, notes=tuple(notes))
+
+
+def _vehicle_of(messages: Sequence[can.Message]) -> str:
+    """The vehicle whose firmware made a bare log: the stepper if it holds STP_MOTOR_CMD and no WMR_WHEEL_CMD."""
+    c = codec()
+    wmr_id, stepper_id = c.frame("WMR_WHEEL_CMD").frame_id, c.frame("STP_MOTOR_CMD").frame_id
+    ids = {m.arbitration_id for m in messages if not m.is_extended_id}
+    return "stepper" if stepper_id in ids and wmr_id not in ids else "wmr"
+
+
+def _load_bare_stepper_log(
+    log_path: Path, messages: Sequence[can.Message], case: str | None, scenario: str | None
+) -> Recording:
+    if case is not None or scenario is not None:
+        raise ReplayError(f"{log_path}: a log of the stepper (STP_MOTOR_CMD frames): --case and --scenario are "
+                          "the wmr's")  # fmt: skip
+    _check_frames(log_path, messages, "stepper")
+    notes = (
+        f"bare log of the stepper: no {run_folder.FIRMWARE_CONFIG}, so the firmware is its batch node (armed, "
+        "no vehicle, default timing)",
+        "inputs: none (a bare log has no inputs.json): a traverse request or an abort the recorded firmware "
+        "took is not replayed, so the replay diverges from there; replay the run folder to apply them",
+        "DBC: a bare log carries no DBC hash, so it cannot be told whether it was made with protocol/vsbot.dbc "
+        "(frames of another DBC would fail their E2E checks or decode differently)",
+        "frames are told apart by their DBC sender (CTRL: the firmware's), not by the log's direction flags",
+    )
+    firmware = StepperFirmwareSpec(StepperTiming(), mavlink=False, armed=True)
+    return Recording(log_path, log_path, messages, firmware, (), foreign=True, notes=notes)
 
 
 def read_can_log(path: Path) -> list[can.Message]:
@@ -305,18 +373,24 @@ def _check_complete(path: Path, blf_size: int | None) -> None:
         raise ReplayError(f"{path}: truncated (its last line is cut off)")
 
 
-def _check_frames(log_path: Path, messages: Sequence[can.Message]) -> None:
+def _check_frames(log_path: Path, messages: Sequence[can.Message], vehicle: str = "wmr") -> None:
     """The log must hold the plant's ticks and the firmware's commands, decodable with this DBC."""
     if not messages:
         raise ReplayError(f"{log_path}: the CAN log holds no frames")
     c = codec()
-    tick_id, cmd_id = c.frame("PLANT_TICK").frame_id, c.frame("WMR_WHEEL_CMD").frame_id
+    command = COMMAND_FRAMES[vehicle]
+    tick_id, cmd_id = c.frame("PLANT_TICK").frame_id, c.frame(command).frame_id
     first_tick = next((m for m in messages if m.arbitration_id == tick_id and not m.is_extended_id), None)
     if first_tick is None:
-        raise ReplayError(f"{log_path}: no PLANT_TICK frames: not a log of the wmr plant's bus")
+        raise ReplayError(f"{log_path}: no PLANT_TICK frames: not a log of the {vehicle} plant's bus")
     first_cmd = next((m for m in messages if m.arbitration_id == cmd_id and not m.is_extended_id), None)
     if first_cmd is None:
-        raise ReplayError(f"{log_path}: no frames of the firmware (WMR_WHEEL_CMD): nothing to compare")
+        other = next(v for v in COMMAND_FRAMES if v != vehicle)
+        other_id = c.frame(COMMAND_FRAMES[other]).frame_id
+        if any(m.arbitration_id == other_id and not m.is_extended_id for m in messages):
+            raise ReplayError(f"{log_path}: frames of the {other}'s firmware ({COMMAND_FRAMES[other]}), but the "
+                              f"run's firmware_config.json names the {vehicle}")  # fmt: skip
+        raise ReplayError(f"{log_path}: no frames of the firmware ({command}): nothing to compare")
     for message in (first_tick, first_cmd):
         try:
             c.decode(message.arbitration_id, message.data)
@@ -334,12 +408,14 @@ def _read_json(path: Path, missing: str) -> Any:
         raise ReplayError(f"{path}: unreadable JSON ({error})") from None
 
 
-def _firmware_spec(config: Any, path: Path) -> FirmwareSpec:
+def _firmware_spec(config: Any, path: Path) -> FirmwareSpec | StepperFirmwareSpec:
     if not isinstance(config, dict):
         raise ReplayError(f"{path}: not a JSON object")
     vehicle = config.get("vehicle")
+    if vehicle == "stepper":
+        return _stepper_firmware_spec(config, path)
     if vehicle != "wmr":
-        raise ReplayError(f"{path}: vehicle {vehicle!r}: replay knows the wmr only")
+        raise ReplayError(f"{path}: vehicle {vehicle!r}: replay knows the wmr and the stepper")
     fields = config.get("case")
     if not isinstance(fields, dict):
         raise ReplayError(f"{path}: no case (the WmrCase fields)")
@@ -364,13 +440,52 @@ def _firmware_spec(config: Any, path: Path) -> FirmwareSpec:
     return FirmwareSpec(case, scenario, mavlink)
 
 
-def _inputs(rows: Any, path: Path) -> tuple[Input, ...]:
+def _stepper_firmware_spec(config: dict, path: Path) -> StepperFirmwareSpec:
+    fields = config.get("timing")
+    if not isinstance(fields, dict):
+        raise ReplayError(f"{path}: no timing (the StepperTiming fields)")
+    try:
+        timing = StepperTiming(**fields)
+    except TypeError as error:
+        raise ReplayError(f"{path}: bad timing: {error}") from None
+    if not (isinstance(timing.period_s, float) and math.isfinite(timing.period_s) and timing.period_s > 0):
+        raise ReplayError(f"{path}: bad timing: period_s must be a positive number, not {timing.period_s!r}")
+    if not (isinstance(timing.sensor_fault_ticks, int) and timing.sensor_fault_ticks > 0):
+        raise ReplayError(f"{path}: bad timing: sensor_fault_ticks must be a whole number > 0, "
+                          f"not {timing.sensor_fault_ticks!r}")  # fmt: skip
+    for name in ("mavlink", "armed"):
+        if not isinstance(config.get(name), bool):
+            raise ReplayError(f"{path}: {name} must be true or false, not {config.get(name)!r}")
+    traverse = config.get("traverse")
+    if traverse is not None:
+        try:
+            traverse = _traverse_args(traverse)
+        except (TypeError, ValueError) as error:
+            raise ReplayError(f"{path}: traverse: {error}") from None
+    return StepperFirmwareSpec(timing, mavlink=config["mavlink"], armed=config["armed"], traverse=traverse)
+
+
+def _traverse_args(args: Any) -> tuple[float, float | None]:
+    """[FACE_M, HEIGHT_M or null]: a traverse request's arguments, checked."""
+    if not isinstance(args, list | tuple) or len(args) != 2:
+        raise ValueError("write [FACE_M, HEIGHT_M or null]")
+    face, height = args
+    for name, value in (("face_ahead_m", face), ("height_m", height)):
+        if value is None and name == "height_m":
+            continue
+        if not _is_numeric(value) or not math.isfinite(value):
+            raise ValueError(f"{name} must be a finite number, not {value!r}")
+    return float(face), None if height is None else float(height)
+
+
+def _inputs(rows: Any, path: Path, vehicle: str = "wmr") -> tuple[Input, ...]:
     if not isinstance(rows, list):
         raise ReplayError(f"{path}: not a JSON list of inputs")
+    parse = _stepper_input if vehicle == "stepper" else _input
     inputs = []
     for index, row in enumerate(rows):
         try:
-            inputs.append(_input(row))
+            inputs.append(parse(row))
         except (KeyError, TypeError, ValueError) as error:
             raise ReplayError(f"{path}: input {index} ({json.dumps(row)[:80]}): {error}") from None
     ticks = [i.tick for i in inputs]
@@ -402,6 +517,27 @@ def _input(row: Any) -> Input:
     elif request == "params_changed":
         values = {str(name): float(value) for name, value in args[0]}
         return Input(tick, request, (values,))
+    return Input(tick, request, tuple(args))
+
+
+def _stepper_input(row: Any) -> Input:
+    """One inputs.json row of the stepper (firmware/stepper_node.py records them) as its call arguments."""
+    if not isinstance(row, dict):
+        raise TypeError("not a JSON object")
+    tick, request, args = row["tick"], row["request"], row["args"]
+    if not isinstance(tick, int) or isinstance(tick, bool) or tick < -1:
+        raise ValueError(f"tick must be a whole number >= -1, not {tick!r}")
+    if request not in STEPPER_REQUESTS:
+        raise ValueError(f"unknown request {request!r} (the stepper's: {', '.join(STEPPER_REQUESTS)})")
+    if not isinstance(args, list):
+        raise TypeError("args must be a list")
+    arity = STEPPER_REQUESTS[request]
+    if len(args) != arity:
+        raise ValueError(f"{request} takes {arity} argument(s), not {len(args)}")
+    if request == "traverse":
+        return Input(tick, request, _traverse_args(args))
+    if request in ("arm", "disarm") and not isinstance(args[0], bool):
+        raise ValueError(f"{request}'s argument (force) must be true or false, not {args[0]!r}")
     return Input(tick, request, tuple(args))
 
 
@@ -487,6 +623,47 @@ def build_firmware(spec: FirmwareSpec, overrides: Mapping[str, float] | None = N
     node = WmrFirmwareNode(config, trajectory, timing, vehicle=vehicle)
     vehicle.node = node  # the FS_* parameters reach the node's failsafe timing
     return node, notes
+
+
+def build_stepper_firmware(
+    spec: StepperFirmwareSpec, overrides: Mapping[str, float] | None = None
+) -> tuple[StepperFirmwareNode, StepperVehicle | None]:
+    """A fresh stepper node as the run built it (``firmware/stepper_mavlink.build`` without link and parameter
+    store when it had MAVLink), armed as it started. ``--set`` is refused: the stepper's controller takes no
+    parameters from the table (its gains are constants in firmware/core/stepper_params.py)."""
+    if overrides:
+        names = ", ".join(overrides)
+        raise ReplayError(
+            f"--set {names}: the stepper's firmware takes no parameters from the table (its gains are constants "
+            "in firmware/core/stepper_params.py), so a stepper run replays without --set"
+        )
+    node = StepperFirmwareNode(spec.timing)
+    vehicle = StepperVehicle(node) if spec.mavlink else None  # it boots the node disarmed
+    node.armed = spec.armed
+    return node, vehicle
+
+
+def _apply_stepper_input(
+    node: StepperFirmwareNode, vehicle: StepperVehicle | None, entry: Input, notes: list[str]
+) -> list[can.Message]:
+    """Make the stepper's recorded request again, between the ticks it was made between; a refusal the
+    recorded firmware did not meet (it recorded only what it took) becomes a note."""
+    request, args = entry.request, entry.args
+    refusal = None
+    if request == "sensors_lost":
+        return node.sensors_lost()
+    if request == "traverse":
+        refusal = node.request_traverse(stepper_ctl.TraverseRequest(args[0], args[1]))
+    elif request == "abort":
+        node.request_abort()
+    elif request == "reset":
+        refusal = node.request_reset()
+    else:
+        assert vehicle is not None  # checked when the inputs were loaded
+        refusal = vehicle.arm(args[0]) if request == "arm" else vehicle.disarm(args[0])
+    if refusal is not None:
+        notes.append(f"the replayed firmware refused the {request} recorded after tick {entry.tick}: {refusal}")
+    return []
 
 
 def _apply_input(node: WmrFirmwareNode, entry: Input, overrides: Mapping[str, float]) -> list[can.Message]:
@@ -583,11 +760,19 @@ class _Replay:
     def __init__(self, recording: Recording, overrides: Mapping[str, float]) -> None:
         self.recording = recording
         self.overrides = dict(overrides)
-        self.node, notes = build_firmware(recording.firmware, overrides)
+        spec = recording.firmware
+        self.stepper = isinstance(spec, StepperFirmwareSpec)
+        notes: list[str] = []
+        if isinstance(spec, StepperFirmwareSpec):
+            self.node, self.vehicle = build_stepper_firmware(spec, overrides)
+        else:
+            self.node, notes = build_firmware(spec, overrides)
+            self.vehicle = self.node.vehicle
         self.notes: list[str] = [*recording.notes, *notes]
         c = codec()
         self.firmware_ids = frozenset(f.frame_id for f in c.frames if FIRMWARE_SENDER in f.senders)
-        self.cmd_id, self.hb_id = c.frame("WMR_WHEEL_CMD").frame_id, c.frame("HB_CTRL").frame_id
+        self.cmd_id = c.frame(COMMAND_FRAMES[spec.vehicle]).frame_id
+        self.hb_id = c.frame("HB_CTRL").frame_id
         self.tick_id = c.frame("PLANT_TICK").frame_id
         self.compared = 0
         self.differ = 0
@@ -605,11 +790,15 @@ class _Replay:
         if mid_run:
             # Frames of the firmware before the first PLANT_TICK answer ticks this log does not hold.
             compare_from = first_tick_index
+            initial = (
+                "attitude estimate and odometry at boot, gyro bias not learnt, no traverse"
+                if self.stepper
+                else "estimator at the start pose, trajectory clock at zero"
+            )
             warning = (
                 f"the log starts mid-run, at tick {first_tick}: the replayed firmware starts there from its "
-                "initial state (estimator at the start pose, trajectory clock at zero), the recorded one was "
-                "in its state of that tick, so outputs are expected to differ; only a log from tick 0 replays "
-                "exactly"
+                f"initial state ({initial}), the recorded one was in its state of that tick, so outputs are "
+                "expected to differ; only a log from tick 0 replays exactly"
             )
         else:
             # Before its first command the firmware only announces itself (HB_CTRL every 0.2 s of wall time
@@ -623,13 +812,14 @@ class _Replay:
         inputs = recording.inputs
         next_input = 0
         applied = 0
-        if node.vehicle is not None and self.overrides and not any(i.request == "params_changed" for i in inputs):
+        has_params = any(i.request == "params_changed" for i in inputs)
+        if not self.stepper and node.vehicle is not None and self.overrides and not has_params:
             # Normally the run's first input is the parameter store's values; without it, start from the
             # configuration's parameters so that the overrides still apply.
             node.vehicle.params_changed(_tracker_values(node.vehicle.config) | self.overrides)
             self.notes.append("no recorded parameter set: the overrides applied before the first tick")
         while next_input < len(inputs) and inputs[next_input].tick < 0:
-            _apply_input(node, inputs[next_input], self.overrides)
+            self._apply(inputs[next_input])
             next_input += 1
             applied += 1
         recorded: deque[int] = deque()  # log indices of firmware frames not yet compared
@@ -654,9 +844,9 @@ class _Replay:
                         entry = inputs[next_input]
                         next_input += 1
                         applied += 1
-                        for answer in _apply_input(node, entry, self.overrides):
+                        for answer in self._apply(entry):
                             replayed.append((last_tick, answer))
-                        if entry.request == "sensors_lost" and node.vehicle is None:
+                        if entry.request == "sensors_lost" and self.vehicle is None:
                             feeding, final = False, True
                             self.notes.append(
                                 f"sensor loss after tick {last_tick} in a run without a vehicle: the process "
@@ -705,6 +895,11 @@ class _Replay:
             starts_mid_run=mid_run,
             warning=warning,
         )
+
+    def _apply(self, entry: Input) -> list[can.Message]:
+        if self.stepper:
+            return _apply_stepper_input(self.node, self.vehicle, entry, self.notes)
+        return _apply_input(self.node, entry, self.overrides)
 
     def _is_firmware(self, message: can.Message) -> bool:
         return message.arbitration_id in self.firmware_ids and not message.is_extended_id

@@ -6,7 +6,9 @@ Layout (``FORMAT`` 1; every file optional except ``run.json``; names are constan
       run.json              manifest: format, vehicle, scenario, case, started_utc, duration_s, result,
                             dbc_sha256, can_log, argv
       firmware_config.json  how to rebuild the firmware: vehicle, case (WmrCase fields), scenario (or null),
-                            mavlink (bool: a vehicle behind MAVLink services, or the plain scenario node)
+                            mavlink (bool: a vehicle behind MAVLink services, or the plain scenario node);
+                            the stepper's: vehicle "stepper", mavlink, armed (at the start), timing
+                            (StepperTiming fields), traverse (the launch-time request, or null)
       inputs.json           the asynchronous inputs the firmware applied, in order:
                             [{"tick": K, "request": NAME, "args": [...]}], applied after tick K's command
                             (K = -1: before the first tick)
@@ -109,6 +111,39 @@ def find_can_log(run_dir: Path) -> Path | None:
 
 def firmware_config(case: Any, scenario: str | None, *, mavlink: bool, vehicle: str = "wmr") -> dict:
     return {"vehicle": vehicle, "case": dataclasses.asdict(case), "scenario": scenario, "mavlink": mavlink}
+
+
+def stepper_firmware_config(*, mavlink: bool, armed: bool, timing: Any, traverse: Any = None) -> dict:
+    """The stepper's firmware_config.json: its node (firmware.stepper_node) is rebuilt from ``timing``
+    (StepperTiming), armed or not at the start, with its MAVLink vehicle (firmware.stepper_vehicle) or not;
+    ``traverse`` (a TraverseRequest or None) is what the launch asked for, for the reader: the request
+    itself is an input (inputs.json), applied at the tick the firmware took it."""
+    return {
+        "vehicle": "stepper",
+        "mavlink": mavlink,
+        "armed": armed,
+        "timing": dataclasses.asdict(timing),
+        "traverse": None if traverse is None else list(traverse),
+    }
+
+
+def write_stepper_firmware_records(
+    run_dir: Path,
+    inputs: Iterable[tuple[int, str, tuple]],
+    *,
+    mavlink: bool,
+    armed: bool,
+    timing: Any,
+    traverse: Any = None,
+    log: Iterable[LoggedFrame] | None = None,
+    log_format: str = DEFAULT_CAN_LOG_FORMAT,
+) -> None:
+    """What a stepper run leaves for a replay: firmware_config.json, inputs.json (and the CAN log if given)."""
+    config = stepper_firmware_config(mavlink=mavlink, armed=armed, timing=timing, traverse=traverse)
+    write_json(run_dir / FIRMWARE_CONFIG, config)
+    write_json(run_dir / INPUTS, inputs_json(inputs))
+    if log is not None:
+        write_can_log(can_log_path(run_dir, log_format), log)
 
 
 def inputs_json(entries: Iterable[tuple[int, str, tuple]]) -> list[dict]:

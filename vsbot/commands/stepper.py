@@ -37,6 +37,7 @@ def cmd_stepper_trials(args: argparse.Namespace) -> int:
         run_dir.mkdir(exist_ok=True)
         run_folder.write_can_log(run_folder.can_log_path(run_dir), trial.log)
         run_folder.write_json(run_dir / run_folder.METRICS, m)
+        _write_trial_replay_records(run_dir, trial, args.seed)
         if index == 0:  # one recording and one plot: every run's would be ~4 MB more
             from firmware.telemetry import stepper_rows
             from groundstation.rerun_view import write_stepper_rrd
@@ -63,6 +64,22 @@ def cmd_stepper_trials(args: argparse.Namespace) -> int:
     else:
         _print_table(report, out)
     return 0 if summary["successes"] == summary["runs"] else 1
+
+
+def _write_trial_replay_records(run_dir: Path, trial, seed: int) -> None:
+    """What ``vsbot replay runNN`` needs: the firmware (armed from the start, no MAVLink), the trial's
+    traverse request at the tick the firmware took it (inputs.json) and a manifest marking a run folder."""
+    node = trial.firmware
+    run_folder.write_stepper_firmware_records(
+        run_dir, node.inputs, mavlink=False, armed=True, timing=node.timing,
+        traverse=(trial.setup.face_ahead_m, None),
+    )  # fmt: skip
+    run_folder.write_manifest(
+        run_dir, vehicle="stepper", scenario="step-trial", case=f"seed{seed}-run{trial.setup.run:02d}",
+        duration_s=None, sim_s=round(len(trial.firmware.telemetry) * node.timing.period_s, 3),
+        result="ok" if trial.metrics["success"] else "failed", can_log=run_folder.CAN_LOG_FORMATS["blf"],
+        argv=sys.argv[1:], recorded="in-process lockstep (deterministic; timestamps = tick x 1 ms)",
+    )  # fmt: skip
 
 
 def _fmt(value: float | None, spec: str) -> str:
@@ -181,6 +198,7 @@ def cmd_stepper_firmware(args: argparse.Namespace) -> int:
         mavlink = _start_stepper_mavlink(args, tlog)
         node = mavlink.node
         node.armed = request is not None  # a launch-time traverse is armed at launch, as a wmr scenario
+    armed_at_start = node.armed  # for firmware_config.json (vsbot replay starts the node so)
     stop = _stop_on_signals()
     hold_ticks = round(1.0 / node.timing.period_s)
     on_top_tick: list[int] = []
@@ -230,6 +248,10 @@ def cmd_stepper_firmware(args: argparse.Namespace) -> int:
         stats.stopped_by = "on top"
     if args.out:
         _write_stepper_firmware_records(args, node, recording, stats, publisher)
+        run_folder.write_stepper_firmware_records(
+            args.out, node.inputs, mavlink=mavlink is not None, armed=armed_at_start, timing=node.timing,
+            traverse=request,
+        )  # fmt: skip
     print(f"firmware: {json.dumps(stats.as_dict())}", flush=True)
     for event in node.events:
         print(f"firmware stepper: {event}", flush=True)
@@ -254,7 +276,6 @@ def _write_stepper_firmware_records(args, node, recording, stats, publisher) -> 
     if publisher is not None:
         summary["telemetry"] = publisher.summary()
     run_folder.write_json(args.out / "firmware.json", summary)
-    run_folder.write_json(args.out / run_folder.INPUTS, run_folder.inputs_json(node.inputs))
     if node.telemetry:
         write_stepper_rrd(args.out / "telemetry.rrd", stepper_rows(node.telemetry), name="stepper")
 
