@@ -204,3 +204,111 @@ def test_the_goldens_are_small():
         assert sum(files.values()) < 200_000, (name, files)
         messages = list(can.LogReader(LOGS / name / "can.blf"))
         assert messages[-1].timestamp <= 3.0  # simulated seconds
+
+
+# -- the stepper ----------------------------------------------------------------------------------------
+
+STEPPER_GOLDEN = "stepper_traverse_abort"
+STP_MOTOR_CMD = CODEC.frame("STP_MOTOR_CMD").frame_id
+
+
+def _stepper_with_inputs(tmp_path, change) -> replay.ReplayReport:
+    run_dir = tmp_path / STEPPER_GOLDEN
+    shutil.copytree(LOGS / STEPPER_GOLDEN, run_dir)
+    rows = change(json.loads((run_dir / "inputs.json").read_text()))
+    (run_dir / "inputs.json").write_text(json.dumps(rows))
+    return replay.replay(replay.load_recording(run_dir))
+
+
+def test_the_stepper_golden_replays_ok_with_its_recorded_inputs():
+    report = _run(STEPPER_GOLDEN)
+    assert report.ok, "\n".join(replay.format_report(report))
+    assert (report.ticks, report.first_tick, report.last_tick) == (3000, 0, 2999)
+    messages = replay.read_can_log(run_folder.find_can_log(LOGS / STEPPER_GOLDEN))
+    firmware_frames = sum(1 for m in messages if m.arbitration_id in (HB_CTRL, STP_MOTOR_CMD))
+    assert report.frames_compared == firmware_frames - 1  # all but the announce heartbeat
+    requests = [row["request"] for row in json.loads((LOGS / STEPPER_GOLDEN / "inputs.json").read_text())]
+    assert requests == ["arm", "traverse", "abort", "reset", "traverse"]
+    assert report.inputs_applied == len(requests)
+    assert not any("refused" in note for note in report.notes)
+
+
+@pytest.mark.parametrize(
+    ("change", "tick", "signal"),
+    [
+        (lambda rows: [r for r in rows if r["request"] != "abort"], 1501, "TorqueFront_Nm"),
+        (lambda rows: [r for r in rows if r["request"] != "arm"], 501, "EnableWheels"),
+        (lambda rows: [r if r["request"] != "abort" else r | {"tick": r["tick"] + 1} for r in rows], 1501, None),
+        (lambda rows: [r for r in rows if r["request"] != "reset"], 1921, None),
+    ],
+    ids=["without_the_abort", "without_the_arm", "abort_a_tick_late", "without_the_reset"],
+)
+def test_a_changed_stepper_input_diverges_at_its_tick(tmp_path, change, tick, signal):
+    report = _stepper_with_inputs(tmp_path, change)
+    assert not report.ok
+    d = report.first_divergence
+    assert (d.tick, d.frame) == (tick, "STP_MOTOR_CMD"), "\n".join(replay.format_report(report))
+    assert signal is None or d.signal == signal
+    assert d.recorded != d.replayed
+
+
+def test_a_refused_stepper_input_is_a_note(tmp_path):
+    """Without the abort the robot is not in Safe for the reset, and the second traverse meets the first."""
+    report = _stepper_with_inputs(tmp_path, lambda rows: [r for r in rows if r["request"] != "abort"])
+    assert any("refused the reset recorded after tick 1920: the robot is not in SAFE" in n for n in report.notes)
+    assert any("refused the traverse recorded after tick 2120" in n for n in report.notes)
+
+
+def test_a_changed_stepper_control_law_diverges(monkeypatch):
+    """The golden guards the stepper's core: its balance of the approach drive, 10 % more torque here."""
+    import firmware.stepper_node as stepper_node
+
+    original = stepper_node.ctl.control_step
+
+    def stronger(*args, **kwargs):
+        state, command, telemetry, events = original(*args, **kwargs)
+        return state, command._replace(front_nm=command.front_nm * 1.1), telemetry, events
+
+    monkeypatch.setattr(stepper_node.ctl, "control_step", stronger)
+    report = _run(STEPPER_GOLDEN)
+    assert not report.ok
+    d = report.first_divergence
+    assert d.frame == "STP_MOTOR_CMD" and d.signal == "TorqueFront_Nm" and d.tick >= 0
+
+
+def test_a_stepper_trial_run_folder_replays_ok(tmp_path):
+    """What ``vsbot stepper-trials`` writes into each runNN (here for a trial cut short after its traverse
+    request): firmware_config.json, inputs.json with the request at its tick, run.json."""
+    from plant_sim.stepper_plant import StepperPlant
+    from vsbot import stepper_trials as st
+    from vsbot.commands.stepper import _write_trial_replay_records
+
+    setup = st.trial_setups(1, 0, st.DEFAULT_HEIGHT_M)[0]
+    plant, node = StepperPlant(st.plant_config(setup, 0)), st.StepperFirmwareNode()
+    request = st.ctl.TraverseRequest(setup.face_ahead_m)
+
+    def between(tick: int) -> None:
+        if tick >= st.FIRST_REQUEST_TICK and node.state.traverse is None:
+            node.request_traverse(request)
+
+    result = run_lockstep(plant, node, 1500, between_ticks=between)
+    trial = st.Trial(setup, {"success": False}, plant, node, result.log)
+    run_dir = tmp_path / "run00"
+    run_dir.mkdir()
+    run_folder.write_can_log(run_folder.can_log_path(run_dir), trial.log)
+    _write_trial_replay_records(run_dir, trial, 0)
+    (entry,) = json.loads((run_dir / "inputs.json").read_text())
+    assert entry["request"] == "traverse" and entry["tick"] >= st.FIRST_REQUEST_TICK
+    report = replay.replay(replay.load_recording(run_dir))
+    assert report.ok and report.inputs_applied == 1 and report.ticks == 1500, "\n".join(replay.format_report(report))
+    # the bare log alone has no inputs: it replays up to the tick the traverse applied at
+    bare = replay.replay(replay.load_recording(run_dir / "can.blf"))
+    assert not bare.ok and bare.foreign and bare.first_divergence.tick >= entry["tick"] + 1
+
+
+def test_the_stepper_golden_is_small():
+    files = {p.name: p.stat().st_size for p in (LOGS / STEPPER_GOLDEN).iterdir()}
+    assert set(files) == {"run.json", "firmware_config.json", "inputs.json", "can.blf"}
+    assert sum(files.values()) < 200_000, files
+    messages = list(can.LogReader(LOGS / STEPPER_GOLDEN / "can.blf"))
+    assert messages[-1].timestamp <= 3.0  # simulated seconds

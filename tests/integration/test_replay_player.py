@@ -99,3 +99,31 @@ def test_a_foreign_logger_beside_plant_and_firmware_processes_replays_ok(tmp_pat
     assert report["foreign"] and report["first_tick"] == 0 and report["ticks"] == TICKS
     assert report["frames_compared"] >= TICKS
     assert any("no DBC hash" in note for note in report["notes"])
+
+
+STEPPER_TICKS = 1500  # the gyro bias is learnt at about tick 1200 here: the launch's traverse is taken by then
+
+
+@pytest.mark.slow
+def test_a_stepper_lockstep_run_of_two_processes_replays_bit_exact(tmp_path, endpoint, channel, spawn):
+    """``vsbot plant`` and ``vsbot firmware --vehicle stepper --traverse`` as two processes in lockstep: the
+    firmware's run folder (firmware_config.json, inputs.json with the traverse at its tick, can.blf) replays
+    frame for frame, the announce heartbeats (wall clock) and the traverse request included."""
+    out = tmp_path / "run"
+    common = ["--vehicle", "stepper", "--bus", f"zenoh:{endpoint}", "--channel", channel]
+    common += ["--ticks", str(STEPPER_TICKS)]
+    firmware = spawn(
+        [sys.executable, "-m", "vsbot", "firmware", *common, "--no-mavlink", "--traverse", "0.75",
+         "--telemetry-rate", "0", "--out", str(out)],
+        "firmware",
+    )  # fmt: skip
+    plant = spawn([sys.executable, "-m", "vsbot", "plant", "--lockstep", *common], "plant")
+    assert firmware.wait(120) == 0, f"firmware failed: {firmware.stderr_tail()}"
+    plant.wait(30)
+    inputs = json.loads((out / "inputs.json").read_text())
+    assert [row["request"] for row in inputs] == ["traverse"], inputs
+    result = run_vsbot("replay", str(out), "--json")
+    report = json.loads(result.stdout)
+    assert result.returncode == 0 and report["ok"], result.stdout + result.stderr
+    assert report["ticks"] == STEPPER_TICKS and report["inputs_applied"] == 1
+    assert report["frames_compared"] >= STEPPER_TICKS

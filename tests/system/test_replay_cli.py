@@ -15,6 +15,7 @@ from tests.conftest import REPO_ROOT, run_vsbot
 from vsbot import replay, run_folder
 
 GOLDEN = REPO_ROOT / "tests" / "logs" / "vsc_no_disturbance"
+STEPPER_GOLDEN = REPO_ROOT / "tests" / "logs" / "stepper_traverse_abort"
 
 
 def _copy(tmp_path: Path) -> Path:
@@ -150,6 +151,78 @@ def _unknown_case(tmp_path: Path) -> tuple[list[str], str]:
     return [str(GOLDEN / "can.blf"), "--case", "nope"], "--case: unknown case 'nope'"
 
 
+def _stepper_copy(tmp_path: Path) -> Path:
+    run_dir = tmp_path / "stepper"
+    shutil.copytree(STEPPER_GOLDEN, run_dir)
+    return run_dir
+
+
+def _stepper_inputs(text: str, expected: str) -> Callable[[Path], tuple[list[str], str]]:
+    def make(tmp_path: Path) -> tuple[list[str], str]:
+        run_dir = _stepper_copy(tmp_path)
+        (run_dir / "inputs.json").write_text(text)
+        return [str(run_dir)], expected
+
+    return make
+
+
+def _stepper_config(change: Callable[[dict], dict], expected: str, golden: Path = STEPPER_GOLDEN):
+    def make(tmp_path: Path) -> tuple[list[str], str]:
+        run_dir = tmp_path / "run"
+        shutil.copytree(golden, run_dir)
+        config = json.loads((STEPPER_GOLDEN / "firmware_config.json").read_text())
+        (run_dir / "firmware_config.json").write_text(json.dumps(change(config)))
+        if golden != STEPPER_GOLDEN:
+            (run_dir / "inputs.json").write_text("[]")
+        return [str(run_dir)], expected
+
+    return make
+
+
+def _stepper_bare_log_with_case(tmp_path: Path) -> tuple[list[str], str]:
+    return [str(STEPPER_GOLDEN / "can.blf"), "--case", "no_disturbance"], "--case and --scenario are the wmr's"
+
+
+# Through the CLI as a user runs it (a process each, ~2 s): these two; the rest in process (vsbot.cli.main).
+STEPPER_BAD_INPUT_PROCESS = {
+    "stepper_set": lambda tmp_path: (
+        [str(STEPPER_GOLDEN), "--set", "VSC_K1=2"],
+        "--set VSC_K1: the stepper's firmware takes no parameters from the table",
+    ),
+    "stepper_corrupt_inputs": _stepper_inputs('[{"tick": 5, "requ', "inputs.json: unreadable JSON"),
+}
+STEPPER_BAD_INPUT = {
+    "stepper_inputs_not_a_list": _stepper_inputs('{"tick": 5}', "inputs.json: not a JSON list of inputs"),
+    "stepper_unknown_request": _stepper_inputs(
+        json.dumps([{"tick": 5, "request": "launch", "args": []}]), 'input 0 ({"tick": 5, "request": "launch"'
+    ),
+    "stepper_wmr_request": _stepper_inputs(
+        json.dumps([{"tick": 5, "request": "mission_start", "args": [0, None]}]),
+        "unknown request 'mission_start' (the stepper's: traverse, abort, reset",
+    ),
+    "stepper_bad_traverse": _stepper_inputs(
+        json.dumps([{"tick": 5, "request": "traverse", "args": ["far", None]}]), "face_ahead_m must be a finite number"
+    ),
+    "stepper_traverse_arity": _stepper_inputs(
+        json.dumps([{"tick": 5, "request": "traverse", "args": [0.75]}]), "traverse takes 2 argument(s), not 1"
+    ),
+    "stepper_row_without_tick": _stepper_inputs(json.dumps([{"request": "abort", "args": []}]), "input 0"),
+    "stepper_inputs_out_of_order": _stepper_inputs(
+        json.dumps([{"tick": 9, "request": "abort", "args": []}, {"tick": 5, "request": "reset", "args": []}]),
+        "inputs.json: inputs are not in tick order",
+    ),
+    "stepper_arm_without_vehicle": _stepper_config(
+        lambda c: c | {"mavlink": False}, "ground-station requests in a run without a vehicle"
+    ),
+    "stepper_bad_timing": _stepper_config(lambda c: c | {"timing": {"period": 1}}, "firmware_config.json: bad timing"),
+    "stepper_armed_not_bool": _stepper_config(lambda c: c | {"armed": "yes"}, "armed must be true or false"),
+    "stepper_config_for_a_wmr_log": _stepper_config(
+        lambda c: c, "frames of the wmr's firmware (WMR_WHEEL_CMD), but the run's firmware_config.json", GOLDEN
+    ),
+    "unknown_vehicle": _stepper_config(lambda c: c | {"vehicle": "tank"}, "vehicle 'tank': replay knows the wmr and"),
+    "stepper_bare_log_with_case": _stepper_bare_log_with_case,
+}
+
 BAD_INPUT = {
     "truncated_blf": _truncated_blf,
     "corrupt_blf": _corrupt_blf,
@@ -175,6 +248,7 @@ BAD_INPUT = {
     "set_nan": _set("VSC_K1=nan", expected="VSC_K1 must be a finite number"),
     "case_for_a_run_folder": _case_for_run_folder,
     "unknown_case": _unknown_case,
+    **STEPPER_BAD_INPUT_PROCESS,
 }
 
 
@@ -186,6 +260,21 @@ def test_bad_input_is_one_line_with_exit_code_2(tmp_path, name):
     assert "Traceback" not in result.stderr and result.stdout == ""
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1, result.stderr
+    assert lines[0].startswith("vsbot: error: ") and expected in lines[0], lines[0]
+
+
+@pytest.mark.parametrize("name", list(STEPPER_BAD_INPUT))
+def test_bad_stepper_input_is_one_line_with_exit_code_2(tmp_path, name, capsys):
+    """As test_bad_input_is_one_line_with_exit_code_2, through vsbot.cli.main in this process (a traceback
+    would be an exception here)."""
+    from vsbot.cli import main
+
+    args, expected = STEPPER_BAD_INPUT[name](tmp_path)
+    assert main(["replay", *args]) == 2
+    out, err = capsys.readouterr()
+    assert out == ""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
     assert lines[0].startswith("vsbot: error: ") and expected in lines[0], lines[0]
 
 
@@ -215,3 +304,28 @@ def test_bench_replay_reports_frames_per_second():
     assert bench["replay_frames_per_s"] > 0 and bench["ticks"] == 1500 and bench["repeat"] == 2
     assert bench["frames"] > 4 * 1500 and bench["wall_s"] > 0
     assert bench["frames"] / bench["wall_s"] == pytest.approx(bench["replay_frames_per_s"])
+
+
+def test_a_stepper_run_reports_as_the_wmr(tmp_path, capsys):
+    """Same headline, same --json keys; a divergence names tick, frame and signal (one process as a user runs
+    it, then vsbot.cli.main in this one)."""
+    from vsbot.cli import main
+
+    result = run_vsbot("replay", str(STEPPER_GOLDEN))
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith("OK: 3030 firmware frames equal the recorded ones, 3000 ticks (0..2999)")
+    assert main(["replay", str(STEPPER_GOLDEN), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    wmr = replay.replay(replay.load_recording(GOLDEN)).as_dict()
+    assert set(report) == set(wmr)
+    assert (report["ok"], report["frames_compared"], report["ticks"], report["first_divergence"]) == (
+        True, 3030, 3000, None,
+    )  # fmt: skip
+
+    run_dir = _stepper_copy(tmp_path)
+    rows = json.loads((run_dir / "inputs.json").read_text())
+    (run_dir / "inputs.json").write_text(json.dumps([r for r in rows if r["request"] != "abort"]))
+    assert main(["replay", str(run_dir)]) == 1
+    out = capsys.readouterr().out
+    assert out.startswith("DIVERGED at tick 1501: STP_MOTOR_CMD.TorqueFront_Nm recorded"), out
+    assert "PLANT_TICK Lockstep=1 Tick=1501" in out and "max |recorded - replayed|" in out
