@@ -35,23 +35,30 @@ def register(commands) -> None:
             "firmware - no plant, no network - applies the run's recorded inputs at their ticks, and compares "
             "every frame the firmware sends with the recorded one. Prints OK with the counts (exit 0), or the "
             "first divergence with tick, frame, signal, recorded and replayed value and the frames before it "
-            "(exit 1). --set replays with a changed parameter, open loop on the recorded plant frames, and "
-            "summarises how far each output moved. Never writes into the run folder. Bad input: exit 2."
+            "(exit 1). Either vehicle: the wmr, or the stepper (a run folder of 'vsbot up --vehicle stepper', "
+            "or a runNN of 'vsbot stepper-trials'; its recorded traverse requests, aborts - DO_SET_MODE Safe - "
+            "and resets - Hold in Safe - applied at their ticks). --set replays with a changed parameter (the "
+            "wmr's; refused for the stepper, whose controller takes none from the table), open loop on the "
+            "recorded plant frames, and summarises how far each output moved. Never writes into the run "
+            "folder. Bad input: exit 2."
         ),
     )
-    parser.add_argument("source", type=Path, metavar="RUN_OR_LOG", help="a run folder, or a .blf/.asc/.log file")
+    parser.add_argument(
+        "source", type=Path, metavar="RUN_OR_LOG", help="a run folder (wmr or stepper), or a .blf/.asc/.log file"
+    )
     parser.add_argument(
         "--set", action="append", default=[], metavar="NAME=VALUE",
         help="replay with this parameter (protocol/params.py names, e.g. VSC_K1=2; with a vehicle it overrides "
-        "every recorded parameter set); repeatable",
+        "every recorded parameter set; the wmr only); repeatable",
     )  # fmt: skip
     parser.add_argument(
         "--case", default=None, metavar="NAME",
-        help=f"a bare log's firmware case (default {engine.DEFAULT_CASE}; a run folder names its own)",
+        help=f"a bare wmr log's firmware case (default {engine.DEFAULT_CASE}; a run folder names its own; a "
+        "bare stepper log, told by its STP_MOTOR_CMD frames, takes none)",
     )  # fmt: skip
     parser.add_argument(
         "--scenario", default=None, metavar="S",
-        help=f"a bare log's scenario: paper or waypoints:X,Y;X,Y;... (default {engine.DEFAULT_SCENARIO})",
+        help=f"a bare wmr log's scenario: paper or waypoints:X,Y;X,Y;... (default {engine.DEFAULT_SCENARIO})",
     )  # fmt: skip
     parser.add_argument(
         "--json", action="store_true",
