@@ -116,10 +116,14 @@ def run_inprocess(
     )
 
 
-def run_processes(case: WmrCase, out_dir: Path, *, bus: str, channel: str, scenario: str = "paper") -> CaseRun:
-    """The case as two OS processes (``vsbot plant`` and ``vsbot firmware``) over ``bus``, lockstep."""
+def run_processes(
+    case: WmrCase, out_dir: Path, *, bus: str, channel: str, scenario: str = "paper", ticks: int | None = None
+) -> CaseRun:
+    """The case as two OS processes (``vsbot plant`` and ``vsbot firmware``) over ``bus``, lockstep.
+
+    ``ticks`` None: the whole scenario and its settling time, as :func:`run_inprocess`."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    ticks = run_ticks(case, scenario)
+    ticks = ticks if ticks is not None else run_ticks(case, scenario)
     common = ["--vehicle", "wmr", "--scenario", scenario, "--case", case.name, "--bus", bus, "--channel", channel]
     common += ["--seed", str(case.seed), "--ticks", str(ticks), "--out", str(out_dir)]
     command = [sys.executable, "-m", "vsbot"]

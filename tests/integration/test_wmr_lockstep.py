@@ -12,6 +12,7 @@ from vsbot import wmr_cases, wmr_run
 from vsbot.wmr_lockstep import LOCKSTEP_BUS, VIRTUAL_BUS
 
 SHORT_TICKS = 3000  # 3 s: the standstill, the start and the first straight
+PROCESS_TICKS = 8000  # 8 s: into the first curve (the whole paper run as processes took ~20 s of the suite)
 
 
 def _run(case_name: str, seed: int | None = None, ticks: int = SHORT_TICKS) -> wmr_run.CaseRun:
@@ -44,8 +45,11 @@ def test_the_firmware_answers_every_tick_with_the_ticks_counter() -> None:
 @pytest.mark.slow
 def test_two_processes_give_the_frames_of_one_process(tmp_path, endpoint) -> None:
     case = dataclasses.replace(wmr_cases.case("disturbance_small"), seed=3)
-    inprocess = wmr_run.run_inprocess(case)
-    processes = wmr_run.run_processes(case, tmp_path / "run", bus=f"zenoh:{endpoint}", channel="lockstep-test")
+    inprocess = wmr_run.run_inprocess(case, ticks=PROCESS_TICKS)
+    processes = wmr_run.run_processes(
+        case, tmp_path / "run", bus=f"zenoh:{endpoint}", channel="lockstep-test", ticks=PROCESS_TICKS
+    )
+    assert processes.ticks == PROCESS_TICKS and len(processes.plant_frames) > 3 * PROCESS_TICKS
     assert processes.plant_frames == inprocess.plant_frames
     commands = [frame for frame in from_first_command(processes.firmware_frames) if frame[0] == COMMAND_ID]
     assert commands == [frame for frame in from_first_command(inprocess.firmware_frames) if frame[0] == COMMAND_ID]

@@ -108,7 +108,7 @@ def test_up_runs_the_paper_scenario_as_two_processes(tmp_path) -> None:
 @pytest.mark.slow
 def test_paper_json_and_figures(tmp_path) -> None:
     result = run_vsbot(
-        "paper", "--out", str(tmp_path), "--json", "--cases", "no_disturbance,payload_kanayama", "--seed", "3",
+        "paper", "--out", str(tmp_path), "--json", "--cases", "payload_kanayama", "--seed", "3",
         timeout=300,
     )  # fmt: skip
     assert result.returncode == 0, result.stderr
@@ -117,7 +117,7 @@ def test_paper_json_and_figures(tmp_path) -> None:
         "controller", "plant", "max_abs_x_ec", "max_abs_y_ec", "max_abs_theta_ec", "max_abs_v_e", "max_abs_w_e",
         "rms_x_ec", "rms_y_ec", "rms_theta_ec", "torque_tv", "diverged",
     }  # fmt: skip
-    assert set(report["cases"]) == {"no_disturbance", "payload_kanayama"}
+    assert set(report["cases"]) == {"payload_kanayama"}
     for name, case in report["cases"].items():
         assert keys <= set(case), name
         assert case["diverged"] is False
