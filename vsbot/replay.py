@@ -246,7 +246,16 @@ def _load_run_folder(run_dir: Path) -> Recording:
         manifest = None
         notes.append(f"no {run_folder.MANIFEST} (the firmware's own records): the DBC hash cannot be checked")
     else:
-        raise ReplayError(f"{run_dir}: not a run folder (no {run_folder.MANIFEST}, no {run_folder.FIRMWARE_CONFIG})")
+        log = run_folder.find_can_log(run_dir)
+        hint = (
+            f"; it holds {log.name}: replay that log alone (a bare log: no inputs), or record the run again "
+            "with this version (vsbot stepper-trials now writes them into each runNN)"
+            if log is not None
+            else ""
+        )
+        raise ReplayError(
+            f"{run_dir}: not a run folder (no {run_folder.MANIFEST}, no {run_folder.FIRMWARE_CONFIG}){hint}"
+        )
     recorded_hash = manifest.get("dbc_sha256") if manifest is not None else None
     if manifest is None:
         pass

@@ -183,6 +183,15 @@ def _stepper_bare_log_with_case(tmp_path: Path) -> tuple[list[str], str]:
     return [str(STEPPER_GOLDEN / "can.blf"), "--case", "no_disturbance"], "--case and --scenario are the wmr's"
 
 
+def _old_trial_folder(tmp_path: Path) -> tuple[list[str], str]:
+    """A runNN of stepper-trials before it wrote the replay records: a CAN log and metrics only."""
+    run_dir = tmp_path / "run00"
+    run_dir.mkdir()
+    shutil.copy(STEPPER_GOLDEN / "can.blf", run_dir)
+    (run_dir / "metrics.json").write_text("{}")
+    return [str(run_dir)], "run00: not a run folder (no run.json, no firmware_config.json); it holds can.blf: replay"
+
+
 # Through the CLI as a user runs it (a process each, ~2 s): these two; the rest in process (vsbot.cli.main).
 STEPPER_BAD_INPUT_PROCESS = {
     "stepper_set": lambda tmp_path: (
@@ -221,6 +230,7 @@ STEPPER_BAD_INPUT = {
     ),
     "unknown_vehicle": _stepper_config(lambda c: c | {"vehicle": "tank"}, "vehicle 'tank': replay knows the wmr and"),
     "stepper_bare_log_with_case": _stepper_bare_log_with_case,
+    "trial_folder_of_an_older_version": _old_trial_folder,
 }
 
 BAD_INPUT = {

@@ -247,11 +247,12 @@ def cmd_stepper_firmware(args: argparse.Namespace) -> int:
     if on_top_tick and stats.stopped_by == "stopped":
         stats.stopped_by = "on top"
     if args.out:
-        _write_stepper_firmware_records(args, node, recording, stats, publisher)
+        # what vsbot replay rebuilds the firmware from, first: telemetry.rrd takes long after a long run
         run_folder.write_stepper_firmware_records(
             args.out, node.inputs, mavlink=mavlink is not None, armed=armed_at_start, timing=node.timing,
             traverse=request,
         )  # fmt: skip
+        _write_stepper_firmware_records(args, node, recording, stats, publisher)
     print(f"firmware: {json.dumps(stats.as_dict())}", flush=True)
     for event in node.events:
         print(f"firmware stepper: {event}", flush=True)
