@@ -300,6 +300,7 @@ def _end_traverse_if_safe(
             psi_ref_rad=state.psi_rad,
             swing_up=traverse.swing_up._replace(balancer=balancer),
         )
+    descent = descent._replace(land_fast=False)  # SAFE lands slowly all the way (a rise may still be rolling)
     state = state._replace(traverse=None, descent=descent, descent_ticks=0)
     return state, (*events, f"{text}; coming down onto four wheels (the traverse's landing)")
 

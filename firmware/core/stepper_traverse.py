@@ -24,13 +24,18 @@ One pure step function (:func:`traverse_step`), its phases in the state, ticks c
   BALANCED: for LAND at once if there, slow and settled (:func:`_balance_settled`), else for DRIVE; the
   balancer's position reference restarts at the robot (it lags by the rise's creep).
 - **DRIVE**: the swing-up's own balancer state goes on, the shear held at the swing-up's target, with a
-  speed command from the planned distance to ``drive_x_m`` (rear tyre ``drive_gap_m`` short of the face,
-  the front axle then ~0.05 m over the top: LAND creeps on by ~8 cm before the touch-down). Left once
+  speed command from the planned distance to ``drive_x_m`` (rear tyre ``drive_gap_m``, 5 cm, short of the
+  face, the front axle then ~0.09 m over the top; LAND's creep and its shear's lowering roughly cancel:
+  the rear lands 4-9 cm from the face). Left once
   within ``arrive_tolerance_m`` by the measured or the planned position, nearly still and settled on the
   balance pitch.
-- **LAND** (2 -> 4, soft): the balancer's shear reference is lowered at ``land_psi_rate_radps`` (with the
-  swing-up's lead term), so its equilibrium pitch and the robot with it come down slowly (about
-  0.09 rad/s: the front tyre descends at ~25 mm/s), creeping forward at ``land_speed_mps``. Touch-down,
+- **LAND** (2 -> 4, soft): the balancer's shear reference is lowered (with the swing-up's lead term), so
+  its equilibrium pitch and the robot with it come down, creeping forward at ``land_speed_mps``: first at
+  ``land_fast_psi_rate_radps`` (-0.3 rad/s) while the gyro's pitch has the front tyre more than
+  ``land_slow_clearance_m`` (1.5 cm) above the tallest step the lift is for (no step can be met there; the
+  reference kept within ``land_fast_lead_rad`` of the pitch), then slowly at ``land_psi_rate_radps`` (about
+  0.09 rad/s of pitch: the front tyre descends at ~25 mm/s) for the touch-down; SAFE's descent
+  (stepper_controller) lands slowly all the way. Touch-down,
   from the gyro only: armed once the pitch has been falling for ``arm_ticks`` (not the balancer's
   overshoot at the start), then the pitch rate above ``touch_rate_radps`` for ``touch_ticks`` ticks while
   the reference still goes down. The step height: h = B sin(pitch) (the axle line is parallel to the beam
@@ -41,7 +46,7 @@ One pure step function (:func:`traverse_step`), its phases in the state, ticks c
 - **TOUCHED_DOWN** (2 -> 4 astride the edge): the balancer is switched off (with the pitch held by the
   step its speed loop runs the rear wheel away: odometry at -1.8 m/s, the robot rolled back off the step);
   both axles are held where they stand (a PD on each axle's odometry), and the shear moves the CoG forward
-  on a minimum-jerk ramp (``shift_duration_s``, 2 s) to ``shift_fraction`` (0.8, the climb's) of the way
+  on a minimum-jerk ramp (``shift_duration_s``) to ``shift_fraction`` (0.8, the climb's) of the way
   from the rear axle to the front one. At the touch-down the CoG is over the rear axle (the balancer held
   it there), so only a few newtons hold the front down, and statics admit no wheel torque that loads the
   front pair (moments about the rear contact: B cos(pitch) N = h f, and friction would need
@@ -50,9 +55,11 @@ One pure step function (:func:`traverse_step`), its phases in the state, ticks c
   rear wheel (:func:`_nose_down_nm`): a rising nose gets a backward torque whose reaction on the leg
   pitches the body down again, and the rear axle's hold fades out as the nose rises
   (``hold_fade_pitch_rad``), else it cancels that torque (the front then bounced off at the touch-down and
-  re-landed at 2.4 x the static wheel load, seed 1). Measured: the nose rises 0.2-0.4 deg. Left for CLIMB
-  ``climb_overlap_s`` (1.0 s) before the ramp ends: the climb drives while the shear finishes (0.8 s was
-  0.2 s slower; 1.2 s: one run in four tipped, 1.5 s failed: the rear is still too heavy to climb).
+  re-landed at 2.4 x the static wheel load, seed 1). Measured: the nose rises 0.2-0.4 deg; the front
+  stays ~1 mm up while the shear accelerates and re-lands as the ramp (``shift_duration_s``, 1.8 s) turns
+  (<= 1.65 x). Left for CLIMB ``climb_overlap_s`` (0.9 s) before the ramp ends: the climb drives while the
+  shear finishes (with the 2 s ramp: 0.8 s was 0.2 s slower; 1.2 s: one run in four tipped, 1.5 s failed:
+  the rear is still too heavy to climb).
 - **STANCE** (only with ``climb_overlap_s`` = 0): four wheels down astride the edge, both axles and the
   shear held for ``stance_ticks`` (0 by default: the hand-over already ends at the climb's shear).
 - **CLIMB** (the rear's lift): with the CoG at ``climb_fraction`` (0.8) of the way to the front axle (the
@@ -74,25 +81,24 @@ One pure step function (:func:`traverse_step`), its phases in the state, ticks c
   3.3 cm behind the front axle at any shear. So the front pair cannot carry the robot alone until the
   rear is already ~6 cm up; a dynamic swing over that hump was not tried.
 - **ON_TOP**: both pairs drive on by ``on_top_advance_m`` so the rear tyre rolls off the edge onto the
-  top, then the axles are held (``on_top_held``); the shear goes back to the CoG midway (psi 0); the
-  attitude is pulled to the level ground's pitch 0 again.
+  top, then the axles are held (``on_top_held``, once the shear is back too); the shear goes back to the
+  CoG midway (psi 0, over ``level_duration_s``); the attitude is pulled to the level ground's pitch 0 again.
 
 Measured in closed loop (tests/integration/test_stepper_traverse.py, default step 0.12 m, seed 0): first
-lift to front touch-down 2.81 s (RISE 1.6 s driving, DRIVE 0.22 s, LAND 0.98 s; 2.99 s with LAND only
-from a pitch settled to 1 deg and 0.05 rad/s, 5.19 s with DRIVE after a 2 s RISE on the spot); the front
-tyre >= 27.5 mm from the step's edge before the landing; front touch-down force 0.47 x the static wheel
-load; height +2.1 mm from the structure encoder; hand-over 1.0 s, nose up 0.24 deg, front force
-<= 0.89 x; climb 1.84 s (the rear lands ~8 cm from the face; 2.18 s with the climb's acceleration at
-0.5 m/s^2), the rear's contact with the step <= 1.42 x (pressed against the face), 1.05 x once its axle
-is over the edge; the front pair during the climb (~80 % of the weight and the push) <= 2.47 x; all four
-wheels on top 5.62 s after the first lift (5.91 s before these two changes, 8.13 s before the rise drove);
-max pitch 34.1 deg (the rise braking at its end; 31.0 deg before); no body contact. vsbot stepper-trials
---runs 20 --seed 0: 20/20, 5.33-5.74 s (5.57-5.91 s with the settling as before, 5.73-6.04 s with the
-climb at 0.5 m/s^2 too, 8.01-8.57 s before the rise drove), touch-down <= 1.16 x, height <= 3.4 mm, max
-pitch 34.3 deg; run 0: RISE 1.6 s, DRIVE 0.24 s, LAND 0.95 s, hand-over 1.0 s, climb 1.55 s. Seed 7, runs
-0-3: 5.40-5.76 s. Before the rise drove (not re-measured since): seed 0 with the robot's mass x 0.9 /
-1.1: 8.18 / 8.06 s; steps of 0.10 / 0.13 m: 8.61 / 7.81 s (height +1.3 / -0.1 mm); a 0.08 m step failed
-(body contact in the climb; height +7 mm).
+lift to front touch-down 2.38 s (RISE 1.6 s driving, DRIVE 0.16 s, LAND 0.62 s; 2.81 s with LAND slow all
+the way, 5.19 s with DRIVE after a 2 s RISE on the spot); the front tyre >= 27.9 mm from the step's edge
+before the landing; front touch-down force 0.57 x the static wheel load; height +2.4 mm from the structure
+encoder; hand-over 0.9 s, nose up 0.24 deg, front force <= 1.20 x; climb 1.83 s (the rear lands ~7 cm
+from the face, meets it 0.56 s into the climb), the rear's contact with the step <= 1.42 x (pressed
+against the face), 1.05 x once its axle is over the edge; the front pair during the climb (~80 % of the
+weight and the push) <= 2.40 x; all four wheels on top 5.09 s after the first lift (5.62 s before LAND's
+fast part, the 5 cm drive gap and the 1.8 s hand-over; 8.13 s before the rise drove); max pitch 32.6 deg
+(the rise braking at its end). vsbot stepper-trials --runs 20 --seed 0: 20/20, 4.91-5.19 s (5.33-5.74 s
+before those three changes, 8.01-8.57 s before the rise drove), touch-down <= 1.65 x (the hand-over's
+front re-landing), height <= 3.8 mm, max pitch 33.0 deg; run 0: RISE 1.6 s, DRIVE 0.17 s, LAND 0.59 s,
+hand-over 0.9 s, climb 1.68 s. Before the rise drove (not re-measured since): seed 0 with the robot's mass
+x 0.9 / 1.1: 8.18 / 8.06 s; steps of 0.10 / 0.13 m: 8.61 / 7.81 s (height +1.3 / -0.1 mm); a 0.08 m step
+failed (body contact in the climb; height +7 mm).
 Tried and left: a lift clearance of 1 cm (LIFT_CLEARANCE_M with ``rise_clear_margin_m``): LAND 0.95 ->
 0.45 s, 20/20 in 5.27-5.64 s, touch-down <= 1.62 x, height <= 3.3 mm, but the operator's abort caught at
 the rise's end (tests/integration/test_stepper_firmware_over_can.py, TWO_WHEEL) then ended in body
@@ -107,9 +113,22 @@ of four. The climb's acceleration at 1.0 m/s^2: 5.56-5.91 s but one run of 20 ho
 the edge (off 0.73 s, landing at 4.1 x); its ``climb_ki_nm_per_m`` 200 (the torque against the face builds
 sooner): no clearer gain (5.53-5.91 s, touch-down 1.45 x); ``climb_approach_speed_mps`` 0.35: 2.2 x at one landing.
 
-Not solved: the time. The 4 s target from the first lift to four wheels on top is missed by 1.45 x: the
-rise (1.6 s + DRIVE 0.2-0.3 s), the landing (1 s), the hand-over (1.0 s) and the climb (~1.8 s) still run
-one after the other.
+Tried and left this round (vsbot stepper-trials, seed 0): LAND's fast part ending on its reference's
+balance pitch (not the gyro's pitch): 0.8 cm over the edge: LAND 0.41 s, but touch-down up to 2.89 x and
+heights +4.3-5.1 mm (four runs); 1.4 cm: heights +4.3-5.3 mm. The fast part down to 0.8 cm on the gyro's
+pitch: LAND 0.46 s, the tyre met the top at 1.46 x and the hand-over bounced (8.1 x, SAFE in two runs of
+four). ``drive_gap_m`` 0.05 with LAND slow all the way: three runs of four tipped (the rear met the face
+1.3 s after the touch-down, still heavy); with the fast part it passes. The hand-over's ramp in 1.6 s
+(overlap 0.8 s): 4.57-5.31 s but its front re-landing at up to 2.09 x (three runs of 20); that ramp
+warped to start slower (time ** 1.5): 3.1-3.3 x. The climb at 0.22 / 0.2 m/s: 4.57-5.31 / 4.73-5.00 s,
+but the rear hopped off the edge's corner (rear axle 2.3 cm above the top, 0.57 m/s) and re-landed at
+2.85 x (seed 0, run 0); slowing to 0.12 m/s once the pitch was down by half: still 2.65 x.
+
+Not solved: the time. The 4 s target from the first lift to four wheels on top is missed by 1.3 x: the
+rise (1.6 s + DRIVE 0.15-0.2 s), the landing (0.5-0.7 s), the hand-over (0.9 s) and the climb (1.6-1.9 s,
+of which 0.5-0.6 s drive to the face while the rear is still too heavy to climb it) run one after the
+other. The rear pair can climb only once the shear has put ~80 % of the weight on the front, ~1.4 s after
+the touch-down; a faster shear lifts the nose by reaction and the front re-lands harder.
 DRIVE was the balancer's slow position loop after a rise on the spot (2.2 s, mostly rolling back to the
 position reference the rise's creep had left behind); a braking law on the measured position overshot
 once that reference restarts at the robot (the rear tyre met the face while landing), hence DRIVE's law
@@ -163,7 +182,10 @@ class TraverseParams:
     swing_up: su.SwingUpParams
     model: StepperParams = NOMINAL
     standoff_gap_m: float = STANDOFF_GAP_M  # front tyre to the step face at the stand-off
-    drive_gap_m: float = 0.09  # rear tyre to the step face when the front is landed (then the climb's start)
+    # Rear tyre to the step face where DRIVE ends (LAND then creeps and the hand-over rolls back a little: the
+    # rear lands 4-9 cm from the face, 2-3 cm more once the climb starts). 0.09 m with LAND's fast part: the
+    # rear landed 9-13 cm from it and the climb's approach took 0.7-0.95 s.
+    drive_gap_m: float = 0.05
     # APPROACH: speed command from the distance, a speed PI on the rear axle, torque shared by both pairs.
     approach_speed_mps: float = 0.4
     approach_accel_mps2: float = 0.5
@@ -195,6 +217,17 @@ class TraverseParams:
     land_settled_rate_radps: float = 0.05
     land_settled_fall_radps: float = 0.2
     land_psi_rate_radps: float = -0.1
+    # LAND lowers the shear this fast first, while the balance pitch of its reference keeps the front tyre
+    # more than ``land_slow_clearance_m`` above the tallest step the lift is for (the lift's edge, see
+    # :meth:`land_slow_pitch_rad`): no step can be met there, so the detector is not armed yet; then at
+    # ``land_psi_rate_radps`` for the touch-down. SAFE's descent (stepper_controller) lands slowly all the way.
+    land_fast_psi_rate_radps: float = -0.3
+    # 1.5 cm: LAND 0.95 -> 0.52-0.66 s, touch-down <= 0.61 x. 0.8 cm: the tyre met the top still fast (1.46 x)
+    # and the hand-over's front bounced (up to 8 x, two SAFE in four runs).
+    land_slow_clearance_m: float = 0.015
+    # The reference at most 1 deg of balance pitch ahead of the gyro's pitch while fast (it lags the
+    # reference by ~2.5 deg at -0.3 rad/s).
+    land_fast_lead_rad: float = math.radians(1.0)
     land_speed_mps: float = 0.08  # creep forward while landing (lowering the shear alone moves the axle back)
     touch_rate_radps: float = -0.03
     touch_ticks: int = 10
@@ -206,7 +239,9 @@ class TraverseParams:
     # TOUCHED_DOWN (2 -> 4 with the front on the step): the CoG sheared forward to this fraction of the way
     # from the rear axle to the front one (horizontally), on a minimum-jerk ramp; 0.8 is the climb's.
     shift_fraction: float = 0.8
-    shift_duration_s: float = 2.0
+    # 1.8 s (2 s before): the front, a millimetre up while the shear accelerates, re-lands as the ramp turns,
+    # at <= 1.65 x the static wheel load in vsbot stepper-trials (20 runs, seed 0); 1.6 s: 2.09 x.
+    shift_duration_s: float = 1.8
     shift_settle_s: float = 0.0
     hold_fade_pitch_rad: float = 0.005  # the rear axle hold fades out as the nose rises by this much
     stance_ticks: int = 0  # the hand-over already ends at the climb's shear
@@ -215,9 +250,13 @@ class TraverseParams:
     # rear odometry): the rear tyre rolls up the face and over its edge.
     climb_fraction: float = 0.8
     climb_shear_s: float = 0.0  # a ramp to the climb's shear first (none: the hand-over went there)
-    climb_overlap_s: float = 1.0  # > 0: the climb drives this long before the hand-over's ramp ends (1.2: tips)
+    # > 0: the climb drives this long before the hand-over's ramp ends (half of it, as with the 2 s ramp and
+    # 1.0 s, where 1.2 s tipped a run in four: the rear meets the face still heavy).
+    climb_overlap_s: float = 0.9
     climb_psi_rate_radps: float = 0.5
     climb_psi_filter_s: float = 0.1  # the scheduled shear follows the pitch through this low-pass
+    # 0.2 m/s: 0.2 s sooner on top, but the rear hopped off the edge's corner and re-landed at 2.85 x (one run
+    # of 20; 2.65 x with 0.12 m/s once the pitch was down by half).
     climb_speed_mps: float = 0.15
     climb_contact_speed_mps: float = 0.15  # until the pitch has fallen by ``climbing_pitch_rad`` (0.1: -> 8.4 s)
     climbing_pitch_rad: float = math.radians(0.5)
@@ -258,6 +297,14 @@ class TraverseParams:
         """Rear axle at the stand-off: the front tyre ``standoff_gap_m`` short of the face."""
         m = self.model
         return self.step_face_x_m - m.wheelbase_m - m.wheel_radius_m - self.standoff_gap_m
+
+    @property
+    def land_slow_pitch_rad(self) -> float:
+        """LAND's fast lowering ends where the balance pitch puts the front tyre ``land_slow_clearance_m``
+        above the tallest step the lift is for (its edge ``rise_clear_margin_m`` below the lift height)."""
+        base = self.model.wheelbase_m
+        edge_m = base * math.sin(self.swing_up.target_pitch_rad) - self.rise_clear_margin_m
+        return math.asin(max(-1.0, min(1.0, (edge_m + self.land_slow_clearance_m) / base)))
 
     @property
     def drive_x_m(self) -> float:
@@ -301,6 +348,7 @@ class TraverseState(NamedTuple):
     touch_tick: int = -1
     touch_count: int = 0
     falling_ticks: int = 0  # LAND: ticks the pitch has been falling; the detector arms after arm_ticks
+    land_fast: bool = True  # LAND may still lower the shear fast (False: from the slow part on, and in SAFE)
     touch_pitch_sum_rad: float = 0.0  # gyro pitch, summed over the detection window
     touch_balance_sum_rad: float = 0.0  # the balance pitch of the measured shear, summed likewise
     psi_ref_rad: float = 0.0
@@ -465,7 +513,13 @@ def traverse_step(
         return state, TraverseOutput(out.front_nm, out.rear_nm, out.struct_nm, TraversePhase.DRIVE, False)
 
     if state.phase is TraversePhase.LAND:
-        rate = params.land_psi_rate_radps
+        # Fast while the gyro's pitch has the tyre above the slow zone; the reference leads the pitch by at most
+        # ``land_fast_lead_rad`` of balance pitch (the pitch lags it: on the reference alone the fast part ended
+        # with the tyre still 2.5 cm up).
+        slow_pitch = params.land_slow_pitch_rad
+        fast = state.land_fast and inputs.pitch_rad > slow_pitch
+        leading = balance_pitch_rad(model, state.psi_ref_rad, "rear") < slow_pitch - params.land_fast_lead_rad
+        rate = params.land_fast_psi_rate_radps if fast and not leading else params.land_psi_rate_radps
         psi_ref = max(state.psi_ref_rad + rate * dt_s, -model.struct_range_rad + model.struct_limit_switch_rad)
         lead = b.psi_kd_nm_per_radps / b.psi_kp_nm_per_rad * rate
         bal_inputs = bal.BalancerInputs(
@@ -478,8 +532,9 @@ def traverse_step(
         )
         balancer, out = bal.balancer_step(state.swing_up.balancer, bal_inputs, b, dt_s)
         state = state._replace(swing_up=state.swing_up._replace(balancer=balancer), psi_ref_rad=psi_ref)
-        falling = state.falling_ticks + (inputs.pitch_rate_radps < params.touch_rate_radps)
-        state = state._replace(falling_ticks=falling)
+        # Fast, the tyre is still above any step the lift is for: the detector is not armed yet.
+        falling = 0 if fast else state.falling_ticks + (inputs.pitch_rate_radps < params.touch_rate_radps)
+        state = state._replace(falling_ticks=falling, land_fast=fast)
         armed = falling >= params.arm_ticks  # the pitch must have come down first: not the balancer's overshoot
         if armed and inputs.pitch_rate_radps > params.touch_rate_radps:
             state = state._replace(
@@ -636,7 +691,8 @@ def traverse_step(
         total = params.speed_kp_nm_per_mps * error + params.speed_ki_nm_per_m * integral
         rear = front = _share(model, total, wheel_rate)
         state = state._replace(speed_ref_mps=speed_ref, speed_integral_m=integral)
-        if abs(params.on_top_advance_m - advanced) < 0.005 and abs(speed) < params.arrive_speed_mps:
+        levelled = elapsed >= params.level_duration_s  # the shear back midway: both pairs loaded
+        if abs(params.on_top_advance_m - advanced) < 0.005 and abs(speed) < params.arrive_speed_mps and levelled:
             x_front = r * (inputs.wheel_front_rad + inputs.psi_rad - inputs.pitch_rad)
             state = state._replace(on_top_held=True, hold_rear_x_m=x_abs, hold_front_x_m=x_front)
     struct = _four_wheel_struct(params, state, inputs, rear + front, psi_ref, rate)

@@ -129,7 +129,7 @@ def test_approaches_swings_up_drives_over_the_step_and_lands_the_front_wheels_so
     assert 0 < first[tr.TraversePhase.SWING_UP] < first[tr.TraversePhase.LAND]  # DRIVE may be skipped
     assert np.all(np.diff(phases) >= 0)  # the phases in order, none skipped back
     assert log[:, BODY].max() == 0.0  # no body contact with floor or step, all along
-    assert np.degrees(np.abs(log[:, PITCH])).max() < 36.0  # never tipped: 34.1 deg, the rise braking
+    assert np.degrees(np.abs(log[:, PITCH])).max() < 36.0  # never tipped: 32.6 deg, the rise braking
 
     # (1) Approach on four wheels to the stand-off: front tyre 0.18 m short of the face, both pairs down.
     approach = log[: first[tr.TraversePhase.SWING_UP]]
@@ -138,7 +138,7 @@ def test_approaches_swings_up_drives_over_the_step_and_lands_the_front_wheels_so
     assert abs(approach[-1, REAR_X] - standoff) < 0.025  # 2 cm tolerance
     # (2) + (3) Swing-up and drive: the front pair never touches the step's face or top before landing, and
     # its tyre stays 1 cm clear of the step's edge (the distance from the tyre's circle to the edge;
-    # measured 27.5 mm: the rise drives towards the step, its clearance law keeps 4 cm for the mission's
+    # measured 27.9 mm: the rise drives towards the step, its clearance law keeps 4 cm for the mission's
     # +-2 cm of face and the lag; 7.5 mm in vsbot stepper-trials' run 0, the face 1.8 cm nearer).
     before = slice(0, first[tr.TraversePhase.LAND])
     assert log[before, FS_N].max() == 0.0
@@ -149,7 +149,7 @@ def test_approaches_swings_up_drives_over_the_step_and_lands_the_front_wheels_so
     lifted = first[tr.TraversePhase.SWING_UP] + int(np.argmax(log[first[tr.TraversePhase.SWING_UP] :, FF_N] == 0.0))
     assert log[lifted + 100 : first[tr.TraversePhase.LAND], FF_N].max() == 0.0
     land = log[first[tr.TraversePhase.LAND]]
-    assert land[FRONT_X] > DEFAULT_TERRAIN.step_x_m + 0.04  # the front axle over the top (measured 7.4 cm) ...
+    assert land[FRONT_X] > DEFAULT_TERRAIN.step_x_m + 0.04  # the front axle over the top (measured 8.7 cm) ...
     assert log[rig.state.touch_tick - 1, FRONT_X] > DEFAULT_TERRAIN.step_x_m + 0.08  # ... and more at the touch
     assert land[REAR_X] < DEFAULT_TERRAIN.step_x_m - NOMINAL.wheel_radius_m  # the rear tyre short of it
 
@@ -159,16 +159,16 @@ def test_approaches_swings_up_drives_over_the_step_and_lands_the_front_wheels_so
     assert on_step.max() > 0.0 and log[touch - 50 : touch + 1, FS_N].max() > 0.0  # it touched just before
     assert log[first[tr.TraversePhase.LAND] : touch + 1, FF_N].max() == 0.0  # on top, not on the floor
     ratio = log[first[tr.TraversePhase.LAND] : touch + 1, FS_N].max() / static_n
-    assert ratio < 1.0  # measured 0.47 (seed 0): the target is <= 2
-    # The height from the structure encoder (the balance pitch of the measured shear): +2.1 mm (seed 0).
+    assert ratio < 1.0  # measured 0.57 (seed 0; 0.47 with LAND slow all the way): the target is <= 2
+    # The height from the structure encoder (the balance pitch of the measured shear): +2.4 mm (seed 0).
     # The gyro's integrated pitch drifts: +0.1 mm here, more in other seeds.
     assert abs(state.height_m - STEP_H_M) < 0.004
     assert abs(state.gyro_height_m - STEP_H_M) < 0.010
-    # Time from the first lift (the swing-up's hand-over) to the detected touch-down: 2.81 s (seed 0; RISE
-    # 1.6 s driving, DRIVE 0.22 s, LAND 1 s; 2.99 s with DRIVE 0.4 s, 5.19 s with DRIVE after a 2 s rise on
-    # the spot). The paper's 4 s are for the whole step.
+    # Time from the first lift (the swing-up's hand-over) to the detected touch-down: 2.38 s (seed 0; RISE
+    # 1.6 s driving, DRIVE 0.16 s, LAND 0.62 s with its fast first part; 2.81 s with LAND slow all the way,
+    # 5.19 s with DRIVE after a 2 s rise on the spot). The paper's 4 s are for the whole step.
     lift_to_touch_s = (state.touch_tick - state.lift_tick) * DT_S
-    assert 2.6 < lift_to_touch_s < 3.4
+    assert 2.1 < lift_to_touch_s < 2.8
 
 
 def test_touch_down_stays_soft_in_another_seed_with_the_bias_error_of_the_other_sign() -> None:
@@ -176,8 +176,8 @@ def test_touch_down_stays_soft_in_another_seed_with_the_bias_error_of_the_other_
     phases = log[:, PHASE].astype(int)
     land = int(np.argmax(phases == tr.TraversePhase.LAND.value))
     assert log[:, BODY].max() == 0.0 and log[:land, FS_N].max() == 0.0
-    assert log[land:, FS_N].max() / NOMINAL.static_wheel_load_n < 2.0  # measured 0.43, 0.2 s after the touch
-    assert abs(rig.state.height_m - STEP_H_M) < 0.004  # measured +2.3 mm
+    assert log[land:, FS_N].max() / NOMINAL.static_wheel_load_n < 2.0  # measured 0.58, 0.2 s after the touch
+    assert abs(rig.state.height_m - STEP_H_M) < 0.004  # measured +2.7 mm
 
 
 def all_four_on_top(log: np.ndarray) -> np.ndarray:
@@ -205,39 +205,42 @@ def test_the_whole_step_front_landed_cog_sheared_forward_rear_climbs_the_face_an
     assert np.all(np.diff(phases) >= 0) and phases[-1] == tr.TraversePhase.ON_TOP.value
     first = {p: int(np.argmax(phases == p.value)) for p in tr.TraversePhase}
     assert log[:, BODY].max() == 0.0  # no body contact with floor or step, all along
-    assert np.degrees(log[:, PITCH].max()) < 36.0  # never tipped (measured 34.1 deg, at the rise's end)
+    assert np.degrees(log[:, PITCH].max()) < 36.0  # never tipped (measured 32.6 deg, at the rise's end)
 
-    # 2 -> 4 astride the edge (1.0 s, then the climb drives while the shear finishes its 2 s ramp): the nose
+    # 2 -> 4 astride the edge (0.9 s, then the climb drives while the shear finishes its 1.8 s ramp): the nose
     # lifts a little while the shear moves the CoG forward (measured 0.24 deg) and the front pair takes the
-    # weight softly (its force peaks at 0.89 x the static wheel load).
+    # weight softly (its force peaks at 1.20 x the static wheel load; 0.89 x with the 2 s ramp).
     touch = state.touch_tick - 1
     handover = log[touch : first[tr.TraversePhase.CLIMB]]
     assert np.degrees(handover[:, PITCH].max() - log[touch, PITCH]) < 1.0
     assert handover[:, FS_N].max() / static_n < 1.5
-    # At its end four wheels are down astride the edge, the weight shared (measured >= 0.65 x front, 1.13 x
-    # rear: 1 s before the shear's ramp ends).
-    end_of_handover = log[first[tr.TraversePhase.CLIMB] - 100 : first[tr.TraversePhase.CLIMB]]
-    assert end_of_handover[:, FS_N].min() > 0.5 * static_n and end_of_handover[:, RF_N].min() > 0.6 * static_n
-    assert end_of_handover[:, FF_N].max() == 0.0 and end_of_handover[:, RS_N].max() == 0.0
+    # As the climb starts four wheels are down astride the edge, the weight shared: over its first 0.2 s
+    # (still driving towards the face) measured >= 0.85 x front, >= 0.77 x rear. (The front, a millimetre
+    # up while the shear accelerates, re-lands as the ramp turns, ~0.9 s after the touch: with the 1.8 s
+    # ramp that is the climb's start, so the 0.1 s before it are no longer all four down.)
+    start_of_climb = log[first[tr.TraversePhase.CLIMB] : first[tr.TraversePhase.CLIMB] + 200]
+    assert start_of_climb[:, FS_N].min() > 0.5 * static_n and start_of_climb[:, RF_N].min() > 0.6 * static_n
+    assert start_of_climb[:, FF_N].max() == 0.0 and start_of_climb[:, RS_N].max() == 0.0
 
-    # The climb (1.84 s: the rear tyre lands ~8 cm from the face; 0.25 m/s, reached at 0.75 m/s^2, until
-    # 5 cm from the mission's face): the rear tyre rolls up the face and over its edge; its contact with the
-    # step (face, edge, top) peaks at 1.42 x the static wheel load (pressed against the face by the front
-    # pair's push), 1.05 x once its axle is over the edge (its landing on top); the front pair, carrying
-    # ~80 % of the weight and pushing, at 2.47 x.
+    # The climb (1.83 s: the rear tyre lands ~7 cm from the face and meets it 0.56 s into the climb; 0.25 m/s,
+    # reached at 0.75 m/s^2, until 5 cm from the mission's face): the rear tyre rolls up the face and over its
+    # edge; its contact with the step (face, edge, top) peaks at 1.42 x the static wheel load (pressed against
+    # the face by the front pair's push), 1.05 x once its axle is over the edge (its landing on top); the
+    # front pair, carrying ~80 % of the weight and pushing, at 2.40 x.
     climb = log[first[tr.TraversePhase.CLIMB] :]
     assert climb[:, RS_N].max() / static_n < 2.0
     assert climb[:, FS_N].max() / static_n < 2.7
     over_the_edge = log[:, REAR_X] > DEFAULT_TERRAIN.step_x_m - 0.005
     assert log[over_the_edge, RS_N].max() / static_n < 1.5
 
-    # All four on top: 5.62 s after the first lift (seed 0; 5.91 s with the climb's acceleration at
-    # 0.5 m/s^2 and DRIVE 0.4 s, 8.13 s with DRIVE after the rise). Over the 4 s target.
+    # All four on top: 5.09 s after the first lift (seed 0; 5.62 s with LAND slow all the way, the rear
+    # landing 9 cm from the face and the 2 s hand-over ramp; 8.13 s with DRIVE after the rise). Over the 4 s
+    # target.
     on_top = all_four_on_top(log)
     assert on_top[-1000:].all()
     lift_to_top_s = (int(np.argmax(on_top)) + 1 - state.lift_tick) * DT_S
-    assert lift_to_top_s < 6.2
+    assert lift_to_top_s < 5.6
     end = log[-500:]
     assert end[:, FS_N].min() > 0.6 * static_n and end[:, RS_N].min() > 0.6 * static_n  # 66 N / 66 N
     assert np.abs(np.degrees(end[:, PITCH])).max() < 0.5 and np.ptp(end[:, REAR_X]) < 0.002
-    assert abs(state.height_m - STEP_H_M) < 0.004  # measured +2.1 mm
+    assert abs(state.height_m - STEP_H_M) < 0.004  # measured +2.4 mm
