@@ -313,6 +313,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("vsbot: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader went away (`vsbot replay ... | head`): stop quietly, as the shell's own tools do; the
+        # interpreter's final flush of stdout would raise again, so stdout goes to /dev/null first
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141  # 128 + SIGPIPE, what a shell reports for a tool killed by the broken pipe
 
 
 if __name__ == "__main__":

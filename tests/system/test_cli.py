@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import json
 import re
+import subprocess
+import sys
 
 import pytest
 
-from tests.conftest import run_vsbot
+from tests.conftest import REPO_ROOT, run_vsbot
 
 SUBCOMMANDS = {
     "can": ["busload"], "bench": ["bus", "loop", "replay", "telemetry"],
@@ -103,3 +105,15 @@ def test_bench_bus_json_reports_measured_figures() -> None:
     assert report["pingpong_p50_us"] <= report["pingpong_p99_us"]
     assert report["ratio_vs_peer"] == pytest.approx(report["pingpong_per_s"] / report["peer_pingpong_per_s"])
     assert len(report["runs"]["pingpong"]) == 1 and report["runs"]["pingpong"][0]["lost"] == 0
+
+
+def test_a_reader_that_goes_away_ends_the_command_quietly() -> None:
+    # `vsbot replay RUN | head`: the pipe's reader is gone before vsbot writes (closed here at once)
+    process = subprocess.Popen(
+        [sys.executable, "-m", "vsbot", "can", "busload", "--vehicle", "wmr"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=REPO_ROOT,
+    )  # fmt: skip
+    process.stdout.close()
+    stderr = process.stderr.read().decode()
+    assert process.wait(timeout=60) == 141, stderr
+    assert "Traceback" not in stderr and "BrokenPipeError" not in stderr

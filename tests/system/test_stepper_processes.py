@@ -26,6 +26,26 @@ def test_up_passes_the_step_as_two_processes_and_stops_both(tmp_path) -> None:
     assert json.loads((run_dir / "run.json").read_text())["result"] == "on top"
 
 
+@pytest.mark.slow
+def test_up_ends_a_run_the_robot_spends_in_safe_with_the_reason(tmp_path) -> None:
+    # The step's face 0.15 m nearer than the traverse was told: the robot meets it while approaching on four
+    # wheels, its pitch leaves the floor's and the supervisor goes to SAFE (measured at tick 4634). Before,
+    # vsbot up waited its 600 s for a firmware that kept running in SAFE.
+    bus = f"zenoh:tcp/127.0.0.1:{free_port()}"
+    result = run_vsbot(
+        "up", "--vehicle", "stepper", "--no-mavlink", "--step-x", "0.6", "--bus", bus, "--runs", str(tmp_path),
+        timeout=120,
+    )  # fmt: skip
+    assert result.returncode == 2, result.stdout[-2000:] + result.stderr[-2000:]
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "did not end on top of the step (SAFE: pitch off the ground's" in lines[0]
+    (run_dir,) = tmp_path.iterdir()
+    firmware = json.loads((run_dir / "firmware.json").read_text())
+    assert firmware["stopped_by"] == "safe" and firmware["mode"] == "SAFE"
+    assert json.loads((run_dir / "metrics.json").read_text())["result"] == "failed"
+    assert json.loads((run_dir / "run.json").read_text())["result"] == "failed"
+
+
 @pytest.mark.parametrize(
     ("traverse", "reason"),
     [("0.75,0", "step height 0 m"), ("0.75,nan", "step height nan m"), ("0.75,0.4", "up to 0.247 m"),

@@ -14,6 +14,7 @@ from plant_sim.stepper_model import DEFAULT_BODY, DEFAULT_TERRAIN
 from vsbot import run_folder
 from vsbot.commands.errors import UserError, positive_int
 from vsbot.commands.wmr import RUNS_DIR, new_run_dir
+from vsbot.stepper_launch import SAFE_END_NO_LINK_S, SAFE_END_S, LaunchTraverse
 
 
 def cmd_stepper_trials(args: argparse.Namespace) -> int:
@@ -123,7 +124,8 @@ def add_stepper_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument(
         "--traverse", default=None, metavar="FACE_M[,HEIGHT_M]",
         help="firmware: pass the step whose face is FACE_M ahead of the front tyre (height detected unless "
-        "given) as soon as the gyro bias is learnt, then stop 1 s after all four wheels are on top",
+        "given) as soon as the gyro bias is learnt, once; stop 1 s after all four wheels are on top, or after 5 s "
+        "in SAFE unless an operator resets it (1 s with --no-mavlink)",
     )  # fmt: skip
 
 
@@ -200,18 +202,15 @@ def cmd_stepper_firmware(args: argparse.Namespace) -> int:
         node.armed = request is not None  # a launch-time traverse is armed at launch, as a wmr scenario
     armed_at_start = node.armed  # for firmware_config.json (vsbot replay starts the node so)
     stop = _stop_on_signals()
-    hold_ticks = round(1.0 / node.timing.period_s)
-    on_top_tick: list[int] = []
+    safe_end_s = SAFE_END_S if mavlink is not None else SAFE_END_NO_LINK_S
+    launch = LaunchTraverse(request, node.timing.period_s, safe_end_s=safe_end_s) if request else None
 
     def check_traverse() -> None:
-        state = node.state
-        if state.traverse is None and not state.safe and node.last_tick >= 0:
-            node.request_traverse(request)  # refused until the gyro bias is learnt, then queued
-        if state.traverse is not None and state.traverse.on_top_held and not on_top_tick:
-            on_top_tick.append(node.last_tick)
-            print(f"firmware stepper: all four wheels on top at tick {node.last_tick}", flush=True)
-        if on_top_tick and node.last_tick >= on_top_tick[0] + hold_ticks:
+        assert launch is not None
+        if launch.after_tick(node):
             stop.set()
+        while launch.messages:
+            print(f"firmware stepper: {launch.messages.pop(0)}", flush=True)
 
     try:
         bus = open_bus(args.bus, channel=args.channel)
@@ -244,8 +243,8 @@ def cmd_stepper_firmware(args: argparse.Namespace) -> int:
             mavlink.close()
         if tlog is not None:
             tlog.close()
-    if on_top_tick and stats.stopped_by == "stopped":
-        stats.stopped_by = "on top"
+    if launch is not None and launch.stopped_by is not None and stats.stopped_by == "stopped":
+        stats.stopped_by = launch.stopped_by  # "on top" or "safe"
     if args.out:
         # what vsbot replay rebuilds the firmware from, first: telemetry.rrd takes long after a long run
         run_folder.write_stepper_firmware_records(
@@ -272,6 +271,7 @@ def _write_stepper_firmware_records(args, node, recording, stats, publisher) -> 
         "mode": node.mode.name,
         "phase": traverse.phase.name if traverse is not None else None,
         "detected_height_m": traverse.height_m if traverse is not None else None,
+        "safe_reason": node.state.safe_reason if node.state.safe else None,
         "events": node.events,
     }
     if publisher is not None:
@@ -370,7 +370,8 @@ def cmd_stepper_up(args: argparse.Namespace) -> int:
     )
     print(json.dumps(summary, indent=2), flush=True)
     if result != "on top":
-        raise UserError(f"vsbot up: the stepper did not end on top of the step ({fw.get('phase')}); see {run_dir}")
+        why = f"SAFE: {fw['safe_reason']}" if fw.get("safe_reason") else fw.get("phase")
+        raise UserError(f"vsbot up: the stepper did not end on top of the step ({why}); see {run_dir}")
     return 0
 
 
