@@ -14,6 +14,7 @@ from collections.abc import Callable, Sequence
 
 from protocol.bus import BusOpenError, BusSpecError
 from protocol.codec import VEHICLES
+from vsbot.child_process import end_with_parent
 from vsbot.commands import demo as demo_commands
 from vsbot.commands import gcs as gcs_commands
 from vsbot.commands import replay as replay_commands
@@ -303,6 +304,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    end_with_parent()  # a child of vsbot up (or another vsbot) stops when that parent dies
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

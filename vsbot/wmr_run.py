@@ -18,7 +18,7 @@ import numpy as np
 from firmware.core.trajectory import paper_trajectory, waypoint_trajectory
 from firmware.wmr_node import WmrFirmwareNode
 from plant_sim.wmr_plant import WmrPlant
-from vsbot import wmr_cases, wmr_records
+from vsbot import child_process, wmr_cases, wmr_records
 from vsbot.wmr_cases import WmrCase
 from vsbot.wmr_lockstep import run_lockstep
 
@@ -128,10 +128,10 @@ def run_processes(
     common += ["--seed", str(case.seed), "--ticks", str(ticks), "--out", str(out_dir)]
     command = [sys.executable, "-m", "vsbot"]
     start = time.perf_counter()
-    firmware = subprocess.Popen(
+    firmware = child_process.popen(
         [*command, "firmware", *common, "--no-mavlink"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
-    plant = subprocess.Popen(
+    plant = child_process.popen(
         [*command, "plant", "--lockstep", *common], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
     try:

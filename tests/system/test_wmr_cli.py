@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import json
+import os
 import signal
 import socket
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import can
 import pytest
@@ -158,3 +160,58 @@ def test_up_without_a_scenario_serves_ground_stations_until_ctrl_c(tmp_path) -> 
     (run_dir,) = list((tmp_path / "runs").iterdir())
     assert json.loads((run_dir / "run.json").read_text())["result"] == "stopped"
     assert (run_dir / "can.blf").is_file() and (run_dir / "mavlink.tlog").is_file()
+
+
+def _children(pid: int) -> list[int]:
+    """The live processes whose parent is ``pid`` (Linux /proc)."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            fields = stat[stat.rindex(")") + 2 :].split()  # after "pid (comm) ": state, ppid, ...
+            if int(fields[1]) == pid and fields[0] != "Z":
+                found.append(int(entry.name))
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat[stat.rindex(")") + 2] != "Z"
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_plant_and_firmware_end_when_vsbot_up_is_killed(tmp_path) -> None:
+    # SIGKILL leaves vsbot up no chance to stop its children: before, the real-time plant kept a core busy
+    zenoh = f"zenoh:tcp/127.0.0.1:{free_port()}"
+    up = subprocess.Popen(
+        [sys.executable, "-m", "vsbot", "up", "--vehicle", "wmr", "--scenario", "paper", "--realtime",
+         "--no-mavlink", "--bus", zenoh, "--runs", str(tmp_path)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    children: list[int] = []
+    try:
+        deadline = time.monotonic() + 30
+        while len(children) < 2 and time.monotonic() < deadline:
+            time.sleep(0.1)
+            children = _children(up.pid)
+        assert len(children) == 2, f"vsbot up started {children}"
+        time.sleep(1.0)  # both running
+        up.kill()
+        up.wait()
+        deadline = time.monotonic() + 15
+        while any(_alive(pid) for pid in children) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not any(_alive(pid) for pid in children), "a child outlived its vsbot up"
+    finally:
+        if up.poll() is None:
+            up.kill()
+            up.wait()
+        for pid in children:
+            if _alive(pid):
+                os.kill(pid, signal.SIGKILL)

@@ -27,6 +27,7 @@ from pathlib import Path
 
 from protocol import telemetry as tm
 from protocol.zenoh_session import open_session
+from vsbot import child_process
 from vsbot.bench.bus_bench import BenchError, free_port
 
 
@@ -34,11 +35,11 @@ def _run(ticks: int, rate_hz: float, endpoint: str, out: Path, count: Callable[[
     common = ["--vehicle", "wmr", "--scenario", "paper", "--bus", f"zenoh:{endpoint}", "--channel", "bench-tm"]
     common += ["--ticks", str(ticks), "--out", str(out)]
     command = [sys.executable, "-m", "vsbot"]
-    firmware = subprocess.Popen(
+    firmware = child_process.popen(
         [*command, "firmware", *common, "--no-mavlink", "--telemetry-rate", str(rate_hz)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
-    plant = subprocess.Popen(
+    plant = child_process.popen(
         [*command, "plant", "--realtime", *common], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
     before = count()

@@ -11,7 +11,7 @@ from pathlib import Path
 
 # plain dataclasses; the plant itself (MuJoCo) is imported only by the commands that run it
 from plant_sim.stepper_model import DEFAULT_BODY, DEFAULT_TERRAIN
-from vsbot import run_folder
+from vsbot import child_process, run_folder
 from vsbot.commands.errors import UserError, positive_int
 from vsbot.commands.wmr import RUNS_DIR, new_run_dir
 from vsbot.stepper_launch import SAFE_END_NO_LINK_S, SAFE_END_S, LaunchTraverse
@@ -335,8 +335,8 @@ def cmd_stepper_up(args: argparse.Namespace) -> int:
     command = [sys.executable, "-m", "vsbot"]
     started = time.monotonic()
     firmware_args = [*common, "--traverse", traverse, "--out", str(run_dir), *_mavlink_forward(args)]
-    firmware = subprocess.Popen([*command, "firmware", *firmware_args])
-    plant = subprocess.Popen([*command, "plant", mode, *common, "--out", str(run_dir)])
+    firmware = child_process.popen([*command, "firmware", *firmware_args])
+    plant = child_process.popen([*command, "plant", mode, *common, "--out", str(run_dir)])
     try:
         firmware_code = firmware.wait(timeout=MAX_UP_S)
     except KeyboardInterrupt:

@@ -15,7 +15,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from protocol.bus import DEFAULT_BUS_SPEC, SPEC_HELP, open_bus
-from vsbot import run_folder, wmr_cases, wmr_records, wmr_run
+from vsbot import child_process, run_folder, wmr_cases, wmr_records, wmr_run
 from vsbot.commands.errors import UserError
 from vsbot.wmr_lockstep import LOCKSTEP_BUS, VIRTUAL_BUS
 
@@ -481,8 +481,8 @@ def start_stack(args: argparse.Namespace, case: wmr_cases.WmrCase, run_dir: Path
     if getattr(args, "waypoints", None):
         common += ["--waypoints", args.waypoints]
     command = [sys.executable, "-m", "vsbot"]
-    firmware = subprocess.Popen([*command, "firmware", *common, *_mavlink_forward(args)])
-    plant = subprocess.Popen([*command, "plant", "--realtime" if realtime else "--lockstep", *common])
+    firmware = child_process.popen([*command, "firmware", *common, *_mavlink_forward(args)])
+    plant = child_process.popen([*command, "plant", "--realtime" if realtime else "--lockstep", *common])
     return plant, firmware
 
 
