@@ -89,11 +89,51 @@ class TraverseRequest(NamedTuple):
     height_m: float | None = None
 
 
-def max_step_height_m(model: StepperParams = NOMINAL) -> float:
-    """The highest step the geometry passes: balanced on the rear wheels at the largest shear short of the
-    limit switch (less the balancer's margin), the front tyre's bottom B sin(pitch) up, less the clearance."""
+# The step heights the traverse has passed in closed loop (vsbot stepper-trials, seed 0, runs 0-2 a height,
+# the traverse of 61b7f32). Height left to be detected (the trials' way): 0.04 m passed but the height came
+# out +10-17 mm off, 0.06 m failed one run of three, 0.08 m two of three (SAFE: tipped in the hand-over),
+# 0.10 m passed 3/3 (height <= 3.6 mm off; one touch-down 4.4 x), 0.12 m 20/20, 0.14 m failed 3/3 (the lift
+# is for UNKNOWN_HEIGHT_LIFT_M). Height given: 0.08 m passed 3/3 (one touch-down 4.0 x), 0.14 m 3/3, 0.16 m
+# and 0.20 m failed every run (SAFE: the higher rise overshot past 44 deg of pitch). A low step fails since
+# LAND comes down from the 0.12 m lift slowly and long (the touch-down detector, tuned on 0.12 m, then reads
+# the wrong pause) and a high one since the rise to its higher pitch overshoots: the range accepted is the
+# range that passed, not the geometry's (geometry_max_step_height_m).
+MIN_STEP_HEIGHT_M = 0.10
+MAX_GIVEN_STEP_HEIGHT_M = 0.14  # with the height from the mission
+MAX_DETECTED_STEP_HEIGHT_M = UNKNOWN_HEIGHT_LIFT_M  # with the height left to be detected: what the lift is for
+
+
+def geometry_max_step_height_m(model: StepperParams = NOMINAL) -> float:
+    """The highest step the geometry could lift the front over: balanced on the rear wheels at the largest
+    shear short of the limit switch (less the balancer's margin), the front tyre's bottom B sin(pitch) up,
+    less the clearance (0.247 m for the nominal robot). The traverse has not passed steps that high."""
     psi = model.struct_range_rad - model.struct_limit_switch_rad - SHEAR_MARGIN_RAD
     return model.wheelbase_m * math.sin(balance_pitch_rad(model, psi, "rear")) - LIFT_CLEARANCE_M
+
+
+def step_height_range_m(model: StepperParams = NOMINAL, detected: bool = False) -> tuple[float, float]:
+    """(lowest, highest) step [m] the traverse passes: with the height given, or ``detected`` from the
+    encoders (the lift then is for the tallest, UNKNOWN_HEIGHT_LIFT_M); never above the geometry's limit."""
+    high = MAX_DETECTED_STEP_HEIGHT_M if detected else MAX_GIVEN_STEP_HEIGHT_M
+    return MIN_STEP_HEIGHT_M, min(high, geometry_max_step_height_m(model))
+
+
+def max_step_height_m(model: StepperParams = NOMINAL) -> float:
+    """The highest step [m] the traverse passes with its height given (see :func:`step_height_range_m`)."""
+    return step_height_range_m(model)[1]
+
+
+def step_height_refusal(height_m: float, model: StepperParams = NOMINAL, detected: bool = False) -> str | None:
+    """Why a step ``height_m`` high is refused (None: accepted); ``detected``: its height left to the encoders."""
+    low, high = step_height_range_m(model, detected)
+    if math.isfinite(height_m) and low <= height_m <= high:
+        return None
+    how = "detected" if detected else "given"
+    return (
+        f"step height {height_m:g} m: the traverse passes steps from {low:.3f} up to {high:.3f} m (height {how}; "
+        f"the geometry alone would lift the front up to {geometry_max_step_height_m(model):.3f} m, but lower and "
+        "higher steps failed in closed loop)"
+    )
 
 
 def traverse_refusal(
@@ -114,9 +154,9 @@ def traverse_refusal(
         span = f"{MIN_FACE_AHEAD_M:g} to {MAX_FACE_AHEAD_M:g} m"
         return f"step face distance {face:g} m: give {span} ahead of the front tyre"
     if height is not None:
-        limit = max_step_height_m(model)
-        if not (math.isfinite(height) and 0.0 < height <= limit):
-            return f"step height {height:g} m: the geometry passes steps above 0 up to {limit:.3f} m"
+        refusal = step_height_refusal(height, model)
+        if refusal is not None:
+            return refusal
     if not state.started or not att.bias_learnt(state.attitude, attitude_params):
         seconds = attitude_params.bias_window_ticks / 1000.0
         return f"gyro bias not learnt yet: let the robot stand still on four wheels for {seconds:g} s"

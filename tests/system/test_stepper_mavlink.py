@@ -43,7 +43,7 @@ def test_refusals_name_the_reason_and_leave_the_robot_in_hold(stepper: VehicleSt
     assert ack.result == MAV_RESULT_DENIED and "param2 (step height)" in "".join(texts)
     assert stepper.gcs("arm").returncode == 0
     ack, texts = command(link, MAV_CMD_STEP_TRAVERSE, 0.75, 0.4)
-    assert ack.result == MAV_RESULT_DENIED and "up to 0.247 m" in "".join(texts)
+    assert ack.result == MAV_RESULT_DENIED and "from 0.100 up to 0.140 m" in "".join(texts)
     ack, texts = command(link, MAV_CMD_STEP_TRAVERSE, 0.05, -1)
     assert ack.result == MAV_RESULT_DENIED and "step face distance 0.05 m" in "".join(texts)
     result = stepper.gcs("traverse", "0.75", "--height", "0")

@@ -42,11 +42,45 @@ def test_the_counters_unwrap_across_their_16_bit_wrap() -> None:
     assert state.psi_rad == pytest.approx((65010 - 65536) * NOMINAL.struct_rad_per_count)
 
 
-def test_the_max_step_height_is_the_geometrys() -> None:
+def test_the_geometrys_max_step_height_is_the_shears_lift() -> None:
     psi = NOMINAL.struct_range_rad - NOMINAL.struct_limit_switch_rad - ctl.SHEAR_MARGIN_RAD
     expected = NOMINAL.wheelbase_m * math.sin(balance_pitch_rad(NOMINAL, psi, "rear")) - ctl.LIFT_CLEARANCE_M
-    assert ctl.max_step_height_m() == pytest.approx(expected)
-    assert 1.2 * NOMINAL.wheel_radius_m < ctl.max_step_height_m() < NOMINAL.wheelbase_m
+    assert ctl.geometry_max_step_height_m() == pytest.approx(expected)
+    assert 1.2 * NOMINAL.wheel_radius_m < ctl.geometry_max_step_height_m() < NOMINAL.wheelbase_m
+
+
+@pytest.mark.parametrize(
+    ("height_m", "detected", "accepted"),
+    [
+        # Accepted: the trials' 0.12 m step, detected (tests/integration/test_stepper_traverse.py passes it,
+        # vsbot stepper-trials 20/20), and the ends of the ranges that passed in closed loop (0.10 m detected:
+        # 3/3; 0.14 m given: 3/3).
+        (0.12, True, True),
+        (0.10, True, True),
+        (0.12, False, True),
+        (0.14, False, True),
+        # Refused: what failed (0.08 m detected: two runs of three; 0.14 m detected: 3/3, the lift is for
+        # 0.12 m; 0.16 m given: 3/3) and what the geometry alone would still lift (0.247 m).
+        (0.08, True, False),
+        (0.099, False, False),
+        (0.121, True, False),
+        (0.141, False, False),
+        (0.16, False, False),
+        (0.24, False, False),
+    ],
+)
+def test_only_the_step_heights_that_passed_in_closed_loop_are_accepted(
+    height_m: float, detected: bool, accepted: bool
+) -> None:
+    refusal = ctl.step_height_refusal(height_m, detected=detected)
+    assert (refusal is None) is accepted
+    if not accepted:
+        low, high = ctl.step_height_range_m(detected=detected)
+        assert f"passes steps from {low:.3f} up to {high:.3f} m" in refusal
+    assert ctl.max_step_height_m() == ctl.MAX_GIVEN_STEP_HEIGHT_M < ctl.geometry_max_step_height_m()
+    assert ctl.traverse_refusal(_ready_state(), ctl.TraverseRequest(0.75, height_m)) == (
+        None if ctl.step_height_refusal(height_m) is None else ctl.step_height_refusal(height_m)
+    )
 
 
 @pytest.mark.parametrize(
@@ -55,7 +89,8 @@ def test_the_max_step_height_is_the_geometrys() -> None:
         (ctl.TraverseRequest(0.75, 0.0), "step height 0 m"),
         (ctl.TraverseRequest(0.75, math.nan), "step height nan m"),
         (ctl.TraverseRequest(0.75, -0.1), "step height -0.1 m"),
-        (ctl.TraverseRequest(0.75, 0.30), "the geometry passes steps above 0 up to 0.247 m"),
+        (ctl.TraverseRequest(0.75, 0.30), "the traverse passes steps from 0.100 up to 0.140 m"),
+        (ctl.TraverseRequest(0.75, 0.05), "the traverse passes steps from 0.100 up to 0.140 m"),
         (ctl.TraverseRequest(0.1, 0.12), "step face distance 0.1 m"),
         (ctl.TraverseRequest(math.inf, 0.12), "step face distance inf m"),
     ],

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -18,12 +17,12 @@ from vsbot.stepper_launch import SAFE_END_NO_LINK_S, SAFE_END_S, LaunchTraverse
 
 
 def cmd_stepper_trials(args: argparse.Namespace) -> int:
-    from firmware.core.stepper_controller import max_step_height_m
+    from firmware.core.stepper_controller import step_height_refusal
     from vsbot import stepper_trials as st
 
-    limit = max_step_height_m()
-    if not (math.isfinite(args.height) and 0.0 < args.height <= limit):
-        raise UserError(f"--height {args.height!r} m: the stepper passes steps above 0 up to {limit:.3f} m")
+    refusal = step_height_refusal(args.height, detected=True)  # the trials leave the height to be detected
+    if refusal is not None:
+        raise UserError(f"--height {args.height!r} m: {refusal}")
     if args.out is not None:
         out = args.out
         out.mkdir(parents=True, exist_ok=True)
