@@ -20,6 +20,7 @@ applied at tick boundaries (the MAVLink services call in between two control ste
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 from firmware.core import stepper_controller as ctl
@@ -193,7 +194,15 @@ class StepperVehicle:
         self._mission_state = MISSION_STATE_NOT_STARTED if items else MISSION_STATE_NO_MISSION
 
     def params_changed(self, values: dict[str, float]) -> None:
-        """The stepper's controller takes no parameters from the table yet (its gains are in firmware.core)."""
+        """The failsafe timing (FS_*) into the node; the ORIG_* origin is the MAVLink service's. The
+        balancer's and the traverse's constants are the firmware's own (firmware.core), not parameters."""
+        self._record("params_changed", tuple(sorted(values.items())))
+        self.node.timing = dataclasses.replace(
+            self.node.timing,
+            sensor_timeout_s=values["FS_SENSOR_TO"],
+            lockstep_sensor_timeout_s=values["FS_LOCK_TO"],
+            sensor_fault_ticks=round(values["FS_SENSOR_TICKS"]),
+        )
 
     def command(self, command: int, params: Sequence[float]) -> str | None:
         """A vehicle-specific command (one of :attr:`commands`): None when accepted, else the reason."""

@@ -10,6 +10,10 @@ tracker, ``KAN_`` the Kanayama baseline, ``CTL_`` the choice of tracker and torq
 generator and missions, ``FS_`` failsafes, ``ORIG_`` the local tangent plane's origin. Names are never
 reused: a retired parameter stays listed with ``retired=True`` and is neither sent nor accepted.
 
+Each vehicle lists only the parameters it uses: the stepper its failsafe timing (``FS_``: the silence or the
+stale ticks before SAFE) and the map origin (``ORIG_``); its balancer and traverse constants are the
+firmware's own (firmware/core/stepper_params.py and the traverse), not tunable over the link.
+
 The origin's latitude and longitude are float32 too, which rounds them to about half a metre; that rounded
 origin is the one in force on both sides of the link (the vehicle converts with the value it echoes), so
 positions stay consistent, only the absolute geodetic placement carries the rounding.
@@ -72,23 +76,47 @@ PARAMS: tuple[ParamSpec, ...] = (
         integer=True,
         vehicles=("wmr",),
     ),
-    ParamSpec("CTL_TRQ_MAX", 10.0, 0.1, 10.0, "N m", "wheel torque limit the firmware commands"),
+    ParamSpec("CTL_TRQ_MAX", 10.0, 0.1, 10.0, "N m", "wheel torque limit the firmware commands", vehicles=("wmr",)),
     ParamSpec("KAN_KX", 10.0, 0.0, 1000.0, "1/s", "Kanayama K_x (longitudinal)", vehicles=("wmr",)),
     ParamSpec("KAN_KY", 64.0, 0.0, 10000.0, "1/m^2", "Kanayama K_y (lateral)", vehicles=("wmr",)),
     ParamSpec("KAN_KTH", 16.0, 0.0, 1000.0, "1/m", "Kanayama K_theta (heading)", vehicles=("wmr",)),
     ParamSpec("KAN_KV", 50.0, 0.1, 1000.0, "1/s", "Kanayama velocity loop bandwidth K_v", vehicles=("wmr",)),
-    ParamSpec("NAV_V_MAX", 0.5, 0.01, 1.0, "m/s", "path generator: speed limit (missions start at this speed)"),
-    ParamSpec("NAV_A_MAX", 0.5, 0.01, 2.0, "m/s^2", "path generator: acceleration limit"),
-    ParamSpec("NAV_W_MAX", 1.0, 0.01, 3.0, "rad/s", "path generator: turn rate limit"),
-    ParamSpec("NAV_DW_MAX", 2.0, 0.01, 10.0, "rad/s^2", "path generator: turn rate change limit"),
-    ParamSpec("NAV_JERK_MAX", 1.0, 0.01, 10.0, "m/s^3", "path generator: jerk limit"),
-    ParamSpec("NAV_DDW_MAX", 4.0, 0.01, 40.0, "rad/s^3", "path generator: angular jerk limit"),
-    ParamSpec("NAV_CORNER_TOL", 0.1, 0.005, 5.0, "m", "path generator: how far a cut corner may pass a waypoint"),
-    ParamSpec("NAV_ACC_RAD", 0.2, 0.01, 100.0, "m", "waypoint acceptance radius when the item gives none"),
-    ParamSpec("FS_SENSOR_TO", 0.25, 0.01, 5.0, "s", "real time: silence of the sensor frames before FAILSAFE"),
-    ParamSpec("FS_LOCK_TO", 0.5, 0.05, 10.0, "s", "lockstep: silence of the sensor frames before FAILSAFE"),
     ParamSpec(
-        "FS_SENSOR_TICKS", 20.0, 1.0, 1000.0, "ticks", "ticks with stale sensor frames before FAILSAFE", integer=True
+        "NAV_V_MAX",
+        0.5,
+        0.01,
+        1.0,
+        "m/s",
+        "path generator: speed limit (missions start at this speed)",
+        vehicles=("wmr",),
+    ),
+    ParamSpec("NAV_A_MAX", 0.5, 0.01, 2.0, "m/s^2", "path generator: acceleration limit", vehicles=("wmr",)),
+    ParamSpec("NAV_W_MAX", 1.0, 0.01, 3.0, "rad/s", "path generator: turn rate limit", vehicles=("wmr",)),
+    ParamSpec("NAV_DW_MAX", 2.0, 0.01, 10.0, "rad/s^2", "path generator: turn rate change limit", vehicles=("wmr",)),
+    ParamSpec("NAV_JERK_MAX", 1.0, 0.01, 10.0, "m/s^3", "path generator: jerk limit", vehicles=("wmr",)),
+    ParamSpec("NAV_DDW_MAX", 4.0, 0.01, 40.0, "rad/s^3", "path generator: angular jerk limit", vehicles=("wmr",)),
+    ParamSpec(
+        "NAV_CORNER_TOL",
+        0.1,
+        0.005,
+        5.0,
+        "m",
+        "path generator: how far a cut corner may pass a waypoint",
+        vehicles=("wmr",),
+    ),
+    ParamSpec(
+        "NAV_ACC_RAD", 0.2, 0.01, 100.0, "m", "waypoint acceptance radius when the item gives none", vehicles=("wmr",)
+    ),
+    ParamSpec("FS_SENSOR_TO", 0.25, 0.01, 5.0, "s", "real time: silence of the sensor frames before FAILSAFE/SAFE"),
+    ParamSpec("FS_LOCK_TO", 0.5, 0.05, 10.0, "s", "lockstep: silence of the sensor frames before FAILSAFE/SAFE"),
+    ParamSpec(
+        "FS_SENSOR_TICKS",
+        20.0,
+        1.0,
+        1000.0,
+        "ticks",
+        "ticks with stale sensor frames before FAILSAFE/SAFE",
+        integer=True,
     ),
     ParamSpec("ORIG_LAT", 47.397742, -90.0, 90.0, "deg", "origin of the local frame: latitude (WGS84)"),
     ParamSpec("ORIG_LON", 8.545594, -180.0, 180.0, "deg", "origin of the local frame: longitude (WGS84)"),

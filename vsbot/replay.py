@@ -30,7 +30,7 @@ The stepper (``firmware_config.json`` vehicle "stepper", :func:`vsbot.run_folder
 its node with the recorded timing, armed as it started, with :class:`firmware.stepper_vehicle.StepperVehicle`
 when the run had MAVLink; its inputs are the node's own records (``STEPPER_REQUESTS``): a traverse request,
 the operator's abort (DO_SET_MODE Safe) and reset (Hold in Safe), arm/disarm and a sensor loss. Its controller
-takes no parameters from the table, so ``--set`` is refused for it.
+takes from the table only its failsafe timing (FS_*) and the origin (ORIG_*); ``--set`` takes those.
 
 Everything wrong with the input raises :class:`ReplayError`, one line naming the file and the problem.
 """
@@ -68,9 +68,11 @@ REQUESTS = (
     "mission_replaced", "params_changed", "sensors_lost",
 )  # fmt: skip
 # The stepper's recorded requests (firmware/stepper_node.py, firmware/stepper_vehicle.py) and their arity;
-# those marked False need its MAVLink vehicle.
-STEPPER_REQUESTS = {"traverse": 2, "abort": 0, "reset": 0, "sensors_lost": 0, "arm": 1, "disarm": 1}
-STEPPER_VEHICLE_REQUESTS = frozenset({"arm", "disarm"})
+# STEPPER_VEHICLE_REQUESTS come from its MAVLink vehicle, so only a run that had one can hold them.
+STEPPER_REQUESTS = {
+    "traverse": 2, "abort": 0, "reset": 0, "sensors_lost": 0, "arm": 1, "disarm": 1, "params_changed": 1,
+}  # fmt: skip
+STEPPER_VEHICLE_REQUESTS = frozenset({"arm", "disarm", "params_changed"})
 COMMAND_FRAMES = {"wmr": "WMR_WHEEL_CMD", "stepper": "STP_MOTOR_CMD"}  # each vehicle's per-tick answer
 
 
@@ -276,7 +278,7 @@ def _load_run_folder(run_dir: Path) -> Recording:
     rows = _read_json(inputs_path, f"{inputs_path}: missing (the run's inputs are unknown)")
     inputs = _inputs(rows, inputs_path, firmware.vehicle)
     if firmware.vehicle == "stepper":
-        without_vehicle = {"traverse", "abort", "reset", "sensors_lost"}
+        without_vehicle = set(STEPPER_REQUESTS) - STEPPER_VEHICLE_REQUESTS
     else:
         without_vehicle = {"sensors_lost"}
     if not firmware.mavlink and any(i.request not in without_vehicle for i in inputs):
@@ -524,9 +526,13 @@ def _input(row: Any) -> Input:
         items = tuple(MissionItem(**item["__item__"]) for item in args[0])
         return Input(tick, request, (items,))
     elif request == "params_changed":
-        values = {str(name): float(value) for name, value in args[0]}
-        return Input(tick, request, (values,))
+        return Input(tick, request, (_param_values(args[0]),))
     return Input(tick, request, tuple(args))
+
+
+def _param_values(pairs: Any) -> dict[str, float]:
+    """A params_changed input's [[NAME, VALUE], ...] as {name: value}."""
+    return {str(name): float(value) for name, value in pairs}
 
 
 def _stepper_input(row: Any) -> Input:
@@ -547,6 +553,8 @@ def _stepper_input(row: Any) -> Input:
         return Input(tick, request, _traverse_args(args))
     if request in ("arm", "disarm") and not isinstance(args[0], bool):
         raise ValueError(f"{request}'s argument (force) must be true or false, not {args[0]!r}")
+    if request == "params_changed":
+        return Input(tick, request, (_param_values(args[0]),))
     return Input(tick, request, tuple(args))
 
 
@@ -587,6 +595,18 @@ def _tracker_values(config) -> dict[str, float]:
     return values
 
 
+def _failsafe_timing(timing, overrides: Mapping[str, float]):
+    """``timing`` (either node's) with the FS_* overrides in it."""
+    if not any(n.startswith("FS_") for n in overrides):
+        return timing
+    return dataclasses.replace(
+        timing,
+        sensor_timeout_s=overrides.get("FS_SENSOR_TO", timing.sensor_timeout_s),
+        lockstep_sensor_timeout_s=overrides.get("FS_LOCK_TO", timing.lockstep_sensor_timeout_s),
+        sensor_fault_ticks=round(overrides.get("FS_SENSOR_TICKS", timing.sensor_fault_ticks)),
+    )
+
+
 def _apply_to_scenario_node(config, timing: FirmwareTiming, overrides: Mapping[str, float]):
     """A node without a vehicle has no parameter store: the overrides go straight into its configuration."""
     notes = []
@@ -599,13 +619,7 @@ def _apply_to_scenario_node(config, timing: FirmwareTiming, overrides: Mapping[s
         if config.kanayama is None and not any(n.startswith("KAN_") for n in tracker) and new.controller == "vsc":
             new = dataclasses.replace(new, kanayama=None)  # as the case built it
         config = new
-    if any(n.startswith("FS_") for n in overrides):
-        timing = dataclasses.replace(
-            timing,
-            sensor_timeout_s=overrides.get("FS_SENSOR_TO", timing.sensor_timeout_s),
-            lockstep_sensor_timeout_s=overrides.get("FS_LOCK_TO", timing.lockstep_sensor_timeout_s),
-            sensor_fault_ticks=round(overrides.get("FS_SENSOR_TICKS", timing.sensor_fault_ticks)),
-        )
+    timing = _failsafe_timing(timing, overrides)
     idle = sorted(n for n in overrides if n.startswith(("NAV_", "ORIG_")))
     if idle:
         notes.append(f"--set {', '.join(idle)}: no effect in a run without a vehicle (missions only)")
@@ -638,22 +652,29 @@ def build_stepper_firmware(
     spec: StepperFirmwareSpec, overrides: Mapping[str, float] | None = None
 ) -> tuple[StepperFirmwareNode, StepperVehicle | None]:
     """A fresh stepper node as the run built it (``firmware/stepper_mavlink.build`` without link and parameter
-    store when it had MAVLink), armed as it started. ``--set`` is refused: the stepper's controller takes no
-    parameters from the table (its gains are constants in firmware/core/stepper_params.py)."""
-    if overrides:
-        names = ", ".join(overrides)
+    store when it had MAVLink), armed as it started. ``--set`` takes the stepper's parameters (its failsafe
+    timing FS_* and the origin ORIG_*, which no CAN frame shows); with a vehicle :func:`replay` adds them to
+    every recorded parameter set too. Its balancer and traverse have no parameters (firmware.core constants)."""
+    overrides = dict(overrides or {})
+    foreign = [name for name in overrides if "stepper" not in params.spec(name).vehicles]
+    if foreign:
+        names = ", ".join(spec_.name for spec_ in params.params_for("stepper"))
         raise ReplayError(
-            f"--set {names}: the stepper's firmware takes no parameters from the table (its gains are constants "
-            "in firmware/core/stepper_params.py), so a stepper run replays without --set"
+            f"--set {', '.join(foreign)}: not a parameter of the stepper (it has {names}; its balancer and "
+            "traverse constants are in firmware/core)"
         )
-    node = StepperFirmwareNode(spec.timing)
+    node = StepperFirmwareNode(_failsafe_timing(spec.timing, overrides))
     vehicle = StepperVehicle(node) if spec.mavlink else None  # it boots the node disarmed
     node.armed = spec.armed
     return node, vehicle
 
 
 def _apply_stepper_input(
-    node: StepperFirmwareNode, vehicle: StepperVehicle | None, entry: Input, notes: list[str]
+    node: StepperFirmwareNode,
+    vehicle: StepperVehicle | None,
+    entry: Input,
+    notes: list[str],
+    overrides: Mapping[str, float],
 ) -> list[can.Message]:
     """Make the stepper's recorded request again, between the ticks it was made between; a refusal the
     recorded firmware did not meet (it recorded only what it took) becomes a note."""
@@ -667,8 +688,11 @@ def _apply_stepper_input(
         node.request_abort()
     elif request == "reset":
         refusal = node.request_reset()
-    else:
+    elif request == "params_changed":
         assert vehicle is not None  # checked when the inputs were loaded
+        vehicle.params_changed(dict(args[0]) | dict(overrides))
+    else:
+        assert vehicle is not None
         refusal = vehicle.arm(args[0]) if request == "arm" else vehicle.disarm(args[0])
     if refusal is not None:
         notes.append(f"the replayed firmware refused the {request} recorded after tick {entry.tick}: {refusal}")
@@ -907,7 +931,7 @@ class _Replay:
 
     def _apply(self, entry: Input) -> list[can.Message]:
         if self.stepper:
-            return _apply_stepper_input(self.node, self.vehicle, entry, self.notes)
+            return _apply_stepper_input(self.node, self.vehicle, entry, self.notes, self.overrides)
         return _apply_input(self.node, entry, self.overrides)
 
     def _is_firmware(self, message: can.Message) -> bool:

@@ -16,6 +16,7 @@ import can
 import pytest
 
 import firmware.core.wmr_controller as wmr_controller
+from protocol import params
 from protocol.codec import Codec
 from tests.conftest import REPO_ROOT, run_vsbot
 from vsbot import replay, run_folder, wmr_cases, wmr_run
@@ -312,3 +313,16 @@ def test_the_stepper_golden_is_small():
     assert sum(files.values()) < 200_000, files
     messages = list(can.LogReader(LOGS / STEPPER_GOLDEN / "can.blf"))
     assert messages[-1].timestamp <= 3.0  # simulated seconds
+
+
+def test_a_stepper_parameter_set_is_replayed_and_set_takes_the_steppers_own(tmp_path):
+    """The stepper's failsafe timing is a parameter now: a recorded set (before the first tick, as the MAVLink
+    service makes it) is applied, and --set FS_SENSOR_TICKS=5 replays (no frame went missing in the golden)."""
+    values = sorted(params.defaults("stepper").items())
+    changed = [[name, 5.0 if name == "FS_SENSOR_TICKS" else value] for name, value in values]
+    report = _stepper_with_inputs(
+        tmp_path, lambda rows: [{"tick": -1, "request": "params_changed", "args": [changed]}, *rows]
+    )
+    assert report.ok and report.inputs_applied == 6, "\n".join(replay.format_report(report))
+    with_set = replay.replay(replay.load_recording(LOGS / STEPPER_GOLDEN), overrides={"FS_SENSOR_TICKS": 5.0})
+    assert with_set.ok

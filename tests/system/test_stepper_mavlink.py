@@ -68,7 +68,9 @@ def test_gcs_traverse_passes_the_step_reporting_the_running_modes(stepper: Vehic
     firmware = json.loads((stepper.folder / "fw" / "firmware.json").read_text())
     assert firmware["phase"] == "ON_TOP" and abs(firmware["detected_height_m"] - 0.12) < 0.005
     inputs = json.loads((stepper.folder / "fw" / "inputs.json").read_text())
-    assert [entry["request"] for entry in inputs][:2] == ["arm", "traverse"]
+    requests = [entry["request"] for entry in inputs]
+    assert requests[0] == "params_changed"  # the parameters in force, at the first tick with a link
+    assert requests[1:3] == ["arm", "traverse"]
 
 
 def test_the_traverse_as_a_mission_item_is_checked_at_upload_and_run_by_mission_start(

@@ -24,9 +24,13 @@ def test_defaults_in_table_order(tmp_path: Path) -> None:
 
 def test_stepper_has_its_own_rows() -> None:
     store = ParamStore("stepper", None)
-    assert "VSC_K" not in store.values() and "CTL_TRQ_MAX" in store.values()
-    with pytest.raises(ParamError, match="stepper"):
-        store.set("VSC_K", 1.0)
+    # only what the stepper uses: its failsafe timing and the map origin (no tracker, path generator, torque cap)
+    assert sorted(store.values()) == sorted(
+        ["FS_SENSOR_TO", "FS_LOCK_TO", "FS_SENSOR_TICKS", "ORIG_LAT", "ORIG_LON", "ORIG_ALT"]
+    )
+    for name in ("VSC_K", "NAV_V_MAX", "CTL_TRQ_MAX"):
+        with pytest.raises(ParamError, match="stepper"):
+            store.set(name, 1.0)
 
 
 def test_set_returns_the_float32_in_force_and_persists_only_changes(tmp_path: Path) -> None:
@@ -83,8 +87,8 @@ def test_entries_of_the_other_vehicle_are_kept_but_not_in_force(tmp_path: Path) 
     path.write_text(json.dumps({"VSC_K": 2.0}))  # a wmr file opened for the stepper
     store = ParamStore("stepper", path)
     assert "VSC_K" not in store.values()
-    store.set("NAV_V_MAX", 0.25)
-    assert json.loads(path.read_text()) == {"VSC_K": 2.0, "NAV_V_MAX": 0.25}
+    store.set("FS_SENSOR_TO", 0.5)
+    assert json.loads(path.read_text()) == {"VSC_K": 2.0, "FS_SENSOR_TO": 0.5}
 
 
 def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path: Path, monkeypatch) -> None:

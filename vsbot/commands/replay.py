@@ -38,7 +38,7 @@ def register(commands) -> None:
             "(exit 1). Either vehicle: the wmr, or the stepper (a run folder of 'vsbot up --vehicle stepper', "
             "or a runNN of 'vsbot stepper-trials'; its recorded traverse requests, aborts - DO_SET_MODE Safe - "
             "and resets - Hold in Safe - applied at their ticks). --set replays with a changed parameter (the "
-            "wmr's; refused for the stepper, whose controller takes none from the table), open loop on the "
+            "stepper has only its failsafe timing FS_* and the origin ORIG_*), open loop on the "
             "recorded plant frames, and summarises how far each output moved. Never writes into the run "
             "folder. Bad input: exit 2."
         ),
@@ -49,7 +49,7 @@ def register(commands) -> None:
     parser.add_argument(
         "--set", action="append", default=[], metavar="NAME=VALUE",
         help="replay with this parameter (protocol/params.py names, e.g. VSC_K1=2; with a vehicle it overrides "
-        "every recorded parameter set; the wmr only); repeatable",
+        "every recorded parameter set); repeatable",
     )  # fmt: skip
     parser.add_argument(
         "--case", default=None, metavar="NAME",
