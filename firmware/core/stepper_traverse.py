@@ -57,9 +57,10 @@ One pure step function (:func:`traverse_step`), its phases in the state, ticks c
   (``hold_fade_pitch_rad``), else it cancels that torque (the front then bounced off at the touch-down and
   re-landed at 2.4 x the static wheel load, seed 1). Measured: the nose rises 0.2-0.4 deg; the front
   stays ~1 mm up while the shear accelerates and re-lands as the ramp (``shift_duration_s``, 1.8 s) turns
-  (<= 1.65 x). Left for CLIMB ``climb_overlap_s`` (0.9 s) before the ramp ends: the climb drives while the
-  shear finishes (with the 2 s ramp: 0.8 s was 0.2 s slower; 1.2 s: one run in four tipped, 1.5 s failed:
-  the rear is still too heavy to climb).
+  (<= 1.56 x, in the climb's first 0.1 s). Left for CLIMB ``climb_overlap_s`` (1.05 s) before the ramp
+  ends: the climb drives while the shear finishes (0.9 s: 0.05-0.17 s slower; 1.25 s: three runs of four
+  SAFE; with the 2 s ramp: 0.8 s was 0.2 s slower, 1.2 s: one run in four tipped, 1.5 s failed: the rear
+  is still too heavy to climb).
 - **STANCE** (only with ``climb_overlap_s`` = 0): four wheels down astride the edge, both axles and the
   shear held for ``stance_ticks`` (0 by default: the hand-over already ends at the climb's shear).
 - **CLIMB** (the rear's lift): with the CoG at ``climb_fraction`` (0.8) of the way to the front axle (the
@@ -88,17 +89,18 @@ Measured in closed loop (tests/integration/test_stepper_traverse.py, default ste
 lift to front touch-down 2.38 s (RISE 1.6 s driving, DRIVE 0.16 s, LAND 0.62 s; 2.81 s with LAND slow all
 the way, 5.19 s with DRIVE after a 2 s RISE on the spot); the front tyre >= 27.9 mm from the step's edge
 before the landing; front touch-down force 0.57 x the static wheel load; height +2.4 mm from the structure
-encoder; hand-over 0.9 s, nose up 0.24 deg, front force <= 1.20 x; climb 1.83 s (the rear lands ~7 cm
-from the face, meets it 0.56 s into the climb), the rear's contact with the step <= 1.42 x (pressed
-against the face), 1.05 x once its axle is over the edge; the front pair during the climb (~80 % of the
-weight and the push) <= 2.40 x; all four wheels on top 5.09 s after the first lift (5.62 s before LAND's
-fast part, the 5 cm drive gap and the 1.8 s hand-over; 8.13 s before the rise drove); max pitch 32.6 deg
-(the rise braking at its end). vsbot stepper-trials --runs 20 --seed 0: 20/20, 4.91-5.19 s (5.33-5.74 s
-before those three changes, 8.01-8.57 s before the rise drove), touch-down <= 1.65 x (the hand-over's
-front re-landing), height <= 3.8 mm, max pitch 33.0 deg; run 0: RISE 1.6 s, DRIVE 0.17 s, LAND 0.59 s,
-hand-over 0.9 s, climb 1.68 s. Before the rise drove (not re-measured since): seed 0 with the robot's mass
-x 0.9 / 1.1: 8.18 / 8.06 s; steps of 0.10 / 0.13 m: 8.61 / 7.81 s (height +1.3 / -0.1 mm); a 0.08 m step
-failed (body contact in the climb; height +7 mm).
+encoder; hand-over 0.75 s, nose up 0.24 deg, front force <= 0.57 x; climb 1.84 s (the front re-landing in
+its first 0.1 s; the rear lands ~7 cm from the face, meets it 0.59 s into the climb), the rear's contact
+with the step <= 1.32 x (pressed against the face), 1.05 x once its axle is over the edge; the front pair
+during the climb (~80 % of the weight and the push) <= 2.40 x; all four wheels on top 4.94 s after the
+first lift (5.62 s before LAND's fast part, the 5 cm drive gap and the 1.8 s hand-over; 8.13 s before the
+rise drove); max pitch 32.6 deg (the rise braking at its end). vsbot stepper-trials --runs 20 --seed 0:
+20/20, 4.77-5.13 s (4.91-5.19 s with the climb from 0.9 s before the ramp's end, 5.33-5.74 s before these
+changes, 8.01-8.57 s before the rise drove), touch-down <= 1.56 x (the hand-over's front re-landing),
+height <= 3.8 mm, max pitch 33.0 deg; run 0: 4.85 s, RISE 1.6 s, DRIVE 0.17 s, LAND 0.59 s, hand-over
+0.75 s, climb 1.83 s. Seed 7, runs 0-3: 4.79-5.13 s. Before the rise drove (not re-measured since): seed 0
+with the robot's mass x 0.9 / 1.1: 8.18 / 8.06 s. Other step heights: see stepper_controller's
+MIN_STEP_HEIGHT_M (measured with this traverse; the range accepted is the range that passed).
 Tried and left: a lift clearance of 1 cm (LIFT_CLEARANCE_M with ``rise_clear_margin_m``): LAND 0.95 ->
 0.45 s, 20/20 in 5.27-5.64 s, touch-down <= 1.62 x, height <= 3.3 mm, but the operator's abort caught at
 the rise's end (tests/integration/test_stepper_firmware_over_can.py, TWO_WHEEL) then ended in body
@@ -124,11 +126,12 @@ warped to start slower (time ** 1.5): 3.1-3.3 x. The climb at 0.22 / 0.2 m/s: 4.
 but the rear hopped off the edge's corner (rear axle 2.3 cm above the top, 0.57 m/s) and re-landed at
 2.85 x (seed 0, run 0); slowing to 0.12 m/s once the pitch was down by half: still 2.65 x.
 
-Not solved: the time. The 4 s target from the first lift to four wheels on top is missed by 1.3 x: the
-rise (1.6 s + DRIVE 0.15-0.2 s), the landing (0.5-0.7 s), the hand-over (0.9 s) and the climb (1.6-1.9 s,
-of which 0.5-0.6 s drive to the face while the rear is still too heavy to climb it) run one after the
-other. The rear pair can climb only once the shear has put ~80 % of the weight on the front, ~1.4 s after
-the touch-down; a faster shear lifts the nose by reaction and the front re-lands harder.
+Not solved: the time. The 4 s target from the first lift to four wheels on top is missed by 1.2-1.3 x: the
+rise (1.6 s + DRIVE 0.15-0.2 s), the landing (0.5-0.7 s), the hand-over (0.75 s) and the climb (1.7-2.0
+s, of which ~0.6 s drive to the face while the rear is still too heavy to climb it) run one after the
+other; a RISE of 1.45 s only moved the time into DRIVE (0.4-0.6 s, 4.99-5.18 s in four runs). The rear
+pair can climb only once the shear has put ~80 % of the weight on the front, ~1.3 s after the touch-down;
+a faster shear lifts the nose by reaction and the front re-lands harder.
 DRIVE was the balancer's slow position loop after a rise on the spot (2.2 s, mostly rolling back to the
 position reference the rise's creep had left behind); a braking law on the measured position overshot
 once that reference restarts at the robot (the rear tyre met the face while landing), hence DRIVE's law
@@ -250,9 +253,11 @@ class TraverseParams:
     # rear odometry): the rear tyre rolls up the face and over its edge.
     climb_fraction: float = 0.8
     climb_shear_s: float = 0.0  # a ramp to the climb's shear first (none: the hand-over went there)
-    # > 0: the climb drives this long before the hand-over's ramp ends (half of it, as with the 2 s ramp and
-    # 1.0 s, where 1.2 s tipped a run in four: the rear meets the face still heavy).
-    climb_overlap_s: float = 0.9
+    # > 0: the climb drives this long before the hand-over's ramp ends, from 0.75 s of the 1.8 s ramp, while
+    # the front is still ~1 mm up (it re-lands as the ramp turns): 0.9 s was 0.05-0.17 s slower with the
+    # front's re-landing <= 1.65 x (<= 1.56 x now); 1.25 s: three runs of four SAFE (the front bounced at
+    # ~3 x and the rear met the face still heavy; with the 2 s ramp 1.2 s tipped a run in four).
+    climb_overlap_s: float = 1.05
     climb_psi_rate_radps: float = 0.5
     climb_psi_filter_s: float = 0.1  # the scheduled shear follows the pitch through this low-pass
     # 0.2 m/s: 0.2 s sooner on top, but the rear hopped off the edge's corner and re-landed at 2.85 x (one run

@@ -207,33 +207,33 @@ def test_the_whole_step_front_landed_cog_sheared_forward_rear_climbs_the_face_an
     assert log[:, BODY].max() == 0.0  # no body contact with floor or step, all along
     assert np.degrees(log[:, PITCH].max()) < 36.0  # never tipped (measured 32.6 deg, at the rise's end)
 
-    # 2 -> 4 astride the edge (0.9 s, then the climb drives while the shear finishes its 1.8 s ramp): the nose
-    # lifts a little while the shear moves the CoG forward (measured 0.24 deg) and the front pair takes the
-    # weight softly (its force peaks at 1.20 x the static wheel load; 0.89 x with the 2 s ramp).
+    # 2 -> 4 astride the edge (0.75 s, then the climb drives while the shear finishes its 1.8 s ramp): the
+    # nose lifts a little while the shear moves the CoG forward (measured 0.24 deg) and the front pair stays
+    # ~1 mm up, touching softly (its force peaks at 0.57 x the static wheel load).
     touch = state.touch_tick - 1
     handover = log[touch : first[tr.TraversePhase.CLIMB]]
     assert np.degrees(handover[:, PITCH].max() - log[touch, PITCH]) < 1.0
     assert handover[:, FS_N].max() / static_n < 1.5
-    # As the climb starts four wheels are down astride the edge, the weight shared: over its first 0.2 s
-    # (still driving towards the face) measured >= 0.85 x front, >= 0.77 x rear. (The front, a millimetre
-    # up while the shear accelerates, re-lands as the ramp turns, ~0.9 s after the touch: with the 1.8 s
-    # ramp that is the climb's start, so the 0.1 s before it are no longer all four down.)
-    start_of_climb = log[first[tr.TraversePhase.CLIMB] : first[tr.TraversePhase.CLIMB] + 200]
+    # The front re-lands as the ramp turns (~0.9 s after the touch, in the climb's first 0.1 s); then four
+    # wheels are down astride the edge, the weight shared, while the climb drives towards the face: 0.1-0.3 s
+    # into it measured >= 0.58 x front, >= 1.16 x rear (with the climb from 0.9 s of the 2 s ramp: the 0.1 s
+    # before it, >= 0.65 x front, 1.13 x rear).
+    start_of_climb = log[first[tr.TraversePhase.CLIMB] + 100 : first[tr.TraversePhase.CLIMB] + 300]
     assert start_of_climb[:, FS_N].min() > 0.5 * static_n and start_of_climb[:, RF_N].min() > 0.6 * static_n
     assert start_of_climb[:, FF_N].max() == 0.0 and start_of_climb[:, RS_N].max() == 0.0
 
-    # The climb (1.83 s: the rear tyre lands ~7 cm from the face and meets it 0.56 s into the climb; 0.25 m/s,
+    # The climb (1.84 s: the rear tyre lands ~7 cm from the face and meets it 0.59 s into the climb; 0.25 m/s,
     # reached at 0.75 m/s^2, until 5 cm from the mission's face): the rear tyre rolls up the face and over its
-    # edge; its contact with the step (face, edge, top) peaks at 1.42 x the static wheel load (pressed against
+    # edge; its contact with the step (face, edge, top) peaks at 1.32 x the static wheel load (pressed against
     # the face by the front pair's push), 1.05 x once its axle is over the edge (its landing on top); the
-    # front pair, carrying ~80 % of the weight and pushing, at 2.40 x.
+    # front pair, carrying ~80 % of the weight and pushing (and re-landing), at 2.40 x.
     climb = log[first[tr.TraversePhase.CLIMB] :]
     assert climb[:, RS_N].max() / static_n < 2.0
     assert climb[:, FS_N].max() / static_n < 2.7
     over_the_edge = log[:, REAR_X] > DEFAULT_TERRAIN.step_x_m - 0.005
     assert log[over_the_edge, RS_N].max() / static_n < 1.5
 
-    # All four on top: 5.09 s after the first lift (seed 0; 5.62 s with LAND slow all the way, the rear
+    # All four on top: 4.94 s after the first lift (seed 0; 5.62 s with LAND slow all the way, the rear
     # landing 9 cm from the face and the 2 s hand-over ramp; 8.13 s with DRIVE after the rise). Over the 4 s
     # target.
     on_top = all_four_on_top(log)
