@@ -8,23 +8,25 @@ Each subcommand arrives with its feature; ``vsbot --help`` lists only those that
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import sys
 from collections.abc import Callable, Sequence
 
-from protocol.bus import BusOpenError, BusSpecError
-from protocol.codec import VEHICLES
 from vsbot.child_process import end_with_parent
-from vsbot.commands import demo as demo_commands
-from vsbot.commands import gcs as gcs_commands
-from vsbot.commands import replay as replay_commands
-from vsbot.commands import runs as runs_commands
-from vsbot.commands import stepper as stepper_commands
-from vsbot.commands import wmr as wmr_commands
 from vsbot.commands.errors import UserError, positive_int
-from vsbot.wmr_run import RunError
 
 EXIT_USAGE = 2
+
+# The module of vsbot.commands that registers each command, in the order vsbot --help lists them. A command
+# line that names one imports that module alone: `vsbot gcs status` then does not load numpy, the firmware
+# and the plant (0.8 -> 0.4 s to start here; every gcs call, plant and firmware process starts so).
+COMMAND_MODULES = {
+    "plant": "wmr", "firmware": "wmr", "up": "wmr", "paper": "wmr", "gcs": "gcs", "demo": "demo",
+    "replay": "replay", "runs": "runs", "stepper-trials": "stepper",
+}  # fmt: skip
+# User errors raised below the handlers, by module: only a module that was imported can have raised one.
+_USER_ERRORS = {"protocol.bus": ("BusSpecError", "BusOpenError"), "vsbot.wmr_run": ("RunError",)}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -191,7 +193,8 @@ def cmd_bench_replay(args: argparse.Namespace) -> int:
 # -- parser --------------------------------------------------------------------------------------------
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The whole command line; with ``command`` (one of COMMAND_MODULES) only that command's part of it."""
     parser = _Parser(
         prog="vsbot",
         description=(
@@ -201,6 +204,10 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="Run 'vsbot COMMAND --help' for the options of a command.",
     )
     commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True, parser_class=_Parser)
+    if command in COMMAND_MODULES:
+        importlib.import_module(f"vsbot.commands.{COMMAND_MODULES[command]}").register(commands)
+        return parser
+    from protocol.codec import VEHICLES
 
     can_parser = commands.add_parser(
         "can", help="the CAN protocol: bus load of each vehicle's frames", description="The vsbot CAN protocol."
@@ -294,22 +301,27 @@ def build_parser() -> argparse.ArgumentParser:
     bench_telemetry.add_argument("--json", action="store_true", help="print one JSON object")
     bench_telemetry.set_defaults(handler=cmd_bench_telemetry)
 
-    wmr_commands.register(commands)
-    gcs_commands.register(commands)
-    demo_commands.register(commands)
-    replay_commands.register(commands)
-    runs_commands.register(commands)
-    stepper_commands.register(commands)
+    for module in dict.fromkeys(COMMAND_MODULES.values()):
+        importlib.import_module(f"vsbot.commands.{module}").register(commands)
     return parser
+
+
+def _user_errors() -> tuple[type[Exception], ...]:
+    errors: list[type[Exception]] = [UserError]
+    for module, names in _USER_ERRORS.items():
+        if module in sys.modules:
+            errors += [getattr(sys.modules[module], name) for name in names]
+    return tuple(errors)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     end_with_parent()  # a child of vsbot up (or another vsbot) stops when that parent dies
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(argv[0] if argv else None)
     args = parser.parse_args(argv)
     try:
         return args.handler(args)
-    except (UserError, BusSpecError, BusOpenError, RunError) as error:
+    except _user_errors() as error:
         print(f"vsbot: error: {error}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:

@@ -117,3 +117,14 @@ def test_a_reader_that_goes_away_ends_the_command_quietly() -> None:
     stderr = process.stderr.read().decode()
     assert process.wait(timeout=60) == 141, stderr
     assert "Traceback" not in stderr and "BrokenPipeError" not in stderr
+
+
+def test_a_command_line_loads_only_its_commands_module() -> None:
+    # vsbot gcs starts in about half the time when the firmware, the plant and the replay engine stay unloaded
+    code = (
+        "import sys; from vsbot import cli; cli.build_parser('gcs'); "
+        "print(sorted({m.split('.')[0] for m in sys.modules} & {'firmware', 'plant_sim', 'mujoco', 'rerun'}))"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO_ROOT, timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "[]"

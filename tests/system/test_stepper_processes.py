@@ -48,7 +48,8 @@ def test_up_ends_a_run_the_robot_spends_in_safe_with_the_reason(tmp_path) -> Non
 
 @pytest.mark.parametrize(
     ("traverse", "reason"),
-    [("0.75,0", "step height 0 m"), ("0.75,nan", "step height nan m"), ("0.75,0.4", "passes steps from 0.100 up to 0.140 m"),
+    [("0.75,0", "step height 0 m"), ("0.75,nan", "step height nan m"),
+     ("0.75,0.4", "passes steps from 0.100 up to 0.140 m"),
      ("0.1", "step face distance 0.1 m"), ("far", "give FACE_M or FACE_M,HEIGHT_M")],
 )  # fmt: skip
 def test_a_traverse_the_robot_cannot_do_is_refused_before_anything_starts(traverse: str, reason: str, tmp_path) -> None:
