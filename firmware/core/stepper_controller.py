@@ -89,12 +89,14 @@ class TraverseRequest(NamedTuple):
     height_m: float | None = None
 
 
-# The step heights the traverse has passed in closed loop (vsbot stepper-trials, seed 0, runs 0-2 a height,
-# the traverse of 61b7f32). Height left to be detected (the trials' way): 0.04 m passed but the height came
-# out +10-17 mm off, 0.06 m failed one run of three, 0.08 m two of three (SAFE: tipped in the hand-over),
-# 0.10 m passed 3/3 (height <= 3.6 mm off; one touch-down 4.4 x), 0.12 m 20/20, 0.14 m failed 3/3 (the lift
-# is for UNKNOWN_HEIGHT_LIFT_M). Height given: 0.08 m passed 3/3 (one touch-down 4.0 x), 0.14 m 3/3, 0.16 m
-# and 0.20 m failed every run (SAFE: the higher rise overshot past 44 deg of pitch). A low step fails since
+# The step heights the traverse has passed in closed loop (vsbot stepper-trials' trials, seed 0, runs 0-2 a
+# height; the traverse of 1a4ee63 unless said). Height left to be detected (the trials' way): 0.04 m passed
+# but the height came out +10-17 mm off, 0.06 m failed one run of three (61b7f32), 0.08 m two of three
+# (SAFE: tipped in the hand-over), 0.10 m passed 3/3 (5.8-5.9 s, height <= 3.6 mm off, but one touch-down
+# at 2.55 x, over the 2 x target), 0.12 m 20/20, 0.14 m failed 3/3 (61b7f32: the lift is for
+# UNKNOWN_HEIGHT_LIFT_M). Height given: 0.08 m passed 3/3 (one touch-down 4.0 x; 61b7f32), 0.10 m 3/3
+# (touch-down <= 1.27 x), 0.14 m 3/3 (5.0-5.4 s), 0.16 m and 0.20 m failed every run (61b7f32, SAFE: the
+# higher rise overshot past 44 deg of pitch). A low step fails since
 # LAND comes down from the 0.12 m lift slowly and long (the touch-down detector, tuned on 0.12 m, then reads
 # the wrong pause) and a high one since the rise to its higher pitch overshoots: the range accepted is the
 # range that passed, not the geometry's (geometry_max_step_height_m).
