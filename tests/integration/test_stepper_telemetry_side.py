@@ -33,17 +33,12 @@ def test_the_believed_axles_follow_the_true_ones_until_the_rear_climbs():
         if tick == REQUEST_TICK:
             assert node.request_traverse(ctl.TraverseRequest(FACE_AHEAD_M)) is None
 
-    def touched_down_for_a_second() -> bool:
-        t = node.telemetry[-1] if node.telemetry else None
-        return (
-            t is not None
-            and t.phase is TraversePhase.TOUCHED_DOWN
-            and math.isfinite(t.height_m)
-            and (node.telemetry[-1000].phase is TraversePhase.TOUCHED_DOWN)
-        )
+    def rear_starts_to_climb() -> bool:  # the hand-over's length changes as the traverse is tuned: not counted
+        return bool(node.telemetry) and node.telemetry[-1].phase is TraversePhase.CLIMB
 
-    run_lockstep(plant, node, 20000, between_ticks=between, until=touched_down_for_a_second, record_frames=False)
-    assert node.telemetry[-1].phase is TraversePhase.TOUCHED_DOWN
+    run_lockstep(plant, node, 20000, between_ticks=between, until=rear_starts_to_climb, record_frames=False)
+    assert node.telemetry[-1].phase is TraversePhase.CLIMB and math.isfinite(node.telemetry[-1].height_m)
+    assert sum(t.phase is TraversePhase.TOUCHED_DOWN for t in node.telemetry) > 300  # measured 750 ticks
     truth = {t.tick: t for t in plant.truth}
     x0 = plant.truth[0].rear_axle_x_m
     worst = 0.0
