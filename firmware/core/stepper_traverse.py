@@ -124,7 +124,9 @@ four). ``drive_gap_m`` 0.05 with LAND slow all the way: three runs of four tippe
 (overlap 0.8 s): 4.57-5.31 s but its front re-landing at up to 2.09 x (three runs of 20); that ramp
 warped to start slower (time ** 1.5): 3.1-3.3 x. The climb at 0.22 / 0.2 m/s: 4.57-5.31 / 4.73-5.00 s,
 but the rear hopped off the edge's corner (rear axle 2.3 cm above the top, 0.57 m/s) and re-landed at
-2.85 x (seed 0, run 0); slowing to 0.12 m/s once the pitch was down by half: still 2.65 x.
+2.85 x (seed 0, run 0); slowing to 0.12 m/s once the pitch was down by half: still 2.65 x. With the
+final settings, runs 0-3 (4.85 / 5.13 / 4.97 / 4.84 s): ``land_slow_clearance_m`` 1.2 cm: 4.84 / 5.26 /
+4.96 / 4.94 s; ``climb_approach_speed_mps`` 0.32: 4.90 / 5.05 / 4.97 / 4.76 s (no clear gain either).
 
 Not solved: the time. The 4 s target from the first lift to four wheels on top is missed by 1.2-1.3 x: the
 rise (1.6 s + DRIVE 0.15-0.2 s), the landing (0.5-0.7 s), the hand-over (0.75 s) and the climb (1.7-2.0
