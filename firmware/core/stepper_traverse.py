@@ -43,6 +43,18 @@ One pure step function (:func:`traverse_step`), its phases in the state, ticks c
   taken as the balance pitch of the measured shear (structure encoder: the balancer holds the robot at
   its equilibrium while it descends) and averaged over the detection window; the gyro's integrated pitch
   gives ``gyro_height_m`` for comparison (it drifts with the gyro's bias walk over the ~6 s on two wheels).
+  **The pre-shift** (the hand-over begun before the touch-down, ``land_shift_rate_radps``): from
+  ``land_shift_delay_s`` (0.1 s) into the slow part, after a fast part (not in SAFE's descent), the shear
+  moves forward at 0.5 rad/s, towards the hand-over's, instead of down; the balancer is given a pitch
+  falling at ``land_shift_pitch_rate_radps`` (its ``pitch0_rad``) to hold instead of the shear's balance
+  pitch, so the CoG ahead of the rear axle makes the robot fall nose-down onto the step with the rear wheel
+  braking the fall (its torque bounded by ``land_shift_max_torque_nm``: the front's bounce at the touch
+  otherwise made it slip). The height's balance pitch is then the measured shear's at the pre-shift's start
+  plus the gyro's pitch change since (a few tenths of a second: little drift). Measured: the shear moves
+  only 3-5 deg before the touch (of the hand-over's ~60 deg: the tyre is ~1 cm up when it starts), LAND 0.59
+  -> 0.45 s, the front touches down at 1.43-1.52 x the static wheel load (0.6-1.0 x before, but the
+  hand-over's re-landing was the peak, 1.56 x), the rear lands ~1-2 cm farther from the face (the shear's
+  reaction rolls it back); the hand-over's ramp is shorter by what it did and the climb starts sooner.
 - **TOUCHED_DOWN** (2 -> 4 astride the edge): the balancer is switched off (with the pitch held by the
   step its speed loop runs the rear wheel away: odometry at -1.8 m/s, the robot rolled back off the step);
   both axles are held where they stand (a PD on each axle's odometry), and the shear moves the CoG forward
@@ -57,10 +69,11 @@ One pure step function (:func:`traverse_step`), its phases in the state, ticks c
   (``hold_fade_pitch_rad``), else it cancels that torque (the front then bounced off at the touch-down and
   re-landed at 2.4 x the static wheel load, seed 1). Measured: the nose rises 0.2-0.4 deg; the front
   stays ~1 mm up while the shear accelerates and re-lands as the ramp (``shift_duration_s``, 1.8 s) turns
-  (<= 1.56 x, in the climb's first 0.1 s). Left for CLIMB ``climb_overlap_s`` (1.05 s) before the ramp
-  ends: the climb drives while the shear finishes (0.9 s: 0.05-0.17 s slower; 1.25 s: three runs of four
-  SAFE; with the 2 s ramp: 0.8 s was 0.2 s slower, 1.2 s: one run in four tipped, 1.5 s failed: the rear
-  is still too heavy to climb).
+  (<= 1.56 x, in the climb's first 0.1 s). After LAND's pre-shift the ramp covers only the rest of the way
+  (``shift_left`` of ``shift_duration_s``: the same peak rate). Left for CLIMB ``climb_overlap_s`` (1.05 s,
+  scaled likewise) before the ramp ends: the climb drives while the shear finishes (0.9 s: 0.05-0.17 s
+  slower; 1.25 s: three runs of four SAFE; with the 2 s ramp: 0.8 s was 0.2 s slower, 1.2 s: one run in
+  four tipped, 1.5 s failed: the rear is still too heavy to climb).
 - **STANCE** (only with ``climb_overlap_s`` = 0): four wheels down astride the edge, both axles and the
   shear held for ``stance_ticks`` (0 by default: the hand-over already ends at the climb's shear).
 - **CLIMB** (the rear's lift): with the CoG at ``climb_fraction`` (0.8) of the way to the front axle (the
@@ -86,21 +99,32 @@ One pure step function (:func:`traverse_step`), its phases in the state, ticks c
   CoG midway (psi 0, over ``level_duration_s``); the attitude is pulled to the level ground's pitch 0 again.
 
 Measured in closed loop (tests/integration/test_stepper_traverse.py, default step 0.12 m, seed 0): first
-lift to front touch-down 2.38 s (RISE 1.6 s driving, DRIVE 0.16 s, LAND 0.62 s; 2.81 s with LAND slow all
-the way, 5.19 s with DRIVE after a 2 s RISE on the spot); the front tyre >= 27.9 mm from the step's edge
-before the landing; front touch-down force 0.57 x the static wheel load; height +2.4 mm from the structure
-encoder; hand-over 0.75 s, nose up 0.24 deg, front force <= 0.57 x; climb 1.84 s (the front re-landing in
-its first 0.1 s; the rear lands ~7 cm from the face, meets it 0.59 s into the climb), the rear's contact
-with the step <= 1.32 x (pressed against the face), 1.05 x once its axle is over the edge; the front pair
-during the climb (~80 % of the weight and the push) <= 2.40 x; all four wheels on top 4.94 s after the
-first lift (5.62 s before LAND's fast part, the 5 cm drive gap and the 1.8 s hand-over; 8.13 s before the
-rise drove); max pitch 32.6 deg (the rise braking at its end). vsbot stepper-trials --runs 20 --seed 0:
-20/20, 4.77-5.13 s (4.91-5.19 s with the climb from 0.9 s before the ramp's end, 5.33-5.74 s before these
-changes, 8.01-8.57 s before the rise drove), touch-down <= 1.56 x (the hand-over's front re-landing),
-height <= 3.8 mm, max pitch 33.0 deg; run 0: 4.85 s, RISE 1.6 s, DRIVE 0.17 s, LAND 0.59 s, hand-over
-0.75 s, climb 1.83 s. Seed 7, runs 0-3: 4.79-5.13 s. Before the rise drove (not re-measured since): seed 0
-with the robot's mass x 0.9 / 1.1: 8.18 / 8.06 s. Other step heights: see stepper_controller's
-MIN_STEP_HEIGHT_M (measured with this traverse; the range accepted is the range that passed).
+lift to front touch-down 2.23 s (RISE 1.6 s driving, DRIVE 0.16 s, LAND 0.46 s with the pre-shift; 2.38 s
+and LAND 0.62 s without it, 2.81 s with LAND slow all the way, 5.19 s with DRIVE after a 2 s RISE on the
+spot); the front tyre >= 27.9 mm from the step's edge before the landing; front touch-down force 1.48 x the
+static wheel load (0.57 x without the pre-shift); height -1.2 mm from the structure encoder; hand-over 0.62
+s, nose up 0.22 deg, front force <= 1.13 x; climb 1.91 s (the front re-landing in its first 0.2 s; the rear
+lands ~7 cm from the face, meets it ~0.6 s into the climb), the rear's contact with the step <= 1.28 x
+(pressed against the face), 1.05 x once its axle is over the edge; the front pair during the climb (~80 %
+of the weight and the push) <= 2.11 x; all four wheels on top 4.75 s after the first lift (4.94 s without
+the pre-shift, 5.62 s before LAND's fast part, the 5 cm drive gap and the 1.8 s hand-over; 8.13 s before
+the rise drove); max pitch 32.6 deg (the rise braking at its end). vsbot stepper-trials --runs 20 --seed 0:
+20/20, 4.63-4.92 s (4.77-5.13 s before the pre-shift, 4.91-5.19 s with the climb from 0.9 s before the
+ramp's end, 5.33-5.74 s before these changes, 8.01-8.57 s before the rise drove), touch-down <= 1.52 x (the
+front's, braked by the pre-shift; <= 1.56 x before, the hand-over's re-landing), height <= 2.4 mm (3.8 mm
+before), max pitch 33.0 deg; run 0: 4.63 s, RISE 1.6 s, DRIVE 0.17 s, LAND 0.46 s, hand-over 0.62 s, climb
+1.78 s (the rear meets the face 1.20 s after the touch-down, then ~1.2 s up the face and onto the top; run
+1, its rear landing 11 cm from the face: 1.50 s and 1.24 s). Before the pre-shift, seed 7, runs 0-3:
+4.79-5.13 s (4.71-4.88 s with the pre-shift, without its torque bound). Before the rise drove (not
+re-measured since): seed 0 with the robot's mass x 0.9 / 1.1: 8.18 / 8.06 s. Other step heights: see
+stepper_controller's MIN_STEP_HEIGHT_M (measured with the traverse before the pre-shift; the range accepted
+is the range that passed). With the pre-shift the 0.10 m step (height detected, runs 0-2) passes 3/3 in
+4.45-4.69 s with touch-downs <= 1.69 x (2.55 x before), but its heights come out +8.5-12.4 mm (<= 3.6 mm
+before): the pre-shift starts ~2.5 cm over its top, the fall outruns the balancer's falling pitch
+(0.29 rad/s, not 0.06) and the detector reads the balancer's catch as the touch-down 0.2 s before the
+front is down. Giving the pre-shift up once the tyre is 5 mm under the 0.12 m top without a touch (the
+balancer back on the shear's balance pitch, the detector re-armed) failed all three runs at 0.10 m (SAFE,
+the catch drove the rear into the face); the rear torque's bound only on the braking side: no change.
 Tried and left: a lift clearance of 1 cm (LIFT_CLEARANCE_M with ``rise_clear_margin_m``): LAND 0.95 ->
 0.45 s, 20/20 in 5.27-5.64 s, touch-down <= 1.62 x, height <= 3.3 mm, but the operator's abort caught at
 the rise's end (tests/integration/test_stepper_firmware_over_can.py, TWO_WHEEL) then ended in body
@@ -128,12 +152,28 @@ but the rear hopped off the edge's corner (rear axle 2.3 cm above the top, 0.57 
 final settings, runs 0-3 (4.85 / 5.13 / 4.97 / 4.84 s): ``land_slow_clearance_m`` 1.2 cm: 4.84 / 5.26 /
 4.96 / 4.94 s; ``climb_approach_speed_mps`` 0.32: 4.90 / 5.05 / 4.97 / 4.76 s (no clear gain either).
 
-Not solved: the time. The 4 s target from the first lift to four wheels on top is missed by 1.2-1.3 x: the
-rise (1.6 s + DRIVE 0.15-0.2 s), the landing (0.5-0.7 s), the hand-over (0.75 s) and the climb (1.7-2.0
-s, of which ~0.6 s drive to the face while the rear is still too heavy to climb it) run one after the
-other; a RISE of 1.45 s only moved the time into DRIVE (0.4-0.6 s, 4.99-5.18 s in four runs). The rear
-pair can climb only once the shear has put ~80 % of the weight on the front, ~1.3 s after the touch-down;
-a faster shear lifts the nose by reaction and the front re-lands harder.
+Tried and left this round (the hand-over overlapped with the landing; vsbot stepper-trials seed 0, runs 0-1
+unless said; before the pre-shift 4.85 / 5.13 s): the pre-shift from 0.05 s into the slow part: 4.60 / 4.92
+s, heights -3.3 / -5.0 mm (its start's balance pitch taken while the pitch still lagged); the height's
+balance-to-gyro offset taken at LAND's first tick instead: -10 to -12 mm; 1.0 rad/s: 2.57 x; the balancer's
+speed command 0.25 m/s while pre-shifting: 1.99 x, no nearer the face; the falling pitch at -0.09 rad/s:
+2.09 x (runs 0-3), at -0.04 rad/s no softer; the shear's bound at 10 deg: no change (not reached). Without
+the torque bound: 20/20 in 4.68-5.06 s (touch-down 1.72-1.84 x, the front bouncing off after it, the rear
+tyre slipping 3.5 cm at the touch), with ``climb_on_psi`` 4.52-4.91 s but a 3.06 x re-landing (run 8); the
+balancer's position and speed loops off while pre-shifting (pitch loops only): the detector fired 0.6 s
+before the touch (+7 mm). ``drive_gap_m`` 0.03 with the pre-shift: DRIVE 0.5-0.7 s in two runs of four (the
+rise's clearance law stops it short), 4.50-5.22 s, 2.08 x. ``climb_overlap_s`` 0.95 with the pre-shift: the
+gain gone (4.71 / 5.06 s). The pre-shift moves the shear only 3-5 deg of the hand-over's ~60 before the
+touch (the tyre is ~1 cm up when it starts, a faster shear lands harder): its gain is LAND's 0.13 s and a
+climb started ~0.1 s sooner, not the hand-over's ramp.
+
+Not solved: the time. The 4 s target from the first lift to four wheels on top is missed by 1.16-1.23 x:
+the rise (1.6 s + DRIVE 0.15-0.2 s), the landing (0.45 s), the hand-over (0.6 s) and the climb (1.7-2.1 s:
+the rear meets the face 1.2-1.5 s after the touch-down, by how far from it it landed, 5-11 cm; then ~1.2 s
+up the face and onto the top) run one after the other; a RISE of 1.45 s only moved the time into DRIVE
+(0.4-0.6 s, 4.99-5.18 s in four runs). The rear pair can climb only once the shear has put ~80 % of the
+weight on the front, ~1.2 s after the touch-down; a faster shear lifts the nose by reaction and the front
+re-lands harder, and on two wheels (the pre-shift) a faster forward shear lands the front harder.
 DRIVE was the balancer's slow position loop after a rise on the spot (2.2 s, mostly rolling back to the
 position reference the rise's creep had left behind); a braking law on the measured position overshot
 once that reference restarts at the robot (the rear tyre met the face while landing), hence DRIVE's law
@@ -160,6 +200,7 @@ from firmware.core.stepper_params import (
     NOMINAL,
     StepperParams,
     balance_pitch_rad,
+    balance_psi_rad,
     cog_in_axle_frame_m,
     root_of_increasing,
     struct_gravity_torque_nm,
@@ -234,6 +275,30 @@ class TraverseParams:
     # reference by ~2.5 deg at -0.3 rad/s).
     land_fast_lead_rad: float = math.radians(1.0)
     land_speed_mps: float = 0.08  # creep forward while landing (lowering the shear alone moves the axle back)
+    # LAND's pre-shift (the hand-over begun before the touch-down; 0: off): ``land_shift_delay_s`` into LAND's
+    # slow part (after a fast part: not in SAFE's descent) the shear moves forward at this rate, towards the
+    # hand-over's, while the balancer holds a pitch falling at ``land_shift_pitch_rate_radps`` (its pitch0
+    # input) instead of the shear's balance pitch: a nose-down fall controlled by the rear wheel. 0.5 rad/s:
+    # LAND 0.59 -> 0.45 s; with the torque bound below and ``climb_on_psi``: 20/20 in 4.63-4.92 s (4.77-5.13
+    # s without), touch-down <= 1.52 x (<= 1.56 x without); 1.0 rad/s (no torque bound): 2.57 x.
+    land_shift_rate_radps: float = 0.5
+    # 0.1 s: the pitch has caught up with the slow part's reference, so the balance pitch at the pre-shift's
+    # start (the height's, see traverse_step) is an equilibrium: heights -0.2..-2.6 mm (0.05 s: -3.3..-5.0 mm,
+    # the pitch still lagging the fast part; the shear's balance pitch at the touch, the old way: +2..+3.8 mm).
+    land_shift_delay_s: float = 0.1
+    # -0.06 rad/s: the front's touch-down 1.72-1.84 x; -0.09: up to 2.09 x; -0.04: no softer (1.78-1.81 x).
+    land_shift_pitch_rate_radps: float = -0.06
+    # The shear at most this far ahead of the falling pitch's balance shear (the supervisor's tip margin is
+    # 20 deg off the balance pitch); not reached at 0.5 rad/s (10 deg: the same times and forces).
+    land_shift_max_rad: float = math.radians(12.0)
+    # The balancer's speed command while pre-shifting (its creep, as LAND's); 0.25 m/s: the rear landed no
+    # nearer the face (the shear's reaction rolls it back ~2 cm), touch-down up to 1.99 x.
+    land_shift_speed_mps: float = 0.08
+    # The rear wheel's torque bound while pre-shifting: at the touch the front's bounce kicks the pitch rate
+    # and the balancer answered with -9.4 N m, the rear tyre slipped and the odometry lost 3.5 cm (seed 0,
+    # tests/integration/test_stepper_telemetry_side.py); 4 N m: no slip (< 3 mm), the front's touch-down 1.43-
+    # 1.52 x instead of 1.72-1.84 x (no bounce).
+    land_shift_max_torque_nm: float = 4.0
     touch_rate_radps: float = -0.03
     touch_ticks: int = 10
     arm_ticks: int = 100
@@ -260,6 +325,11 @@ class TraverseParams:
     # front's re-landing <= 1.65 x (<= 1.56 x now); 1.25 s: three runs of four SAFE (the front bounced at
     # ~3 x and the rear met the face still heavy; with the 2 s ramp 1.2 s tipped a run in four).
     climb_overlap_s: float = 1.05
+    # True: the climb starts once the hand-over's ramp has reached the shear at which it starts without the
+    # pre-shift (sooner than the scaled time): runs 0 / 1 / 8 4.63 / 4.92 / 4.79 s instead of 4.71 / 4.98 /
+    # 4.86 s (20/20, <= 1.52 x). Before the pre-shift's torque bound the front bounced at the touch and this
+    # re-landed it at 3.06 x (seed 0, run 8: the climb driving while the front was still off).
+    climb_on_psi: bool = True
     climb_psi_rate_radps: float = 0.5
     climb_psi_filter_s: float = 0.1  # the scheduled shear follows the pitch through this low-pass
     # 0.2 m/s: 0.2 s sooner on top, but the rear hopped off the edge's corner and re-landed at 2.85 x (one run
@@ -372,6 +442,12 @@ class TraverseState(NamedTuple):
     on_top_held: bool = False  # ON_TOP: advanced onto the top, axles held
     on_top_count: int = 0
     on_top_tick: int = -1
+    slow_ticks: int = 0  # LAND: ticks in its slow part
+    land_had_fast: bool = False  # LAND began with its fast part (a traverse's LAND, not SAFE's descent)
+    shift_left: float = 1.0  # TOUCHED_DOWN: the share of its ramp left after LAND's pre-shift (1: all of it)
+    climb_psi_rad: float = math.inf  # TOUCHED_DOWN: the climb starts once its ramp is here (as without pre-shift)
+    shift_pitch0_rad: float = math.nan  # LAND's pre-shift: the gyro pitch at its start ...
+    shift_balance0_rad: float = math.nan  # ... and the balance pitch of the measured shear then
 
 
 class TraverseOutput(NamedTuple):
@@ -527,6 +603,24 @@ def traverse_step(
         fast = state.land_fast and inputs.pitch_rad > slow_pitch
         leading = balance_pitch_rad(model, state.psi_ref_rad, "rear") < slow_pitch - params.land_fast_lead_rad
         rate = params.land_fast_psi_rate_radps if fast and not leading else params.land_psi_rate_radps
+        slow_ticks = 0 if fast else state.slow_ticks + 1
+        state = state._replace(land_had_fast=state.land_had_fast or fast)
+        # The pre-shift (see ``land_shift_rate_radps``): only after a fast part, so that the tyre is within
+        # ``land_slow_clearance_m`` of the tallest step's top (SAFE's descent is slow from any height).
+        shifting = (
+            params.land_shift_rate_radps > 0.0 and state.land_had_fast and slow_ticks * dt_s > params.land_shift_delay_s
+        )
+        pitch0 = math.nan
+        if shifting:
+            if not math.isfinite(state.shift_pitch0_rad):
+                state = state._replace(
+                    shift_pitch0_rad=inputs.pitch_rad,
+                    shift_balance0_rad=balance_pitch_rad(model, inputs.psi_rad, "rear"),
+                )
+            elapsed = (slow_ticks * dt_s) - params.land_shift_delay_s
+            pitch0 = state.shift_pitch0_rad + params.land_shift_pitch_rate_radps * elapsed
+            limit = balance_psi_rad(model, pitch0 + params.land_shift_max_rad, "rear")
+            rate = params.land_shift_rate_radps if state.psi_ref_rad < limit else 0.0
         psi_ref = max(state.psi_ref_rad + rate * dt_s, -model.struct_range_rad + model.struct_limit_switch_rad)
         lead = b.psi_kd_nm_per_radps / b.psi_kp_nm_per_rad * rate
         bal_inputs = bal.BalancerInputs(
@@ -535,10 +629,22 @@ def traverse_step(
             inputs.wheel_rear_rad,
             inputs.psi_rad,
             psi_ref + lead,
-            params.land_speed_mps,
+            params.land_shift_speed_mps if shifting else params.land_speed_mps,
+            pitch0,
         )
         balancer, out = bal.balancer_step(state.swing_up.balancer, bal_inputs, b, dt_s)
-        state = state._replace(swing_up=state.swing_up._replace(balancer=balancer), psi_ref_rad=psi_ref)
+        if shifting:
+            rear_nm = _clip(out.rear_nm, params.land_shift_max_torque_nm)
+            out = out._replace(rear_nm=rear_nm, struct_nm=out.struct_nm + rear_nm - out.rear_nm)
+        state = state._replace(
+            swing_up=state.swing_up._replace(balancer=balancer), psi_ref_rad=psi_ref, slow_ticks=slow_ticks
+        )
+        # The balance pitch the height is taken from: the measured shear's, or while pre-shifting the one at
+        # the pre-shift's start plus the gyro's pitch change since (a fraction of a second: little drift).
+        if math.isfinite(state.shift_pitch0_rad):
+            balance_now = state.shift_balance0_rad + inputs.pitch_rad - state.shift_pitch0_rad
+        else:
+            balance_now = balance_pitch_rad(model, inputs.psi_rad, "rear")
         # Fast, the tyre is still above any step the lift is for: the detector is not armed yet.
         falling = 0 if fast else state.falling_ticks + (inputs.pitch_rate_radps < params.touch_rate_radps)
         state = state._replace(falling_ticks=falling, land_fast=fast)
@@ -547,14 +653,23 @@ def traverse_step(
             state = state._replace(
                 touch_count=state.touch_count + 1,
                 touch_pitch_sum_rad=state.touch_pitch_sum_rad + inputs.pitch_rad,
-                touch_balance_sum_rad=state.touch_balance_sum_rad + balance_pitch_rad(model, inputs.psi_rad, "rear"),
+                touch_balance_sum_rad=state.touch_balance_sum_rad + balance_now,
             )
         else:
             state = state._replace(touch_count=0, touch_pitch_sum_rad=0.0, touch_balance_sum_rad=0.0)
         if state.touch_count >= params.touch_ticks:
             pitch = state.touch_balance_sum_rad / state.touch_count
             height = model.wheelbase_m * math.sin(pitch)
+            astride = math.asin(height / model.wheelbase_m)
+            psi_to = four_wheel_psi_rad(model, astride, params.shift_fraction)
+            full = psi_to - balance_psi_rad(model, astride, "rear")
+            left = max(0.1, min(1.0, (psi_to - inputs.psi_rad) / full)) if full > 0.0 else 1.0
+            # The hand-over's ramp shortened by the share of its shear the pre-shift has done (the same peak
+            # rate); the climb's start scaled with it (climb_overlap_s is for the full ramp).
+            start_s, _ = su.min_jerk(1.0 - params.climb_overlap_s / params.shift_duration_s)
             state = state._replace(
+                shift_left=left,
+                climb_psi_rad=psi_to - full * (1.0 - start_s),
                 phase=TraversePhase.TOUCHED_DOWN,
                 phase_ticks=0,
                 touch_tick=state.tick,
@@ -575,7 +690,8 @@ def traverse_step(
         # 2 -> 4: both axles held, the CoG sheared forward on a minimum-jerk ramp, and the rear wheel's
         # torque keeps the nose on the step (see _nose_down_nm).
         elapsed = state.phase_ticks * dt_s
-        psi_ref, rate = su.ramp_rad(state.psi_hold_rad, state.psi_to_rad, elapsed, params.shift_duration_s)
+        shift_s = params.shift_duration_s * state.shift_left
+        psi_ref, rate = su.ramp_rad(state.psi_hold_rad, state.psi_to_rad, elapsed, shift_s)
         # The axle hold would cancel the nose-down torque (it moves the axle back): it fades out while the
         # nose is up.
         lift = inputs.pitch_rad - state.touch_pitch_rad
@@ -585,17 +701,20 @@ def traverse_step(
         rear = max(low, min(high, rear))
         struct = _four_wheel_struct(params, state, inputs, rear + front, psi_ref, rate)
         state = state._replace(psi_ref_rad=psi_ref)
-        if params.climb_overlap_s > 0.0 and elapsed >= params.shift_duration_s - params.climb_overlap_s:
+        if params.climb_overlap_s > 0.0 and (
+            elapsed >= shift_s - params.climb_overlap_s * state.shift_left
+            or (params.climb_on_psi and psi_ref >= state.climb_psi_rad)
+        ):
             # The climb's drive starts while the shear still finishes its ramp (the rear is light already).
             state = state._replace(
                 phase=TraversePhase.CLIMB,
                 phase_ticks=0,
                 ramp_elapsed0_s=elapsed,
-                ramp_duration_s=params.shift_duration_s,
+                ramp_duration_s=shift_s,
                 speed_ref_mps=0.0,
                 speed_integral_m=0.0,
             )
-        elif elapsed >= params.shift_duration_s + params.shift_settle_s:
+        elif elapsed >= shift_s + params.shift_settle_s:
             state = state._replace(phase=TraversePhase.STANCE, phase_ticks=0, psi_hold_rad=state.psi_to_rad)
         return state, TraverseOutput(front, rear, struct, TraversePhase.TOUCHED_DOWN, False)
 

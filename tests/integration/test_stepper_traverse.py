@@ -159,13 +159,17 @@ def test_approaches_swings_up_drives_over_the_step_and_lands_the_front_wheels_so
     assert on_step.max() > 0.0 and log[touch - 50 : touch + 1, FS_N].max() > 0.0  # it touched just before
     assert log[first[tr.TraversePhase.LAND] : touch + 1, FF_N].max() == 0.0  # on top, not on the floor
     ratio = log[first[tr.TraversePhase.LAND] : touch + 1, FS_N].max() / static_n
-    assert ratio < 1.0  # measured 0.57 (seed 0; 0.47 with LAND slow all the way): the target is <= 2
-    # The height from the structure encoder (the balance pitch of the measured shear): +2.4 mm (seed 0).
-    # The gyro's integrated pitch drifts: +0.1 mm here, more in other seeds.
+    # Measured 1.48 (seed 0) with LAND's pre-shift, the fall onto the step braked by the rear wheel (0.57
+    # without it, 0.47 with LAND slow all the way): the target is <= 2.
+    assert ratio < 2.0
+    # The height from the structure encoder (the balance pitch of the measured shear at the pre-shift's start
+    # plus the gyro's pitch change since): -1.2 mm (seed 0; +2.4 mm from the shear at the touch, no pre-shift).
+    # The gyro's integrated pitch drifts: -0.7 mm here, more in other seeds.
     assert abs(state.height_m - STEP_H_M) < 0.004
     assert abs(state.gyro_height_m - STEP_H_M) < 0.010
-    # Time from the first lift (the swing-up's hand-over) to the detected touch-down: 2.38 s (seed 0; RISE
-    # 1.6 s driving, DRIVE 0.16 s, LAND 0.62 s with its fast first part; 2.81 s with LAND slow all the way,
+    # Time from the first lift (the swing-up's hand-over) to the detected touch-down: 2.23 s (seed 0; RISE
+    # 1.6 s driving, DRIVE 0.16 s, LAND 0.46 s with its fast first part and the pre-shift; 2.38 s without the
+    # pre-shift; 2.81 s with LAND slow all the way,
     # 5.19 s with DRIVE after a 2 s rise on the spot). The paper's 4 s are for the whole step.
     lift_to_touch_s = (state.touch_tick - state.lift_tick) * DT_S
     assert 2.1 < lift_to_touch_s < 2.8
@@ -176,8 +180,8 @@ def test_touch_down_stays_soft_in_another_seed_with_the_bias_error_of_the_other_
     phases = log[:, PHASE].astype(int)
     land = int(np.argmax(phases == tr.TraversePhase.LAND.value))
     assert log[:, BODY].max() == 0.0 and log[:land, FS_N].max() == 0.0
-    assert log[land:, FS_N].max() / NOMINAL.static_wheel_load_n < 2.0  # measured 0.58, 0.2 s after the touch
-    assert abs(rig.state.height_m - STEP_H_M) < 0.004  # measured +2.7 mm
+    assert log[land:, FS_N].max() / NOMINAL.static_wheel_load_n < 2.0  # measured 1.47 (0.58 before the pre-shift)
+    assert abs(rig.state.height_m - STEP_H_M) < 0.004  # measured -0.5 mm (+2.7 mm before the pre-shift)
 
 
 def all_four_on_top(log: np.ndarray) -> np.ndarray:
@@ -207,33 +211,35 @@ def test_the_whole_step_front_landed_cog_sheared_forward_rear_climbs_the_face_an
     assert log[:, BODY].max() == 0.0  # no body contact with floor or step, all along
     assert np.degrees(log[:, PITCH].max()) < 36.0  # never tipped (measured 32.6 deg, at the rise's end)
 
-    # 2 -> 4 astride the edge (0.75 s, then the climb drives while the shear finishes its 1.8 s ramp): the
-    # nose lifts a little while the shear moves the CoG forward (measured 0.24 deg) and the front pair stays
-    # ~1 mm up, touching softly (its force peaks at 0.57 x the static wheel load).
+    # 2 -> 4 astride the edge (0.62 s, then the climb drives while the shear finishes its ramp, shortened by
+    # LAND's pre-shift): the nose lifts a little while the shear moves the CoG forward (measured 0.22 deg) and
+    # the front pair stays ~1 mm up, touching softly (its force peaks at 1.13 x the static wheel load).
     touch = state.touch_tick - 1
     handover = log[touch : first[tr.TraversePhase.CLIMB]]
     assert np.degrees(handover[:, PITCH].max() - log[touch, PITCH]) < 1.0
     assert handover[:, FS_N].max() / static_n < 1.5
-    # The front re-lands as the ramp turns (~0.9 s after the touch, in the climb's first 0.1 s); then four
-    # wheels are down astride the edge, the weight shared, while the climb drives towards the face: 0.1-0.3 s
-    # into it measured >= 0.58 x front, >= 1.16 x rear (with the climb from 0.9 s of the 2 s ramp: the 0.1 s
-    # before it, >= 0.65 x front, 1.13 x rear).
-    start_of_climb = log[first[tr.TraversePhase.CLIMB] + 100 : first[tr.TraversePhase.CLIMB] + 300]
+    # The front re-lands as the ramp turns (~0.8 s after the touch: with LAND's pre-shift the climb starts
+    # 0.13 s sooner, and the front's contact flickers off for single ticks 0.13 and 0.19 s into it); then four
+    # wheels are down astride the edge, the weight shared, while the climb drives towards the face: 0.2-0.4 s
+    # into it measured >= 0.56 x front, >= 0.76 x rear (0.1-0.3 s before the pre-shift: >= 0.58 x, 1.16 x).
+    start_of_climb = log[first[tr.TraversePhase.CLIMB] + 200 : first[tr.TraversePhase.CLIMB] + 400]
     assert start_of_climb[:, FS_N].min() > 0.5 * static_n and start_of_climb[:, RF_N].min() > 0.6 * static_n
     assert start_of_climb[:, FF_N].max() == 0.0 and start_of_climb[:, RS_N].max() == 0.0
 
-    # The climb (1.84 s: the rear tyre lands ~7 cm from the face and meets it 0.59 s into the climb; 0.25 m/s,
-    # reached at 0.75 m/s^2, until 5 cm from the mission's face): the rear tyre rolls up the face and over its
-    # edge; its contact with the step (face, edge, top) peaks at 1.32 x the static wheel load (pressed against
-    # the face by the front pair's push), 1.05 x once its axle is over the edge (its landing on top); the
-    # front pair, carrying ~80 % of the weight and pushing (and re-landing), at 2.40 x.
+    # The climb (1.91 s with LAND's pre-shift, 1.84 s before: the rear tyre lands ~7 cm from the face and
+    # meets it ~0.6 s into the climb; 0.25 m/s, reached at 0.75 m/s^2, until 5 cm from the mission's face):
+    # the rear tyre rolls up the face and over its edge; its contact with the step (face, edge, top) peaks at
+    # 1.28 x the static wheel load (1.32 x before the pre-shift; pressed against the face by the front pair's
+    # push), 1.05 x once its axle is over the edge (its landing on top); the front pair, carrying ~80 % of
+    # the weight and pushing (and re-landing), at 2.11 x (2.40 x before).
     climb = log[first[tr.TraversePhase.CLIMB] :]
     assert climb[:, RS_N].max() / static_n < 2.0
     assert climb[:, FS_N].max() / static_n < 2.7
     over_the_edge = log[:, REAR_X] > DEFAULT_TERRAIN.step_x_m - 0.005
     assert log[over_the_edge, RS_N].max() / static_n < 1.5
 
-    # All four on top: 4.94 s after the first lift (seed 0; 5.62 s with LAND slow all the way, the rear
+    # All four on top: 4.75 s after the first lift (seed 0; 4.94 s before LAND's pre-shift; 5.62 s with LAND
+    # slow all the way, the rear
     # landing 9 cm from the face and the 2 s hand-over ramp; 8.13 s with DRIVE after the rise). Over the 4 s
     # target.
     on_top = all_four_on_top(log)
@@ -243,4 +249,4 @@ def test_the_whole_step_front_landed_cog_sheared_forward_rear_climbs_the_face_an
     end = log[-500:]
     assert end[:, FS_N].min() > 0.6 * static_n and end[:, RS_N].min() > 0.6 * static_n  # 66 N / 66 N
     assert np.abs(np.degrees(end[:, PITCH])).max() < 0.5 and np.ptp(end[:, REAR_X]) < 0.002
-    assert abs(state.height_m - STEP_H_M) < 0.004  # measured +2.4 mm
+    assert abs(state.height_m - STEP_H_M) < 0.004  # measured -1.2 mm (+2.4 mm before LAND's pre-shift)

@@ -113,6 +113,42 @@ def test_the_hand_over_shears_forward_to_the_climb_shear_and_the_climb_drives_be
     assert set(phases[:switch]) == {tr.TraversePhase.TOUCHED_DOWN} and rear[-1] > 0.5
 
 
+def test_a_hand_over_after_the_pre_shift_ramps_the_rest_in_its_share_of_the_time():
+    at_rest = inputs(psi=-0.22)
+    target = tr.four_wheel_psi_rad(NOMINAL, ASTRIDE_RAD, PARAMS.shift_fraction)
+    state = state_in(tr.TraversePhase.TOUCHED_DOWN, at_rest, psi_to_rad=target, shift_left=0.5)
+    phases = []
+    for _ in range(round(0.5 * PARAMS.shift_duration_s / DT) + 1):
+        state, out = tr.traverse_step(state, at_rest, PARAMS, DT)
+        phases.append(out.phase)
+    assert state.psi_ref_rad == pytest.approx(target, abs=1e-6)  # the ramp done in half the time
+    switch = phases.index(tr.TraversePhase.CLIMB)  # and the climb's start scaled with it
+    assert switch * DT == pytest.approx(0.5 * (PARAMS.shift_duration_s - PARAMS.climb_overlap_s), abs=2 * DT)
+
+
+def land_state(pitch_rad: float, **fields) -> tuple[tr.TraverseState, tr.TraverseInputs]:
+    """LAND's slow part past the pre-shift's delay, balanced at ``pitch_rad`` on the rear wheels."""
+    psi = balance_psi_rad(NOMINAL, pitch_rad, "rear")
+    i = inputs(pitch_rad=pitch_rad, psi=psi)
+    ticks = round(PARAMS.land_shift_delay_s / DT) + 5
+    base = state_in(tr.TraversePhase.LAND, i, land_fast=False, slow_ticks=ticks, height_m=math.nan)
+    return base._replace(**fields), i
+
+
+def test_land_pre_shifts_the_cog_forward_near_the_top_after_its_fast_part_but_not_in_safes_descent():
+    pitch = PARAMS.land_slow_pitch_rad - math.radians(0.5)  # in the slow part: the tyre near the top
+    state, i = land_state(pitch, land_had_fast=True)
+    after, _ = tr.traverse_step(state, i, PARAMS, DT)
+    assert after.psi_ref_rad == pytest.approx(state.psi_ref_rad + PARAMS.land_shift_rate_radps * DT, abs=1e-9)
+    assert after.shift_pitch0_rad == pitch  # the falling pitch's start, and the height's balance pitch
+    assert after.shift_balance0_rad == pytest.approx(pitch, abs=1e-6)
+    # SAFE's descent (no fast part: from any height) lowers the shear, slowly.
+    state, i = land_state(pitch, land_had_fast=False)
+    after, _ = tr.traverse_step(state, i, PARAMS, DT)
+    assert after.psi_ref_rad == pytest.approx(state.psi_ref_rad + PARAMS.land_psi_rate_radps * DT, abs=1e-9)
+    assert math.isnan(after.shift_pitch0_rad)
+
+
 def test_the_climb_pushes_the_front_harder_than_the_rear_climbs():
     """The face's friction lifts the rear only if the front pair presses it against the face harder than the
     rear tyre's torque asks of the friction: front torque = ratio x rear, ratio > 1 / mu."""
