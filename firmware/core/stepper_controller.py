@@ -99,7 +99,9 @@ class TraverseRequest(NamedTuple):
 # higher rise overshot past 44 deg of pitch). A low step fails since
 # LAND comes down from the 0.12 m lift slowly and long (the touch-down detector, tuned on 0.12 m, then reads
 # the wrong pause) and a high one since the rise to its higher pitch overshoots: the range accepted is the
-# range that passed, not the geometry's (geometry_max_step_height_m).
+# range that passed, not the geometry's (geometry_max_step_height_m). With LAND's pre-shift (323e750) 0.10 m
+# detected still passes 3/3 (4.45-4.69 s, touch-down <= 1.69 x) but its height comes out +8.5-12.4 mm: the
+# pre-shift starts ~2.5 cm above that top and the detector reads the balancer catching the fall.
 MIN_STEP_HEIGHT_M = 0.10
 MAX_GIVEN_STEP_HEIGHT_M = 0.14  # with the height from the mission
 MAX_DETECTED_STEP_HEIGHT_M = UNKNOWN_HEIGHT_LIFT_M  # with the height left to be detected: what the lift is for

@@ -22,9 +22,9 @@ def test_one_trial_passes_the_step_and_reports_every_figure(tmp_path) -> None:
     assert (summary["runs"], summary["successes"], summary["step_height_m"]) == (1, 1, 0.12)
     (run,) = report["runs"]
     assert run["success"] and not run["body_contact"] and not run["tipped"]
-    assert 0.0 < run["traverse_time_s"] < 12.0  # measured 8.0-8.6 s over 20 trials (the target, 4 s, is not met)
-    assert 0.0 < run["touchdown_ratio"] <= 2.0  # measured 1.23
-    assert abs(run["height_error_m"]) <= 0.005  # measured +2.2 mm
+    assert 0.0 < run["traverse_time_s"] < 6.0  # measured 4.63 s (4.63-4.92 s over 20 trials; the target 4 s is not met)
+    assert 0.0 < run["touchdown_ratio"] <= 2.0  # measured 1.49
+    assert abs(run["height_error_m"]) <= 0.005  # measured -1.1 mm
     assert run["energy_j"] > 0.0 and 0.0 < run["max_pitch_deg"] < 45.0
     assert json.loads((tmp_path / "trials.json").read_text()) == report
     assert (tmp_path / "traverse.png").read_bytes()[:4] == b"\x89PNG"
