@@ -101,8 +101,11 @@ class TraverseRequest(NamedTuple):
 # the wrong pause) and a high one since the rise to its higher pitch overshoots: the range accepted is the
 # range that passed, not the geometry's (geometry_max_step_height_m). With LAND's pre-shift (323e750) 0.10 m
 # detected still passes 3/3 (4.45-4.69 s, touch-down <= 1.69 x) but its height comes out +8.5-12.4 mm: the
-# pre-shift starts ~2.5 cm above that top and the detector reads the balancer catching the fall.
+# pre-shift starts ~2.5 cm above that top and the detector reads the balancer catching the fall. 0.11 m
+# detected: 3/3, 4.50-4.88 s, touch-down <= 1.23 x, height -1.5..+2.4 mm; 0.10 m given (vsbot up): on top,
+# height 99.6 mm. So a detected step starts at 0.11 m (the ± 5 mm target), a given one at 0.10 m.
 MIN_STEP_HEIGHT_M = 0.10
+MIN_DETECTED_STEP_HEIGHT_M = 0.11
 MAX_GIVEN_STEP_HEIGHT_M = 0.14  # with the height from the mission
 MAX_DETECTED_STEP_HEIGHT_M = UNKNOWN_HEIGHT_LIFT_M  # with the height left to be detected: what the lift is for
 
@@ -118,8 +121,9 @@ def geometry_max_step_height_m(model: StepperParams = NOMINAL) -> float:
 def step_height_range_m(model: StepperParams = NOMINAL, detected: bool = False) -> tuple[float, float]:
     """(lowest, highest) step [m] the traverse passes: with the height given, or ``detected`` from the
     encoders (the lift then is for the tallest, UNKNOWN_HEIGHT_LIFT_M); never above the geometry's limit."""
+    low = MIN_DETECTED_STEP_HEIGHT_M if detected else MIN_STEP_HEIGHT_M
     high = MAX_DETECTED_STEP_HEIGHT_M if detected else MAX_GIVEN_STEP_HEIGHT_M
-    return MIN_STEP_HEIGHT_M, min(high, geometry_max_step_height_m(model))
+    return low, min(high, geometry_max_step_height_m(model))
 
 
 def max_step_height_m(model: StepperParams = NOMINAL) -> float:
@@ -135,8 +139,8 @@ def step_height_refusal(height_m: float, model: StepperParams = NOMINAL, detecte
     how = "detected" if detected else "given"
     return (
         f"step height {height_m:g} m: the traverse passes steps from {low:.3f} up to {high:.3f} m (height {how}; "
-        f"the geometry alone would lift the front up to {geometry_max_step_height_m(model):.3f} m, but lower and "
-        "higher steps failed in closed loop)"
+        f"the geometry alone would lift the front up to {geometry_max_step_height_m(model):.3f} m, but other "
+        "steps failed in closed loop, or their height was detected more than 5 mm off)"
     )
 
 

@@ -37,6 +37,6 @@ def test_one_trial_passes_the_step_and_reports_every_figure(tmp_path) -> None:
 def test_a_step_the_robot_cannot_pass_is_refused_in_one_line(height: str, tmp_path) -> None:
     result = run_vsbot("stepper-trials", "--height", height, "--out", str(tmp_path))
     assert result.returncode == 2
-    assert "the traverse passes steps from 0.100 up to 0.120 m (height detected" in result.stderr
+    assert "the traverse passes steps from 0.110 up to 0.120 m (height detected" in result.stderr
     assert "Traceback" not in result.stderr and len(result.stderr.strip().splitlines()) == 1
     assert not any(tmp_path.iterdir())  # refused before anything ran

@@ -53,15 +53,17 @@ def test_the_geometrys_max_step_height_is_the_shears_lift() -> None:
     ("height_m", "detected", "accepted"),
     [
         # Accepted: the trials' 0.12 m step, detected (tests/integration/test_stepper_traverse.py passes it,
-        # vsbot stepper-trials 20/20), and the ends of the ranges that passed in closed loop (0.10 m detected:
-        # 3/3; 0.14 m given: 3/3).
+        # vsbot stepper-trials 20/20), and the ends of the ranges that passed in closed loop, the height within
+        # 5 mm (0.11 m detected: 3/3; 0.10 m and 0.14 m given: 3/3).
         (0.12, True, True),
-        (0.10, True, True),
+        (0.11, True, True),
+        (0.10, False, True),
         (0.12, False, True),
         (0.14, False, True),
         # Refused: what failed (0.08 m detected: two runs of three; 0.14 m detected: 3/3, the lift is for
         # 0.12 m; 0.16 m given: 3/3) and what the geometry alone would still lift (0.247 m).
         (0.08, True, False),
+        (0.10, True, False),  # passes, but its detected height comes out 8.5-12.4 mm high
         (0.099, False, False),
         (0.121, True, False),
         (0.141, False, False),
