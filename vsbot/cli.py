@@ -20,7 +20,7 @@ EXIT_USAGE = 2
 
 # The module of vsbot.commands that registers each command, in the order vsbot --help lists them. A command
 # line that names one imports that module alone: `vsbot gcs status` then does not load numpy, the firmware
-# and the plant (0.8 -> 0.4 s to start here; every gcs call, plant and firmware process starts so).
+# and the plant (`vsbot gcs --help` 0.87 -> 0.52 s here, medians of 5; every gcs call and child starts so).
 COMMAND_MODULES = {
     "plant": "wmr", "firmware": "wmr", "up": "wmr", "paper": "wmr", "gcs": "gcs", "demo": "demo",
     "replay": "replay", "runs": "runs", "stepper-trials": "stepper",
