@@ -196,7 +196,7 @@ class StepperVehicle:
     def params_changed(self, values: dict[str, float]) -> None:
         """The failsafe timing (FS_*) into the node; the ORIG_* origin is the MAVLink service's. The
         balancer's and the traverse's constants are the firmware's own (firmware.core), not parameters."""
-        self._record("params_changed", tuple(sorted(values.items())))
+        self._record("params_changed", (tuple(sorted(values.items())),))  # one argument: the name-value pairs
         self.node.timing = dataclasses.replace(
             self.node.timing,
             sensor_timeout_s=values["FS_SENSOR_TO"],

@@ -24,6 +24,10 @@ def test_up_passes_the_step_as_two_processes_and_stops_both(tmp_path) -> None:
     assert firmware["e2e_errors"] == firmware["counter_jumps"] == firmware["missing_sensor_ticks"] == 0
     assert (run_dir / "can.blf").stat().st_size > 0
     assert json.loads((run_dir / "run.json").read_text())["result"] == "on top"
+    # what a user keeps as a replay test: the run folder replays bit for bit (~15,000 ticks, ~5 s)
+    replayed = run_vsbot("replay", str(run_dir), "--json")
+    assert replayed.returncode == 0, replayed.stdout[-2000:] + replayed.stderr[-2000:]
+    assert json.loads(replayed.stdout)["ok"] is True
 
 
 @pytest.mark.slow

@@ -16,7 +16,7 @@ def test_a_parameter_set_reaches_the_nodes_failsafe_timing_and_is_recorded_for_r
     assert node.timing.sensor_fault_ticks == 7
     node.lockstep = True
     assert node.sensor_timeout_s == 2.0  # what the shell waits for in lockstep
-    assert node.inputs == [(-1, "params_changed", tuple(sorted(values.items())))]
+    assert node.inputs == [(-1, "params_changed", (tuple(sorted(values.items())),))]  # as the wmr's: one argument
 
 
 def test_the_defaults_are_the_nodes_own() -> None:
