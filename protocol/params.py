@@ -25,6 +25,7 @@ import math
 import struct
 from dataclasses import dataclass
 
+BOTH = ("wmr", "stepper")  # the rows both vehicles use: failsafe timing and the origin
 VSC_C_DEFAULT = ((-100.0, -100.0, -100.0), (-100.0, 100.0, 100.0))  # paper 1, section 5
 
 
@@ -37,7 +38,7 @@ class ParamSpec:
     unit: str
     description: str
     integer: bool = False  # only whole numbers are valid (a choice or a count), still REAL32 on the wire
-    vehicles: tuple[str, ...] = ("wmr", "stepper")
+    vehicles: tuple[str, ...] = ("wmr",)  # the stepper uses only the rows that say so (BOTH)
     retired: bool = False
 
     def __post_init__(self) -> None:
@@ -55,17 +56,14 @@ def _c(row: int, col: int) -> ParamSpec:
         1000.0,
         "1/s" if col != 1 or row == 0 else "1/(m s)",
         f"sliding surface gain C[{row + 1}][{col + 1}] (s = q_e + C p_ec; paper 1 eq. 6)",
-        vehicles=("wmr",),
     )
 
 
 PARAMS: tuple[ParamSpec, ...] = (
     *(_c(row, col) for row in range(2) for col in range(3)),
-    ParamSpec("VSC_K", 0.0, 0.0, 1000.0, "1/s", "VSC proportional reaching gain k (eq. 8)", vehicles=("wmr",)),
-    ParamSpec("VSC_K1", 1.0, 0.0, 100.0, "m/s^2", "VSC switching gain k1 (eq. 8)", vehicles=("wmr",)),
-    ParamSpec(
-        "VSC_PHI", 0.0, 0.0, 10.0, "", "VSC boundary layer width phi; 0 is the paper's sign function", vehicles=("wmr",)
-    ),
+    ParamSpec("VSC_K", 0.0, 0.0, 1000.0, "1/s", "VSC proportional reaching gain k (eq. 8)"),
+    ParamSpec("VSC_K1", 1.0, 0.0, 100.0, "m/s^2", "VSC switching gain k1 (eq. 8)"),
+    ParamSpec("VSC_PHI", 0.0, 0.0, 10.0, "", "VSC boundary layer width phi; 0 is the paper's sign function"),
     ParamSpec(
         "CTL_TRACKER",
         0.0,
@@ -74,41 +72,32 @@ PARAMS: tuple[ParamSpec, ...] = (
         "",
         "tracker: 0 VSC (paper 1), 1 Kanayama baseline",
         integer=True,
-        vehicles=("wmr",),
     ),
-    ParamSpec("CTL_TRQ_MAX", 10.0, 0.1, 10.0, "N m", "wheel torque limit the firmware commands", vehicles=("wmr",)),
-    ParamSpec("KAN_KX", 10.0, 0.0, 1000.0, "1/s", "Kanayama K_x (longitudinal)", vehicles=("wmr",)),
-    ParamSpec("KAN_KY", 64.0, 0.0, 10000.0, "1/m^2", "Kanayama K_y (lateral)", vehicles=("wmr",)),
-    ParamSpec("KAN_KTH", 16.0, 0.0, 1000.0, "1/m", "Kanayama K_theta (heading)", vehicles=("wmr",)),
-    ParamSpec("KAN_KV", 50.0, 0.1, 1000.0, "1/s", "Kanayama velocity loop bandwidth K_v", vehicles=("wmr",)),
+    ParamSpec("CTL_TRQ_MAX", 10.0, 0.1, 10.0, "N m", "wheel torque limit the firmware commands"),
+    ParamSpec("KAN_KX", 10.0, 0.0, 1000.0, "1/s", "Kanayama K_x (longitudinal)"),
+    ParamSpec("KAN_KY", 64.0, 0.0, 10000.0, "1/m^2", "Kanayama K_y (lateral)"),
+    ParamSpec("KAN_KTH", 16.0, 0.0, 1000.0, "1/m", "Kanayama K_theta (heading)"),
+    ParamSpec("KAN_KV", 50.0, 0.1, 1000.0, "1/s", "Kanayama velocity loop bandwidth K_v"),
+    ParamSpec("NAV_V_MAX", 0.5, 0.01, 1.0, "m/s", "path generator: speed limit (missions start at this speed)"),
+    ParamSpec("NAV_A_MAX", 0.5, 0.01, 2.0, "m/s^2", "path generator: acceleration limit"),
+    ParamSpec("NAV_W_MAX", 1.0, 0.01, 3.0, "rad/s", "path generator: turn rate limit"),
+    ParamSpec("NAV_DW_MAX", 2.0, 0.01, 10.0, "rad/s^2", "path generator: turn rate change limit"),
+    ParamSpec("NAV_JERK_MAX", 1.0, 0.01, 10.0, "m/s^3", "path generator: jerk limit"),
+    ParamSpec("NAV_DDW_MAX", 4.0, 0.01, 40.0, "rad/s^3", "path generator: angular jerk limit"),
+    ParamSpec("NAV_CORNER_TOL", 0.1, 0.005, 5.0, "m", "path generator: how far a cut corner may pass a waypoint"),
+    ParamSpec("NAV_ACC_RAD", 0.2, 0.01, 100.0, "m", "waypoint acceptance radius when the item gives none"),
     ParamSpec(
-        "NAV_V_MAX",
-        0.5,
+        "FS_SENSOR_TO",
+        0.25,
         0.01,
-        1.0,
-        "m/s",
-        "path generator: speed limit (missions start at this speed)",
-        vehicles=("wmr",),
-    ),
-    ParamSpec("NAV_A_MAX", 0.5, 0.01, 2.0, "m/s^2", "path generator: acceleration limit", vehicles=("wmr",)),
-    ParamSpec("NAV_W_MAX", 1.0, 0.01, 3.0, "rad/s", "path generator: turn rate limit", vehicles=("wmr",)),
-    ParamSpec("NAV_DW_MAX", 2.0, 0.01, 10.0, "rad/s^2", "path generator: turn rate change limit", vehicles=("wmr",)),
-    ParamSpec("NAV_JERK_MAX", 1.0, 0.01, 10.0, "m/s^3", "path generator: jerk limit", vehicles=("wmr",)),
-    ParamSpec("NAV_DDW_MAX", 4.0, 0.01, 40.0, "rad/s^3", "path generator: angular jerk limit", vehicles=("wmr",)),
-    ParamSpec(
-        "NAV_CORNER_TOL",
-        0.1,
-        0.005,
         5.0,
-        "m",
-        "path generator: how far a cut corner may pass a waypoint",
-        vehicles=("wmr",),
+        "s",
+        "real time: silence of the sensor frames before FAILSAFE/SAFE",
+        vehicles=BOTH,
     ),
     ParamSpec(
-        "NAV_ACC_RAD", 0.2, 0.01, 100.0, "m", "waypoint acceptance radius when the item gives none", vehicles=("wmr",)
+        "FS_LOCK_TO", 0.5, 0.05, 10.0, "s", "lockstep: silence of the sensor frames before FAILSAFE/SAFE", vehicles=BOTH
     ),
-    ParamSpec("FS_SENSOR_TO", 0.25, 0.01, 5.0, "s", "real time: silence of the sensor frames before FAILSAFE/SAFE"),
-    ParamSpec("FS_LOCK_TO", 0.5, 0.05, 10.0, "s", "lockstep: silence of the sensor frames before FAILSAFE/SAFE"),
     ParamSpec(
         "FS_SENSOR_TICKS",
         20.0,
@@ -117,10 +106,13 @@ PARAMS: tuple[ParamSpec, ...] = (
         "ticks",
         "ticks with stale sensor frames before FAILSAFE/SAFE",
         integer=True,
+        vehicles=BOTH,
     ),
-    ParamSpec("ORIG_LAT", 47.397742, -90.0, 90.0, "deg", "origin of the local frame: latitude (WGS84)"),
-    ParamSpec("ORIG_LON", 8.545594, -180.0, 180.0, "deg", "origin of the local frame: longitude (WGS84)"),
-    ParamSpec("ORIG_ALT", 488.0, -1000.0, 9000.0, "m", "origin of the local frame: altitude (AMSL)"),
+    ParamSpec("ORIG_LAT", 47.397742, -90.0, 90.0, "deg", "origin of the local frame: latitude (WGS84)", vehicles=BOTH),
+    ParamSpec(
+        "ORIG_LON", 8.545594, -180.0, 180.0, "deg", "origin of the local frame: longitude (WGS84)", vehicles=BOTH
+    ),
+    ParamSpec("ORIG_ALT", 488.0, -1000.0, 9000.0, "m", "origin of the local frame: altitude (AMSL)", vehicles=BOTH),
 )
 
 _BY_NAME = {spec.name: spec for spec in PARAMS}
