@@ -199,7 +199,9 @@ def cmd_stepper_firmware(args: argparse.Namespace) -> int:
         mavlink = _start_stepper_mavlink(args, tlog)
         node = mavlink.node
         node.armed = request is not None  # a launch-time traverse is armed at launch, as a wmr scenario
-    armed_at_start = node.armed  # for firmware_config.json (vsbot replay starts the node so)
+    # for firmware_config.json: vsbot replay starts the node so (a parameter set may change the timing later;
+    # it is an input of its own)
+    armed_at_start, timing_at_start = node.armed, node.timing
     stop = _stop_on_signals()
     safe_end_s = SAFE_END_S if mavlink is not None else SAFE_END_NO_LINK_S
     launch = LaunchTraverse(request, node.timing.period_s, safe_end_s=safe_end_s) if request else None
@@ -247,7 +249,7 @@ def cmd_stepper_firmware(args: argparse.Namespace) -> int:
     if args.out:
         # what vsbot replay rebuilds the firmware from, first: telemetry.rrd takes long after a long run
         run_folder.write_stepper_firmware_records(
-            args.out, node.inputs, mavlink=mavlink is not None, armed=armed_at_start, timing=node.timing,
+            args.out, node.inputs, mavlink=mavlink is not None, armed=armed_at_start, timing=timing_at_start,
             traverse=request,
         )  # fmt: skip
         _write_stepper_firmware_records(args, node, recording, stats, publisher)
