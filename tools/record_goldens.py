@@ -14,7 +14,10 @@ nothing else changed.
 ``stepper_traverse_abort`` is the stepper's (firmware/stepper_node.py behind its MAVLink vehicle, the MuJoCo
 plant): armed, a traverse commanded, the operator's abort (DO_SET_MODE Safe) on the approach, the reset
 (Hold in Safe) once at rest, and a second traverse - every kind of input the stepper's shell records but a
-sensor loss.
+sensor loss; 3 s, so it stops before the swing-up (~3.7 s). ``stepper_traverse_on_top`` is the same vehicle
+and plant armed and given one traverse (default face, height detected), run until all four wheels are on top
+and held plus 0.3 s (13.7 s, ~550 KiB): the approach, swing-up, landing, hand-over, the rear's climb and the
+height detection. Both are recorded by one function (``_record_stepper``) with their own ground station.
 """
 
 from __future__ import annotations
@@ -66,6 +69,9 @@ STEPPER_TICKS = 3000
 STEPPER_ARM_TICK = 500  # the traverse is commanded from here on, refused until the gyro bias is learnt
 STEPPER_ABORT_TICK = 1500  # on the approach, driving towards the step on four wheels
 STEPPER_SECOND_TRAVERSE_AFTER = 200  # ticks after the reset
+STEPPER_ON_TOP_GOLDEN = "stepper_traverse_on_top"
+STEPPER_ON_TOP_MAX_TICKS = 15_000  # a limit only: the run ends STEPPER_ON_TOP_HOLD_TICKS after on top
+STEPPER_ON_TOP_HOLD_TICKS = 300  # on top and held: the robot coming to rest
 
 
 def record_scenario(run_dir: Path, case: wmr_cases.WmrCase) -> None:
@@ -109,47 +115,111 @@ def record_mission(run_dir: Path) -> None:
     _manifest(run_dir, case, "mavlink", MISSION_TICKS, diverged=False)
 
 
-def record_stepper(run_dir: Path) -> None:
+def record_stepper_abort(run_dir: Path) -> None:
+    """Armed, a traverse, the operator's abort on the approach, the reset once at rest, a second traverse."""
+
+    def ground_station(node: StepperFirmwareNode, vehicle: StepperVehicle, traverse: Callable[[], bool]):
+        done: dict[str, int] = {}
+
+        def between(tick: int) -> None:
+            if tick == STEPPER_ARM_TICK and (reason := vehicle.arm(False)) is not None:
+                raise RuntimeError(f"golden {STEPPER_GOLDEN}: arm refused: {reason}")
+            if tick >= STEPPER_ARM_TICK and "traverse" not in done and traverse():
+                done["traverse"] = tick
+            if tick == STEPPER_ABORT_TICK:
+                vehicle.set_mode(STEPPER_SAFE)
+            # Hold in Safe is refused until four wheels are down and at rest
+            if tick > STEPPER_ABORT_TICK and node.state.safe and "reset" not in done and vehicle.set_mode(HOLD) is None:
+                done["reset"] = tick
+            second = done.get("reset", STEPPER_TICKS) + STEPPER_SECOND_TRAVERSE_AFTER
+            if tick >= second and "second" not in done and not node.state.safe and traverse():
+                done["second"] = tick
+
+        return between, None
+
+    _record_stepper(
+        run_dir, STEPPER_GOLDEN, "traverse-abort-reset", STEPPER_TICKS, ground_station,
+        ["arm", "traverse", "abort", "reset", "traverse"],
+    )  # fmt: skip
+
+
+def record_stepper_on_top(run_dir: Path) -> None:
+    """Armed, one traverse (height detected), run until all four wheels are on top and held, plus a little:
+    the approach, swing-up, landing, hand-over and the rear's climb that the abort golden stops short of."""
+
+    def ground_station(node: StepperFirmwareNode, vehicle: StepperVehicle, traverse: Callable[[], bool]):
+        done: dict[str, int] = {}
+
+        def between(tick: int) -> None:
+            if tick == STEPPER_ARM_TICK and (reason := vehicle.arm(False)) is not None:
+                raise RuntimeError(f"golden {STEPPER_ON_TOP_GOLDEN}: arm refused: {reason}")
+            if tick >= STEPPER_ARM_TICK and "traverse" not in done and traverse():
+                done["traverse"] = tick
+            state = node.state.traverse
+            if "on_top" not in done and state is not None and state.on_top_held:
+                done["on_top"] = tick
+            if node.state.safe:
+                raise RuntimeError(f"golden {STEPPER_ON_TOP_GOLDEN}: SAFE at tick {tick}: {node.state.safe_reason}")
+
+        def until() -> bool:  # checked after between(tick), so last_tick is that tick
+            return "on_top" in done and node.last_tick >= done["on_top"] + STEPPER_ON_TOP_HOLD_TICKS
+
+        return between, until
+
+    _record_stepper(
+        run_dir, STEPPER_ON_TOP_GOLDEN, "traverse-on-top", STEPPER_ON_TOP_MAX_TICKS, ground_station,
+        ["arm", "traverse"], must_end_early=True,
+    )  # fmt: skip
+
+
+StepperGroundStation = Callable[
+    [StepperFirmwareNode, StepperVehicle, Callable[[], bool]],
+    tuple[Callable[[int], None], Callable[[], bool] | None],
+]
+
+
+def _record_stepper(
+    run_dir: Path,
+    name: str,
+    scenario: str,
+    ticks: int,
+    ground_station: StepperGroundStation,
+    expected_requests: list[str],
+    *,
+    must_end_early: bool = False,
+) -> None:
     """The stepper behind its MAVLink vehicle (as ``firmware/stepper_mavlink.build`` composes it, minus the
     link) on its default plant (step 0.12 m at 1 m, seed 0): a ground station's requests between lockstep
-    ticks, recorded by the node with the tick after which they applied."""
+    ticks, recorded by the node with the tick after which they applied. ``ground_station(node, vehicle,
+    traverse)`` gives the between-ticks driver and an optional ``until`` that ends the run before ``ticks``
+    (``must_end_early``: it has to); ``traverse()`` commands the default traverse (face from the plant's
+    default, height detected) and says whether it was taken."""
     from plant_sim.stepper_plant import StepperPlant, StepperPlantConfig
     from vsbot.commands.stepper import _default_traverse
 
     node = StepperFirmwareNode()
     vehicle = StepperVehicle(node)  # boots disarmed
-    armed_at_start = node.armed
+    # what vsbot replay starts the node with (a parameter set would change the timing later, as its own input)
+    armed_at_start, timing_at_start = node.armed, node.timing
     face_m = float(_default_traverse())
-    done: dict[str, int] = {}
 
     def traverse() -> bool:  # refused (and not recorded) until the gyro bias is learnt
         return vehicle.command(MAV_CMD_STEP_TRAVERSE, (face_m, HEIGHT_DETECT)) is None
 
-    def ground_station(tick: int) -> None:
-        if tick == STEPPER_ARM_TICK and (reason := vehicle.arm(False)) is not None:
-            raise RuntimeError(f"golden {STEPPER_GOLDEN}: arm refused: {reason}")
-        if tick >= STEPPER_ARM_TICK and "traverse" not in done and traverse():
-            done["traverse"] = tick
-        if tick == STEPPER_ABORT_TICK:
-            vehicle.set_mode(STEPPER_SAFE)
-        # Hold in Safe is refused until four wheels are down and at rest
-        if tick > STEPPER_ABORT_TICK and node.state.safe and "reset" not in done and vehicle.set_mode(HOLD) is None:
-            done["reset"] = tick
-        second = done.get("reset", STEPPER_TICKS) + STEPPER_SECOND_TRAVERSE_AFTER
-        if tick >= second and "second" not in done and not node.state.safe and traverse():
-            done["second"] = tick
-
+    between, until = ground_station(node, vehicle, traverse)
     plant = StepperPlant(StepperPlantConfig(seed=0))
-    result = run_lockstep(plant, node, STEPPER_TICKS, between_ticks=ground_station)
-    requests = [name for _, name, _ in node.inputs]
-    if requests != ["arm", "traverse", "abort", "reset", "traverse"]:
-        raise RuntimeError(f"golden {STEPPER_GOLDEN}: the ground station's requests were not all taken: {requests}")
+    result = run_lockstep(plant, node, ticks, between_ticks=between, until=until)
+    if must_end_early and result.ticks >= ticks:
+        raise RuntimeError(f"golden {name}: the run did not reach its end within {ticks} ticks")
+    requests = [request for _, request, _ in node.inputs]
+    if requests != expected_requests:
+        raise RuntimeError(f"golden {name}: the ground station's requests were not all taken: {requests}")
     run_folder.write_stepper_firmware_records(
-        run_dir, node.inputs, mavlink=True, armed=armed_at_start, timing=node.timing, log=result.log
+        run_dir, node.inputs, mavlink=True, armed=armed_at_start, timing=timing_at_start, log=result.log
     )
     run_folder.write_manifest(
-        run_dir, vehicle="stepper", scenario="traverse-abort-reset", case="seed0", duration_s=None,
-        sim_s=STEPPER_TICKS * node.timing.period_s, result="ok", can_log=run_folder.CAN_LOG_FORMATS["blf"],
+        run_dir, vehicle="stepper", scenario=scenario, case="seed0", duration_s=None,
+        sim_s=result.ticks * timing_at_start.period_s, result="ok", can_log=run_folder.CAN_LOG_FORMATS["blf"],
         argv=["tools/record_goldens.py"], recorded="in-process lockstep (deterministic; timestamps = tick x 1 ms)",
     )  # fmt: skip
 
@@ -165,7 +235,8 @@ def _manifest(run_dir: Path, case: wmr_cases.WmrCase, scenario: str, ticks: int,
 GOLDENS: dict[str, Callable[[Path], None]] = {
     **{name: (lambda d, c=case: record_scenario(d, c)) for name, case in SCENARIO_GOLDENS.items()},
     MISSION_GOLDEN: record_mission,
-    STEPPER_GOLDEN: record_stepper,
+    STEPPER_GOLDEN: record_stepper_abort,
+    STEPPER_ON_TOP_GOLDEN: record_stepper_on_top,
 }
 
 

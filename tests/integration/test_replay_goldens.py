@@ -326,3 +326,57 @@ def test_a_stepper_parameter_set_is_replayed_and_set_takes_the_steppers_own(tmp_
     assert report.ok and report.inputs_applied == 6, "\n".join(replay.format_report(report))
     with_set = replay.replay(replay.load_recording(LOGS / STEPPER_GOLDEN), overrides={"FS_SENSOR_TICKS": 5.0})
     assert with_set.ok
+
+
+# The traverse to the top. One replay of the whole golden takes ~3.5-4.5 s: each test replays its own.
+ON_TOP_GOLDEN = "stepper_traverse_on_top"
+# Its phases, as recorded (the tick of each phase's first control step): the swing-up from 3732, LAND from
+# 7994, the touch-down at 8458, CLIMB from 9074, ON_TOP from 11003, on top and held at 13425, then 0.3 s.
+ON_TOP_LAND_TICKS = range(7995, 8459)
+ON_TOP_CLIMB_TICKS = range(9075, 11004)
+
+
+def test_the_on_top_golden_replays_ok_with_its_recorded_inputs():
+    report = _run(ON_TOP_GOLDEN)
+    assert report.ok, "\n".join(replay.format_report(report))
+    assert (report.ticks, report.first_tick, report.last_tick) == (13726, 0, 13725)
+    messages = replay.read_can_log(run_folder.find_can_log(LOGS / ON_TOP_GOLDEN))
+    firmware_frames = sum(1 for m in messages if m.arbitration_id in (HB_CTRL, STP_MOTOR_CMD))
+    assert report.frames_compared == firmware_frames - 1  # all but the announce heartbeat
+    rows = json.loads((LOGS / ON_TOP_GOLDEN / "inputs.json").read_text())
+    assert [(r["request"], r["args"]) for r in rows] == [("arm", [False]), ("traverse", [0.75, None])]  # detected
+    assert report.inputs_applied == 2 and not any("refused" in note for note in report.notes)
+
+
+@pytest.mark.parametrize(
+    ("name", "default", "changed", "ticks"),
+    [
+        ("land_psi_rate_radps", -0.1, -0.11, ON_TOP_LAND_TICKS),  # LAND's slow lowering of the shear [rad/s]
+        ("climb_front_ratio", 1.6, 1.68, ON_TOP_CLIMB_TICKS),  # the front's torque in the climb, x the rear's
+    ],
+)
+def test_a_changed_landing_or_climb_diverges_in_its_phase(monkeypatch, name, default, changed, ticks):
+    """The traverse's constants are the firmware's own (not parameters, so not ``--set``): one changed in the
+    replayed firmware leaves the run equal until the phase that uses it and diverges there, late in the run."""
+    import firmware.core.stepper_controller as stepper_controller
+
+    original = stepper_controller.traverse_params
+    assert getattr(original(stepper_controller.TraverseRequest(0.75)), name) == default
+    monkeypatch.setattr(
+        stepper_controller,
+        "traverse_params",
+        lambda *args, **kwargs: dataclasses.replace(original(*args, **kwargs), **{name: changed}),
+    )
+    report = _run(ON_TOP_GOLDEN)
+    assert not report.ok
+    d = report.first_divergence
+    assert d.frame == "STP_MOTOR_CMD" and d.tick in ticks, "\n".join(replay.format_report(report))
+    assert d.recorded != d.replayed and report.ticks == 13726  # the whole log was fed
+
+
+def test_the_on_top_golden_is_small():
+    files = {p.name: p.stat().st_size for p in (LOGS / ON_TOP_GOLDEN).iterdir()}
+    assert set(files) == {"run.json", "firmware_config.json", "inputs.json", "can.blf"}
+    assert sum(files.values()) < 600_000, files  # 546 KiB: 13.7 s at ~4 frames a tick
+    messages = list(can.LogReader(LOGS / ON_TOP_GOLDEN / "can.blf"))
+    assert messages[-1].timestamp <= 14.0  # simulated seconds
