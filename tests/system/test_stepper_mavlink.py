@@ -8,7 +8,7 @@ import pytest
 
 from protocol.modes import HOLD, mode_by_name
 from protocol.stepper_commands import MAV_CMD_STEP_TRAVERSE
-from tests.conftest import REPO_ROOT
+from tests.conftest import REPO_ROOT, run_vsbot
 from tests.system.stack import VehicleStack, recv
 from tests.system.stack import command as command_ack
 
@@ -135,3 +135,26 @@ def test_safe_aborts_a_traverse_and_hold_resets_once_four_wheels_are_down(steppe
         link, ["HEARTBEAT"], predicate=lambda m: m.get_srcSystem() == 1 and m.custom_mode == HOLD.custom_mode
     )
     assert heartbeat is not None
+
+
+def test_the_run_folder_records_the_timing_at_start_and_a_later_set_as_an_input(stepper: VehicleStack) -> None:
+    """firmware_config.json is what ``vsbot replay`` starts the node with: the timing as the run started. A
+    parameter set changes the timing later and is an input of its own, replayed at its tick (the timing at the
+    end in firmware_config.json would apply the set from tick 0)."""
+    link = stepper.mavlink()
+    assert recv(link, ["HEARTBEAT"], predicate=lambda m: m.get_srcSystem() == 1) is not None  # ticking
+    result = stepper.gcs("param", "set", "FS_SENSOR_TO", "0.4")
+    assert result.returncode == 0, result.stderr + stepper.log("firmware")
+    stepper.stop()
+    out = stepper.folder / "fw"
+    timing = json.loads((out / "firmware_config.json").read_text())["timing"]
+    assert timing["sensor_timeout_s"] == 0.25  # FS_SENSOR_TO's default, in force at the start
+    sets = [row for row in json.loads((out / "inputs.json").read_text()) if row["request"] == "params_changed"]
+    assert len(sets) == 2, sets  # the parameters in force before the first tick, then the set
+    values = [dict(row["args"][0]) for row in sets]
+    assert values[0]["FS_SENSOR_TO"] == 0.25 and values[1]["FS_SENSOR_TO"] == pytest.approx(0.4)
+    assert sets[0]["tick"] == -1 and sets[1]["tick"] > 0, (sets[0]["tick"], sets[1]["tick"])  # mid-run
+    replayed = run_vsbot("replay", str(out), "--json")
+    assert replayed.returncode == 0, replayed.stdout[-2000:] + replayed.stderr[-2000:]
+    report = json.loads(replayed.stdout)
+    assert report["ok"] and report["inputs_applied"] == len(json.loads((out / "inputs.json").read_text()))
