@@ -21,8 +21,10 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 # pymavlink picks its wire version when mavutil is imported; the vehicle and QGC/MAVSDK expect MAVLink 2
-# from the first byte (checklist §2), so ask for it before the import.
+# from the first byte (checklist §2), so ask for it before the import. Its dialect too: by default mavutil
+# imports the "all" dialect first (~30 ms of every `vsbot gcs` start) and common after it.
 os.environ.setdefault("MAVLINK20", "1")
+os.environ.setdefault("MAVLINK_DIALECT", "common")
 
 from pymavlink import mavutil
 

@@ -9,7 +9,8 @@ poll costs a few attribute reads.
 
 **Identity.** HEARTBEAT type GROUND_ROVER, autopilot GENERIC, ``custom_mode`` from ``protocol.modes``
 (PX4 layout), base_mode CUSTOM_MODE_ENABLED | SAFETY_ARMED when armed, system_status STANDBY (disarmed),
-ACTIVE (armed), CRITICAL (failsafe).
+ACTIVE (armed), CRITICAL (failsafe). Sent at 1 Hz on every link, on a mode or arming change, and at once
+to a ground station the first time it is heard on a link (a one-shot `vsbot gcs` command starts sooner).
 
 **Streams** (default rates, checklist §8; any can be changed with SET_MESSAGE_INTERVAL except HEARTBEAT;
 the table is vehicle-wide, for every link): see :data:`DEFAULT_RATES_HZ`; the messages themselves are built
@@ -331,7 +332,12 @@ class MavlinkService:
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         if src == (self.sysid, self.compid):
             return  # our own packets echoed back (a UDP loop): never act on them
-        self._routes[src] = rx.link
+        if self._routes.get(src) != rx.link:
+            # A ground station heard on a link for the first time (it just connected, or reconnected): our
+            # HEARTBEAT at once on that link, so that it need not wait up to a second for the 1 Hz one before
+            # it knows our sysid and can send its first command (`vsbot gcs arm`: 1.0 -> 0.5 s).
+            self._routes[src] = rx.link
+            self._reply(self._msgs.heartbeat(self._status()), rx.link)
         msg_id = msg.get_msgId()
         if msg_id in _MISSION_MSG_IDS:
             if self._for_us(msg):

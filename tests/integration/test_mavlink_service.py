@@ -95,6 +95,31 @@ def test_heartbeat_rate_is_1_hz(stack: Stack) -> None:
     assert 2 <= len(beats) <= 3
 
 
+def test_a_ground_station_heard_on_a_new_link_gets_a_heartbeat_at_once(tmp_path: Path) -> None:
+    """A one-shot ground station (`vsbot gcs arm`) learns the vehicle's ids from its first HEARTBEAT; the
+    vehicle sends one as soon as it hears the station on a new link instead of leaving it to the 1 Hz one.
+    The service's clock stands still here, so no 1 Hz heartbeat comes due: any HEARTBEAT is the greeting."""
+    link = MavlinkLink(LinkConfig(tcp_port=0, udp_targets=())).start()
+    service = MavlinkService(link, FakeVehicle(), ParamStore("wmr", tmp_path / "params.json"), FakeMissions())
+    frozen_s = 100.0
+    loop = PollLoop(lambda _now_s: service.poll(frozen_s))
+    gcs = connect_tcp(link.tcp_address[1])
+    try:
+        wait_for(lambda: any(key.startswith("tcp:") for key in link.links()), what="tcp client accepted")
+        assert collect(gcs, 0.3, "HEARTBEAT") == []  # connected after the first poll's streams, not heard
+        gcs.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
+        greeting = recv_type(gcs, "HEARTBEAT", 2.0)
+        assert (greeting.get_srcSystem(), greeting.get_srcComponent()) == (1, 1)
+        assert greeting.custom_mode == HOLD.custom_mode
+        # Once per station and link: its next heartbeat (or anything else it sends) gets no second one.
+        gcs.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
+        assert collect(gcs, 0.3, "HEARTBEAT") == []
+    finally:
+        gcs.close()
+        loop.stop()
+        link.close()
+
+
 def test_every_command_is_acked_and_unknown_ones_are_unsupported(stack: Stack) -> None:
     stack.command(31999)  # no such command
     ack = stack.ack(31999)
@@ -528,7 +553,8 @@ def test_set_message_interval_in_the_very_first_poll_keeps_the_other_streams() -
     link.inbox = [_rx(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 30, 1e6, 0, 0, 0, 0, 0))]
     service.poll(0.0)
     types = [m.get_type() for m, _ in link.sent]
-    assert types[0] == "COMMAND_ACK" and "HEARTBEAT" in types and "GLOBAL_POSITION_INT" in types
+    # the greeting of a station heard on a new link, then the ACK, then the streams' first round
+    assert types[:2] == ["HEARTBEAT", "COMMAND_ACK"] and "GLOBAL_POSITION_INT" in types
     link.sent.clear()
     for step in range(1, 1001):
         service.poll(step * 0.001)

@@ -149,15 +149,21 @@ def _confirm_heartbeat(link: VehicleLink, condition: Callable[[object], bool], w
 
 
 def _gather(link: VehicleLink, duration_s: float, also: frozenset[str] = frozenset()) -> None:
-    """Listen for ``duration_s`` (stopping early once the usual telemetry and ``also`` are in), asking for
-    home first."""
-    link.send(
-        link.mav.command_long_encode(
-            link.target_system, link.vehicle_compid, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
-            mavlink.MAVLINK_MSG_ID_HOME_POSITION, 0, 0, 0, 0, 0, 0,
-        )
-    )  # fmt: skip
-    wanted = {"GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "HOME_POSITION", "MISSION_CURRENT", "SYS_STATUS"} | also
+    """Listen for ``duration_s`` (stopping early once the usual telemetry and ``also`` are in).
+
+    Each wanted message is asked for at once (MAV_CMD_REQUEST_MESSAGE) rather than waited for at its stream
+    rate (1 Hz for some): `vsbot gcs status` answers in a few tens of milliseconds after connecting.
+    """
+    wanted = {
+        "ATTITUDE", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "HOME_POSITION", "MISSION_CURRENT", "SYS_STATUS"
+    } | also  # fmt: skip
+    for name in sorted(wanted):
+        link.send(
+            link.mav.command_long_encode(
+                link.target_system, link.vehicle_compid, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                getattr(mavlink, f"MAVLINK_MSG_ID_{name}"), 0, 0, 0, 0, 0, 0,
+            )
+        )  # fmt: skip
     deadline = time.monotonic() + duration_s
     while time.monotonic() < deadline and not wanted <= link.latest.keys():
         link.poll(deadline - time.monotonic())
