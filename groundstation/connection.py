@@ -1,9 +1,10 @@
 """The ground station's MAVLink 2 link to one vehicle: connect, heartbeats, commands with ACKs.
 
-A :class:`VehicleLink` opens a pymavlink connection string (``tcp:HOST:PORT``, ``udpin:HOST:PORT``,
+A :class:`VehicleLink` opens a pymavlink-style connection string (``tcp:HOST:PORT``, ``udpin:HOST:PORT``,
 ``udp:HOST:PORT``, ``udpout:HOST:PORT``), speaks as a GCS (sysid 255, compid 190 by default: QGroundControl's
 ids), sends a GCS HEARTBEAT at 1 Hz from a background thread and waits for the vehicle's HEARTBEAT from
-its autopilot component (compid 1). Reading happens on the caller's thread only; sending goes through one
+its autopilot component (compid 1); the socket and the framing are groundstation.mavlink_socket's
+(pymavlink's codec without mavutil). Reading happens on the caller's thread only; sending goes through one
 lock, so the heartbeat thread never interleaves bytes or sequence numbers with the caller's messages.
 
 Errors: :class:`LinkUsageError` for a connection string that cannot be used (the user's fix), and
@@ -14,23 +15,14 @@ vehicle that is silent or says no; each message is one line and carries the vehi
 from __future__ import annotations
 
 import contextlib
-import os
 import threading
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
-# pymavlink picks its wire version when mavutil is imported; the vehicle and QGC/MAVSDK expect MAVLink 2
-# from the first byte (checklist §2), so ask for it before the import. Its dialect too: by default mavutil
-# imports the "all" dialect first (~30 ms of every `vsbot gcs` start) and common after it.
-os.environ.setdefault("MAVLINK20", "1")
-os.environ.setdefault("MAVLINK_DIALECT", "common")
-
-from pymavlink import mavutil
-
-# The vehicle is a GENERIC autopilot: the common dialect has every message it speaks (checklist §2).
-mavutil.set_dialect("common")
-mavlink = mavutil.mavlink
+# The vehicle is a GENERIC autopilot: the common dialect has every message it speaks, and its v20 module
+# sends MAVLink 2 from the first byte, as the vehicle and QGC/MAVSDK expect (checklist §2).
+from groundstation.mavlink_socket import mavlink, open_mavlink, split_url
 
 DEFAULT_CONNECT = "tcp:127.0.0.1:5760"
 GCS_SYSID, GCS_COMPID = 255, 190  # QGroundControl's ids (checklist §1)
@@ -40,8 +32,6 @@ HEARTBEAT_PERIOD_S = 1.0
 STATUSTEXT_CHUNK_LEN, STATUSTEXT_MAX_CHUNKS = 50, 8  # MAVLink 2's long texts (common.xml STATUSTEXT)
 # After a refusal the vehicle's STATUSTEXT reason may follow the ACK; wait this long for it.
 REASON_GRACE_S = 0.3
-
-_SCHEMES = ("tcp:", "udpin:", "udp:", "udpout:")
 
 
 class LinkUsageError(ValueError):
@@ -101,15 +91,13 @@ class CommandResult:
 
 
 def _check_url(url: str) -> None:
-    if not url.startswith(_SCHEMES):
+    try:
+        split_url(url)
+    except ValueError as error:
         raise LinkUsageError(
-            f"connection {url!r} is not supported: "
+            f"connection {url!r} is not supported ({error}): "
             "use tcp:HOST:PORT, udpin:HOST:PORT, udp:HOST:PORT or udpout:HOST:PORT"
-        )
-    address = url.split(":", 1)[1]
-    host, _, port = address.rpartition(":")
-    if not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise LinkUsageError(f"connection {url!r}: expected HOST:PORT after the scheme, e.g. tcp:127.0.0.1:5760")
+        ) from None
 
 
 class VehicleLink:
@@ -157,22 +145,20 @@ class VehicleLink:
         return self
 
     def _connect(self, deadline: float, no_vehicle: str):
-        """The pymavlink connection; for TCP, retried until ``deadline`` (the vehicle may still be starting)."""
-        kwargs = {"source_system": self.source_system, "source_component": self.source_component}
+        """The MAVLink socket; for TCP, retried until ``deadline`` (the vehicle may still be starting)."""
+        ids = {"source_system": self.source_system, "source_component": self.source_component}
         if not self.url.startswith("tcp:"):
             try:
-                return mavutil.mavlink_connection(self.url, dialect="common", **kwargs)
+                return open_mavlink(self.url, **ids)
             except OSError as error:
                 raise LinkUsageError(f"cannot open {self.url}: {error.strerror or error}") from None
-        last_error: OSError | None = None
         while True:
             try:
-                # retries=0: one attempt each (pymavlink prints "sleeping" between its own retries).
-                return mavutil.mavlink_connection(self.url, dialect="common", retries=0, **kwargs)
+                return open_mavlink(self.url, connect_timeout_s=max(0.05, min(1.0, deadline - time.monotonic())), **ids)
             except OSError as error:  # refused, unreachable, timed out
                 last_error = error
             if time.monotonic() + 0.2 >= deadline:
-                reason = last_error.strerror if last_error is not None and last_error.strerror else last_error
+                reason = last_error.strerror or last_error
                 raise NoHeartbeatError(f"{no_vehicle} ({reason})")
             time.sleep(0.2)
 
@@ -242,7 +228,7 @@ class VehicleLink:
         while True:
             remaining = deadline - time.monotonic()
             try:
-                msg = self._conn.recv_match(blocking=True, timeout=max(0.0, min(remaining, 0.1)))
+                msg = self._conn.recv(max(0.0, min(remaining, 0.1)))
             except (ConnectionError, OSError) as error:
                 raise LinkError(f"lost the link to the vehicle on {self.url}: {error}") from None
             if msg is not None and self._from_vehicle(msg):
