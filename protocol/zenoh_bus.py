@@ -34,6 +34,7 @@ import zenoh
 from can.bus import BusABC, BusState, CanProtocol
 
 from protocol import zenoh_keys
+from protocol.wire_message import WireMessage
 from protocol.zenoh_keys import (
     FLAG_BRS,
     FLAG_ERROR,
@@ -246,6 +247,13 @@ class ZenohBus(BusABC):
 
     def _message(self, frame) -> can.Message:
         flags = frame.flags
+        if not flags:
+            # A classic data frame, nearly all of them: built without Message.__init__'s keyword handling
+            # (a quarter of this bus's receive cost in Python), the same fields as below.
+            message = WireMessage.classic(frame.arbitration_id, frame.data)
+            message.timestamp = frame.timestamp
+            message.channel = self.channel
+            return message
         remote = bool(flags & FLAG_REMOTE)
         return can.Message(
             timestamp=frame.timestamp,

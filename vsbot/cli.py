@@ -13,7 +13,7 @@ import json
 import sys
 from collections.abc import Callable, Sequence
 
-from vsbot.child_process import end_with_parent
+from vsbot.child_process import end_with_parent, pin_from_parent
 from vsbot.commands.errors import UserError, positive_int
 
 EXIT_USAGE = 2
@@ -316,6 +316,7 @@ def _user_errors() -> tuple[type[Exception], ...]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     end_with_parent()  # a child of vsbot up (or another vsbot) stops when that parent dies
+    pin_from_parent()  # and runs on the CPU that parent gave it, before any thread starts
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser(argv[0] if argv else None)
     args = parser.parse_args(argv)

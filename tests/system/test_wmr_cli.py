@@ -18,6 +18,7 @@ from protocol.codec import FrameDecoder
 from protocol.dbc import dbc_sha256
 from tests.conftest import run_vsbot
 from tests.system.stack import free_port
+from vsbot.child_process import ONE_CPU_ZENOH_RUNTIMES
 
 DECODER = FrameDecoder()
 
@@ -215,3 +216,66 @@ def test_plant_and_firmware_end_when_vsbot_up_is_killed(tmp_path) -> None:
         for pid in children:
             if _alive(pid):
                 os.kill(pid, signal.SIGKILL)
+
+
+def _cpus_of_threads(pid: int) -> dict[str, str]:
+    """Each thread of ``pid``: its name -> the CPUs it may run on (Linux /proc, e.g. "1" or "0-1")."""
+    out = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            name = (task / "comm").read_text().strip()
+            status = (task / "status").read_text()
+        except OSError:
+            continue  # the thread ended meanwhile
+        allowed = next(
+            line.split(":", 1)[1].strip() for line in status.splitlines() if line.startswith("Cpus_allowed_list")
+        )
+        out[f"{name}/{task.name}"] = allowed
+    return out
+
+
+@pytest.mark.skipif(
+    not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs to pin to"
+)
+@pytest.mark.parametrize("no_pin", [False, True], ids=["pinned", "VSBOT_NO_PIN"])
+def test_vsbot_up_runs_plant_and_firmware_each_on_a_cpu_of_its_own(tmp_path, monkeypatch, no_pin) -> None:
+    # In lockstep the two take turns; on a CPU each, with zenoh's runtimes on one thread each, a frame's
+    # hand-over between threads stays on one CPU (vsbot/child_process.py: 2.6x -> 3.0x real time).
+    if no_pin:
+        monkeypatch.setenv("VSBOT_NO_PIN", "1")
+    else:
+        monkeypatch.delenv("VSBOT_NO_PIN", raising=False)
+    monkeypatch.delenv("ZENOH_RUNTIME", raising=False)
+    zenoh = f"zenoh:tcp/127.0.0.1:{free_port()}"
+    up = subprocess.Popen(
+        [sys.executable, "-m", "vsbot", "up", "--vehicle", "wmr", "--scenario", "paper", "--realtime",
+         "--no-mavlink", "--bus", zenoh, "--runs", str(tmp_path)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    try:
+        roles: dict[str, int] = {}
+        deadline = time.monotonic() + 30
+        while len(roles) < 2 and time.monotonic() < deadline:
+            time.sleep(0.1)
+            for pid in _children(up.pid):
+                argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+                roles.update({role: pid for role in ("plant", "firmware") if role.encode() in argv})
+        assert set(roles) == {"plant", "firmware"}, f"vsbot up started {roles}"
+        time.sleep(1.5)  # both on the bus: zenoh's threads are up
+        threads = {role: _cpus_of_threads(pid) for role, pid in roles.items()}
+        every_cpu = {f"{min(os.sched_getaffinity(0))}-{max(os.sched_getaffinity(0))}"}
+        plant_cpus, firmware_cpus = (set(threads[role].values()) for role in ("plant", "firmware"))
+        if no_pin:
+            assert plant_cpus == firmware_cpus == every_cpu, threads
+        else:
+            assert len(plant_cpus) == len(firmware_cpus) == 1 and plant_cpus != firmware_cpus, threads
+            for pid in roles.values():  # and zenoh's runtimes one thread each (as the child's environment says)
+                environ = Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
+                assert f"ZENOH_RUNTIME={ONE_CPU_ZENOH_RUNTIMES}".encode() in environ
+    finally:
+        up.send_signal(signal.SIGINT)
+        try:
+            up.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            up.kill()
+            up.wait()

@@ -481,8 +481,10 @@ def start_stack(args: argparse.Namespace, case: wmr_cases.WmrCase, run_dir: Path
     if getattr(args, "waypoints", None):
         common += ["--waypoints", args.waypoints]
     command = [sys.executable, "-m", "vsbot"]
-    firmware = child_process.popen([*command, "firmware", *common, *_mavlink_forward(args)])
-    plant = child_process.popen([*command, "plant", "--realtime" if realtime else "--lockstep", *common])
+    plant_cpu, firmware_cpu = child_process.pair_cpus()
+    firmware = child_process.popen([*command, "firmware", *common, *_mavlink_forward(args)], cpu=firmware_cpu)
+    mode = "--realtime" if realtime else "--lockstep"
+    plant = child_process.popen([*command, "plant", mode, *common], cpu=plant_cpu)
     return plant, firmware
 
 
