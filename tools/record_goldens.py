@@ -115,6 +115,17 @@ def record_mission(run_dir: Path) -> None:
     _manifest(run_dir, case, "mavlink", MISSION_TICKS, diverged=False)
 
 
+def _arm_then_traverse(
+    golden: str, tick: int, vehicle: StepperVehicle, traverse: Callable[[], bool], done: dict[str, int]
+) -> None:
+    """Both stepper goldens' start: armed at STEPPER_ARM_TICK, the traverse asked for from then on until
+    taken (it is refused until the gyro bias is learnt); ``done["traverse"]`` is the tick it was."""
+    if tick == STEPPER_ARM_TICK and (reason := vehicle.arm(False)) is not None:
+        raise RuntimeError(f"golden {golden}: arm refused: {reason}")
+    if tick >= STEPPER_ARM_TICK and "traverse" not in done and traverse():
+        done["traverse"] = tick
+
+
 def record_stepper_abort(run_dir: Path) -> None:
     """Armed, a traverse, the operator's abort on the approach, the reset once at rest, a second traverse."""
 
@@ -122,10 +133,7 @@ def record_stepper_abort(run_dir: Path) -> None:
         done: dict[str, int] = {}
 
         def between(tick: int) -> None:
-            if tick == STEPPER_ARM_TICK and (reason := vehicle.arm(False)) is not None:
-                raise RuntimeError(f"golden {STEPPER_GOLDEN}: arm refused: {reason}")
-            if tick >= STEPPER_ARM_TICK and "traverse" not in done and traverse():
-                done["traverse"] = tick
+            _arm_then_traverse(STEPPER_GOLDEN, tick, vehicle, traverse, done)
             if tick == STEPPER_ABORT_TICK:
                 vehicle.set_mode(STEPPER_SAFE)
             # Hold in Safe is refused until four wheels are down and at rest
@@ -151,10 +159,7 @@ def record_stepper_on_top(run_dir: Path) -> None:
         done: dict[str, int] = {}
 
         def between(tick: int) -> None:
-            if tick == STEPPER_ARM_TICK and (reason := vehicle.arm(False)) is not None:
-                raise RuntimeError(f"golden {STEPPER_ON_TOP_GOLDEN}: arm refused: {reason}")
-            if tick >= STEPPER_ARM_TICK and "traverse" not in done and traverse():
-                done["traverse"] = tick
+            _arm_then_traverse(STEPPER_ON_TOP_GOLDEN, tick, vehicle, traverse, done)
             state = node.state.traverse
             if "on_top" not in done and state is not None and state.on_top_held:
                 done["on_top"] = tick

@@ -86,12 +86,12 @@ class VehicleStack:
         return path.read_text(errors="replace")[-3000:] if path.exists() else ""
 
     def stop_firmware(self) -> None:
-        _stop(self.firmware)
+        stop_process(self.firmware)
         self.firmware = None
 
     def stop(self) -> None:
-        _stop(self.plant)
-        _stop(self.firmware)
+        stop_process(self.plant)
+        stop_process(self.firmware)
         self.plant = self.firmware = None
 
     def gcs(self, *args: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess:
@@ -108,7 +108,8 @@ class VehicleStack:
         return link
 
 
-def _stop(process: subprocess.Popen | None) -> None:
+def stop_process(process: subprocess.Popen | None) -> None:
+    """SIGINT (the process writes its records), then kill what does not end within 20 s."""
     if process is None or process.poll() is not None:
         return
     process.send_signal(signal.SIGINT)

@@ -17,7 +17,7 @@ import pytest
 from protocol.codec import FrameDecoder
 from protocol.dbc import dbc_sha256
 from tests.conftest import run_vsbot
-from tests.system.stack import free_port
+from tests.system.stack import free_port, stop_process
 from vsbot.child_process import ONE_CPU_ZENOH_RUNTIMES
 
 DECODER = FrameDecoder()
@@ -186,15 +186,20 @@ def _alive(pid: int) -> bool:
     return stat[stat.rindex(")") + 2] != "Z"
 
 
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
-def test_plant_and_firmware_end_when_vsbot_up_is_killed(tmp_path) -> None:
-    # SIGKILL leaves vsbot up no chance to stop its children: before, the real-time plant kept a core busy
+def _up_realtime_paper(tmp_path: Path) -> subprocess.Popen:
+    """`vsbot up` of the paper scenario in real time, no MAVLink, on a bus of its own."""
     zenoh = f"zenoh:tcp/127.0.0.1:{free_port()}"
-    up = subprocess.Popen(
+    return subprocess.Popen(
         [sys.executable, "-m", "vsbot", "up", "--vehicle", "wmr", "--scenario", "paper", "--realtime",
          "--no-mavlink", "--bus", zenoh, "--runs", str(tmp_path)],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )  # fmt: skip
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_plant_and_firmware_end_when_vsbot_up_is_killed(tmp_path) -> None:
+    # SIGKILL leaves vsbot up no chance to stop its children: before, the real-time plant kept a core busy
+    up = _up_realtime_paper(tmp_path)
     children: list[int] = []
     try:
         deadline = time.monotonic() + 30
@@ -218,8 +223,8 @@ def test_plant_and_firmware_end_when_vsbot_up_is_killed(tmp_path) -> None:
                 os.kill(pid, signal.SIGKILL)
 
 
-def _cpus_of_threads(pid: int) -> dict[str, str]:
-    """Each thread of ``pid``: its name -> the CPUs it may run on (Linux /proc, e.g. "1" or "0-1")."""
+def _cpus_of_threads(pid: int) -> dict[str, frozenset[int]]:
+    """Each thread of ``pid``: its name -> the CPUs it may run on (Linux /proc)."""
     out = {}
     for task in Path(f"/proc/{pid}/task").iterdir():
         try:
@@ -230,8 +235,17 @@ def _cpus_of_threads(pid: int) -> dict[str, str]:
         allowed = next(
             line.split(":", 1)[1].strip() for line in status.splitlines() if line.startswith("Cpus_allowed_list")
         )
-        out[f"{name}/{task.name}"] = allowed
+        out[f"{name}/{task.name}"] = frozenset(_cpu_list(allowed))
     return out
+
+
+def _cpu_list(text: str) -> set[int]:
+    """The CPUs of a Linux CPU list such as "0-1,3"."""
+    cpus: set[int] = set()
+    for part in text.split(","):
+        low, _, high = part.partition("-")
+        cpus.update(range(int(low), int(high or low) + 1))
+    return cpus
 
 
 @pytest.mark.skipif(
@@ -240,18 +254,13 @@ def _cpus_of_threads(pid: int) -> dict[str, str]:
 @pytest.mark.parametrize("no_pin", [False, True], ids=["pinned", "VSBOT_NO_PIN"])
 def test_vsbot_up_runs_plant_and_firmware_each_on_a_cpu_of_its_own(tmp_path, monkeypatch, no_pin) -> None:
     # In lockstep the two take turns; on a CPU each, with zenoh's runtimes on one thread each, a frame's
-    # hand-over between threads stays on one CPU (vsbot/child_process.py: 2.6x -> 3.0x real time).
+    # hand-over between threads stays on one CPU (vsbot/child_process.py: 2.8x -> 3.1x real time).
     if no_pin:
         monkeypatch.setenv("VSBOT_NO_PIN", "1")
     else:
         monkeypatch.delenv("VSBOT_NO_PIN", raising=False)
     monkeypatch.delenv("ZENOH_RUNTIME", raising=False)
-    zenoh = f"zenoh:tcp/127.0.0.1:{free_port()}"
-    up = subprocess.Popen(
-        [sys.executable, "-m", "vsbot", "up", "--vehicle", "wmr", "--scenario", "paper", "--realtime",
-         "--no-mavlink", "--bus", zenoh, "--runs", str(tmp_path)],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-    )  # fmt: skip
+    up = _up_realtime_paper(tmp_path)
     try:
         roles: dict[str, int] = {}
         deadline = time.monotonic() + 30
@@ -263,7 +272,7 @@ def test_vsbot_up_runs_plant_and_firmware_each_on_a_cpu_of_its_own(tmp_path, mon
         assert set(roles) == {"plant", "firmware"}, f"vsbot up started {roles}"
         time.sleep(1.5)  # both on the bus: zenoh's threads are up
         threads = {role: _cpus_of_threads(pid) for role, pid in roles.items()}
-        every_cpu = {f"{min(os.sched_getaffinity(0))}-{max(os.sched_getaffinity(0))}"}
+        every_cpu = {frozenset(os.sched_getaffinity(0))}
         plant_cpus, firmware_cpus = (set(threads[role].values()) for role in ("plant", "firmware"))
         if no_pin:
             assert plant_cpus == firmware_cpus == every_cpu, threads
@@ -273,9 +282,4 @@ def test_vsbot_up_runs_plant_and_firmware_each_on_a_cpu_of_its_own(tmp_path, mon
                 environ = Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
                 assert f"ZENOH_RUNTIME={ONE_CPU_ZENOH_RUNTIMES}".encode() in environ
     finally:
-        up.send_signal(signal.SIGINT)
-        try:
-            up.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            up.kill()
-            up.wait()
+        stop_process(up)
