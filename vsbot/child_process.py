@@ -50,10 +50,10 @@ def popen(args: list[str], *, cpu: int | None = None, **kwargs) -> subprocess.Po
     return subprocess.Popen(args, env=env, **kwargs)
 
 
-def pair_cpus() -> tuple[int, int] | tuple[None, None]:
+def pair_cpus(pin: bool = True) -> tuple[int, int] | tuple[None, None]:
     """The CPUs for a (plant, firmware) pair: the first two this process may run on; (None, None) with fewer,
-    off Linux, or with ``VSBOT_NO_PIN`` set."""
-    if os.environ.get(NO_PIN_ENV) or not hasattr(os, "sched_getaffinity"):
+    off Linux, with ``VSBOT_NO_PIN`` set, or ``pin`` False (``vsbot up --no-pin``)."""
+    if not pin or os.environ.get(NO_PIN_ENV) or not hasattr(os, "sched_getaffinity"):
         return None, None
     cpus = sorted(os.sched_getaffinity(0))
     return (cpus[0], cpus[1]) if len(cpus) >= 2 else (None, None)

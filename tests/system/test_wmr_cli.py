@@ -186,12 +186,12 @@ def _alive(pid: int) -> bool:
     return stat[stat.rindex(")") + 2] != "Z"
 
 
-def _up_realtime_paper(tmp_path: Path) -> subprocess.Popen:
+def _up_realtime_paper(tmp_path: Path, *options: str) -> subprocess.Popen:
     """`vsbot up` of the paper scenario in real time, no MAVLink, on a bus of its own."""
     zenoh = f"zenoh:tcp/127.0.0.1:{free_port()}"
     return subprocess.Popen(
         [sys.executable, "-m", "vsbot", "up", "--vehicle", "wmr", "--scenario", "paper", "--realtime",
-         "--no-mavlink", "--bus", zenoh, "--runs", str(tmp_path)],
+         "--no-mavlink", "--bus", zenoh, "--runs", str(tmp_path), *options],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )  # fmt: skip
 
@@ -251,16 +251,16 @@ def _cpu_list(text: str) -> set[int]:
 @pytest.mark.skipif(
     not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs to pin to"
 )
-@pytest.mark.parametrize("no_pin", [False, True], ids=["pinned", "VSBOT_NO_PIN"])
+@pytest.mark.parametrize("no_pin", ["", "VSBOT_NO_PIN", "--no-pin"], ids=["pinned", "VSBOT_NO_PIN", "--no-pin"])
 def test_vsbot_up_runs_plant_and_firmware_each_on_a_cpu_of_its_own(tmp_path, monkeypatch, no_pin) -> None:
     # In lockstep the two take turns; on a CPU each, with zenoh's runtimes on one thread each, a frame's
     # hand-over between threads stays on one CPU (vsbot/child_process.py: 2.8x -> 3.1x real time).
-    if no_pin:
+    if no_pin == "VSBOT_NO_PIN":
         monkeypatch.setenv("VSBOT_NO_PIN", "1")
     else:
         monkeypatch.delenv("VSBOT_NO_PIN", raising=False)
     monkeypatch.delenv("ZENOH_RUNTIME", raising=False)
-    up = _up_realtime_paper(tmp_path)
+    up = _up_realtime_paper(tmp_path, *(["--no-pin"] if no_pin == "--no-pin" else []))
     try:
         roles: dict[str, int] = {}
         deadline = time.monotonic() + 30

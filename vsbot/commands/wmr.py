@@ -481,7 +481,7 @@ def start_stack(args: argparse.Namespace, case: wmr_cases.WmrCase, run_dir: Path
     if getattr(args, "waypoints", None):
         common += ["--waypoints", args.waypoints]
     command = [sys.executable, "-m", "vsbot"]
-    plant_cpu, firmware_cpu = child_process.pair_cpus()
+    plant_cpu, firmware_cpu = child_process.pair_cpus(pin=not getattr(args, "no_pin", False))
     firmware = child_process.popen([*command, "firmware", *common, *_mavlink_forward(args)], cpu=firmware_cpu)
     mode = "--realtime" if realtime else "--lockstep"
     plant = child_process.popen([*command, "plant", mode, *common], cpu=plant_cpu)
@@ -711,6 +711,11 @@ def register(commands) -> None:
     add_case_arguments(up)
     up.add_argument("--bus", default=DEFAULT_BUS_SPEC, metavar="SPEC", help=f"CAN bus: {SPEC_HELP}")
     up.add_argument("--runs", type=Path, default=RUNS_DIR, metavar="DIR", help="where run folders go (default runs/)")
+    up.add_argument(
+        "--no-pin", action="store_true",
+        help="leave plant and firmware to the scheduler (default: each pinned to a CPU of its own when there are "
+        "two or more, about 15 %% faster in lockstep; VSBOT_NO_PIN=1 does the same for every launcher)",
+    )  # fmt: skip
     up_timing = up.add_mutually_exclusive_group()
     up_timing.add_argument("--lockstep", action="store_true", help="deterministic, as fast as it goes (default)")
     up_timing.add_argument("--realtime", action="store_true", help="paced by the wall clock")
