@@ -104,8 +104,10 @@ BEYOND_CASES: tuple[WmrCase, ...] = (
     WmrCase("mujoco_vsc", "the MuJoCo plant (contacts, slip, caster) with the VSC", plant="wmr-mj"),
     # The paper's point behind Fig. 7 ("if the bound of disturbance becomes larger, the system with k1 = 1
     # becomes unstable"), which its own noise (mean 0.01, variance 0.01 N m) does not show on this robot:
-    # there eta = H^-1 nu stays far below k1 = 1. Fifty times the mean and a hundred times the variance
-    # push eta past 1 often enough that k1 = 1 loses the sliding mode; k1 = 10 keeps it.
+    # there eta = H^-1 nu passes k1 = 1 in only 16 % of the periods, in the turning row, and a single period
+    # moves s by a few mrad/s (tests/unit/test_matched_disturbance.py). Fifty times the mean and a hundred
+    # times the variance push eta past 1 in most periods (89 % in the turning row): k1 = 1 loses the
+    # sliding mode; k1 = 10 keeps it.
     WmrCase(
         "disturbance_heavy_k1_1",
         "noise mean 0.5, variance 1.0 (beyond k1 = 1's bound) with k1 = 1",
