@@ -1,15 +1,16 @@
 """Children that end with their parent, each on a CPU of its own.
 
 ``vsbot up``, ``vsbot paper --processes`` and the benches start the plant and the firmware as processes; if
-the parent dies without stopping them (SIGKILL, a crash, a closed
-terminal), a real-time plant would go on burning a core and holding its bus port.
+the parent dies without stopping them (SIGKILL, a crash, a closed terminal), a real-time plant would go on
+burning a core and holding its bus port.
 
 The parent passes its pid in the environment (:func:`popen`); the child, at start (vsbot.cli.main), asks the
 Linux kernel for a SIGTERM when that parent dies (prctl PR_SET_PDEATHSIG), which the plant and the firmware
 handle as Ctrl-C: they stop and write their records. Elsewhere (not Linux) nothing changes.
 
 **A pair on two CPUs.** The launchers start the plant on one CPU and the firmware on another
-(:func:`pair_cpus`: the first two this process may use; none with fewer, or with ``VSBOT_NO_PIN`` set): the
+(:func:`pair_cpus`: the first two this process may use, the next two for ``vsbot up --instance 1`` and so on,
+round the CPUs there are; none with fewer than two, or with ``VSBOT_NO_PIN`` set): the
 child pins itself, and so every thread it starts, at start (:func:`pin_from_parent`, ``VSBOT_CPU``), and
 runs zenoh's runtimes on one worker thread each (``ZENOH_RUNTIME``, unless set). In lockstep the two take
 turns, so each has a CPU to itself; the likely reason it is faster: a frame's hand-over from zenoh's
@@ -50,18 +51,24 @@ def popen(args: list[str], *, cpu: int | None = None, **kwargs) -> subprocess.Po
     return subprocess.Popen(args, env=env, **kwargs)
 
 
-def pair_cpus(pin: bool = True) -> tuple[int, int] | tuple[None, None]:
-    """The CPUs for a (plant, firmware) pair: the first two this process may run on; (None, None) with fewer,
-    off Linux, with ``VSBOT_NO_PIN`` set, or ``pin`` False (``vsbot up --no-pin``)."""
+def pair_cpus(pin: bool = True, instance: int = 0) -> tuple[int, int] | tuple[None, None]:
+    """The CPUs for a (plant, firmware) pair: of those this process may run on, the first two, or for robot
+    ``instance`` N (``vsbot up --instance N``) the pair 2N, 2N + 1 round them, so that several robots spread
+    over a larger machine; (None, None) with fewer than two, off Linux, with ``VSBOT_NO_PIN`` set, or ``pin``
+    False (``vsbot up --no-pin``)."""
     if not pin or os.environ.get(NO_PIN_ENV) or not hasattr(os, "sched_getaffinity"):
         return None, None
     cpus = sorted(os.sched_getaffinity(0))
-    return (cpus[0], cpus[1]) if len(cpus) >= 2 else (None, None)
+    if len(cpus) < 2:
+        return None, None
+    first = (2 * instance) % len(cpus)
+    return cpus[first], cpus[(first + 1) % len(cpus)]
 
 
 def pin_from_parent() -> None:
-    """In a child started by :func:`popen` with a ``cpu``: this process, and every thread it starts from now
-    on (zenoh's among them), runs on that CPU only, and zenoh's runtimes get one worker thread each."""
+    """In a child started by :func:`popen` with a ``cpu`` (or by hand with ``VSBOT_CPU=N``): this process, and
+    every thread it starts from now on (zenoh's among them), runs on that CPU only, and zenoh's runtimes get
+    one worker thread each."""
     cpu = os.environ.pop(CPU_ENV, None)
     if cpu is None or not hasattr(os, "sched_setaffinity"):
         return

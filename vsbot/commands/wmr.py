@@ -481,7 +481,8 @@ def start_stack(args: argparse.Namespace, case: wmr_cases.WmrCase, run_dir: Path
     if getattr(args, "waypoints", None):
         common += ["--waypoints", args.waypoints]
     command = [sys.executable, "-m", "vsbot"]
-    plant_cpu, firmware_cpu = child_process.pair_cpus(pin=not getattr(args, "no_pin", False))
+    pin = not getattr(args, "no_pin", False)
+    plant_cpu, firmware_cpu = child_process.pair_cpus(pin, instance=getattr(args, "instance", 0) or 0)
     firmware = child_process.popen([*command, "firmware", *common, *_mavlink_forward(args)], cpu=firmware_cpu)
     mode = "--realtime" if realtime else "--lockstep"
     plant = child_process.popen([*command, "plant", mode, *common], cpu=plant_cpu)
