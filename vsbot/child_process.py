@@ -8,7 +8,7 @@ The parent passes its pid in the environment (:func:`popen`); the child, at star
 Linux kernel for a SIGTERM when that parent dies (prctl PR_SET_PDEATHSIG), which the plant and the firmware
 handle as Ctrl-C: they stop and write their records. Elsewhere (not Linux) nothing changes.
 
-**A pair on two CPUs.** The launchers start the plant on one CPU and the firmware on another
+**A pair on two CPUs.** In lockstep the launchers start the plant on one CPU and the firmware on another
 (:func:`pair_cpus`: the first two this process may use, the next two for ``vsbot up --instance 1`` and so on,
 round the CPUs there are; none with fewer than two, or with ``VSBOT_NO_PIN`` set): the
 child pins itself, and so every thread it starts, at start (:func:`pin_from_parent`, ``VSBOT_CPU``), and
@@ -18,7 +18,9 @@ receiving thread to the Python thread then stays on one CPU instead of crossing 
 inter-processor wake-up, dear in a VM).
 Measured (the wmr paper case as two processes over zenoh, 8 s of it, 8 runs each, pinned and unpinned
 alternating, 2-core machine): 2.81x real time unpinned (``VSBOT_NO_PIN=1``), 3.10x pinned, medians; in an
-earlier round pinned alone gave +3 % and one-thread runtimes alone +0-5 %, both together +14 %.
+earlier round pinned alone gave +3 % and one-thread runtimes alone +0-5 %, both together +14 %. Real-time
+runs are not pinned: there it gained nothing (`vsbot demo`, one run each: 1.9-2.0 % deadline misses pinned
+against 1.2-2.1 % unpinned), and a pinned process cannot move away from whatever else runs on its CPU.
 """
 
 from __future__ import annotations

@@ -186,11 +186,11 @@ def _alive(pid: int) -> bool:
     return stat[stat.rindex(")") + 2] != "Z"
 
 
-def _up_realtime_paper(tmp_path: Path, *options: str) -> subprocess.Popen:
-    """`vsbot up` of the paper scenario in real time, no MAVLink, on a bus of its own."""
+def _up_paper(tmp_path: Path, *options: str) -> subprocess.Popen:
+    """`vsbot up` of the paper scenario, no MAVLink, on a bus of its own (lockstep unless ``--realtime``)."""
     zenoh = f"zenoh:tcp/127.0.0.1:{free_port()}"
     return subprocess.Popen(
-        [sys.executable, "-m", "vsbot", "up", "--vehicle", "wmr", "--scenario", "paper", "--realtime",
+        [sys.executable, "-m", "vsbot", "up", "--vehicle", "wmr", "--scenario", "paper",
          "--no-mavlink", "--bus", zenoh, "--runs", str(tmp_path), *options],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )  # fmt: skip
@@ -199,7 +199,7 @@ def _up_realtime_paper(tmp_path: Path, *options: str) -> subprocess.Popen:
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
 def test_plant_and_firmware_end_when_vsbot_up_is_killed(tmp_path) -> None:
     # SIGKILL leaves vsbot up no chance to stop its children: before, the real-time plant kept a core busy
-    up = _up_realtime_paper(tmp_path)
+    up = _up_paper(tmp_path, "--realtime")
     children: list[int] = []
     try:
         deadline = time.monotonic() + 30
@@ -251,16 +251,19 @@ def _cpu_list(text: str) -> set[int]:
 @pytest.mark.skipif(
     not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs to pin to"
 )
-@pytest.mark.parametrize("no_pin", ["", "VSBOT_NO_PIN", "--no-pin"], ids=["pinned", "VSBOT_NO_PIN", "--no-pin"])
+@pytest.mark.parametrize(
+    "no_pin", ["", "VSBOT_NO_PIN", "--no-pin", "--realtime"], ids=["lockstep", "VSBOT_NO_PIN", "--no-pin", "realtime"]
+)
 def test_vsbot_up_runs_plant_and_firmware_each_on_a_cpu_of_its_own(tmp_path, monkeypatch, no_pin) -> None:
     # In lockstep the two take turns; on a CPU each, with zenoh's runtimes on one thread each, a frame's
-    # hand-over between threads stays on one CPU (vsbot/child_process.py: 2.8x -> 3.1x real time).
+    # hand-over between threads stays on one CPU (vsbot/child_process.py: 2.8x -> 3.1x real time). Real-time
+    # runs, and lockstep ones when asked, are left to the scheduler.
     if no_pin == "VSBOT_NO_PIN":
         monkeypatch.setenv("VSBOT_NO_PIN", "1")
     else:
         monkeypatch.delenv("VSBOT_NO_PIN", raising=False)
     monkeypatch.delenv("ZENOH_RUNTIME", raising=False)
-    up = _up_realtime_paper(tmp_path, *(["--no-pin"] if no_pin == "--no-pin" else []))
+    up = _up_paper(tmp_path, *([no_pin] if no_pin.startswith("--") else []))
     try:
         roles: dict[str, int] = {}
         deadline = time.monotonic() + 30

@@ -35,12 +35,11 @@ def _run(ticks: int, rate_hz: float, endpoint: str, out: Path, count: Callable[[
     common = ["--vehicle", "wmr", "--scenario", "paper", "--bus", f"zenoh:{endpoint}", "--channel", "bench-tm"]
     common += ["--ticks", str(ticks), "--out", str(out)]
     command = [sys.executable, "-m", "vsbot"]
-    plant_cpu, firmware_cpu = child_process.pair_cpus()
     pipes = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True}
     firmware = child_process.popen(
-        [*command, "firmware", *common, "--no-mavlink", "--telemetry-rate", str(rate_hz)], cpu=firmware_cpu, **pipes
+        [*command, "firmware", *common, "--no-mavlink", "--telemetry-rate", str(rate_hz)], **pipes
     )
-    plant = child_process.popen([*command, "plant", "--realtime", *common], cpu=plant_cpu, **pipes)
+    plant = child_process.popen([*command, "plant", "--realtime", *common], **pipes)  # real time: not pinned
     before = count()
     try:
         _, plant_err = plant.communicate(timeout=ticks / 1000 * 5 + 60)

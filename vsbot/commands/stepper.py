@@ -336,7 +336,7 @@ def cmd_stepper_up(args: argparse.Namespace) -> int:
     command = [sys.executable, "-m", "vsbot"]
     started = time.monotonic()
     firmware_args = [*common, "--traverse", traverse, "--out", str(run_dir), *_mavlink_forward(args)]
-    pin = not getattr(args, "no_pin", False)
+    pin = not args.realtime and not getattr(args, "no_pin", False)  # lockstep only, as vsbot up --vehicle wmr
     plant_cpu, firmware_cpu = child_process.pair_cpus(pin, instance=getattr(args, "instance", 0) or 0)
     firmware = child_process.popen([*command, "firmware", *firmware_args], cpu=firmware_cpu)
     plant = child_process.popen([*command, "plant", mode, *common, "--out", str(run_dir)], cpu=plant_cpu)

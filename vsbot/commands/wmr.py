@@ -481,7 +481,9 @@ def start_stack(args: argparse.Namespace, case: wmr_cases.WmrCase, run_dir: Path
     if getattr(args, "waypoints", None):
         common += ["--waypoints", args.waypoints]
     command = [sys.executable, "-m", "vsbot"]
-    pin = not getattr(args, "no_pin", False)
+    # Pinned in lockstep only: there the pair takes turns and each gains a CPU to itself; in real time the
+    # scheduler may balance them against whatever else runs (vsbot/child_process.py).
+    pin = not realtime and not getattr(args, "no_pin", False)
     plant_cpu, firmware_cpu = child_process.pair_cpus(pin, instance=getattr(args, "instance", 0) or 0)
     firmware = child_process.popen([*command, "firmware", *common, *_mavlink_forward(args)], cpu=firmware_cpu)
     mode = "--realtime" if realtime else "--lockstep"
@@ -714,8 +716,9 @@ def register(commands) -> None:
     up.add_argument("--runs", type=Path, default=RUNS_DIR, metavar="DIR", help="where run folders go (default runs/)")
     up.add_argument(
         "--no-pin", action="store_true",
-        help="leave plant and firmware to the scheduler (default: each pinned to a CPU of its own when there are "
-        "two or more, about 15 %% faster in lockstep; VSBOT_NO_PIN=1 does the same for every launcher)",
+        help="lockstep: leave plant and firmware to the scheduler (default: each pinned to a CPU of its own when "
+        "there are two or more, about 15 %% faster; real time is never pinned; VSBOT_NO_PIN=1 does the same for "
+        "every launcher)",
     )  # fmt: skip
     up_timing = up.add_mutually_exclusive_group()
     up_timing.add_argument("--lockstep", action="store_true", help="deterministic, as fast as it goes (default)")
