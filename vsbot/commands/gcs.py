@@ -148,16 +148,21 @@ def _confirm_heartbeat(link: VehicleLink, condition: Callable[[object], bool], w
 # -- status, watch ---------------------------------------------------------------------------------------
 
 
-def _gather(link: VehicleLink, duration_s: float, also: frozenset[str] = frozenset()) -> None:
+def _gather(
+    link: VehicleLink, duration_s: float, also: frozenset[str] = frozenset(), optional: frozenset[str] = frozenset()
+) -> None:
     """Listen for ``duration_s`` (stopping early once the usual telemetry and ``also`` are in).
 
     Each wanted message is asked for at once (MAV_CMD_REQUEST_MESSAGE) rather than waited for at its stream
     rate (1 Hz for some): `vsbot gcs status` answers in a few tens of milliseconds after connecting.
+    ``optional`` ones (which the vehicle may not have, e.g. NAV_CONTROLLER_OUTPUT while not navigating) are
+    asked for first and not waited for: the vehicle answers requests in order, so what it has of them is in
+    before the last wanted one.
     """
     wanted = {
         "ATTITUDE", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "HOME_POSITION", "MISSION_CURRENT", "SYS_STATUS"
     } | also  # fmt: skip
-    for name in sorted(wanted):
+    for name in [*sorted(optional - wanted), *sorted(wanted)]:
         link.send(
             link.mav.command_long_encode(
                 link.target_system, link.vehicle_compid, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
@@ -277,8 +282,9 @@ def cmd_watch(args: argparse.Namespace) -> int:
 
     console = Console()
     with _open(args) as link:
-        if args.once:  # the wheel outputs stream at 1 Hz: wait up to 1.5 s for them
-            _gather(link, 1.5, frozenset({"ACTUATOR_OUTPUT_STATUS", "SERVO_OUTPUT_RAW"}))
+        if args.once:  # asked for, not waited for at their 1 Hz (the tracking only while navigating)
+            outputs = frozenset({"ACTUATOR_OUTPUT_STATUS", "SERVO_OUTPUT_RAW"})
+            _gather(link, 1.5, outputs, optional=frozenset({"NAV_CONTROLLER_OUTPUT"}))
             console.print(_watch_table(telemetry.snapshot(link)))
             return 0
         try:
