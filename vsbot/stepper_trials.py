@@ -23,7 +23,6 @@ Measured from the plant's ground truth (never the firmware's beliefs), per trial
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -179,8 +178,8 @@ def _motor_work_j(truth: list) -> float:
     return float(np.clip(power_w, 0.0, None).sum() * PERIOD_S)
 
 
-def summary(trials: list[Trial], height_m: float) -> dict:
-    metrics = [t.metrics for t in trials]
+def summary(metrics: list[dict], height_m: float) -> dict:
+    """The totals over every trial's ``metrics``, in the issue's keys."""
 
     def worst(key: str, absolute: bool = False) -> float | None:
         values = [m[key] for m in metrics if m[key] is not None]
@@ -198,16 +197,6 @@ def summary(trials: list[Trial], height_m: float) -> dict:
         "wheel_radius_m": DEFAULT_BODY.wheel_radius_m,
         "step_height_m": height_m,
     }
-
-
-def run_trials(
-    runs: int, seed: int, height_m: float, progress: Callable[[int, Trial], None] = lambda _i, _t: None
-) -> list[Trial]:
-    trials = []
-    for index, setup in enumerate(trial_setups(runs, seed, height_m)):
-        trials.append(run_trial(setup, seed))
-        progress(index, trials[-1])
-    return trials
 
 
 def plot_traverse(trial: Trial, path: Path) -> Path:

@@ -10,8 +10,11 @@ from tests.conftest import run_vsbot
 
 
 @pytest.mark.slow
-def test_one_trial_passes_the_step_and_reports_every_figure(tmp_path) -> None:
-    result = run_vsbot("stepper-trials", "--runs", "1", "--seed", "0", "--json", "--out", str(tmp_path), timeout=300)
+def test_two_trials_in_worker_processes_pass_the_step_and_report_every_figure(tmp_path) -> None:
+    out = tmp_path / "trials"
+    result = run_vsbot(
+        "stepper-trials", "--runs", "2", "--jobs", "2", "--seed", "0", "--json", "--out", str(out), timeout=300
+    )
     assert result.returncode == 0, result.stderr
     report = json.loads(result.stdout)
     summary = report["summary"]
@@ -19,18 +22,26 @@ def test_one_trial_passes_the_step_and_reports_every_figure(tmp_path) -> None:
         "runs", "successes", "max_traverse_time_s", "max_touchdown_ratio", "max_height_error_m", "wheel_radius_m",
         "step_height_m",
     }  # fmt: skip
-    assert (summary["runs"], summary["successes"], summary["step_height_m"]) == (1, 1, 0.12)
-    (run,) = report["runs"]
+    assert (summary["runs"], summary["successes"], summary["step_height_m"]) == (2, 2, 0.12)
+    # The same figures as the trial run in this process: they depend on the seed and the run, not on --jobs.
+    from vsbot import stepper_trials as st
+    from vsbot.commands.stepper import _record_trial
+
+    (tmp_path / "here").mkdir()
+    here = _record_trial(tmp_path / "here", st.trial_setups(2, 0, 0.12)[1], 0)
+    assert report["runs"][1] == json.loads(json.dumps(here))
+    assert (out / "run01" / "can.blf").read_bytes() == (tmp_path / "here" / "run01" / "can.blf").read_bytes()
+    run = report["runs"][0]
     assert run["success"] and not run["body_contact"] and not run["tipped"]
     assert 0.0 < run["traverse_time_s"] < 6.0  # measured 4.63 s (4.63-4.92 s over 20 trials; the target 4 s is not met)
     assert 0.0 < run["touchdown_ratio"] <= 2.0  # measured 1.49
     assert abs(run["height_error_m"]) <= 0.005  # measured -1.1 mm
     assert run["energy_j"] > 0.0 and 0.0 < run["max_pitch_deg"] < 45.0
-    assert json.loads((tmp_path / "trials.json").read_text()) == report
-    assert (tmp_path / "traverse.png").read_bytes()[:4] == b"\x89PNG"
-    assert (tmp_path / "run00" / "can.blf").stat().st_size > 0
-    assert (tmp_path / "run00" / "telemetry.rrd").stat().st_size > 0
-    assert json.loads((tmp_path / "run.json").read_text())["vehicle"] == "stepper"
+    assert json.loads((out / "trials.json").read_text()) == report
+    assert (out / "traverse.png").read_bytes()[:4] == b"\x89PNG"
+    assert (out / "run00" / "can.blf").stat().st_size > 0
+    assert (out / "run00" / "telemetry.rrd").stat().st_size > 0
+    assert json.loads((out / "run.json").read_text())["vehicle"] == "stepper"
 
 
 @pytest.mark.parametrize("height", ["0", "nan", "-0.05", "0.3"])

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -31,27 +32,36 @@ def cmd_stepper_trials(args: argparse.Namespace) -> int:
     started = time.monotonic()
     show = not args.json or sys.stderr.isatty()
 
-    def progress(index: int, trial: st.Trial) -> None:
-        m = trial.metrics
-        run_dir = out / f"run{trial.setup.run:02d}"
-        run_dir.mkdir(exist_ok=True)
-        run_folder.write_can_log(run_folder.can_log_path(run_dir), trial.log)
-        run_folder.write_json(run_dir / run_folder.METRICS, m)
-        _write_trial_replay_records(run_dir, trial, args.seed)
-        if index == 0:  # one recording and one plot: every run's would be ~4 MB more
-            from firmware.telemetry import stepper_rows
-            from groundstation.rerun_view import write_stepper_rrd
+    setups = st.trial_setups(args.runs, args.seed, args.height)
+    metrics: list[dict | None] = [None] * len(setups)
+    jobs = min(args.jobs, len(setups))
 
-            st.plot_traverse(trial, out / "traverse.png")
-            write_stepper_rrd(run_dir / "telemetry.rrd", stepper_rows(trial.firmware.telemetry), name="trial-0")
+    def done(index: int) -> None:
+        result = metrics[index]
         if show:
-            done = index + 1
-            bar = "#" * round(20 * done / args.runs)
-            result = "ok" if m["success"] else "FAILED"
-            print(f"[{bar:<20}] {done}/{args.runs} run {trial.setup.run}: {result}", file=sys.stderr, flush=True)
+            finished = sum(m is not None for m in metrics)
+            bar = "#" * round(20 * finished / args.runs)
+            outcome = "ok" if result["success"] else "FAILED"
+            print(f"[{bar:<20}] {finished}/{args.runs} run {index}: {outcome}", file=sys.stderr, flush=True)
 
-    trials = st.run_trials(args.runs, args.seed, args.height, progress)
-    report = {"runs": [t.metrics for t in trials], "summary": st.summary(trials, args.height)}
+    if jobs <= 1:
+        for index, setup in enumerate(setups):
+            metrics[index] = _record_trial(out, setup, args.seed)
+            done(index)
+    else:
+        # Worker processes, one trial each at a time: every trial is seeded by (seed, run) alone, so the
+        # figures do not depend on --jobs. spawn: a fresh interpreter, no state forked from this one.
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+            futures = {pool.submit(_record_trial, out, setup, args.seed): index for index, setup in enumerate(setups)}
+            for future in as_completed(futures):
+                index = futures[future]
+                metrics[index] = future.result()
+                done(index)
+    report = {"runs": metrics, "summary": st.summary(metrics, args.height)}
     run_folder.write_json(out / "trials.json", report)
     summary = report["summary"]
     run_folder.write_manifest(
@@ -64,6 +74,27 @@ def cmd_stepper_trials(args: argparse.Namespace) -> int:
     else:
         _print_table(report, out)
     return 0 if summary["successes"] == summary["runs"] else 1
+
+
+def _record_trial(out: Path, setup, seed: int) -> dict:
+    """One trial run and written to ``out``/runNN (its CAN log, metrics and replay records; run 0 also the
+    plot traverse.png and run00/telemetry.rrd: every run's would be ~4 MB more); its metrics. Module-level:
+    ``--jobs`` runs it in worker processes."""
+    from vsbot import stepper_trials as st
+
+    trial = st.run_trial(setup, seed)
+    run_dir = out / f"run{setup.run:02d}"
+    run_dir.mkdir(exist_ok=True)
+    run_folder.write_can_log(run_folder.can_log_path(run_dir), trial.log)
+    run_folder.write_json(run_dir / run_folder.METRICS, trial.metrics)
+    _write_trial_replay_records(run_dir, trial, seed)
+    if setup.run == 0:
+        from firmware.telemetry import stepper_rows
+        from groundstation.rerun_view import write_stepper_rrd
+
+        st.plot_traverse(trial, out / "traverse.png")
+        write_stepper_rrd(run_dir / "telemetry.rrd", stepper_rows(trial.firmware.telemetry), name="trial-0")
+    return trial.metrics
 
 
 def _write_trial_replay_records(run_dir: Path, trial, seed: int) -> None:
@@ -386,6 +417,10 @@ def _default_traverse() -> str:
     return f"{DEFAULT_TERRAIN.step_x_m - DEFAULT_BODY.wheelbase_m / 2 - DEFAULT_BODY.wheel_radius_m:g}"
 
 
+def _cpu_count() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
 def register(commands: argparse._SubParsersAction) -> None:
     height_m = DEFAULT_TERRAIN.step_height_m
     trials = commands.add_parser(
@@ -408,6 +443,11 @@ def register(commands: argparse._SubParsersAction) -> None:
         help=f"the step's height [m] (default {height_m:g}: 1.2 x the wheel radius)",
     )  # fmt: skip
     trials.add_argument("--seed", type=int, default=0, help="seed of the variations and the sensors (default 0)")
+    trials.add_argument(
+        "--jobs", type=positive_int, default=_cpu_count(), metavar="N",
+        help="trials run at once, in worker processes (default: one per CPU, here %(default)s; 1: in this "
+        "process); the figures are the same for any N (each trial is seeded by --seed and its number)",
+    )  # fmt: skip
     trials.add_argument("--json", action="store_true", help='print {"runs": [...], "summary": {...}}')
     trials.add_argument(
         "--out", type=Path, default=None, metavar="DIR",
