@@ -20,12 +20,12 @@ applied at tick boundaries (the MAVLink services call in between two control ste
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Sequence
 
 from firmware.core import stepper_controller as ctl
 from firmware.core.stepper_modes import StepperMode
 from firmware.core.stepper_params import NOMINAL
+from firmware.failsafe_timing import with_failsafe_params
 from firmware.stepper_node import StepperFirmwareNode
 from firmware.vehicle_api import (
     MISSION_STATE_ACTIVE,
@@ -197,12 +197,7 @@ class StepperVehicle:
         """The failsafe timing (FS_*) into the node; the ORIG_* origin is the MAVLink service's. The
         balancer's and the traverse's constants are the firmware's own (firmware.core), not parameters."""
         self._record("params_changed", (tuple(sorted(values.items())),))  # one argument: the name-value pairs
-        self.node.timing = dataclasses.replace(
-            self.node.timing,
-            sensor_timeout_s=values["FS_SENSOR_TO"],
-            lockstep_sensor_timeout_s=values["FS_LOCK_TO"],
-            sensor_fault_ticks=round(values["FS_SENSOR_TICKS"]),
-        )
+        self.node.timing = with_failsafe_params(self.node.timing, values)
 
     def command(self, command: int, params: Sequence[float]) -> str | None:
         """A vehicle-specific command (one of :attr:`commands`): None when accepted, else the reason."""

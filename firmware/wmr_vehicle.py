@@ -32,6 +32,7 @@ from firmware.core.wmr_controller import (
     control_step,
     tracker_step,
 )
+from firmware.failsafe_timing import with_failsafe_params
 from firmware.vehicle_api import MISSION_STATE_NO_MISSION, VehicleEvent, VehicleStatus
 from protocol import modes
 from protocol.geo import Origin
@@ -294,12 +295,7 @@ class WmrVehicle:
             return
         self.config, self.nav = config, nav
         if self.node is not None:
-            self.node.timing = dataclasses.replace(
-                self.node.timing,
-                sensor_timeout_s=values["FS_SENSOR_TO"],
-                lockstep_sensor_timeout_s=values["FS_LOCK_TO"],
-                sensor_fault_ticks=round(values["FS_SENSOR_TICKS"]),
-            )
+            self.node.timing = with_failsafe_params(self.node.timing, values)
 
     def drain_events(self) -> list[VehicleEvent]:
         events, self._events = self._events, []

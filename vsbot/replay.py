@@ -49,6 +49,7 @@ import can
 
 from firmware.core import stepper_controller as stepper_ctl
 from firmware.core.mission import MissionItem
+from firmware.failsafe_timing import with_failsafe_params
 from firmware.stepper_node import StepperFirmwareNode, StepperTiming
 from firmware.stepper_vehicle import StepperVehicle
 from firmware.wmr_node import FirmwareTiming, WmrFirmwareNode
@@ -595,18 +596,6 @@ def _tracker_values(config) -> dict[str, float]:
     return values
 
 
-def _failsafe_timing(timing, overrides: Mapping[str, float]):
-    """``timing`` (either node's) with the FS_* overrides in it."""
-    if not any(n.startswith("FS_") for n in overrides):
-        return timing
-    return dataclasses.replace(
-        timing,
-        sensor_timeout_s=overrides.get("FS_SENSOR_TO", timing.sensor_timeout_s),
-        lockstep_sensor_timeout_s=overrides.get("FS_LOCK_TO", timing.lockstep_sensor_timeout_s),
-        sensor_fault_ticks=round(overrides.get("FS_SENSOR_TICKS", timing.sensor_fault_ticks)),
-    )
-
-
 def _apply_to_scenario_node(config, timing: FirmwareTiming, overrides: Mapping[str, float]):
     """A node without a vehicle has no parameter store: the overrides go straight into its configuration."""
     notes = []
@@ -619,7 +608,7 @@ def _apply_to_scenario_node(config, timing: FirmwareTiming, overrides: Mapping[s
         if config.kanayama is None and not any(n.startswith("KAN_") for n in tracker) and new.controller == "vsc":
             new = dataclasses.replace(new, kanayama=None)  # as the case built it
         config = new
-    timing = _failsafe_timing(timing, overrides)
+    timing = with_failsafe_params(timing, overrides)
     idle = sorted(n for n in overrides if n.startswith(("NAV_", "ORIG_")))
     if idle:
         notes.append(f"--set {', '.join(idle)}: no effect in a run without a vehicle (missions only)")
@@ -663,7 +652,7 @@ def build_stepper_firmware(
             f"--set {', '.join(foreign)}: not a parameter of the stepper (it has {names}; its balancer and "
             "traverse constants are in firmware/core)"
         )
-    node = StepperFirmwareNode(_failsafe_timing(spec.timing, overrides))
+    node = StepperFirmwareNode(with_failsafe_params(spec.timing, overrides))
     vehicle = StepperVehicle(node) if spec.mavlink else None  # it boots the node disarmed
     node.armed = spec.armed
     return node, vehicle

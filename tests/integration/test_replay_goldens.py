@@ -221,13 +221,19 @@ def _stepper_with_inputs(tmp_path, change) -> replay.ReplayReport:
     return replay.replay(replay.load_recording(run_dir))
 
 
-def test_the_stepper_golden_replays_ok_with_its_recorded_inputs():
-    report = _run(STEPPER_GOLDEN)
+def _stepper_golden_replays_ok(name: str, ticks: int) -> replay.ReplayReport:
+    """The stepper golden ``name`` replayed: OK over ticks 0..ticks-1, every firmware frame compared."""
+    report = _run(name)
     assert report.ok, "\n".join(replay.format_report(report))
-    assert (report.ticks, report.first_tick, report.last_tick) == (3000, 0, 2999)
-    messages = replay.read_can_log(run_folder.find_can_log(LOGS / STEPPER_GOLDEN))
+    assert (report.ticks, report.first_tick, report.last_tick) == (ticks, 0, ticks - 1)
+    messages = replay.read_can_log(run_folder.find_can_log(LOGS / name))
     firmware_frames = sum(1 for m in messages if m.arbitration_id in (HB_CTRL, STP_MOTOR_CMD))
     assert report.frames_compared == firmware_frames - 1  # all but the announce heartbeat
+    return report
+
+
+def test_the_stepper_golden_replays_ok_with_its_recorded_inputs():
+    report = _stepper_golden_replays_ok(STEPPER_GOLDEN, 3000)
     requests = [row["request"] for row in json.loads((LOGS / STEPPER_GOLDEN / "inputs.json").read_text())]
     assert requests == ["arm", "traverse", "abort", "reset", "traverse"]
     assert report.inputs_applied == len(requests)
@@ -337,12 +343,7 @@ ON_TOP_CLIMB_TICKS = range(9075, 11004)
 
 
 def test_the_on_top_golden_replays_ok_with_its_recorded_inputs():
-    report = _run(ON_TOP_GOLDEN)
-    assert report.ok, "\n".join(replay.format_report(report))
-    assert (report.ticks, report.first_tick, report.last_tick) == (13726, 0, 13725)
-    messages = replay.read_can_log(run_folder.find_can_log(LOGS / ON_TOP_GOLDEN))
-    firmware_frames = sum(1 for m in messages if m.arbitration_id in (HB_CTRL, STP_MOTOR_CMD))
-    assert report.frames_compared == firmware_frames - 1  # all but the announce heartbeat
+    report = _stepper_golden_replays_ok(ON_TOP_GOLDEN, 13726)
     rows = json.loads((LOGS / ON_TOP_GOLDEN / "inputs.json").read_text())
     assert [(r["request"], r["args"]) for r in rows] == [("arm", [False]), ("traverse", [0.75, None])]  # detected
     assert report.inputs_applied == 2 and not any("refused" in note for note in report.notes)
