@@ -717,8 +717,8 @@ def register(commands) -> None:
     up.add_argument(
         "--no-pin", action="store_true",
         help="lockstep: leave plant and firmware to the scheduler (default: each pinned to a CPU of its own when "
-        "there are two or more, about 15 %% faster; real time is never pinned; VSBOT_NO_PIN=1 does the same for "
-        "every launcher)",
+        "there are two or more, 10-14 %% faster as measured here; real time is never pinned; VSBOT_NO_PIN=1 does "
+        "the same for every launcher)",
     )  # fmt: skip
     up_timing = up.add_mutually_exclusive_group()
     up_timing.add_argument("--lockstep", action="store_true", help="deterministic, as fast as it goes (default)")
