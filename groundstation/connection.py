@@ -314,6 +314,29 @@ class VehicleLink:
             f"no COMMAND_ACK for {name} from the vehicle after {retries} tries of {timeout_per_try_s:g} s"
         )
 
+    def request_message(self, msg_id: int) -> None:
+        """Ask the vehicle to send message ``msg_id`` now (MAV_CMD_REQUEST_MESSAGE, once; no ACK awaited)."""
+        self.send(
+            self.mav.command_long_encode(
+                self.target_system, self.vehicle_compid, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                msg_id, 0, 0, 0, 0, 0, 0,
+            )
+        )  # fmt: skip
+
+    def request_accepted(self, msg_id: int, timeout_s: float) -> bool:
+        """Ask for message ``msg_id`` and wait for the COMMAND_ACK: True if the vehicle will send it.
+
+        For a message the vehicle may not have (it answers DENIED then): the caller waits for the message
+        only when accepted, whatever order the vehicle's replies come in. No ACK in ``timeout_s``: False.
+        """
+        self.request_message(msg_id)
+        ack = self.wait_for(
+            ["COMMAND_ACK"],
+            timeout_s,
+            lambda m: m.command == mavlink.MAV_CMD_REQUEST_MESSAGE and self._for_us(m),
+        )
+        return ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+
     def _for_us(self, msg) -> bool:
         """Acks addressed to us, or to everyone (0), count; acks meant for another GCS do not."""
         target_system = getattr(msg, "target_system", 0)

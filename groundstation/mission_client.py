@@ -239,12 +239,7 @@ def set_current(link: VehicleLink, seq: int) -> None:
 
 def request_home(link: VehicleLink, timeout_s: float = 1.5) -> Home | None:
     """The vehicle's HOME_POSITION (asked for with MAV_CMD_REQUEST_MESSAGE), or None if it has none."""
-    link.send(
-        link.mav.command_long_encode(
-            link.target_system, link.vehicle_compid, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
-            mavlink.MAVLINK_MSG_ID_HOME_POSITION, 0, 0, 0, 0, 0, 0,
-        )
-    )  # fmt: skip
+    link.request_message(mavlink.MAVLINK_MSG_ID_HOME_POSITION)
     deadline = time.monotonic() + timeout_s
     msg = link.latest.get("HOME_POSITION") or link.wait_for(["HOME_POSITION"], deadline - time.monotonic())
     if msg is None:

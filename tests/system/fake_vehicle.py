@@ -27,7 +27,12 @@ TELEMETRY_PERIOD_S = 0.2
 
 
 class FakeVehicle:
-    def __init__(self, mission_duration_s: float = 0.6) -> None:
+    def __init__(
+        self, mission_duration_s: float = 0.6, streams: bool = True, late_replies_s: dict[str, float] | None = None
+    ) -> None:
+        """``streams`` False: only HEARTBEATs come unasked, the rest only on MAV_CMD_REQUEST_MESSAGE.
+        ``late_replies_s``: message name -> seconds by which its requested copy comes after the ACK (a
+        vehicle that answers requests out of order)."""
         self.server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self.server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self.server.bind(("127.0.0.1", 0))
@@ -43,6 +48,9 @@ class FakeVehicle:
         self.mission_end_s: float | None = None
         self.params = params.defaults("wmr")
         self.received: list = []  # every message from the GCS, for assertions
+        self.streams = streams
+        self.late_replies_s = late_replies_s or {}
+        self._late: list[tuple[float, object]] = []  # (due, message) of requests answered late
         self._upload: dict | None = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._serve, daemon=True)
@@ -94,6 +102,9 @@ class FakeVehicle:
                 self.mission_end_s = None
                 self.mission_state, self.mission_seq, self.mode = 5, len(self.mission) - 1, modes.HOLD
                 self._text("Mission complete")
+            for due, reply in [item for item in self._late if now >= item[0]]:
+                self._late.remove((due, reply))
+                self._send(reply)
             if now >= next_telemetry:
                 next_telemetry = now + TELEMETRY_PERIOD_S
                 try:
@@ -116,27 +127,31 @@ class FakeVehicle:
             )
         )
 
-    def _home(self) -> None:
-        self._send(
-            mavlink.MAVLink_home_position_message(
+    def _messages(self) -> dict[str, object]:
+        """What the fake reports, by message name (streamed, and sent when requested)."""
+        return {
+            "LOCAL_POSITION_NED": mavlink.MAVLink_local_position_ned_message(0, 0.25, 1.5, 0, 0.1, 0.0, 0),
+            "ATTITUDE": mavlink.MAVLink_attitude_message(0, 0, 0, math.pi / 2, 0, 0, 0),  # yaw east: theta 0
+            "GLOBAL_POSITION_INT": mavlink.MAVLink_global_position_int_message(
+                0, ORIGIN_LAT_E7, ORIGIN_LON_E7, ORIGIN_ALT_MM, 0, 0, 0, 0, 9000
+            ),
+            "MISSION_CURRENT": mavlink.MAVLink_mission_current_message(
+                self.mission_seq, len(self.mission), self.mission_state, 0
+            ),
+            "SYS_STATUS": mavlink.MAVLink_sys_status_message(0, 0, 0, 0, 12000, -1, -1, 0, 0, 0, 0, 0, 0),
+            "NAV_CONTROLLER_OUTPUT": mavlink.MAVLink_nav_controller_output_message(0, 0, 90, 88, 3, 0, 0, 0.012),
+            "ACTUATOR_OUTPUT_STATUS": mavlink.MAVLink_actuator_output_status_message(0, 2, [0.5, -0.25] + [0.0] * 30),
+            "SERVO_OUTPUT_RAW": mavlink.MAVLink_servo_output_raw_message(0, 0, 1550, 1475, 0, 0, 0, 0, 0, 0),
+            "HOME_POSITION": mavlink.MAVLink_home_position_message(
                 ORIGIN_LAT_E7, ORIGIN_LON_E7, ORIGIN_ALT_MM, 0, 0, 0, [1, 0, 0, 0], 0, 0, 0
-            )
-        )
+            ),
+        }
 
     def _telemetry(self) -> None:
         self._heartbeat()
-        self._send(mavlink.MAVLink_local_position_ned_message(0, 0.25, 1.5, 0, 0.1, 0.0, 0))
-        self._send(mavlink.MAVLink_attitude_message(0, 0, 0, math.pi / 2, 0, 0, 0))  # yaw east: theta 0
-        self._send(
-            mavlink.MAVLink_global_position_int_message(
-                0, ORIGIN_LAT_E7, ORIGIN_LON_E7, ORIGIN_ALT_MM, 0, 0, 0, 0, 9000
-            )
-        )
-        self._send(mavlink.MAVLink_mission_current_message(self.mission_seq, len(self.mission), self.mission_state, 0))
-        self._send(mavlink.MAVLink_nav_controller_output_message(0, 0, 90, 88, 3, 0, 0, 0.012))
-        self._send(mavlink.MAVLink_actuator_output_status_message(0, 2, [0.5, -0.25] + [0.0] * 30))
-        self._send(mavlink.MAVLink_servo_output_raw_message(0, 0, 1550, 1475, 0, 0, 0, 0, 0, 0))
-        self._home()
+        if self.streams:
+            for msg in self._messages().values():
+                self._send(msg)
 
     def _ack(self, msg, result: int) -> None:
         self._send(
@@ -188,14 +203,25 @@ class FakeVehicle:
             self.mode, self.mission_state, self.mission_seq = modes.MISSION, 3, int(msg.param1)
             self.mission_end_s = time.monotonic() + self.mission_duration_s
             self._ack(msg, mavlink.MAV_RESULT_ACCEPTED)
-        elif msg.command == mavlink.MAV_CMD_REQUEST_MESSAGE and int(msg.param1) == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
-            self._ack(msg, mavlink.MAV_RESULT_ACCEPTED)
-            self._home()
+        elif msg.command == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            self._on_request_message(msg)
         elif msg.command == mavlink.MAV_CMD_DO_SET_MISSION_CURRENT:
             self.mission_seq = int(msg.param1)
             self._ack(msg, mavlink.MAV_RESULT_ACCEPTED)
         else:
             self._ack(msg, mavlink.MAV_RESULT_UNSUPPORTED)
+
+    def _on_request_message(self, msg) -> None:
+        name = mavlink.mavlink_map[int(msg.param1)].msgname if int(msg.param1) in mavlink.mavlink_map else None
+        reply = self._messages().get(name)
+        if reply is None:
+            self._ack(msg, mavlink.MAV_RESULT_UNSUPPORTED)
+            return
+        self._ack(msg, mavlink.MAV_RESULT_ACCEPTED)
+        if name in self.late_replies_s:
+            self._late.append((time.monotonic() + self.late_replies_s[name], reply))
+        else:
+            self._send(reply)
 
     def _request(self, seq: int) -> None:
         up = self._upload

@@ -284,3 +284,16 @@ def test_watch_once(vehicle: FakeVehicle, home: Path) -> None:
     assert result.returncode == 0, result.stderr
     for expected in ("Hold", "cross-track 0.012 m", "torque left +50 %", "right -25 %", "1550/1475"):
         assert expected in result.stdout
+
+
+def test_watch_once_waits_for_a_request_the_vehicle_accepted_and_answers_last(home: Path) -> None:
+    # A vehicle that streams nothing and answers the request for NAV_CONTROLLER_OUTPUT 0.3 s after all the
+    # others: its ACK said it would send it, so the one-shot view waits for it (the tracking row).
+    fake = FakeVehicle(streams=False, late_replies_s={"NAV_CONTROLLER_OUTPUT": 0.3}).start()
+    try:
+        result = gcs("--connect", fake.url, "watch", "--once", home=home)
+    finally:
+        fake.stop()
+    assert result.returncode == 0, result.stderr
+    for expected in ("Hold", "cross-track 0.012 m", "torque left +50 %", "1550/1475"):
+        assert expected in result.stdout

@@ -40,6 +40,7 @@ EXIT_FAILED = 1
 FORCE_ARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2 that skips pre-arm checks (ArduPilot, PX4)
 STATE_CONFIRM_S = 2.0  # how long a changed mode/armed state may take to show in the vehicle's HEARTBEAT
 WATCH_PERIOD_S = 0.2  # 5 Hz refresh
+OPTIONAL_ACK_TIMEOUT_S = 0.5  # a request for a message the vehicle may not have: how long its ACK may take
 DEFAULT_MODE_MAP = Path("~") / ".pymavlink" / "custom_mode_map.json"
 
 
@@ -156,19 +157,20 @@ def _gather(
     Each wanted message is asked for at once (MAV_CMD_REQUEST_MESSAGE) rather than waited for at its stream
     rate (1 Hz for some): `vsbot gcs status` answers in a few tens of milliseconds after connecting.
     ``optional`` ones (which the vehicle may not have, e.g. NAV_CONTROLLER_OUTPUT while not navigating) are
-    asked for first and not waited for: the vehicle answers requests in order, so what it has of them is in
-    before the last wanted one.
+    asked for first, one at a time, and waited for only if the vehicle's COMMAND_ACK accepted the request
+    (a vehicle may answer requests in any order; one round trip each on the link).
     """
     wanted = {
         "ATTITUDE", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "HOME_POSITION", "MISSION_CURRENT", "SYS_STATUS"
     } | also  # fmt: skip
-    for name in [*sorted(optional - wanted), *sorted(wanted)]:
-        link.send(
-            link.mav.command_long_encode(
-                link.target_system, link.vehicle_compid, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
-                getattr(mavlink, f"MAVLINK_MSG_ID_{name}"), 0, 0, 0, 0, 0, 0,
-            )
-        )  # fmt: skip
+    accepted = {
+        name
+        for name in sorted(optional - wanted)
+        if link.request_accepted(getattr(mavlink, f"MAVLINK_MSG_ID_{name}"), OPTIONAL_ACK_TIMEOUT_S)
+    }
+    for name in sorted(wanted):
+        link.request_message(getattr(mavlink, f"MAVLINK_MSG_ID_{name}"))
+    wanted |= accepted
     deadline = time.monotonic() + duration_s
     while time.monotonic() < deadline and not wanted <= link.latest.keys():
         link.poll(deadline - time.monotonic())
@@ -179,7 +181,8 @@ def _percent(fraction: float | None) -> str:
 
 
 def _fmt(value: float | None, unit: str = "", digits: int = 3) -> str:
-    return "-" if value is None else f"{value:.{digits}f}{unit}"
+    # round first, then + 0.0: a cross-track of -1e-5 m shows as "0.000 m", not "-0.000 m".
+    return "-" if value is None else f"{round(value, digits) + 0.0:.{digits}f}{unit}"
 
 
 def _deg(theta_rad: float | None) -> str:
