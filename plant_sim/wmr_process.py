@@ -159,4 +159,3 @@ def send_frames(bus: can.BusABC, messages: list[can.Message]) -> None:
     else:
         for message in messages:
             bus.send(message)
-

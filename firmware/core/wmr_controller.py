@@ -141,9 +141,7 @@ def control_step(
     # Trajectory time as a whole number of periods times dt_s: it then falls exactly on a trajectory
     # built on the control period's grid, whose rows need no integration.
     t_s = (inputs.tick - start_tick - round(config.start_delay_s / dt_s)) * dt_s
-    mode = next_mode(
-        state.mode, start=True, finished=t_s > trajectory.duration_s, sensor_fault=inputs.sensor_fault
-    )
+    mode = next_mode(state.mode, start=True, finished=t_s > trajectory.duration_s, sensor_fault=inputs.sensor_fault)
     events: tuple[str, ...] = ()
     if mode is not state.mode:
         events = (f"mode {state.mode.name} -> {mode.name} at tick {inputs.tick}",)

@@ -89,9 +89,7 @@ def estimator_step(
     """The estimate after one tick's measurements."""
     rad_per_count = math.tau / params.counts_per_rev
     if not state.initialized:
-        return state._replace(
-            initialized=True, last_counts_r=sample.enc_r_counts, last_counts_l=sample.enc_l_counts
-        )
+        return state._replace(initialized=True, last_counts_r=sample.enc_r_counts, last_counts_l=sample.enc_l_counts)
     d_r = unwrap_delta(sample.enc_r_counts, state.last_counts_r)
     d_l = unwrap_delta(sample.enc_l_counts, state.last_counts_l)
     phi_r = state.phi_r_rad + d_r * rad_per_count

@@ -81,4 +81,3 @@ def accelerations(h, g, tau_r_nm: float, tau_l_nm: float) -> tuple[float, float]
     f1, f2 = tau_r_nm - g[0], tau_l_nm - g[1]
     det = h11 * h22 - h12 * h21
     return (h22 * f1 - h12 * f2) / det, (h11 * f2 - h21 * f1) / det
-
