@@ -95,11 +95,13 @@ class Trial:
     plant: StepperPlant
     firmware: StepperFirmwareNode
     log: list  # the CAN log (vsbot.run_folder.LoggedFrame), simulated time
+    firmware_timing: object  # the node's timing at the start (a replay rebuilds the firmware with it)
 
 
 def run_trial(setup: TrialSetup, seed: int) -> Trial:
     plant = StepperPlant(plant_config(setup, seed))
     firmware = StepperFirmwareNode()
+    timing_at_start = firmware.timing
     request = ctl.TraverseRequest(setup.face_ahead_m)  # height left out: detected
     hold_ticks = round(HOLD_ON_TOP_S / PERIOD_S)
     done_tick: list[int] = []
@@ -117,7 +119,8 @@ def run_trial(setup: TrialSetup, seed: int) -> Trial:
         return bool(done_tick) and plant.tick >= done_tick[0] + hold_ticks
 
     result = run_lockstep(plant, firmware, round(MAX_TRIAL_S / PERIOD_S), between_ticks=between, until=until)
-    return Trial(setup, trial_metrics(setup, plant, firmware, hold_ticks), plant, firmware, result.log)
+    metrics = trial_metrics(setup, plant, firmware, hold_ticks)
+    return Trial(setup, metrics, plant, firmware, result.log, timing_at_start)
 
 
 def trial_metrics(setup: TrialSetup, plant: StepperPlant, firmware: StepperFirmwareNode, hold_ticks: int) -> dict:

@@ -299,7 +299,7 @@ def test_a_stepper_trial_run_folder_replays_ok(tmp_path):
             node.request_traverse(request)
 
     result = run_lockstep(plant, node, 1500, between_ticks=between)
-    trial = st.Trial(setup, {"success": False}, plant, node, result.log)
+    trial = st.Trial(setup, {"success": False}, plant, node, result.log, node.timing)
     run_dir = tmp_path / "run00"
     run_dir.mkdir()
     run_folder.write_can_log(run_folder.can_log_path(run_dir), trial.log)

@@ -102,12 +102,12 @@ def _write_trial_replay_records(run_dir: Path, trial, seed: int) -> None:
     traverse request at the tick the firmware took it (inputs.json) and a manifest marking a run folder."""
     node = trial.firmware
     run_folder.write_stepper_firmware_records(
-        run_dir, node.inputs, mavlink=False, armed=True, timing=node.timing,
+        run_dir, node.inputs, mavlink=False, armed=True, timing=trial.firmware_timing,
         traverse=(trial.setup.face_ahead_m, None),
     )  # fmt: skip
     run_folder.write_manifest(
         run_dir, vehicle="stepper", scenario="step-trial", case=f"seed{seed}-run{trial.setup.run:02d}",
-        duration_s=None, sim_s=round(len(trial.firmware.telemetry) * node.timing.period_s, 3),
+        duration_s=None, sim_s=round(len(trial.firmware.telemetry) * trial.firmware_timing.period_s, 3),
         result="ok" if trial.metrics["success"] else "failed", can_log=run_folder.CAN_LOG_FORMATS["blf"],
         argv=sys.argv[1:], recorded="in-process lockstep (deterministic; timestamps = tick x 1 ms)",
     )  # fmt: skip
