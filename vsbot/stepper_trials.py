@@ -31,7 +31,7 @@ import numpy as np
 from firmware.core import stepper_controller as ctl
 from firmware.core.stepper_modes import StepperMode
 from firmware.core.stepper_traverse import TraversePhase
-from firmware.stepper_node import StepperFirmwareNode
+from firmware.stepper_node import StepperFirmwareNode, StepperTiming
 from plant_sim.stepper_model import DEFAULT_BODY, DEFAULT_TERRAIN
 from plant_sim.stepper_plant import StepperPlant, StepperPlantConfig
 from vsbot.wmr_lockstep import run_lockstep
@@ -95,7 +95,7 @@ class Trial:
     plant: StepperPlant
     firmware: StepperFirmwareNode
     log: list  # the CAN log (vsbot.run_folder.LoggedFrame), simulated time
-    firmware_timing: object  # the node's timing at the start (a replay rebuilds the firmware with it)
+    firmware_timing: StepperTiming  # the node's timing at the start (a replay rebuilds the firmware with it)
 
 
 def run_trial(setup: TrialSetup, seed: int) -> Trial:
