@@ -27,24 +27,31 @@ TELEMETRY_COLUMNS = (
 DIVERGED_POSITION_M = 1.0
 
 
-def truth_array(truth: list[tuple]) -> np.ndarray:
+def truth_array(truth) -> np.ndarray:
+    """The plant's truth (a list of rows, or a vsbot.frame_spool.RowSpool of them) as TRUTH_COLUMNS."""
+    if hasattr(truth, "array"):
+        return truth.array()
     return np.array(truth, dtype=float).reshape(-1, len(TRUTH_COLUMNS))
 
 
-def telemetry_array(telemetry: list) -> np.ndarray:
+def telemetry_row(t) -> tuple:
+    """One tick's firmware Telemetry as a row of TELEMETRY_COLUMNS."""
     # fmt: off
-    rows = [
-        (
-            t.tick, t.mode.value, t.t_s,
-            t.reference.x_m, t.reference.y_m, t.reference.theta_rad, t.reference.v_mps, t.reference.w_radps,
-            t.posture.x_m, t.posture.y_m, t.posture.theta_rad, t.v_mps, t.w_radps, t.beta_rad,
-            t.p_ec.x_m, t.p_ec.y_m, t.p_ec.theta_rad, t.v_e_mps, t.w_e_radps, t.s[0], t.s[1],
-            t.tau_r_nm, t.tau_l_nm,
-        )
-        for t in telemetry
-    ]
+    return (
+        t.tick, t.mode.value, t.t_s,
+        t.reference.x_m, t.reference.y_m, t.reference.theta_rad, t.reference.v_mps, t.reference.w_radps,
+        t.posture.x_m, t.posture.y_m, t.posture.theta_rad, t.v_mps, t.w_radps, t.beta_rad,
+        t.p_ec.x_m, t.p_ec.y_m, t.p_ec.theta_rad, t.v_e_mps, t.w_e_radps, t.s[0], t.s[1],
+        t.tau_r_nm, t.tau_l_nm,
+    )
     # fmt: on
-    return np.array(rows, dtype=float).reshape(-1, len(TELEMETRY_COLUMNS))
+
+
+def telemetry_array(telemetry) -> np.ndarray:
+    """The firmware's telemetry (a list of Telemetry, or a vsbot.frame_spool.RowSpool of their rows)."""
+    if hasattr(telemetry, "array"):
+        return telemetry.array()
+    return np.array([telemetry_row(t) for t in telemetry], dtype=float).reshape(-1, len(TELEMETRY_COLUMNS))
 
 
 def save(path: Path, array: np.ndarray, columns: tuple[str, ...]) -> None:

@@ -19,6 +19,7 @@ from firmware.core.trajectory import paper_trajectory, waypoint_trajectory
 from firmware.wmr_node import WmrFirmwareNode
 from plant_sim.wmr_plant import WmrPlant
 from vsbot import child_process, wmr_cases, wmr_records
+from vsbot.frame_spool import FrameSpool
 from vsbot.wmr_cases import WmrCase
 from vsbot.wmr_lockstep import run_lockstep
 
@@ -159,10 +160,9 @@ def run_processes(
     )
 
 
-def save_frames(path: Path, frames: list[tuple[int, bytes]]) -> None:
-    ids = np.array([f[0] for f in frames], dtype=np.uint32)
-    data = np.array([f[1].ljust(8, b"\0") for f in frames], dtype="S8")
-    lengths = np.array([len(f[1]) for f in frames], dtype=np.uint8)
+def save_frames(path: Path, spool: FrameSpool) -> None:
+    """The frames a process sent (``spool``: its vsbot.frame_spool.RecordingBus's) as ``*_frames.npz``."""
+    ids, data, lengths = spool.sent_arrays()
     tmp = path.with_suffix(".tmp.npz")
     np.savez_compressed(tmp, ids=ids, data=data, lengths=lengths)
     tmp.replace(path)

@@ -181,7 +181,8 @@ def cmd_stepper_plant(args: argparse.Namespace) -> int:
     from plant_sim.stepper_plant import StepperPlant, StepperPlantConfig
     from plant_sim.wmr_process import run_plant
     from protocol.bus import open_bus
-    from vsbot.commands.wmr import _RecordingBus, _stop_on_signals
+    from vsbot.commands.wmr import _stop_on_signals
+    from vsbot.frame_spool import RowSpool
 
     terrain = DEFAULT_TERRAIN._replace(step_height_m=args.step_height)
     if args.step_x is not None:
@@ -192,19 +193,19 @@ def cmd_stepper_plant(args: argparse.Namespace) -> int:
     except ValueError as error:
         raise UserError(f"stepper plant: {error}") from None
     plant = StepperPlant(config)
+    plant.truth = RowSpool(None)  # only the last tick's goes into plant.json: a long run's truth is not kept
     stop = _stop_on_signals()
     bus = open_bus(args.bus, channel=args.channel)
-    recording = _RecordingBus(bus)
     mode = "lockstep" if lockstep else "real time"
     step = f"step {terrain.step_height_m:g} m at x = {terrain.step_x_m:g} m"
     print(f"plant stepper ({step}, {mode}) on {bus.channel_info}", flush=True)
     try:
-        stats = run_plant(plant, recording, args.ticks, stop=stop, start_timeout_s=args.wait_firmware)
+        stats = run_plant(plant, bus, args.ticks, stop=stop, start_timeout_s=args.wait_firmware)
     finally:
         bus.shutdown()
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)
-        truth = [t._asdict() for t in plant.truth[-1:]]
+        truth = [plant.truth[-1]._asdict()] if plant.truth else []
         run_folder.write_json(args.out / "plant.json", {**stats.as_dict(), "final_truth": truth})
     print(f"plant: {json.dumps(stats.as_dict())}", flush=True)
     if not stats.firmware_seen:
@@ -214,9 +215,12 @@ def cmd_stepper_plant(args: argparse.Namespace) -> int:
 
 def cmd_stepper_firmware(args: argparse.Namespace) -> int:
     from firmware.stepper_node import StepperFirmwareNode
+    from firmware.telemetry import stepper_row
     from firmware.wmr_process import run_firmware
     from protocol.bus import open_bus
-    from vsbot.commands.wmr import _RecordingBus, _stop_on_signals
+    from protocol.telemetry import STEPPER_COLUMNS
+    from vsbot.commands.wmr import _stop_on_signals
+    from vsbot.frame_spool import RecordingBus, RowSpool
 
     request = parse_traverse(args.traverse) if args.traverse else None
     mavlink = None
@@ -250,7 +254,9 @@ def cmd_stepper_firmware(args: argparse.Namespace) -> int:
         if mavlink is not None:
             mavlink.close()
         raise
-    recording = _RecordingBus(bus, log=args.out is not None)
+    recording = RecordingBus(bus, log=args.out is not None)
+    # a real-time run lasts as long as its user wants: its telemetry is spooled as rows, not kept as objects
+    node.telemetry = RowSpool(stepper_row if args.out else None, len(STEPPER_COLUMNS))
     print(f"firmware stepper on {bus.channel_info}", flush=True)
     publisher = None
     try:
@@ -277,13 +283,14 @@ def cmd_stepper_firmware(args: argparse.Namespace) -> int:
             tlog.close()
     if launch is not None and launch.stopped_by is not None and stats.stopped_by == "stopped":
         stats.stopped_by = launch.stopped_by  # "on top" or "safe"
-    if args.out:
-        # what vsbot replay rebuilds the firmware from, first: telemetry.rrd takes long after a long run
-        run_folder.write_stepper_firmware_records(
-            args.out, node.inputs, mavlink=mavlink is not None, armed=armed_at_start, timing=timing_at_start,
-            traverse=request,
-        )  # fmt: skip
-        _write_stepper_firmware_records(args, node, recording, stats, publisher)
+    with recording:
+        if args.out:
+            # what vsbot replay rebuilds the firmware from, first: telemetry.rrd takes long after a long run
+            run_folder.write_stepper_firmware_records(
+                args.out, node.inputs, mavlink=mavlink is not None, armed=armed_at_start, timing=timing_at_start,
+                traverse=request,
+            )  # fmt: skip
+            _write_stepper_firmware_records(args, node, recording, stats, publisher)
     print(f"firmware: {json.dumps(stats.as_dict())}", flush=True)
     for event in node.events:
         print(f"firmware stepper: {event}", flush=True)
@@ -293,10 +300,9 @@ def cmd_stepper_firmware(args: argparse.Namespace) -> int:
 
 
 def _write_stepper_firmware_records(args, node, recording, stats, publisher) -> None:
-    from firmware.telemetry import stepper_rows
     from groundstation.rerun_view import write_stepper_rrd
 
-    run_folder.write_can_log(run_folder.can_log_path(args.out, args.can_log_format), recording.log or [])
+    run_folder.write_can_log(run_folder.can_log_path(args.out, args.can_log_format), recording.spool.logged_frames())
     traverse = node.state.traverse
     summary = {
         **stats.as_dict(),
@@ -310,7 +316,7 @@ def _write_stepper_firmware_records(args, node, recording, stats, publisher) -> 
         summary["telemetry"] = publisher.summary()
     run_folder.write_json(args.out / "firmware.json", summary)
     if node.telemetry:
-        write_stepper_rrd(args.out / "telemetry.rrd", stepper_rows(node.telemetry), name="stepper")
+        write_stepper_rrd(args.out / "telemetry.rrd", node.telemetry.array(), name="stepper")
 
 
 def _start_stepper_mavlink(args: argparse.Namespace, tlog):

@@ -17,6 +17,7 @@ from pathlib import Path
 from protocol.bus import DEFAULT_BUS_SPEC, SPEC_HELP, open_bus
 from vsbot import child_process, run_folder, wmr_cases, wmr_records, wmr_run
 from vsbot.commands.errors import UserError
+from vsbot.frame_spool import RecordingBus, RowSpool
 from vsbot.wmr_lockstep import LOCKSTEP_BUS, VIRTUAL_BUS
 
 RUNS_DIR = Path("runs")
@@ -188,46 +189,6 @@ def _stop_on_signals() -> threading.Event:
     return stop
 
 
-class _RecordingBus:
-    """Passes frames to the bus and keeps (id, data) of each one sent; with ``log``, also every frame received
-    and sent, in order with its wall time, for the run's CAN log (written when the process ends)."""
-
-    def __init__(self, bus, *, log: bool = False) -> None:
-        self.bus = bus
-        self.sent: list[tuple[int, bytes]] = []
-        self.log: list[run_folder.LoggedFrame] | None = [] if log else None
-
-    def send(self, message) -> None:
-        self.bus.send(message)
-        data = bytes(message.data)
-        self.sent.append((message.arbitration_id, data))
-        if self.log is not None:
-            self.log.append(run_folder.LoggedFrame(time.time(), message.arbitration_id, data, False))
-
-    def send_batch(self, messages) -> None:
-        send_batch = getattr(self.bus, "send_batch", None)
-        if send_batch is None:
-            for message in messages:
-                self.bus.send(message)
-        else:
-            send_batch(messages)
-        now = time.time()
-        for message in messages:
-            data = bytes(message.data)
-            self.sent.append((message.arbitration_id, data))
-            if self.log is not None:
-                self.log.append(run_folder.LoggedFrame(now, message.arbitration_id, data, False))
-
-    def recv(self, timeout=None):
-        message = self.bus.recv(timeout)
-        if message is not None and self.log is not None:
-            self.log.append(run_folder.LoggedFrame(time.time(), message.arbitration_id, bytes(message.data), True))
-        return message
-
-    def __getattr__(self, name: str):
-        return getattr(self.bus, name)  # wait_for_peers, channel_info, ...
-
-
 def cmd_plant(args: argparse.Namespace) -> int:
     from plant_sim.wmr_process import run_plant
 
@@ -243,17 +204,20 @@ def cmd_plant(args: argparse.Namespace) -> int:
     ticks = args.ticks if args.ticks is not None else scenario and wmr_run.run_ticks(case, scenario)
     stop = _stop_on_signals()
     bus = open_bus(args.bus, channel=args.channel)
-    recording = _RecordingBus(bus)
+    recording = RecordingBus(bus)
+    plant.truth = RowSpool(tuple if args.out else None, len(wmr_records.TRUTH_COLUMNS))  # as the firmware's telemetry
     print(f"plant wmr ({case.name}, {'lockstep' if lockstep else 'real time'}) on {bus.channel_info}", flush=True)
     try:
         stats = run_plant(plant, recording, ticks, stop=stop, start_timeout_s=args.wait_firmware)
     finally:
         bus.shutdown()
-    if args.out:
-        args.out.mkdir(parents=True, exist_ok=True)
-        wmr_records.save(args.out / "truth.npz", wmr_records.truth_array(plant.truth), wmr_records.TRUTH_COLUMNS)
-        wmr_run.save_frames(args.out / "plant_frames.npz", recording.sent)
-        wmr_run.write_summary(args.out / "plant.json", stats.as_dict())
+    with recording:
+        if args.out:
+            args.out.mkdir(parents=True, exist_ok=True)
+            truth = wmr_records.truth_array(plant.truth)
+            wmr_records.save(args.out / "truth.npz", truth, wmr_records.TRUTH_COLUMNS)
+            wmr_run.save_frames(args.out / "plant_frames.npz", recording.spool)
+            wmr_run.write_summary(args.out / "plant.json", stats.as_dict())
     print(f"plant: {json.dumps(stats.as_dict())}", flush=True)
     if not stats.firmware_seen:
         raise UserError("no firmware heartbeat on the bus: start 'vsbot firmware' with the same --bus and --channel")
@@ -290,12 +254,15 @@ def cmd_firmware(args: argparse.Namespace) -> int:
         if mavlink is not None:
             mavlink.close()
         raise
-    recording = _RecordingBus(bus, log=args.out is not None)
+    recording = RecordingBus(bus, log=args.out is not None)
+    # a real-time run lasts as long as its user wants: its telemetry is spooled, not kept as objects
+    node.telemetry = RowSpool(wmr_records.telemetry_row if args.out else None, len(wmr_records.TELEMETRY_COLUMNS))
     print(f"firmware wmr ({case.name}, {case.controller}) on {bus.channel_info}", flush=True)
     try:
         publisher = _start_telemetry(args, node)
     except Exception:
         bus.shutdown()
+        recording.close()
         if mavlink is not None:
             mavlink.close()
         raise
@@ -311,25 +278,25 @@ def cmd_firmware(args: argparse.Namespace) -> int:
             mavlink.close()
         if tlog is not None:
             tlog.close()
-    if args.out:
-        wmr_records.save(
-            args.out / "telemetry.npz", wmr_records.telemetry_array(node.telemetry), wmr_records.TELEMETRY_COLUMNS
-        )
-        wmr_run.save_frames(args.out / "firmware_frames.npz", recording.sent)
-        summary = {**stats.as_dict(), "events": node.events}
-        if publisher is not None:
-            summary["telemetry"] = publisher.summary()
-        wmr_run.write_summary(args.out / "firmware.json", summary)
-        run_folder.write_firmware_records(
-            args.out,
-            case,
-            scenario,
-            node.inputs,
-            recording.log or [],
-            mavlink=mavlink is not None,
-            params=mavlink.params.values() if mavlink is not None else None,
-            log_format=args.can_log_format,
-        )
+    with recording:
+        if args.out:
+            telemetry = wmr_records.telemetry_array(node.telemetry)
+            wmr_records.save(args.out / "telemetry.npz", telemetry, wmr_records.TELEMETRY_COLUMNS)
+            wmr_run.save_frames(args.out / "firmware_frames.npz", recording.spool)
+            summary = {**stats.as_dict(), "events": node.events}
+            if publisher is not None:
+                summary["telemetry"] = publisher.summary()
+            wmr_run.write_summary(args.out / "firmware.json", summary)
+            run_folder.write_firmware_records(
+                args.out,
+                case,
+                scenario,
+                node.inputs,
+                recording.spool.logged_frames(),
+                mavlink=mavlink is not None,
+                params=mavlink.params.values() if mavlink is not None else None,
+                log_format=args.can_log_format,
+            )
     print(f"firmware: {json.dumps(stats.as_dict())}", flush=True)
     if stats.stopped_by == "no plant frames":
         raise UserError("no plant frames on the bus: start 'vsbot plant' with the same --bus and --channel")

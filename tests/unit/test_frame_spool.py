@@ -1,0 +1,81 @@
+"""vsbot.frame_spool: a process's frames come back exactly as recorded, across spills, in flat memory."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vsbot import frame_spool
+from vsbot.frame_spool import RECORD, FrameSpool, RecordingBus
+from vsbot.run_folder import LoggedFrame
+
+
+def _frames(n: int) -> list[LoggedFrame]:
+    # every DLC 0..8, data ending in zero bytes (an S8 field drops them), both directions
+    return [
+        LoggedFrame(1e9 + 0.001 * i, 0x100 + i % 7, bytes([i % 256, 0, 0, 0, 0, 0, 0, 0][: i % 9]), i % 3 == 0)
+        for i in range(n)
+    ]
+
+
+@pytest.fixture
+def small_spills(monkeypatch):
+    monkeypatch.setattr(frame_spool, "SPILL_BYTES", 10 * RECORD.itemsize)  # spill every 10 frames
+
+
+def test_frames_come_back_in_order_and_bit_exact_across_spills(small_spills) -> None:
+    frames = _frames(1003)
+    spool = FrameSpool()
+    for frame in frames:
+        spool.add(*frame)
+        assert spool.buffered_bytes < frame_spool.SPILL_BYTES + RECORD.itemsize
+    assert list(spool.logged_frames()) == frames
+    spool.add(2e9, 0x7FF, b"\x01", False)  # recording goes on after a read
+    assert list(spool.logged_frames())[-1] == LoggedFrame(2e9, 0x7FF, b"\x01", False)
+    assert spool.count == 1004
+    spool.close()
+
+
+def test_sent_arrays_hold_the_sent_frames_as_the_frames_npz_stores_them(small_spills) -> None:
+    frames = _frames(95)
+    spool = FrameSpool()
+    for frame in frames:
+        spool.add(*frame)
+    ids, data, lengths = spool.sent_arrays()
+    sent = [f for f in frames if not f.is_rx]
+    assert ids.dtype == np.uint32 and data.dtype == np.dtype("S8") and lengths.dtype == np.uint8
+    assert ids.tolist() == [f.arbitration_id for f in sent]
+    assert [bytes(d)[:n].ljust(n, b"\0") for d, n in zip(data, lengths, strict=True)] == [f.data for f in sent]
+    spool.close()
+
+
+def test_an_empty_spool_reads_back_empty() -> None:
+    with RecordingBus(object()) as bus:
+        assert list(bus.spool.logged_frames()) == [] and [a.size for a in bus.spool.sent_arrays()] == [0, 0, 0]
+
+
+class _Bus:
+    def __init__(self, incoming: list) -> None:
+        self.incoming, self.sent = incoming, []
+        self.channel_info = "fake"
+
+    def send(self, message) -> None:
+        self.sent.append(message)
+
+    def recv(self, timeout=None):
+        return self.incoming.pop(0) if self.incoming else None
+
+
+def test_recording_bus_passes_frames_through_and_logs_both_directions() -> None:
+    import can
+
+    rx = can.Message(arbitration_id=0x101, data=b"\x01\x02", is_extended_id=False)
+    tx = can.Message(arbitration_id=0x201, data=b"\x03", is_extended_id=False)
+    inner = _Bus([rx])
+    with RecordingBus(inner, log=True) as bus:
+        assert bus.recv(0) is rx and bus.recv(0) is None
+        bus.send(tx)
+        assert inner.sent == [tx] and bus.channel_info == "fake"
+        logged = list(bus.spool.logged_frames())
+    expected = [(0x101, b"\x01\x02", True), (0x201, b"\x03", False)]
+    assert [(f.arbitration_id, f.data, f.is_rx) for f in logged] == expected

@@ -1,0 +1,190 @@
+"""What a plant or firmware process records while it runs (CAN frames, per-tick rows), kept compact and
+spilled to disk.
+
+A real-time run lasts as long as its user wants. Kept as Python objects (a LoggedFrame and a bytes each),
+a process's frames took about 1 kB a tick: with the telemetry, `vsbot up --vehicle wmr` grew by 7 GB an
+hour in the firmware process and 3 GB in the plant, and took minutes to stop. Here a frame is one
+22-byte record in a buffer that goes to an unnamed temporary file every MiB, so memory stays flat; the run's
+CAN log and its sent-frame lists are read back from the file when the process ends. The per-tick records
+(the firmware's telemetry, the plant's truth) go the same way as rows of floats (:class:`RowSpool`).
+
+Record layout: :data:`RECORD` (little-endian wall time [s], identifier, received flag, DLC, 8 data bytes).
+This is the process's own scratch file, never on the wire or in a run folder.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+import tempfile
+import time
+from array import array
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import numpy as np
+
+from vsbot.run_folder import LoggedFrame
+
+RECORD = np.dtype([("timestamp_s", "<f8"), ("arbitration_id", "<u4"), ("is_rx", "u1"), ("dlc", "u1"), ("data", "S8")])
+_PACK = struct.Struct("<dIBB8s")  # the same bytes as RECORD (numpy packs a structured dtype without padding)
+SPILL_BYTES = 1 << 20
+assert _PACK.size == RECORD.itemsize
+
+
+class FrameSpool:
+    """Frames in the order added; :meth:`chunks` reads them back as arrays of :data:`RECORD`."""
+
+    def __init__(self) -> None:
+        self._file = tempfile.TemporaryFile(prefix="vsbot-frames-")  # noqa: SIM115 - closed by close()
+        self._buffer = bytearray()
+        self.count = 0
+
+    def add(self, timestamp_s: float, arbitration_id: int, data: bytes, is_rx: bool) -> None:
+        self._buffer += _PACK.pack(timestamp_s, arbitration_id, is_rx, len(data), data)
+        self.count += 1
+        if len(self._buffer) >= SPILL_BYTES:
+            self._spill()
+
+    @property
+    def buffered_bytes(self) -> int:
+        """What the spool holds in memory now (the rest is on disk): below SPILL_BYTES + one record."""
+        return len(self._buffer)
+
+    def _spill(self) -> None:
+        self._file.write(self._buffer)
+        self._buffer.clear()
+
+    def chunks(self) -> Iterator[np.ndarray]:
+        """Every record so far, oldest first, at most a MiB at a time."""
+        self._spill()
+        self._file.flush()
+        block_bytes = SPILL_BYTES // RECORD.itemsize * RECORD.itemsize
+        offset = 0
+        while True:
+            self._file.seek(offset)
+            block = self._file.read(block_bytes)
+            if not block:
+                break
+            offset += len(block)
+            yield np.frombuffer(block, RECORD)
+        self._file.seek(0, os.SEEK_END)
+
+    def logged_frames(self) -> Iterator[LoggedFrame]:
+        """Every frame as the run's CAN log takes it (vsbot.run_folder.write_can_log)."""
+        for chunk in self.chunks():
+            for timestamp_s, arbitration_id, is_rx, dlc, data in chunk.tolist():
+                # numpy drops an S8 field's trailing zero bytes: the DLC restores them
+                yield LoggedFrame(timestamp_s, arbitration_id, data.ljust(dlc, b"\0"), bool(is_rx))
+
+    def sent_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(identifiers, data padded to 8 bytes, DLCs) of the frames sent, as vsbot.wmr_run.save_frames stores them."""
+        sent = [chunk[chunk["is_rx"] == 0] for chunk in self.chunks()]
+        records = np.concatenate(sent) if sent else np.zeros(0, RECORD)
+        return (
+            records["arbitration_id"].astype(np.uint32),
+            records["data"].astype("S8"),
+            records["dlc"].astype(np.uint8),
+        )
+
+    def close(self) -> None:
+        self._file.close()
+
+
+class RecordingBus:
+    """Passes frames to the bus and spools each one sent; with ``log``, every frame received too, with its
+    wall time, for the run's CAN log (written when the process ends). Close it (or use it as a context)."""
+
+    def __init__(self, bus, *, log: bool = False) -> None:
+        self.bus = bus
+        self.spool = FrameSpool()
+        self.logs_received = log
+
+    def send(self, message) -> None:
+        self.bus.send(message)
+        self.spool.add(time.time(), message.arbitration_id, bytes(message.data), False)
+
+    def send_batch(self, messages) -> None:
+        send_batch = getattr(self.bus, "send_batch", None)
+        if send_batch is None:
+            for message in messages:
+                self.bus.send(message)
+        else:
+            send_batch(messages)
+        now = time.time()
+        for message in messages:
+            self.spool.add(now, message.arbitration_id, bytes(message.data), False)
+
+    def recv(self, timeout=None):
+        message = self.bus.recv(timeout)
+        if message is not None and self.logs_received:
+            self.spool.add(time.time(), message.arbitration_id, bytes(message.data), True)
+        return message
+
+    def close(self) -> None:
+        self.spool.close()
+
+    def __enter__(self) -> RecordingBus:
+        return self
+
+    def __exit__(self, *_exc) -> None:
+        self.close()
+
+    def __getattr__(self, name: str):
+        return getattr(self.bus, name)  # wait_for_peers, channel_info, ...
+
+
+class RowSpool:
+    """A per-tick record that a process appends to for as long as it runs, in flat memory.
+
+    It stands in for the list the node or plant appends to (``append``, ``len``, truth value and ``[-1]``
+    behave as the list's): each item becomes a row of ``width`` floats (``to_row(item)``; None: no rows)
+    in a buffer spilled to an unnamed temporary file, and only the latest item is kept as it was.
+    :meth:`array` reads the rows back when the process ends.
+    """
+
+    def __init__(self, to_row: Callable[[Any], tuple] | None, width: int = 0) -> None:
+        self.to_row, self.width = to_row, width
+        self._file = tempfile.TemporaryFile(prefix="vsbot-rows-") if to_row else None  # noqa: SIM115 - close()
+        self._buffer = array("d")
+        self._count = 0
+        self._latest: Any = None
+
+    def append(self, item: Any) -> None:
+        self._latest = item
+        self._count += 1
+        if self.to_row is not None:
+            self._buffer.extend(self.to_row(item))
+            if len(self._buffer) * self._buffer.itemsize >= SPILL_BYTES:
+                self._spill()
+
+    def _spill(self) -> None:
+        if self._file is not None:
+            self._buffer.tofile(self._file)
+        del self._buffer[:]
+
+    def __len__(self) -> int:
+        return self._count
+
+    def __bool__(self) -> bool:
+        return self._count > 0
+
+    def __getitem__(self, index: int) -> Any:
+        if index in (-1, self._count - 1) and self._count:
+            return self._latest
+        raise IndexError(f"a RowSpool keeps only its latest item, not [{index}] of {self._count}")
+
+    def array(self) -> np.ndarray:
+        """Every row so far, oldest first, as a (len, width) array of float64."""
+        if self._file is None:
+            raise ValueError("this RowSpool keeps no rows (to_row None)")
+        self._spill()
+        self._file.flush()
+        self._file.seek(0)
+        rows = np.fromfile(self._file, dtype=np.float64).reshape(-1, self.width)
+        self._file.seek(0, os.SEEK_END)
+        return rows
+
+    def close(self) -> None:
+        if self._file is not None:
+            self._file.close()
