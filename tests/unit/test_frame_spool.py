@@ -79,3 +79,34 @@ def test_recording_bus_passes_frames_through_and_logs_both_directions() -> None:
         logged = list(bus.spool.logged_frames())
     expected = [(0x101, b"\x01\x02", True), (0x201, b"\x03", False)]
     assert [(f.arbitration_id, f.data, f.is_rx) for f in logged] == expected
+
+
+def test_row_spool_stands_in_for_the_list_and_gives_the_rows_back_across_spills(small_spills) -> None:
+    from vsbot.frame_spool import RowSpool
+
+    spool = RowSpool(lambda item: (item[0], item[1] * 0.5), 2)
+    assert not spool and len(spool) == 0
+    with pytest.raises(IndexError):
+        spool[-1]
+    items = [(i, 1.0 / (i + 1)) for i in range(777)]  # 777 rows of 16 bytes: many spills of 220
+    for item in items:
+        spool.append(item)
+    assert spool and len(spool) == 777 and spool[-1] is items[-1] and spool[776] is items[-1]
+    with pytest.raises(IndexError, match="only its latest item"):
+        spool[0]
+    rows = spool.array()
+    assert rows.shape == (777, 2) and rows.tolist() == [[float(i), x * 0.5] for i, x in items]
+    spool.append((777, 2.0))
+    assert spool.array()[-1].tolist() == [777.0, 1.0]  # recording goes on after a read
+    spool.close()
+
+
+def test_row_spool_without_rows_keeps_only_the_latest_item() -> None:
+    from vsbot.frame_spool import RowSpool
+
+    spool = RowSpool(None)
+    for i in range(5):
+        spool.append(("truth", i))
+    assert len(spool) == 5 and spool[-1] == ("truth", 4)
+    with pytest.raises(ValueError, match="keeps no rows"):
+        spool.array()
