@@ -206,7 +206,11 @@ from firmware.core.stepper_params import (
     struct_gravity_torque_nm,
 )
 
-STANDOFF_GAP_M = 0.18  # the front tyre's distance to the face where the approach ends (the default)
+# The front tyre's distance to the face where the approach ends (the default). 0.14 m with the 1.5 s RISE:
+# the rise has 4 cm less to drive on two wheels (its clearance law still keeps the tyre off the edge: >= 2.6 cm
+# from it before the landing, 20 runs), DRIVE 0.14-0.18 s; 0.12 m with a 1.45 s RISE: DRIVE 0.9 s in one run
+# of four (the rise ended 6 cm short and DRIVE's linear law crawled); 0.08 m with 1.4 s: DRIVE 1.0-1.3 s.
+STANDOFF_GAP_M = 0.14
 
 
 class TraversePhase(enum.Enum):
@@ -250,7 +254,9 @@ class TraverseParams:
     rise_position_gain_per_s: float = 2.5
     rise_target_lookahead_s: float = 0.1
     rise_land_speed_mps: float = 0.15  # the rise ended this slow within ``arrive_tolerance_m``: LAND at once
-    drive_position_gain_per_s: float = 1.2
+    # 2.5 /s (1.2 before): DRIVE's exponential tail, after the 1.5 s RISE ends a few centimetres short,
+    # 0.8 -> 0.4 s of time constant; DRIVE 0.14-0.18 s in 20 runs, heights still <= 3.4 mm off.
+    drive_position_gain_per_s: float = 2.5
     # 4 cm: with the gyro's pitch drifting on two wheels the balancer can settle a few cm short (seed 1 with
     # the 0.15 m stand-off stalled 2.4 cm short for 20 s with 2 cm).
     arrive_tolerance_m: float = 0.04
@@ -320,30 +326,63 @@ class TraverseParams:
     # rear odometry): the rear tyre rolls up the face and over its edge.
     climb_fraction: float = 0.8
     climb_shear_s: float = 0.0  # a ramp to the climb's shear first (none: the hand-over went there)
-    # > 0: the climb drives this long before the hand-over's ramp ends, from 0.75 s of the 1.8 s ramp, while
+    # > 0: the climb drives this long before the hand-over's ramp ends, from 0.6 s of the 1.8 s ramp, while
     # the front is still ~1 mm up (it re-lands as the ramp turns): 0.9 s was 0.05-0.17 s slower with the
-    # front's re-landing <= 1.65 x (<= 1.56 x now); 1.25 s: three runs of four SAFE (the front bounced at
-    # ~3 x and the rear met the face still heavy; with the 2 s ramp 1.2 s tipped a run in four).
-    climb_overlap_s: float = 1.05
+    # front's re-landing <= 1.65 x; 1.25 s: three runs of four SAFE (the front bounced at ~3 x and the rear
+    # met the face still heavy; with the 2 s ramp 1.2 s tipped a run in four), before the nose guard and
+    # the shear capped at its schedule (``climb_nose_guard``, CLIMB). With them 1.2 s (1.05 s before): runs
+    # 0-3 0.08-0.1 s sooner on top; without the guard its front bounced in run 8 and re-landed at 3.6 x.
+    climb_overlap_s: float = 1.2
     # True: the climb starts once the hand-over's ramp has reached the shear at which it starts without the
     # pre-shift (sooner than the scaled time): runs 0 / 1 / 8 4.63 / 4.92 / 4.79 s instead of 4.71 / 4.98 /
     # 4.86 s (20/20, <= 1.52 x). Before the pre-shift's torque bound the front bounced at the touch and this
     # re-landed it at 3.06 x (seed 0, run 8: the climb driving while the front was still off).
     climb_on_psi: bool = True
-    climb_psi_rate_radps: float = 0.5
+    # 1.0 rad/s (0.5 before): at the climb's 0.3 m/s the pitch falls at up to 1.5 rad/s and the scheduled
+    # shear has ~20 deg to come back over the corner.
+    climb_psi_rate_radps: float = 1.0
     climb_psi_filter_s: float = 0.1  # the scheduled shear follows the pitch through this low-pass
-    # 0.2 m/s: 0.2 s sooner on top, but the rear hopped off the edge's corner and re-landed at 2.85 x (one run
-    # of 20; 2.65 x with 0.12 m/s once the pitch was down by half).
-    climb_speed_mps: float = 0.15
-    climb_contact_speed_mps: float = 0.15  # until the pitch has fallen by ``climbing_pitch_rad`` (0.1: -> 8.4 s)
+    # Up the face and over the corner. 0.15 m/s before; 0.2 m/s then hopped the rear off the edge's corner
+    # (2.85 x): the hand-over's shear ramp still ran on to the astride shear while the pitch fell, so the CoG
+    # passed the front axle's (now capped at the pitch's schedule, see CLIMB). Since: 0.22 m/s 4.17-4.36 s
+    # (runs 0-3), 0.3 m/s 4.00-4.25 s, 0.4 m/s 4.06-4.23 s (no gain: the torque bound).
+    climb_speed_mps: float = 0.3
+    # Into the face, until the pitch has fallen by ``climbing_pitch_rad`` (0.1: -> 8.4 s). 0.25 m/s (0.15 before):
+    # the rear meets the face at 0.25-0.3 m/s, its contact <= 1.56 x (light: 80 % on the front); 0.35 m/s
+    # into it gave 2.2 x (a face contact at v ~ 0.3 m/s is ~1.8 x).
+    climb_contact_speed_mps: float = 0.25
     climbing_pitch_rad: float = math.radians(0.5)
-    climb_approach_speed_mps: float = 0.25  # while the rear tyre is farther than ``climb_near_gap_m`` ...
-    climb_near_gap_m: float = 0.05  # ... from the mission's face (its +-2 cm, and the braking's margin)
+    # 0.3 m/s (0.25 before) while the rear tyre is farther than ``climb_near_gap_m`` (0.02 m, 0.05 before) from
+    # the mission's face; with the 0.25 m/s contact speed there is little to brake. Before the shear's cap
+    # at its schedule this failed run 0 (the rear over the corner with the CoG past the front axle, SAFE).
+    climb_approach_speed_mps: float = 0.3
+    climb_near_gap_m: float = 0.02
     # 0.75: 0.1-0.2 s sooner at the face than 0.5; 1.0 hopped the rear pair over the edge in one run of 20.
     climb_accel_mps2: float = 0.75
     climb_front_ratio: float = 1.6
     climb_max_torque_nm: float = 8.0
-    climb_ki_nm_per_m: float = 120.0
+    # 300 (120 before): the torque against the face builds within ~0.15 s instead of ~0.4 s (the rear sat at
+    # the face, the torque winding up): 0.06-0.12 s sooner on top (runs 0-3), touch-downs unchanged.
+    climb_ki_nm_per_m: float = 300.0
+    # Over the corner (the pitch down by ``climb_top_drop`` of the astride pitch) the rear only rolls onto the
+    # top, at ``climb_top_speed_mps``: 0.22 m/s (0.15 before) 0.1-0.17 s sooner; 0.26-0.3 m/s: on top as soon,
+    # but a pair bounced on the top (all four on top 0.6-1.5 s later).
+    climb_top_drop: float = 0.6
+    climb_top_speed_mps: float = 0.22
+    # Traction control on the front pair (see CLIMB): its torque cut by ``climb_slip_gain_nm_per_mps`` per m/s
+    # its rolling speed outruns the rear's (the reference's) by more than ``climb_slip_tolerance_mps``. Without
+    # it a 1.4 s hand-over ramp re-landed the spinning front at 3.2 x (the climb's front torque spun it up to
+    # 25 rad/s while it was 1 mm up).
+    climb_slip_tolerance_mps: float = 0.1
+    climb_slip_gain_nm_per_mps: float = 30.0
+    # The nose guard (see CLIMB): before the rear climbs, a nose rising more than ``climb_nose_free_rad`` above
+    # its resting pitch (the pitch low-passed over ``climb_nose_ref_s``) fades the rear's drive out as in
+    # TOUCHED_DOWN and the nose-down torque acts; the speed integral does not wind up meanwhile. Measured from
+    # the touch-down's pitch instead (0.2-0.3 deg below the resting one when the front bounced) it held the
+    # rear back all the way to the face: 4.34 s in run 8.
+    climb_nose_guard: bool = True
+    climb_nose_free_rad: float = 0.003
+    climb_nose_ref_s: float = 0.3
     on_top_drop: float = 0.8  # the pitch down by this share of the astride pitch ...
     on_top_rate_radps: float = 0.02  # ... and slower than this for ``on_top_ticks``
     climb_max_m: float = 0.6  # or the rear rolled this far since the touch-down (~0.35 m to be on top)
@@ -389,7 +428,10 @@ class TraverseParams:
         return self.step_face_x_m - self.model.wheel_radius_m - self.drive_gap_m
 
 
-RISE_DURATION_S = 1.6  # the swing-up's RISE for the traverse (its own default, 3 s, is for the hold test)
+# The swing-up's RISE for the traverse (its own default, 3 s, is for the hold test). 1.5 s (1.6 s before)
+# with the 0.14 m stand-off: touch-down ~0.08 s sooner, max pitch 31.5-32.6 deg; 1.3 s: one run in four
+# crashed (before the stand-off's change); 1.45 s with the 0.18 m stand-off only moved the time into DRIVE.
+RISE_DURATION_S = 1.5
 
 
 def traverse_params(step_face_x_m: float, target_pitch_rad: float, **kwargs: float) -> TraverseParams:
@@ -444,6 +486,7 @@ class TraverseState(NamedTuple):
     on_top_tick: int = -1
     slow_ticks: int = 0  # LAND: ticks in its slow part
     land_had_fast: bool = False  # LAND began with its fast part (a traverse's LAND, not SAFE's descent)
+    nose_ref_rad: float = 0.0  # CLIMB: the resting pitch the nose guard measures the nose's rise from
     shift_left: float = 1.0  # TOUCHED_DOWN: the share of its ramp left after LAND's pre-shift (1: all of it)
     climb_psi_rad: float = math.inf  # TOUCHED_DOWN: the climb starts once its ramp is here (as without pre-shift)
     shift_pitch0_rad: float = math.nan  # LAND's pre-shift: the gyro pitch at its start ...
@@ -635,7 +678,11 @@ def traverse_step(
         balancer, out = bal.balancer_step(state.swing_up.balancer, bal_inputs, b, dt_s)
         if shifting:
             rear_nm = _clip(out.rear_nm, params.land_shift_max_torque_nm)
-            out = out._replace(rear_nm=rear_nm, struct_nm=out.struct_nm + rear_nm - out.rear_nm)
+            # The reaction feedforward follows the bounded torque, within the structure motor's bounds (the
+            # balancer's struct torque may already be at them: 30.4 N m went out once, outside the DBC's range).
+            s_low, s_high = bal.struct_torque_bounds_nm(model, balancer.psi_rate_radps)
+            struct_nm = max(s_low, min(s_high, out.struct_nm + rear_nm - out.rear_nm))
+            out = out._replace(rear_nm=rear_nm, struct_nm=struct_nm)
         state = state._replace(
             swing_up=state.swing_up._replace(balancer=balancer), psi_ref_rad=psi_ref, slow_ticks=slow_ticks
         )
@@ -711,6 +758,7 @@ def traverse_step(
                 phase_ticks=0,
                 ramp_elapsed0_s=elapsed,
                 ramp_duration_s=shift_s,
+                nose_ref_rad=inputs.pitch_rad,
                 speed_ref_mps=0.0,
                 speed_integral_m=0.0,
             )
@@ -733,21 +781,26 @@ def traverse_step(
                 speed_integral_m=0.0,
                 ramp_elapsed0_s=0.0,
                 ramp_duration_s=params.climb_shear_s,
+                nose_ref_rad=inputs.pitch_rad,
             )
         return state, TraverseOutput(front, rear, struct, TraversePhase.STANCE, False, pitch_ref)
 
     if state.phase is TraversePhase.CLIMB:
         elapsed = state.phase_ticks * dt_s
         ramp = state.ramp_elapsed0_s + elapsed  # on the shear ramp: the climb's own, or the hand-over's
-        if ramp < state.ramp_duration_s:
+        scheduled = four_wheel_psi_rad(model, max(0.0, inputs.pitch_rad), params.climb_fraction)
+        ramp_psi, ramp_rate = su.ramp_rad(state.psi_hold_rad, state.psi_to_rad, ramp, state.ramp_duration_s)
+        if ramp < state.ramp_duration_s and ramp_psi <= scheduled:
             # The CoG forward to just behind the front axle: the rear pair unloaded to ~20 % of the weight.
-            psi_ref, rate = su.ramp_rad(state.psi_hold_rad, state.psi_to_rad, ramp, state.ramp_duration_s)
+            psi_ref, rate = ramp_psi, ramp_rate
         else:
             # The pitch falls as the rear climbs, which brings the CoG forward over the axles: the shear is
             # scheduled on the gyro's pitch to keep it at ``climb_fraction`` (short of the front axle).
-            target = four_wheel_psi_rad(model, max(0.0, inputs.pitch_rad), params.climb_fraction)
+            # Also while the ramp still runs, once the rear climbs (the pitch falls) before it ends: the ramp
+            # went on to the astride shear while the pitch fell, the CoG passed the front axle's and the rear
+            # pair flew off the edge's corner (seed 0, run 0, the climb's approach at 0.3 m/s).
             step = params.climb_psi_rate_radps * dt_s
-            move = (target - state.psi_ref_rad) * dt_s / params.climb_psi_filter_s
+            move = (scheduled - state.psi_ref_rad) * dt_s / params.climb_psi_filter_s
             psi_ref = state.psi_ref_rad + _clip(move, step)
             rate = (psi_ref - state.psi_ref_rad) / dt_s
         state = state._replace(psi_ref_rad=psi_ref)
@@ -762,18 +815,47 @@ def traverse_step(
             # +-2 cm and a margin): the rear lands 3-12 cm from it, 0.15 m/s took up to 0.8 s to get there.
             if not climbing and params.step_face_x_m - r - x > params.climb_near_gap_m:
                 wanted = params.climb_approach_speed_mps
+            # Over the corner: once the pitch is down by ``climb_top_drop`` of the astride pitch the rear
+            # axle is above the edge and only rolls forward onto the top (its last ~6 cm).
+            over = state.touch_pitch_rad - inputs.pitch_rad > params.climb_top_drop * pitch_ref
+            if over:
+                wanted = params.climb_top_speed_mps
             step = params.climb_accel_mps2 * dt_s
             speed_ref = state.speed_ref_mps + _clip(wanted - state.speed_ref_mps, step)
             error = speed_ref - speed
-            integral = state.speed_integral_m + error * dt_s
+            # The nose's rise over its resting pitch: a low-pass of the pitch (the touch-down's pitch may be a
+            # few tenths of a degree off the resting one, taken while the front still bounced).
+            nose_ref = state.nose_ref_rad + (inputs.pitch_rad - state.nose_ref_rad) * dt_s / params.climb_nose_ref_s
+            lift = inputs.pitch_rad - nose_ref
+            state = state._replace(nose_ref_rad=nose_ref)
+            guarded = params.climb_nose_guard and not climbing and lift > params.climb_nose_free_rad
+            # Not wound up while the nose guard holds the rear's drive back (the robot rolled back meanwhile,
+            # the full integral then drove it into the face at 0.55 m/s).
+            integral = state.speed_integral_m + (min(0.0, error) if guarded else error) * dt_s
             limit = params.climb_max_torque_nm / params.climb_ki_nm_per_m
             integral = max(-limit, min(limit, integral))
             total = params.speed_kp_nm_per_mps * error + params.climb_ki_nm_per_m * integral
             total = max(-params.climb_max_torque_nm, min(params.climb_max_torque_nm, total))
+            rear = total
+            if guarded:
+                # The nose up before the rear climbs (the front still light, the hand-over's shear not done):
+                # the rear's drive lifts it further by reaction (4.8 deg, the front re-landing at 3.6 x with the
+                # climb from 1.2 s before the ramp's end, seed 0, run 8). As in TOUCHED_DOWN: the drive fades
+                # out and the nose-down torque acts.
+                over = lift - params.climb_nose_free_rad
+                k_pitch, k_rate, _, _ = params.balancer.gains.at(inputs.psi_rad)
+                nose_down = -(k_pitch * lift + k_rate * inputs.pitch_rate_radps)
+                rear = rear * max(0.0, 1.0 - over / params.hold_fade_pitch_rad) + nose_down
             low, high = bal.wheel_torque_bounds_nm(model, state.wheel_rate_radps)
-            rear = max(low, min(high, total))
+            rear = max(low, min(high, rear))
+            # Traction control on the front pair: off the step (the nose up while the hand-over's shear still
+            # accelerates) or slipping, its wheel spins up far faster than the robot rolls (25 rad/s, seed 0)
+            # and lands spinning; its torque is cut by how much it outruns the rear.
+            front_speed = r * (state.front_rate_radps + state.psi_rate_radps - inputs.pitch_rate_radps)
+            excess = front_speed - max(speed, speed_ref) - params.climb_slip_tolerance_mps
+            front = params.climb_front_ratio * total - params.climb_slip_gain_nm_per_mps * max(0.0, excess)
             low, high = bal.wheel_torque_bounds_nm(model, state.front_rate_radps)
-            front = max(low, min(high, params.climb_front_ratio * total))
+            front = max(low, min(high, front))
             state = state._replace(speed_ref_mps=speed_ref, speed_integral_m=integral)
         struct = _four_wheel_struct(params, state, inputs, rear + front, psi_ref, rate)
         # On top: the pitch has come down by most of the astride pitch (relative to the touch-down's, so the

@@ -2,7 +2,7 @@
 step (0.12 m = 1.2 x the wheel radius, face at x = 1 m), in process, through the plant's sensor models
 (16-bit encoder counters on both wheel pairs and the shear, gyro with bias, drift and noise).
 
-From rest on four wheels 1 m before the step: approach on four wheels to a 0.18 m stand-off, swing up onto
+From rest on four wheels 1 m before the step: approach on four wheels to a 0.14 m stand-off, swing up onto
 the rear wheels (firmware.core.stepper_swing_up) while driving towards the step (the front tyre kept clear
 of the edge), the last centimetres balancing (DRIVE, 0.22 s), lower the front pair onto the top while
 creeping on, detect the touch-down and the height (first two tests: seed 0, touch-down 2.81 s after the
@@ -131,7 +131,7 @@ def test_approaches_swings_up_drives_over_the_step_and_lands_the_front_wheels_so
     assert log[:, BODY].max() == 0.0  # no body contact with floor or step, all along
     assert np.degrees(np.abs(log[:, PITCH])).max() < 36.0  # never tipped: 32.6 deg, the rise braking
 
-    # (1) Approach on four wheels to the stand-off: front tyre 0.18 m short of the face, both pairs down.
+    # (1) Approach on four wheels to the stand-off: front tyre 0.14 m short of the face, both pairs down.
     approach = log[: first[tr.TraversePhase.SWING_UP]]
     assert approach[:, FF_N].min() > 0.0 and approach[:, RF_N].min() > 0.0
     standoff = DEFAULT_TERRAIN.step_x_m - 0.30 - 0.10 - rig.params.standoff_gap_m
