@@ -486,7 +486,8 @@ class TraverseState(NamedTuple):
     on_top_tick: int = -1
     slow_ticks: int = 0  # LAND: ticks in its slow part
     land_had_fast: bool = False  # LAND began with its fast part (a traverse's LAND, not SAFE's descent)
-    nose_ref_rad: float = 0.0  # CLIMB: the resting pitch the nose guard measures the nose's rise from
+    nose_ref_rad: float = math.nan  # CLIMB: the resting pitch the nose guard measures the nose's rise from (NaN:
+    # the pitch at the climb's first driving tick)
     shift_left: float = 1.0  # TOUCHED_DOWN: the share of its ramp left after LAND's pre-shift (1: all of it)
     climb_psi_rad: float = math.inf  # TOUCHED_DOWN: the climb starts once its ramp is here (as without pre-shift)
     shift_pitch0_rad: float = math.nan  # LAND's pre-shift: the gyro pitch at its start ...
@@ -758,7 +759,6 @@ def traverse_step(
                 phase_ticks=0,
                 ramp_elapsed0_s=elapsed,
                 ramp_duration_s=shift_s,
-                nose_ref_rad=inputs.pitch_rad,
                 speed_ref_mps=0.0,
                 speed_integral_m=0.0,
             )
@@ -781,7 +781,6 @@ def traverse_step(
                 speed_integral_m=0.0,
                 ramp_elapsed0_s=0.0,
                 ramp_duration_s=params.climb_shear_s,
-                nose_ref_rad=inputs.pitch_rad,
             )
         return state, TraverseOutput(front, rear, struct, TraversePhase.STANCE, False, pitch_ref)
 
@@ -789,8 +788,11 @@ def traverse_step(
         elapsed = state.phase_ticks * dt_s
         ramp = state.ramp_elapsed0_s + elapsed  # on the shear ramp: the climb's own, or the hand-over's
         scheduled = four_wheel_psi_rad(model, max(0.0, inputs.pitch_rad), params.climb_fraction)
-        ramp_psi, ramp_rate = su.ramp_rad(state.psi_hold_rad, state.psi_to_rad, ramp, state.ramp_duration_s)
-        if ramp < state.ramp_duration_s and ramp_psi <= scheduled:
+        on_ramp = ramp < state.ramp_duration_s
+        ramp_psi, ramp_rate = (
+            su.ramp_rad(state.psi_hold_rad, state.psi_to_rad, ramp, state.ramp_duration_s) if on_ramp else (0.0, 0.0)
+        )
+        if on_ramp and ramp_psi <= scheduled:
             # The CoG forward to just behind the front axle: the rear pair unloaded to ~20 % of the weight.
             psi_ref, rate = ramp_psi, ramp_rate
         else:
@@ -825,7 +827,8 @@ def traverse_step(
             error = speed_ref - speed
             # The nose's rise over its resting pitch: a low-pass of the pitch (the touch-down's pitch may be a
             # few tenths of a degree off the resting one, taken while the front still bounced).
-            nose_ref = state.nose_ref_rad + (inputs.pitch_rad - state.nose_ref_rad) * dt_s / params.climb_nose_ref_s
+            nose_ref = state.nose_ref_rad if math.isfinite(state.nose_ref_rad) else inputs.pitch_rad
+            nose_ref += (inputs.pitch_rad - nose_ref) * dt_s / params.climb_nose_ref_s
             lift = inputs.pitch_rad - nose_ref
             state = state._replace(nose_ref_rad=nose_ref)
             guarded = params.climb_nose_guard and not climbing and lift > params.climb_nose_free_rad
