@@ -330,9 +330,11 @@ class TraverseParams:
     # the front is still ~1 mm up (it re-lands as the ramp turns): 0.9 s was 0.05-0.17 s slower with the
     # front's re-landing <= 1.65 x; 1.25 s: three runs of four SAFE (the front bounced at ~3 x and the rear
     # met the face still heavy; with the 2 s ramp 1.2 s tipped a run in four), before the nose guard and
-    # the shear capped at its schedule (``climb_nose_guard``, CLIMB). With them 1.2 s (1.05 s before): runs
-    # 0-3 0.08-0.1 s sooner on top; without the guard its front bounced in run 8 and re-landed at 3.6 x.
-    climb_overlap_s: float = 1.2
+    # the shear capped at its schedule (``climb_nose_guard``, CLIMB). With them 1.15 s (1.05 s before): 0.05-
+    # 0.1 s sooner on top; 1.2 s: 20/20 in 3.79-3.97 s, but on a 0.11 m step (height detected) the front
+    # chattered and took the rear's impact on the face at 2.3-2.4 x (runs 0, 2); without the guard seed 0's
+    # run 8 bounced its front and re-landed it at 3.6 x.
+    climb_overlap_s: float = 1.15
     # True: the climb starts once the hand-over's ramp has reached the shear at which it starts without the
     # pre-shift (sooner than the scaled time): runs 0 / 1 / 8 4.63 / 4.92 / 4.79 s instead of 4.71 / 4.98 /
     # 4.86 s (20/20, <= 1.52 x). Before the pre-shift's torque bound the front bounced at the touch and this
@@ -372,8 +374,8 @@ class TraverseParams:
     # Traction control on the front pair (see CLIMB): its torque cut by ``climb_slip_gain_nm_per_mps`` per m/s
     # its rolling speed outruns the rear's (the reference's) by more than ``climb_slip_tolerance_mps``. Without
     # it a 1.4 s hand-over ramp re-landed the spinning front at 3.2 x (the climb's front torque spun it up to
-    # 25 rad/s while it was 1 mm up).
-    climb_slip_tolerance_mps: float = 0.1
+    # 25 rad/s while it was 1 mm up). 0.25 m/s (0.1 and 0.03 tried): 0.03-0.08 s sooner on top, the same forces.
+    climb_slip_tolerance_mps: float = 0.25
     climb_slip_gain_nm_per_mps: float = 30.0
     # The nose guard (see CLIMB): before the rear climbs, a nose rising more than ``climb_nose_free_rad`` above
     # its resting pitch (the pitch low-passed over ``climb_nose_ref_s``) fades the rear's drive out as in
