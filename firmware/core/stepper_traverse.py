@@ -167,7 +167,37 @@ gain gone (4.71 / 5.06 s). The pre-shift moves the shear only 3-5 deg of the han
 touch (the tyre is ~1 cm up when it starts, a faster shear lands harder): its gain is LAND's 0.13 s and a
 climb started ~0.1 s sooner, not the hand-over's ramp.
 
-Not solved: the time. The 4 s target from the first lift to four wheels on top is missed by 1.16-1.23 x:
+Under 4 s (this round; vsbot stepper-trials --runs 20 --seed 0: 20/20, 3.81-3.99 s, median 3.90 s, touch-down
+<= 1.47 x, height <= 3.4 mm, max pitch 32.6 deg; 4.63-4.92 s before). Profiled first (seed 0, run 0, 4.63 s):
+RISE 1.6 s, DRIVE 0.17, LAND 0.46, hand-over 0.62, then the rear rolled 0.56 s to the face (back 3 cm in the
+hand-over and 3 cm in LAND's pre-shift), sat 0.45 s at it while the speed PI's integral built the torque and
+the hand-over's shear finished, and took 0.78 s over the corner and onto the top at 0.15 m/s. What moved it:
+(1) the climb's shear capped at its pitch schedule while the hand-over's ramp still runs: the ramp went on to
+the astride shear while the rear climbed and the pitch fell, the CoG passed the front axle's and the rear pair
+flew off the corner (SAFE: "pitch off the ground's"); that was the old 0.2 m/s climb's hop too. With it the
+climb runs at 0.3 m/s (0.15), into the face at 0.25 m/s (0.15), towards it at 0.3 m/s (0.25) until 2 cm (5 cm)
+from the mission's face, onto the top at 0.22 m/s once the pitch is down by 60 %, the integral at 300 (120)
+and the shear's schedule at 1 rad/s (0.5): -0.6 s; (2) traction control on the front pair (it spun up to 25
+rad/s while 1 mm up and re-landed spinning, 3.2 x); (3) a nose guard before the rear climbs (the rear's drive
+lifted the nose 4.8 deg in run 8, 3.6 x), which lets the climb start 1.15 s before the ramp's end (1.05 s);
+(4) the RISE in 1.5 s from a 0.14 m stand-off (1.6 s, 0.18 m) with DRIVE's gain at 2.5 /s (1.2): touch-down
+2.13-2.16 s after the lift (2.21-2.23 s). Run 0 now (3.81 s): RISE 1.5 s, DRIVE 0.17, LAND 0.47, hand-over
+0.50, climb 1.17 s to all four on top (the rear meets the face ~0.55 s into it). Other heights: 0.11 m
+detected 3/3 in 3.76-3.80 s (<= 1.38 x, <= 3.2 mm), 0.10 m given 3/3 in 4.57-4.69 s (<= 1.64 x). The rear tyre
+now meets the face at ~0.3 m/s: its contact force peaks at 2.2 x the static wheel load in
+tests/integration/test_stepper_traverse.py (1.28 x before), which stepper-trials' touch-down figure does not
+count (the rear pair's force never drops to zero, floor then face). Tried and left this round: the climb's
+speed PI with kp 25: no gain (the rear waited for the shear, not the torque); 0.4 m/s up the face: no gain
+over 0.3; 0.26-0.3 m/s onto the top: a pair bounced on it (all four on top 0.6-1.5 s later); the hand-over's
+ramp in 1.4 s (with traction control, 1.63 x): no gain, the axles rolled back 6 cm (the front axle 1 mm from
+the edge in run 1: the roll-back is the shear's reaction, a forward ground force to stop it lifts the nose);
+the ramp's clock slowed while the nose is up: SAFE in two runs of four (10 x); a 1.45 s RISE from 0.12 m: one
+DRIVE of 0.9 s (its linear law's tail); a braking-curve DRIVE law: heights up to +7.2 mm and 2.3 x;
+``drive_gap_m`` 0.03-0.04: DRIVE 0.5-1.0 s in some runs (the rise ends short); the climb from 1.2 s before the
+ramp's end: 3.79-3.97 s but a 0.11 m step's front chattered (2.4 x).
+
+Not solved before this round: the time. The 4 s target from the first lift to four wheels on top was missed
+by 1.16-1.23 x:
 the rise (1.6 s + DRIVE 0.15-0.2 s), the landing (0.45 s), the hand-over (0.6 s) and the climb (1.7-2.1 s:
 the rear meets the face 1.2-1.5 s after the touch-down, by how far from it it landed, 5-11 cm; then ~1.2 s
 up the face and onto the top) run one after the other; a RISE of 1.45 s only moved the time into DRIVE

@@ -336,14 +336,14 @@ def test_a_stepper_parameter_set_is_replayed_and_set_takes_the_steppers_own(tmp_
 
 # The traverse to the top. One replay of the whole golden takes ~3.5-4.5 s: each test replays its own.
 ON_TOP_GOLDEN = "stepper_traverse_on_top"
-# Its phases, as recorded (the tick of each phase's first control step): the swing-up from 3732, LAND from
-# 7994, the touch-down at 8458, CLIMB from 9074, ON_TOP from 11003, on top and held at 13425, then 0.3 s.
-ON_TOP_LAND_TICKS = range(7995, 8459)
-ON_TOP_CLIMB_TICKS = range(9075, 11004)
+# Its phases, as recorded (the tick of each phase's first control step): the swing-up from 3840, LAND from
+# 8006, the touch-down at 8490, CLIMB from 8979, ON_TOP from 10295, on top and held at 12716, then 0.3 s.
+ON_TOP_LAND_TICKS = range(8007, 8491)
+ON_TOP_CLIMB_TICKS = range(8980, 10296)
 
 
 def test_the_on_top_golden_replays_ok_with_its_recorded_inputs():
-    report = _stepper_golden_replays_ok(ON_TOP_GOLDEN, 13726)
+    report = _stepper_golden_replays_ok(ON_TOP_GOLDEN, 13017)
     rows = json.loads((LOGS / ON_TOP_GOLDEN / "inputs.json").read_text())
     assert [(r["request"], r["args"]) for r in rows] == [("arm", [False]), ("traverse", [0.75, None])]  # detected
     assert report.inputs_applied == 2 and not any("refused" in note for note in report.notes)
@@ -372,7 +372,7 @@ def test_a_changed_landing_or_climb_diverges_in_its_phase(monkeypatch, name, def
     assert not report.ok
     d = report.first_divergence
     assert d.frame == "STP_MOTOR_CMD" and d.tick in ticks, "\n".join(replay.format_report(report))
-    assert d.recorded != d.replayed and report.ticks == 13726  # the whole log was fed
+    assert d.recorded != d.replayed and report.ticks == 13017  # the whole log was fed
 
 
 def test_the_on_top_golden_is_small():

@@ -149,8 +149,9 @@ def test_approaches_swings_up_drives_over_the_step_and_lands_the_front_wheels_so
     lifted = first[tr.TraversePhase.SWING_UP] + int(np.argmax(log[first[tr.TraversePhase.SWING_UP] :, FF_N] == 0.0))
     assert log[lifted + 100 : first[tr.TraversePhase.LAND], FF_N].max() == 0.0
     land = log[first[tr.TraversePhase.LAND]]
-    assert land[FRONT_X] > DEFAULT_TERRAIN.step_x_m + 0.04  # the front axle over the top (measured 8.7 cm) ...
-    assert log[rig.state.touch_tick - 1, FRONT_X] > DEFAULT_TERRAIN.step_x_m + 0.08  # ... and more at the touch
+    assert land[FRONT_X] > DEFAULT_TERRAIN.step_x_m + 0.04  # the front axle over the top (measured 7.0 cm) ...
+    # ... and more at the touch (7.2 cm; 8.7 cm before the 0.14 m stand-off and the 1.5 s RISE)
+    assert log[rig.state.touch_tick - 1, FRONT_X] > DEFAULT_TERRAIN.step_x_m + 0.06
     assert land[REAR_X] < DEFAULT_TERRAIN.step_x_m - NOMINAL.wheel_radius_m  # the rear tyre short of it
 
     # (4) Soft landing on top, detected from gyro and structure encoder, the height from the pitch.
@@ -167,12 +168,12 @@ def test_approaches_swings_up_drives_over_the_step_and_lands_the_front_wheels_so
     # The gyro's integrated pitch drifts: -0.7 mm here, more in other seeds.
     assert abs(state.height_m - STEP_H_M) < 0.004
     assert abs(state.gyro_height_m - STEP_H_M) < 0.010
-    # Time from the first lift (the swing-up's hand-over) to the detected touch-down: 2.23 s (seed 0; RISE
-    # 1.6 s driving, DRIVE 0.16 s, LAND 0.46 s with its fast first part and the pre-shift; 2.38 s without the
-    # pre-shift; 2.81 s with LAND slow all the way,
-    # 5.19 s with DRIVE after a 2 s rise on the spot). The paper's 4 s are for the whole step.
+    # Time from the first lift (the swing-up's hand-over) to the detected touch-down: 2.15 s (seed 0; RISE
+    # 1.5 s driving from the 0.14 m stand-off, DRIVE 0.17 s, LAND 0.48 s with its fast first part and the
+    # pre-shift; 2.23 s with the 1.6 s RISE from 0.18 m; 2.38 s without the pre-shift; 2.81 s with LAND slow
+    # all the way, 5.19 s with DRIVE after a 2 s rise on the spot). The paper's 4 s are for the whole step.
     lift_to_touch_s = (state.touch_tick - state.lift_tick) * DT_S
-    assert 2.1 < lift_to_touch_s < 2.8
+    assert 2.0 < lift_to_touch_s < 2.8
 
 
 def test_touch_down_stays_soft_in_another_seed_with_the_bias_error_of_the_other_sign() -> None:
@@ -211,41 +212,43 @@ def test_the_whole_step_front_landed_cog_sheared_forward_rear_climbs_the_face_an
     assert log[:, BODY].max() == 0.0  # no body contact with floor or step, all along
     assert np.degrees(log[:, PITCH].max()) < 36.0  # never tipped (measured 32.6 deg, at the rise's end)
 
-    # 2 -> 4 astride the edge (0.62 s, then the climb drives while the shear finishes its ramp, shortened by
-    # LAND's pre-shift): the nose lifts a little while the shear moves the CoG forward (measured 0.22 deg) and
-    # the front pair stays ~1 mm up, touching softly (its force peaks at 1.13 x the static wheel load).
+    # 2 -> 4 astride the edge (0.49 s, then the climb drives while the shear finishes its ramp, shortened by
+    # LAND's pre-shift): the nose lifts a little while the shear moves the CoG forward (measured 0.19 deg) and
+    # the front pair stays ~1 mm up, touching softly (its force peaks at 1.07 x the static wheel load).
     touch = state.touch_tick - 1
     handover = log[touch : first[tr.TraversePhase.CLIMB]]
     assert np.degrees(handover[:, PITCH].max() - log[touch, PITCH]) < 1.0
     assert handover[:, FS_N].max() / static_n < 1.5
-    # The front re-lands as the ramp turns (~0.8 s after the touch: with LAND's pre-shift the climb starts
-    # 0.13 s sooner, and the front's contact flickers off for single ticks 0.13 and 0.19 s into it); then four
-    # wheels are down astride the edge, the weight shared, while the climb drives towards the face: 0.2-0.4 s
-    # into it measured >= 0.56 x front, >= 0.76 x rear (0.1-0.3 s before the pre-shift: >= 0.58 x, 1.16 x).
-    start_of_climb = log[first[tr.TraversePhase.CLIMB] + 200 : first[tr.TraversePhase.CLIMB] + 400]
-    assert start_of_climb[:, FS_N].min() > 0.5 * static_n and start_of_climb[:, RF_N].min() > 0.6 * static_n
-    assert start_of_climb[:, FF_N].max() == 0.0 and start_of_climb[:, RS_N].max() == 0.0
+    # The climb drives from 1.15 s before the ramp's end (0.49 s after the touch), the front still ~1 mm up;
+    # it re-lands 0.16 s into the climb (above 0.5 x), and is down when the rear tyre meets the face (0.58 s
+    # into it: >= 1.38 x over the 50 ms before); the rear on the floor until then, >= 1.11 x 0.2-0.4 s into the
+    # climb. (Before the faster climb: four wheels down 0.2-0.4 s into it, >= 0.56 x front, >= 0.76 x rear.)
+    climb0 = first[tr.TraversePhase.CLIMB]
+    face = climb0 + int(np.argmax(log[climb0:, RS_N] > 0.0))  # the rear tyre meets the face
+    assert log[face - 50 : face, FS_N].min() > 0.5 * static_n
+    assert log[climb0 + 200 : climb0 + 400, RF_N].min() > 0.6 * static_n
+    assert log[climb0:face, FF_N].max() == 0.0
 
-    # The climb (1.91 s with LAND's pre-shift, 1.84 s before: the rear tyre lands ~7 cm from the face and
-    # meets it ~0.6 s into the climb; 0.25 m/s, reached at 0.75 m/s^2, until 5 cm from the mission's face):
-    # the rear tyre rolls up the face and over its edge; its contact with the step (face, edge, top) peaks at
-    # 1.28 x the static wheel load (1.32 x before the pre-shift; pressed against the face by the front pair's
-    # push), 1.05 x once its axle is over the edge (its landing on top); the front pair, carrying ~80 % of
-    # the weight and pushing (and re-landing), at 2.11 x (2.40 x before).
+    # The climb (1.28 s; 1.91 s before the faster climb: 0.3 m/s towards the face until 2 cm from the
+    # mission's, 0.25 m/s into it, 0.3 m/s up the face and 0.22 m/s onto the top): the rear tyre lands ~10 cm
+    # from the face and meets it 0.58 s into the climb, rolls up the face and over its edge; its contact with
+    # the step (face, edge, top) peaks at 2.22 x the static wheel load as it meets the face at ~0.3 m/s (1.28
+    # x before, at ~0.15 m/s; not a landing by vsbot stepper-trials' measure: the rear pair's force never goes
+    # to zero, floor then face), 1.05 x once its axle is over the edge (its landing on top); the front pair,
+    # carrying ~80 % of the weight and pushing (and re-landing), at 2.45 x (2.11 x before).
     climb = log[first[tr.TraversePhase.CLIMB] :]
-    assert climb[:, RS_N].max() / static_n < 2.0
+    assert climb[:, RS_N].max() / static_n < 2.5
     assert climb[:, FS_N].max() / static_n < 2.7
     over_the_edge = log[:, REAR_X] > DEFAULT_TERRAIN.step_x_m - 0.005
     assert log[over_the_edge, RS_N].max() / static_n < 1.5
 
-    # All four on top: 4.75 s after the first lift (seed 0; 4.94 s before LAND's pre-shift; 5.62 s with LAND
-    # slow all the way, the rear
-    # landing 9 cm from the face and the 2 s hand-over ramp; 8.13 s with DRIVE after the rise). Over the 4 s
-    # target.
+    # All four on top: 3.87 s after the first lift (seed 0; 4.75 s before the faster climb and the 1.5 s RISE,
+    # 4.94 s before LAND's pre-shift; 5.62 s with LAND slow all the way, the rear landing 9 cm from the face
+    # and the 2 s hand-over ramp; 8.13 s with DRIVE after the rise). The target is 4 s.
     on_top = all_four_on_top(log)
     assert on_top[-1000:].all()
     lift_to_top_s = (int(np.argmax(on_top)) + 1 - state.lift_tick) * DT_S
-    assert lift_to_top_s < 5.6
+    assert lift_to_top_s < 4.0
     end = log[-500:]
     assert end[:, FS_N].min() > 0.6 * static_n and end[:, RS_N].min() > 0.6 * static_n  # 66 N / 66 N
     assert np.abs(np.degrees(end[:, PITCH])).max() < 0.5 and np.ptp(end[:, REAR_X]) < 0.002
