@@ -183,18 +183,21 @@ lifted the nose 4.8 deg in run 8, 3.6 x), which lets the climb start 1.15 s befo
 (4) the RISE in 1.5 s from a 0.14 m stand-off (1.6 s, 0.18 m) with DRIVE's gain at 2.5 /s (1.2): touch-down
 2.13-2.16 s after the lift (2.21-2.23 s). Run 0 now (3.81 s): RISE 1.5 s, DRIVE 0.17, LAND 0.47, hand-over
 0.50, climb 1.17 s to all four on top (the rear meets the face ~0.55 s into it). Other heights: 0.11 m
-detected 3/3 in 3.76-3.80 s (<= 1.38 x, <= 3.2 mm), 0.10 m given 3/3 in 4.57-4.69 s (<= 1.64 x). The rear tyre
-now meets the face at ~0.3 m/s: its contact force peaks at 2.2 x the static wheel load in
-tests/integration/test_stepper_traverse.py (1.28 x before), which stepper-trials' touch-down figure does not
-count (the rear pair's force never drops to zero, floor then face). Tried and left this round: the climb's
-speed PI with kp 25: no gain (the rear waited for the shear, not the torque); 0.4 m/s up the face: no gain
-over 0.3; 0.26-0.3 m/s onto the top: a pair bounced on it (all four on top 0.6-1.5 s later); the hand-over's
-ramp in 1.4 s (with traction control, 1.63 x): no gain, the axles rolled back 6 cm (the front axle 1 mm from
-the edge in run 1: the roll-back is the shear's reaction, a forward ground force to stop it lifts the nose);
-the ramp's clock slowed while the nose is up: SAFE in two runs of four (10 x); a 1.45 s RISE from 0.12 m: one
-DRIVE of 0.9 s (its linear law's tail); a braking-curve DRIVE law: heights up to +7.2 mm and 2.3 x;
-``drive_gap_m`` 0.03-0.04: DRIVE 0.5-1.0 s in some runs (the rise ends short); the climb from 1.2 s before the
-ramp's end: 3.79-3.97 s but a 0.11 m step's front chattered (2.4 x).
+detected 3/3 in 3.76-3.80 s (<= 1.38 x, <= 3.2 mm), 0.10 m given 3/3 in 4.57-4.69 s (<= 1.64 x). 0.14 m given:
+3/3 in 4.16-4.39 s, but at the front's touch-down (1.85 x) the rear pair hops and re-lands at 2.25-2.51 x, the
+same with the 1.6 s RISE (LAND's; not measured before: there the base commit's LAND sent a 30.0013 N m
+structure command, outside the DBC's range, now bounded). The rear tyre now meets the face at ~0.3 m/s: its
+contact force peaks at 2.2 x the static wheel load in tests/integration/test_stepper_traverse.py (1.28 x
+before), which stepper-trials' touch-down figure does not count (the rear pair's force never drops to zero,
+floor then face). Tried and left this round: the climb's speed PI with kp 25: no gain (the rear waited for the
+shear, not the torque); 0.4 m/s up the face: no gain over 0.3; 0.26-0.3 m/s onto the top: a pair bounced on it
+(all four on top 0.6-1.5 s later); the hand-over's ramp in 1.4 s (with traction control, 1.63 x): no gain, the
+axles rolled back 6 cm (the front axle 1 mm from the edge in run 1: the roll-back is the shear's reaction, a
+forward ground force to stop it lifts the nose); the ramp's clock slowed while the nose is up: SAFE in two
+runs of four (10 x); a 1.45 s RISE from 0.12 m: one DRIVE of 0.9 s (its linear law's tail); a braking-curve
+DRIVE law: heights up to +7.2 mm and 2.3 x; ``drive_gap_m`` 0.03-0.04: DRIVE 0.5-1.0 s in some runs (the rise
+ends short); the climb from 1.2 s before the ramp's end: 3.79-3.97 s but a 0.11 m step's front chattered (2.4
+x).
 
 Not solved before this round: the time. The 4 s target from the first lift to four wheels on top was missed
 by 1.16-1.23 x:
