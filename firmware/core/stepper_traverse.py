@@ -293,7 +293,12 @@ class TraverseParams:
     # 4 cm: with the gyro's pitch drifting on two wheels the balancer can settle a few cm short (seed 1 with
     # the 0.15 m stand-off stalled 2.4 cm short for 20 s with 2 cm).
     arrive_tolerance_m: float = 0.04
-    arrive_speed_mps: float = 0.05
+    # 0.15 m/s, as the rise's own ``rise_land_speed_mps`` (0.05 before): after a rise that ended 6-7 cm short
+    # (light robots) DRIVE's exponential tail kept the robot above 0.05 m/s for 0.6 s (DRIVE 0.77 s: 4.53 s
+    # and 4.58-4.60 s on top in seeds 1 and 3); LAND creeps forward at ``land_speed_mps`` anyway. Seeds 0-3,
+    # 20 runs each: at most 3.99 / 4.01 / 3.99 / 4.03 s (3.99 / 4.53 / 3.99 / 4.60 s before), touch-downs
+    # <= 1.47 x, heights <= 5.1 mm (seed 2, the same before).
+    arrive_speed_mps: float = 0.15
     # LAND, from DRIVE or the rise, once the pitch is this near the balance pitch, rising slower than
     # ``land_settled_rate_radps`` and falling slower than ``land_settled_fall_radps`` (LAND lowers it anyway:
     # 2.5 deg / 0.2 rad/s, the rise's overshoot still settling, DRIVE 0.40 -> 0.21-0.27 s with the heights
