@@ -93,16 +93,19 @@ class FrameSpool:
 
 class RecordingBus:
     """Passes frames to the bus and spools each one sent; with ``log``, every frame received too, with its
-    wall time, for the run's CAN log (written when the process ends). Close it (or use it as a context)."""
+    wall time, for the run's CAN log (written when the process ends). ``record`` False: a plain pass-through
+    (a process that writes no run folder). Close it (or use it as a context)."""
 
-    def __init__(self, bus, *, log: bool = False) -> None:
+    def __init__(self, bus, *, log: bool = False, record: bool = True) -> None:
         self.bus = bus
         self.spool = FrameSpool()
-        self.logs_received = log
+        self.records_sent = record
+        self.logs_received = log and record
 
     def send(self, message) -> None:
         self.bus.send(message)
-        self.spool.add(time.time(), message.arbitration_id, bytes(message.data), False)
+        if self.records_sent:
+            self.spool.add(time.time(), message.arbitration_id, bytes(message.data), False)
 
     def send_batch(self, messages) -> None:
         send_batch = getattr(self.bus, "send_batch", None)
@@ -111,9 +114,10 @@ class RecordingBus:
                 self.bus.send(message)
         else:
             send_batch(messages)
-        now = time.time()
-        for message in messages:
-            self.spool.add(now, message.arbitration_id, bytes(message.data), False)
+        if self.records_sent:
+            now = time.time()
+            for message in messages:
+                self.spool.add(now, message.arbitration_id, bytes(message.data), False)
 
     def recv(self, timeout=None):
         message = self.bus.recv(timeout)

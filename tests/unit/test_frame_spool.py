@@ -110,3 +110,15 @@ def test_row_spool_without_rows_keeps_only_the_latest_item() -> None:
     assert len(spool) == 5 and spool[-1] == ("truth", 4)
     with pytest.raises(ValueError, match="keeps no rows"):
         spool.array()
+
+
+def test_recording_bus_without_record_only_passes_frames_through() -> None:
+    import can
+
+    tx = can.Message(arbitration_id=0x201, data=b"\x03", is_extended_id=False)
+    inner = _Bus([tx])
+    with RecordingBus(inner, log=True, record=False) as bus:
+        bus.send(tx)
+        bus.send_batch([tx, tx])
+        assert bus.recv(0) is tx
+        assert inner.sent == [tx, tx, tx] and bus.spool.count == 0

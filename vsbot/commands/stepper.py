@@ -254,7 +254,7 @@ def cmd_stepper_firmware(args: argparse.Namespace) -> int:
         if mavlink is not None:
             mavlink.close()
         raise
-    recording = RecordingBus(bus, log=args.out is not None)
+    recording = RecordingBus(bus, log=True, record=args.out is not None)
     # a real-time run lasts as long as its user wants: its telemetry is spooled as rows, not kept as objects
     node.telemetry = RowSpool(stepper_row if args.out else None, len(STEPPER_COLUMNS))
     print(f"firmware stepper on {bus.channel_info}", flush=True)

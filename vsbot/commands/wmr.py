@@ -204,7 +204,7 @@ def cmd_plant(args: argparse.Namespace) -> int:
     ticks = args.ticks if args.ticks is not None else scenario and wmr_run.run_ticks(case, scenario)
     stop = _stop_on_signals()
     bus = open_bus(args.bus, channel=args.channel)
-    recording = RecordingBus(bus)
+    recording = RecordingBus(bus, record=args.out is not None)
     plant.truth = RowSpool(tuple if args.out else None, len(wmr_records.TRUTH_COLUMNS))  # as the firmware's telemetry
     print(f"plant wmr ({case.name}, {'lockstep' if lockstep else 'real time'}) on {bus.channel_info}", flush=True)
     try:
@@ -254,7 +254,7 @@ def cmd_firmware(args: argparse.Namespace) -> int:
         if mavlink is not None:
             mavlink.close()
         raise
-    recording = RecordingBus(bus, log=args.out is not None)
+    recording = RecordingBus(bus, log=True, record=args.out is not None)
     # a real-time run lasts as long as its user wants: its telemetry is spooled, not kept as objects
     node.telemetry = RowSpool(wmr_records.telemetry_row if args.out else None, len(wmr_records.TELEMETRY_COLUMNS))
     print(f"firmware wmr ({case.name}, {case.controller}) on {bus.channel_info}", flush=True)
