@@ -264,13 +264,10 @@ def stepper_rows(telemetry: Sequence[StepperTelemetry], sensors_ok: Sequence[boo
     """
     rows = np.empty((len(telemetry), len(schema.STEPPER_COLUMNS)), dtype=np.float64)
     for i, t in enumerate(telemetry):
-        rows[i] = stepper_row(t, True if sensors_ok is None else sensors_ok[i])
+        ok = True if sensors_ok is None else sensors_ok[i]
+        rows[i, 0] = t.tick
+        rows[i, 1:] = [v for _stream, values in stepper_bodies(t, ok) for v in values]
     return rows
-
-
-def stepper_row(t: StepperTelemetry, sensors_ok: bool = True) -> tuple[float, ...]:
-    """One record as a row of protocol.telemetry.STEPPER_COLUMNS (see :func:`stepper_rows`)."""
-    return (t.tick, *(v for _stream, values in stepper_bodies(t, sensors_ok) for v in values))
 
 
 class StepperZenohTelemetry(ZenohTelemetry):

@@ -122,3 +122,32 @@ def test_recording_bus_without_record_only_passes_frames_through() -> None:
         bus.send_batch([tx, tx])
         assert bus.recv(0) is tx
         assert inner.sent == [tx, tx, tx] and bus.spool.count == 0
+
+
+def test_stepper_telemetry_spooled_as_records_gives_the_streams_rows_bit_for_bit() -> None:
+    # vsbot stepper firmware spools each tick's StepperTelemetry as a cheap record and builds the streams'
+    # rows (telemetry.rrd) at the end: the same numbers as building them from the objects.
+    from firmware.telemetry import stepper_rows
+    from vsbot import stepper_trials as st
+    from vsbot.commands.stepper import _telemetry_record, _telemetry_rows
+    from vsbot.frame_spool import RowSpool
+    from vsbot.wmr_lockstep import run_lockstep
+
+    setup = st.trial_setups(1, 0, st.DEFAULT_HEIGHT_M)[0]
+    plant, node = st.StepperPlant(st.plant_config(setup, 0)), st.StepperFirmwareNode()
+    request = st.ctl.TraverseRequest(setup.face_ahead_m)
+
+    def between(tick: int) -> None:
+        if tick >= st.FIRST_REQUEST_TICK and node.state.traverse is None:
+            node.request_traverse(request)
+
+    run_lockstep(plant, node, 3000, between_ticks=between)  # the bias learnt, the request taken by ~1.5 s
+    objects = node.telemetry
+    assert {t.phase for t in objects} == {None, st.TraversePhase.APPROACH}  # no traverse, then one
+    spool = RowSpool(_telemetry_record, len(objects[0]))
+    for t in objects:
+        spool.append(t)
+    expected = stepper_rows(objects)
+    got = _telemetry_rows(spool.array())
+    assert got.shape == expected.shape and np.array_equal(got, expected, equal_nan=True)
+    spool.close()

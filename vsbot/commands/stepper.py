@@ -214,11 +214,10 @@ def cmd_stepper_plant(args: argparse.Namespace) -> int:
 
 
 def cmd_stepper_firmware(args: argparse.Namespace) -> int:
+    from firmware.core.stepper_controller import StepperTelemetry
     from firmware.stepper_node import StepperFirmwareNode
-    from firmware.telemetry import stepper_row
     from firmware.wmr_process import run_firmware
     from protocol.bus import open_bus
-    from protocol.telemetry import STEPPER_COLUMNS
     from vsbot.commands.wmr import _stop_on_signals
     from vsbot.frame_spool import RecordingBus, RowSpool
 
@@ -256,7 +255,7 @@ def cmd_stepper_firmware(args: argparse.Namespace) -> int:
         raise
     recording = RecordingBus(bus, log=True, record=args.out is not None)
     # a real-time run lasts as long as its user wants: its telemetry is spooled as rows, not kept as objects
-    node.telemetry = RowSpool(stepper_row if args.out else None, len(STEPPER_COLUMNS))
+    node.telemetry = RowSpool(_telemetry_record if args.out else None, len(StepperTelemetry._fields))
     print(f"firmware stepper on {bus.channel_info}", flush=True)
     publisher = None
     try:
@@ -316,7 +315,39 @@ def _write_stepper_firmware_records(args, node, recording, stats, publisher) -> 
         summary["telemetry"] = publisher.summary()
     run_folder.write_json(args.out / "firmware.json", summary)
     if node.telemetry:
-        write_stepper_rrd(args.out / "telemetry.rrd", node.telemetry.array(), name="stepper")
+        write_stepper_rrd(args.out / "telemetry.rrd", _telemetry_rows(node.telemetry.array()), name="stepper")
+
+
+_REBUILD_CHUNK = 10_000
+
+
+def _telemetry_record(t) -> tuple:
+    """One tick's StepperTelemetry as numbers (the enums by value, no traverse phase -1): cheap enough for
+    every tick of the loop (0.6 us; the streams' rows cost 7.6 us a tick, so they are built at the end)."""
+    return (t.tick, t.mode.value, -1 if t.phase is None else t.phase.value, *t[3:])
+
+
+def _telemetry_rows(records):
+    """firmware.telemetry.stepper_rows of the spooled records, rebuilt a chunk at a time (no run-long list)."""
+    import numpy as np
+
+    from firmware.core.stepper_controller import StepperTelemetry
+    from firmware.core.stepper_modes import StepperMode
+    from firmware.core.stepper_traverse import TraversePhase
+    from firmware.telemetry import stepper_rows
+
+    def rebuilt(row) -> StepperTelemetry:
+        tick, mode, phase, pitch, rate, psi, bias, four, *rest = row
+        return StepperTelemetry(
+            int(tick), StepperMode(int(mode)), None if phase < 0 else TraversePhase(int(phase)),
+            pitch, rate, psi, bias, bool(four), *rest,
+        )  # fmt: skip
+
+    chunks = [
+        stepper_rows([rebuilt(row) for row in records[i : i + _REBUILD_CHUNK].tolist()])
+        for i in range(0, len(records), _REBUILD_CHUNK)
+    ]
+    return np.concatenate(chunks)
 
 
 def _start_stepper_mavlink(args: argparse.Namespace, tlog):
