@@ -12,7 +12,6 @@ at the next tick boundary (DESIGN.md: asynchronous inputs apply between ticks).
 from __future__ import annotations
 
 import time
-from array import array
 from dataclasses import dataclass
 
 import can
@@ -20,6 +19,7 @@ import can
 from firmware.can_node import NODE_BOOT, NODE_FAULT, NODE_OPERATIONAL, controller_heartbeat, decode_counted
 from firmware.core import stepper_controller as ctl
 from firmware.core.stepper_modes import RequestKind, StepperMode
+from firmware.duration_stats import DurationStats
 from protocol.codec import Codec, FrameDecoder, FrameEncoder
 from protocol.dbc import protocol_hash16
 
@@ -43,7 +43,7 @@ class StepperFirmwareNode:
         self.events: list[str] = []
         # Asynchronous inputs applied, (tick after which it applied, name, args): what a replay re-applies.
         self.inputs: list[tuple[int, str, tuple]] = []
-        self.step_ns = array("q")  # wall time of each control step (the shell measures; the core has no clock)
+        self.step_time = DurationStats()  # wall time of the control steps (the shell measures; the core has no clock)
         self.e2e_errors = 0
         self.counter_jumps = 0
         self.missing_sensor_ticks = 0
@@ -144,7 +144,7 @@ class StepperFirmwareNode:
         self.state, command, telemetry, events = ctl.control_step(
             self.state, inputs, request, self.timing.period_s, armed=self.armed, operator=operator
         )
-        self.step_ns.append(time.perf_counter_ns() - started)
+        self.step_time.append(time.perf_counter_ns() - started)
         self.telemetry.append(telemetry)
         self.events.extend(events)
         out = [self._command(command, counter)]

@@ -4,7 +4,7 @@ The shell calls :meth:`ZenohTelemetry.publish` once per handled tick, after that
 (``firmware.wmr_process.run_firmware``'s ``after_tick``), so publishing never delays a control step. On a
 tick that is not due it only updates a few counters; on a due tick it packs one sample per stream and puts
 them with congestion control DROP (a slow or absent subscriber never blocks the loop). Its own cost is
-measured per due tick (:attr:`publish_ns`) and reported in the next ``timing`` sample.
+measured per due tick (:attr:`publish_time`) and reported in the next ``timing`` sample.
 
 The stepper's: :class:`StepperZenohTelemetry` (the same, with the stepper's streams, fed a
 firmware.core.stepper_controller.StepperTelemetry), :func:`stepper_after_tick_hook` for a
@@ -17,7 +17,6 @@ from __future__ import annotations
 import math
 import secrets
 import time
-from array import array
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -25,6 +24,7 @@ import numpy as np
 import zenoh
 
 from firmware.core.stepper_params import NOMINAL, StepperParams
+from firmware.duration_stats import DurationStats
 from firmware.stepper_geometry import believed_side_links
 from protocol import modes
 from protocol import telemetry as schema
@@ -88,7 +88,7 @@ class ZenohTelemetry:
         load = vehicle_bus_load(vehicle, rate_hz=1.0 / period_s)
         self._bits_per_tick = load.bits_per_tick_nominal
         self._bitrate = load.bitrate
-        self.publish_ns = array("q")  # cost of each due publish
+        self.publish_time = DurationStats()  # cost of the due publishes
         self.samples_published = 0
         self._next_tick: int | None = None
         self._last_tick: int | None = None
@@ -143,7 +143,7 @@ class ZenohTelemetry:
         self._publish_all(
             tick, telemetry, status() if callable(status) else status, stats() if callable(stats) else stats, step_ns
         )
-        self.publish_ns.append(time.perf_counter_ns() - started)
+        self.publish_time.append(time.perf_counter_ns() - started)
         return True
 
     def _publish_all(
@@ -155,7 +155,7 @@ class ZenohTelemetry:
         else:
             tick_rate_hz = self._ticks_since_sample / (now - self._last_sample_wall)
         self._last_sample_tick, self._last_sample_wall, self._ticks_since_sample = tick, now, 0
-        last_publish_us = self.publish_ns[-1] / 1000.0 if self.publish_ns else 0.0
+        last_publish_us = self.publish_time.last_ns / 1000.0
         bodies = (
             *self._vehicle_bodies(t, status),
             ("timing", (step_ns / 1000.0, self._step_max_ns / 1000.0, last_publish_us, tick_rate_hz,
@@ -191,16 +191,16 @@ class ZenohTelemetry:
 
     def summary(self) -> dict:
         """What the run's firmware.json records: samples, publishing cost p50/p99/max in microseconds."""
-        costs = sorted(self.publish_ns)
-        if not costs:
+        costs = self.publish_time
+        if not costs.count:
             return {"robot_id": self.robot_id, "decimation": self.decimation, "samples": 0}
         return {
             "robot_id": self.robot_id,
             "decimation": self.decimation,
             "samples": self.samples_published,
-            "publish_p50_us": costs[len(costs) // 2] / 1000.0,
-            "publish_p99_us": costs[round(0.99 * (len(costs) - 1))] / 1000.0,
-            "publish_max_us": costs[-1] / 1000.0,
+            "publish_p50_us": costs.quantile_ns(0.5) / 1000.0,
+            "publish_p99_us": costs.quantile_ns(0.99) / 1000.0,
+            "publish_max_us": costs.max_ns / 1000.0,
             "ticks_skipped": self._ticks_skipped,
             "overruns": self._overruns,
         }
@@ -223,7 +223,7 @@ def after_tick_hook(publisher: ZenohTelemetry, node: WmrFirmwareNode) -> Callabl
 
     def hook() -> None:
         t = node.telemetry[-1]
-        publisher.publish(t.tick, t, status, counters, node.step_ns[-1])
+        publisher.publish(t.tick, t, status, counters, node.step_time.last_ns)
 
     return hook
 
@@ -287,7 +287,7 @@ class StepperZenohTelemetry(ZenohTelemetry):
 def stepper_after_tick_hook(publisher: StepperZenohTelemetry, node: StepperFirmwareNode) -> Callable[[], None]:
     """The ``after_tick`` callable for a StepperFirmwareNode: its last record to ``publisher``.
 
-    Reads only the node's public record (``telemetry``, ``step_ns``, the error counters). A tick whose
+    Reads only the node's public record (``telemetry``, ``step_time``, the error counters). A tick whose
     control step did not run (no valid sensor sample since boot) publishes nothing; ``sensors_ok`` is 0 on
     a tick that added to the node's ``missing_sensor_ticks``.
     """
@@ -306,6 +306,6 @@ def stepper_after_tick_hook(publisher: StepperZenohTelemetry, node: StepperFirmw
         if t.tick == last["tick"]:  # the node answered a tick without running its control step
             return
         last["tick"] = t.tick
-        publisher.publish(t.tick, t, sensors_ok, counters, node.step_ns[-1])
+        publisher.publish(t.tick, t, sensors_ok, counters, node.step_time.last_ns)
 
     return hook

@@ -13,7 +13,6 @@ check) holds the last values; ``sensor_fault_ticks`` such ticks in a row put the
 from __future__ import annotations
 
 import time
-from array import array
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -29,6 +28,7 @@ from firmware.core.wmr_controller import (
     control_step,
     initial_controller_state,
 )
+from firmware.duration_stats import DurationStats
 from protocol.codec import Codec, FrameDecoder, FrameEncoder
 from protocol.dbc import protocol_hash16
 
@@ -78,7 +78,7 @@ class WmrFirmwareNode:
         self.encoder = FrameEncoder(self.codec)
         self.state = initial_controller_state(config)
         self.telemetry: list[Telemetry] = []
-        self.step_ns = array("q")  # wall time of each control step (the shell measures; the core has no clock)
+        self.step_time = DurationStats()  # wall time of the control steps (the shell measures; the core has no clock)
         self.events: list[str] = []
         self.e2e_errors = 0
         self.counter_jumps = 0
@@ -153,7 +153,7 @@ class WmrFirmwareNode:
             )
         else:
             self.state, command, telemetry, events = self.vehicle.control(self.state, inputs)
-        self.step_ns.append(time.perf_counter_ns() - started)
+        self.step_time.append(time.perf_counter_ns() - started)
         self.telemetry.append(telemetry)
         self.events.extend(events)
         out = [

@@ -118,10 +118,9 @@ def _run_firmware(
             if ticks is not None and node.telemetry and node.telemetry[-1].tick >= ticks - 1:
                 break
     stats.ticks_handled = len(node.telemetry)
-    if node.step_ns:
-        steps = sorted(node.step_ns)
-        stats.control_step_p50_us = steps[len(steps) // 2] / 1000.0
-        stats.control_step_p99_us = steps[min(len(steps) - 1, round(0.99 * (len(steps) - 1)))] / 1000.0
+    if node.step_time.count:
+        stats.control_step_p50_us = node.step_time.quantile_ns(0.5) / 1000.0
+        stats.control_step_p99_us = node.step_time.quantile_ns(0.99) / 1000.0
     stats.e2e_errors = node.e2e_errors
     stats.counter_jumps = node.counter_jumps
     stats.missing_sensor_ticks = node.missing_sensor_ticks

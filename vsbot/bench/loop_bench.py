@@ -56,7 +56,7 @@ def tick_breakdown(ticks: int = 6000) -> dict:
     start = time.perf_counter_ns()
     run_lockstep(plant, firmware, ticks, record_frames=False)
     wall_ns = time.perf_counter_ns() - start
-    control_ns = sum(firmware.step_ns)
+    control_ns = firmware.step_time.total_ns
     parts_ns = {
         "plant_sensor_frames": spent["plant_sensor_frames"],
         "plant_take_command": spent["plant_take_command"],
@@ -81,9 +81,8 @@ def run_loop_bench(repeat: int = 3, progress: Callable[[str], None] = lambda _st
         run_lockstep(plant, firmware, ticks, record_frames=False)
         wall = time.perf_counter() - start
         inprocess.append(ticks * wmr_cases.PERIOD_S / wall)
-        steps = sorted(firmware.step_ns)
-        p50.append(steps[len(steps) // 2] / 1000.0)
-        p99.append(steps[round(0.99 * (len(steps) - 1))] / 1000.0)
+        p50.append(firmware.step_time.quantile_ns(0.5) / 1000.0)
+        p99.append(firmware.step_time.quantile_ns(0.99) / 1000.0)
         progress(f"run {run + 1}/{repeat}: one process, python-can's virtual bus")
         plant, firmware = wmr_run.make_plant(case), wmr_run.make_firmware(case)
         start = time.perf_counter()
