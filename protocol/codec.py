@@ -6,6 +6,22 @@ few times faster than calling cantools per frame, which matters at 1 kHz in Pyth
 against cantools bit for bit (``tests/protocol/test_codec_vs_cantools.py``). Code names frames and
 signals; no bit offsets or identifiers appear outside the DBC.
 
+The hot path is generated code. A loop over the records pays, per signal, for unpacking a record tuple
+and for the loop itself, and per frame for the CRC's loop over bytes and a few call levels: in the
+lockstep loop (~8 frames a tick) that was ~45 us of a ~110 us tick. So ``Codec.__init__`` writes, per
+frame, the source of three functions from the frame's records and ``exec``s it once (as
+``collections.namedtuple`` and ``dataclasses`` do): ``encode_<FRAME>(values, counter) -> bytes``,
+``message_<FRAME>(values, counter) -> WireMessage`` (what FrameEncoder.message returns) and
+``decode_<FRAME>(data) -> DecodedFrame``. In them every start bit, mask, scale, bound and the CRC's start
+register are literals, the signals are unrolled, and the CRC takes two bytes a lookup out of the packed
+integer (protocol.e2e.frame_crc_expression). They only do the happy path: whenever a frame is not a
+plain valid one (a missing, unknown or out-of-range signal, NaN, a wrong DLC, CRC or range on decoding,
+a value of an odd type) they call the generic loops, ``Codec._encode_generic`` / ``_decode_generic``,
+which give the result or raise the error exactly as they always did. The generated source comes from
+the DBC at run time, so the DBC stays the single source of truth; ``Codec._sources`` holds it to read
+when debugging. ``tests/protocol/test_codec_generated.py`` checks the generated code against the
+generic loops bit for bit, errors included.
+
 Three layers:
 
 - :class:`Codec` — stateless: ``encode(name, values, counter) -> bytes``,
@@ -17,7 +33,9 @@ Three layers:
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping
+import re
+import sys
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -25,7 +43,7 @@ import can
 import cantools
 
 from protocol.dbc import load_database
-from protocol.e2e import COUNTER_MODULO, frame_crc
+from protocol.e2e import COUNTER_MODULO, CRC_NAMESPACE, frame_crc, frame_crc_expression
 from protocol.errors import (
     CounterJumpError,
     CrcError,
@@ -177,10 +195,33 @@ class Codec:
             crc, counter = frame.signal(CRC_SIGNAL), frame.signal(COUNTER_SIGNAL)
             if (crc.start, crc.length, counter.start, counter.length) != (0, 8, _COUNTER_SHIFT, 4):
                 raise ValueError(f"{frame.name}: E2E_CRC must be bits 0..7 and E2E_Counter bits 8..11")
-        # Compiled records for the hot path, per frame: (spec, identifier, DLC, signals), each signal a
-        # flat tuple in the order the loops below unpack it.
+        # Compiled records, per frame: (spec, identifier, DLC, signals), each signal a flat tuple in the order
+        # the generic loops below unpack it. The loops are the reference and the error path.
         self._enc = {f.name: (f, f.frame_id, f.dlc, self._compile_encode(f)) for f in self.frames}
         self._dec = {f.frame_id: (f, f.name, f.dlc, self._compile_decode(f)) for f in self.frames}
+        # The hot path: per frame, functions generated from those records (see the module docstring).
+        self._encoders: dict[str, Callable[[Mapping[str, float | int], int], bytes]] = {}
+        self._messages: dict[str, Callable[[Mapping[str, float | int], int], WireMessage]] = {}
+        self._decoders: dict[int, Callable[[bytes | bytearray], DecodedFrame]] = {}
+        self._sources: dict[str, str] = {}  # the generated source of each frame, to read when debugging
+        namespace = {
+            **CRC_NAMESPACE,
+            "_INF": math.inf,
+            "_from_bytes": int.from_bytes,
+            "_tuple_new": tuple.__new__,
+            "_DecodedFrame": DecodedFrame,
+            "_classic": WireMessage.classic,
+            "_encode_generic": self._encode_generic,
+            "_decode_generic": self._decode_generic,
+        }
+        for frame in self.frames:
+            source = _generated_source(frame)
+            names = _generated_names(frame)
+            exec(compile(source, f"<generated codec of {frame.name}>", "exec"), namespace)
+            self._encoders[frame.name] = namespace.pop(names[0])
+            self._messages[frame.name] = namespace.pop(names[1])
+            self._decoders[frame.frame_id] = namespace.pop(names[2])
+            self._sources[frame.name] = source
 
     @staticmethod
     def _compile_encode(frame: FrameSpec) -> tuple[tuple, ...]:
@@ -232,9 +273,27 @@ class Codec:
         outside the DBC's [minimum, maximum], NaN or infinite.
         """
         try:
-            frame, frame_id, dlc, compiled = self._enc[name]
+            encode = self._encoders[name]
         except KeyError:
             raise UnknownFrameError(repr(name), None, "not a frame of vsbot.dbc") from None
+        return encode(values, counter)
+
+    def decode(self, frame_id: int, data: bytes | bytearray) -> DecodedFrame:
+        """Check and decode one frame: DLC, then CRC, then every signal's range.
+
+        Raises :class:`UnknownFrameError`, :class:`DlcError`, :class:`CrcError` or :class:`RangeError`.
+        The rolling counter is returned, not checked (that needs state: :class:`FrameDecoder`).
+        """
+        try:
+            decode = self._decoders[frame_id]
+        except KeyError:
+            raise UnknownFrameError(f"0x{frame_id:03X}", None, "identifier not in vsbot.dbc") from None
+        return decode(data)
+
+    def _encode_generic(self, name: str, values: Mapping[str, float | int], counter: int) -> bytes:
+        """:meth:`encode` as a loop over the compiled records: what the generated functions fall back to
+        for every frame they do not build themselves, so that each error is raised here and only here."""
+        frame, frame_id, dlc, compiled = self._enc[name]
         if len(values) != len(compiled):
             unknown = sorted(set(values) - {c[0] for c in compiled})
             if unknown:
@@ -259,16 +318,9 @@ class Codec:
         # Byte 0 (the CRC) is still zero here, and the CRC does not cover it.
         return (word | frame_crc(frame_id, word.to_bytes(dlc, "little"))).to_bytes(dlc, "little")
 
-    def decode(self, frame_id: int, data: bytes | bytearray) -> DecodedFrame:
-        """Check and decode one frame: DLC, then CRC, then every signal's range.
-
-        Raises :class:`UnknownFrameError`, :class:`DlcError`, :class:`CrcError` or :class:`RangeError`.
-        The rolling counter is returned, not checked (that needs state: :class:`FrameDecoder`).
-        """
-        try:
-            frame, name, dlc, compiled = self._dec[frame_id]
-        except KeyError:
-            raise UnknownFrameError(f"0x{frame_id:03X}", None, "identifier not in vsbot.dbc") from None
+    def _decode_generic(self, frame_id: int, data: bytes | bytearray) -> DecodedFrame:
+        """:meth:`decode` as a loop over the compiled records (the generated functions' fallback, as above)."""
+        frame, name, dlc, compiled = self._dec[frame_id]
         if len(data) != dlc:
             raise DlcError(name, frame_id, f"DLC {len(data)}, the DBC says {dlc}")
         expected = frame_crc(frame_id, data)
@@ -292,13 +344,155 @@ class Codec:
         return DecodedFrame(name, frame_id, values, data[1] & 0x0F)
 
 
+def _float_literal(value: float) -> str:
+    # repr of a finite float reads back as the same float; the infinities (a bound the DBC leaves open) have no
+    # literal, so the generated code names them.
+    if math.isinf(value):
+        return "_INF" if value > 0 else "-_INF"
+    return repr(value)
+
+
+def _bound_literal(spec: SignalSpec, bound: float) -> str:
+    # Python compares an int with a float exactly, so an integral bound may be written as an int: identity
+    # signals are given ints, and int against int is the cheaper comparison.
+    if spec.is_identity and math.isfinite(bound) and bound.is_integer():
+        return str(int(bound))
+    return _float_literal(bound)
+
+
+def _indented(lines: list[str]) -> list[str]:
+    return [f"    {line}" for line in lines]
+
+
+def _guarded(conditions: list[str], lines: list[str]) -> list[str]:
+    """``lines`` under ``if`` all of ``conditions`` (none: as they are)."""
+    return [f"if {' and '.join(conditions)}:", *_indented(lines)] if conditions else lines
+
+
+def _encode_lines(frame: FrameSpec, counter: str, result: str) -> list[str]:
+    """Lines that return ``result`` (an expression of ``data``, the frame's bytes) when ``values`` hold exactly
+    the payload signals, each in range, and fall through otherwise: ``Codec._encode_generic``'s loop unrolled,
+    each signal's record written into it as literals. ``counter`` is the source of the counter's 4 bits."""
+    reads, checks, fields = [], [], []
+    for i, s in enumerate(frame.payload):
+        v, mask = f"v{i}", (1 << s.length) - 1
+        reads.append(f"{v} = values[{s.name!r}]")
+        checks.append(f"{_bound_literal(s, s.minimum)} <= {v} <= {_bound_literal(s, s.maximum)}")
+        if s.is_identity:
+            # round() of an int is the int: skipping the builtin call for ints saves ~90 ns a signal.
+            raw = f"({v} if {v}.__class__ is int else round({v}))"
+            if not s.is_signed and s.minimum >= 0 and s.maximum <= mask:
+                # The range check keeps the rounded value inside the field: the mask would change nothing.
+                fields.append(f"{raw} << {s.start}")
+                continue
+        elif s.offset == 0:
+            # (v - 0.0) / scale is v / scale for every number (-0.0 too; an int becomes a float either way).
+            raw = f"round({v} / {s.scale!r})"
+        else:
+            raw = f"round(({v} - {s.offset!r}) / {s.scale!r})"
+        fields.append(f"({raw} & {mask}) << {s.start}")
+    word = " | ".join([f"{counter} << {_COUNTER_SHIFT}", *fields])
+    crc = frame_crc_expression(frame.frame_id, frame.dlc, "word")
+    build = [
+        f"word = {word}",
+        f"data = (word | ({crc})).to_bytes({frame.dlc}, 'little')",
+        f"return {result}",
+    ]
+    return _guarded([f"len(values) == {len(frame.payload)}"], [*reads, *_guarded(checks, build)])
+
+
+def _decode_lines(frame: FrameSpec) -> list[str]:
+    """Lines that return the frame's :class:`DecodedFrame` when ``data`` passes every check and fall through
+    otherwise: ``Codec._decode_generic`` unrolled, as above."""
+    unpack, checks, values = [], [], []
+    top = 8 * frame.dlc  # word < 1 << top: a signal ending there needs no mask
+    for i, s in enumerate(frame.payload):
+        r, mask = f"r{i}", (1 << s.length) - 1
+        field = f"word >> {s.start}" if s.start + s.length == top else f"(word >> {s.start}) & {mask}"
+        if s.is_signed:
+            # Two's complement: XOR with the sign bit, then subtracting it, is the generic "if raw & sign_bit:
+            # raw -= span".
+            sign_bit = 1 << (s.length - 1)
+            field = f"(({field}) ^ {sign_bit}) - {sign_bit}"
+            bits_min, bits_max = -sign_bit, sign_bit - 1
+        else:
+            bits_min, bits_max = 0, mask
+        unpack.append(f"{r} = {field}")
+        # A bound that the field's width enforces already needs no check (a 16-bit count over 0..65535).
+        if s.raw_min > bits_min:
+            checks.append(f"{r} >= {s.raw_min}")
+        if s.raw_max < bits_max:
+            checks.append(f"{r} <= {s.raw_max}")
+        if s.is_identity:
+            value = r
+        elif s.offset == 0 and s.scale >= sys.float_info.min:
+            # raw * scale is never -0.0 for a positive normal scale (raw 0 gives +0.0, any other raw a product
+            # far from zero), so the generic "+ 0.0" would change nothing.
+            value = f"{r} * {s.scale!r}"
+        else:
+            value = f"{r} * {s.scale!r} + {s.offset!r}"
+        values.append(f"{s.name!r}: {value}")
+    fields = f"({frame.name!r}, {frame.frame_id}, {{{', '.join(values)}}}, (word >> {_COUNTER_SHIFT}) & 15)"
+    crc = frame_crc_expression(frame.frame_id, frame.dlc, "word")
+    checked = [*unpack, *_guarded(checks, [f"return _tuple_new(_DecodedFrame, {fields})"])]
+    return _guarded(
+        [f"len(data) == {frame.dlc}"],
+        ["word = _from_bytes(data, 'little')", *_guarded([f"word & 255 == {crc}"], checked)],
+    )
+
+
+def _generated_names(frame: FrameSpec) -> tuple[str, str, str]:
+    """The names of the generated encode, message and decode functions of ``frame`` (as profiles show them)."""
+    stem = re.sub(r"\W", "_", frame.name)
+    return f"encode_{stem}", f"message_{stem}", f"decode_{stem}"
+
+
+def _generated_source(frame: FrameSpec) -> str:
+    """Source of the three functions of ``frame`` (see the module docstring).
+
+    Each does what the generic code does for a frame that passes every check, and for anything else (a
+    missing, unknown or out-of-range signal, NaN, a wrong DLC or CRC, a value of an odd type: whatever
+    leaves the result unset or raises) returns what the generic code returns, or lets it raise its error.
+    """
+    encode_name, message_name, decode_name = _generated_names(frame)
+
+    def body(lines: list[str]) -> str:
+        return "\n".join(f"        {line}" for line in lines)
+
+    # message_ is called by FrameEncoder.message only, with a counter already reduced mod 16.
+    return f"""\
+def {encode_name}(values, counter):
+    try:
+{body(_encode_lines(frame, f"(counter % {COUNTER_MODULO})", "data"))}
+    except Exception:
+        pass
+    return _encode_generic({frame.name!r}, values, counter)
+
+
+def {message_name}(values, counter):
+    try:
+{body(_encode_lines(frame, "counter", f"_classic({frame.frame_id}, data)"))}
+    except Exception:
+        pass
+    return _classic({frame.frame_id}, _encode_generic({frame.name!r}, values, counter))
+
+
+def {decode_name}(data):
+    try:
+{body(_decode_lines(frame))}
+    except Exception:
+        pass
+    return _decode_generic({frame.frame_id}, data)
+"""
+
+
 class FrameEncoder:
     """Encodes frames into python-can messages, keeping one E2E rolling counter per frame."""
 
     def __init__(self, codec: Codec | None = None) -> None:
         self.codec = codec if codec is not None else Codec()
         self._counters: dict[str, int] = {}
-        self._ids = {frame.name: frame.frame_id for frame in self.codec.frames}
+        self._messages = self.codec._messages  # the generated functions: values and counter to a message
 
     def encode(self, name: str, values: Mapping[str, float | int], *, counter: int | None = None) -> bytes:
         """Bytes of the next transmission of ``name``. ``counter`` overrides the rolling counter
@@ -311,9 +505,20 @@ class FrameEncoder:
         return data
 
     def message(self, name: str, values: Mapping[str, float | int], *, counter: int | None = None) -> can.Message:
-        """A python-can message for the next transmission of ``name`` (classic CAN, 11-bit identifier)."""
-        data = self.encode(name, values, counter=counter)  # raises UnknownFrameError for a name not in the DBC
-        return WireMessage.classic(self._ids[name], data)
+        """A python-can message for the next transmission of ``name`` (classic CAN, 11-bit identifier).
+
+        What ``WireMessage.classic(frame_id, self.encode(...))`` builds, in one call to the frame's
+        generated function (4 frames a tick each way in the lockstep loop)."""
+        if counter is None:
+            counter = self._counters.get(name, -1) + 1
+        counter %= COUNTER_MODULO
+        try:
+            build = self._messages[name]
+        except KeyError:
+            raise UnknownFrameError(repr(name), None, "not a frame of vsbot.dbc") from None
+        message = build(values, counter)
+        self._counters[name] = counter
+        return message
 
 
 class FrameDecoder:
@@ -331,6 +536,7 @@ class FrameDecoder:
         self.codec = codec if codec is not None else Codec()
         self.max_counter_delta = max_counter_delta
         self._last: dict[int, int] = {}
+        self._decoders = self.codec._decoders  # the generated functions, called without Codec.decode between
 
     def reset(self, frame_ids: Iterable[int] | None = None) -> None:
         """Forget the counters (of ``frame_ids``, or all): the next frame of each is accepted as is."""
@@ -341,19 +547,13 @@ class FrameDecoder:
                 self._last.pop(frame_id, None)
 
     def decode(self, frame_id: int, data: bytes | bytearray) -> DecodedFrame:
-        decoded = self.codec.decode(frame_id, data)
+        decode = self._decoders.get(frame_id)
+        # Codec.decode raises the UnknownFrameError of an identifier without a generated function.
+        decoded = decode(data) if decode is not None else self.codec.decode(frame_id, data)
         previous = self._last.get(frame_id)
-        self._last[frame_id] = decoded.counter
-        if previous is not None:
-            delta = (decoded.counter - previous) % COUNTER_MODULO
-            if delta == 0 or delta > self.max_counter_delta:
-                reason = (
-                    f"counter repeated ({previous}): frame received twice"
-                    if delta == 0
-                    else f"counter jumped {previous} -> {decoded.counter} "
-                    f"({delta - 1} frame(s) lost, or the sender restarted)"
-                )
-                raise CounterJumpError(decoded.name, frame_id, previous, decoded.counter, reason)
+        self._last[frame_id] = counter = decoded.counter
+        if previous is not None and not 0 < (counter - previous) % COUNTER_MODULO <= self.max_counter_delta:
+            raise _counter_jump(decoded, previous)
         return decoded
 
     def decode_message(self, message: can.Message) -> DecodedFrame:
@@ -369,4 +569,23 @@ class FrameDecoder:
                 else "CAN FD"
             )
             raise UnknownFrameError(f"0x{message.arbitration_id:03X}", None, f"{kind}: vsbot uses classic CAN 2.0A")
-        return self.decode(message.arbitration_id, message.data)
+        # decode(), written out once more: a call fewer for each frame a firmware receives (3 a tick).
+        frame_id, data = message.arbitration_id, message.data
+        decode = self._decoders.get(frame_id)
+        decoded = decode(data) if decode is not None else self.codec.decode(frame_id, data)
+        previous = self._last.get(frame_id)
+        self._last[frame_id] = counter = decoded.counter
+        if previous is not None and not 0 < (counter - previous) % COUNTER_MODULO <= self.max_counter_delta:
+            raise _counter_jump(decoded, previous)
+        return decoded
+
+
+def _counter_jump(decoded: DecodedFrame, previous: int) -> CounterJumpError:
+    """The error for ``decoded``, whose counter did not follow ``previous`` as the decoder allows."""
+    delta = (decoded.counter - previous) % COUNTER_MODULO
+    reason = (
+        f"counter repeated ({previous}): frame received twice"
+        if delta == 0
+        else f"counter jumped {previous} -> {decoded.counter} ({delta - 1} frame(s) lost, or the sender restarted)"
+    )
+    return CounterJumpError(decoded.name, decoded.frame_id, previous, decoded.counter, reason)

@@ -50,10 +50,46 @@ def _data_id_state(frame_id: int) -> int:
 _DATA_ID_STATE = tuple(_data_id_state(frame_id) for frame_id in range(0x800))
 
 
+def data_id_state(frame_id: int) -> int:
+    """The CRC register after the data ID of ``frame_id``: where every CRC of that frame starts."""
+    return _DATA_ID_STATE[frame_id] if 0 <= frame_id < 0x800 else _data_id_state(frame_id)
+
+
 def frame_crc(frame_id: int, data: bytes | bytearray) -> int:
     """The E2E_CRC byte for a frame: over the data ID and ``data[1:]`` (``data[0]`` is the CRC itself)."""
     table = _TABLE
-    crc = _DATA_ID_STATE[frame_id] if 0 <= frame_id < 0x800 else _data_id_state(frame_id)
+    crc = data_id_state(frame_id)
     for byte in data[1:]:
         crc = table[crc ^ byte]
     return crc ^ CRC8_XOROUT
+
+
+# Two bytes a lookup, for the codec's generated functions: _PAIR_TABLE[(b2 << 8) | (crc ^ b1)] is the register
+# after b1 then b2. A frame's bytes 1 and 2 read as one little-endian half-word are (b2 << 8) | b1, so one XOR
+# with the register and one lookup take the CRC two bytes on (65536 small ints, built once at import, ~10 ms).
+_PAIR_TABLE = tuple(_TABLE[after_b1 ^ b2] for b2 in range(256) for after_b1 in _TABLE)  # after_b1: _TABLE[crc ^ b1]
+
+# The names frame_crc_expression's source uses: the namespace it is evaluated in must hold these.
+CRC_NAMESPACE = {"_CRC_TABLE": _TABLE, "_CRC_PAIR_TABLE": _PAIR_TABLE}
+
+
+def frame_crc_expression(frame_id: int, dlc: int, word: str) -> str:
+    """Python source of one expression equal to ``frame_crc(frame_id, data)``, where ``word`` names
+    ``int.from_bytes(data, "little")`` and ``len(data) == dlc``: for code generated per frame (protocol.codec).
+
+    No loop and no bytes: the data ID is a constant start register, bytes 1..dlc-1 go two at a time through
+    ``_PAIR_TABLE`` (an odd last byte through the byte table), each read from the integer with a shift and a
+    mask (none for the top chunk). For DLC 6: ``_CRC_TABLE[(w >> 40) ^ _CRC_PAIR_TABLE[((w >> 24) & 65535) ^
+    _CRC_PAIR_TABLE[((w >> 8) & 65535) ^ S]]] ^ 255``, ``S`` the register after the data ID.
+    """
+    expression = str(data_id_state(frame_id))
+    position = 1  # byte 0 is the CRC itself
+    while position < dlc:
+        width = 2 if position + 1 < dlc else 1
+        chunk = f"{word} >> {8 * position}"
+        if position + width < dlc:
+            chunk = f"({chunk}) & {(1 << 8 * width) - 1}"
+        table = "_CRC_PAIR_TABLE" if width == 2 else "_CRC_TABLE"
+        expression = f"{table}[({chunk}) ^ {expression}]"
+        position += width
+    return f"{expression} ^ {CRC8_XOROUT}"
