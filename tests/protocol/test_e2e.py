@@ -7,7 +7,15 @@ from crccheck.crc import Crc8SaeJ1850
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from protocol.e2e import CRC8_INIT, CRC8_POLY, CRC8_XOROUT, crc8_sae_j1850, frame_crc
+from protocol.e2e import (
+    CRC8_INIT,
+    CRC8_POLY,
+    CRC8_XOROUT,
+    CRC_NAMESPACE,
+    crc8_sae_j1850,
+    frame_crc,
+    frame_crc_expression,
+)
 
 from .helpers import FRAMES
 
@@ -94,3 +102,12 @@ def test_identifiers_sharing_a_crc_exist_outside_the_dbc():
     # Documents the limit the previous test works around: an 8-bit CRC cannot separate all 11-bit ids.
     data = bytes(6)
     assert frame_crc(0x080, data) == frame_crc(0x103, data)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(min_value=0, max_value=0xFFFF), _PAYLOADS)
+def test_frame_crc_expression_is_frame_crc(frame_id, data):
+    # The codec's generated functions compute the CRC with this expression, over the frame as one integer.
+    expression = frame_crc_expression(frame_id, len(data), "word")
+    computed = eval(expression, dict(CRC_NAMESPACE), {"word": int.from_bytes(data, "little")})
+    assert computed == frame_crc(frame_id, data)
