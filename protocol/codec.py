@@ -32,9 +32,11 @@ Three layers:
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 import sys
+import types
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -217,7 +219,7 @@ class Codec:
         for frame in self.frames:
             source = _generated_source(frame)
             names = _generated_names(frame)
-            exec(compile(source, f"<generated codec of {frame.name}>", "exec"), namespace)
+            exec(_compiled(source, f"<generated codec of {frame.name}>"), namespace)
             self._encoders[frame.name] = namespace.pop(names[0])
             self._messages[frame.name] = namespace.pop(names[1])
             self._decoders[frame.frame_id] = namespace.pop(names[2])
@@ -439,6 +441,13 @@ def _decode_lines(frame: FrameSpec) -> list[str]:
         [f"len(data) == {frame.dlc}"],
         ["word = _from_bytes(data, 'little')", *_guarded([f"word & 255 == {crc}"], checked)],
     )
+
+
+@functools.cache
+def _compiled(source: str, filename: str) -> types.CodeType:
+    # Compiling is ~1 ms a frame, ten times the rest of Codec(); every Codec of the same DBC has the same source
+    # (the plant, the firmware, each FrameEncoder() made without a codec).
+    return compile(source, filename, "exec")
 
 
 def _generated_names(frame: FrameSpec) -> tuple[str, str, str]:
