@@ -58,7 +58,7 @@ def data_id_state(frame_id: int) -> int:
 def frame_crc(frame_id: int, data: bytes | bytearray) -> int:
     """The E2E_CRC byte for a frame: over the data ID and ``data[1:]`` (``data[0]`` is the CRC itself)."""
     table = _TABLE
-    crc = data_id_state(frame_id)
+    crc = _DATA_ID_STATE[frame_id] if 0 <= frame_id < 0x800 else _data_id_state(frame_id)
     for byte in data[1:]:
         crc = table[crc ^ byte]
     return crc ^ CRC8_XOROUT
