@@ -578,15 +578,7 @@ class FrameDecoder:
                 else "CAN FD"
             )
             raise UnknownFrameError(f"0x{message.arbitration_id:03X}", None, f"{kind}: vsbot uses classic CAN 2.0A")
-        # decode(), written out once more: a call fewer for each frame a firmware receives (3 a tick).
-        frame_id, data = message.arbitration_id, message.data
-        decode = self._decoders.get(frame_id)
-        decoded = decode(data) if decode is not None else self.codec.decode(frame_id, data)
-        previous = self._last.get(frame_id)
-        self._last[frame_id] = counter = decoded.counter
-        if previous is not None and not 0 < (counter - previous) % COUNTER_MODULO <= self.max_counter_delta:
-            raise _counter_jump(decoded, previous)
-        return decoded
+        return self.decode(message.arbitration_id, message.data)
 
 
 def _counter_jump(decoded: DecodedFrame, previous: int) -> CounterJumpError:
