@@ -21,6 +21,7 @@ import can
 
 from plant_sim.wmr_plant import WmrPlant
 from protocol.codec import Codec
+from protocol.zenoh_bus import LOCKSTEP_RECEIVE_SPIN_S
 
 
 @dataclass
@@ -79,6 +80,8 @@ def _run_plant(
         wait_for_peers(5.0)
     lockstep = plant.config.lockstep
     period = plant.config.period_s
+    if lockstep and (set_receive_spin := getattr(bus, "set_receive_spin", None)) is not None:
+        set_receive_spin(LOCKSTEP_RECEIVE_SPIN_S)  # the firmware's answer comes within a tick's computing
     waiting = True  # lockstep: does the firmware answer? (False after a timeout, until it answers again)
     start = time.monotonic()
     while (ticks is None or plant.tick < ticks) and not stop.is_set():

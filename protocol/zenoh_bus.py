@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import collections
 import logging
+import math
+import os
 import struct
 import threading
 import time
@@ -66,6 +68,9 @@ _WAKE_MARK = 0xFF
 _FIFO_CAPACITY = 1 << 16
 # recv(None) still returns to Python this often, so that Ctrl-C and shutdown are seen.
 _MAX_BLOCK_S = 0.5
+# What the lockstep plant and firmware poll before blocking (ZenohBus.set_receive_spin): a tick's answer
+# takes ~0.1-0.3 ms to come; past 0.5 ms the other process is held up, and waiting blocks as before.
+LOCKSTEP_RECEIVE_SPIN_S = 0.0005
 
 
 class _Waker:
@@ -119,6 +124,17 @@ class _Waker:
                     self._publish(_WAKE.pack(_WAKE_MARK, generation))
 
 
+def _spin(fifo, spin_ns: int):
+    """A sample from ``fifo`` within ``spin_ns`` nanoseconds of polling, or None (ZenohBus.set_receive_spin)."""
+    end = time.perf_counter_ns() + spin_ns
+    while time.perf_counter_ns() < end:
+        os.sched_yield()
+        sample = fifo.try_recv()
+        if sample is not None:
+            return sample
+    return None
+
+
 class ZenohBus(BusABC):
     """A CAN bus whose frames travel as zenoh samples.
 
@@ -129,6 +145,8 @@ class ZenohBus(BusABC):
         (with ``is_rx`` False).
     :param connect_timeout: seconds to reach the endpoint when another process holds it.
     :param express: send each frame at once instead of letting zenoh batch (lower latency; default).
+    :param receive_spin_us: before ``recv`` blocks, poll for up to this many microseconds (default 0:
+        block at once); see :meth:`set_receive_spin`.
     """
 
     def __init__(
@@ -139,6 +157,7 @@ class ZenohBus(BusABC):
         endpoint: str | None = None,
         connect_timeout: float | str = DEFAULT_CONNECT_TIMEOUT_S,
         express: bool | str = True,
+        receive_spin_us: float | str = 0,
         **kwargs: Any,
     ) -> None:
         channel = zenoh_keys.DEFAULT_CAN_CHANNEL if channel in (None, "") else str(channel)
@@ -154,6 +173,8 @@ class ZenohBus(BusABC):
         self._pending: collections.deque[can.Message] = collections.deque()  # rest of a batched sample
         self._closed = False
         self._state = BusState.ACTIVE
+        self._spin_ns = 0
+        self.set_receive_spin(float(receive_spin_us) * 1e-6)
         self._close_lock = threading.Lock()
         try:
             self._session, self.session_info = open_session(endpoint, connect_timeout_s=float(connect_timeout))
@@ -177,6 +198,19 @@ class ZenohBus(BusABC):
         self._can_protocol = CanProtocol.CAN_20
         super().__init__(channel=channel, can_filters=can_filters, **kwargs)
 
+    def set_receive_spin(self, seconds: float) -> None:
+        """Before blocking, ``recv`` polls for a frame for up to ``seconds`` (0: it blocks at once), giving
+        the CPU away between polls (``sched_yield``: zenoh's own threads deliver the frame).
+
+        For the lockstep processes (vsbot plant and firmware, which pin each to a CPU of its own): what one
+        waits for is the other's answer, a tick's computing away (~0.1 ms), and a frame picked up while still
+        running saves the wake-up of a blocked thread on every hop, two a tick. It costs that CPU while
+        waiting, so real-time runs, which wait most of each period, do not use it.
+        """
+        if not (math.isfinite(seconds) and seconds >= 0):
+            raise ValueError(f"receive spin must be a finite number of seconds >= 0, not {seconds!r}")
+        self._spin_ns = round(seconds * 1e9)
+
     def wait_for_peers(self, timeout: float) -> bool:
         """Block until another bus on this channel is subscribed (True), or ``timeout`` s pass (False)."""
         deadline = time.monotonic() + timeout
@@ -199,8 +233,12 @@ class ZenohBus(BusABC):
         deadline = None if timeout is None else time.monotonic() + timeout
         generation = None
         fifo = self._fifo
+        spin_ns = self._spin_ns
         while True:
             sample = fifo.try_recv()
+            if sample is None and spin_ns:
+                sample = _spin(fifo, spin_ns if timeout is None else min(spin_ns, round(timeout * 1e9)))
+                spin_ns = 0  # once per call: a wake sample ends the wait after it
             if sample is None:
                 if deadline is not None:
                     remaining = deadline - time.monotonic()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 import time
 
 import can
@@ -181,6 +182,38 @@ def test_recv_timeout_after_frames(opener, channel):
         start = time.monotonic()
         assert rx.recv(0.15) is None
         assert 0.14 <= time.monotonic() - start < 0.6
+
+
+def test_receive_spin_hands_over_what_arrives_while_polling(opener, channel):
+    # The lockstep processes poll before they block (ZenohBus.set_receive_spin): a frame (here a batch of
+    # three) sent while the receiver polls is received, in order, none lost between the poll and the queue.
+    tx, rx = _pair(opener, channel, receive_spin_us="1000000")
+    frames = [can.Message(arbitration_id=0x100 + i, data=bytes([i]), is_extended_id=False) for i in range(3)]
+    sender = threading.Timer(0.05, tx.send_batch, args=(frames,))
+    sender.start()
+    try:
+        got = [rx.recv(5.0) for _ in frames]
+    finally:
+        sender.join()
+    assert [(m.arbitration_id, bytes(m.data)) for m in got] == [(0x100 + i, bytes([i])) for i in range(3)]
+
+
+@pytest.mark.parametrize("timeout_s", [0.0, 0.002, 0.1])
+def test_receive_spin_keeps_the_timeout(opener, channel, timeout_s):
+    bus = opener(channel)
+    opener(channel)  # a silent peer
+    bus.set_receive_spin(0.05)
+    start = time.monotonic()
+    assert bus.recv(timeout=timeout_s) is None
+    elapsed = time.monotonic() - start
+    assert timeout_s - 0.001 <= elapsed < timeout_s + 0.5
+
+
+@pytest.mark.parametrize("seconds", [-0.001, float("nan"), float("inf")])
+def test_receive_spin_refuses_what_is_not_a_duration(opener, channel, seconds):
+    bus = opener(channel)
+    with pytest.raises(ValueError, match="receive spin must be a finite number of seconds >= 0"):
+        bus.set_receive_spin(seconds)
 
 
 def test_shutdown(opener, channel):
