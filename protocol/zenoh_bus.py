@@ -13,7 +13,9 @@ the key expressions and the payload layout are in :mod:`protocol.zenoh_keys`.
 Receiving does not call into Python on zenoh's threads: samples wait in a zenoh FIFO that
 ``recv`` drains, blocking in zenoh with the GIL released. A receive timeout is ended by a *wake*
 sample that a small per-bus thread puts into the same FIFO (session-local, never on the network);
-this keeps a round trip about a quarter shorter than a Python callback feeding a queue.
+this keeps a round trip about a quarter shorter than a Python callback feeding a queue. A bus can poll the
+FIFO for a while before it blocks (``receive_spin_us``, :meth:`ZenohBus.set_receive_spin`): the lockstep
+processes do, since the frame they wait for is a tick's computing away.
 
 Like any bus, it delivers a frame to the buses that are on it when the frame is sent: a process that
 must not miss the first frames waits for its peers first (:meth:`ZenohBus.wait_for_peers`).

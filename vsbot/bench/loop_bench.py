@@ -6,7 +6,8 @@
   ``vsbot paper`` runs by default (its locked queues and copies cost about a quarter of a tick).
 - ``rtf_two_process``: the same as two OS processes (``vsbot plant`` and ``vsbot firmware``) over the
   default bus, each on its own zenoh endpoint on a free loopback port, each pinned to a CPU of its own as
-  every lockstep launch is (``two_process_cpus``; null with ``VSBOT_NO_PIN=1`` or fewer than two CPUs).
+  every lockstep launch is (``two_process_cpus``; null with ``VSBOT_NO_PIN=1`` or fewer than two CPUs), and
+  polling the bus before blocking as lockstep processes do (protocol.zenoh_bus.LOCKSTEP_RECEIVE_SPIN_S).
 - ``control_step_p50_us`` / ``p99_us``: the firmware's control step alone (estimator, reference, VSC),
   timed by the firmware's shell around the pure core, over the in-process runs.
 - ``tick_breakdown_us``: where an in-process tick goes (means over a separate, instrumented run): the
