@@ -24,9 +24,10 @@ from typing import Any
 
 import numpy as np
 
+from vsbot.blf_bulk import FRAME_RECORD
 from vsbot.run_folder import LoggedFrame
 
-RECORD = np.dtype([("timestamp_s", "<f8"), ("arbitration_id", "<u4"), ("is_rx", "u1"), ("dlc", "u1"), ("data", "S8")])
+RECORD = FRAME_RECORD  # what the run's BLF log is written from in bulk (vsbot.blf_bulk)
 _PACK = struct.Struct("<dIBB8s")  # the same bytes as RECORD (numpy packs a structured dtype without padding)
 SPILL_BYTES = 1 << 20
 assert _PACK.size == RECORD.itemsize

@@ -33,14 +33,16 @@ import json
 import math
 import os
 import tempfile
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, NamedTuple
 
 import can
+import numpy as np
 
 from protocol.dbc import dbc_sha256
+from vsbot import blf_bulk
 
 FORMAT = 1
 MANIFEST = "run.json"
@@ -77,10 +79,22 @@ def write_json(path: Path, value: Any) -> None:
         raise
 
 
-def write_can_log(path: Path, frames: Iterable[LoggedFrame], channel: str = "vsbot") -> int:
-    """Write ``frames`` with python-can's writer for the file's suffix (.blf, .asc, .log); returns the count."""
-    count = 0
+def write_can_log(path: Path, frames: Iterable[LoggedFrame] | Any, channel: str = "vsbot") -> int:
+    """Write ``frames`` as python-can's writer for the file's suffix (.blf, .asc, .log) does; returns the count.
+
+    ``frames``: LoggedFrame items, or a vsbot.frame_spool.FrameSpool (what a process recorded). A .blf file is
+    built in bulk (vsbot.blf_bulk: the same bytes, some 20 times faster); the text formats frame by frame.
+    """
     tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    spool_chunks = getattr(frames, "chunks", None)
+    if path.suffix.lower() == ".blf":
+        chunks = spool_chunks() if spool_chunks is not None else _record_chunks(frames)
+        count = blf_bulk.write_blf(tmp, chunks, channel)
+        tmp.replace(path)
+        return count
+    if spool_chunks is not None:
+        frames = frames.logged_frames()
+    count = 0
     with can.Logger(tmp) as writer:
         for frame in frames:
             writer.on_message_received(
@@ -96,6 +110,18 @@ def write_can_log(path: Path, frames: Iterable[LoggedFrame], channel: str = "vsb
             count += 1
     tmp.replace(path)
     return count
+
+
+def _record_chunks(frames: Iterable[LoggedFrame], size: int = 1 << 16) -> Iterator[np.ndarray]:
+    """``frames`` as arrays of vsbot.blf_bulk.FRAME_RECORD, ``size`` at a time."""
+    batch: list[tuple] = []
+    for frame in frames:
+        batch.append((frame.timestamp_s, frame.arbitration_id, frame.is_rx, len(frame.data), frame.data))
+        if len(batch) == size:
+            yield np.array(batch, blf_bulk.FRAME_RECORD)
+            batch = []
+    if batch:
+        yield np.array(batch, blf_bulk.FRAME_RECORD)
 
 
 def can_log_path(run_dir: Path, log_format: str = DEFAULT_CAN_LOG_FORMAT) -> Path:
@@ -213,13 +239,15 @@ def write_firmware_records(
     case: Any,
     scenario: str | None,
     inputs: Iterable[tuple[int, str, tuple]],
-    log: Iterable[LoggedFrame],
+    log: Iterable[LoggedFrame] | Any,
     *,
     mavlink: bool,
     params: dict[str, float] | None,
     log_format: str = DEFAULT_CAN_LOG_FORMAT,
 ) -> None:
-    """What the firmware process leaves in the run folder for a replay: config, inputs, CAN log, params."""
+    """What the firmware process leaves in the run folder for a replay: config, inputs, CAN log, params.
+
+    ``log``: the frames (LoggedFrame items, or the process's vsbot.frame_spool.FrameSpool; see write_can_log)."""
     write_json(run_dir / FIRMWARE_CONFIG, firmware_config(case, scenario, mavlink=mavlink))
     write_json(run_dir / INPUTS, inputs_json(inputs))
     if params is not None:

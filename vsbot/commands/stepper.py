@@ -301,7 +301,7 @@ def cmd_stepper_firmware(args: argparse.Namespace) -> int:
 def _write_stepper_firmware_records(args, node, recording, stats, publisher) -> None:
     from groundstation.rerun_view import write_stepper_rrd
 
-    run_folder.write_can_log(run_folder.can_log_path(args.out, args.can_log_format), recording.spool.logged_frames())
+    run_folder.write_can_log(run_folder.can_log_path(args.out, args.can_log_format), recording.spool)
     traverse = node.state.traverse
     summary = {
         **stats.as_dict(),

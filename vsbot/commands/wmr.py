@@ -292,7 +292,7 @@ def cmd_firmware(args: argparse.Namespace) -> int:
                 case,
                 scenario,
                 node.inputs,
-                recording.spool.logged_frames(),
+                recording.spool,
                 mavlink=mavlink is not None,
                 params=mavlink.params.values() if mavlink is not None else None,
                 log_format=args.can_log_format,
