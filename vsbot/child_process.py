@@ -53,6 +53,11 @@ def popen(args: list[str], *, cpu: int | None = None, **kwargs) -> subprocess.Po
     return subprocess.Popen(args, env=env, **kwargs)
 
 
+def usable_cpus() -> int:
+    """How many CPUs this process may run on (its affinity): the default number of worker processes."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
 def pair_cpus(pin: bool = True, instance: int = 0) -> tuple[int, int] | tuple[None, None]:
     """The CPUs for a (plant, firmware) pair: of those this process may run on, the first two, or for robot
     ``instance`` N (``vsbot up --instance N``) the pair 2N, 2N + 1 round them, so that several robots spread

@@ -130,6 +130,26 @@ def test_paper_json_and_figures(tmp_path) -> None:
     assert (tmp_path / "trajectory.png").exists()
 
 
+def test_paper_gives_the_same_records_for_any_jobs(tmp_path) -> None:
+    # --jobs 2 runs the cases in worker processes; each case's frames depend on the case and its seed alone.
+    cases = "disturbance_small,payload_kanayama"
+    reports = {}
+    for jobs in ("1", "2"):
+        result = run_vsbot(
+            "paper", "--out", str(tmp_path / jobs), "--json", "--cases", cases, "--jobs", jobs, timeout=300
+        )
+        assert result.returncode == 0, result.stderr
+        assert result.stderr.count("] ") == 2 and "[2/2]" in result.stderr  # a line per finished case
+        reports[jobs] = json.loads(result.stdout)["cases"]
+        for entry in reports[jobs].values():
+            entry.pop("wall_s")
+    assert list(reports["2"]) == cases.split(",")  # in the order asked for, whichever finished first
+    assert reports["1"] == reports["2"]
+    for name in cases.split(","):
+        for record in ("can.blf", "metrics.json"):
+            assert (tmp_path / "1" / name / record).read_bytes() == (tmp_path / "2" / name / record).read_bytes()
+
+
 @pytest.mark.slow
 def test_up_without_a_scenario_serves_ground_stations_until_ctrl_c(tmp_path) -> None:
     tcp_port, udp_port, zenoh_port = free_port(), free_port(socket.SOCK_DGRAM), free_port()

@@ -387,7 +387,6 @@ def _start_stepper_telemetry(args: argparse.Namespace, node):
 
 def cmd_stepper_up(args: argparse.Namespace) -> int:
     """``vsbot up --vehicle stepper``: plant and firmware as two processes, the firmware passing the step."""
-    import os
     import subprocess
 
     from vsbot.commands.wmr import _mavlink_forward, new_run_dir, stop_stack
@@ -454,10 +453,6 @@ def _default_traverse() -> str:
     return f"{DEFAULT_TERRAIN.step_x_m - DEFAULT_BODY.wheelbase_m / 2 - DEFAULT_BODY.wheel_radius_m:g}"
 
 
-def _cpu_count() -> int:
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-
-
 def register(commands: argparse._SubParsersAction) -> None:
     height_m = DEFAULT_TERRAIN.step_height_m
     trials = commands.add_parser(
@@ -481,7 +476,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     )  # fmt: skip
     trials.add_argument("--seed", type=int, default=0, help="seed of the variations and the sensors (default 0)")
     trials.add_argument(
-        "--jobs", type=positive_int, default=_cpu_count(), metavar="N",
+        "--jobs", type=positive_int, default=child_process.usable_cpus(), metavar="N",
         help="trials run at once, in worker processes (default: one per CPU, here %(default)s; 1: in this "
         "process); the figures are the same for any N (each trial is seeded by --seed and its number)",
     )  # fmt: skip

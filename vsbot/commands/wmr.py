@@ -16,7 +16,7 @@ from pathlib import Path
 
 from protocol.bus import DEFAULT_BUS_SPEC, SPEC_HELP, open_bus
 from vsbot import child_process, run_folder, wmr_cases, wmr_records, wmr_run
-from vsbot.commands.errors import UserError
+from vsbot.commands.errors import UserError, positive_int
 from vsbot.frame_spool import RecordingBus, RowSpool
 from vsbot.wmr_lockstep import LOCKSTEP_BUS, VIRTUAL_BUS
 
@@ -568,8 +568,6 @@ PAPER_KEYS = (
 
 
 def cmd_paper(args: argparse.Namespace) -> int:
-    from vsbot import wmr_plots
-
     names = args.cases.split(",") if args.cases else list(wmr_cases.CASES)
     cases = []
     for name in names:
@@ -585,33 +583,37 @@ def cmd_paper(args: argparse.Namespace) -> int:
             "give --processes to run over another bus"
         )
     args.out.mkdir(parents=True, exist_ok=True)
-    report: dict = {"cases": {}}
-    for index, case in enumerate(cases, start=1):
-        print(f"[{index}/{len(cases)}] {case.name}: {case.description}", file=sys.stderr, flush=True)
-        if args.processes:
-            bus = args.bus or DEFAULT_BUS_SPEC
-            run = wmr_run.run_processes(case, args.out / case.name, bus=bus, channel=f"paper-{os.getpid()}-{index}")
-        else:
-            run = wmr_run.run_inprocess(case, bus_spec=inprocess_bus)
-            case_dir = args.out / case.name
-            case_dir.mkdir(exist_ok=True)
-            wmr_records.save(case_dir / "truth.npz", run.truth, wmr_records.TRUTH_COLUMNS)
-            wmr_records.save(case_dir / "telemetry.npz", run.telemetry, wmr_records.TELEMETRY_COLUMNS)
-            run_folder.write_firmware_records(case_dir, case, "paper", [], run.log, mavlink=False, params=None)
-        run_folder.write_manifest(
-            args.out / case.name, vehicle=case.plant, scenario="paper", case=case.name, argv=sys.argv[1:],
-            duration_s=round(run.wall_s, 3), result="diverged" if run.metrics["diverged"] else "ok",
-            can_log=(log.name if (log := run_folder.find_can_log(args.out / case.name)) else None),
-        )  # fmt: skip
-        run_folder.write_json(args.out / case.name / run_folder.METRICS, run.metrics)
-        run_folder.write_rerun(args.out / case.name, run.telemetry, name=f"paper-{case.name}")
-        if index == 1:
-            wmr_plots.plot_trajectory(run.telemetry, args.out / "trajectory.png", "desired trajectory (cf. Fig. 4)")
-        wmr_plots.plot_case(run.truth, run.telemetry, args.out / f"{case.name}.png", f"{case.name}: {case.description}")
-        entry = {"controller": case.controller, "plant": case.plant, **{k: run.metrics[k] for k in PAPER_KEYS}}
-        entry["seed"] = case.seed
-        entry["wall_s"] = run.wall_s
-        report["cases"][case.name] = entry
+    # --processes: one case at a time, its plant and firmware pinned to a CPU each (vsbot/child_process.py)
+    jobs = 1 if args.processes else min(args.jobs, len(cases))
+    bus = (args.bus or DEFAULT_BUS_SPEC) if args.processes else inprocess_bus
+    work = [(args.out, case, index, bus, args.processes, sys.argv[1:]) for index, case in enumerate(cases, start=1)]
+    entries: dict[str, dict] = {}
+    started = time.monotonic()
+
+    def done(case: wmr_cases.WmrCase, entry: dict) -> None:
+        entries[case.name] = entry
+        outcome = "DIVERGED" if entry["diverged"] else "ok"
+        print(
+            f"[{len(entries)}/{len(cases)}] {case.name}: {outcome} ({time.monotonic() - started:.0f} s) "
+            f"- {case.description}",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    if jobs <= 1:
+        for item in work:
+            done(item[1], _paper_case(*item))
+    else:
+        # Worker processes, a case each at a time: a case's frames depend on the case and its seed alone, so
+        # the records and figures are the same for any --jobs. spawn: a fresh interpreter, nothing forked.
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = {pool.submit(_paper_case, *item): item[1] for item in work}
+            for future in as_completed(futures):
+                done(futures[future], future.result())
+    report: dict = {"cases": {case.name: entries[case.name] for case in cases}}  # in the order asked for
     wmr_run.write_summary(args.out / "paper.json", report)
     if args.json:
         print(json.dumps(report, indent=2))
@@ -625,6 +627,36 @@ def cmd_paper(args: argparse.Namespace) -> int:
         )
     print(f"figures and records in {args.out}")
     return 0
+
+
+def _paper_case(out: Path, case: wmr_cases.WmrCase, index: int, bus: str, processes: bool, argv: list[str]) -> dict:
+    """One case of ``vsbot paper``, run and written to ``out``/NAME (records, metrics, .rrd) with its figure (the
+    first case also the trajectory's); its entry of paper.json. Module-level: ``--jobs`` runs it in workers."""
+    from vsbot import wmr_plots
+
+    case_dir = out / case.name
+    if processes:
+        run = wmr_run.run_processes(case, case_dir, bus=bus, channel=f"paper-{os.getpid()}-{index}")
+    else:
+        run = wmr_run.run_inprocess(case, bus_spec=bus)
+        case_dir.mkdir(exist_ok=True)
+        wmr_records.save(case_dir / "truth.npz", run.truth, wmr_records.TRUTH_COLUMNS)
+        wmr_records.save(case_dir / "telemetry.npz", run.telemetry, wmr_records.TELEMETRY_COLUMNS)
+        run_folder.write_firmware_records(case_dir, case, "paper", [], run.log, mavlink=False, params=None)
+    run_folder.write_manifest(
+        case_dir, vehicle=case.plant, scenario="paper", case=case.name, argv=argv,
+        duration_s=round(run.wall_s, 3), result="diverged" if run.metrics["diverged"] else "ok",
+        can_log=(log.name if (log := run_folder.find_can_log(case_dir)) else None),
+    )  # fmt: skip
+    run_folder.write_json(case_dir / run_folder.METRICS, run.metrics)
+    run_folder.write_rerun(case_dir, run.telemetry, name=f"paper-{case.name}")
+    if index == 1:
+        wmr_plots.plot_trajectory(run.telemetry, out / "trajectory.png", "desired trajectory (cf. Fig. 4)")
+    wmr_plots.plot_case(run.truth, run.telemetry, out / f"{case.name}.png", f"{case.name}: {case.description}")
+    entry = {"controller": case.controller, "plant": case.plant, **{k: run.metrics[k] for k in PAPER_KEYS}}
+    entry["seed"] = case.seed
+    entry["wall_s"] = run.wall_s
+    return entry
 
 
 def register(commands) -> None:
@@ -724,4 +756,9 @@ def register(commands) -> None:
         help="seed of the plant's noise for every case (default: each case's own, 1); a seed sweep shows "
         "which differences between cases are systematic",
     )
+    paper.add_argument(
+        "--jobs", type=positive_int, default=child_process.usable_cpus(), metavar="N",
+        help="cases run at once in one process each (default: one per CPU, here %(default)s; 1: in this process; "
+        "--processes runs one at a time); records and figures are the same for any N",
+    )  # fmt: skip
     paper.set_defaults(handler=cmd_paper)
