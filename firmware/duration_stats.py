@@ -2,8 +2,8 @@
 
 The firmware times every control step (1 kHz) and reports p50/p99 when it stops; a real-time run lasts
 as long as its user wants, so keeping every sample grew the process by 8 bytes a tick (0.5 MB a minute,
-0.7 GB a day). :class:`DurationStats` keeps the count, the sum, the last and the largest sample exactly,
-and counts the samples in log-spaced buckets (each 0.5 % wide, 4,700 of them from 1 ns to 10 s, 37 KiB):
+0.7 GB a day). :class:`DurationStats` keeps the count, the sum, the last, the smallest and the largest
+sample exactly, and counts the samples in log-spaced buckets (each 0.5 % wide, 4,617 from 1 ns to 10 s, 36 KiB):
 a quantile is then known to within 0.5 % of its value, which is finer than the run-to-run spread of any
 timing on a shared machine.
 """
@@ -67,4 +67,3 @@ class DurationStats:
                 middle = math.exp((index + 0.5) * _LOG_BASE)
                 return min(max(middle, float(self.min_ns)), float(self.max_ns))
         return float(self.max_ns)  # not reached: the counts sum to count
-
