@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import can
 
 from firmware.wmr_node import WmrFirmwareNode
-from protocol.zenoh_bus import LOCKSTEP_RECEIVE_SPIN_S
+from protocol.zenoh_bus import lockstep_receive_spin_s
 
 ANNOUNCE_PERIOD_S = 0.2
 
@@ -75,12 +75,13 @@ def _run_firmware(
     next_announce = 0.0
     begin = time.monotonic()
     set_receive_spin = getattr(bus, "set_receive_spin", None)  # the zenoh bus's
+    lockstep_spin_s = lockstep_receive_spin_s()
     spinning = False
     while not stop.is_set():
         if set_receive_spin is not None and node.lockstep != spinning:
             # In lockstep the plant's next frames come within its tick's computing: poll for them first.
             spinning = node.lockstep
-            set_receive_spin(LOCKSTEP_RECEIVE_SPIN_S if spinning else 0.0)
+            set_receive_spin(lockstep_spin_s if spinning else 0.0)
         now = time.monotonic()
         if not started:
             if now - begin > start_timeout_s:

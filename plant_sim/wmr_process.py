@@ -21,7 +21,7 @@ import can
 
 from plant_sim.wmr_plant import WmrPlant
 from protocol.codec import Codec
-from protocol.zenoh_bus import LOCKSTEP_RECEIVE_SPIN_S
+from protocol.zenoh_bus import lockstep_receive_spin_s
 
 
 @dataclass
@@ -81,7 +81,7 @@ def _run_plant(
     lockstep = plant.config.lockstep
     period = plant.config.period_s
     if lockstep and (set_receive_spin := getattr(bus, "set_receive_spin", None)) is not None:
-        set_receive_spin(LOCKSTEP_RECEIVE_SPIN_S)  # the firmware's answer comes within a tick's computing
+        set_receive_spin(lockstep_receive_spin_s())  # the firmware's answer comes within a tick's computing
     waiting = True  # lockstep: does the firmware answer? (False after a timeout, until it answers again)
     start = time.monotonic()
     while (ticks is None or plant.tick < ticks) and not stop.is_set():

@@ -75,6 +75,14 @@ _MAX_BLOCK_S = 0.5
 LOCKSTEP_RECEIVE_SPIN_S = 0.0005
 
 
+def lockstep_receive_spin_s() -> float:
+    """How long a lockstep process polls before it blocks: :data:`LOCKSTEP_RECEIVE_SPIN_S` when it runs on a CPU
+    of its own (the lockstep launchers pin the plant and the firmware so, vsbot/child_process.py), else 0. The
+    polling was measured pinned; sharing CPUs with the other process, it would only take turns from it."""
+    own_cpu = hasattr(os, "sched_getaffinity") and len(os.sched_getaffinity(0)) == 1
+    return LOCKSTEP_RECEIVE_SPIN_S if own_cpu else 0.0
+
+
 class _Waker:
     """Ends a blocking FIFO receive at its deadline by sending a session-local wake sample.
 
