@@ -145,7 +145,8 @@ class RowSpool:
     It stands in for the list the node or plant appends to (``append``, ``len``, truth value and ``[-1]``
     behave as the list's): each item becomes a row of ``width`` floats (``to_row(item)``; None: no rows)
     in a buffer spilled to an unnamed temporary file, and only the latest item is kept as it was.
-    :meth:`array` reads the rows back when the process ends.
+    :meth:`array` reads the rows back when the process ends, :meth:`chunks` a MiB at a time (a long run's
+    rows need not fit in memory: vsbot.wmr_records.save streams them).
     """
 
     def __init__(self, to_row: Callable[[Any], tuple] | None, width: int = 0) -> None:
@@ -178,6 +179,28 @@ class RowSpool:
         if index in (-1, self._count - 1) and self._count:
             return self._latest
         raise IndexError(f"a RowSpool keeps only its latest item, not [{index}] of {self._count}")
+
+    def chunks(self) -> Iterator[np.ndarray]:
+        """Every row so far, oldest first, as (k, width) arrays of float64 of at most a MiB each."""
+        if self._file is None:
+            raise ValueError("this RowSpool keeps no rows (to_row None)")
+        self._spill()
+        self._file.flush()
+        rows_per_block = max(1, SPILL_BYTES // (8 * self.width))
+        offset = 0
+        while True:
+            self._file.seek(offset)
+            block = self._file.read(rows_per_block * 8 * self.width)
+            if not block:
+                break
+            offset += len(block)
+            yield np.frombuffer(block, np.float64).reshape(-1, self.width)
+        self._file.seek(0, os.SEEK_END)
+
+    @property
+    def rows(self) -> int:
+        """How many rows :meth:`chunks` gives (every item appended, when it keeps rows)."""
+        return self._count if self._file is not None else 0
 
     def array(self) -> np.ndarray:
         """Every row so far, oldest first, as a (len, width) array of float64."""

@@ -151,3 +151,37 @@ def test_stepper_telemetry_spooled_as_records_gives_the_streams_rows_bit_for_bit
     got = _telemetry_rows(spool.array())
     assert got.shape == expected.shape and np.array_equal(got, expected, equal_nan=True)
     spool.close()
+
+
+def test_a_row_spool_is_saved_to_npz_a_chunk_at_a_time(small_spills, tmp_path, monkeypatch) -> None:
+    # vsbot.wmr_records.save streams a spool: the archive np.load reads is the one np.savez_compressed
+    # would write from the whole array, and the whole array is never built.
+    from vsbot import wmr_records
+
+    columns = wmr_records.TRUTH_COLUMNS
+    spool = frame_spool.RowSpool(tuple, len(columns))
+    rows = [tuple(float(i * len(columns) + j) for j in range(len(columns))) for i in range(257)]
+    for row in rows:
+        spool.append(row)
+    expected = spool.array()
+    assert [len(c) for c in spool.chunks()] != [len(rows)]  # several chunks (small spills)
+    assert np.array_equal(np.concatenate(list(spool.chunks())), expected) and spool.rows == len(rows)
+
+    monkeypatch.setattr(spool, "array", lambda: pytest.fail("save built the whole array"))
+    wmr_records.save(tmp_path / "truth.npz", spool, columns)
+    wmr_records.save(tmp_path / "reference.npz", expected, columns)
+    for name in ("truth.npz", "reference.npz"):
+        with np.load(tmp_path / name) as archive:
+            assert np.array_equal(archive["data"], expected) and archive["data"].dtype == np.float64
+            assert tuple(archive["columns"]) == columns
+    assert not list(tmp_path.glob("*.tmp.npz"))
+
+
+def test_saving_a_spool_with_other_columns_is_refused(tmp_path) -> None:
+    from vsbot import wmr_records
+
+    spool = frame_spool.RowSpool(tuple, 3)
+    spool.append((1.0, 2.0, 3.0))
+    with pytest.raises(ValueError, match="rows of 3 values, but 11 columns"):
+        wmr_records.save(tmp_path / "truth.npz", spool, wmr_records.TRUTH_COLUMNS)
+    assert not list(tmp_path.iterdir())

@@ -214,8 +214,7 @@ def cmd_plant(args: argparse.Namespace) -> int:
     with recording:
         if args.out:
             args.out.mkdir(parents=True, exist_ok=True)
-            truth = wmr_records.truth_array(plant.truth)
-            wmr_records.save(args.out / "truth.npz", truth, wmr_records.TRUTH_COLUMNS)
+            wmr_records.save(args.out / "truth.npz", plant.truth, wmr_records.TRUTH_COLUMNS)  # streamed from its spool
             wmr_run.save_frames(args.out / "plant_frames.npz", recording.spool)
             wmr_run.write_summary(args.out / "plant.json", stats.as_dict())
     print(f"plant: {json.dumps(stats.as_dict())}", flush=True)
@@ -280,8 +279,7 @@ def cmd_firmware(args: argparse.Namespace) -> int:
             tlog.close()
     with recording:
         if args.out:
-            telemetry = wmr_records.telemetry_array(node.telemetry)
-            wmr_records.save(args.out / "telemetry.npz", telemetry, wmr_records.TELEMETRY_COLUMNS)
+            wmr_records.save(args.out / "telemetry.npz", node.telemetry, wmr_records.TELEMETRY_COLUMNS)  # streamed
             wmr_run.save_frames(args.out / "firmware_frames.npz", recording.spool)
             summary = {**stats.as_dict(), "events": node.events}
             if publisher is not None:
