@@ -78,9 +78,17 @@ class FrameSpool:
                 # numpy drops an S8 field's trailing zero bytes: the DLC restores them
                 yield LoggedFrame(timestamp_s, arbitration_id, data.ljust(dlc, b"\0"), bool(is_rx))
 
+    def sent_chunks(self) -> Iterator[np.ndarray]:
+        """The records of the frames sent, oldest first, a chunk at a time."""
+        for chunk in self.chunks():
+            yield chunk[chunk["is_rx"] == 0]
+
+    def sent_count(self) -> int:
+        return sum(len(chunk) for chunk in self.sent_chunks())
+
     def sent_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(identifiers, data padded to 8 bytes, DLCs) of the frames sent, as vsbot.wmr_run.save_frames stores them."""
-        sent = [chunk[chunk["is_rx"] == 0] for chunk in self.chunks()]
+        sent = list(self.sent_chunks())
         records = np.concatenate(sent) if sent else np.zeros(0, RECORD)
         return (
             records["arbitration_id"].astype(np.uint32),

@@ -8,12 +8,12 @@ the ground truth (what the robot really did), not from the firmware's estimate.
 from __future__ import annotations
 
 import math
-import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from firmware.core.tracking_error import Posture, posture_error
+from vsbot import npz_stream
 
 TRUTH_COLUMNS = (
     "tick", "x_m", "y_m", "theta_rad", "v_mps", "w_radps", "beta_rad", "tau_r_nm", "tau_l_nm", "nu_r_nm", "nu_l_nm",
@@ -59,23 +59,14 @@ def save(path: Path, rows, columns: tuple[str, ...]) -> None:
     """Write ``rows`` (an array, or a vsbot.frame_spool.RowSpool) with its column names as ``data`` and
     ``columns`` of an .npz; atomically, so a reader never sees half a file.
 
-    A spool is streamed into the archive a MiB at a time: an hour of real time is 0.7 GB of telemetry rows
-    (23 floats a tick), which the process need not hold at once when it stops."""
+    A spool is streamed into the archive a MiB at a time (vsbot.npz_stream): an hour of real time is 0.7 GB
+    of telemetry rows (23 floats a tick), which the process need not hold at once when it stops."""
     tmp = path.with_suffix(".tmp.npz")
-    if hasattr(rows, "chunks") and rows.width != len(columns):
-        raise ValueError(f"{path.name}: rows of {rows.width} values, but {len(columns)} columns")
-    if not hasattr(rows, "chunks"):
-        np.savez_compressed(tmp, data=rows, columns=np.array(columns))
-    else:
-        # What np.savez_compressed writes, with the data's .npy written from the chunks as they come.
-        header = {"descr": "<f8", "fortran_order": False, "shape": (rows.rows, len(columns))}
-        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True) as archive:
-            with archive.open("data.npy", "w", force_zip64=True) as member:
-                np.lib.format.write_array_header_2_0(member, header)
-                for chunk in rows.chunks():
-                    member.write(np.ascontiguousarray(chunk, "<f8").tobytes())
-            with archive.open("columns.npy", "w", force_zip64=True) as member:
-                np.lib.format.write_array(member, np.array(columns))
+    if hasattr(rows, "chunks"):
+        if rows.width != len(columns):
+            raise ValueError(f"{path.name}: rows of {rows.width} values, but {len(columns)} columns")
+        rows = npz_stream.Streamed(np.dtype("<f8"), (rows.rows, len(columns)), rows.chunks)
+    npz_stream.write_npz(tmp, {"data": rows, "columns": np.array(columns)})
     tmp.replace(path)
 
 

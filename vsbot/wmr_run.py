@@ -18,7 +18,7 @@ import numpy as np
 from firmware.core.trajectory import paper_trajectory, waypoint_trajectory
 from firmware.wmr_node import WmrFirmwareNode
 from plant_sim.wmr_plant import WmrPlant
-from vsbot import child_process, wmr_cases, wmr_records
+from vsbot import child_process, npz_stream, wmr_cases, wmr_records
 from vsbot.frame_spool import FrameSpool
 from vsbot.wmr_cases import WmrCase
 from vsbot.wmr_lockstep import run_lockstep
@@ -161,10 +161,16 @@ def run_processes(
 
 
 def save_frames(path: Path, spool: FrameSpool) -> None:
-    """The frames a process sent (``spool``: its vsbot.frame_spool.RecordingBus's) as ``*_frames.npz``."""
-    ids, data, lengths = spool.sent_arrays()
+    """The frames a process sent (``spool``: its vsbot.frame_spool.RecordingBus's) as ``*_frames.npz``: the
+    arrays ``spool.sent_arrays()`` gives, streamed from the spool (an hour's plant sends 11 million frames)."""
+    count = spool.sent_count()
+
+    def field(name: str, dtype: str) -> npz_stream.Streamed:
+        return npz_stream.Streamed(np.dtype(dtype), (count,), lambda: (c[name] for c in spool.sent_chunks()))
+
+    members = {"ids": field("arbitration_id", "<u4"), "data": field("data", "S8"), "lengths": field("dlc", "u1")}
     tmp = path.with_suffix(".tmp.npz")
-    np.savez_compressed(tmp, ids=ids, data=data, lengths=lengths)
+    npz_stream.write_npz(tmp, members)
     tmp.replace(path)
 
 

@@ -185,3 +185,27 @@ def test_saving_a_spool_with_other_columns_is_refused(tmp_path) -> None:
     with pytest.raises(ValueError, match="rows of 3 values, but 11 columns"):
         wmr_records.save(tmp_path / "truth.npz", spool, wmr_records.TRUTH_COLUMNS)
     assert not list(tmp_path.iterdir())
+
+
+def test_the_sent_frames_are_saved_to_npz_a_chunk_at_a_time(small_spills, tmp_path, monkeypatch) -> None:
+    from vsbot import wmr_run
+
+    spool = FrameSpool()
+    for frame in _frames(301):
+        spool.add(*frame)
+    expected = spool.sent_arrays()
+    monkeypatch.setattr(spool, "sent_arrays", lambda: pytest.fail("save_frames built the whole arrays"))
+    wmr_run.save_frames(tmp_path / "plant_frames.npz", spool)
+    with np.load(tmp_path / "plant_frames.npz") as archive:
+        for name, array in zip(("ids", "data", "lengths"), expected, strict=True):
+            assert archive[name].dtype == array.dtype and np.array_equal(archive[name], array), name
+    sent = [(f.arbitration_id, f.data) for f in _frames(301) if not f.is_rx]
+    assert wmr_run.load_frames(tmp_path / "plant_frames.npz") == sent
+
+
+def test_a_stream_that_does_not_fill_its_shape_is_an_error(tmp_path) -> None:
+    from vsbot import npz_stream
+
+    short = npz_stream.Streamed(np.dtype("<f8"), (5,), lambda: [np.zeros(3)])
+    with pytest.raises(ValueError, match="got 3 values for shape"):
+        npz_stream.write_npz(tmp_path / "x.npz", {"data": short})
