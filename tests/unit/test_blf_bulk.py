@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import random
 from pathlib import Path
 
@@ -50,16 +51,23 @@ def test_the_bulk_file_is_python_cans_byte_for_byte(tmp_path: Path, count: int, 
     assert (tmp_path / "bulk.blf").read_bytes() == expected
 
 
-def test_a_spool_is_written_in_bulk_as_its_frames_are(tmp_path: Path) -> None:
-    # More frames than the spool keeps in memory: its records come back in chunks from its file.
-    frames = frames_like_a_run(60_000, seed=5)
+@contextlib.contextmanager
+def spooled(frames: list[LoggedFrame]):
+    """A FrameSpool holding ``frames``, as a process's RecordingBus leaves it."""
     spool = FrameSpool()
     for f in frames:
         spool.add(f.timestamp_s, f.arbitration_id, f.data, f.is_rx)
     try:
-        assert write_can_log(tmp_path / "spool.blf", spool) == len(frames)
+        yield spool
     finally:
         spool.close()
+
+
+def test_a_spool_is_written_in_bulk_as_its_frames_are(tmp_path: Path) -> None:
+    # More frames than the spool keeps in memory: its records come back in chunks from its file.
+    frames = frames_like_a_run(60_000, seed=5)
+    with spooled(frames) as spool:
+        assert write_can_log(tmp_path / "spool.blf", spool) == len(frames)
     assert (tmp_path / "spool.blf").read_bytes() == written_frame_by_frame(tmp_path / "ref.blf", frames, "vsbot")
     with can.BLFReader(tmp_path / "spool.blf") as reader:
         back = [(m.arbitration_id, bytes(m.data), m.is_rx) for m in reader]
@@ -68,13 +76,8 @@ def test_a_spool_is_written_in_bulk_as_its_frames_are(tmp_path: Path) -> None:
 
 def test_a_spool_still_writes_the_text_formats(tmp_path: Path) -> None:
     frames = frames_like_a_run(500, seed=7)
-    spool = FrameSpool()
-    for f in frames:
-        spool.add(f.timestamp_s, f.arbitration_id, f.data, f.is_rx)
-    try:
+    with spooled(frames) as spool:
         assert write_can_log(tmp_path / "spool.asc", spool) == len(frames)
-    finally:
-        spool.close()
     write_can_log(tmp_path / "list.asc", frames)
     strip = [line for line in (tmp_path / "spool.asc").read_text().splitlines() if not line.startswith("date")]
     assert strip == [line for line in (tmp_path / "list.asc").read_text().splitlines() if not line.startswith("date")]
