@@ -30,7 +30,24 @@ from vsbot.run_folder import LoggedFrame
 RECORD = FRAME_RECORD  # what the run's BLF log is written from in bulk (vsbot.blf_bulk)
 _PACK = struct.Struct("<dIBB8s")  # the same bytes as RECORD (numpy packs a structured dtype without padding)
 SPILL_BYTES = 1 << 20
+# *_frames.npz's arrays of the frames a process sent: name -> (RECORD field, dtype stored)
+SENT_FIELDS = {"ids": ("arbitration_id", "<u4"), "data": ("data", "S8"), "lengths": ("dlc", "u1")}
 assert _PACK.size == RECORD.itemsize
+
+
+def _read_back(file, block_bytes: int) -> Iterator[bytes]:
+    """What a spool's temporary ``file`` holds, from its start, ``block_bytes`` at a time; the file is left at
+    its end, so that spilling goes on after a read."""
+    file.flush()
+    offset = 0
+    while True:
+        file.seek(offset)
+        block = file.read(block_bytes)
+        if not block:
+            break
+        offset += len(block)
+        yield block
+    file.seek(0, os.SEEK_END)
 
 
 class FrameSpool:
@@ -59,17 +76,8 @@ class FrameSpool:
     def chunks(self) -> Iterator[np.ndarray]:
         """Every record so far, oldest first, at most a MiB at a time."""
         self._spill()
-        self._file.flush()
-        block_bytes = SPILL_BYTES // RECORD.itemsize * RECORD.itemsize
-        offset = 0
-        while True:
-            self._file.seek(offset)
-            block = self._file.read(block_bytes)
-            if not block:
-                break
-            offset += len(block)
+        for block in _read_back(self._file, SPILL_BYTES // RECORD.itemsize * RECORD.itemsize):
             yield np.frombuffer(block, RECORD)
-        self._file.seek(0, os.SEEK_END)
 
     def logged_frames(self) -> Iterator[LoggedFrame]:
         """Every frame as the run's CAN log takes it (vsbot.run_folder.write_can_log)."""
@@ -86,15 +94,12 @@ class FrameSpool:
     def sent_count(self) -> int:
         return sum(len(chunk) for chunk in self.sent_chunks())
 
-    def sent_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(identifiers, data padded to 8 bytes, DLCs) of the frames sent, as vsbot.wmr_run.save_frames stores them."""
+    def sent_arrays(self) -> tuple[np.ndarray, ...]:
+        """The arrays of :data:`SENT_FIELDS` (identifiers, data padded to 8 bytes, DLCs) of the frames sent, whole
+        (vsbot.wmr_run.save_frames streams the same arrays into ``*_frames.npz``)."""
         sent = list(self.sent_chunks())
         records = np.concatenate(sent) if sent else np.zeros(0, RECORD)
-        return (
-            records["arbitration_id"].astype(np.uint32),
-            records["data"].astype("S8"),
-            records["dlc"].astype(np.uint8),
-        )
+        return tuple(records[field].astype(dtype) for field, dtype in SENT_FIELDS.values())
 
     def close(self) -> None:
         self._file.close()
@@ -193,17 +198,9 @@ class RowSpool:
         if self._file is None:
             raise ValueError("this RowSpool keeps no rows (to_row None)")
         self._spill()
-        self._file.flush()
-        rows_per_block = max(1, SPILL_BYTES // (8 * self.width))
-        offset = 0
-        while True:
-            self._file.seek(offset)
-            block = self._file.read(rows_per_block * 8 * self.width)
-            if not block:
-                break
-            offset += len(block)
+        row_bytes = 8 * self.width
+        for block in _read_back(self._file, max(1, SPILL_BYTES // row_bytes) * row_bytes):
             yield np.frombuffer(block, np.float64).reshape(-1, self.width)
-        self._file.seek(0, os.SEEK_END)
 
     @property
     def rows(self) -> int:

@@ -19,7 +19,7 @@ from firmware.core.trajectory import paper_trajectory, waypoint_trajectory
 from firmware.wmr_node import WmrFirmwareNode
 from plant_sim.wmr_plant import WmrPlant
 from vsbot import child_process, npz_stream, wmr_cases, wmr_records
-from vsbot.frame_spool import FrameSpool
+from vsbot.frame_spool import SENT_FIELDS, FrameSpool
 from vsbot.wmr_cases import WmrCase
 from vsbot.wmr_lockstep import run_lockstep
 
@@ -168,7 +168,7 @@ def save_frames(path: Path, spool: FrameSpool) -> None:
     def field(name: str, dtype: str) -> npz_stream.Streamed:
         return npz_stream.Streamed(np.dtype(dtype), (count,), lambda: (c[name] for c in spool.sent_chunks()))
 
-    members = {"ids": field("arbitration_id", "<u4"), "data": field("data", "S8"), "lengths": field("dlc", "u1")}
+    members = {member: field(name, dtype) for member, (name, dtype) in SENT_FIELDS.items()}
     tmp = path.with_suffix(".tmp.npz")
     npz_stream.write_npz(tmp, members)
     tmp.replace(path)
