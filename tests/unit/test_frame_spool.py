@@ -124,9 +124,9 @@ def test_recording_bus_without_record_only_passes_frames_through() -> None:
         assert inner.sent == [tx, tx, tx] and bus.spool.count == 0
 
 
-def test_stepper_telemetry_spooled_as_records_gives_the_streams_rows_bit_for_bit() -> None:
+def test_stepper_telemetry_spooled_as_records_gives_the_streams_rows_bit_for_bit(small_spills) -> None:
     # vsbot stepper firmware spools each tick's StepperTelemetry as a cheap record and builds the streams'
-    # rows (telemetry.rrd) at the end: the same numbers as building them from the objects.
+    # rows (telemetry.rrd) at the end, a spool chunk at a time: the same numbers as from the objects.
     from firmware.telemetry import stepper_rows
     from vsbot import stepper_trials as st
     from vsbot.commands.stepper import _telemetry_record, _telemetry_rows
@@ -148,7 +148,7 @@ def test_stepper_telemetry_spooled_as_records_gives_the_streams_rows_bit_for_bit
     for t in objects:
         spool.append(t)
     expected = stepper_rows(objects)
-    got = _telemetry_rows(spool.array())
+    got = _telemetry_rows(spool)
     assert got.shape == expected.shape and np.array_equal(got, expected, equal_nan=True)
     spool.close()
 

@@ -315,10 +315,7 @@ def _write_stepper_firmware_records(args, node, recording, stats, publisher) -> 
         summary["telemetry"] = publisher.summary()
     run_folder.write_json(args.out / "firmware.json", summary)
     if node.telemetry:
-        write_stepper_rrd(args.out / "telemetry.rrd", _telemetry_rows(node.telemetry.array()), name="stepper")
-
-
-_REBUILD_CHUNK = 10_000
+        write_stepper_rrd(args.out / "telemetry.rrd", _telemetry_rows(node.telemetry), name="stepper")
 
 
 def _telemetry_record(t) -> tuple:
@@ -327,8 +324,9 @@ def _telemetry_record(t) -> tuple:
     return (t.tick, t.mode.value, -1 if t.phase is None else t.phase.value, *t[3:])
 
 
-def _telemetry_rows(records):
-    """firmware.telemetry.stepper_rows of the spooled records, rebuilt a chunk at a time (no run-long list)."""
+def _telemetry_rows(spool):
+    """firmware.telemetry.stepper_rows of the records in ``spool`` (a RowSpool of :func:`_telemetry_record`),
+    rebuilt a spool chunk at a time (no run-long list of objects)."""
     import numpy as np
 
     from firmware.core.stepper_controller import StepperTelemetry
@@ -343,11 +341,7 @@ def _telemetry_rows(records):
             pitch, rate, psi, bias, bool(four), *rest,
         )  # fmt: skip
 
-    chunks = [
-        stepper_rows([rebuilt(row) for row in records[i : i + _REBUILD_CHUNK].tolist()])
-        for i in range(0, len(records), _REBUILD_CHUNK)
-    ]
-    return np.concatenate(chunks)
+    return np.concatenate([stepper_rows([rebuilt(row) for row in chunk.tolist()]) for chunk in spool.chunks()])
 
 
 def _start_stepper_mavlink(args: argparse.Namespace, tlog):
