@@ -29,9 +29,7 @@ DIVERGED_POSITION_M = 1.0
 
 
 def truth_array(truth) -> np.ndarray:
-    """The plant's truth (a list of rows, or a vsbot.frame_spool.RowSpool of them) as TRUTH_COLUMNS."""
-    if hasattr(truth, "array"):
-        return truth.array()
+    """The plant's truth (its list of rows, in one process) as TRUTH_COLUMNS; a process's spool goes to save."""
     return np.array(truth, dtype=float).reshape(-1, len(TRUTH_COLUMNS))
 
 
@@ -49,9 +47,7 @@ def telemetry_row(t) -> tuple:
 
 
 def telemetry_array(telemetry) -> np.ndarray:
-    """The firmware's telemetry (a list of Telemetry, or a vsbot.frame_spool.RowSpool of their rows)."""
-    if hasattr(telemetry, "array"):
-        return telemetry.array()
+    """The firmware's telemetry (its list of Telemetry, in one process); a process's spool goes to save."""
     return np.array([telemetry_row(t) for t in telemetry], dtype=float).reshape(-1, len(TELEMETRY_COLUMNS))
 
 
