@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 import queue
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -467,67 +467,136 @@ def stepper_state_text(
 
 
 def log_stepper_arrays(rec: rr.RecordingStream, rows: np.ndarray, columns: tuple[str, ...], period_s: float) -> None:
-    """Log a stepper run's per-tick array to ``rec``, the live view's entity paths.
+    """Log a stepper run's per-tick array to ``rec``, the live view's entity paths (:class:`StepperArrayLog`,
+    the whole run at once)."""
+    StepperArrayLog(rec, columns, period_s).log(rows, last=True)
 
-    ``rows``: one row per tick, ``columns`` naming them; it needs the ``tick`` and the fields of
+
+class StepperArrayLog:
+    """Logs a stepper run's per-tick rows to ``rec`` with the live view's entity paths, a chunk at a time.
+
+    Rows: one per tick, ``columns`` naming them; they need the ``tick`` and the fields of
     protocol.telemetry.STEPPER_COLUMNS (firmware.telemetry.stepper_rows makes exactly that). Time series as
-    columns (every row); the side view every :data:`SIDE_SNAPSHOT_S`; the terrain, the mode panel and the
-    state log when they change.
+    columns (every row); the side view every :data:`SIDE_SNAPSHOT_S` and at the run's last row; the terrain,
+    the mode panel and the state log when they change. What decides the last three carries over from one
+    chunk to the next, so a run logged in chunks gives the same recording as logged whole, without the whole
+    run's rows in memory (an hour of the stepper's telemetry is ~1.2 GB of rows).
     """
-    if len(rows) == 0:
-        return
-    col = {name: np.asarray(rows[:, i], dtype=np.float64) for i, name in enumerate(columns)}
-    missing = [name for name in tm.STEPPER_COLUMNS if name not in col]
-    if missing:
-        raise ValueError(f"stepper rows lack the columns {', '.join(missing)} (see protocol.telemetry.STEPPER_COLUMNS)")
-    ticks = col["tick"].astype(np.int64)
-    times = rr.TimeColumn(tm.RERUN_TIMELINE, duration=ticks * period_s)
-    log_stepper_styles(rec)
-    phase = np.where(col["phase"] == tm.NO_PHASE, -1.0, col["phase"])
-    for name, entity in tm.STEPPER_SERIES_ENTITIES.items():
-        values = phase if name == "phase" else col[name]
-        rec.send_columns(entity, indexes=[times], columns=rr.Scalars.columns(scalars=values))
-    side_fields = tm.STREAM_BY_NAME["side"].fields
-    every = max(1, round(SIDE_SNAPSHOT_S / period_s))
-    logger = SampleLogger(rec, robot_id="run")
-    previous_state = previous_terrain = None
-    for i in range(len(rows)):
-        t_s = ticks[i] * period_s
-        terrain = _terrain_key(col["step_face_x_m"][i], col["height_m"][i])
-        state = (*(int(col[f][i]) for f in ("mode", "phase", "four_wheels_down", "sensors_ok")), terrain)
-        if i % every and i != len(rows) - 1 and state == previous_state:
-            continue
-        rec.set_time(tm.RERUN_TIMELINE, duration=t_s)
-        side = {f: col[f][i] for f in side_fields}
-        if i % every == 0 or i == len(rows) - 1:
-            strips, wheels = stepper_side_strips(side)
-            rec.log(tm.ENTITY_SIDE_ROBOT, rr.LineStrips3D(strips, colors=_ROBOT_COLOR, radii=0.006))
-            rec.log(tm.ENTITY_SIDE_WHEELS, rr.LineStrips3D(wheels, colors=_WHEEL_COLOR, radii=0.004))
-        if terrain != previous_terrain:
-            rec.log(tm.ENTITY_SIDE_TERRAIN, rr.LineStrips3D(terrain_strips(*terrain), colors=_TERRAIN_COLOR,
-                                                             radii=0.004))  # fmt: skip
-            previous_terrain = terrain
-        if state != previous_state:
-            text = stepper_state_text(*state[:4], *terrain)
-            rec.log(tm.ENTITY_STATE_SUMMARY, rr.TextDocument(text, media_type="text/markdown"))
-            logger._text(t_s, f"tick {ticks[i]}: " + text.replace("**", "").replace("\n\n", ", "))
-            previous_state = state
+
+    def __init__(self, rec: rr.RecordingStream, columns: tuple[str, ...], period_s: float) -> None:
+        missing = [name for name in tm.STEPPER_COLUMNS if name not in columns]
+        if missing:
+            listed = ", ".join(missing)
+            raise ValueError(f"stepper rows lack the columns {listed} (see protocol.telemetry.STEPPER_COLUMNS)")
+        self.rec, self.columns, self.period_s = rec, columns, period_s
+        self._every = max(1, round(SIDE_SNAPSHOT_S / period_s))
+        self._logger = SampleLogger(rec, robot_id="run")
+        self._rows_done = 0
+        self._state: tuple | None = None
+        self._terrain: tuple | None = None
+
+    def log(self, rows: np.ndarray, *, last: bool) -> None:
+        """The next ``rows`` of the run, in tick order; ``last``: they end the run."""
+        if len(rows) == 0:
+            return
+        rec, period_s, every = self.rec, self.period_s, self._every
+        col = {name: np.asarray(rows[:, i], dtype=np.float64) for i, name in enumerate(self.columns)}
+        ticks = col["tick"].astype(np.int64)
+        times = rr.TimeColumn(tm.RERUN_TIMELINE, duration=ticks * period_s)
+        if self._rows_done == 0:
+            log_stepper_styles(rec)
+        phase = np.where(col["phase"] == tm.NO_PHASE, -1.0, col["phase"])
+        for name, entity in tm.STEPPER_SERIES_ENTITIES.items():
+            values = phase if name == "phase" else col[name]
+            rec.send_columns(entity, indexes=[times], columns=rr.Scalars.columns(scalars=values))
+        final = len(rows) - 1 if last else -1
+        snapshots = []  # the rows whose side view is logged, sent as columns below (an rr.log each costs ~0.5 ms)
+        for i in self._rows_to_visit(col, final):
+            snapshot = (self._rows_done + i) % every == 0 or i == final
+            if snapshot:
+                snapshots.append(i)
+            t_s = ticks[i] * period_s
+            terrain = _terrain_key(col["step_face_x_m"][i], col["height_m"][i])
+            state = (*(int(col[f][i]) for f in _STATE_FIELDS[:4]), terrain)
+            if state == self._state:
+                continue
+            rec.set_time(tm.RERUN_TIMELINE, duration=t_s)
+            if terrain != self._terrain:
+                rec.log(tm.ENTITY_SIDE_TERRAIN, rr.LineStrips3D(terrain_strips(*terrain), colors=_TERRAIN_COLOR,
+                                                                 radii=0.004))  # fmt: skip
+                self._terrain = terrain
+            if state != self._state:
+                text = stepper_state_text(*state[:4], *terrain)
+                rec.log(tm.ENTITY_STATE_SUMMARY, rr.TextDocument(text, media_type="text/markdown"))
+                self._logger._text(t_s, f"tick {ticks[i]}: " + text.replace("**", "").replace("\n\n", ", "))
+                self._state = state
+        if snapshots:
+            self._log_side_views(col, ticks[snapshots], snapshots)
+        self._rows_done += len(rows)
+
+    def _log_side_views(self, col: dict[str, np.ndarray], ticks: np.ndarray, rows: list[int]) -> None:
+        """The side view (robot and wheels, as the live view draws them) at each of ``rows``, one column each."""
+        side_fields = tm.STREAM_BY_NAME["side"].fields
+        times = rr.TimeColumn(tm.RERUN_TIMELINE, duration=ticks * self.period_s)
+        links, wheels, link_counts, wheel_counts = [], [], [], []
+        for i in rows:
+            row_links, row_wheels = stepper_side_strips({f: col[f][i] for f in side_fields})
+            links += row_links
+            wheels += row_wheels
+            link_counts.append(len(row_links))
+            wheel_counts.append(len(row_wheels))
+        for entity, strips, counts, color, radius in (
+            (tm.ENTITY_SIDE_ROBOT, links, link_counts, _ROBOT_COLOR, 0.006),
+            (tm.ENTITY_SIDE_WHEELS, wheels, wheel_counts, _WHEEL_COLOR, 0.004),
+        ):
+            n = len(strips)
+            columns = rr.LineStrips3D.columns(strips=strips, colors=[color] * n, radii=[radius] * n)
+            self.rec.send_columns(entity, indexes=[times], columns=columns.partition(counts))
+
+    def _rows_to_visit(self, col: dict[str, np.ndarray], final: int) -> np.ndarray:
+        """The rows that can log anything beyond the series: the side view's snapshots, and every row whose
+        state fields differ from the row before (the first row of a chunk always). A row equal to the one
+        before has the same state, which its predecessor left in ``self._state``, so it logs nothing; this
+        keeps the per-row Python work to the few rows where something happens."""
+        n = len(col["tick"])
+        visit = np.zeros(n, dtype=bool)
+        visit[0] = True
+        for name in _STATE_FIELDS:
+            values = col[name]
+            same = (values[1:] == values[:-1]) | (np.isnan(values[1:]) & np.isnan(values[:-1]))
+            visit[1:] |= ~same
+        visit[(self._rows_done + np.arange(n)) % self._every == 0] = True
+        if final >= 0:
+            visit[final] = True
+        return np.flatnonzero(visit)
+
+
+# What the mode panel, the state log and the terrain drawing depend on (StepperArrayLog).
+_STATE_FIELDS = ("mode", "phase", "four_wheels_down", "sensors_ok", "step_face_x_m", "height_m")
 
 
 def write_stepper_rrd(
-    path, rows: np.ndarray, columns: tuple[str, ...] = tm.STEPPER_COLUMNS, period_s: float = 0.001,
-    name: str = "stepper",
+    path, rows: np.ndarray | Iterable[np.ndarray], columns: tuple[str, ...] = tm.STEPPER_COLUMNS,
+    period_s: float = 0.001, name: str = "stepper",
 ) -> None:  # fmt: skip
     """A ``.rrd`` of a stepper run with the live view's entity paths and :func:`stepper_blueprint`.
 
-    ``rows``/``columns``: as :func:`log_stepper_arrays` (``firmware.telemetry.stepper_rows(node.telemetry)``
-    and protocol.telemetry.STEPPER_COLUMNS); ``period_s``: the control period (sim time = tick x period);
-    ``name``: the recording's id and name.
+    ``rows``/``columns``: as :class:`StepperArrayLog` (``firmware.telemetry.stepper_rows(node.telemetry)``
+    and protocol.telemetry.STEPPER_COLUMNS): one array, or the run's arrays a chunk at a time, oldest first;
+    ``period_s``: the control period (sim time = tick x period); ``name``: the recording's id and name.
     """
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=name)
     rec.save(str(path), default_blueprint=stepper_blueprint())
     rec.send_recording_name(name)
-    log_stepper_arrays(rec, rows, columns, period_s)
+    log = StepperArrayLog(rec, columns, period_s)
+    chunks = iter([rows] if isinstance(rows, np.ndarray) else rows)
+    chunk = next(chunks, None)
+    while chunk is not None:
+        following = next(chunks, None)
+        while following is not None and len(following) == 0:
+            following = next(chunks, None)
+        log.log(chunk, last=following is None)
+        chunk = following
     rec.flush()
     rec.disconnect()
 

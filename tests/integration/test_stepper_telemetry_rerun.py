@@ -1,10 +1,12 @@
 """A stepper run's records to a Rerun ``.rrd`` (groundstation.rerun_view.write_stepper_rrd), read back with
-rerun's own reader: every stepper entity path has rows, the blueprint is in it."""
+rerun's own reader: every stepper entity path has rows, the blueprint is in it; written a chunk of rows at a time
+(as vsbot stepper firmware does from its spool), the recording holds the same rows."""
 
 from __future__ import annotations
 
-from collections import Counter
+from collections import Counter, defaultdict
 
+import pytest
 from rerun.chunk import RrdReader
 
 from firmware.core import stepper_controller as ctl
@@ -29,7 +31,22 @@ def rows_per_entity(path) -> Counter:
     return rows
 
 
-def test_a_stepper_runs_records_make_an_rrd_with_the_live_entity_paths(tmp_path):
+def logged_rows(path) -> dict[str, list]:
+    """Every non-static row of the recording per entity path, as (sim time, components...) in time order: what
+    a viewer shows, without the row ids and log times that differ between two writes of the same run."""
+    rows: dict[str, list] = defaultdict(list)
+    for chunk in RrdReader(path).stream().collect().stream():
+        if chunk.is_static:
+            continue
+        batch = chunk.to_record_batch()
+        names = [n for n in batch.schema.names if n not in ("rerun.controls.RowId", "log_time")]
+        columns = [batch.column(n).to_pylist() for n in names]
+        rows[chunk.entity_path].extend(zip(*columns, strict=True))
+    return {entity: sorted(entity_rows, key=lambda row: row[0]) for entity, entity_rows in rows.items()}
+
+
+@pytest.fixture(scope="module")
+def node():
     plant, node = StepperPlant(StepperPlantConfig(seed=0)), StepperFirmwareNode()
 
     def between(tick: int) -> None:
@@ -37,6 +54,10 @@ def test_a_stepper_runs_records_make_an_rrd_with_the_live_entity_paths(tmp_path)
             assert node.request_traverse(ctl.TraverseRequest(FACE_AHEAD_M)) is None
 
     run_lockstep(plant, node, TICKS, between_ticks=between, record_frames=False)
+    return node
+
+
+def test_a_stepper_runs_records_make_an_rrd_with_the_live_entity_paths(tmp_path, node):
     rows = stepper_rows(node.telemetry)
     path = tmp_path / "stepper.rrd"
     rerun_view.write_stepper_rrd(path, rows, tm.STEPPER_COLUMNS, 0.001, "stepper-unit")
@@ -52,3 +73,22 @@ def test_a_stepper_runs_records_make_an_rrd_with_the_live_entity_paths(tmp_path)
     # FOUR_WHEEL without a traverse, then with it in APPROACH: two states in the panel and the log.
     assert counts[tm.ENTITY_STATE_SUMMARY] >= 2 and counts[tm.ENTITY_STATE_LOG] >= 2, counts
     assert len(RrdReader(path).blueprints()) == 1
+
+
+def test_an_rrd_written_a_chunk_at_a_time_holds_the_rows_of_one_written_whole(tmp_path, node):
+    rows = stepper_rows(node.telemetry)
+    whole, chunked = tmp_path / "whole.rrd", tmp_path / "chunked.rrd"
+    rerun_view.write_stepper_rrd(whole, rows, tm.STEPPER_COLUMNS, 0.001, "stepper-unit")
+    # Chunks of 137 rows cut across the side view's snapshots (every 50) and the mode changes; empty ones
+    # (a spool's last chunk can be) and a short last chunk must not move the run's final snapshot.
+    chunks = [rows[i : i + 137] for i in range(0, len(rows), 137)]
+    chunks.insert(3, rows[:0])
+    chunks.append(rows[:0])
+    rerun_view.write_stepper_rrd(chunked, iter(chunks), tm.STEPPER_COLUMNS, 0.001, "stepper-unit")
+    expected, got = logged_rows(whole), logged_rows(chunked)
+    assert set(got) == set(expected)
+    for entity, entity_rows in expected.items():
+        assert got[entity] == entity_rows, entity
+    # the run's last row is a side-view snapshot in both
+    last_s = float(rows[-1, 0]) * 0.001
+    assert got["/" + tm.ENTITY_SIDE_ROBOT.lstrip("/")][-1][0].total_seconds() == pytest.approx(last_s)

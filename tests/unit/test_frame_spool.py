@@ -148,7 +148,9 @@ def test_stepper_telemetry_spooled_as_records_gives_the_streams_rows_bit_for_bit
     for t in objects:
         spool.append(t)
     expected = stepper_rows(objects)
-    got = _telemetry_rows(spool)
+    chunks = list(_telemetry_rows(spool))
+    assert len(chunks) > 1  # small_spills: the rows come a chunk at a time
+    got = np.concatenate(chunks)
     assert got.shape == expected.shape and np.array_equal(got, expected, equal_nan=True)
     spool.close()
 

@@ -7,6 +7,7 @@ import json
 import os
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 # plain dataclasses; the plant itself (MuJoCo) is imported only by the commands that run it
@@ -324,11 +325,10 @@ def _telemetry_record(t) -> tuple:
     return (t.tick, t.mode.value, -1 if t.phase is None else t.phase.value, *t[3:])
 
 
-def _telemetry_rows(spool):
+def _telemetry_rows(spool) -> Iterator:
     """firmware.telemetry.stepper_rows of the records in ``spool`` (a RowSpool of :func:`_telemetry_record`),
-    rebuilt a spool chunk at a time (no run-long list of objects)."""
-    import numpy as np
-
+    rebuilt and given a spool chunk at a time, oldest first: neither the run's objects nor its rows are ever
+    all in memory (groundstation.rerun_view.write_stepper_rrd takes the chunks)."""
     from firmware.core.stepper_controller import StepperTelemetry
     from firmware.core.stepper_modes import StepperMode
     from firmware.core.stepper_traverse import TraversePhase
@@ -341,7 +341,8 @@ def _telemetry_rows(spool):
             pitch, rate, psi, bias, bool(four), *rest,
         )  # fmt: skip
 
-    return np.concatenate([stepper_rows([rebuilt(row) for row in chunk.tolist()]) for chunk in spool.chunks()])
+    for chunk in spool.chunks():
+        yield stepper_rows([rebuilt(row) for row in chunk.tolist()])
 
 
 def _start_stepper_mavlink(args: argparse.Namespace, tlog):
