@@ -43,6 +43,7 @@ from protocol import telemetry as tm
 APPLICATION_ID = "vsbot"
 PATH_SPACING_M = 0.005  # path points closer than this to the previous one are dropped (the map's scale: metres)
 PATH_SNAPSHOT_S = 0.1  # re-log the path so far this often (sim time)
+PATH_BLOCK_POINTS = 500  # a path's points per entity (2.5 m at PATH_SPACING_M): a snapshot re-logs the newest block
 _OUTLINE_POINTS = 33
 _REF_COLOR = (120, 120, 255)
 _ACTUAL_COLOR = (255, 140, 0)
@@ -117,28 +118,71 @@ def _state_text(controller_state: int, custom_mode: int, armed: int, failsafe: i
 
 
 class _Path:
-    """A path thinned to one point per PATH_SPACING_M (the last point always kept as the tail)."""
+    """A path thinned to one point per PATH_SPACING_M (the last point always kept as the tail), in blocks.
+
+    Rerun draws an entity's latest value, so the map's path has to be re-logged whole at every snapshot to show
+    the path so far; a run-long path re-logged every PATH_SNAPSHOT_S grows its recording with the square of
+    the run's length (measured: 12.7 MB after 1 min, 316 MB after 4 min). So the points go in blocks of
+    PATH_BLOCK_POINTS, each drawn by an entity of its own under the path's (``PATH/0``, ``PATH/1``, ...), the
+    next block starting at the last point of the one before; a snapshot logs only the blocks that changed
+    since the last one (:meth:`changed`). At any time the blocks' latest values together are the path so far,
+    as the single strip was. A restart (:meth:`clear`) starts again from block 0 and leaves the blocks of the
+    old path to be cleared (:meth:`take_stale`).
+    """
 
     def __init__(self) -> None:
-        self.points: list[tuple[float, float]] = []
+        self.blocks: list[list[tuple[float, float]]] = [[]]
         self.tail: tuple[float, float] | None = None
+        self._changed_from = 0  # the first block changed since the last snapshot
+        self._drawn = 0  # blocks logged so far (entities PATH/0 ... PATH/_drawn-1 exist)
+        self._stale: list[int] = []  # blocks of a path cleared by a restart, still on the entity tree
+
+    @property
+    def points(self) -> list[tuple[float, float]]:
+        """Every point kept, oldest first (each block's first point is the one before's last)."""
+        return [point for i, block in enumerate(self.blocks) for point in (block if i == 0 else block[1:])]
 
     def add(self, x: float, y: float) -> None:
         if not (math.isfinite(x) and math.isfinite(y)):
             return
-        if not self.points or math.dist(self.points[-1], (x, y)) >= PATH_SPACING_M:
-            self.points.append((x, y))
+        block = self.blocks[-1]
+        if not block or math.dist(block[-1], (x, y)) >= PATH_SPACING_M:
+            if len(block) >= PATH_BLOCK_POINTS:
+                # the full block is drawn once more, without the tail it may have been drawn with
+                self._changed_from = min(self._changed_from, len(self.blocks) - 1)
+                block = [block[-1]]
+                self.blocks.append(block)
+            block.append((x, y))
             self.tail = None
         else:
             self.tail = (x, y)
+        self._changed_from = min(self._changed_from, len(self.blocks) - 1)
 
-    def strip(self) -> list:
-        points = [*self.points, self.tail] if self.tail else list(self.points)
-        return [[(x, y, 0.0) for x, y in points]]
+    def changed(self) -> list[tuple[int, list]]:
+        """(block index, line strips) of the blocks changed since the last call, the tail on the newest; marks
+        them logged."""
+        out = []
+        for index in range(self._changed_from, len(self.blocks)):
+            block = self.blocks[index]
+            points = [*block, self.tail] if self.tail and index == len(self.blocks) - 1 else block
+            out.append((index, [[(x, y, 0.0) for x, y in points]]))
+        self._changed_from = len(self.blocks)
+        self._drawn = max(self._drawn, len(self.blocks))
+        return out
+
+    def take_stale(self) -> list[int]:
+        """After :meth:`changed`: the blocks of a cleared path that the current one does not reach, once (to be
+        cleared; the others were just drawn over)."""
+        stale = [i for i in self._stale if i >= len(self.blocks)]
+        self._stale = []
+        return stale
 
     def clear(self) -> None:
-        self.points.clear()
+        self._stale = sorted({*self._stale, *range(1, self._drawn)})
+        self._drawn = 0
+        self.blocks = [[]]
         self.tail = None
+        self._changed_from = 0  # block 0 drawn again, empty if need be: the old path is gone at once
 
 
 # One colour per series of a plot, so that the two lines of a pair (s1/s2, the two torques) never share one
@@ -284,8 +328,12 @@ class SampleLogger:
                     self.rec.log(entity, rr.Scalars(float(value)))
 
     def _snapshot(self) -> None:
-        self.rec.log(tm.ENTITY_REFERENCE_PATH, rr.LineStrips3D(self._ref.strip(), colors=_REF_COLOR, radii=0.005))
-        self.rec.log(tm.ENTITY_ACTUAL_PATH, rr.LineStrips3D(self._actual.strip(), colors=_ACTUAL_COLOR, radii=0.005))
+        for entity, path, color in ((tm.ENTITY_REFERENCE_PATH, self._ref, _REF_COLOR),
+                                    (tm.ENTITY_ACTUAL_PATH, self._actual, _ACTUAL_COLOR)):  # fmt: skip
+            for index, strips in path.changed():
+                self.rec.log(f"{entity}/{index}", rr.LineStrips3D(strips, colors=color, radii=0.005))
+            for index in path.take_stale():
+                self.rec.log(f"{entity}/{index}", rr.Clear(recursive=False))
 
     def finish(self) -> None:
         """The final path (whatever arrived after the last snapshot)."""

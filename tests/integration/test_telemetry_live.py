@@ -99,7 +99,9 @@ def test_watch_rerun_save_records_every_stream_of_a_lockstep_run(spawn, endpoint
     rows: Counter = Counter()
     for chunk in RrdReader(path).stream().collect().stream():
         if not chunk.is_static:  # the series' static styles are not rows of the stream
-            rows[chunk.entity_path.lstrip("/")] += chunk.num_rows
+            entity = chunk.entity_path.lstrip("/")
+            rows[entity] += chunk.num_rows
+            rows[entity.rsplit("/", 1)[0]] += chunk.num_rows  # a path's blocks (map/actual_path/0, ...) for the path
     series = ["errors/posture/x_ec_m", "errors/posture/y_ec_m", "errors/posture/theta_ec_rad",
               "errors/velocity/v_e_mps", "errors/velocity/w_e_radps", "sliding/s1", "sliding/s2",
               "torques/tau_r_nm", "torques/tau_l_nm", "estimator/beta_rad", "timing/control_step_us",

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+import random
 from collections import Counter
 
 import rerun as rr
@@ -17,10 +19,14 @@ SERIES = ("errors/posture/x_ec_m", "errors/posture/y_ec_m", "errors/posture/thet
 
 
 def rows_per_entity(path) -> Counter:
+    """Rows per entity path; a path's blocks (map/actual_path/0, /1, ...) also count for the path itself."""
     rows: Counter = Counter()
     for chunk in RrdReader(path).stream().collect().stream():
         if not chunk.is_static:  # the series' static styles are not rows of the stream
-            rows[chunk.entity_path.lstrip("/")] += chunk.num_rows
+            entity = chunk.entity_path.lstrip("/")
+            rows[entity] += chunk.num_rows
+            if entity.rsplit("/", 1)[0] in (tm.ENTITY_REFERENCE_PATH, tm.ENTITY_ACTUAL_PATH):
+                rows[entity.rsplit("/", 1)[0]] += chunk.num_rows
     return rows
 
 
@@ -65,3 +71,39 @@ def test_a_runs_arrays_make_an_rrd_with_the_live_entity_paths(tmp_path):
         assert rows[entity] > 0, entity
     assert len(RrdReader(path).blueprints()) == 1
     assert wmr_records.TELEMETRY_COLUMNS[0] == "tick"
+
+
+def test_a_long_path_is_logged_in_blocks_that_together_draw_the_path_so_far(monkeypatch):
+    # Rerun draws an entity's latest value. At every snapshot, the blocks' latest strips joined must be the
+    # whole thinned path so far (what the one re-logged strip drew), while a snapshot re-logs only the newest
+    # blocks (the recording grows with the run, not with its square); a restart's new path hides the old one.
+    monkeypatch.setattr(rerun_view, "PATH_BLOCK_POINTS", 7)
+    path = rerun_view._Path()
+    drawn: dict[int, list] = {}  # entity block -> its latest strip, as the viewer holds it
+    kept: list = []
+    tail = None
+    rng = random.Random(1)
+    x = y = 0.0
+    snapshots = logged_points = 0
+    for step in range(3000):
+        if step == 1700:  # a firmware restart
+            path.clear()
+            kept, tail = [], None
+        x, y = x + rng.uniform(-0.002, 0.006), y + rng.uniform(-0.004, 0.004)
+        path.add(x, y)
+        if not kept or math.dist(kept[-1], (x, y)) >= rerun_view.PATH_SPACING_M:  # the thinning, restated
+            kept, tail = [*kept, (x, y)], None
+        else:
+            tail = (x, y)
+        if step % 10 == 0 or step == 1700:
+            snapshots += 1
+            for index, strips in path.changed():
+                drawn[index] = strips[0]
+                logged_points += len(strips[0])
+            for index in path.take_stale():
+                del drawn[index]
+            blocks = [drawn[i] for i in sorted(drawn)]
+            joined = blocks[0] + [point for block in blocks[1:] for point in block[1:]]
+            assert joined == [(px, py, 0.0) for px, py in kept + ([tail] if tail else [])], step
+    assert len(drawn) > 20  # the path went over many blocks
+    assert logged_points <= snapshots * (2 * 7 + 2)  # never more than the newest two blocks a snapshot
