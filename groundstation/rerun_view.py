@@ -369,24 +369,78 @@ def log_run_arrays(rec: rr.RecordingStream, array: np.ndarray, columns: tuple[st
     logger = SampleLogger(rec, robot_id="run")
     every = max(1, round(PATH_SNAPSHOT_S / period_s))
     previous_mode = None
-    for i in range(len(array)):
-        t_s = ticks[i] * period_s
-        logger._ref.add(col["x_r_m"][i], col["y_r_m"][i])
-        logger._actual.add(col["x_m"][i], col["y_m"][i])
-        mode = int(col["mode"][i])
-        if mode != previous_mode:
-            rec.set_time(tm.RERUN_TIMELINE, duration=t_s)
-            text = f"**controller** {tm.CONTROLLER_STATES.get(mode, mode)}"
-            rec.log(tm.ENTITY_STATE_SUMMARY, rr.TextDocument(text, media_type="text/markdown"))
-            logger._text(t_s, f"controller {tm.CONTROLLER_STATES.get(mode, mode)} at tick {ticks[i]}")
-            previous_mode = mode
-        if i % every == 0 or i == len(array) - 1:
-            rec.set_time(tm.RERUN_TIMELINE, duration=t_s)
-            x, y, theta = col["x_m"][i], col["y_m"][i], col["theta_rad"][i]
-            rec.log(tm.ENTITY_ROBOT, rr.LineStrips3D(robot_outline(x, y, theta), colors=_ROBOT_COLOR))
-            rec.log(tm.ENTITY_REFERENCE_ROBOT, rr.Points3D([[col["x_r_m"][i], col["y_r_m"][i], 0.0]], colors=_REF_COLOR,
-                                                              radii=0.02))  # fmt: skip
-            logger._snapshot()
+    # The map's snapshots are gathered and sent as columns (an rr.log each costs ~0.5 ms), a few hundred at a
+    # time: a long run's strips are not all held at once.
+    snapshots = _MapSnapshots(rec)
+    last = len(array) - 1
+    for start in range(0, len(array), _ROWS_AT_A_TIME):  # as Python lists (fast to index), a part at a time
+        part = slice(start, start + _ROWS_AT_A_TIME)
+        x_r, y_r, x, y, theta = (col[name][part].tolist() for name in ("x_r_m", "y_r_m", "x_m", "y_m", "theta_rad"))
+        tick_of, mode_of = ticks[part].tolist(), col["mode"][part].astype(np.int64).tolist()
+        for j, tick in enumerate(tick_of):
+            i = start + j
+            t_s = tick * period_s
+            logger._ref.add(x_r[j], y_r[j])
+            logger._actual.add(x[j], y[j])
+            mode = mode_of[j]
+            if mode != previous_mode:
+                rec.set_time(tm.RERUN_TIMELINE, duration=t_s)
+                text = f"**controller** {tm.CONTROLLER_STATES.get(mode, mode)}"
+                rec.log(tm.ENTITY_STATE_SUMMARY, rr.TextDocument(text, media_type="text/markdown"))
+                logger._text(t_s, f"controller {tm.CONTROLLER_STATES.get(mode, mode)} at tick {tick}")
+                previous_mode = mode
+            if i % every == 0 or i == last:
+                snapshots.add(t_s, robot_outline(x[j], y[j], theta[j]), (x_r[j], y_r[j]), logger)
+    snapshots.send()
+
+
+_ROWS_AT_A_TIME = 65_536
+
+
+class _MapSnapshots:
+    """The map's snapshots of a run's arrays (robot, reference point, the paths' changed blocks), sent as
+    columns every :data:`BATCH` snapshots: the same rows as the live view's one rr.log each, for a fraction of
+    the cost."""
+
+    BATCH = 200
+
+    def __init__(self, rec: rr.RecordingStream) -> None:
+        self.rec = rec
+        self._times: list[float] = []
+        self._outlines: list[list] = []
+        self._references: list[list[float]] = []
+        self._blocks: dict[str, tuple[list, list, list, tuple]] = {}  # entity -> times, strips, counts, colour
+
+    def add(self, t_s: float, outline: list, reference: tuple[float, float], logger: SampleLogger) -> None:
+        self._times.append(t_s)
+        self._outlines.append(outline)
+        self._references.append([reference[0], reference[1], 0.0])
+        for entity, path, color in ((tm.ENTITY_REFERENCE_PATH, logger._ref, _REF_COLOR),
+                                    (tm.ENTITY_ACTUAL_PATH, logger._actual, _ACTUAL_COLOR)):  # fmt: skip
+            for index, strips in path.changed():
+                times_s, all_strips, counts, _ = self._blocks.setdefault(f"{entity}/{index}", ([], [], [], color))
+                times_s.append(t_s)
+                all_strips += strips
+                counts.append(len(strips))
+        if len(self._times) >= self.BATCH:
+            self.send()
+
+    def send(self) -> None:
+        if not self._times:
+            return
+        at = rr.TimeColumn(tm.RERUN_TIMELINE, duration=self._times)
+        strips = [strip for outline in self._outlines for strip in outline]
+        robot = rr.LineStrips3D.columns(strips=strips, colors=[_ROBOT_COLOR] * len(strips))
+        self.rec.send_columns(tm.ENTITY_ROBOT, indexes=[at], columns=robot.partition([len(o) for o in self._outlines]))
+        n = len(self._references)
+        points = rr.Points3D.columns(positions=self._references, colors=[_REF_COLOR] * n, radii=[0.02] * n)
+        self.rec.send_columns(tm.ENTITY_REFERENCE_ROBOT, indexes=[at], columns=points)
+        for entity, (times_s, all_strips, counts, color) in self._blocks.items():
+            n = len(all_strips)
+            columns = rr.LineStrips3D.columns(strips=all_strips, colors=[color] * n, radii=[0.005] * n)
+            self.rec.send_columns(entity, indexes=[rr.TimeColumn(tm.RERUN_TIMELINE, duration=times_s)],
+                                  columns=columns.partition(counts))  # fmt: skip
+        self._times, self._outlines, self._references, self._blocks = [], [], [], {}
 
 
 def write_run_rrd(path, array: np.ndarray, columns: tuple[str, ...], period_s: float, name: str) -> None:
