@@ -6,6 +6,7 @@ import math
 import random
 from collections import Counter
 
+import numpy as np
 import rerun as rr
 from rerun.chunk import RrdReader
 
@@ -70,6 +71,19 @@ def test_a_runs_arrays_make_an_rrd_with_the_live_entity_paths(tmp_path):
     for entity in ("map/reference_path", "map/actual_path", "map/robot", "state/summary", "state/log"):
         assert rows[entity] > 0, entity
     assert len(RrdReader(path).blueprints()) == 1
+    # The map's snapshots (sent as columns): every PATH_SNAPSHOT_S and the last tick, at the reference's place.
+    every = round(rerun_view.PATH_SNAPSHOT_S / 0.001)
+    snapshot_rows = [*range(0, 1500, every), 1499]
+    assert rows["map/robot"] == rows["map/reference_pose"] == len(snapshot_rows)
+    col = {name: run.telemetry[:, i] for i, name in enumerate(wmr_records.TELEMETRY_COLUMNS)}
+    logged = sorted(
+        (row["sim_time"].total_seconds(), *row["Points3D:positions"][0])
+        for chunk in RrdReader(path).stream().collect().stream()
+        if chunk.entity_path.lstrip("/") == "map/reference_pose"
+        for row in chunk.to_record_batch().select(["sim_time", "Points3D:positions"]).to_pylist()
+    )
+    expected = [(col["tick"][i] * 0.001, col["x_r_m"][i], col["y_r_m"][i], 0.0) for i in snapshot_rows]
+    assert np.allclose(np.array(logged), np.array(expected), atol=1e-6)  # positions are float32 in Rerun
     assert wmr_records.TELEMETRY_COLUMNS[0] == "tick"
 
 
