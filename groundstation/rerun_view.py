@@ -137,11 +137,6 @@ class _Path:
         self._drawn = 0  # blocks logged so far (entities PATH/0 ... PATH/_drawn-1 exist)
         self._stale: list[int] = []  # blocks of a path cleared by a restart, still on the entity tree
 
-    @property
-    def points(self) -> list[tuple[float, float]]:
-        """Every point kept, oldest first (each block's first point is the one before's last)."""
-        return [point for i, block in enumerate(self.blocks) for point in (block if i == 0 else block[1:])]
-
     def add(self, x: float, y: float) -> None:
         if not (math.isfinite(x) and math.isfinite(y)):
             return
@@ -397,10 +392,19 @@ def log_run_arrays(rec: rr.RecordingStream, array: np.ndarray, columns: tuple[st
 _ROWS_AT_A_TIME = 65_536
 
 
+def _send_strips(rec, entity: str, times: rr.TimeColumn, strips: list, counts: list[int], color, radius) -> None:
+    """Line strips at many times in one call: ``counts[k]`` of ``strips`` at ``times``' k-th time, each in
+    ``color`` (and ``radius``; None: the viewer's default), as that many rr.log calls would draw them."""
+    n = len(strips)
+    radii = {} if radius is None else {"radii": [radius] * n}
+    columns = rr.LineStrips3D.columns(strips=strips, colors=[color] * n, **radii)
+    rec.send_columns(entity, indexes=[times], columns=columns.partition(counts))
+
+
 class _MapSnapshots:
     """The map's snapshots of a run's arrays (robot, reference point, the paths' changed blocks), sent as
-    columns every :data:`BATCH` snapshots: the same rows as the live view's one rr.log each, for a fraction of
-    the cost."""
+    columns every :data:`BATCH` snapshots: the strips and points the live view logs with an rr.log each (the
+    colour and radius given per strip instead of once), for a fraction of the cost."""
 
     BATCH = 200
 
@@ -430,16 +434,13 @@ class _MapSnapshots:
             return
         at = rr.TimeColumn(tm.RERUN_TIMELINE, duration=self._times)
         strips = [strip for outline in self._outlines for strip in outline]
-        robot = rr.LineStrips3D.columns(strips=strips, colors=[_ROBOT_COLOR] * len(strips))
-        self.rec.send_columns(tm.ENTITY_ROBOT, indexes=[at], columns=robot.partition([len(o) for o in self._outlines]))
+        _send_strips(self.rec, tm.ENTITY_ROBOT, at, strips, [len(o) for o in self._outlines], _ROBOT_COLOR, None)
         n = len(self._references)
         points = rr.Points3D.columns(positions=self._references, colors=[_REF_COLOR] * n, radii=[0.02] * n)
         self.rec.send_columns(tm.ENTITY_REFERENCE_ROBOT, indexes=[at], columns=points)
         for entity, (times_s, all_strips, counts, color) in self._blocks.items():
-            n = len(all_strips)
-            columns = rr.LineStrips3D.columns(strips=all_strips, colors=[color] * n, radii=[0.005] * n)
-            self.rec.send_columns(entity, indexes=[rr.TimeColumn(tm.RERUN_TIMELINE, duration=times_s)],
-                                  columns=columns.partition(counts))  # fmt: skip
+            at = rr.TimeColumn(tm.RERUN_TIMELINE, duration=times_s)
+            _send_strips(self.rec, entity, at, all_strips, counts, color, 0.005)
         self._times, self._outlines, self._references, self._blocks = [], [], [], {}
 
 
@@ -627,11 +628,10 @@ class StepperArrayLog:
                 rec.log(tm.ENTITY_SIDE_TERRAIN, rr.LineStrips3D(terrain_strips(*terrain), colors=_TERRAIN_COLOR,
                                                                  radii=0.004))  # fmt: skip
                 self._terrain = terrain
-            if state != self._state:
-                text = stepper_state_text(*state[:4], *terrain)
-                rec.log(tm.ENTITY_STATE_SUMMARY, rr.TextDocument(text, media_type="text/markdown"))
-                self._logger._text(t_s, f"tick {ticks[i]}: " + text.replace("**", "").replace("\n\n", ", "))
-                self._state = state
+            text = stepper_state_text(*state[:4], *terrain)
+            rec.log(tm.ENTITY_STATE_SUMMARY, rr.TextDocument(text, media_type="text/markdown"))
+            self._logger._text(t_s, f"tick {ticks[i]}: " + text.replace("**", "").replace("\n\n", ", "))
+            self._state = state
         if snapshots:
             self._log_side_views(col, ticks[snapshots], snapshots)
         self._rows_done += len(rows)
@@ -647,13 +647,8 @@ class StepperArrayLog:
             wheels += row_wheels
             link_counts.append(len(row_links))
             wheel_counts.append(len(row_wheels))
-        for entity, strips, counts, color, radius in (
-            (tm.ENTITY_SIDE_ROBOT, links, link_counts, _ROBOT_COLOR, 0.006),
-            (tm.ENTITY_SIDE_WHEELS, wheels, wheel_counts, _WHEEL_COLOR, 0.004),
-        ):
-            n = len(strips)
-            columns = rr.LineStrips3D.columns(strips=strips, colors=[color] * n, radii=[radius] * n)
-            self.rec.send_columns(entity, indexes=[times], columns=columns.partition(counts))
+        _send_strips(self.rec, tm.ENTITY_SIDE_ROBOT, times, links, link_counts, _ROBOT_COLOR, 0.006)
+        _send_strips(self.rec, tm.ENTITY_SIDE_WHEELS, times, wheels, wheel_counts, _WHEEL_COLOR, 0.004)
 
     def _rows_to_visit(self, col: dict[str, np.ndarray], final: int) -> np.ndarray:
         """The rows that can log anything beyond the series: the side view's snapshots, and every row whose
