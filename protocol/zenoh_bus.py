@@ -76,11 +76,13 @@ LOCKSTEP_RECEIVE_SPIN_S = 0.0005
 
 
 def lockstep_receive_spin_s() -> float:
-    """How long a lockstep process polls before it blocks: :data:`LOCKSTEP_RECEIVE_SPIN_S` when it runs on a CPU
-    of its own (the lockstep launchers pin the plant and the firmware so, vsbot/child_process.py), else 0. The
-    polling was measured pinned; sharing CPUs with the other process, it would only take turns from it."""
-    own_cpu = hasattr(os, "sched_getaffinity") and len(os.sched_getaffinity(0)) == 1
-    return LOCKSTEP_RECEIVE_SPIN_S if own_cpu else 0.0
+    """How long a lockstep process (the plant, and the firmware once the plant's ticks say lockstep) polls
+    before it blocks: :data:`LOCKSTEP_RECEIVE_SPIN_S`, pinned to a CPU or not. Measured 2026-12-17, the wmr
+    paper case as two unpinned processes with one-thread zenoh runtimes (vsbot/child_process.py), three runs
+    each in turn: 2.91-2.99x real time without polling, 3.13-3.24x with it on an idle machine; beside one busy
+    process 1.96-2.10x and 1.90x (the poll yields the CPU between looks, so it mostly takes turns with the
+    other process; real-time runs, which wait most of each period, never poll)."""
+    return LOCKSTEP_RECEIVE_SPIN_S
 
 
 class _Waker:
@@ -212,10 +214,10 @@ class ZenohBus(BusABC):
         """Before blocking, ``recv`` polls for a frame for up to ``seconds`` (0: it blocks at once), giving
         the CPU away between polls (``sched_yield``: zenoh's own threads deliver the frame).
 
-        For the lockstep processes (vsbot plant and firmware, which pin each to a CPU of its own): what one
-        waits for is the other's answer, a tick's computing away (~0.1 ms), and a frame picked up while still
-        running saves the wake-up of a blocked thread on every hop, two a tick. It costs that CPU while
-        waiting, so real-time runs, which wait most of each period, do not use it.
+        For the lockstep processes (vsbot plant and firmware): what one waits for is the other's answer, a
+        tick's computing away (~0.1 ms), and a frame picked up while still running saves the wake-up of a
+        blocked thread on every hop, two a tick. It costs a CPU while waiting, so real-time runs, which wait
+        most of each period, do not use it.
         """
         if not (math.isfinite(seconds) and seconds >= 0):
             raise ValueError(f"receive spin must be a finite number of seconds >= 0, not {seconds!r}")

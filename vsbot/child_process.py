@@ -1,4 +1,4 @@
-"""Children that end with their parent, each on a CPU of its own.
+"""Children that end with their parent; lockstep pairs with one-thread zenoh runtimes, pinned if asked.
 
 ``vsbot up``, ``vsbot paper --processes`` and the benches start the plant and the firmware as processes; if
 the parent dies without stopping them (SIGKILL, a crash, a closed terminal), a real-time plant would go on
@@ -8,19 +8,21 @@ The parent passes its pid in the environment (:func:`popen`); the child, at star
 Linux kernel for a SIGTERM when that parent dies (prctl PR_SET_PDEATHSIG), which the plant and the firmware
 handle as Ctrl-C: they stop and write their records. Elsewhere (not Linux) nothing changes.
 
-**A pair on two CPUs.** In lockstep the launchers start the plant on one CPU and the firmware on another
-(:func:`pair_cpus`: the first two this process may use, the next two for ``vsbot up --instance 1`` and so on,
-round the CPUs there are; none with fewer than two, or with ``VSBOT_NO_PIN`` set): the
-child pins itself, and so every thread it starts, at start (:func:`pin_from_parent`, ``VSBOT_CPU``), and
-runs zenoh's runtimes on one worker thread each (``ZENOH_RUNTIME``, unless set). In lockstep the two take
-turns, so each has a CPU to itself; the likely reason it is faster: a frame's hand-over from zenoh's
-receiving thread to the Python thread then stays on one CPU instead of crossing to the other (an
-inter-processor wake-up, dear in a VM).
-Measured (the wmr paper case as two processes over zenoh, 8 s of it, 8 runs each, pinned and unpinned
-alternating, 2-core machine): 2.81x real time unpinned (``VSBOT_NO_PIN=1``), 3.10x pinned, medians; in an
-earlier round pinned alone gave +3 % and one-thread runtimes alone +0-5 %, both together +14 %. Real-time
-runs are not pinned: there it gained nothing (`vsbot demo`, one run each: 1.9-2.0 % deadline misses pinned
-against 1.2-2.1 % unpinned), and a pinned process cannot move away from whatever else runs on its CPU.
+**Lockstep pairs.** In lockstep the launchers (``vsbot up``, ``vsbot paper --processes``, ``vsbot bench
+loop``) start the plant and the firmware with zenoh's runtimes on one worker thread each
+(``ZENOH_RUNTIME``, unless set; :func:`popen` ``lockstep``): the two take turns, so more threads only add
+hand-overs. They are left to the scheduler. Pinning each to a CPU of its own (:func:`pair_cpus`: the first
+two this process may use, the next two for ``vsbot up --instance 1`` and so on, round the CPUs there are)
+is asked for with ``--pin`` or ``VSBOT_PIN=1``; the child pins itself, and so every thread it starts, at
+start (:func:`pin_from_parent`, ``VSBOT_CPU``). It used to be the default, and it is not any more because
+a pinned process cannot move away from whatever else runs on its CPU. Measured 2026-12-17, the wmr paper
+case as two processes (``wmr_run.run_processes``, three runs of each in turn, the lockstep polling of
+protocol.zenoh_bus on in both):
+- machine otherwise idle: pinned 3.00-3.17x real time, unpinned 3.13-3.24x;
+- with one busy process beside them (``python3 -c "while True: pass"``, as another test, build or session
+  is, here, most of the time): pinned 0.44x, unpinned 1.90x.
+Real-time runs were never pinned (`vsbot demo`, one run each: 1.9-2.0 % deadline misses pinned against
+1.2-2.1 % unpinned).
 """
 
 from __future__ import annotations
@@ -33,23 +35,25 @@ import sys
 
 PARENT_PID_ENV = "VSBOT_PARENT_PID"
 CPU_ENV = "VSBOT_CPU"  # the CPU a child pins itself to
-NO_PIN_ENV = "VSBOT_NO_PIN"  # set (to anything but ""): launchers leave their children unpinned
+PIN_ENV = "VSBOT_PIN"  # set (to anything but ""): launchers pin a lockstep pair as ``--pin`` does
 _PR_SET_PDEATHSIG = 1  # linux/prctl.h
 # zenoh's runtimes with one worker thread each, as its ZENOH_RUNTIME environment variable spells it (read
-# when zenoh first uses a runtime): what a pinned child runs with, unless the variable is set already.
-ONE_CPU_ZENOH_RUNTIMES = (
+# when zenoh first uses a runtime): what a lockstep or pinned child runs with, unless the variable is set.
+ONE_THREAD_ZENOH_RUNTIMES = (
     "(rx: (worker_threads: 1), tx: (worker_threads: 1), app: (worker_threads: 1), "
     "acc: (worker_threads: 1), net: (worker_threads: 1))"
 )
 
 
-def popen(args: list[str], *, cpu: int | None = None, **kwargs) -> subprocess.Popen:
-    """subprocess.Popen for a ``vsbot`` child that is to end with this process (and to run on ``cpu``)."""
+def popen(args: list[str], *, cpu: int | None = None, lockstep: bool = False, **kwargs) -> subprocess.Popen:
+    """subprocess.Popen for a ``vsbot`` child that is to end with this process (and to run on ``cpu``);
+    ``lockstep``: one half of a lockstep pair (zenoh's runtimes on one thread each)."""
     env = dict(kwargs.pop("env", None) or os.environ)
     env[PARENT_PID_ENV] = str(os.getpid())
     if cpu is not None:
         env[CPU_ENV] = str(cpu)
-        env.setdefault("ZENOH_RUNTIME", ONE_CPU_ZENOH_RUNTIMES)
+    if cpu is not None or lockstep:
+        env.setdefault("ZENOH_RUNTIME", ONE_THREAD_ZENOH_RUNTIMES)
     return subprocess.Popen(args, env=env, **kwargs)
 
 
@@ -58,12 +62,12 @@ def usable_cpus() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
-def pair_cpus(pin: bool = True, instance: int = 0) -> tuple[int, int] | tuple[None, None]:
-    """The CPUs for a (plant, firmware) pair: of those this process may run on, the first two, or for robot
-    ``instance`` N (``vsbot up --instance N``) the pair 2N, 2N + 1 round them, so that several robots spread
-    over a larger machine; (None, None) with fewer than two, off Linux, with ``VSBOT_NO_PIN`` set, or ``pin``
-    False (``vsbot up --no-pin``)."""
-    if not pin or os.environ.get(NO_PIN_ENV) or not hasattr(os, "sched_getaffinity"):
+def pair_cpus(pin: bool = False, instance: int = 0) -> tuple[int, int] | tuple[None, None]:
+    """The CPUs to pin a (plant, firmware) pair to, when ``pin`` (``vsbot up --pin``) or ``VSBOT_PIN`` asks:
+    of those this process may run on, the first two, or for robot ``instance`` N (``vsbot up --instance N``)
+    the pair 2N, 2N + 1 round them, so that several robots spread over a larger machine; else, with fewer
+    than two, or off Linux, (None, None): unpinned."""
+    if not (pin or os.environ.get(PIN_ENV)) or not hasattr(os, "sched_getaffinity"):
         return None, None
     cpus = sorted(os.sched_getaffinity(0))
     if len(cpus) < 2:
@@ -83,7 +87,7 @@ def pin_from_parent() -> None:
         os.sched_setaffinity(0, {int(cpu)})
     except (ValueError, OSError):  # not a CPU this process may use (e.g. a cgroup changed): run unpinned
         return
-    os.environ.setdefault("ZENOH_RUNTIME", ONE_CPU_ZENOH_RUNTIMES)
+    os.environ.setdefault("ZENOH_RUNTIME", ONE_THREAD_ZENOH_RUNTIMES)
 
 
 def end_with_parent() -> None:

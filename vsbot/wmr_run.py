@@ -128,11 +128,13 @@ def run_processes(
     common = ["--vehicle", "wmr", "--scenario", scenario, "--case", case.name, "--bus", bus, "--channel", channel]
     common += ["--seed", str(case.seed), "--ticks", str(ticks), "--out", str(out_dir)]
     command = [sys.executable, "-m", "vsbot"]
-    plant_cpu, firmware_cpu = child_process.pair_cpus()
+    plant_cpu, firmware_cpu = child_process.pair_cpus()  # unpinned unless VSBOT_PIN asks
     pipes = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True}
     start = time.perf_counter()
-    firmware = child_process.popen([*command, "firmware", *common, "--no-mavlink"], cpu=firmware_cpu, **pipes)
-    plant = child_process.popen([*command, "plant", "--lockstep", *common], cpu=plant_cpu, **pipes)
+    firmware = child_process.popen(
+        [*command, "firmware", *common, "--no-mavlink"], cpu=firmware_cpu, lockstep=True, **pipes
+    )
+    plant = child_process.popen([*command, "plant", "--lockstep", *common], cpu=plant_cpu, lockstep=True, **pipes)
     try:
         _, plant_err = plant.communicate(timeout=600)
         _, firmware_err = firmware.communicate(timeout=60)

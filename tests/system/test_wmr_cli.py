@@ -18,7 +18,7 @@ from protocol.codec import FrameDecoder
 from protocol.dbc import dbc_sha256
 from tests.conftest import run_vsbot
 from tests.system.stack import free_port, stop_process
-from vsbot.child_process import ONE_CPU_ZENOH_RUNTIMES
+from vsbot.child_process import ONE_THREAD_ZENOH_RUNTIMES
 
 DECODER = FrameDecoder()
 
@@ -272,18 +272,19 @@ def _cpu_list(text: str) -> set[int]:
     not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs to pin to"
 )
 @pytest.mark.parametrize(
-    "no_pin", ["", "VSBOT_NO_PIN", "--no-pin", "--realtime"], ids=["lockstep", "VSBOT_NO_PIN", "--no-pin", "realtime"]
+    "how", ["", "VSBOT_PIN", "--pin", "--realtime"], ids=["lockstep", "VSBOT_PIN", "--pin", "realtime"]
 )
-def test_vsbot_up_runs_plant_and_firmware_each_on_a_cpu_of_its_own(tmp_path, monkeypatch, no_pin) -> None:
-    # In lockstep the two take turns; on a CPU each, with zenoh's runtimes on one thread each, a frame's
-    # hand-over between threads stays on one CPU (vsbot/child_process.py: 2.8x -> 3.1x real time). Real-time
-    # runs, and lockstep ones when asked, are left to the scheduler.
-    if no_pin == "VSBOT_NO_PIN":
-        monkeypatch.setenv("VSBOT_NO_PIN", "1")
+def test_vsbot_up_leaves_plant_and_firmware_to_the_scheduler_unless_asked_to_pin(tmp_path, monkeypatch, how) -> None:
+    # A lockstep pair takes turns; zenoh's runtimes on one thread each keep a frame's hand-over short, and the
+    # scheduler may move either away from whatever else runs (pinned, beside one busy process, it ran 4x
+    # slower: vsbot/child_process.py). Pinned, each is on a CPU of its own. Real time is never pinned.
+    if how == "VSBOT_PIN":
+        monkeypatch.setenv("VSBOT_PIN", "1")
     else:
-        monkeypatch.delenv("VSBOT_NO_PIN", raising=False)
+        monkeypatch.delenv("VSBOT_PIN", raising=False)
     monkeypatch.delenv("ZENOH_RUNTIME", raising=False)
-    up = _up_paper(tmp_path, *([no_pin] if no_pin.startswith("--") else []))
+    pinned, lockstep = how in ("VSBOT_PIN", "--pin"), how != "--realtime"
+    up = _up_paper(tmp_path, *([how] if how.startswith("--") else []))
     try:
         roles: dict[str, int] = {}
         deadline = time.monotonic() + 30
@@ -297,12 +298,12 @@ def test_vsbot_up_runs_plant_and_firmware_each_on_a_cpu_of_its_own(tmp_path, mon
         threads = {role: _cpus_of_threads(pid) for role, pid in roles.items()}
         every_cpu = {frozenset(os.sched_getaffinity(0))}
         plant_cpus, firmware_cpus = (set(threads[role].values()) for role in ("plant", "firmware"))
-        if no_pin:
-            assert plant_cpus == firmware_cpus == every_cpu, threads
-        else:
+        if pinned:
             assert len(plant_cpus) == len(firmware_cpus) == 1 and plant_cpus != firmware_cpus, threads
-            for pid in roles.values():  # and zenoh's runtimes one thread each (as the child's environment says)
-                environ = Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
-                assert f"ZENOH_RUNTIME={ONE_CPU_ZENOH_RUNTIMES}".encode() in environ
+        else:
+            assert plant_cpus == firmware_cpus == every_cpu, threads
+        for pid in roles.values():  # zenoh's runtimes one thread each in lockstep (as the child's environment says)
+            environ = Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
+            assert (f"ZENOH_RUNTIME={ONE_THREAD_ZENOH_RUNTIMES}".encode() in environ) == lockstep
     finally:
         stop_process(up)

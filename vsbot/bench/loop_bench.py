@@ -5,9 +5,10 @@
   --bus lockstep``). ``rtf_inprocess_virtual_bus`` is the same run over python-can's ``virtual`` bus, as
   ``vsbot paper`` runs by default (its locked queues and copies cost about a quarter of a tick).
 - ``rtf_two_process``: the same as two OS processes (``vsbot plant`` and ``vsbot firmware``) over the
-  default bus, each on its own zenoh endpoint on a free loopback port, each pinned to a CPU of its own as
-  every lockstep launch is (``two_process_cpus``; null with ``VSBOT_NO_PIN=1`` or fewer than two CPUs), and
-  polling the bus before blocking as lockstep processes do (protocol.zenoh_bus.LOCKSTEP_RECEIVE_SPIN_S).
+  default bus, each on its own zenoh endpoint on a free loopback port, launched as every lockstep pair is:
+  zenoh's runtimes on one thread each, polling the bus before blocking
+  (protocol.zenoh_bus.LOCKSTEP_RECEIVE_SPIN_S), left to the scheduler unless ``VSBOT_PIN=1`` pins each to a
+  CPU of its own (``two_process_cpus``: those CPUs, or null).
 - ``control_step_p50_us`` / ``p99_us``: the firmware's control step alone (estimator, reference, VSC),
   timed by the firmware's shell around the pure core, over the in-process runs.
 - ``tick_breakdown_us``: where an in-process tick goes (means over a separate, instrumented run): the
@@ -112,7 +113,7 @@ def run_loop_bench(repeat: int = 3, progress: Callable[[str], None] = lambda _st
         "statistic": "median over repeats",
         "runs": {"rtf_inprocess": inprocess, "rtf_inprocess_virtual_bus": on_virtual, "rtf_two_process": two_process},
         "two_process_note": "wall time of the plant's loop, tick 0 to the end (process start-up excluded)",
-        # the CPUs the plant and the firmware were pinned to (vsbot/child_process.py), or null: not pinned
+        # the CPUs the plant and the firmware were pinned to (VSBOT_PIN=1; vsbot/child_process.py), or null
         "two_process_cpus": list(cpus) if None not in (cpus := child_process.pair_cpus()) else None,
         "tick_breakdown_us": breakdown,
         "rtf_ceiling_compute": wmr_cases.PERIOD_S * 1e6 / compute_us,

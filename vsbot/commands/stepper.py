@@ -398,10 +398,13 @@ def cmd_stepper_up(args: argparse.Namespace) -> int:
     command = [sys.executable, "-m", "vsbot"]
     started = time.monotonic()
     firmware_args = [*common, "--traverse", traverse, "--out", str(run_dir), *_mavlink_forward(args)]
-    pin = not args.realtime and not getattr(args, "no_pin", False)  # lockstep only, as vsbot up --vehicle wmr
+    pin = not args.realtime and getattr(args, "pin", False)  # asked for, lockstep only, as vsbot up --vehicle wmr
     plant_cpu, firmware_cpu = child_process.pair_cpus(pin, instance=getattr(args, "instance", 0) or 0)
-    firmware = child_process.popen([*command, "firmware", *firmware_args], cpu=firmware_cpu)
-    plant = child_process.popen([*command, "plant", mode, *common, "--out", str(run_dir)], cpu=plant_cpu)
+    lockstep = not args.realtime
+    firmware = child_process.popen([*command, "firmware", *firmware_args], cpu=firmware_cpu, lockstep=lockstep)
+    plant = child_process.popen(
+        [*command, "plant", mode, *common, "--out", str(run_dir)], cpu=plant_cpu, lockstep=lockstep
+    )
     try:
         firmware_code = firmware.wait(timeout=MAX_UP_S)
     except KeyboardInterrupt:

@@ -446,13 +446,16 @@ def start_stack(args: argparse.Namespace, case: wmr_cases.WmrCase, run_dir: Path
     if getattr(args, "waypoints", None):
         common += ["--waypoints", args.waypoints]
     command = [sys.executable, "-m", "vsbot"]
-    # Pinned in lockstep only: there the pair takes turns and each gains a CPU to itself; in real time the
-    # scheduler may balance them against whatever else runs (vsbot/child_process.py).
-    pin = not realtime and not getattr(args, "no_pin", False)
+    # Pinned only when asked, and in lockstep only (vsbot/child_process.py: a pinned process cannot move away
+    # from whatever else runs on its CPU); a lockstep pair's zenoh runtimes run on one thread each.
+    pin = not realtime and getattr(args, "pin", False)
     plant_cpu, firmware_cpu = child_process.pair_cpus(pin, instance=getattr(args, "instance", 0) or 0)
-    firmware = child_process.popen([*command, "firmware", *common, *_mavlink_forward(args)], cpu=firmware_cpu)
+    lockstep = not realtime
+    firmware = child_process.popen(
+        [*command, "firmware", *common, *_mavlink_forward(args)], cpu=firmware_cpu, lockstep=lockstep
+    )
     mode = "--realtime" if realtime else "--lockstep"
-    plant = child_process.popen([*command, "plant", mode, *common], cpu=plant_cpu)
+    plant = child_process.popen([*command, "plant", mode, *common], cpu=plant_cpu, lockstep=lockstep)
     return plant, firmware
 
 
@@ -712,10 +715,11 @@ def register(commands) -> None:
     up.add_argument("--bus", default=DEFAULT_BUS_SPEC, metavar="SPEC", help=f"CAN bus: {SPEC_HELP}")
     up.add_argument("--runs", type=Path, default=RUNS_DIR, metavar="DIR", help="where run folders go (default runs/)")
     up.add_argument(
-        "--no-pin", action="store_true",
-        help="lockstep: leave plant and firmware to the scheduler (default: each pinned to a CPU of its own when "
-        "there are two or more, 10-14 %% faster as measured here; real time is never pinned; VSBOT_NO_PIN=1 does "
-        "the same for every launcher)",
+        "--pin", action="store_true",
+        help="lockstep: pin plant and firmware each to a CPU of its own (with two or more; default: left to the "
+        "scheduler). Measured here: about as fast on an idle machine, 4x slower when one other busy process "
+        "shares it, as a pinned process cannot move away; real time is never pinned; VSBOT_PIN=1 does the "
+        "same for every launcher",
     )  # fmt: skip
     up_timing = up.add_mutually_exclusive_group()
     up_timing.add_argument("--lockstep", action="store_true", help="deterministic, as fast as it goes (default)")
