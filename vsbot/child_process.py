@@ -18,7 +18,8 @@ start (:func:`pin_from_parent`, ``VSBOT_CPU``). It used to be the default, and i
 a pinned process cannot move away from whatever else runs on its CPU. Measured 2026-12-17, the wmr paper
 case as two processes (``wmr_run.run_processes``, three runs of each in turn, the lockstep polling of
 protocol.zenoh_bus on in both):
-- machine otherwise idle: pinned 3.00-3.17x real time, unpinned 3.13-3.24x;
+- nothing else of ours running (the other sessions' load about 2.5): pinned 3.00-3.17x real time, unpinned
+  3.13-3.24x;
 - with one busy process beside them (``python3 -c "while True: pass"``, as another test, build or session
   is, here, most of the time): pinned 0.44x, unpinned 1.90x.
 Real-time runs were never pinned (`vsbot demo`, one run each: 1.9-2.0 % deadline misses pinned against
