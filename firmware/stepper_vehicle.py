@@ -58,6 +58,7 @@ class StepperVehicle:
         self._events: list[VehicleEvent] = []
         self._events_seen = 0
         self._last_mode: Mode = HOLD
+        self._bias_ready = False  # as the last HEARTBEAT said it (MAV_STATE_CALIBRATING until learnt)
         self._home = (0.0, 0.0)
         self._last_x: tuple[int, float] | None = None
         self._mission: list = []
@@ -120,6 +121,7 @@ class StepperVehicle:
             mission_seq=self._mission_seq,
             mission_total=len(self._mission),
             mission_state=self._mission_state,
+            calibrating=not ctl.gyro_bias_ready(node.state),
         )
 
     # -- requests ------------------------------------------------------------------------------------
@@ -229,9 +231,12 @@ class StepperVehicle:
             self._events.append(VehicleEvent("item_reached", seq=self._mission_seq))
             self._events.append(VehicleEvent("mission_current", seq=self._mission_seq))
         mode = self.mode()
-        if mode is not self._last_mode:
-            self._last_mode = mode
-            self._events.append(VehicleEvent("mode"))
+        bias_ready = ctl.gyro_bias_ready(self.node.state)
+        if bias_ready and not self._bias_ready:
+            self._events.append(VehicleEvent("text", "stepper: gyro bias learnt, ready to traverse", MAV_SEVERITY_INFO))
+        if mode is not self._last_mode or bias_ready != self._bias_ready:
+            self._last_mode, self._bias_ready = mode, bias_ready
+            self._events.append(VehicleEvent("mode"))  # a HEARTBEAT now (its mode or MAV_STATE changed)
         out, self._events = self._events, []
         return out
 

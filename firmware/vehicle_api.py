@@ -54,6 +54,7 @@ class VehicleStatus(NamedTuple):
     mission_state: int  # MISSION_STATE_*
     target_x_m: float | None = None  # the waypoint the robot drives to now, if any
     target_y_m: float | None = None
+    calibrating: bool = False  # the gyro's bias is still being learnt (the standstill after boot)
 
 
 @dataclass(frozen=True)
@@ -61,8 +62,9 @@ class VehicleEvent:
     """Something the vehicle wants ground stations to know.
 
     ``kind``: ``"text"`` (a STATUSTEXT with ``severity``, MAV_SEVERITY), ``"item_reached"`` (``seq``),
-    ``"mission_current"`` (``seq``: the current item changed), ``"mode"`` (the mode changed: send a
-    HEARTBEAT now), ``"params"`` (the vehicle changed parameters itself: ``names``).
+    ``"mission_current"`` (``seq``: the current item changed), ``"mode"`` (the mode or the system
+    state, e.g. calibrating, changed: send a HEARTBEAT now), ``"params"`` (the vehicle changed parameters
+    itself: ``names``).
     """
 
     kind: str

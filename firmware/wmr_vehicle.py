@@ -112,7 +112,11 @@ class WmrVehicle:
         self, state: ControllerState, inputs: ControlInputs
     ) -> tuple[ControllerState, WheelCommand, Telemetry, tuple[str, ...]]:
         """One tick: the supervisor picks the reference, the tracker makes the command."""
+        was_calibrating = not self.bias_ready
         self._tick = self._last_tick = inputs.tick
+        if was_calibrating and self.bias_ready:
+            self._events.append(VehicleEvent("mode"))  # a HEARTBEAT now: no longer MAV_STATE_CALIBRATING
+            self._events.append(VehicleEvent("text", "Gyro bias learnt: ready to arm", sv.SEVERITY_INFO))
         self._sensors_ok = not inputs.sensor_fault
         if inputs.sensor_fault and self.sup.armed and not self._failsafe:
             self._enter_failsafe()  # disarmed, a fault only fails the pre-arm check until frames return
@@ -159,8 +163,12 @@ class WmrVehicle:
     def _context(self) -> sv.TickContext:
         t = self._last
         v, w = (t.v_mps, t.w_radps) if t is not None else (0.0, 0.0)
-        bias_ready = self._tick * self.dt_s >= self.config.start_delay_s
-        return sv.TickContext(self._tick, self._pose(), v, w, self._sensors_ok, bias_ready, self.dt_s)
+        return sv.TickContext(self._tick, self._pose(), v, w, self._sensors_ok, self.bias_ready, self.dt_s)
+
+    @property
+    def bias_ready(self) -> bool:
+        """The estimator has had the standstill after boot to learn the gyro's bias."""
+        return self._tick * self.dt_s >= self.config.start_delay_s
 
     def _queue(self, events: Sequence[sv.Event]) -> None:
         for event in events:
@@ -221,6 +229,7 @@ class WmrVehicle:
             mission_state=sup.mission_state if total else MISSION_STATE_NO_MISSION,
             target_x_m=None if target is None else target[0],
             target_y_m=None if target is None else target[1],
+            calibrating=not self.bias_ready,
         )
 
     def arm(self, force: bool) -> str | None:

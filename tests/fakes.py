@@ -30,6 +30,7 @@ class FakeVehicle(VehicleApi):
         self.armed = False
         self.failsafe = False
         self.sensors_ok = True
+        self.calibrating = False
         self.x_m, self.y_m, self.theta_rad = 3.0, 4.0, 0.5
         self.v_mps, self.w_radps = 0.25, 0.1
         self.tau_l_nm, self.tau_r_nm, self.torque_limit_nm = -5.0, 10.0, 10.0
@@ -74,6 +75,7 @@ class FakeVehicle(VehicleApi):
             mission_state=MISSION_STATE_NOT_STARTED if total else MISSION_STATE_NO_MISSION,
             target_x_m=self.x_m + 3.0,
             target_y_m=self.y_m + 4.0,
+            calibrating=self.calibrating,
         )
 
     def arm(self, force: bool) -> str | None:

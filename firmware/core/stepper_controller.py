@@ -144,6 +144,11 @@ def step_height_refusal(height_m: float, model: StepperParams = NOMINAL, detecte
     )
 
 
+def gyro_bias_ready(state: StepperControllerState, attitude_params: att.AttitudeParams = ATTITUDE) -> bool:
+    """The attitude estimate has learnt the gyro's bias (a window of standstill on four wheels)."""
+    return state.started and att.bias_learnt(state.attitude, attitude_params)
+
+
 def traverse_refusal(
     state: StepperControllerState,
     request: TraverseRequest,
@@ -165,7 +170,7 @@ def traverse_refusal(
         refusal = step_height_refusal(height, model)
         if refusal is not None:
             return refusal
-    if not state.started or not att.bias_learnt(state.attitude, attitude_params):
+    if not gyro_bias_ready(state, attitude_params):
         seconds = attitude_params.bias_window_ticks / 1000.0
         return f"gyro bias not learnt yet: let the robot stand still on four wheels for {seconds:g} s"
     return None

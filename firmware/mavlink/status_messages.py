@@ -100,6 +100,8 @@ class StatusMessages:
             system_status = M.MAV_STATE_CRITICAL
         elif s.armed:
             system_status = M.MAV_STATE_ACTIVE
+        elif s.calibrating:
+            system_status = M.MAV_STATE_CALIBRATING  # "not ready" in QGC until the gyro's bias is learnt
         else:
             system_status = M.MAV_STATE_STANDBY
         return self._mav.heartbeat_encode(
@@ -110,8 +112,10 @@ class StatusMessages:
         present = SENSORS | M.MAV_SYS_STATUS_PREARM_CHECK
         health = M.MAV_SYS_STATUS_GEOFENCE  # no fence, so never breached (MAVProxy checks the health bit)
         if s.sensors_ok:
-            health |= SENSORS
-        if s.sensors_ok and not s.failsafe and s.mode.allows_arming:
+            health |= (SENSORS & ~M.MAV_SYS_STATUS_SENSOR_3D_GYRO) if s.calibrating else SENSORS
+        # Ready for its task: the wmr refuses to arm while calibrating; the stepper arms, but refuses a
+        # traverse until the bias is learnt.
+        if s.sensors_ok and not s.failsafe and not s.calibrating and s.mode.allows_arming:
             health |= M.MAV_SYS_STATUS_PREARM_CHECK
         stats = self._link_stats()
         errors = min(getattr(stats, "bad_packets", 0), 0xFFFF)

@@ -316,6 +316,23 @@ def test_status_streams(stack: Stack) -> None:
     assert not unhealthy.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK
 
 
+def test_calibrating_says_so_in_heartbeat_and_sys_status_until_the_vehicle_says_it_is_done(stack: Stack) -> None:
+    stack.vehicle.calibrating = True
+    recv_type(stack.gcs, "HEARTBEAT", timeout_s=2.5, system_status=M.MAV_STATE_CALIBRATING)
+    status = recv_type(stack.gcs, "SYS_STATUS", timeout_s=2.5)
+    while status.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK:  # built before the change
+        status = recv_type(stack.gcs, "SYS_STATUS", timeout_s=2.5)
+    health = status.onboard_control_sensors_health
+    assert not health & M.MAV_SYS_STATUS_SENSOR_3D_GYRO and health & (2 | 4 | 32) == 2 | 4 | 32  # accel, mag, gps
+    assert status.onboard_control_sensors_present & M.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    stack.vehicle.armed = True  # armed beats calibrating (the stepper arms before its bias is learnt)
+    stack.vehicle.events = [VehicleEvent("mode")]
+    recv_type(stack.gcs, "HEARTBEAT", timeout_s=0.5, system_status=M.MAV_STATE_ACTIVE)
+    stack.vehicle.armed, stack.vehicle.calibrating = False, False
+    stack.vehicle.events = [VehicleEvent("mode")]  # what the vehicles send when the bias is learnt
+    recv_type(stack.gcs, "HEARTBEAT", timeout_s=0.5, system_status=M.MAV_STATE_STANDBY)
+
+
 def test_message_interval_set_get_and_disable(stack: Stack) -> None:
     stack.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_GPS_RAW_INT, 50000)  # 20 Hz
     assert stack.ack(M.MAV_CMD_SET_MESSAGE_INTERVAL).result == M.MAV_RESULT_ACCEPTED

@@ -15,6 +15,7 @@ from firmware.core import stepper_controller as ctl
 from firmware.core.stepper_modes import StepperMode
 from firmware.core.stepper_traverse import TraversePhase
 from firmware.stepper_node import StepperFirmwareNode
+from firmware.stepper_vehicle import StepperVehicle
 from plant_sim.stepper_model import DEFAULT_TERRAIN
 from plant_sim.stepper_plant import StepperPlant, StepperPlantConfig
 from protocol.codec import Codec, FrameEncoder
@@ -64,6 +65,26 @@ def test_a_traverse_before_the_gyro_bias_is_learnt_is_refused_with_the_reason() 
     _, firmware, _, refusals = _run(400, requests={300: ctl.TraverseRequest(FACE_AHEAD_M)})
     assert refusals[300] is not None and "gyro bias not learnt" in refusals[300]
     assert firmware.state.traverse is None and firmware.mode is StepperMode.FOUR_WHEEL
+
+
+def test_the_vehicle_reports_calibrating_until_the_bias_is_learnt_then_one_heartbeat_and_text() -> None:
+    plant, firmware = StepperPlant(StepperPlantConfig(seed=0)), StepperFirmwareNode()
+    vehicle = StepperVehicle(firmware)
+    seen: list[tuple[int, bool, list[str]]] = []  # (tick, calibrating, the events' kinds)
+
+    def between(tick: int) -> None:
+        events = vehicle.drain_events()
+        seen.append((tick, vehicle.status().calibrating, [e.kind for e in events]))
+        if any(e.kind == "text" for e in events):
+            assert [e.text for e in events if e.kind == "text"] == ["stepper: gyro bias learnt, ready to traverse"]
+
+    run_lockstep(plant, firmware, BIAS_LEARNT_TICK, between_ticks=between)
+    flips = [tick for (tick, now, _), (_, before, _) in zip(seen[1:], seen[:-1], strict=True) if now != before]
+    assert len(flips) == 1 and seen[0][1], "calibrating from boot, then ready once"
+    ready_at = flips[0]
+    assert ctl.gyro_bias_ready(firmware.state)
+    assert [kinds for tick, _, kinds in seen if kinds] == [["text", "mode"]]
+    assert next(tick for tick, _, kinds in seen if kinds) == ready_at
 
 
 @pytest.mark.slow

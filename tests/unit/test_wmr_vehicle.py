@@ -53,6 +53,24 @@ def test_unchanged_float32_values_keep_a_scenarios_exact_gains():
     assert v.config is config
 
 
+def test_calibrating_until_the_standstill_after_boot_then_one_heartbeat_and_text():
+    v, node = vehicle()
+    start_ticks = round(v.config.start_delay_s / DT)
+    events = []
+    for k in range(start_ticks):
+        tick(v, node, k)
+        events += v.drain_events()
+        assert v.status().calibrating, k
+    assert v.arm(force=False) is not None and "gyro bias" in v.arm(force=False)
+    assert events == []
+    for k in range(start_ticks, start_ticks + 100):
+        tick(v, node, k)
+        events += v.drain_events()
+        assert not v.status().calibrating, k
+    assert [e.kind for e in events] == ["mode", "text"] and "bias learnt" in events[1].text
+    assert v.arm(force=False) is None
+
+
 def test_sensor_loss_while_disarmed_does_not_latch():
     v, node = vehicle()
     for k in range(600):
