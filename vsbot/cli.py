@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import signal
 import sys
 from collections.abc import Callable, Sequence
 
@@ -314,9 +315,22 @@ def _user_errors() -> tuple[type[Exception], ...]:
     return tuple(errors)
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised as Ctrl-C's KeyboardInterrupt: what handles that (a launcher stopping its processes and
+    finishing its run folder, ``finally`` blocks removing temporary files) handles this too."""
+
+
+def _raise_terminated(_signum, _frame) -> None:
+    raise Terminated
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     end_with_parent()  # a child of vsbot up (or another vsbot) stops when that parent dies
     pin_from_parent()  # and runs on the CPU that parent gave it, before any thread starts
+    # After end_with_parent, whose own SIGTERM (the parent gone already) should just end the process. The plant
+    # and firmware processes and the ground station's live commands install their own handlers (a stop flag
+    # their loops poll).
+    signal.signal(signal.SIGTERM, _raise_terminated)
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser(argv[0] if argv else None)
     args = parser.parse_args(argv)
@@ -325,6 +339,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except _user_errors() as error:
         print(f"vsbot: error: {error}", file=sys.stderr)
         return EXIT_USAGE
+    except Terminated:
+        print("vsbot: terminated", file=sys.stderr)
+        return 143  # 128 + SIGTERM
     except KeyboardInterrupt:
         print("vsbot: interrupted", file=sys.stderr)
         return 130

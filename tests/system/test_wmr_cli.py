@@ -151,7 +151,10 @@ def test_paper_gives_the_same_records_for_any_jobs(tmp_path) -> None:
 
 
 @pytest.mark.slow
-def test_up_without_a_scenario_serves_ground_stations_until_ctrl_c(tmp_path) -> None:
+@pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_up_without_a_scenario_serves_ground_stations_until_ctrl_c_or_sigterm(tmp_path, stop_signal) -> None:
+    """SIGTERM (systemd, docker stop, timeout) stops it as Ctrl-C does: both processes write their records and
+    the run folder is finished, with no half-written file left."""
     tcp_port, udp_port, zenoh_port = free_port(), free_port(socket.SOCK_DGRAM), free_port()
     up = subprocess.Popen(
         [sys.executable, "-m", "vsbot", "up", "--vehicle", "wmr", "--runs", str(tmp_path / "runs"),
@@ -169,7 +172,7 @@ def test_up_without_a_scenario_serves_ground_stations_until_ctrl_c(tmp_path) -> 
             time.sleep(0.5)
         assert status is not None and status.returncode == 0, status.stderr
         assert json.loads(status.stdout)["mode"] == "Hold"
-        up.send_signal(signal.SIGINT)
+        up.send_signal(stop_signal)
         output, _ = up.communicate(timeout=60)
     finally:
         if up.poll() is None:
@@ -179,8 +182,11 @@ def test_up_without_a_scenario_serves_ground_stations_until_ctrl_c(tmp_path) -> 
     assert f"tcp server 127.0.0.1:{tcp_port}" in output, "the ports are printed at start"
     assert "vsbot up: stopped" in output
     (run_dir,) = list((tmp_path / "runs").iterdir())
-    assert json.loads((run_dir / "run.json").read_text())["result"] == "stopped"
+    manifest = json.loads((run_dir / "run.json").read_text())
+    assert manifest["result"] == "stopped" and manifest["duration_s"] > 0 and manifest["can_log"] == "can.blf"
     assert (run_dir / "can.blf").is_file() and (run_dir / "mavlink.tlog").is_file()
+    assert {"telemetry.npz", "truth.npz", "firmware.json", "plant.json"} <= {p.name for p in run_dir.iterdir()}
+    assert not [p.name for p in run_dir.iterdir() if ".tmp" in p.name]
 
 
 def _children(pid: int) -> list[int]:

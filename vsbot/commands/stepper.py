@@ -384,7 +384,7 @@ def cmd_stepper_up(args: argparse.Namespace) -> int:
     """``vsbot up --vehicle stepper``: plant and firmware as two processes, the firmware passing the step."""
     import subprocess
 
-    from vsbot.commands.wmr import _mavlink_forward, new_run_dir, stop_stack
+    from vsbot.commands.wmr import _mavlink_forward, finish_run, new_run_dir, stop_stack
 
     traverse = args.traverse or _default_traverse()
     parse_traverse(traverse)  # refused here, before anything starts
@@ -409,7 +409,8 @@ def cmd_stepper_up(args: argparse.Namespace) -> int:
         firmware_code = firmware.wait(timeout=MAX_UP_S)
     except KeyboardInterrupt:
         stop_stack((firmware, plant))
-        print("vsbot up: stopped", flush=True)
+        finish_run(run_dir, started, "stopped")
+        print(f"vsbot up: stopped; records in {run_dir}", flush=True)
         return 130
     except subprocess.TimeoutExpired:
         firmware_code = None
@@ -432,10 +433,7 @@ def cmd_stepper_up(args: argparse.Namespace) -> int:
         "plant_exit": plant_code,
     }
     run_folder.write_json(run_dir / run_folder.METRICS, summary)
-    log = run_folder.find_can_log(run_dir)
-    run_folder.write_manifest(
-        run_dir, duration_s=round(time.monotonic() - started, 3), result=result, can_log=log.name if log else None
-    )
+    finish_run(run_dir, started, result)
     print(json.dumps(summary, indent=2), flush=True)
     if result != "on top":
         why = f"SAFE: {fw['safe_reason']}" if fw.get("safe_reason") else fw.get("phase")
