@@ -344,48 +344,59 @@ class SampleLogger:
 # -- a run's arrays (offline: vsbot paper, run folders) -----------------------------------------------------
 
 
-def log_run_arrays(rec: rr.RecordingStream, array: np.ndarray, columns: tuple[str, ...], period_s: float) -> None:
-    """Log a run's per-tick telemetry array (columns as vsbot.wmr_records.TELEMETRY_COLUMNS) to ``rec``.
+def log_run_arrays(
+    rec: rr.RecordingStream, blocks: np.ndarray | Iterable[np.ndarray], columns: tuple[str, ...], period_s: float
+) -> None:
+    """Log a run's per-tick telemetry (columns as vsbot.wmr_records.TELEMETRY_COLUMNS) to ``rec``: an array,
+    or its rows a block at a time (a long run's file read in parts: vsbot.wmr_records.read_blocks).
 
-    The time series go in as columns (one call per entity); the map gets the robot every
-    :data:`PATH_SNAPSHOT_S` and the paths so far with it, as the live view logs them.
+    The time series go in as columns (one call per entity and block); the map gets the robot every
+    :data:`PATH_SNAPSHOT_S` and the paths so far with it, as the live view logs them, and at the last row.
     """
-    if len(array) == 0:
-        return
-    col = {name: array[:, i] for i, name in enumerate(columns)}
-    ticks = col["tick"].astype(np.int64)
-    times = rr.TimeColumn(tm.RERUN_TIMELINE, duration=ticks * period_s)
-    for name in ("x_ec_m", "y_ec_m", "theta_ec_rad", "v_e_mps", "w_e_radps", "s1", "s2", "tau_r_nm", "tau_l_nm",
-                 "beta_rad", "v_mps", "w_radps"):  # fmt: skip
-        rec.send_columns(tm.SERIES_ENTITIES[name], indexes=[times], columns=rr.Scalars.columns(scalars=col[name]))
-    rec.send_columns(tm.ENTITY_CONTROLLER_STATE, indexes=[times], columns=rr.Scalars.columns(scalars=col["mode"]))
-    rec.log(tm.ENTITY_MAP, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)  # ENU: x east, y north
-    log_series_styles(rec)
+    every: int = max(1, round(PATH_SNAPSHOT_S / period_s))
     logger = SampleLogger(rec, robot_id="run")
-    every = max(1, round(PATH_SNAPSHOT_S / period_s))
-    previous_mode = None
     # The map's snapshots are gathered and sent as columns (an rr.log each costs ~0.5 ms), a few hundred at a
     # time: a long run's strips are not all held at once.
     snapshots = _MapSnapshots(rec)
-    last = len(array) - 1
-    for start in range(0, len(array), _ROWS_AT_A_TIME):  # as Python lists (fast to index), a part at a time
-        part = slice(start, start + _ROWS_AT_A_TIME)
-        x_r, y_r, x, y, theta = (col[name][part].tolist() for name in ("x_r_m", "y_r_m", "x_m", "y_m", "theta_rad"))
-        tick_of, mode_of = ticks[part].tolist(), col["mode"][part].astype(np.int64).tolist()
-        for j, tick in enumerate(tick_of):
-            i = start + j
-            t_s = tick * period_s
-            logger._ref.add(x_r[j], y_r[j])
-            logger._actual.add(x[j], y[j])
-            mode = mode_of[j]
-            if mode != previous_mode:
-                rec.set_time(tm.RERUN_TIMELINE, duration=t_s)
-                text = f"**controller** {tm.CONTROLLER_STATES.get(mode, mode)}"
-                rec.log(tm.ENTITY_STATE_SUMMARY, rr.TextDocument(text, media_type="text/markdown"))
-                logger._text(t_s, f"controller {tm.CONTROLLER_STATES.get(mode, mode)} at tick {tick}")
-                previous_mode = mode
-            if i % every == 0 or i == last:
-                snapshots.add(t_s, robot_outline(x[j], y[j], theta[j]), (x_r[j], y_r[j]), logger)
+    previous_mode = None
+    row = 0  # rows logged before this block
+    last: tuple | None = None  # the last row seen and whether it had its snapshot
+    for block in [blocks] if isinstance(blocks, np.ndarray) else blocks:
+        if len(block) == 0:
+            continue
+        if row == 0:
+            rec.log(tm.ENTITY_MAP, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)  # ENU: x east, y north
+            log_series_styles(rec)
+        col = {name: block[:, i] for i, name in enumerate(columns)}
+        ticks = col["tick"].astype(np.int64)
+        times = rr.TimeColumn(tm.RERUN_TIMELINE, duration=ticks * period_s)
+        for name in ("x_ec_m", "y_ec_m", "theta_ec_rad", "v_e_mps", "w_e_radps", "s1", "s2", "tau_r_nm",
+                     "tau_l_nm", "beta_rad", "v_mps", "w_radps"):  # fmt: skip
+            rec.send_columns(tm.SERIES_ENTITIES[name], indexes=[times], columns=rr.Scalars.columns(scalars=col[name]))
+        rec.send_columns(tm.ENTITY_CONTROLLER_STATE, indexes=[times], columns=rr.Scalars.columns(scalars=col["mode"]))
+        for start in range(0, len(block), _ROWS_AT_A_TIME):  # as Python lists (fast to index), a part at a time
+            part = slice(start, start + _ROWS_AT_A_TIME)
+            x_r, y_r, x, y, theta = (col[n][part].tolist() for n in ("x_r_m", "y_r_m", "x_m", "y_m", "theta_rad"))
+            tick_of, mode_of = ticks[part].tolist(), col["mode"][part].astype(np.int64).tolist()
+            for j, tick in enumerate(tick_of):
+                t_s = tick * period_s
+                logger._ref.add(x_r[j], y_r[j])
+                logger._actual.add(x[j], y[j])
+                mode = mode_of[j]
+                if mode != previous_mode:
+                    rec.set_time(tm.RERUN_TIMELINE, duration=t_s)
+                    text = f"**controller** {tm.CONTROLLER_STATES.get(mode, mode)}"
+                    rec.log(tm.ENTITY_STATE_SUMMARY, rr.TextDocument(text, media_type="text/markdown"))
+                    logger._text(t_s, f"controller {tm.CONTROLLER_STATES.get(mode, mode)} at tick {tick}")
+                    previous_mode = mode
+                snapshot = row % every == 0
+                if snapshot:
+                    snapshots.add(t_s, robot_outline(x[j], y[j], theta[j]), (x_r[j], y_r[j]), logger)
+                last = (t_s, x[j], y[j], theta[j], x_r[j], y_r[j], snapshot)
+                row += 1
+    if last is not None and not last[-1]:  # the last row's snapshot: nothing was added since it was seen
+        t_s, x, y, theta, x_r, y_r, _ = last
+        snapshots.add(t_s, robot_outline(x, y, theta), (x_r, y_r), logger)
     snapshots.send()
 
 
@@ -444,12 +455,15 @@ class _MapSnapshots:
         self._times, self._outlines, self._references, self._blocks = [], [], [], {}
 
 
-def write_run_rrd(path, array: np.ndarray, columns: tuple[str, ...], period_s: float, name: str) -> None:
-    """A ``.rrd`` of a run's telemetry array with the live view's entity paths and blueprint."""
+def write_run_rrd(
+    path, blocks: np.ndarray | Iterable[np.ndarray], columns: tuple[str, ...], period_s: float, name: str
+) -> None:
+    """A ``.rrd`` of a run's telemetry (an array or its blocks, as :func:`log_run_arrays` takes them) with
+    the live view's entity paths and blueprint."""
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=name)
     rec.save(str(path), default_blueprint=blueprint())
     rec.send_recording_name(name)
-    log_run_arrays(rec, array, columns, period_s)
+    log_run_arrays(rec, blocks, columns, period_s)
     rec.flush()
     rec.disconnect()
 

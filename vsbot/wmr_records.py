@@ -8,6 +8,7 @@ the ground truth (what the robot really did), not from the firmware's estimate.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -107,14 +108,81 @@ def true_errors(truth: np.ndarray, telemetry: np.ndarray) -> dict[str, np.ndarra
 
 def metrics(truth: np.ndarray, telemetry: np.ndarray) -> dict:
     """The tracking figures `vsbot paper --json` reports (SI units)."""
-    e = true_errors(truth, telemetry)
-    names = ("x_ec_m", "y_ec_m", "theta_ec_rad", "v_e_mps", "w_e_radps")
-    if len(e["tick"]) == 0:
+    return metrics_of_blocks([(truth, telemetry)])
+
+
+def metrics_of_files(truth_path: Path, telemetry_path: Path) -> dict:
+    """:func:`metrics` of the run folder's truth.npz and telemetry.npz, read a block of rows at a time (an
+    hour of a run is 0.7 GB of telemetry and 0.3 GB of truth); the same figures as of the arrays."""
+    return metrics_of_blocks(joined_blocks(read_blocks(truth_path), read_blocks(telemetry_path)))
+
+
+def read_blocks(path: Path, rows_at_a_time: int = npz_stream.ROWS_AT_A_TIME) -> Iterator[np.ndarray]:
+    """The rows of a records file (:func:`save`) a block at a time."""
+    _, blocks = npz_stream.read_rows(path, "data", rows_at_a_time)
+    return blocks
+
+
+def joined_blocks(
+    truth_blocks: Iterable[np.ndarray], telemetry_blocks: Iterable[np.ndarray]
+) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """(truth, telemetry) blocks that hold every tick both have, each tick in one pair; both sides in tick
+    order, as the processes record them (ValueError otherwise)."""
+    truth_iter = iter(truth_blocks)
+    pending = np.empty((0, len(TRUTH_COLUMNS)))
+    truth_done = False
+    last_tick = -math.inf
+    for tel in telemetry_blocks:
+        if len(tel) == 0:
+            continue
+        ticks = tel[:, 0]
+        if ticks[0] <= last_tick or (len(ticks) > 1 and not (np.diff(ticks) > 0).all()):
+            raise ValueError("the telemetry's rows are not in tick order")
+        last_tick = ticks[-1]
+        while not truth_done and (len(pending) == 0 or pending[-1, 0] < last_tick):
+            block = next(truth_iter, None)
+            if block is None:
+                truth_done = True
+            elif len(block):
+                if len(pending) and block[0, 0] <= pending[-1, 0]:
+                    raise ValueError("the truth's rows are not in tick order")
+                pending = np.concatenate([pending, block]) if len(pending) else block
+        upto = int(np.searchsorted(pending[:, 0], last_tick, side="right"))
+        yield pending[:upto], tel
+        pending = pending[upto:]
+
+
+_PEAK_NAMES = ("x_ec_m", "y_ec_m", "theta_ec_rad", "v_e_mps", "w_e_radps")
+_RMS_NAMES = _PEAK_NAMES[:3]
+
+
+def metrics_of_blocks(blocks: Iterable[tuple[np.ndarray, np.ndarray]]) -> dict:
+    """:func:`metrics` over (truth, telemetry) blocks as :func:`joined_blocks` makes them. Each block's sums
+    are exact (math.fsum), so the figures agree to the last bit or two wherever the blocks split."""
+    peak = dict.fromkeys(_PEAK_NAMES, 0.0)
+    squares: dict[str, list[float]] = {n: [] for n in _RMS_NAMES}
+    variation: list[float] = []
+    previous_tau: tuple[float, float] | None = None
+    count, finite = 0, True
+    for truth, telemetry in blocks:
+        e = true_errors(truth, telemetry)
+        n = len(e["tick"])
+        if n == 0:
+            continue
+        count += n
+        finite = finite and all(bool(np.isfinite(e[name]).all()) for name in _PEAK_NAMES)
+        for name in _PEAK_NAMES:
+            peak[name] = max(peak[name], float(np.abs(e[name]).max()))
+        for name in _RMS_NAMES:
+            squares[name].append(math.fsum((e[name] ** 2).tolist()))
+        tau_r, tau_l = e["tau_r_nm"], e["tau_l_nm"]
+        if previous_tau is not None:
+            variation += [abs(tau_r[0] - previous_tau[0]), abs(tau_l[0] - previous_tau[1])]
+        variation += [math.fsum(np.abs(np.diff(tau_r)).tolist()), math.fsum(np.abs(np.diff(tau_l)).tolist())]
+        previous_tau = (float(tau_r[-1]), float(tau_l[-1]))
+    if count == 0:
         return {"diverged": True, "ticks": 0}
-    finite = all(np.isfinite(e[n]).all() for n in names)
-    peak = {n: float(np.abs(e[n]).max()) for n in names}
-    rms = {n: float(np.sqrt(np.mean(e[n] ** 2))) for n in names[:3]}
-    torque_tv = float(np.abs(np.diff(e["tau_r_nm"])).sum() + np.abs(np.diff(e["tau_l_nm"])).sum())
+    rms = {name: math.sqrt(math.fsum(squares[name]) / count) for name in _RMS_NAMES}
     return {
         "max_abs_x_ec": peak["x_ec_m"],
         "max_abs_y_ec": peak["y_ec_m"],
@@ -124,7 +192,7 @@ def metrics(truth: np.ndarray, telemetry: np.ndarray) -> dict:
         "rms_x_ec": rms["x_ec_m"],
         "rms_y_ec": rms["y_ec_m"],
         "rms_theta_ec": rms["theta_ec_rad"],
-        "torque_tv": torque_tv,
+        "torque_tv": math.fsum(variation),
         "diverged": (not finite) or math.hypot(peak["x_ec_m"], peak["y_ec_m"]) > DIVERGED_POSITION_M,
-        "ticks": len(e["tick"]),
+        "ticks": count,
     }

@@ -4,7 +4,7 @@ rerun's own reader: every stepper entity path has rows, the blueprint is in it; 
 
 from __future__ import annotations
 
-from collections import Counter, defaultdict
+from collections import Counter
 
 import pytest
 from rerun.chunk import RrdReader
@@ -16,6 +16,7 @@ from groundstation import rerun_view
 from plant_sim.stepper_model import DEFAULT_TERRAIN
 from plant_sim.stepper_plant import StepperPlant, StepperPlantConfig
 from protocol import telemetry as tm
+from tests.rrd_rows import logged_rows
 from vsbot.wmr_lockstep import run_lockstep
 
 FACE_AHEAD_M = DEFAULT_TERRAIN.step_x_m - 0.15 - 0.10
@@ -29,20 +30,6 @@ def rows_per_entity(path) -> Counter:
         if not chunk.is_static:  # the series' static styles are not rows of the stream
             rows[chunk.entity_path.lstrip("/")] += chunk.num_rows
     return rows
-
-
-def logged_rows(path) -> dict[str, list]:
-    """Every non-static row of the recording per entity path, as (sim time, components...) in time order: what
-    a viewer shows, without the row ids and log times that differ between two writes of the same run."""
-    rows: dict[str, list] = defaultdict(list)
-    for chunk in RrdReader(path).stream().collect().stream():
-        if chunk.is_static:
-            continue
-        batch = chunk.to_record_batch()
-        names = [n for n in batch.schema.names if n not in ("rerun.controls.RowId", "log_time")]
-        columns = [batch.column(n).to_pylist() for n in names]
-        rows[chunk.entity_path].extend(zip(*columns, strict=True))
-    return {entity: sorted(entity_rows, key=lambda row: row[0]) for entity, entity_rows in rows.items()}
 
 
 @pytest.fixture(scope="module")

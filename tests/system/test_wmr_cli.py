@@ -184,9 +184,14 @@ def test_up_without_a_scenario_serves_ground_stations_until_ctrl_c_or_sigterm(tm
     (run_dir,) = list((tmp_path / "runs").iterdir())
     manifest = json.loads((run_dir / "run.json").read_text())
     assert manifest["result"] == "stopped" and manifest["duration_s"] > 0 and manifest["can_log"] == "can.blf"
-    assert (run_dir / "can.blf").is_file() and (run_dir / "mavlink.tlog").is_file()
-    assert {"telemetry.npz", "truth.npz", "firmware.json", "plant.json"} <= {p.name for p in run_dir.iterdir()}
-    assert not [p.name for p in run_dir.iterdir() if ".tmp" in p.name]
+    files = sorted(p.name for p in run_dir.iterdir())
+    assert {"can.blf", "mavlink.tlog", "telemetry.npz", "truth.npz", "firmware.json", "plant.json"} <= set(files)
+    assert not [name for name in files if ".tmp" in name], (files, output)
+    # What a scenario run's folder has too: the tracking metrics and the recording, from the processes' records
+    assert "metrics.json" in files, (files, output)
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    assert metrics["scenario"] == "mavlink" and metrics["metrics"]["ticks"] > 0 and not metrics["metrics"]["diverged"]
+    assert (run_dir / "telemetry.rrd").stat().st_size > 0 and "max |x_ec|" in output
 
 
 def _children(pid: int) -> list[int]:

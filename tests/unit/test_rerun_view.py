@@ -12,6 +12,7 @@ from rerun.chunk import RrdReader
 
 from groundstation import rerun_view
 from protocol import telemetry as tm
+from tests.rrd_rows import logged_rows
 from vsbot import run_folder, wmr_cases, wmr_records, wmr_run
 
 SERIES = ("errors/posture/x_ec_m", "errors/posture/y_ec_m", "errors/posture/theta_ec_rad",
@@ -85,6 +86,23 @@ def test_a_runs_arrays_make_an_rrd_with_the_live_entity_paths(tmp_path):
     expected = [(col["tick"][i] * 0.001, col["x_r_m"][i], col["y_r_m"][i], 0.0) for i in snapshot_rows]
     assert np.allclose(np.array(logged), np.array(expected), atol=1e-6)  # positions are float32 in Rerun
     assert wmr_records.TELEMETRY_COLUMNS[0] == "tick"
+
+
+def test_a_runs_rrd_written_a_block_at_a_time_from_its_file_holds_the_rows_of_one_written_whole(tmp_path):
+    run = wmr_run.run_inprocess(wmr_cases.case("no_disturbance"), ticks=1500)
+    whole, blocked = tmp_path / "whole.rrd", tmp_path / "blocked.rrd"
+    columns = wmr_records.TELEMETRY_COLUMNS
+    rerun_view.write_run_rrd(whole, run.telemetry, columns, 0.001, "unit")
+    # As vsbot up writes it: telemetry.npz read back in blocks, here of 137 rows (across the map's snapshots
+    # every 100 ticks and the mode change), then a block list with empty blocks and a short last one.
+    wmr_records.save(tmp_path / "telemetry.npz", run.telemetry, columns)
+    rerun_view.write_run_rrd(blocked, wmr_records.read_blocks(tmp_path / "telemetry.npz", 137), columns, 0.001, "unit")
+    expected = logged_rows(whole)
+    assert logged_rows(blocked) == expected
+    blocks = [run.telemetry[:0], run.telemetry[:700], run.telemetry[700:1499], run.telemetry[:0], run.telemetry[1499:]]
+    rerun_view.write_run_rrd(blocked, iter(blocks), columns, 0.001, "unit")
+    assert logged_rows(blocked) == expected
+    assert len(expected["/map/robot"]) == 1500 // round(rerun_view.PATH_SNAPSHOT_S / 0.001) + 1  # and the last tick
 
 
 def test_a_long_path_is_logged_in_blocks_that_together_draw_the_path_so_far(monkeypatch):

@@ -4,22 +4,22 @@ Starts ``vsbot firmware`` and ``vsbot plant`` as processes (real time, like ``vs
 for the tracker's accuracy without deadline misses), then drives them
 with the ground station's own commands, each a ``vsbot gcs`` process over MAVLink: upload an example
 mission, arm (retried while the pre-arm checks still wait for the gyro bias), start, wait until the mission
-completes; then stops both processes and prints the tracking summary and the run folder.
+completes; then stops both processes, writes the run folder's metrics.json and telemetry.rrd, and prints the
+tracking summary and the run folder.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 from protocol.bus import DEFAULT_BUS_SPEC
-from vsbot import run_folder, wmr_cases, wmr_records, wmr_run
+from vsbot import run_folder, wmr_cases
 from vsbot.commands.errors import UserError
-from vsbot.commands.wmr import RUNS_DIR, finish_run, new_run_dir, start_stack, stop_stack
+from vsbot.commands.wmr import RUNS_DIR, finish_run, new_run_dir, start_stack, stop_stack, summarize_records
 
 MISSIONS_DIR = Path(__file__).resolve().parents[2] / "missions"
 ARM_RETRY_S = 10.0
@@ -88,13 +88,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
         finish_run(run_dir, started, result, mission=str(mission))
     if any(code not in (0, 130) for code in codes):
         raise UserError(f"demo: a process failed (plant exit {codes[0]}, firmware exit {codes[1]}); see {run_dir}")
-    truth = wmr_records.load(run_dir / "truth.npz")
-    telemetry = wmr_records.load(run_dir / "telemetry.npz")
-    metrics = wmr_records.metrics(truth, telemetry)
-    plant_stats = json.loads((run_dir / "plant.json").read_text())
-    summary = {"vehicle": "wmr", "scenario": "demo", "mission": str(mission), "wall_s": time.monotonic() - started}
-    summary |= {"metrics": metrics, "plant": plant_stats}
-    wmr_run.write_summary(run_dir / "metrics.json", summary)
+    summary = summarize_records(run_dir, {"scenario": "demo", "mission": str(mission)}, started)
+    metrics, plant_stats = summary["metrics"], summary["plant"]
     print(
         f"vsbot demo: done in {summary['wall_s']:.0f} s; tracking (robot against its reference): max |x_ec| "
         f"{metrics['max_abs_x_ec'] * 1e3:.2f} mm, |y_ec| {metrics['max_abs_y_ec'] * 1e3:.2f} mm, "

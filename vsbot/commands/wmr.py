@@ -484,6 +484,7 @@ def _serve(args: argparse.Namespace, case: wmr_cases.WmrCase) -> int:
         flush=True,
     )
     started = time.monotonic()
+    mode = "realtime" if realtime else "lockstep"
     plant, firmware = start_stack(args, case, run_dir, realtime=realtime)
     try:
         while plant.poll() is None and firmware.poll() is None:
@@ -494,9 +495,17 @@ def _serve(args: argparse.Namespace, case: wmr_cases.WmrCase) -> int:
     # The firmware first: when it fails (a MAVLink port taken) the plant then fails for want of it.
     exits = (("firmware", firmware_code), ("plant", plant_code))
     failed = [(name, code) for name, code in exits if code not in (0, 130)]
-    finish_run(run_dir, started, f"{failed[0][0]} exited with code {failed[0][1]}" if failed else "stopped")
     if failed:
+        finish_run(run_dir, started, f"{failed[0][0]} exited with code {failed[0][1]}")
         raise UserError(f"vsbot up: {failed[0][0]} exited with code {failed[0][1]}; see {run_dir}")
+    records = ("truth.npz", "telemetry.npz", "plant.json", "firmware.json")
+    if all((run_dir / name).is_file() for name in records):
+        ticks = json.loads((run_dir / "firmware.json").read_text()).get("ticks_handled", 0)
+        seconds = ticks * wmr_cases.PERIOD_S
+        print(f"vsbot up: stopped; writing metrics.json and telemetry.rrd ({seconds:.0f} s of telemetry)", flush=True)
+        summary = summarize_records(run_dir, {"scenario": "mavlink", "case": case.name, "mode": mode}, started)
+        print(f"vsbot up: tracking (robot against its reference) {_tracking_line(summary['metrics'])}", flush=True)
+    finish_run(run_dir, started, "stopped")
     print(f"vsbot up: stopped; records in {run_dir}", flush=True)
     return 0
 
@@ -536,30 +545,38 @@ def cmd_up(args: argparse.Namespace) -> int:
     if plant_code or firmware_code:
         finish_run(run_dir, start, f"failed (plant exit {plant_code}, firmware exit {firmware_code})")
         raise UserError(f"a process failed (plant exit {plant_code}, firmware exit {firmware_code}); see {run_dir}")
-    truth = wmr_records.load(run_dir / "truth.npz")
-    telemetry = wmr_records.load(run_dir / "telemetry.npz")
-    summary = {
-        "vehicle": "wmr",
-        "scenario": args.scenario,
-        "case": case.name,
-        "mode": mode[2:],
-        "wall_s": time.monotonic() - start,
-        "metrics": wmr_records.metrics(truth, telemetry),
-        "plant": json.loads((run_dir / "plant.json").read_text()),
-        "firmware": json.loads((run_dir / "firmware.json").read_text()),
-    }
-    wmr_run.write_summary(run_dir / "metrics.json", summary)
-    run_folder.write_rerun(run_dir, telemetry, name=run_dir.name)
+    summary = summarize_records(run_dir, {"scenario": args.scenario, "case": case.name, "mode": mode[2:]}, start)
     m = summary["metrics"]
     finish_run(run_dir, start, "diverged" if m["diverged"] else "ok")
     print(
-        f"vsbot up: done in {summary['wall_s']:.1f} s; max |x_ec| {m['max_abs_x_ec'] * 1e3:.3f} mm, "
-        f"|y_ec| {m['max_abs_y_ec'] * 1e3:.3f} mm, |theta_ec| {m['max_abs_theta_ec'] * 1e3:.3f} mrad; "
+        f"vsbot up: done in {summary['wall_s']:.1f} s; {_tracking_line(m)}; "
         f"deadline misses {summary['plant']['deadline_misses']}, "
         f"command timeouts {summary['plant']['command_timeouts']}"
     )
     print(f"vsbot up: records in {run_dir}")
     return 0
+
+
+def _tracking_line(m: dict) -> str:
+    return (
+        f"max |x_ec| {m['max_abs_x_ec'] * 1e3:.3f} mm, |y_ec| {m['max_abs_y_ec'] * 1e3:.3f} mm, "
+        f"|theta_ec| {m['max_abs_theta_ec'] * 1e3:.3f} mrad"
+    )
+
+
+def summarize_records(run_dir: Path, fields: dict, started_monotonic: float) -> dict:
+    """The run folder's metrics.json and telemetry.rrd from the processes' records, once both have stopped.
+
+    metrics.json: ``fields``, the wall time, the tracking metrics (truth.npz against telemetry.npz) and the
+    processes' statistics. Both files are read a block of rows at a time: an hour of a run is a gigabyte of
+    records, which this process need not hold at once."""
+    summary = {"vehicle": "wmr", **fields, "wall_s": time.monotonic() - started_monotonic}
+    summary["metrics"] = wmr_records.metrics_of_files(run_dir / "truth.npz", run_dir / "telemetry.npz")
+    summary["plant"] = json.loads((run_dir / "plant.json").read_text())
+    summary["firmware"] = json.loads((run_dir / "firmware.json").read_text())
+    wmr_run.write_summary(run_dir / "metrics.json", summary)
+    run_folder.write_rerun(run_dir, wmr_records.read_blocks(run_dir / "telemetry.npz"), name=run_dir.name)
+    return summary
 
 
 PAPER_KEYS = (
