@@ -213,8 +213,6 @@ class VehicleLink:
         )
 
     def _from_vehicle(self, msg) -> bool:
-        if msg.get_type() == "BAD_DATA":
-            return False
         if self.target_system is None:
             if msg.get_type() == "HEARTBEAT" and self._is_vehicle_heartbeat(msg):
                 self.target_system = msg.get_srcSystem()

@@ -9,8 +9,10 @@ at import time). The ground station needs only what is here, named as mavutil's 
   (a vehicle sending to 14550, as to QGroundControl);
 - ``udpout:HOST:PORT``: send there from a free local port, read the answers on it.
 
-Messages are parsed with ``robust_parsing``: bytes that are not a valid frame come back as BAD_DATA
-messages for the caller to skip, never as an exception.
+Frames are taken out of the bytes by the vehicle's own framer (protocol.mavlink_frames): bytes that are not
+a valid frame are counted in :attr:`MavlinkSocket.counts` and skipped, never an exception, and noise before a
+frame cannot swallow it (pymavlink's parser can). UDP datagrams are parsed one by one; a truncated frame
+at a datagram's end is dropped.
 """
 
 from __future__ import annotations
@@ -20,6 +22,8 @@ import socket
 from collections import deque
 
 from pymavlink.dialects.v20 import common as mavlink
+
+from protocol.mavlink_frames import Counts, take_frames
 
 SCHEMES = ("tcp", "udpin", "udp", "udpout")
 _TCP_SEND_TIMEOUT_S = 5.0  # a vehicle that stops reading: the send fails instead of blocking for ever
@@ -40,8 +44,9 @@ class MavlinkSocket:
         self._peer = peer  # where UDP datagrams go; None: listening, until the vehicle spoke
         self._learn_peer = peer is None
         self._inbox: deque = deque()
+        self._rxbuf = bytearray()
+        self.counts = Counts()  # what the framer skipped: bad packets, unknown messages, signing refusals
         self.mav = mavlink.MAVLink(self, srcSystem=source_system, srcComponent=source_component)
-        self.mav.robust_parsing = True
 
     def write(self, data: bytes) -> None:
         """pymavlink's MAVLink object sends through this (its ``file``)."""
@@ -52,7 +57,7 @@ class MavlinkSocket:
         # A listening UDP link that has heard nobody yet has nowhere to send (as with mavutil): dropped.
 
     def recv(self, timeout_s: float):
-        """The next parsed message (BAD_DATA included) within ``timeout_s``, or None.
+        """The next message within ``timeout_s``, or None.
 
         Raises ConnectionError when the vehicle closed a TCP connection, OSError when the socket failed.
         """
@@ -69,7 +74,11 @@ class MavlinkSocket:
             data, sender = self._sock.recvfrom(_RECV_BYTES)
             if self._learn_peer:
                 self._peer = sender
-        self._inbox.extend(self.mav.parse_buffer(data) or ())
+        self._rxbuf += data
+        self._inbox.extend(take_frames(self._rxbuf, self.mav, self.counts))
+        if not self._stream and self._rxbuf:  # a datagram carries whole frames: a tail is a truncated one
+            self.counts.bad_packets += 1
+            self._rxbuf.clear()
         return self._inbox.popleft() if self._inbox else None
 
     def close(self) -> None:

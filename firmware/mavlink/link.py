@@ -54,6 +54,7 @@ from firmware.mavlink.signing import (
     SigningConfig,
     is_secure_address,
 )
+from protocol.mavlink_frames import take_frames
 
 log = logging.getLogger(__name__)
 
@@ -63,8 +64,6 @@ UDP_PEER_TIMEOUT_S = 10.0
 TCP_TX_LIMIT_BYTES = 1 << 20  # a client that stops reading loses packets beyond this, the others do not
 _HOUSEKEEPING_PERIOD_S = 1.0
 _SELECT_TIMEOUT_S = 0.2
-_MARKER_V1, _MARKER_V2 = 0xFE, 0xFD
-_SIGNATURE_LEN = 13
 _TLOG_STAMP = struct.Struct(">Q")
 
 
@@ -588,59 +587,9 @@ class MavlinkLink:
     # --- parsing (I/O thread, under the lock) --------------------------------------------------------
 
     def _parse(self, conn: _Conn, data: bytes) -> None:
-        buf = conn.rxbuf
-        buf += data
-        n = len(buf)
-        i = 0
-        while i < n:
-            byte = buf[i]
-            if byte != _MARKER_V2 and byte != _MARKER_V1:
-                # Skip to the next start byte; a run of junk counts as one bad packet.
-                j2, j1 = buf.find(b"\xfd", i), buf.find(b"\xfe", i)
-                j = min(j for j in (j1, j2, n) if j >= 0)
-                self.stats.bad_packets += 1
-                i = j
-                continue
-            if n - i < 3:
-                break
-            length = buf[i + 1]
-            if byte == _MARKER_V2:
-                flags = buf[i + 2]
-                if flags & ~mavlink2.MAVLINK_IFLAG_SIGNED:
-                    self.stats.bad_packets += 1
-                    i += 1
-                    continue
-                total = 10 + length + 2 + (_SIGNATURE_LEN if flags & mavlink2.MAVLINK_IFLAG_SIGNED else 0)
-            else:
-                total = 6 + length + 2
-            if n - i < total:
-                break
-            msg_id = buf[i + 7] | buf[i + 8] << 8 | buf[i + 9] << 16 if byte == _MARKER_V2 else buf[i + 5]
-            if msg_id not in mavlink2.mavlink_map:
-                # Its CRC cannot be checked (no CRC extra), so it may be noise that looks like a header:
-                # never let it swallow the bytes after it.
-                self.stats.unknown_messages += 1
-                i += 1
-                continue
-            frame = buf[i : i + total]
-            try:
-                msg = conn.mav.decode(frame)
-            except mavlink2.MAVError as exc:
-                if "signature" in str(exc).lower():
-                    # A well-formed frame refused by signing policy: skip it whole.
-                    self.stats.signing_refused += 1
-                    i += total
-                else:
-                    self.stats.bad_packets += 1
-                    i += 1  # resynchronise on the next start byte, which may be inside this frame
-                continue
-            except Exception:  # pymavlink raises more than MAVError on hostile payloads; never die here
-                self.stats.bad_packets += 1
-                i += 1
-                continue
-            i += total
+        conn.rxbuf += data
+        for msg in take_frames(conn.rxbuf, conn.mav, self.stats):
             self._deliver(conn, msg)
-        del buf[:i]
 
     def _deliver(self, conn: _Conn, msg: mavlink2.MAVLink_message) -> None:
         self.stats.packets_in += 1

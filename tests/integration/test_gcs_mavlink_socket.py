@@ -30,12 +30,11 @@ def _heartbeat(custom_mode: int = 0) -> bytes:
 
 
 def _recv_real(link, timeout_s: float = 2.0):
-    """The next message that is not BAD_DATA."""
-    for _ in range(50):
-        msg = link.recv(timeout_s)
-        if msg is None or msg.get_type() != "BAD_DATA":
-            return msg
-    raise AssertionError("only BAD_DATA")
+    """The next message (skipped bytes never come back as messages)."""
+    msg = link.recv(timeout_s)
+    while msg is None and timeout_s > 0:  # a read may hold only part of a frame
+        msg, timeout_s = link.recv(0.1), timeout_s - 0.1
+    return msg
 
 
 @pytest.fixture
@@ -74,6 +73,25 @@ def test_tcp_messages_split_across_reads_and_bad_bytes_between_them_arrive_whole
         assert data[0] == 0xFD
         parsed = mavlink.MAVLink(None).parse_buffer(data)
         assert [(m.get_type(), m.get_srcSystem(), m.get_srcComponent()) for m in parsed] == [("COMMAND_LONG", 255, 190)]
+    finally:
+        vehicle.close()
+        link.close()
+
+
+def test_noise_that_looks_like_a_frame_header_does_not_swallow_the_frame_after_it(tcp_server) -> None:
+    # A false start byte whose header declares 32 bytes of payload (44 with header and CRC): pymavlink's parser
+    # takes that length, fails the CRC and discards those bytes, the two valid heartbeats they cover with them.
+    noise = bytes([0xFD, 32, 0, 0, 0, 1, 1, 0, 0, 0])
+    data = noise + _heartbeat(1) + _heartbeat(2) + _heartbeat(3)
+    pymavlink = mavlink.MAVLink(None)
+    pymavlink.robust_parsing = True
+    assert [m.custom_mode for m in pymavlink.parse_buffer(data) if m.get_type() == "HEARTBEAT"] == [3]
+    link = open_mavlink(f"tcp:127.0.0.1:{tcp_server.getsockname()[1]}", **IDS)
+    vehicle, _ = tcp_server.accept()
+    try:
+        vehicle.sendall(data)
+        assert [_recv_real(link).custom_mode for _ in range(3)] == [1, 2, 3]
+        assert link.counts.bad_packets >= 1
     finally:
         vehicle.close()
         link.close()
