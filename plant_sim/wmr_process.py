@@ -71,7 +71,9 @@ def _run_plant(
     stats = PlantRunStats()
     stats.firmware_seen = wait_for_firmware(bus, start_timeout_s, stop)
     if not stats.firmware_seen:
-        stats.stopped_by = "no firmware heartbeat"
+        # Stopped while waiting (Ctrl-C, SIGTERM, vsbot up stopping a stack whose firmware was slow to start):
+        # asked for, not a failure.
+        stats.stopped_by = "stopped before the firmware was heard" if stop.is_set() else "no firmware heartbeat"
         return stats
     # The firmware's heartbeat proves the way firmware -> plant. On a zenoh bus the way back is ready
     # only once the firmware's subscription has reached us; tick 0 sent earlier would be lost.

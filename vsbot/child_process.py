@@ -28,11 +28,13 @@ Real-time runs were never pinned (`vsbot demo`, one run each: 1.9-2.0 % deadline
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
 import signal
 import subprocess
 import sys
+from collections.abc import Iterator
 
 PARENT_PID_ENV = "VSBOT_PARENT_PID"
 CPU_ENV = "VSBOT_CPU"  # the CPU a child pins itself to
@@ -104,3 +106,27 @@ def end_with_parent() -> None:
         return
     if os.getppid() != int(parent):  # the parent died before the prctl: nobody would send the signal
         os.kill(os.getpid(), signal.SIGTERM)
+
+
+@contextlib.contextmanager
+def stop_signals_held() -> Iterator[None]:
+    """Within: SIGINT and SIGTERM are held, and the first is handled as usual on leaving.
+
+    For starting a stack: a stop that arrives between two ``popen`` calls (or inside one) would otherwise leave
+    a child started that the launcher has no handle on. Handlers, not a signal mask: children start with the
+    default dispositions (exec resets caught signals), not with the signals blocked.
+    """
+    held: list[int] = []
+    stops = (signal.SIGINT, signal.SIGTERM)
+    previous = {signum: signal.signal(signum, lambda signum, _frame: held.append(signum)) for signum in stops}
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+        if held:
+            handler = previous[held[0]]
+            if callable(handler):
+                handler(held[0], None)  # raises, as the handler vsbot's main installs does
+            elif handler == signal.SIG_DFL:
+                os.kill(os.getpid(), held[0])

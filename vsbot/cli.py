@@ -12,6 +12,7 @@ import importlib
 import json
 import signal
 import sys
+import time
 from collections.abc import Callable, Sequence
 
 from vsbot.child_process import end_with_parent, pin_from_parent
@@ -320,8 +321,20 @@ class Terminated(KeyboardInterrupt):
     finishing its run folder, ``finally`` blocks removing temporary files) handles this too."""
 
 
-def _raise_terminated(_signum, _frame) -> None:
-    raise Terminated
+# Signals this close after the first are the same stop said twice: ``timeout`` signals the process and then
+# its group; a stack stopped as a group gets SIGTERM from outside and SIGINT from its launcher. Later ones
+# interrupt again (a second Ctrl-C to cut a long stop short).
+SAME_STOP_S = 1.0
+_first_stop_s: float | None = None
+
+
+def _on_stop_signal(signum: int, _frame) -> None:
+    global _first_stop_s
+    now = time.monotonic()
+    if _first_stop_s is not None and now - _first_stop_s < SAME_STOP_S:
+        return
+    _first_stop_s = now
+    raise Terminated if signum == signal.SIGTERM else KeyboardInterrupt
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -330,21 +343,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     # After end_with_parent, whose own SIGTERM (the parent gone already) should just end the process. The plant
     # and firmware processes and the ground station's live commands install their own handlers (a stop flag
     # their loops poll).
-    signal.signal(signal.SIGTERM, _raise_terminated)
+    signal.signal(signal.SIGINT, _on_stop_signal)
+    signal.signal(signal.SIGTERM, _on_stop_signal)
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = build_parser(argv[0] if argv else None)
-    args = parser.parse_args(argv)
-    try:
+    try:  # the parser too: a signal during its imports (a stack stopped as it starts) is no traceback either
+        args = build_parser(argv[0] if argv else None).parse_args(argv)
         return args.handler(args)
     except _user_errors() as error:
         print(f"vsbot: error: {error}", file=sys.stderr)
         return EXIT_USAGE
-    except Terminated:
-        print("vsbot: terminated", file=sys.stderr)
-        return 143  # 128 + SIGTERM
-    except KeyboardInterrupt:
-        print("vsbot: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as stop:
+        terminated = isinstance(stop, Terminated)
+        print("vsbot: terminated" if terminated else "vsbot: interrupted", file=sys.stderr)
+        return 143 if terminated else 130  # 128 + the signal
     except BrokenPipeError:
         # the reader went away (`vsbot replay ... | head`): stop quietly, as the shell's own tools do; the
         # interpreter's final flush of stdout would raise again, so stdout goes to /dev/null first

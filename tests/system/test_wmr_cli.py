@@ -75,6 +75,28 @@ def test_a_lone_plant_says_what_is_missing(tmp_path) -> None:
     assert "start 'vsbot firmware'" in result.stderr
 
 
+@pytest.mark.parametrize("vehicle", ["wmr", "stepper"])
+def test_a_plant_stopped_while_it_waits_for_the_firmware_ends_cleanly(tmp_path, vehicle) -> None:
+    # What vsbot up does to a stack whose firmware was slow to start (a loaded machine): SIGINT to the plant
+    # while it still waits for the firmware's heartbeat. Asked for, so exit 0 and no error.
+    plant = subprocess.Popen(
+        [sys.executable, "-m", "vsbot", "plant", "--vehicle", vehicle, "--bus", "virtual:lonely", "--realtime",
+         "--wait-firmware", "60", "--out", str(tmp_path / "out")],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert f"plant {vehicle}" in plant.stdout.readline()  # it is on the bus, waiting
+        plant.send_signal(signal.SIGINT)
+        out, err = plant.communicate(timeout=60)
+    finally:
+        if plant.poll() is None:
+            plant.kill()
+            plant.wait()
+    assert plant.returncode == 0, err
+    assert "stopped before the firmware was heard" in out and "error" not in err
+    assert (tmp_path / "out" / "plant.json").is_file()
+
+
 @pytest.mark.slow
 def test_up_runs_the_paper_scenario_as_two_processes(tmp_path) -> None:
     result = run_vsbot(
@@ -151,28 +173,34 @@ def test_paper_gives_the_same_records_for_any_jobs(tmp_path) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
-def test_up_without_a_scenario_serves_ground_stations_until_ctrl_c_or_sigterm(tmp_path, stop_signal) -> None:
-    """SIGTERM (systemd, docker stop, timeout) stops it as Ctrl-C does: both processes write their records and
-    the run folder is finished, with no half-written file left."""
+@pytest.mark.parametrize("stop", ["ctrl-c", "sigterm", "timeout"])
+def test_up_without_a_scenario_serves_ground_stations_until_ctrl_c_or_sigterm(tmp_path, stop) -> None:
+    """SIGTERM (systemd, docker stop) stops it as Ctrl-C does: both processes write their records and the run
+    folder is finished, with no half-written file left. ``timeout``: SIGTERM to vsbot up, then to its whole
+    process group at once (what GNU timeout does): each process gets it twice or from two sides."""
     tcp_port, udp_port, zenoh_port = free_port(), free_port(socket.SOCK_DGRAM), free_port()
     up = subprocess.Popen(
         [sys.executable, "-m", "vsbot", "up", "--vehicle", "wmr", "--runs", str(tmp_path / "runs"),
          "--bus", f"zenoh:tcp/127.0.0.1:{zenoh_port}", "--tcp-port", str(tcp_port),
          "--udp-out", f"127.0.0.1:{udp_port}", "--udp-any-local-port", "--params", str(tmp_path / "params.json")],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path,
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path, start_new_session=True,
     )  # fmt: skip
     try:
         status = None
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
             status = run_vsbot("gcs", "--connect", f"tcp:127.0.0.1:{tcp_port}", "--timeout", "2", "status", "--json")
-            if status.returncode == 0:
+            # STANDBY once the gyro's bias is learnt: the plant and firmware are ticking (CALIBRATING before;
+            # the firmware answers MAVLink before the plant has heard it on a loaded machine)
+            if status.returncode == 0 and json.loads(status.stdout)["system_status"] == "STANDBY":
                 break
             time.sleep(0.5)
         assert status is not None and status.returncode == 0, status.stderr
         assert json.loads(status.stdout)["mode"] == "Hold"
-        up.send_signal(stop_signal)
+        assert json.loads(status.stdout)["system_status"] == "STANDBY", status.stdout
+        up.send_signal(signal.SIGINT if stop == "ctrl-c" else signal.SIGTERM)
+        if stop == "timeout":
+            os.killpg(up.pid, signal.SIGTERM)
         output, _ = up.communicate(timeout=60)
     finally:
         if up.poll() is None:
@@ -192,6 +220,34 @@ def test_up_without_a_scenario_serves_ground_stations_until_ctrl_c_or_sigterm(tm
     metrics = json.loads((run_dir / "metrics.json").read_text())
     assert metrics["scenario"] == "mavlink" and metrics["metrics"]["ticks"] > 0 and not metrics["metrics"]["diverged"]
     assert (run_dir / "telemetry.rrd").stat().st_size > 0 and "max |x_ec|" in output
+
+
+@pytest.mark.parametrize("delay_s", [0.0, 0.3, 0.6])
+def test_up_stopped_by_timeout_while_it_starts_finishes_its_run_folder(tmp_path, delay_s) -> None:
+    # GNU timeout's pattern (SIGTERM to vsbot up, then to its group) while the plant and firmware still import
+    # and meet: some get it before their own handlers exist, some twice, some also the launcher's SIGINT.
+    # Every path must end as a stop: exit 0, run.json "stopped", no traceback.
+    up = subprocess.Popen(
+        [sys.executable, "-m", "vsbot", "up", "--vehicle", "wmr", "--runs", str(tmp_path / "runs"),
+         "--bus", f"zenoh:tcp/127.0.0.1:{free_port()}", "--tcp-port", str(free_port()),
+         "--udp-out", f"127.0.0.1:{free_port(socket.SOCK_DGRAM)}", "--udp-any-local-port",
+         "--params", str(tmp_path / "params.json")],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path, start_new_session=True,
+    )  # fmt: skip
+    try:
+        first = up.stdout.readline()  # the run folder exists; the processes are starting
+        time.sleep(delay_s)
+        up.send_signal(signal.SIGTERM)
+        os.killpg(up.pid, signal.SIGTERM)
+        output, _ = up.communicate(timeout=60)
+    finally:
+        if up.poll() is None:
+            os.killpg(up.pid, signal.SIGKILL)
+            up.wait()
+    output = first + output
+    assert up.returncode == 0 and "Traceback" not in output, output
+    (run_dir,) = list((tmp_path / "runs").iterdir())
+    assert json.loads((run_dir / "run.json").read_text())["result"] == "stopped", output
 
 
 def _children(pid: int) -> list[int]:

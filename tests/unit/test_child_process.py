@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import os
+import signal
 
 import pytest
 
@@ -34,3 +35,18 @@ def test_pinned_only_when_asked_and_never_with_one_cpu(eight_cpus, monkeypatch) 
     assert child_process.pair_cpus() == (0, 1)  # VSBOT_PIN=1 asks for every launcher
     monkeypatch.setattr(os, "sched_getaffinity", lambda _pid: {3}, raising=False)
     assert child_process.pair_cpus() == (None, None)
+
+
+def test_a_stop_signal_while_the_stack_starts_is_held_then_handled_on_leaving() -> None:
+    seen: list[int] = []
+    previous = signal.signal(signal.SIGTERM, lambda signum, _frame: seen.append(signum))
+    try:
+        with child_process.stop_signals_held():
+            os.kill(os.getpid(), signal.SIGTERM)
+            os.kill(os.getpid(), signal.SIGINT)
+            assert seen == []  # nothing ran in here: the block finished
+        assert seen == [signal.SIGTERM]  # the first held one, by the handler in force before
+        with pytest.raises(KeyboardInterrupt), child_process.stop_signals_held():
+            os.kill(os.getpid(), signal.SIGINT)  # Python's default handler: KeyboardInterrupt, on leaving
+    finally:
+        signal.signal(signal.SIGTERM, previous)

@@ -17,9 +17,17 @@ import time
 from pathlib import Path
 
 from protocol.bus import DEFAULT_BUS_SPEC
-from vsbot import run_folder, wmr_cases
+from vsbot import child_process, run_folder, wmr_cases
 from vsbot.commands.errors import UserError
-from vsbot.commands.wmr import RUNS_DIR, finish_run, new_run_dir, start_stack, stop_stack, summarize_records
+from vsbot.commands.wmr import (
+    RUNS_DIR,
+    STOPPED_EXIT_CODES,
+    finish_run,
+    new_run_dir,
+    start_stack,
+    stop_stack,
+    summarize_records,
+)
 
 MISSIONS_DIR = Path(__file__).resolve().parents[2] / "missions"
 ARM_RETRY_S = 10.0
@@ -70,9 +78,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
     connect = f"tcp:127.0.0.1:{args.tcp_port + 10 * args.instance}"
     print(f"vsbot demo: mission {mission}; run folder {run_dir}", flush=True)
     started = time.monotonic()
-    plant, firmware = start_stack(args, case, run_dir, realtime=not args.lockstep)
     result = "failed"
+    stack: tuple = ()
     try:
+        with child_process.stop_signals_held():  # a stop while starting applies once both are started
+            stack = start_stack(args, case, run_dir, realtime=not args.lockstep)
         _step(connect, "vehicle found", "wait", "--disarmed", "--timeout", "20", timeout_s=30)
         _step(connect, f"mission {mission.name} uploaded", "mission", "upload", str(mission))
         _arm(connect)
@@ -84,9 +94,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
         _step(connect, "disarmed", "disarm")
         result = "ok"
     finally:
-        codes = stop_stack((plant, firmware))
+        codes = stop_stack(stack)
         finish_run(run_dir, started, result, mission=str(mission))
-    if any(code not in (0, 130) for code in codes):
+    if any(code not in STOPPED_EXIT_CODES for code in codes):
         raise UserError(f"demo: a process failed (plant exit {codes[0]}, firmware exit {codes[1]}); see {run_dir}")
     summary = summarize_records(run_dir, {"scenario": "demo", "mission": str(mission)}, started)
     metrics, plant_stats = summary["metrics"], summary["plant"]

@@ -209,7 +209,7 @@ def cmd_stepper_plant(args: argparse.Namespace) -> int:
         truth = [plant.truth[-1]._asdict()] if plant.truth else []
         run_folder.write_json(args.out / "plant.json", {**stats.as_dict(), "final_truth": truth})
     print(f"plant: {json.dumps(stats.as_dict())}", flush=True)
-    if not stats.firmware_seen:
+    if not stats.firmware_seen and not stop.is_set():
         raise UserError("no firmware heartbeat on the bus: start 'vsbot firmware' with the same --bus and --channel")
     return 0
 
@@ -401,14 +401,19 @@ def cmd_stepper_up(args: argparse.Namespace) -> int:
     pin = not args.realtime and getattr(args, "pin", False)  # asked for, lockstep only, as vsbot up --vehicle wmr
     plant_cpu, firmware_cpu = child_process.pair_cpus(pin, instance=getattr(args, "instance", 0) or 0)
     lockstep = not args.realtime
-    firmware = child_process.popen([*command, "firmware", *firmware_args], cpu=firmware_cpu, lockstep=lockstep)
-    plant = child_process.popen(
-        [*command, "plant", mode, *common, "--out", str(run_dir)], cpu=plant_cpu, lockstep=lockstep
-    )
+    stack: tuple = ()
     try:
+        with child_process.stop_signals_held():  # a stop while starting applies once both are started
+            firmware = child_process.popen(
+                [*command, "firmware", *firmware_args], cpu=firmware_cpu, lockstep=lockstep
+            )
+            plant = child_process.popen(
+                [*command, "plant", mode, *common, "--out", str(run_dir)], cpu=plant_cpu, lockstep=lockstep
+            )
+            stack = (firmware, plant)
         firmware_code = firmware.wait(timeout=MAX_UP_S)
     except KeyboardInterrupt:
-        stop_stack((firmware, plant))
+        stop_stack(stack)
         finish_run(run_dir, started, "stopped")
         print(f"vsbot up: stopped; records in {run_dir}", flush=True)
         return 130

@@ -218,7 +218,7 @@ def cmd_plant(args: argparse.Namespace) -> int:
             wmr_run.save_frames(args.out / "plant_frames.npz", recording.spool)
             wmr_run.write_summary(args.out / "plant.json", stats.as_dict())
     print(f"plant: {json.dumps(stats.as_dict())}", flush=True)
-    if not stats.firmware_seen:
+    if not stats.firmware_seen and not stop.is_set():
         raise UserError("no firmware heartbeat on the bus: start 'vsbot firmware' with the same --bus and --channel")
     return 0
 
@@ -459,6 +459,11 @@ def start_stack(args: argparse.Namespace, case: wmr_cases.WmrCase, run_dir: Path
     return plant, firmware
 
 
+# A process that ended as asked: done; stopped by SIGINT or SIGTERM before its own handler was set (130, 143
+# from vsbot's main), or before Python got that far (killed by the signal: -2, -15).
+STOPPED_EXIT_CODES = (0, 130, 143, -signal.SIGINT, -signal.SIGTERM)
+
+
 def stop_stack(processes, timeout_s: float = 15.0) -> list[int]:
     """SIGINT to each process (both write their records on the way out), then wait; kill what hangs."""
     for process in processes:
@@ -485,16 +490,22 @@ def _serve(args: argparse.Namespace, case: wmr_cases.WmrCase) -> int:
     )
     started = time.monotonic()
     mode = "realtime" if realtime else "lockstep"
-    plant, firmware = start_stack(args, case, run_dir, realtime=realtime)
+    stack: tuple = ()
     try:
-        while plant.poll() is None and firmware.poll() is None:
+        with child_process.stop_signals_held():  # a stop while starting applies once both are started
+            stack = start_stack(args, case, run_dir, realtime=realtime)
+        while all(process.poll() is None for process in stack):
             time.sleep(0.2)
     except KeyboardInterrupt:
         pass
-    plant_code, firmware_code = stop_stack((plant, firmware))
+    if not stack:  # stopped before anything started
+        finish_run(run_dir, started, "stopped")
+        print(f"vsbot up: stopped; records in {run_dir}", flush=True)
+        return 0
+    plant_code, firmware_code = stop_stack(stack)
     # The firmware first: when it fails (a MAVLink port taken) the plant then fails for want of it.
     exits = (("firmware", firmware_code), ("plant", plant_code))
-    failed = [(name, code) for name, code in exits if code not in (0, 130)]
+    failed = [(name, code) for name, code in exits if code not in STOPPED_EXIT_CODES]
     if failed:
         finish_run(run_dir, started, f"{failed[0][0]} exited with code {failed[0][1]}")
         raise UserError(f"vsbot up: {failed[0][0]} exited with code {failed[0][1]}; see {run_dir}")
@@ -502,9 +513,10 @@ def _serve(args: argparse.Namespace, case: wmr_cases.WmrCase) -> int:
     if all((run_dir / name).is_file() for name in records):
         ticks = json.loads((run_dir / "firmware.json").read_text()).get("ticks_handled", 0)
         seconds = ticks * wmr_cases.PERIOD_S
-        print(f"vsbot up: stopped; writing metrics.json and telemetry.rrd ({seconds:.0f} s of telemetry)", flush=True)
+        print(f"vsbot up: stopped; writing metrics.json and telemetry.rrd ({seconds:.1f} s of telemetry)", flush=True)
         summary = summarize_records(run_dir, {"scenario": "mavlink", "case": case.name, "mode": mode}, started)
-        print(f"vsbot up: tracking (robot against its reference) {_tracking_line(summary['metrics'])}", flush=True)
+        if summary["metrics"]["ticks"]:  # none when stopped before plant and firmware met
+            print(f"vsbot up: tracking (robot against its reference) {_tracking_line(summary['metrics'])}", flush=True)
     finish_run(run_dir, started, "stopped")
     print(f"vsbot up: stopped; records in {run_dir}", flush=True)
     return 0
@@ -523,8 +535,12 @@ def cmd_up(args: argparse.Namespace) -> int:
     mode = "--realtime" if args.realtime else "--lockstep"
     print(f"vsbot up: wmr, scenario {args.scenario}, case {case.name}, {mode[2:]}; run folder {run_dir}", flush=True)
     start = time.monotonic()
-    plant, firmware = start_stack(args, case, run_dir, realtime=args.realtime, scenario=args.scenario)
+    stack: tuple = ()
     try:
+        with child_process.stop_signals_held():  # a stop while starting applies once both are started
+            stack = plant, firmware = start_stack(
+                args, case, run_dir, realtime=args.realtime, scenario=args.scenario
+            )
         while plant.poll() is None:
             if firmware.poll() not in (None, 0):  # e.g. its MAVLink port is taken: no point waiting
                 stop_stack((plant,))
@@ -533,12 +549,12 @@ def cmd_up(args: argparse.Namespace) -> int:
         plant_code = plant.wait()
         firmware_code = firmware.wait(timeout=30)
     except KeyboardInterrupt:
-        stop_stack((plant, firmware))
+        stop_stack(stack)
         finish_run(run_dir, start, "stopped")
         print("vsbot up: stopped", flush=True)
         return 130
     finally:
-        for process in (plant, firmware):
+        for process in stack:
             if process.poll() is None:
                 process.kill()
                 process.wait()
