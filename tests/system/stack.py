@@ -81,6 +81,21 @@ class VehicleStack:
                 time.sleep(0.1)
         raise AssertionError(f"no MAVLink server on {self.tcp_port}: {self.log('firmware')}")
 
+    def wait_ready(self, timeout_s: float = 60.0) -> VehicleStack:
+        """Until the vehicle's HEARTBEAT no longer says MAV_STATE_CALIBRATING (its gyro bias is learnt, which on
+        a loaded machine can take seconds after the MAVLink server is up), as a ground station would wait."""
+        link = self.mavlink()
+        try:
+            deadline = time.monotonic() + timeout_s
+            while time.monotonic() < deadline:
+                hb = link.recv_match(type="HEARTBEAT", blocking=True, timeout=1.0)
+                calibrating = mavutil.mavlink.MAV_STATE_CALIBRATING
+                if hb is not None and hb.get_srcSystem() == 1 and hb.system_status != calibrating:
+                    return self
+        finally:
+            link.close()
+        raise AssertionError(f"still calibrating after {timeout_s:g} s: {self.log('firmware')}")
+
     def log(self, role: str) -> str:
         path = self.folder / f"{role}.log"
         return path.read_text(errors="replace")[-3000:] if path.exists() else ""

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import time
 
 import pytest
 
@@ -25,21 +24,12 @@ def command(link, cmd: int, *params: float):
     return ack, texts
 
 
-def traverse_once_ready(stack: VehicleStack, *args: str, timeout_s: float = 260.0, ready_within_s: float = 30.0):
-    """``vsbot gcs traverse ARGS`` as soon as the firmware takes it: it refuses a traverse until it has learnt
-    the gyro's bias (0.5 s of simulated standstill), which on a loaded machine can still be under way when
-    the test arms (the refusal names the reason; a user would try again, as this does)."""
-    deadline = time.monotonic() + ready_within_s
-    while True:
-        result = stack.gcs("traverse", *args, timeout_s=timeout_s)
-        if "gyro bias not learnt yet" not in result.stderr or time.monotonic() > deadline:
-            return result
-        time.sleep(0.5)
-
-
 @pytest.fixture
 def stepper(tmp_path):
-    stack = VehicleStack(tmp_path / "stepper", vehicle="stepper", firmware_args=("--telemetry-rate", "0")).start()
+    # Ready: the gyro bias learnt, without which the firmware refuses every traverse (and says so in its
+    # HEARTBEAT, MAV_STATE_CALIBRATING).
+    stack = VehicleStack(tmp_path / "stepper", vehicle="stepper", firmware_args=("--telemetry-rate", "0"))
+    stack.start().wait_ready()
     try:
         yield stack
     finally:
@@ -69,7 +59,7 @@ def test_refusals_name_the_reason_and_leave_the_robot_in_hold(stepper: VehicleSt
 def test_gcs_traverse_passes_the_step_reporting_the_running_modes(stepper: VehicleStack) -> None:
     link = stepper.mavlink()
     assert stepper.gcs("arm").returncode == 0
-    result = traverse_once_ready(stepper, "0.75", "--wait", "--wait-timeout", "200")
+    result = stepper.gcs("traverse", "0.75", "--wait", "--wait-timeout", "200", timeout_s=260)
     assert result.returncode == 0, result.stderr + stepper.log("firmware")
     seen = set()
     while (msg := link.recv_match(type=["HEARTBEAT"], blocking=False)) is not None:
@@ -118,7 +108,7 @@ def test_safe_aborts_a_traverse_and_hold_resets_once_four_wheels_are_down(steppe
     link = stepper.mavlink()
     safe = mode_by_name("Safe")
     assert stepper.gcs("arm").returncode == 0
-    assert traverse_once_ready(stepper, "0.75").returncode == 0
+    assert stepper.gcs("traverse", "0.75").returncode == 0
     running = {mode_by_name(n).custom_mode for n in ("FourWheel", "SwingUp", "TwoWheel", "Landing")}
     leaves_hold = recv(link, ["HEARTBEAT"], timeout_s=15.0, predicate=lambda m: m.custom_mode in running)
     assert leaves_hold is not None
