@@ -513,7 +513,7 @@ def _serve(args: argparse.Namespace, case: wmr_cases.WmrCase) -> int:
     if all((run_dir / name).is_file() for name in records):
         ticks = json.loads((run_dir / "firmware.json").read_text()).get("ticks_handled", 0)
         seconds = ticks * wmr_cases.PERIOD_S
-        print(f"vsbot up: stopped; writing metrics.json and telemetry.rrd ({seconds:.1f} s of telemetry)", flush=True)
+        print(f"vsbot up: writing metrics.json and telemetry.rrd ({seconds:.1f} s of telemetry)", flush=True)
         summary = summarize_records(run_dir, {"scenario": "mavlink", "case": case.name, "mode": mode}, started)
         if summary["metrics"]["ticks"]:  # none when stopped before plant and firmware met
             print(f"vsbot up: tracking (robot against its reference) {_tracking_line(summary['metrics'])}", flush=True)
