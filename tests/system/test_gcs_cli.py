@@ -259,6 +259,11 @@ def test_wait_times_out_with_exit_1(vehicle: FakeVehicle, home: Path) -> None:
     assert "timed out after 0.5 s waiting for armed" in _one_line_error(result, 1)
 
 
+def test_wait_ready_times_out_on_a_vehicle_whose_pre_arm_check_fails(vehicle: FakeVehicle, home: Path) -> None:
+    result = gcs("--connect", vehicle.url, "wait", "--ready", "--timeout", "0.5", home=home)  # its health bits: 0
+    assert "waiting for the vehicle to be ready to arm" in _one_line_error(result, 1)
+
+
 def test_wait_mission_complete_without_a_mission(vehicle: FakeVehicle, home: Path) -> None:
     result = gcs("--connect", vehicle.url, "wait", "--mission-complete", "--timeout", "5", home=home)
     assert "the vehicle has no mission" in _one_line_error(result, 1)

@@ -244,6 +244,24 @@ def test_two_ground_stations_at_once(stack):
         second.close()
 
 
+def test_wait_ready_holds_until_the_gyro_bias_is_learnt_then_arming_is_accepted_at_once(tmp_path):
+    vehicle = VehicleStack(tmp_path / "ready", lockstep=False)
+    vehicle.start_firmware()  # no plant yet: no ticks, so the bias cannot be learnt
+    try:
+        vehicle.wait_heartbeat()
+        early = vehicle.gcs("wait", "--ready", "--timeout", "1")
+        assert early.returncode == 1 and "waiting for the vehicle to be ready to arm" in early.stderr
+        link = vehicle.mavlink()
+        assert heartbeat(link).system_status == mav.MAV_STATE_CALIBRATING
+        link.close()
+        vehicle.start_plant()
+        ok(vehicle.gcs("wait", "--ready", "--timeout", "30"))
+        ok(vehicle.gcs("arm"))  # the first try: no PreArm refusal left to retry
+        ok(vehicle.gcs("disarm"))
+    finally:
+        vehicle.stop()
+
+
 def test_a_parameter_set_survives_a_firmware_restart(tmp_path):
     vehicle = VehicleStack(tmp_path / "restart")
     vehicle.start_firmware()  # no plant needed: parameters are served from the first heartbeat

@@ -1,11 +1,11 @@
 """``vsbot demo``: the whole workflow once, as a newcomer would do it by hand.
 
 Starts ``vsbot firmware`` and ``vsbot plant`` as processes (real time, like ``vsbot up``; ``--lockstep``
-for the tracker's accuracy without deadline misses), then drives them
-with the ground station's own commands, each a ``vsbot gcs`` process over MAVLink: upload an example
-mission, arm (retried while the pre-arm checks still wait for the gyro bias), start, wait until the mission
-completes; then stops both processes, writes the run folder's metrics.json and telemetry.rrd, and prints the
-tracking summary and the run folder.
+for the tracker's accuracy without deadline misses), then drives them with the ground station's own
+commands, each a ``vsbot gcs`` process over MAVLink: wait until the vehicle is ready (``vsbot gcs wait
+--ready``: its gyro bias learnt), upload an example mission, arm, start, wait until the mission completes;
+then stops both processes, writes the run folder's metrics.json and telemetry.rrd, and prints the tracking
+summary and the run folder.
 """
 
 from __future__ import annotations
@@ -30,7 +30,6 @@ from vsbot.commands.wmr import (
 )
 
 MISSIONS_DIR = Path(__file__).resolve().parents[2] / "missions"
-ARM_RETRY_S = 10.0
 
 
 def _gcs(connect: str, *args: str, timeout_s: float = 30.0) -> subprocess.CompletedProcess:
@@ -48,19 +47,6 @@ def _step(connect: str, what: str, *args: str, timeout_s: float = 30.0) -> None:
         reason = (result.stderr.strip() or result.stdout.strip() or f"exit code {result.returncode}").splitlines()[-1]
         raise UserError(f"demo: {what} failed: {reason}")
     print(f"vsbot demo: {what} ({time.monotonic() - started:.1f} s)", flush=True)
-
-
-def _arm(connect: str) -> None:
-    deadline = time.monotonic() + ARM_RETRY_S
-    while True:
-        result = _gcs(connect, "arm")
-        if result.returncode == 0:
-            print("vsbot demo: armed", flush=True)
-            return
-        reason = (result.stderr.strip() or result.stdout.strip()).splitlines()[-1:] or ["no answer"]
-        if time.monotonic() > deadline or "PreArm" not in reason[0]:
-            raise UserError(f"demo: arming failed: {reason[0]}")
-        time.sleep(0.5)
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -83,9 +69,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
     try:
         with child_process.stop_signals_held():  # a stop while starting applies once both are started
             stack = start_stack(args, case, run_dir, realtime=not args.lockstep)
-        _step(connect, "vehicle found", "wait", "--disarmed", "--timeout", "20", timeout_s=30)
+        _step(connect, "vehicle ready", "wait", "--ready", "--timeout", "20", timeout_s=30)
         _step(connect, f"mission {mission.name} uploaded", "mission", "upload", str(mission))
-        _arm(connect)
+        _step(connect, "armed", "arm")
         _step(connect, "mission started", "start")
         _step(
             connect, "mission complete", "wait", "--mission-complete", "--timeout", str(args.timeout),

@@ -567,9 +567,17 @@ def cmd_wait(args: argparse.Namespace) -> int:
     with _open(args) as link:
         deadline = time.monotonic() + args.wait_timeout_s
         was_armed = telemetry.is_armed(link.heartbeat)
+        asked_status_for = None  # the HEARTBEAT's system_status when SYS_STATUS was last asked for
         while True:
             hb = link.heartbeat
             armed = telemetry.is_armed(hb)
+            if args.ready:
+                if hb.system_status != asked_status_for:  # its pre-arm bit now, not at the next 1 Hz one
+                    link.request_message(mavlink.MAVLINK_MSG_ID_SYS_STATUS)
+                    asked_status_for = hb.system_status
+                if _ready(hb, link.latest.get("SYS_STATUS")):
+                    what = "ready"
+                    break
             if args.armed and armed:
                 what = "armed"
                 break
@@ -601,6 +609,15 @@ def cmd_wait(args: argparse.Namespace) -> int:
     return 0
 
 
+def _ready(heartbeat, sys_status) -> bool:
+    """Ready to arm: done calibrating, and SYS_STATUS's pre-arm check passing (what MAVSDK's is_armable reads)."""
+    return (
+        heartbeat.system_status != mavlink.MAV_STATE_CALIBRATING
+        and sys_status is not None
+        and bool(sys_status.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_PREARM_CHECK)
+    )
+
+
 def _last_text(link: VehicleLink) -> str:
     return f" ({link.texts[-1][1]})" if link.texts else ""
 
@@ -610,6 +627,8 @@ def _wanted(args: argparse.Namespace) -> str:
         return "the mission to complete"
     if args.mode is not None:
         return f"mode {args.mode}"
+    if args.ready:
+        return "the vehicle to be ready to arm (done calibrating, pre-arm check passing)"
     return "armed" if args.armed else "disarmed"
 
 
@@ -805,15 +824,21 @@ def register(commands: argparse._SubParsersAction) -> None:
 
     wait = sub.add_parser(
         "wait",
-        help="wait until the mission completes, a mode, armed or disarmed",
+        help="wait until the vehicle is ready, the mission completes, a mode, armed or disarmed",
         description="Block until the condition holds (exit 0) or fails (exit 1): --mission-complete fails "
-        "when the vehicle disarms or enters Failsafe before MISSION_CURRENT says COMPLETE.",
+        "when the vehicle disarms or enters Failsafe before MISSION_CURRENT says COMPLETE. --ready: for scripts "
+        "that arm right after starting the vehicle, which refuses to until it has learnt its gyro's bias.",
     )
     what = wait.add_mutually_exclusive_group(required=True)
     what.add_argument("--mission-complete", action="store_true", help="MISSION_CURRENT.mission_state COMPLETE")
     what.add_argument("--mode", metavar="NAME", default=None, help="the heartbeat shows mode NAME")
     what.add_argument("--armed", action="store_true", help="the heartbeat shows armed")
     what.add_argument("--disarmed", action="store_true", help="the heartbeat shows disarmed")
+    what.add_argument(
+        "--ready",
+        action="store_true",
+        help="ready to arm: the heartbeat no longer CALIBRATING and SYS_STATUS's pre-arm check passing",
+    )
     wait.add_argument(
         "--timeout",
         dest="wait_timeout_s",
