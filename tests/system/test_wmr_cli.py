@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -84,14 +85,10 @@ def test_a_plant_stopped_while_it_waits_for_the_firmware_ends_cleanly(tmp_path, 
          "--wait-firmware", "60", "--out", str(tmp_path / "out")],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
-    try:
+    with _killed_unless_ended(plant):
         assert f"plant {vehicle}" in plant.stdout.readline()  # it is on the bus, waiting
         plant.send_signal(signal.SIGINT)
         out, err = plant.communicate(timeout=60)
-    finally:
-        if plant.poll() is None:
-            plant.kill()
-            plant.wait()
     assert plant.returncode == 0, err
     assert "stopped before the firmware was heard" in out and "error" not in err
     assert (tmp_path / "out" / "plant.json").is_file()
@@ -185,7 +182,7 @@ def test_up_without_a_scenario_serves_ground_stations_until_ctrl_c_or_sigterm(tm
          "--udp-out", f"127.0.0.1:{udp_port}", "--udp-any-local-port", "--params", str(tmp_path / "params.json")],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path, start_new_session=True,
     )  # fmt: skip
-    try:
+    with _killed_unless_ended(up):
         status = None
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
@@ -202,10 +199,6 @@ def test_up_without_a_scenario_serves_ground_stations_until_ctrl_c_or_sigterm(tm
         if stop == "timeout":
             os.killpg(up.pid, signal.SIGTERM)
         output, _ = up.communicate(timeout=60)
-    finally:
-        if up.poll() is None:
-            up.kill()
-            up.wait()
     assert up.returncode == 0, output
     assert f"tcp server 127.0.0.1:{tcp_port}" in output, "the ports are printed at start"
     assert "vsbot up: stopped" in output
@@ -234,20 +227,30 @@ def test_up_stopped_by_timeout_while_it_starts_finishes_its_run_folder(tmp_path,
          "--params", str(tmp_path / "params.json")],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path, start_new_session=True,
     )  # fmt: skip
-    try:
+    with _killed_unless_ended(up):
         first = up.stdout.readline()  # the run folder exists; the processes are starting
         time.sleep(delay_s)
         up.send_signal(signal.SIGTERM)
         os.killpg(up.pid, signal.SIGTERM)
         output, _ = up.communicate(timeout=60)
-    finally:
-        if up.poll() is None:
-            os.killpg(up.pid, signal.SIGKILL)
-            up.wait()
     output = first + output
     assert up.returncode == 0 and "Traceback" not in output, output
     (run_dir,) = list((tmp_path / "runs").iterdir())
     assert json.loads((run_dir / "run.json").read_text())["result"] == "stopped", output
+
+
+@contextlib.contextmanager
+def _killed_unless_ended(process: subprocess.Popen):
+    """The block, then ``process`` (and its group, when it leads one) killed if it is still running."""
+    try:
+        yield process
+    finally:
+        if process.poll() is None:
+            if os.getpgid(process.pid) == process.pid:
+                os.killpg(process.pid, signal.SIGKILL)
+            else:
+                process.kill()
+            process.wait()
 
 
 def _children(pid: int) -> list[int]:
