@@ -66,3 +66,19 @@ def test_rows_out_of_tick_order_are_refused(run) -> None:
     backwards = [run.telemetry[100:200], run.telemetry[0:100]]
     with pytest.raises(ValueError, match="not in tick order"):
         list(wmr_records.joined_blocks([run.truth], backwards))
+
+
+def test_a_run_folder_is_summarized_from_its_files_and_a_truncated_record_is_a_clear_error(tmp_path, run) -> None:
+    from vsbot.commands.wmr import RecordsError, summarize_records
+
+    wmr_records.save(tmp_path / "truth.npz", run.truth, wmr_records.TRUTH_COLUMNS)
+    wmr_records.save(tmp_path / "telemetry.npz", run.telemetry, wmr_records.TELEMETRY_COLUMNS)
+    for name in ("plant.json", "firmware.json"):
+        (tmp_path / name).write_text('{"ticks": 3000}')
+    summary = summarize_records(tmp_path, {"scenario": "unit"}, started_monotonic=0.0)
+    assert summary["metrics"] == run.metrics and summary["plant"] == {"ticks": 3000}
+    assert (tmp_path / "metrics.json").is_file() and (tmp_path / "telemetry.rrd").stat().st_size > 0
+    data = (tmp_path / "telemetry.npz").read_bytes()
+    (tmp_path / "telemetry.npz").write_bytes(data[: len(data) // 2])  # a process killed while writing it
+    with pytest.raises(RecordsError, match="could not summarize the records in"):
+        summarize_records(tmp_path, {"scenario": "unit"}, started_monotonic=0.0)

@@ -22,6 +22,7 @@ from vsbot.commands.errors import UserError
 from vsbot.commands.wmr import (
     RUNS_DIR,
     STOPPED_EXIT_CODES,
+    RecordsError,
     finish_run,
     new_run_dir,
     start_stack,
@@ -84,7 +85,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
         finish_run(run_dir, started, result, mission=str(mission))
     if any(code not in STOPPED_EXIT_CODES for code in codes):
         raise UserError(f"demo: a process failed (plant exit {codes[0]}, firmware exit {codes[1]}); see {run_dir}")
-    summary = summarize_records(run_dir, {"scenario": "demo", "mission": str(mission)}, started)
+    try:
+        summary = summarize_records(run_dir, {"scenario": "demo", "mission": str(mission)}, started)
+    except RecordsError:
+        finish_run(run_dir, started, "records unreadable", mission=str(mission))
+        raise
     metrics, plant_stats = summary["metrics"], summary["plant"]
     print(
         f"vsbot demo: done in {summary['wall_s']:.0f} s; tracking (robot against its reference): max |x_ec| "

@@ -11,6 +11,7 @@ import subprocess
 import sys
 import threading
 import time
+import zipfile
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -514,9 +515,14 @@ def _serve(args: argparse.Namespace, case: wmr_cases.WmrCase) -> int:
         ticks = json.loads((run_dir / "firmware.json").read_text()).get("ticks_handled", 0)
         seconds = ticks * wmr_cases.PERIOD_S
         print(f"vsbot up: writing metrics.json and telemetry.rrd ({seconds:.1f} s of telemetry)", flush=True)
-        summary = summarize_records(run_dir, {"scenario": "mavlink", "case": case.name, "mode": mode}, started)
-        if summary["metrics"]["ticks"]:  # none when stopped before plant and firmware met
-            print(f"vsbot up: tracking (robot against its reference) {_tracking_line(summary['metrics'])}", flush=True)
+        try:
+            summary = summarize_records(run_dir, {"scenario": "mavlink", "case": case.name, "mode": mode}, started)
+        except RecordsError as error:  # the processes' own records are there all the same
+            print(f"vsbot up: {error}", file=sys.stderr, flush=True)
+        else:
+            if summary["metrics"]["ticks"]:  # none when stopped before plant and firmware met
+                line = _tracking_line(summary["metrics"])
+                print(f"vsbot up: tracking (robot against its reference) {line}", flush=True)
     finish_run(run_dir, started, "stopped")
     print(f"vsbot up: stopped; records in {run_dir}", flush=True)
     return 0
@@ -561,7 +567,11 @@ def cmd_up(args: argparse.Namespace) -> int:
     if plant_code or firmware_code:
         finish_run(run_dir, start, f"failed (plant exit {plant_code}, firmware exit {firmware_code})")
         raise UserError(f"a process failed (plant exit {plant_code}, firmware exit {firmware_code}); see {run_dir}")
-    summary = summarize_records(run_dir, {"scenario": args.scenario, "case": case.name, "mode": mode[2:]}, start)
+    try:
+        summary = summarize_records(run_dir, {"scenario": args.scenario, "case": case.name, "mode": mode[2:]}, start)
+    except RecordsError:
+        finish_run(run_dir, start, "records unreadable")
+        raise
     m = summary["metrics"]
     finish_run(run_dir, start, "diverged" if m["diverged"] else "ok")
     print(
@@ -587,12 +597,19 @@ def summarize_records(run_dir: Path, fields: dict, started_monotonic: float) -> 
     processes' statistics. Both files are read a block of rows at a time: an hour of a run is a gigabyte of
     records, which this process need not hold at once."""
     summary = {"vehicle": "wmr", **fields, "wall_s": time.monotonic() - started_monotonic}
-    summary["metrics"] = wmr_records.metrics_of_files(run_dir / "truth.npz", run_dir / "telemetry.npz")
-    summary["plant"] = json.loads((run_dir / "plant.json").read_text())
-    summary["firmware"] = json.loads((run_dir / "firmware.json").read_text())
-    wmr_run.write_summary(run_dir / "metrics.json", summary)
-    run_folder.write_rerun(run_dir, wmr_records.read_blocks(run_dir / "telemetry.npz"), name=run_dir.name)
+    try:
+        summary["metrics"] = wmr_records.metrics_of_files(run_dir / "truth.npz", run_dir / "telemetry.npz")
+        summary["plant"] = json.loads((run_dir / "plant.json").read_text())
+        summary["firmware"] = json.loads((run_dir / "firmware.json").read_text())
+        wmr_run.write_summary(run_dir / "metrics.json", summary)
+        run_folder.write_rerun(run_dir, wmr_records.read_blocks(run_dir / "telemetry.npz"), name=run_dir.name)
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as error:  # a full disk, a truncated record
+        raise RecordsError(f"could not summarize the records in {run_dir}: {error}") from None
     return summary
+
+
+class RecordsError(UserError):
+    """A run folder's records could not be read or its summary written."""
 
 
 PAPER_KEYS = (
