@@ -60,6 +60,20 @@ def popen(args: list[str], *, cpu: int | None = None, lockstep: bool = False, **
     return subprocess.Popen(args, env=env, **kwargs)
 
 
+def popen_pair(
+    firmware_args: list[str], plant_args: list[str], *, lockstep: bool, pin: bool = False, instance: int = 0, **kwargs
+) -> tuple[subprocess.Popen, subprocess.Popen]:
+    """(plant, firmware): ``vsbot firmware FIRMWARE_ARGS`` and then ``vsbot plant PLANT_ARGS`` (the plant waits
+    for the firmware's heartbeat), each ending with this process; in lockstep with one-thread zenoh runtimes,
+    and pinned to a CPU each (:func:`pair_cpus`) when ``pin`` or VSBOT_PIN asks, in lockstep only (a pinned
+    process cannot move away from whatever else runs on its CPU). ``kwargs`` go to both Popens."""
+    plant_cpu, firmware_cpu = pair_cpus(pin, instance) if lockstep else (None, None)
+    command = [sys.executable, "-m", "vsbot"]
+    firmware = popen([*command, "firmware", *firmware_args], cpu=firmware_cpu, lockstep=lockstep, **kwargs)
+    plant = popen([*command, "plant", *plant_args], cpu=plant_cpu, lockstep=lockstep, **kwargs)
+    return plant, firmware
+
+
 def usable_cpus() -> int:
     """How many CPUs this process may run on (its affinity): the default number of worker processes."""
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1

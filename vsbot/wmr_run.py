@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -127,14 +126,11 @@ def run_processes(
     ticks = ticks if ticks is not None else run_ticks(case, scenario)
     common = ["--vehicle", "wmr", "--scenario", scenario, "--case", case.name, "--bus", bus, "--channel", channel]
     common += ["--seed", str(case.seed), "--ticks", str(ticks), "--out", str(out_dir)]
-    command = [sys.executable, "-m", "vsbot"]
-    plant_cpu, firmware_cpu = child_process.pair_cpus()  # unpinned unless VSBOT_PIN asks
     pipes = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True}
     start = time.perf_counter()
-    firmware = child_process.popen(
-        [*command, "firmware", *common, "--no-mavlink"], cpu=firmware_cpu, lockstep=True, **pipes
-    )
-    plant = child_process.popen([*command, "plant", "--lockstep", *common], cpu=plant_cpu, lockstep=True, **pipes)
+    plant, firmware = child_process.popen_pair(
+        [*common, "--no-mavlink"], ["--lockstep", *common], lockstep=True, **pipes
+    )  # unpinned unless VSBOT_PIN asks
     try:
         _, plant_err = plant.communicate(timeout=600)
         _, firmware_err = firmware.communicate(timeout=60)

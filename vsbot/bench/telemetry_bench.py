@@ -18,7 +18,6 @@ from __future__ import annotations
 import json
 import statistics
 import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -34,12 +33,10 @@ from vsbot.bench.bus_bench import BenchError, free_port
 def _run(ticks: int, rate_hz: float, endpoint: str, out: Path, count: Callable[[], int]) -> dict:
     common = ["--vehicle", "wmr", "--scenario", "paper", "--bus", f"zenoh:{endpoint}", "--channel", "bench-tm"]
     common += ["--ticks", str(ticks), "--out", str(out)]
-    command = [sys.executable, "-m", "vsbot"]
     pipes = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True}
-    firmware = child_process.popen(
-        [*command, "firmware", *common, "--no-mavlink", "--telemetry-rate", str(rate_hz)], **pipes
+    plant, firmware = child_process.popen_pair(
+        [*common, "--no-mavlink", "--telemetry-rate", str(rate_hz)], ["--realtime", *common], lockstep=False, **pipes
     )
-    plant = child_process.popen([*command, "plant", "--realtime", *common], **pipes)  # real time: not pinned
     before = count()
     try:
         _, plant_err = plant.communicate(timeout=ticks / 1000 * 5 + 60)

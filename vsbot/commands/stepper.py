@@ -395,21 +395,15 @@ def cmd_stepper_up(args: argparse.Namespace) -> int:
     common += ["--step-height", repr(args.step_height)]
     if args.step_x is not None:
         common += ["--step-x", repr(args.step_x)]
-    command = [sys.executable, "-m", "vsbot"]
     started = time.monotonic()
     firmware_args = [*common, "--traverse", traverse, "--out", str(run_dir), *_mavlink_forward(args)]
-    pin = not args.realtime and getattr(args, "pin", False)  # asked for, lockstep only, as vsbot up --vehicle wmr
-    plant_cpu, firmware_cpu = child_process.pair_cpus(pin, instance=getattr(args, "instance", 0) or 0)
-    lockstep = not args.realtime
     stack: tuple = ()
     try:
         with child_process.stop_signals_held():  # a stop while starting applies once both are started
-            firmware = child_process.popen(
-                [*command, "firmware", *firmware_args], cpu=firmware_cpu, lockstep=lockstep
-            )
-            plant = child_process.popen(
-                [*command, "plant", mode, *common, "--out", str(run_dir)], cpu=plant_cpu, lockstep=lockstep
-            )
+            plant, firmware = child_process.popen_pair(
+                firmware_args, [mode, *common, "--out", str(run_dir)], lockstep=not args.realtime,
+                pin=getattr(args, "pin", False), instance=getattr(args, "instance", 0) or 0,
+            )  # fmt: skip
             stack = (firmware, plant)
         firmware_code = firmware.wait(timeout=MAX_UP_S)
     except KeyboardInterrupt:

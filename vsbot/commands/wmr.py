@@ -446,18 +446,11 @@ def start_stack(args: argparse.Namespace, case: wmr_cases.WmrCase, run_dir: Path
         common += ["--scenario", scenario]
     if getattr(args, "waypoints", None):
         common += ["--waypoints", args.waypoints]
-    command = [sys.executable, "-m", "vsbot"]
-    # Pinned only when asked, and in lockstep only (vsbot/child_process.py: a pinned process cannot move away
-    # from whatever else runs on its CPU); a lockstep pair's zenoh runtimes run on one thread each.
-    pin = not realtime and getattr(args, "pin", False)
-    plant_cpu, firmware_cpu = child_process.pair_cpus(pin, instance=getattr(args, "instance", 0) or 0)
-    lockstep = not realtime
-    firmware = child_process.popen(
-        [*command, "firmware", *common, *_mavlink_forward(args)], cpu=firmware_cpu, lockstep=lockstep
-    )
     mode = "--realtime" if realtime else "--lockstep"
-    plant = child_process.popen([*command, "plant", mode, *common], cpu=plant_cpu, lockstep=lockstep)
-    return plant, firmware
+    return child_process.popen_pair(
+        [*common, *_mavlink_forward(args)], [mode, *common], lockstep=not realtime,
+        pin=getattr(args, "pin", False), instance=getattr(args, "instance", 0) or 0,
+    )  # fmt: skip
 
 
 # A process that ended as asked: done; stopped by SIGINT or SIGTERM before its own handler was set (130, 143
@@ -544,9 +537,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     stack: tuple = ()
     try:
         with child_process.stop_signals_held():  # a stop while starting applies once both are started
-            stack = plant, firmware = start_stack(
-                args, case, run_dir, realtime=args.realtime, scenario=args.scenario
-            )
+            stack = plant, firmware = start_stack(args, case, run_dir, realtime=args.realtime, scenario=args.scenario)
         while plant.poll() is None:
             if firmware.poll() not in (None, 0):  # e.g. its MAVLink port is taken: no point waiting
                 stop_stack((plant,))
