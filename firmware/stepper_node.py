@@ -11,6 +11,7 @@ at the next tick boundary (DESIGN.md: asynchronous inputs apply between ticks).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -19,6 +20,7 @@ import can
 from firmware.can_node import NODE_BOOT, NODE_FAULT, NODE_OPERATIONAL, controller_heartbeat, decode_counted
 from firmware.core import stepper_controller as ctl
 from firmware.core.stepper_modes import RequestKind, StepperMode
+from firmware.core.stepper_traverse import TraverseState
 from firmware.duration_stats import DurationStats
 from protocol.codec import Codec, FrameDecoder, FrameEncoder
 from protocol.dbc import protocol_hash16
@@ -39,6 +41,9 @@ class StepperFirmwareNode:
         self.decoder = FrameDecoder(self.codec)
         self.encoder = FrameEncoder(self.codec)
         self.state = ctl.initial_controller()
+        # The latest traverse as it last ran: SAFE (the operator's abort, a fault, the plant stopped first at the
+        # end of a run) clears state.traverse, and the records should still say how far it got.
+        self.last_traverse: TraverseState | None = None
         self.telemetry: list[ctl.StepperTelemetry] = []
         self.events: list[str] = []
         # Asynchronous inputs applied, (tick after which it applied, name, args): what a replay re-applies.
@@ -78,6 +83,15 @@ class StepperFirmwareNode:
             self.events.extend(events)
         stop = ctl.StepperCommand(False, False, 0.0, 0.0, 0.0)
         return [self._command(stop, (self.last_tick + 1) % 16), self.heartbeat()]
+
+    def traverse_summary(self) -> dict:
+        """The latest traverse for the run's records: the phase it reached and the step height it detected
+        (None for either if no traverse has started, or no height was detected)."""
+        last = self.last_traverse
+        return {
+            "phase": last.phase.name if last is not None else None,
+            "detected_height_m": last.height_m if last is not None and math.isfinite(last.height_m) else None,
+        }
 
     def request_traverse(self, request: ctl.TraverseRequest) -> str | None:
         """Queue a traverse for the next tick; returns the refusal (and queues nothing) if it cannot start."""
@@ -145,6 +159,8 @@ class StepperFirmwareNode:
             self.state, inputs, request, self.timing.period_s, armed=self.armed, operator=operator
         )
         self.step_time.append(time.perf_counter_ns() - started)
+        if self.state.traverse is not None:
+            self.last_traverse = self.state.traverse
         self.telemetry.append(telemetry)
         self.events.extend(events)
         out = [self._command(command, counter)]

@@ -119,8 +119,24 @@ def test_over_can_the_robot_lifts_its_front_and_lands_it_on_the_step_measuring_t
     assert not any(t.body_contact for t in truth)
     assert max(t.front_step_n for t in truth) > 0.0  # the front pair landed on the step's top
     assert math.degrees(max(t.pitch_rad for t in truth)) < 35.0
-    height = firmware.state.traverse.height_m
+    height, reached = firmware.state.traverse.height_m, firmware.state.traverse.phase.name
     assert abs(height - DEFAULT_TERRAIN.step_height_m) < 0.005, height  # measured +2.1 mm (seed 0)
+    # The plant stopped first (as at the end of a run): SAFE ends the traverse, its records keep how far it got.
+    firmware.sensors_lost()
+    assert firmware.state.safe and firmware.state.traverse is None
+    assert firmware.traverse_summary() == {"phase": reached, "detected_height_m": height}
+
+
+def test_the_records_keep_the_phase_a_traverse_reached_once_safe_has_ended_it() -> None:
+    _, firmware, _, refusals = _run(
+        BIAS_LEARNT_TICK + 300, requests={BIAS_LEARNT_TICK: ctl.TraverseRequest(FACE_AHEAD_M)}
+    )
+    assert refusals[BIAS_LEARNT_TICK] is None
+    assert firmware.traverse_summary() == {"phase": "APPROACH", "detected_height_m": None}
+    firmware.sensors_lost()  # the plant's frames stopped (it was stopped first, or died)
+    assert firmware.state.traverse is None and firmware.state.safe_reason == "sensor frames lost"
+    assert firmware.traverse_summary() == {"phase": "APPROACH", "detected_height_m": None}
+    assert StepperFirmwareNode().traverse_summary() == {"phase": None, "detected_height_m": None}
 
 
 def test_frames_lost_for_twenty_ticks_latch_safe_with_the_wheels_disabled() -> None:

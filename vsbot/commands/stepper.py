@@ -303,12 +303,10 @@ def _write_stepper_firmware_records(args, node, recording, stats, publisher) -> 
     from groundstation.rerun_view import write_stepper_rrd
 
     run_folder.write_can_log(run_folder.can_log_path(args.out, args.can_log_format), recording.spool)
-    traverse = node.state.traverse
     summary = {
         **stats.as_dict(),
         "mode": node.mode.name,
-        "phase": traverse.phase.name if traverse is not None else None,
-        "detected_height_m": traverse.height_m if traverse is not None else None,
+        **node.traverse_summary(),
         "safe_reason": node.state.safe_reason if node.state.safe else None,
         "events": node.events,
     }
