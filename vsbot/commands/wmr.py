@@ -505,9 +505,12 @@ def _serve(args: argparse.Namespace, case: wmr_cases.WmrCase) -> int:
         raise UserError(f"vsbot up: {failed[0][0]} exited with code {failed[0][1]}; see {run_dir}")
     records = ("truth.npz", "telemetry.npz", "plant.json", "firmware.json")
     if all((run_dir / name).is_file() for name in records):
-        ticks = json.loads((run_dir / "firmware.json").read_text()).get("ticks_handled", 0)
-        seconds = ticks * wmr_cases.PERIOD_S
-        print(f"vsbot up: writing metrics.json and telemetry.rrd ({seconds:.1f} s of telemetry)", flush=True)
+        try:  # for the progress line only: summarize_records reports an unreadable record
+            seconds = json.loads((run_dir / "firmware.json").read_text())["ticks_handled"] * wmr_cases.PERIOD_S
+            amount = f" ({seconds:.1f} s of telemetry)"
+        except (OSError, ValueError, KeyError, TypeError):
+            amount = ""
+        print(f"vsbot up: writing metrics.json and telemetry.rrd{amount}", flush=True)
         try:
             summary = summarize_records(run_dir, {"scenario": "mavlink", "case": case.name, "mode": mode}, started)
         except RecordsError as error:  # the processes' own records are there all the same
