@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from protocol.bus import open_bus
+from protocol.codec import Codec
 from vsbot import wmr_records
 
 RUN_TICKS = 60000  # long enough that the kill always lands mid-run; without a firmware the plant races on
@@ -43,16 +45,32 @@ def _first_line(process: subprocess.Popen, timeout_s: float = 60.0) -> str:
         raise AssertionError(f"no banner from {process.args[3]} within {timeout_s} s") from None
 
 
-def _wait_running(processes: tuple[subprocess.Popen, ...], seconds: float) -> None:
-    """Let the run get going: both buses open (their banners; start-up takes seconds on a loaded machine),
-    then ``seconds`` in which the plant meets the firmware and both run at several x real time."""
+def _wait_banners(processes: tuple[subprocess.Popen, ...]) -> None:
+    """Both buses open: the processes' banners (start-up takes seconds on a loaded machine)."""
     for process in processes:
         assert _first_line(process), process.stderr.read() if process.stderr else ""
-    deadline = time.monotonic() + seconds
-    while time.monotonic() < deadline:
-        for process in processes:
-            assert process.poll() is None, process.stderr.read() if process.stderr else ""
-        time.sleep(0.1)
+
+
+def _wait_moving(processes: tuple[subprocess.Popen, ...], endpoint: str, channel: str, timeout_s: float = 60.0) -> None:
+    """Until the firmware has commanded torque for ``MOVING_COMMANDS`` ticks, as seen on the bus itself: a
+    fixed wait after the banners killed the firmware before its first torque on a loaded machine (the plant
+    and the firmware still meeting, or the firmware still learning the gyro's bias at rest)."""
+    codec = Codec()
+    command_id = codec.frame("WMR_WHEEL_CMD").frame_id
+    moving = 0
+    deadline = time.monotonic() + timeout_s
+    with open_bus(f"zenoh:{endpoint}", channel=channel) as bus:  # listens only
+        while moving < MOVING_COMMANDS:
+            assert time.monotonic() < deadline, f"{moving} commands with torque within {timeout_s} s"
+            for process in processes:
+                assert process.poll() is None, process.stderr.read() if process.stderr else ""
+            message = bus.recv(0.1)
+            if message is not None and message.arbitration_id == command_id:
+                values = codec.decode(message.arbitration_id, message.data).values
+                moving += values["TorqueLeft_Nm"] != 0.0 or values["TorqueRight_Nm"] != 0.0
+
+
+MOVING_COMMANDS = 200  # 0.2 s of the trajectory: the robot under way
 
 
 def _finish(process: subprocess.Popen, timeout: float = 120.0) -> None:
@@ -68,7 +86,8 @@ def test_killing_the_firmware_trips_the_plants_watchdog(tmp_path, endpoint, chan
     firmware = _start("firmware", endpoint, channel, tmp_path / "fw")
     plant = _start("plant", endpoint, channel, tmp_path / "plant", "--lockstep")
     try:
-        _wait_running((firmware, plant), 2.0)
+        _wait_banners((firmware, plant))
+        _wait_moving((firmware, plant), endpoint, channel)
         firmware.send_signal(signal.SIGKILL)
         _finish(plant)
     finally:
@@ -98,7 +117,8 @@ def test_killing_the_plant_puts_the_firmware_in_failsafe(tmp_path, endpoint, cha
     firmware = _start("firmware", endpoint, channel, tmp_path / "fw")
     plant = _start("plant", endpoint, channel, tmp_path / "plant", "--lockstep")
     try:
-        _wait_running((firmware, plant), 2.0)
+        _wait_banners((firmware, plant))
+        _wait_moving((firmware, plant), endpoint, channel)
         plant.send_signal(signal.SIGKILL)
         _finish(firmware, timeout=30.0)
     finally:
