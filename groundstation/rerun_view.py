@@ -344,37 +344,44 @@ class SampleLogger:
 # -- a run's arrays (offline: vsbot paper, run folders) -----------------------------------------------------
 
 
-def log_run_arrays(
-    rec: rr.RecordingStream, blocks: np.ndarray | Iterable[np.ndarray], columns: tuple[str, ...], period_s: float
-) -> None:
-    """Log a run's per-tick telemetry (columns as vsbot.wmr_records.TELEMETRY_COLUMNS) to ``rec``: an array,
-    or its rows a block at a time (a long run's file read in parts: vsbot.wmr_records.read_blocks).
+class WmrArrayLog:
+    """Logs a wmr run's per-tick telemetry rows (columns as vsbot.wmr_records.TELEMETRY_COLUMNS) to ``rec``
+    with the live view's entity paths, a block at a time (a long run's file read in parts:
+    vsbot.wmr_records.read_blocks), as :class:`StepperArrayLog` does the stepper's.
 
     The time series go in as columns (one call per entity and block); the map gets the robot every
-    :data:`PATH_SNAPSHOT_S` and the paths so far with it, as the live view logs them, and at the last row.
+    :data:`PATH_SNAPSHOT_S` and the paths so far with it, as the live view logs them, and at the run's last
+    row. The paths, the snapshot count and the mode carry over from one block to the next, so a run logged
+    in blocks gives the same recording as logged whole.
     """
-    every: int = max(1, round(PATH_SNAPSHOT_S / period_s))
-    logger = SampleLogger(rec, robot_id="run")
-    # The map's snapshots are gathered and sent as columns (an rr.log each costs ~0.5 ms), a few hundred at a
-    # time: a long run's strips are not all held at once.
-    snapshots = _MapSnapshots(rec)
-    previous_mode = None
-    row = 0  # rows logged before this block
-    last: tuple | None = None  # the last row seen and whether it had its snapshot
-    for block in [blocks] if isinstance(blocks, np.ndarray) else blocks:
-        if len(block) == 0:
-            continue
-        if row == 0:
+
+    def __init__(self, rec: rr.RecordingStream, columns: tuple[str, ...], period_s: float) -> None:
+        self.rec, self.columns, self.period_s = rec, columns, period_s
+        self._every = max(1, round(PATH_SNAPSHOT_S / period_s))
+        self._logger = SampleLogger(rec, robot_id="run")
+        # The map's snapshots are gathered and sent as columns (an rr.log each costs ~0.5 ms), a few hundred
+        # at a time: a long run's strips are not all held at once.
+        self._snapshots = _MapSnapshots(rec)
+        self._mode: int | None = None
+        self._rows_done = 0
+
+    def log(self, rows: np.ndarray, *, last: bool) -> None:
+        """The next ``rows`` of the run, in tick order; ``last``: they end the run."""
+        if len(rows) == 0:
+            return
+        rec, period_s, logger = self.rec, self.period_s, self._logger
+        if self._rows_done == 0:
             rec.log(tm.ENTITY_MAP, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)  # ENU: x east, y north
             log_series_styles(rec)
-        col = {name: block[:, i] for i, name in enumerate(columns)}
+        col = {name: rows[:, i] for i, name in enumerate(self.columns)}
         ticks = col["tick"].astype(np.int64)
         times = rr.TimeColumn(tm.RERUN_TIMELINE, duration=ticks * period_s)
         for name in ("x_ec_m", "y_ec_m", "theta_ec_rad", "v_e_mps", "w_e_radps", "s1", "s2", "tau_r_nm",
                      "tau_l_nm", "beta_rad", "v_mps", "w_radps"):  # fmt: skip
             rec.send_columns(tm.SERIES_ENTITIES[name], indexes=[times], columns=rr.Scalars.columns(scalars=col[name]))
         rec.send_columns(tm.ENTITY_CONTROLLER_STATE, indexes=[times], columns=rr.Scalars.columns(scalars=col["mode"]))
-        for start in range(0, len(block), _ROWS_AT_A_TIME):  # as Python lists (fast to index), a part at a time
+        final = len(rows) - 1 if last else -1
+        for start in range(0, len(rows), _ROWS_AT_A_TIME):  # as Python lists (fast to index), a part at a time
             part = slice(start, start + _ROWS_AT_A_TIME)
             x_r, y_r, x, y, theta = (col[n][part].tolist() for n in ("x_r_m", "y_r_m", "x_m", "y_m", "theta_rad"))
             tick_of, mode_of = ticks[part].tolist(), col["mode"][part].astype(np.int64).tolist()
@@ -383,21 +390,37 @@ def log_run_arrays(
                 logger._ref.add(x_r[j], y_r[j])
                 logger._actual.add(x[j], y[j])
                 mode = mode_of[j]
-                if mode != previous_mode:
+                if mode != self._mode:
                     rec.set_time(tm.RERUN_TIMELINE, duration=t_s)
                     text = f"**controller** {tm.CONTROLLER_STATES.get(mode, mode)}"
                     rec.log(tm.ENTITY_STATE_SUMMARY, rr.TextDocument(text, media_type="text/markdown"))
                     logger._text(t_s, f"controller {tm.CONTROLLER_STATES.get(mode, mode)} at tick {tick}")
-                    previous_mode = mode
-                snapshot = row % every == 0
-                if snapshot:
-                    snapshots.add(t_s, robot_outline(x[j], y[j], theta[j]), (x_r[j], y_r[j]), logger)
-                last = (t_s, x[j], y[j], theta[j], x_r[j], y_r[j], snapshot)
-                row += 1
-    if last is not None and not last[-1]:  # the last row's snapshot: nothing was added since it was seen
-        t_s, x, y, theta, x_r, y_r, _ = last
-        snapshots.add(t_s, robot_outline(x, y, theta), (x_r, y_r), logger)
-    snapshots.send()
+                    self._mode = mode
+                if self._rows_done % self._every == 0 or start + j == final:
+                    self._snapshots.add(t_s, robot_outline(x[j], y[j], theta[j]), (x_r[j], y_r[j]), logger)
+                self._rows_done += 1
+        if last:
+            self._snapshots.send()
+
+
+def _write_recording(path, blueprint_: rrb.Blueprint, name: str, array_log, rows) -> None:
+    """A ``.rrd`` at ``path`` with ``blueprint_``, recording id and name ``name``: ``rows`` (one array, or
+    the run's arrays a block at a time, oldest first) through ``array_log`` (a WmrArrayLog or a
+    StepperArrayLog on the recording: ``array_log(rec)``), the last non-empty block told it is the last."""
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=name)
+    rec.save(str(path), default_blueprint=blueprint_)
+    rec.send_recording_name(name)
+    log = array_log(rec)
+    blocks = iter([rows] if isinstance(rows, np.ndarray) else rows)
+    block = next(blocks, None)
+    while block is not None:
+        following = next(blocks, None)
+        while following is not None and len(following) == 0:
+            following = next(blocks, None)
+        log.log(block, last=following is None)
+        block = following
+    rec.flush()
+    rec.disconnect()
 
 
 _ROWS_AT_A_TIME = 65_536
@@ -458,14 +481,9 @@ class _MapSnapshots:
 def write_run_rrd(
     path, blocks: np.ndarray | Iterable[np.ndarray], columns: tuple[str, ...], period_s: float, name: str
 ) -> None:
-    """A ``.rrd`` of a run's telemetry (an array or its blocks, as :func:`log_run_arrays` takes them) with
+    """A ``.rrd`` of a wmr run's telemetry (an array or its blocks, as :class:`WmrArrayLog` takes them) with
     the live view's entity paths and blueprint."""
-    rec = rr.RecordingStream(APPLICATION_ID, recording_id=name)
-    rec.save(str(path), default_blueprint=blueprint())
-    rec.send_recording_name(name)
-    log_run_arrays(rec, blocks, columns, period_s)
-    rec.flush()
-    rec.disconnect()
+    _write_recording(path, blueprint(), name, lambda rec: WmrArrayLog(rec, columns, period_s), blocks)
 
 
 # -- the stepper --------------------------------------------------------------------------------------------
@@ -583,12 +601,6 @@ def stepper_state_text(
     return "\n\n".join(lines)
 
 
-def log_stepper_arrays(rec: rr.RecordingStream, rows: np.ndarray, columns: tuple[str, ...], period_s: float) -> None:
-    """Log a stepper run's per-tick array to ``rec``, the live view's entity paths (:class:`StepperArrayLog`,
-    the whole run at once)."""
-    StepperArrayLog(rec, columns, period_s).log(rows, last=True)
-
-
 class StepperArrayLog:
     """Logs a stepper run's per-tick rows to ``rec`` with the live view's entity paths, a chunk at a time.
 
@@ -696,20 +708,7 @@ def write_stepper_rrd(
     and protocol.telemetry.STEPPER_COLUMNS): one array, or the run's arrays a chunk at a time, oldest first;
     ``period_s``: the control period (sim time = tick x period); ``name``: the recording's id and name.
     """
-    rec = rr.RecordingStream(APPLICATION_ID, recording_id=name)
-    rec.save(str(path), default_blueprint=stepper_blueprint())
-    rec.send_recording_name(name)
-    log = StepperArrayLog(rec, columns, period_s)
-    chunks = iter([rows] if isinstance(rows, np.ndarray) else rows)
-    chunk = next(chunks, None)
-    while chunk is not None:
-        following = next(chunks, None)
-        while following is not None and len(following) == 0:
-            following = next(chunks, None)
-        log.log(chunk, last=following is None)
-        chunk = following
-    rec.flush()
-    rec.disconnect()
+    _write_recording(path, stepper_blueprint(), name, lambda rec: StepperArrayLog(rec, columns, period_s), rows)
 
 
 # -- live: zenoh samples to a recording -----------------------------------------------------------------------
