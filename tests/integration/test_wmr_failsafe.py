@@ -24,6 +24,7 @@ from protocol.codec import Codec
 from vsbot import wmr_records
 
 RUN_TICKS = 60000  # long enough that the kill always lands mid-run; without a firmware the plant races on
+MOVING_COMMANDS = 200  # commands with torque before the kill: 0.2 s of the trajectory, the robot under way
 
 
 def _start(role: str, endpoint: str, channel: str, out: Path, *extra: str) -> subprocess.Popen:
@@ -68,9 +69,6 @@ def _wait_moving(processes: tuple[subprocess.Popen, ...], endpoint: str, channel
             if message is not None and message.arbitration_id == command_id:
                 values = codec.decode(message.arbitration_id, message.data).values
                 moving += values["TorqueLeft_Nm"] != 0.0 or values["TorqueRight_Nm"] != 0.0
-
-
-MOVING_COMMANDS = 200  # 0.2 s of the trajectory: the robot under way
 
 
 def _finish(process: subprocess.Popen, timeout: float = 120.0) -> None:
