@@ -60,7 +60,7 @@ def _wait_moving(processes: tuple[subprocess.Popen, ...], endpoint: str, channel
     command_id = codec.frame("WMR_WHEEL_CMD").frame_id
     moving = 0
     deadline = time.monotonic() + timeout_s
-    with open_bus(f"zenoh:{endpoint}", channel=channel) as bus:  # listens only
+    with open_bus(f"zenoh:{endpoint}", channel=channel) as bus:  # only receives: the pair runs as without it
         while moving < MOVING_COMMANDS:
             assert time.monotonic() < deadline, f"{moving} commands with torque within {timeout_s} s"
             for process in processes:
