@@ -1,12 +1,14 @@
-"""The stepper firmware's CAN node: decodes the plant's frames, runs the control core per tick, sends commands.
+"""The stepper firmware's CAN node: each tick's checked sample, the control core, the commands it answers with.
 
-The imperative shell around :func:`firmware.core.stepper_controller.control_step`, as
-firmware.wmr_node is for the wmr: the E2E decoder (CRC, DLC, range, counter checks), each tick's sample
-assembled from STP_MOTOR_ENC and GYRO whose counters equal PLANT_TICK's tick mod 16, and the answer,
-STP_MOTOR_CMD with the same counter, plus HB_CTRL every 100 ms. ``sensor_fault_ticks`` ticks in a row
-without a fresh, valid sample latch SAFE in the core; a traverse request, and the operator's abort or reset
-for the core's mode-transfer supervisor (firmware.core.stepper_modes), are queued and handed to the core
-at the next tick boundary (DESIGN.md: asynchronous inputs apply between ticks).
+The imperative shell around :func:`firmware.core.stepper_controller.control_step`, as firmware.wmr_node is
+for the wmr, on top of :class:`firmware.can_node.FirmwareNode` (routing, intake checks, newest tick only,
+loss): each tick's sample is STP_MOTOR_ENC and GYRO checked against PLANT_TICK, and the answer is
+STP_WHEEL_CMD and STP_STRUCT_CMD naming that tick, plus HB_CTRL every 100 ms. A source whose E2E state is
+INVALID, a second sender of the node's own frames, or too many unanswered ticks latch SAFE with the reason;
+``sensor_fault_ticks`` ticks in a row without a usable sample latch SAFE in the core. A traverse request, and
+the operator's abort or reset for the core's mode-transfer supervisor (firmware.core.stepper_modes), are
+queued and handed to the core at the next tick boundary (asynchronous inputs apply between ticks). The wheels
+brake whenever they are disabled.
 """
 
 from __future__ import annotations
@@ -17,13 +19,13 @@ from dataclasses import dataclass
 
 import can
 
-from firmware.can_node import NODE_BOOT, NODE_FAULT, NODE_OPERATIONAL, controller_heartbeat, decode_counted
+from firmware.can_node import NODE_BOOT, NODE_FAULT, NODE_OPERATIONAL, FirmwareNode, controller_heartbeat
 from firmware.core import stepper_controller as ctl
+from firmware.core.sample_intake import TickSample
 from firmware.core.stepper_modes import RequestKind, StepperMode
 from firmware.core.stepper_traverse import TraverseState
-from firmware.duration_stats import DurationStats
-from protocol.codec import Codec, FrameDecoder, FrameEncoder
-from protocol.dbc import protocol_hash16
+
+SAMPLE_TICK_MODULO = 1 << 16  # the commands' SampleTick signal: the tick they answer, mod 65536
 
 
 @dataclass(frozen=True)
@@ -32,39 +34,26 @@ class StepperTiming:
     sensor_fault_ticks: int = 20  # ticks in a row without a valid sample before SAFE
     sensor_timeout_s: float = 0.25  # wall-clock silence before SAFE (process shell), as the wmr's
     lockstep_sensor_timeout_s: float = 0.5
+    max_unanswered_ticks: int = 200  # FS_LAG_TICKS: unanswered plant ticks within 1 s before SAFE
 
 
-class StepperFirmwareNode:
+class StepperFirmwareNode(FirmwareNode):
+    SENSOR_FRAMES = ("STP_MOTOR_ENC", "GYRO")
+    COMMAND_FRAMES = ("STP_WHEEL_CMD", "STP_STRUCT_CMD")
+    CYCLIC_FRAMES = ("STP_DRV_STATUS", "STP_STRUCT_STATUS", "HB_DRV", "HB_IMU", "HB_SIM")
+
     def __init__(self, timing: StepperTiming | None = None) -> None:
-        self.timing = timing or StepperTiming()
-        self.codec = Codec()
-        self.decoder = FrameDecoder(self.codec)
-        self.encoder = FrameEncoder(self.codec)
+        super().__init__(timing or StepperTiming())
         self.state = ctl.initial_controller()
         # The latest traverse as it last ran: SAFE (the operator's abort, a fault, the plant stopped first at the
         # end of a run) clears state.traverse, and the records should still say how far it got.
         self.last_traverse: TraverseState | None = None
         self.telemetry: list[ctl.StepperTelemetry] = []
-        self.events: list[str] = []
-        # Asynchronous inputs applied, (tick after which it applied, name, args): what a replay re-applies.
-        self.inputs: list[tuple[int, str, tuple]] = []
-        self.step_time = DurationStats()  # wall time of the control steps (the shell measures; the core has no clock)
-        self.e2e_errors = 0
-        self.counter_jumps = 0
-        self.missing_sensor_ticks = 0
-        self.last_tick = -1
-        self.lockstep = False
         self.armed = True  # batch runs (trials, --traverse) start armed; a MAVLink vehicle boots disarmed
         self._missing_in_a_row = 0
-        self._enc: tuple[int, int, int, int] | None = None  # (counter, front, rear, struct)
-        self._gyro: tuple[int, float] | None = None
         self._last: tuple[int, int, int, float] | None = None
         self._pending: ctl.TraverseRequest | None = None
         self._operator = RequestKind.NONE  # the operator's ABORT or RESET for the next tick
-        self._hb_every = max(1, round(self.codec.frame("HB_CTRL").cycle_time_ms * 1e-3 / self.timing.period_s))
-        self._hash = protocol_hash16()
-        ids = {n: self.codec.frame(n).frame_id for n in ("STP_MOTOR_ENC", "GYRO", "PLANT_TICK")}
-        self._enc_id, self._gyro_id, self._tick_id = ids["STP_MOTOR_ENC"], ids["GYRO"], ids["PLANT_TICK"]
 
     @property
     def mode(self) -> StepperMode:
@@ -76,13 +65,14 @@ class StepperFirmwareNode:
 
     def sensors_lost(self) -> list[can.Message]:
         """The process saw no valid frame for ``sensor_timeout_s``: SAFE latched, every motor disabled (the
-        shear's encoder is silent too, so SAFE's gentle recentring has nothing to act on)."""
+        shear's encoder is silent too, so SAFE's gentle recentring has nothing to act on), the wheels braking."""
+        self.frames_lost()
         if not self.state.safe:
             self.state, events = ctl.latch_safe(self.state, self.last_tick, "sensor frames lost")
             self.inputs.append((self.last_tick, "sensors_lost", ()))
             self.events.extend(events)
         stop = ctl.StepperCommand(False, False, 0.0, 0.0, 0.0)
-        return [self._command(stop, (self.last_tick + 1) % 16), self.heartbeat()]
+        return [*self._commands(stop, self.last_tick + 1), self.heartbeat()]
 
     def traverse_summary(self) -> dict:
         """The latest traverse for the run's records: the phase it reached and the step height it detected
@@ -117,29 +107,12 @@ class StepperFirmwareNode:
         state = NODE_FAULT if self.state.safe else NODE_OPERATIONAL if self.telemetry else NODE_BOOT
         return controller_heartbeat(self.encoder, state, tick, self.timing.period_s, self._hash)
 
-    def handle(self, message: can.Message) -> list[can.Message]:
-        """Process one received frame; returns the frames to send in answer (the tick's command)."""
-        frame = decode_counted(self, message)
-        if frame is None:
-            return []
-        if frame.frame_id == self._enc_id:
-            v = frame.values
-            self._enc = (frame.counter, v["EncFront_cnt"], v["EncRear_cnt"], v["EncStruct_cnt"])
-        elif frame.frame_id == self._gyro_id:
-            valid = frame.values["GyroValid"] and not frame.values["GyroSaturated"]
-            self._gyro = (frame.counter, frame.values["GyroRate_radps"]) if valid else None
-        elif frame.frame_id == self._tick_id:
-            self.lockstep = bool(frame.values["Lockstep"])
-            return self._on_tick(frame.values["Tick"])
-        return []
-
-    def _on_tick(self, tick: int) -> list[can.Message]:
+    def _control(self, sample: TickSample, fault: str) -> list[can.Message]:
+        tick = sample.tick
         self.last_tick = tick
-        counter = tick % 16
-        enc, gyro = self._enc, self._gyro
-        self._enc = self._gyro = None
-        if enc is not None and enc[0] == counter and gyro is not None and gyro[0] == counter:
-            self._last = (enc[1], enc[2], enc[3], gyro[1])
+        enc, gyro = sample.values
+        if enc is not None and gyro is not None and gyro["GyroValid"] and not gyro["GyroSaturated"]:
+            self._last = (enc["EncFront_cnt"], enc["EncRear_cnt"], enc["EncStruct_cnt"], gyro["GyroRate_radps"])
             self._missing_in_a_row = 0
         else:
             self.missing_sensor_ticks += 1
@@ -148,11 +121,14 @@ class StepperFirmwareNode:
         if request is not None:
             self.inputs.append((tick - 1, "traverse", (request.face_ahead_m, request.height_m)))
         if self._last is None:  # nothing valid since boot: no odometry to start from
-            return [self._command(ctl.StepperCommand(False, False, 0.0, 0.0, 0.0), counter)]
+            return self._commands(ctl.StepperCommand(False, False, 0.0, 0.0, 0.0), tick)
         operator, self._operator = self._operator, RequestKind.NONE
         if operator is not RequestKind.NONE:
             self.inputs.append((tick - 1, operator.name.lower(), ()))
-        ok = self._missing_in_a_row < self.timing.sensor_fault_ticks
+        ok = self._missing_in_a_row < self.timing.sensor_fault_ticks and sample.sensors_trusted
+        if fault and not self.state.safe:
+            self.state, events = ctl.latch_safe(self.state, tick - 1, fault, sensors_ok=ok)
+            self.events.extend(events)
         inputs = ctl.StepperInputs(tick, *self._last, sensors_ok=ok)
         started = time.perf_counter_ns()
         self.state, command, telemetry, events = ctl.control_step(
@@ -163,20 +139,30 @@ class StepperFirmwareNode:
             self.last_traverse = self.state.traverse
         self.telemetry.append(telemetry)
         self.events.extend(events)
-        out = [self._command(command, counter)]
-        if tick % self._hb_every == 0:
-            out.append(self.heartbeat(tick))
-        return out
+        return self._commands(command, tick)
 
-    def _command(self, command: ctl.StepperCommand, counter: int) -> can.Message:
-        return self.encoder.message(
-            "STP_MOTOR_CMD",
-            {
-                "EnableWheels": int(command.enable_wheels),
-                "EnableStruct": int(command.enable_struct),
-                "TorqueFront_Nm": command.front_nm,
-                "TorqueRear_Nm": command.rear_nm,
-                "TorqueStruct_Nm": command.struct_nm,
-            },
-            counter=counter,
-        )
+    def _commands(self, command: ctl.StepperCommand, tick: int) -> list[can.Message]:
+        sample_tick, counter = tick % SAMPLE_TICK_MODULO, tick % 16
+        wheels = {
+            "EnableWheels": int(command.enable_wheels),
+            "Brake": int(not command.enable_wheels),
+            "TorqueFront_Nm": command.front_nm,
+            "TorqueRear_Nm": command.rear_nm,
+            "SampleTick": sample_tick,
+        }
+        struct = {
+            "EnableStruct": int(command.enable_struct),
+            "TorqueStruct_Nm": command.struct_nm,
+            "SampleTick": sample_tick,
+        }
+        return [
+            self.encoder.message("STP_WHEEL_CMD", wheels, counter=counter),
+            self.encoder.message("STP_STRUCT_CMD", struct, counter=counter),
+        ]
+
+    def _plant_restarted(self, tick: int) -> None:
+        """Its encoders and gyro start again: the controller starts afresh (a robot that rebooted), disarmed
+        robots only being able to resume (an armed one latched SAFE when the frames fell silent)."""
+        super()._plant_restarted(tick)
+        self.state = ctl.initial_controller()
+        self._last = None

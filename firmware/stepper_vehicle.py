@@ -199,7 +199,7 @@ class StepperVehicle:
         """The failsafe timing (FS_*) into the node; the ORIG_* origin is the MAVLink service's. The
         balancer's and the traverse's constants are the firmware's own (firmware.core), not parameters."""
         self._record("params_changed", (tuple(sorted(values.items())),))  # one argument: the name-value pairs
-        self.node.timing = with_failsafe_params(self.node.timing, values)
+        self.node.timing_changed(with_failsafe_params(self.node.timing, values))
 
     def command(self, command: int, params: Sequence[float]) -> str | None:
         """A vehicle-specific command (one of :attr:`commands`): None when accepted, else the reason."""

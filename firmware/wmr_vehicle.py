@@ -104,6 +104,8 @@ class WmrVehicle:
         self._last_tick = -1  # the last tick controlled; requests apply after it (-1: before the first)
         self._sensors_ok = False
         self._failsafe = False
+        self.failsafe_reason = ""  # why the latched failsafe latched
+        self._fault_seen = ""  # the input fault last reported, so a lasting one is told once
         self.node = None  # the CAN node, whose failsafe timing the FS_* parameters set
 
     # -- the CAN node's control function ---------------------------------------------------------------
@@ -118,8 +120,14 @@ class WmrVehicle:
             self._events.append(VehicleEvent("mode"))  # a HEARTBEAT now: no longer MAV_STATE_CALIBRATING
             self._events.append(VehicleEvent("text", "Gyro bias learnt: ready to arm", sv.SEVERITY_INFO))
         self._sensors_ok = not inputs.sensor_fault
+        if inputs.sensor_fault and inputs.fault_reason != self._fault_seen:
+            self._fault_seen = inputs.fault_reason
+            if not self.sup.armed:  # disarmed, a fault only fails the pre-arm check until it clears
+                self._events.append(VehicleEvent("text", f"{inputs.fault_reason} (disarmed)", sv.SEVERITY_WARNING))
+        elif not inputs.sensor_fault:
+            self._fault_seen = ""
         if inputs.sensor_fault and self.sup.armed and not self._failsafe:
-            self._enter_failsafe()  # disarmed, a fault only fails the pre-arm check until frames return
+            self._enter_failsafe(inputs.fault_reason or "sensor fault")
         if self.sup.mode is modes.SCENARIO and self.scenario is not None:
             state, command, telemetry, texts = control_step(state, inputs, self.scenario, self.config, self.dt_s)
         else:
@@ -146,15 +154,16 @@ class WmrVehicle:
         """
         self._sensors_ok = False
         if self.sup.armed and not self._failsafe:
-            self._enter_failsafe()
+            self._enter_failsafe("sensor frames lost")
         elif not self._failsafe:
             self._events.append(VehicleEvent("text", "sensor frames lost (disarmed)", sv.SEVERITY_WARNING))
 
-    def _enter_failsafe(self) -> None:
+    def _enter_failsafe(self, reason: str) -> None:
         self._failsafe = True
+        self.failsafe_reason = reason
         self.sup = sv.enter_failsafe(self.sup)
         self._events.append(VehicleEvent("mode"))
-        self._events.append(VehicleEvent("text", "Failsafe: sensor frames lost, torque off", _SEVERITY_CRITICAL))
+        self._events.append(VehicleEvent("text", f"Failsafe: {reason}; torque off, braking", _SEVERITY_CRITICAL))
 
     def _pose(self) -> Posture:
         t = self._last
@@ -304,7 +313,7 @@ class WmrVehicle:
             return
         self.config, self.nav = config, nav
         if self.node is not None:
-            self.node.timing = with_failsafe_params(self.node.timing, values)
+            self.node.timing_changed(with_failsafe_params(self.node.timing, values))
 
     def drain_events(self) -> list[VehicleEvent]:
         events, self._events = self._events, []

@@ -1,24 +1,45 @@
-"""What every plant's CAN node does alike: its nodes' heartbeats, and the checks a command frame passes.
+"""What every plant's CAN node does alike: its nodes' heartbeats, and the motor driver's command intake.
 
-The motor driver takes a command only if it decodes (DLC, E2E CRC, ranges) and answers the tick in force
-(E2E counter = tick mod 16, DESIGN.md "Time"); a frame that fails to decode is counted in ``bad_commands``
-and raises the driver's CmdE2E fault, a stale one is counted in ``stale_commands`` and ignored.
+A driver applies a command frame only if it decodes (DLC, E2E CRC, ranges) and answers the tick in force:
+its ``SampleTick`` names that tick (mod 65536) and its ``E2E_Counter`` agrees (tick mod 16), and no other
+command of that identifier answered the tick before it. Everything else is refused and counted
+(:class:`CommandInput`):
+
+- **late**: it answers a tick that passed without an answer (the firmware fell behind): ``stale_commands``;
+- **repeated**: a tick already answered (a duplicate, a replay, or a second sender on the identifier);
+- **ahead**: a tick still to come (never a genuine command);
+- **bad**: CRC, DLC or range failed.
+
+Repeated, ahead and bad commands are E2E errors: each tick's worst status steps the driver's E2E monitor
+(protocol.e2e_state), and a monitor in INVALID is the driver fault FaultCmdE2E: zero torque until the
+monitor is VALID again and Enable was seen low, then high (the DBC's rule for DrvState FAULT). Late commands
+are not errors; the watchdog (no command applied for ``watchdog_ticks``) zeroes the torque.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import can
 
-from protocol.codec import Codec, DecodedFrame, FrameEncoder
+from protocol.codec import Codec, FrameEncoder
+from protocol.e2e_state import NODATA, E2EConfig, E2EState, E2EStatus, e2e_step
 from protocol.errors import FrameError
 
-NODE_OPERATIONAL = 1
+NODE_BOOT, NODE_OPERATIONAL = 0, 1
+SAMPLE_TICK_MODULO = 1 << 16
+# The drivers' E2E thresholds: three integrity errors within 20 ticks are a fault; missing commands are the
+# watchdog's, not the E2E state's (no minimum of OK); the fault clears once no error is left in the window.
+DRIVER_E2E = E2EConfig(window_size=20, min_ok_init=0, max_error_init=2, min_ok_valid=0, max_error_valid=2,
+                       min_ok_invalid=0, max_error_invalid=0)  # fmt: skip
 
 
-def plant_heartbeats(encoder: FrameEncoder, tick: int, period_s: float, protocol_hash: int) -> list[can.Message]:
+def plant_heartbeats(
+    encoder: FrameEncoder, tick: int, period_s: float, protocol_hash: int, node_state: int = NODE_OPERATIONAL
+) -> list[can.Message]:
     """HB_DRV, HB_IMU and HB_SIM (with the tick period) of the plant's three nodes."""
     uptime_s = int(tick * period_s) % 65536
-    common = {"NodeState": NODE_OPERATIONAL, "Uptime_s": uptime_s, "ProtocolHash": protocol_hash}
+    common = {"NodeState": node_state, "Uptime_s": uptime_s, "ProtocolHash": protocol_hash}
     period_us = max(1, min(65535, round(period_s * 1e6)))
     return [
         encoder.message("HB_DRV", common),
@@ -27,32 +48,97 @@ def plant_heartbeats(encoder: FrameEncoder, tick: int, period_s: float, protocol
     ]
 
 
-class CommandChecks:
-    """Mixin of a plant: ``is_command`` and the validity checks of its command frame.
+def ticks_behind(tick: int, sample_tick: int) -> int:
+    """How many ticks before ``tick`` the 16-bit ``sample_tick`` lies (negative: ahead of it), in
+    -32768..32767."""
+    return (tick - sample_tick + SAMPLE_TICK_MODULO // 2) % SAMPLE_TICK_MODULO - SAMPLE_TICK_MODULO // 2
 
-    The plant provides ``codec``, ``tick``, ``_cmd_id`` and the counters ``bad_commands``,
-    ``stale_commands`` and the flag ``fault_cmd_e2e``.
+
+class CommandInput:
+    """One driver's command frame: the checks of the module docstring, the command in force, the watchdog.
+
+    ``enable_signal``: the frame's Enable bit; ``rearm_after_timeout``: after a watchdog timeout the torque
+    returns only after Enable was seen low, then high (else as soon as commands return).
     """
 
-    codec: Codec
-    tick: int
-    _cmd_id: int
-    bad_commands: int
-    stale_commands: int
-    fault_cmd_e2e: bool
+    def __init__(
+        self, codec: Codec, name: str, enable_signal: str, watchdog_ticks: int, *, rearm_after_timeout: bool
+    ) -> None:
+        self.name = name
+        self.frame_id = codec.frame(name).frame_id
+        self._decode = codec.decoder(self.frame_id)
+        self._enable = enable_signal
+        self.watchdog_ticks = watchdog_ticks
+        self.rearm_after_timeout = rearm_after_timeout
+        self.values: Mapping[str, float | int] | None = None  # the command in force (last applied)
+        self.last_applied_tick: int | None = None
+        self.monitor = NODATA
+        self.fault_timeout = False
+        self.awaiting_enable_edge = False  # after a fault: Enable must be seen low before torque returns
+        self.applied = self.stale = self.repeated = self.ahead = self.bad = 0
+        self._worst = E2EStatus.NO_NEW_DATA  # this tick's worst status
 
-    def is_command(self, message: can.Message) -> bool:
-        return message.arbitration_id == self._cmd_id and not message.is_extended_id
+    @property
+    def fault_e2e(self) -> bool:
+        return self.monitor.state is E2EState.INVALID
 
-    def _checked_command(self, message: can.Message) -> DecodedFrame | None:
-        """The decoded command if it is valid and answers this tick; None (counted) otherwise."""
+    @property
+    def enabled(self) -> bool:
+        """Torque may flow: a command in force with Enable set, no fault, no pending re-arm."""
+        values = self.values
+        if values is None or self.fault_timeout or self.fault_e2e or self.awaiting_enable_edge:
+            return False
+        return bool(values[self._enable])
+
+    def offer(self, message: can.Message, tick: int) -> bool:
+        """A received frame of this identifier during ``tick``; True when it was applied as the tick's answer."""
         try:
-            frame = self.codec.decode(message.arbitration_id, message.data)
+            frame = self._decode(message.data)
         except FrameError:
-            self.bad_commands += 1
-            self.fault_cmd_e2e = True
-            return None
-        if frame.counter != self.tick % 16:
-            self.stale_commands += 1
-            return None
-        return frame
+            self.bad += 1
+            return self._status(E2EStatus.ERROR)
+        sample_tick = int(frame.values["SampleTick"])
+        if frame.counter != sample_tick % 16:
+            self.bad += 1  # a counter that is not the low bits of the tick it names: forged or corrupted
+            return self._status(E2EStatus.ERROR)
+        behind = ticks_behind(tick, sample_tick)
+        if behind < 0:
+            self.ahead += 1
+            return self._status(E2EStatus.WRONG_SEQUENCE)
+        last = self.last_applied_tick
+        if last is not None and tick - behind <= last:
+            self.repeated += 1
+            return self._status(E2EStatus.REPEATED)
+        if behind > 0:
+            self.stale += 1  # late: not applied, not an error
+            return False
+        self._apply(frame.values, tick)
+        return True
+
+    def _apply(self, values: Mapping[str, float | int], tick: int) -> None:
+        self.applied += 1
+        if self.fault_timeout and self.rearm_after_timeout:
+            self.awaiting_enable_edge = True
+        if not values[self._enable]:
+            self.awaiting_enable_edge = False
+        self.values = values
+        self.last_applied_tick = tick
+        self.fault_timeout = False
+        self._status(E2EStatus.OK)
+
+    def _status(self, status: E2EStatus) -> bool:
+        if self._worst is E2EStatus.NO_NEW_DATA or status > self._worst:
+            self._worst = status
+        return False
+
+    def close_tick(self, tick: int) -> None:
+        """Before the tick's physics: its worst status steps the E2E monitor, then the watchdog is checked
+        (more than ``watchdog_ticks`` since the last command applied, or since power-up)."""
+        was_fault = self.fault_e2e
+        self.monitor = e2e_step(self.monitor, self._worst, DRIVER_E2E)
+        self._worst = E2EStatus.NO_NEW_DATA
+        if self.fault_e2e and not was_fault:
+            self.awaiting_enable_edge = True
+        last = self.last_applied_tick
+        if tick - (last if last is not None else 0) > self.watchdog_ticks:
+            self.fault_timeout = True

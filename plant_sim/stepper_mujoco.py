@@ -191,11 +191,20 @@ class StepperMujoco:
         q[self._psi[0]] = q[self._psi_front[0]] = psi_rad
         q[self._link[0]] = -psi_rad
 
-    def step(self, tau_front_nm: float, tau_rear_nm: float, tau_struct_nm: float, dt_s: float) -> AppliedTorques:
+    def step(
+        self,
+        tau_front_nm: float,
+        tau_rear_nm: float,
+        tau_struct_nm: float,
+        dt_s: float,
+        brake_nm_per_radps: tuple[float, float] = (0.0, 0.0),
+    ) -> AppliedTorques:
         """Advance by ``dt_s`` [s], a whole number of physics steps, with the commanded torques [N m] held.
 
         Each physics substep the motor limits (peak torque, back-EMF speed limit) are applied at the
-        motor's current speed, as the driver's current loop would. Returns the mean applied torques.
+        motor's current speed, as the driver's current loop would. ``brake_nm_per_radps`` (front, rear): a
+        braking wheel motor (windings shorted) adds minus that times its speed. Returns the mean applied
+        torques.
         """
         n = round(dt_s / self.physics_dt_s)
         assert n >= 1 and abs(n * self.physics_dt_s - dt_s) <= 1e-9 * max(dt_s, 1.0), (
@@ -206,10 +215,12 @@ class StepperMujoco:
         wheel, struct = body.wheel_motor, body.struct_motor
         front_v, rear_v, struct_v = self._dof["tau_front"], self._dof["tau_rear"], self._dof["tau_struct"]
         sums = [0.0, 0.0, 0.0]
+        brake_front, brake_rear = brake_nm_per_radps
         for _ in range(n):
+            front_w, rear_w = float(qvel[front_v]), float(qvel[rear_v])
             applied = (
-                wheel.limit(tau_front_nm, float(qvel[front_v])),
-                wheel.limit(tau_rear_nm, float(qvel[rear_v])),
+                wheel.limit(tau_front_nm - brake_front * front_w, front_w),
+                wheel.limit(tau_rear_nm - brake_rear * rear_w, rear_w),
                 struct.limit(tau_struct_nm, float(qvel[struct_v])),
             )
             data.ctrl[:] = applied

@@ -7,14 +7,16 @@ drives the gyro noise and bias drift, nothing else draws random numbers. Per tic
    GYRO (beam pitch rate, positive front up), then PLANT_TICK, which closes the sample (counters =
    k mod 16); plus, at the DBC's cycle times, STP_DRV_STATUS and STP_STRUCT_STATUS (20 ms) and the
    heartbeats HB_DRV, HB_IMU, HB_SIM (100 ms),
-2. takes the firmware's STP_MOTOR_CMD for tick k (E2E checked; counter k mod 16, others are stale),
-3. applies it through the motor drivers (EnableWheels / EnableStruct, watchdog; the motors' torque and
-   speed limits act in the physics) and steps MuJoCo to t_(k+1).
+2. takes the firmware's STP_WHEEL_CMD and STP_STRUCT_CMD for tick k (SampleTick k; late, repeated and
+   forged ones are refused and counted: plant_sim.can_node.CommandInput),
+3. applies them through the motor drivers (EnableWheels / EnableStruct, Brake, watchdog, E2E fault; the
+   motors' torque and speed limits act in the physics) and steps MuJoCo to t_(k+1).
 
-Driver rules (DBC, node DRV and DrvState): Enable 0 coasts (zero torque). No valid command for longer
-than the watchdog time (20 ms): torque zero, FaultCmdTimeout, DrvState FAULT. The fault clears with the
-next valid command, but a motor group's torque comes back only when its Enable bit rises again (seen 0,
-then 1, after the fault): a driver never restarts a motor by itself after a communication loss.
+Driver rules (DBC, node DRV and DrvState): Enable 0 coasts (zero torque), or brakes with Brake 1. No valid
+command for longer than the watchdog time (20 ms): torque zero (the wheels braking), FaultCmdTimeout,
+DrvState FAULT. The fault clears with the next valid command, but a motor group's torque comes back only
+when its Enable bit rises again (seen 0, then 1, after the fault): a driver never restarts a motor by itself
+after a communication loss. An E2E fault (repeated, forged or corrupted commands) is handled alike.
 
 Ground truth (pose, pitch, shear, contact forces per wheel, body contact, CoG, applied torques) is kept per
 tick in :attr:`StepperPlant.truth` for metrics and run records; it never goes onto the bus.
@@ -29,7 +31,7 @@ from typing import NamedTuple
 import can
 import numpy as np
 
-from plant_sim.can_node import CommandChecks, plant_heartbeats
+from plant_sim.can_node import CommandInput, plant_heartbeats
 from plant_sim.sensors import EncoderModel, GyroModel
 from plant_sim.stepper_model import DEFAULT_BODY, DEFAULT_TERRAIN, PHYSICS_DT_S, StepperBody, Terrain
 from plant_sim.stepper_mujoco import AppliedTorques, StepperMujoco, StepperState
@@ -65,7 +67,11 @@ def _gyro() -> GyroModel:
 
 @dataclass(frozen=True)
 class StepperDriver:
-    """The motor drivers' command handling (the torque and speed limits are the motors': StepperBody)."""
+    """The motor drivers' command handling (the torque and speed limits are the motors': StepperBody).
+
+    A braking wheel motor (Brake with the wheels disabled, a command timeout, an E2E fault) has its windings
+    shorted: minus the slope of its torque-speed line (peak torque over no-load speed) times its speed.
+    """
 
     watchdog_s: float = 0.02  # no valid command for longer than this: torque zero, FaultCmdTimeout
 
@@ -97,7 +103,7 @@ class StepperPlantConfig:
 
 
 class StepperCommand(NamedTuple):
-    """STP_MOTOR_CMD as last accepted: enables and torques [N m] (DBC signs)."""
+    """The commands in force: enables and torques [N m] (DBC signs)."""
 
     enable_wheels: bool = False
     enable_struct: bool = False
@@ -136,7 +142,7 @@ class StepperTruth(NamedTuple):
     tau_struct_nm: float
 
 
-class StepperPlant(CommandChecks):
+class StepperPlant:
     """Physics + sensors + motor drivers of one stepper, speaking CAN frames (the loop of
     plant_sim.wmr_process drives it like the wmr: sensor_frames, is_command/take_command, advance)."""
 
@@ -150,19 +156,17 @@ class StepperPlant(CommandChecks):
         self.rng = np.random.default_rng(config.seed)
         self.gyro_bias = config.gyro.bias_radps
         self.tick = 0
-        self.command = StepperCommand()
-        self.last_command_tick: int | None = None
-        self.fault_cmd_timeout = False
-        self.fault_cmd_e2e = False
         # After a timeout a group's torque stays off until its Enable bit was seen low, then high again.
-        self._rearm_wheels = False
-        self._rearm_struct = False
-        self.stale_commands = 0
-        self.bad_commands = 0
+        watchdog = round(config.driver.watchdog_s / config.period_s)
+        self.wheels = CommandInput(self.codec, "STP_WHEEL_CMD", "EnableWheels", watchdog, rearm_after_timeout=True)
+        self.struct = CommandInput(self.codec, "STP_STRUCT_CMD", "EnableStruct", watchdog, rearm_after_timeout=True)
+        self._inputs = {self.wheels.frame_id: self.wheels, self.struct.frame_id: self.struct}
+        motor = config.body.wheel_motor
+        self._brake_nm_per_radps = motor.peak_torque_nm / motor.no_load_speed_radps
         self.applied = AppliedTorques()
         self.truth: list[StepperTruth] = []
-        self._cmd_id = self.codec.frame("STP_MOTOR_CMD").frame_id
-        self._watchdog_ticks = round(config.driver.watchdog_s / config.period_s)
+        self._applied_signal = self.codec.frame("STP_DRV_STATUS").signal("AppliedTorqueFront_Nm")
+        self._struct_signal = self.codec.frame("STP_STRUCT_STATUS").signal("AppliedTorqueStruct_Nm")
 
         def every(name: str) -> int:
             return max(1, round(self.codec.frame(name).cycle_time_ms * 1e-3 / config.period_s))
@@ -241,25 +245,61 @@ class StepperPlant(CommandChecks):
             )
         )
 
-    def _state(self, enabled: bool) -> int:
-        return DRV_FAULT if self.fault_cmd_timeout else (DRV_ENABLED if enabled else DRV_DISABLED)
+    @property
+    def command(self) -> StepperCommand:
+        """The commands in force (zero before the first)."""
+        w, s = self.wheels.values, self.struct.values
+        return StepperCommand(
+            bool(w["EnableWheels"]) if w else False,
+            bool(s["EnableStruct"]) if s else False,
+            float(w["TorqueFront_Nm"]) if w else 0.0,
+            float(w["TorqueRear_Nm"]) if w else 0.0,
+            float(s["TorqueStruct_Nm"]) if s else 0.0,
+        )
+
+    @property
+    def fault_cmd_timeout(self) -> bool:
+        return self.wheels.fault_timeout or self.struct.fault_timeout
+
+    @property
+    def fault_cmd_e2e(self) -> bool:
+        return self.wheels.fault_e2e or self.struct.fault_e2e
+
+    @property
+    def last_command_tick(self) -> int | None:
+        ticks = [t for t in (self.wheels.last_applied_tick, self.struct.last_applied_tick) if t is not None]
+        return min(ticks) if len(ticks) == 2 else None
+
+    @property
+    def stale_commands(self) -> int:
+        return self.wheels.stale + self.struct.stale
+
+    @property
+    def bad_commands(self) -> int:
+        return sum(i.bad + i.repeated + i.ahead for i in (self.wheels, self.struct))
+
+    @staticmethod
+    def _state(driver: CommandInput) -> int:
+        if driver.fault_timeout or driver.fault_e2e:
+            return DRV_FAULT
+        return DRV_ENABLED if driver.enabled else DRV_DISABLED
 
     def _drv_status(self) -> can.Message:
         front, rear, _ = self.applied
         return self.encoder.message(
             "STP_DRV_STATUS",
             {
-                "DrvState": self._state(self.command.enable_wheels),
+                "DrvState": self._state(self.wheels),
                 "FaultOverCurrent": 0,
                 "FaultOverTemp": 0,
                 "FaultUnderVoltage": 0,
-                "FaultCmdTimeout": int(self.fault_cmd_timeout),
-                "FaultCmdE2E": int(self.fault_cmd_e2e),
+                "FaultCmdTimeout": int(self.wheels.fault_timeout),
+                "FaultCmdE2E": int(self.wheels.fault_e2e),
                 "FaultEncoder": 0,
                 "BusVoltage_V": BUS_VOLTAGE_V,
                 "DriverTemp_degC": DRIVER_TEMP_DEGC,
-                "AppliedTorqueFront_Nm": max(-16.384, min(16.376, round(front / 0.008) * 0.008)),
-                "AppliedTorqueRear_Nm": max(-16.384, min(16.376, round(rear / 0.008) * 0.008)),
+                "AppliedTorqueFront_Nm": self._applied_signal.representable(front),
+                "AppliedTorqueRear_Nm": self._applied_signal.representable(rear),
             },
         )
 
@@ -269,16 +309,16 @@ class StepperPlant(CommandChecks):
         return self.encoder.message(
             "STP_STRUCT_STATUS",
             {
-                "DrvState": self._state(self.command.enable_struct),
+                "DrvState": self._state(self.struct),
                 "FaultOverCurrent": 0,
                 "FaultOverTemp": 0,
-                "FaultCmdTimeout": int(self.fault_cmd_timeout),
-                "FaultCmdE2E": int(self.fault_cmd_e2e),
+                "FaultCmdTimeout": int(self.struct.fault_timeout),
+                "FaultCmdE2E": int(self.struct.fault_e2e),
                 "FaultEncoder": 0,
                 "StructLimitLow": int(psi <= -switch),
                 "StructLimitHigh": int(psi >= switch),
                 "DriverTemp_degC": DRIVER_TEMP_DEGC,
-                "AppliedTorqueStruct_Nm": max(-32.768, min(32.767, round(self.applied.struct_nm, 3))),
+                "AppliedTorqueStruct_Nm": self._struct_signal.representable(self.applied.struct_nm),
             },
         )
 
@@ -287,45 +327,33 @@ class StepperPlant(CommandChecks):
 
     # -- 2. commands --------------------------------------------------------------------------------
 
+    def is_command(self, message: can.Message) -> bool:
+        return message.arbitration_id in self._inputs and not message.is_extended_id
+
     def take_command(self, message: can.Message) -> bool:
-        """Apply an STP_MOTOR_CMD if it is valid (DLC, CRC, ranges) and answers this tick; True when it did."""
-        frame = self._checked_command(message)
-        if frame is None:
-            return False
-        v = frame.values
-        command = StepperCommand(
-            bool(v["EnableWheels"]),
-            bool(v["EnableStruct"]),
-            float(v["TorqueFront_Nm"]),
-            float(v["TorqueRear_Nm"]),
-            float(v["TorqueStruct_Nm"]),
-        )
-        if self.fault_cmd_timeout:
-            # The fault clears now; torque returns only after a rising Enable edge.
-            self._rearm_wheels, self._rearm_struct = True, True
-        if not command.enable_wheels:
-            self._rearm_wheels = False
-        if not command.enable_struct:
-            self._rearm_struct = False
-        self.command = command
-        self.last_command_tick = self.tick
-        self.fault_cmd_timeout = False
-        self.fault_cmd_e2e = False
-        return True
+        """Offer an STP_WHEEL_CMD or STP_STRUCT_CMD to its driver; True once both answer this tick."""
+        driver = self._inputs[message.arbitration_id]
+        return driver.offer(message, self.tick) and self._answered()
+
+    def _answered(self) -> bool:
+        return self.wheels.last_applied_tick == self.tick == self.struct.last_applied_tick
 
     def commanded_torques(self) -> tuple[float, float, float]:
         """Torques [N m] the drivers pass to the motors now (before the motors' own limits): zero for a
-        group that is disabled, timed out, or waiting for its Enable to rise after a timeout."""
+        group that is disabled, timed out, faulted, or waiting for its Enable to rise after a timeout."""
         c = self.command
-        if self.fault_cmd_timeout:
-            return 0.0, 0.0, 0.0
-        wheels = c.enable_wheels and not self._rearm_wheels
-        struct = c.enable_struct and not self._rearm_struct
         return (
-            c.front_nm if wheels else 0.0,
-            c.rear_nm if wheels else 0.0,
-            c.struct_nm if struct else 0.0,
+            c.front_nm if self.wheels.enabled else 0.0,
+            c.rear_nm if self.wheels.enabled else 0.0,
+            c.struct_nm if self.struct.enabled else 0.0,
         )
+
+    def wheels_braking(self) -> bool:
+        """The wheel motors' windings are shorted: Brake with the wheels disabled, or a timeout or E2E fault."""
+        wheels = self.wheels
+        if wheels.enabled:
+            return False
+        return wheels.fault_timeout or wheels.fault_e2e or bool(wheels.values is not None and wheels.values["Brake"])
 
     # -- 3. physics -----------------------------------------------------------------------------------
 
@@ -334,13 +362,11 @@ class StepperPlant(CommandChecks):
         cfg = self.config
         if not self.truth or self.truth[-1].tick != self.tick:
             self._record(self.physics.state())  # advance without sensor_frames (tests): still one record
-        last = self.last_command_tick
-        # More than the watchdog time since the last valid command (or since power-up without any).
-        since = self.tick - (last if last is not None else 0)
-        if since > self._watchdog_ticks:
-            self.fault_cmd_timeout = True
+        self.wheels.close_tick(self.tick)
+        self.struct.close_tick(self.tick)
         tau_front, tau_rear, tau_struct = self.commanded_torques()
-        self.applied = self.physics.step(tau_front, tau_rear, tau_struct, cfg.period_s)
+        brake = self._brake_nm_per_radps if self.wheels_braking() else 0.0
+        self.applied = self.physics.step(tau_front, tau_rear, tau_struct, cfg.period_s, (brake, brake))
         s = self.physics.state()
         if not all(math.isfinite(value) for value in s):
             raise FloatingPointError(f"plant state diverged at tick {self.tick}: {s}")

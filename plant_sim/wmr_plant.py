@@ -5,9 +5,10 @@ input disturbance (eq. 9), nothing else draws random numbers. Per tick k it
 
 1. reports the sensors of the state at t_k (WMR_WHEEL_ENC, GYRO, then PLANT_TICK, which closes the
    sample; counters = k mod 16), plus the cyclic WMR_DRV_STATUS and heartbeats,
-2. takes the firmware's WMR_WHEEL_CMD for tick k (counter k mod 16; others are stale and ignored),
-3. applies it through the motor driver (torque limit, Enable, watchdog) plus the disturbance nu held
-   over the period, and integrates the physics with RK4 sub-steps to t_(k+1).
+2. takes the firmware's WMR_DRIVE_CMD for tick k (SampleTick k; late, repeated and forged ones are refused
+   and counted: plant_sim.can_node.CommandInput),
+3. applies it through the motor driver (torque limit, Enable, brake, watchdog, E2E fault) plus the
+   disturbance nu held over the period, and integrates the physics with RK4 sub-steps to t_(k+1).
 
 Ground truth (pose, velocities, caster angle) is recorded per tick for metrics; it never goes onto the bus.
 """
@@ -21,10 +22,10 @@ from typing import Protocol
 import can
 import numpy as np
 
-from plant_sim.can_node import CommandChecks, plant_heartbeats
+from plant_sim.can_node import CommandInput, plant_heartbeats
 from plant_sim.disturbance import TorqueNoise
 from plant_sim.sensors import EncoderModel, GyroModel
-from plant_sim.wmr_physics import WmrBody, WmrState, rk4_step
+from plant_sim.wmr_physics import WmrBody, WmrState, rk4_step, wheel_rates_radps
 from protocol.codec import Codec, FrameEncoder
 from protocol.dbc import protocol_hash16
 
@@ -61,10 +62,17 @@ DRV_DISABLED, DRV_ENABLED, DRV_FAULT = 0, 1, 2
 
 @dataclass(frozen=True)
 class MotorDriver:
-    """The wheel motor driver: what it does with the commands it receives."""
+    """The wheel motor driver: what it does with the commands it receives.
+
+    Braking (Enable=0 with Brake=1, a command timeout or an E2E fault) shorts the windings: the back-EMF
+    drives a current against the spin, a torque of ``-brake_nm_per_radps`` times the wheel's speed, clipped
+    at the torque limit. 0.25 N m s/rad is the slope of a torque-speed line from 10 N m at standstill to
+    zero at 40 rad/s (2.8 m/s at the rim); it stops the 20 kg robot with a time constant of about 0.2 s.
+    """
 
     torque_limit_nm: float = 10.0
     watchdog_s: float = 0.02  # no valid command for this long: torque zero, FaultCmdTimeout
+    brake_nm_per_radps: float = 0.25
 
 
 @dataclass(frozen=True)
@@ -85,7 +93,7 @@ class WmrPlantConfig:
             raise ValueError("the control period must be a whole, positive number of physics steps")
 
 
-class WmrPlant(CommandChecks):
+class WmrPlant:
     """Physics + sensors + motor driver of one wmr, speaking CAN frames."""
 
     def __init__(self, config: WmrPlantConfig, physics: Physics | None = None) -> None:
@@ -98,18 +106,34 @@ class WmrPlant(CommandChecks):
         self.state = self.physics.state()
         self.gyro_bias = config.gyro.bias_radps
         self.tick = 0
-        self.command = (False, 0.0, 0.0)  # enable, tau_r, tau_l as last received
-        self.last_command_tick: int | None = None
-        self.fault_cmd_timeout = False
-        self.fault_cmd_e2e = False
-        self.stale_commands = 0
-        self.bad_commands = 0
+        watchdog_ticks = round(config.driver.watchdog_s / config.period_s)
+        self.drive = CommandInput(self.codec, "WMR_DRIVE_CMD", "Enable", watchdog_ticks, rearm_after_timeout=False)
         # Per tick: (tick, x, y, theta, v, w, beta, tau_applied_r, tau_applied_l, nu_r, nu_l).
         self.truth: list[tuple] = []
-        self._cmd_id = self.codec.frame("WMR_WHEEL_CMD").frame_id
-        self._hb_every = max(1, round(0.1 / config.period_s))
         self._status_every = max(1, round(0.02 / config.period_s))
+        self._hb_every = max(1, round(0.1 / config.period_s))
         self._hash = protocol_hash16()
+        self._applied_signal = self.codec.frame("WMR_DRV_STATUS").signal("AppliedTorqueLeft_Nm")
+
+    @property
+    def fault_cmd_timeout(self) -> bool:
+        return self.drive.fault_timeout
+
+    @property
+    def fault_cmd_e2e(self) -> bool:
+        return self.drive.fault_e2e
+
+    @property
+    def last_command_tick(self) -> int | None:
+        return self.drive.last_applied_tick
+
+    @property
+    def stale_commands(self) -> int:
+        return self.drive.stale
+
+    @property
+    def bad_commands(self) -> int:
+        return self.drive.bad + self.drive.repeated + self.drive.ahead
 
     # -- 1. sensors ---------------------------------------------------------------------------------
 
@@ -138,9 +162,10 @@ class WmrPlant(CommandChecks):
         return frames
 
     def _status_frame(self) -> can.Message:
-        enable, _, _ = self.command
+        drive = self.drive
         tau_r, tau_l = self.applied_torques()
-        state = DRV_FAULT if self.fault_cmd_timeout else (DRV_ENABLED if enable else DRV_DISABLED)
+        faulted = drive.fault_timeout or drive.fault_e2e
+        state = DRV_FAULT if faulted else (DRV_ENABLED if drive.enabled else DRV_DISABLED)
         return self.encoder.message(
             "WMR_DRV_STATUS",
             {
@@ -153,8 +178,8 @@ class WmrPlant(CommandChecks):
                 "FaultEncoder": 0,
                 "BusVoltage_V": 24.0,
                 "DriverTemp_degC": 35,
-                "AppliedTorqueLeft_Nm": max(-16.384, min(16.376, round(tau_l / 0.008) * 0.008)),
-                "AppliedTorqueRight_Nm": max(-16.384, min(16.376, round(tau_r / 0.008) * 0.008)),
+                "AppliedTorqueLeft_Nm": self._applied_signal.representable(tau_l),
+                "AppliedTorqueRight_Nm": self._applied_signal.representable(tau_r),
             },
         )
 
@@ -163,34 +188,33 @@ class WmrPlant(CommandChecks):
 
     # -- 2. commands --------------------------------------------------------------------------------
 
+    def is_command(self, message: can.Message) -> bool:
+        return message.arbitration_id == self.drive.frame_id and not message.is_extended_id
+
     def take_command(self, message: can.Message) -> bool:
-        """Apply a WMR_WHEEL_CMD if it is valid and answers this tick; True when it did."""
-        frame = self._checked_command(message)
-        if frame is None:
-            return False
-        values = frame.values
-        self.command = (bool(values["Enable"]), values["TorqueRight_Nm"], values["TorqueLeft_Nm"])
-        self.last_command_tick = self.tick
-        self.fault_cmd_timeout = False
-        self.fault_cmd_e2e = False
-        return True
+        """Offer a WMR_DRIVE_CMD to the driver; True when it answers this tick and was applied."""
+        return self.drive.offer(message, self.tick)
 
     def applied_torques(self) -> tuple[float, float]:
-        """Motor torques the driver applies now: zero when disabled or timed out, else clipped."""
-        enable, tau_r, tau_l = self.command
-        if not enable or self.fault_cmd_timeout:
-            return 0.0, 0.0
-        limit = self.config.driver.torque_limit_nm
-        return max(-limit, min(limit, tau_r)), max(-limit, min(limit, tau_l))
+        """Motor torques the driver applies now: the command clipped to the limit while enabled; braking
+        against the wheels' spin when the command says Brake, or on a timeout or E2E fault; else zero."""
+        drive, limit = self.drive, self.config.driver.torque_limit_nm
+        values = drive.values
+        if drive.enabled:
+            tau_r, tau_l = values["TorqueRight_Nm"], values["TorqueLeft_Nm"]
+            return max(-limit, min(limit, tau_r)), max(-limit, min(limit, tau_l))
+        if drive.fault_timeout or drive.fault_e2e or (values is not None and values["Brake"]):
+            k = self.config.driver.brake_nm_per_radps
+            rate_r, rate_l = wheel_rates_radps(self.state.v_mps, self.state.w_radps, self.config.body)
+            return max(-limit, min(limit, -k * rate_r)), max(-limit, min(limit, -k * rate_l))
+        return 0.0, 0.0
 
     # -- 3. physics -----------------------------------------------------------------------------------
 
     def advance(self) -> None:
         """Integrate to the next tick with the command in force (watchdog checked first)."""
         cfg = self.config
-        last = self.last_command_tick
-        if last is None or (self.tick - last) * cfg.period_s > cfg.driver.watchdog_s:
-            self.fault_cmd_timeout = last is not None or self.tick * cfg.period_s > cfg.driver.watchdog_s
+        self.drive.close_tick(self.tick)
         tau_r, tau_l = self.applied_torques()
         nu_r, nu_l = cfg.noise.sample(self.rng)
         s = self.state

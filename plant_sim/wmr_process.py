@@ -19,9 +19,13 @@ from dataclasses import dataclass
 
 import can
 
+from plant_sim.can_node import NODE_BOOT, plant_heartbeats
 from plant_sim.wmr_plant import WmrPlant
-from protocol.codec import Codec
+from protocol.codec import Codec, FrameEncoder
+from protocol.dbc import protocol_hash16
 from protocol.zenoh_bus import lockstep_receive_spin_s
+
+ANNOUNCE_PERIOD_S = 0.1  # the heartbeats' cycle time in the DBC
 
 
 @dataclass
@@ -40,14 +44,24 @@ class PlantRunStats:
         return dict(self.__dict__)
 
 
-def wait_for_firmware(bus: can.BusABC, timeout_s: float, stop: threading.Event) -> bool:
-    """Wait until a firmware heartbeat (HB_CTRL) is on the bus."""
-    hb_id = Codec().frame("HB_CTRL").frame_id
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline and not stop.is_set():
-        message = bus.recv(0.05)
+def wait_for_firmware(bus: can.BusABC, timeout_s: float, stop: threading.Event, period_s: float = 0.001) -> bool:
+    """Wait until a firmware heartbeat (HB_CTRL) is on the bus, sending the plant's nodes' heartbeats (NodeState
+    BOOT) every ANNOUNCE_PERIOD_S meanwhile. Their counters are a boot encoder's, so the frames from tick 0 on
+    are those of an in-process run."""
+    codec = Codec()
+    hb_id = codec.frame("HB_CTRL").frame_id
+    boot = FrameEncoder(codec)
+    protocol_hash = protocol_hash16()
+    now = time.monotonic()
+    deadline, next_announce = now + timeout_s, now
+    while now < deadline and not stop.is_set():
+        if now >= next_announce:
+            send_frames(bus, plant_heartbeats(boot, 0, period_s, protocol_hash, NODE_BOOT))
+            next_announce = now + ANNOUNCE_PERIOD_S
+        message = bus.recv(max(0.0, min(0.05, next_announce - now)))
         if message is not None and message.arbitration_id == hb_id:
             return True
+        now = time.monotonic()
     return False
 
 
@@ -69,7 +83,7 @@ def _run_plant(
     """Run the plant on ``bus`` for ``ticks`` ticks (None: until ``stop``)."""
     stop = stop or threading.Event()
     stats = PlantRunStats()
-    stats.firmware_seen = wait_for_firmware(bus, start_timeout_s, stop)
+    stats.firmware_seen = wait_for_firmware(bus, start_timeout_s, stop, plant.config.period_s)
     if not stats.firmware_seen:
         # Stopped while waiting (Ctrl-C, SIGTERM, vsbot up stopping a stack whose firmware was slow to start):
         # asked for, not a failure.

@@ -39,7 +39,7 @@ import sys
 import types
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import NamedTuple, NoReturn
 
 import can
 import cantools
@@ -89,6 +89,12 @@ class SignalSpec:
         """Scale 1 and offset 0: raw and physical values are the same integers."""
         return self.scale == 1 and self.offset == 0
 
+    def representable(self, value: float) -> float:
+        """``value`` as this signal can carry it: on its LSB grid and within [minimum, maximum] (a sender that
+        reports a measured quantity saturates it rather than failing to encode)."""
+        raw = round((value - self.offset) / self.scale)
+        return max(self.minimum, min(self.maximum, raw * self.scale + self.offset))
+
 
 @dataclass(frozen=True)
 class FrameSpec:
@@ -103,6 +109,7 @@ class FrameSpec:
     vehicles: tuple[str, ...]
     signals: tuple[SignalSpec, ...]
     comment: str = ""
+    retired: bool = False  # kept so that its identifier and name are never reused; on no bus, never sent
     payload: tuple[SignalSpec, ...] = field(init=False)
 
     def __post_init__(self) -> None:
@@ -180,6 +187,7 @@ def frame_specs(db: cantools.database.can.Database) -> tuple[FrameSpec, ...]:
                 vehicles=vehicles,
                 signals=tuple(_signal_spec(s) for s in message.signals),
                 comment=message.comment or "",
+                retired=bool(_attribute(message, "VsbotRetired", db)),
             )
         )
     return tuple(specs)
@@ -291,6 +299,14 @@ class Codec:
         except KeyError:
             raise UnknownFrameError(f"0x{frame_id:03X}", None, "identifier not in vsbot.dbc") from None
         return decode(data)
+
+    def decoder(self, frame_id: int) -> Callable[[bytes | bytearray], DecodedFrame]:
+        """The function that :meth:`decode` calls for ``frame_id`` (the frame's generated decoder): for a hot
+        loop that knows the identifier already. Raises :class:`UnknownFrameError` for an unknown one."""
+        try:
+            return self._decoders[frame_id]
+        except KeyError:
+            raise UnknownFrameError(f"0x{frame_id:03X}", None, "identifier not in vsbot.dbc") from None
 
     def _encode_generic(self, name: str, values: Mapping[str, float | int], counter: int) -> bytes:
         """:meth:`encode` as a loop over the compiled records: what the generated functions fall back to
@@ -501,11 +517,15 @@ class FrameEncoder:
     def __init__(self, codec: Codec | None = None) -> None:
         self.codec = codec if codec is not None else Codec()
         self._counters: dict[str, int] = {}
-        self._messages = self.codec._messages  # the generated functions: values and counter to a message
+        # The generated functions (values and counter to a message) of the frames that may be sent: a retired
+        # frame is kept in the DBC only so that its identifier is never reused.
+        self._messages = {n: build for n, build in self.codec._messages.items() if not self.codec.frame(n).retired}
 
     def encode(self, name: str, values: Mapping[str, float | int], *, counter: int | None = None) -> bytes:
         """Bytes of the next transmission of ``name``. ``counter`` overrides the rolling counter
         (PerTick frames pass ``tick % 16``); either way the next automatic value follows it."""
+        if name not in self._messages:
+            self._refuse(name)
         if counter is None:
             counter = self._counters.get(name, -1) + 1
         counter %= COUNTER_MODULO
@@ -524,46 +544,78 @@ class FrameEncoder:
         try:
             build = self._messages[name]
         except KeyError:
-            raise UnknownFrameError(repr(name), None, "not a frame of vsbot.dbc") from None
+            self._refuse(name)
         message = build(values, counter)
         self._counters[name] = counter
         return message
 
+    def _refuse(self, name: str) -> NoReturn:
+        frame = self.codec.frame(name)  # UnknownFrameError for a name the DBC does not have
+        reason = "retired: kept in vsbot.dbc only so that its identifier is never reused"
+        raise UnknownFrameError(frame.name, frame.frame_id, reason)
+
 
 class FrameDecoder:
-    """Decodes received frames with every E2E check, counters included.
+    """Decodes received frames with every E2E check, the rolling counter included.
 
     The first frame of each identifier sets its counter. After that each must advance by one to
-    ``max_counter_delta`` (AUTOSAR's MaxDeltaCounter; 1 means no frame may be lost). A jump or a repeat
-    raises :class:`CounterJumpError` once and resynchronises on the frame that raised it, so the
-    frame after it is accepted again: a receiver counts the jump and carries on.
+    ``max_counter_delta`` (AUTOSAR's MaxDeltaCounter; 1 means no frame may be lost), or it raises
+    :class:`CounterJumpError`. A refused frame does not move the expected counter, so a frame injected
+    between two genuine ones costs only itself: the next genuine frame still follows the last accepted one.
+    A sender that restarted (or a sequence that really jumped) is taken up again once ``resync_frames``
+    frames in a row follow the refused one with no frame of the old sequence between (AUTOSAR's
+    SyncCounter): two interleaved senders of one identifier therefore keep raising errors.
     """
 
-    def __init__(self, codec: Codec | None = None, *, max_counter_delta: int = 1) -> None:
+    def __init__(self, codec: Codec | None = None, *, max_counter_delta: int = 1, resync_frames: int = 2) -> None:
         if not 1 <= max_counter_delta < COUNTER_MODULO:
             raise ValueError("max_counter_delta must be in 1..15")
+        if resync_frames < 1:
+            raise ValueError("resync_frames must be at least 1")
         self.codec = codec if codec is not None else Codec()
         self.max_counter_delta = max_counter_delta
+        self.resync_frames = resync_frames
         self._last: dict[int, int] = {}
+        # Per identifier, the refused sequence that may be the sender's new one: (its last counter, frames in it).
+        self._candidate: dict[int, tuple[int, int]] = {}
         self._decoders = self.codec._decoders  # the generated functions, called without Codec.decode between
 
     def reset(self, frame_ids: Iterable[int] | None = None) -> None:
         """Forget the counters (of ``frame_ids``, or all): the next frame of each is accepted as is."""
         if frame_ids is None:
             self._last.clear()
+            self._candidate.clear()
         else:
             for frame_id in frame_ids:
                 self._last.pop(frame_id, None)
+                self._candidate.pop(frame_id, None)
 
     def decode(self, frame_id: int, data: bytes | bytearray) -> DecodedFrame:
         decode = self._decoders.get(frame_id)
         # Codec.decode raises the UnknownFrameError of an identifier without a generated function.
         decoded = decode(data) if decode is not None else self.codec.decode(frame_id, data)
         previous = self._last.get(frame_id)
-        self._last[frame_id] = counter = decoded.counter
-        if previous is not None and not 0 < (counter - previous) % COUNTER_MODULO <= self.max_counter_delta:
-            raise _counter_jump(decoded, previous)
-        return decoded
+        counter = decoded.counter
+        if previous is None or 0 < (counter - previous) % COUNTER_MODULO <= self.max_counter_delta:
+            self._last[frame_id] = counter
+            self._candidate.pop(frame_id, None)
+            return decoded
+        return self._refused(decoded, previous)
+
+    def _refused(self, decoded: DecodedFrame, previous: int) -> DecodedFrame:
+        """A frame off the expected sequence: refused, unless it completes a resynchronisation."""
+        frame_id, counter = decoded.frame_id, decoded.counter
+        candidate = self._candidate.get(frame_id)
+        if candidate is not None and 0 < (counter - candidate[0]) % COUNTER_MODULO <= self.max_counter_delta:
+            run = candidate[1] + 1
+        else:
+            run = 1
+        if run > self.resync_frames:
+            self._last[frame_id] = counter
+            self._candidate.pop(frame_id, None)
+            return decoded
+        self._candidate[frame_id] = (counter, run)
+        raise _counter_jump(decoded, previous)
 
     def decode_message(self, message: can.Message) -> DecodedFrame:
         """:meth:`decode` for a python-can message; extended, remote and error frames are refused."""

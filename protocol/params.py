@@ -108,6 +108,16 @@ PARAMS: tuple[ParamSpec, ...] = (
         integer=True,
         vehicles=BOTH,
     ),
+    ParamSpec(
+        "FS_LAG_TICKS",
+        200.0,
+        1.0,
+        1000.0,
+        "ticks",
+        "plant ticks left unanswered (the firmware fell behind) within 1 s before FAILSAFE/SAFE",
+        integer=True,
+        vehicles=BOTH,
+    ),
     ParamSpec("ORIG_LAT", 47.397742, -90.0, 90.0, "deg", "origin of the local frame: latitude (WGS84)", vehicles=BOTH),
     ParamSpec(
         "ORIG_LON", 8.545594, -180.0, 180.0, "deg", "origin of the local frame: longitude (WGS84)", vehicles=BOTH

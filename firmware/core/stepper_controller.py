@@ -314,11 +314,15 @@ def reset_refusal(state: StepperControllerState, mode_params: sm.ModeParams = MO
     return sm.reset_refusal(state.modes, state.last_mode_inputs, mode_params)
 
 
-def latch_safe(state: StepperControllerState, tick: int, reason: str) -> tuple[StepperControllerState, tuple[str, ...]]:
-    """SAFE now for a fault the shell sees between ticks (the sensor frames silent): the traverse ends."""
+def latch_safe(
+    state: StepperControllerState, tick: int, reason: str, sensors_ok: bool = False
+) -> tuple[StepperControllerState, tuple[str, ...]]:
+    """SAFE now for a fault the shell sees (the sensor frames silent, the loop overrun, a second sender): the
+    traverse ends; with ``sensors_ok`` (the fault is not in the sensors) one balancing descends as SAFE does."""
     modes, mode_events = sm.enter_safe(state.modes, tick, reason)
-    state, events = _end_traverse_if_safe(state._replace(modes=modes), tuple(_mode_texts(mode_events, tick)), False)
-    return state._replace(descent=None), events
+    texts = tuple(_mode_texts(mode_events, tick))
+    state, events = _end_traverse_if_safe(state._replace(modes=modes), texts, sensors_ok)
+    return (state if sensors_ok else state._replace(descent=None)), events
 
 
 def _mode_texts(events: tuple[sm.ModeEvent, ...], tick: int) -> list[str]:

@@ -79,13 +79,15 @@ class ControlInputs(NamedTuple):
     enc_r_counts: int
     enc_l_counts: int
     gyro_radps: float
-    sensor_fault: bool = False
+    sensor_fault: bool = False  # the inputs cannot be trusted (or the loop overran): FAILSAFE
+    fault_reason: str = ""  # what the fault is, one line (for the vehicle's STATUSTEXT)
 
 
 class WheelCommand(NamedTuple):
     enable: bool
     tau_r_nm: float
     tau_l_nm: float
+    brake: bool = False  # with enable False: the driver shorts the windings (stops the wheels) instead of coasting
 
 
 class Telemetry(NamedTuple):
@@ -190,7 +192,7 @@ def tracker_step(
 
     limit = config.torque_limit_nm
     if mode is WmrMode.FAILSAFE or not enable:
-        command = WheelCommand(False, 0.0, 0.0)
+        command = WheelCommand(False, 0.0, 0.0, brake=True)  # disarmed or failed: the wheels brake
     else:
         command = WheelCommand(True, max(-limit, min(limit, tau_r)), max(-limit, min(limit, tau_l)))
     acc_r, acc_l = _wheel_accelerations(config.model, terms, command.tau_r_nm, command.tau_l_nm)

@@ -171,17 +171,46 @@ def test_counter_repeat_is_a_counter_jump_error(codec):
     assert "counter repeated (3)" in str(caught.value)
 
 
-def test_decoder_resynchronises_on_the_frame_after_a_jump(codec):
-    # A receiver counts the jump once and carries on; it must not refuse the stream from then on.
+def test_an_injected_frame_costs_only_itself(codec):
+    # Issue 17: the decoder resynchronised on every refused frame, so an injected stale frame also cost the
+    # genuine frame after it. The expected counter now stays where the last accepted frame left it.
     decoder = FrameDecoder(codec)
     frame_id = codec.frame("PLANT_TICK").frame_id
     decoder.decode(frame_id, _tick_frame(codec, 3))
     with pytest.raises(CounterJumpError):
         decoder.decode(frame_id, _tick_frame(codec, 7))
-    assert decoder.decode(frame_id, _tick_frame(codec, 8)).counter == 8
+    assert decoder.decode(frame_id, _tick_frame(codec, 4)).counter == 4
+    assert decoder.decode(frame_id, _tick_frame(codec, 5)).counter == 5
 
 
-def test_decoder_resynchronises_after_a_repeat(codec):
+def test_a_restarted_sender_is_taken_up_after_the_resync_frames(codec):
+    # A sequence that really jumped (the sender restarted) is accepted once resync_frames frames follow it.
+    decoder = FrameDecoder(codec, resync_frames=2)
+    frame_id = codec.frame("PLANT_TICK").frame_id
+    decoder.decode(frame_id, _tick_frame(codec, 3))
+    for counter in (9, 10):
+        with pytest.raises(CounterJumpError):
+            decoder.decode(frame_id, _tick_frame(codec, counter))
+    assert decoder.decode(frame_id, _tick_frame(codec, 11)).counter == 11
+    assert decoder.decode(frame_id, _tick_frame(codec, 12)).counter == 12
+
+
+def test_two_interleaved_senders_keep_raising_errors(codec):
+    # A second sender of one identifier never becomes "the" sequence while the genuine one goes on.
+    decoder = FrameDecoder(codec)
+    frame_id = codec.frame("PLANT_TICK").frame_id
+    refused = 0
+    for k in range(40):
+        for counter in (k % 16, (k + 8) % 16):  # genuine, then the impostor's
+            try:
+                decoder.decode(frame_id, _tick_frame(codec, counter))
+            except CounterJumpError:
+                refused += 1
+    assert refused == 40  # every impostor frame, none of the genuine ones
+    assert decoder.decode(frame_id, _tick_frame(codec, 40 % 16)).counter == 40 % 16
+
+
+def test_decoder_takes_the_next_frame_after_a_repeat(codec):
     decoder = FrameDecoder(codec)
     frame_id = codec.frame("PLANT_TICK").frame_id
     decoder.decode(frame_id, _tick_frame(codec, 3))
