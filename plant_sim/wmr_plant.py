@@ -116,6 +116,14 @@ class WmrPlant:
         self._applied_signal = self.codec.frame("WMR_DRV_STATUS").signal("AppliedTorqueLeft_Nm")
 
     @property
+    def command(self) -> tuple[bool, float, float]:
+        """(enable, tau_r, tau_l) of the command in force (all off before the first)."""
+        values = self.drive.values
+        if values is None:
+            return False, 0.0, 0.0
+        return bool(values["Enable"]), values["TorqueRight_Nm"], values["TorqueLeft_Nm"]
+
+    @property
     def fault_cmd_timeout(self) -> bool:
         return self.drive.fault_timeout
 

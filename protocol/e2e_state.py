@@ -25,6 +25,7 @@ The application uses the data only while VALID and fails safe otherwise.
 from __future__ import annotations
 
 import enum
+import functools
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -93,7 +94,8 @@ NODATA = E2EMonitor()
 def e2e_step(monitor: E2EMonitor, status: E2EStatus, config: E2EConfig) -> E2EMonitor:
     """The monitor after one more period whose check gave ``status`` (see the module docstring)."""
     state = monitor.state
-    if state is E2EState.VALID and status is E2EStatus.OK and monitor.ok == config.window_size:
+    all_ok = _all_ok(config.window_size)
+    if status is E2EStatus.OK and monitor.window is all_ok and state is E2EState.VALID:
         return monitor  # the steady state: a window full of OK stays as it is (no allocation at 1 kHz)
     if state is E2EState.NODATA:
         if status is E2EStatus.NO_NEW_DATA:
@@ -110,7 +112,14 @@ def e2e_step(monitor: E2EMonitor, status: E2EStatus, config: E2EConfig) -> E2EMo
     window = (*window, status)
     ok += status in _OK
     errors += status in _ERRORS
+    if window == all_ok:
+        window = all_ok  # the one tuple the steady state is recognised by
     return E2EMonitor(_next_state(state, ok, errors, config), window, ok, errors)
+
+
+@functools.cache
+def _all_ok(window_size: int) -> tuple[E2EStatus, ...]:
+    return (E2EStatus.OK,) * window_size
 
 
 def _next_state(state: E2EState, ok: int, errors: int, config: E2EConfig) -> E2EState:

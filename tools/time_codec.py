@@ -23,7 +23,7 @@ FRAMES = {
     "WMR_WHEEL_ENC": {"EncLeft_cnt": 12345, "EncRight_cnt": 54321},
     "GYRO": {"GyroValid": 1, "GyroSaturated": 0, "GyroRate_radps": 0.123456},
     "PLANT_TICK": {"Lockstep": 1, "Tick": 123456},
-    "WMR_WHEEL_CMD": {"Enable": 1, "TorqueRight_Nm": 1.2345678, "TorqueLeft_Nm": -0.98765},
+    "WMR_DRIVE_CMD": {"Enable": 1, "Brake": 0, "TorqueRight_Nm": 1.2345678, "TorqueLeft_Nm": -0.98765, "SampleTick": 1},
     "HB_CTRL": {"NodeState": 1, "Uptime_s": 12, "ProtocolHash": 0xBEEF},
     "WMR_DRV_STATUS": {
         "DrvState": 1, "FaultOverCurrent": 0, "FaultOverTemp": 0, "FaultUnderVoltage": 0, "FaultCmdTimeout": 0,

@@ -7,7 +7,7 @@ order, and the recorded asynchronous inputs (``inputs.json``) are applied after 
 (DESIGN.md "Time"). Open loop: the recorded plant frames are fed whatever the replayed firmware answers, so
 a changed gain (``--set``) shows how far the outputs would have moved on the same sensor data.
 
-What is compared: the firmware's own frames (the DBC's sender CTRL: WMR_WHEEL_CMD or STP_MOTOR_CMD, HB_CTRL),
+What is compared: the firmware's own frames (the DBC's sender CTRL: WMR_DRIVE_CMD, or STP_WHEEL_CMD and STP_STRUCT_CMD, and HB_CTRL),
 classified by
 identifier, not by ``is_rx`` (a foreign logger sees the firmware's frames as received too). The recorded
 and the replayed firmware frames are matched as two streams in order, so the interleaving of plant and
@@ -21,8 +21,8 @@ zero commands).
 Sources (:func:`load_recording`): a run folder (``vsbot/run_folder.py``: run.json with the DBC hash,
 firmware_config.json, inputs.json and the CAN log) or a bare log (BLF, ASC, candump .log: anything
 ``can.LogReader`` reads), whose firmware is then the default one (``DEFAULT_CASE``, ``DEFAULT_SCENARIO``, no
-vehicle) unless the caller names a case and scenario. A bare log of the stepper (STP_MOTOR_CMD frames, no
-WMR_WHEEL_CMD) gets the stepper's batch node, armed and without a vehicle, and no inputs. A bare log may start
+vehicle) unless the caller names a case and scenario. A bare log of the stepper (STP_WHEEL_CMD frames, no
+WMR_DRIVE_CMD) gets the stepper's batch node, armed and without a vehicle, and no inputs. A bare log may start
 mid-run: comparison starts at its first PLANT_TICK, and the report says that the replayed firmware then starts
 from its initial state.
 
@@ -47,6 +47,7 @@ from typing import Any, NamedTuple
 
 import can
 
+from firmware.can_node import ANNOUNCED, TICKS_SKIPPED
 from firmware.core import stepper_controller as stepper_ctl
 from firmware.core.mission import MissionItem
 from firmware.failsafe_timing import with_failsafe_params
@@ -66,15 +67,19 @@ FIRMWARE_SENDER = "CTRL"  # the DBC node of the firmware; every other node's fra
 CONTEXT_FRAMES = 4  # log frames shown before a divergence
 REQUESTS = (
     "arm", "disarm", "set_mode", "mission_start", "set_mission_current", "set_home",
-    "mission_replaced", "params_changed", "sensors_lost",
+    "mission_replaced", "params_changed", "sensors_lost", TICKS_SKIPPED, ANNOUNCED,
 )  # fmt: skip
+# The node's own records (firmware/can_node.py), either vehicle's: ticks it skipped, heartbeats it sent while the
+# ticks were silent; their arity.
+NODE_RECORDS = {TICKS_SKIPPED: 2, ANNOUNCED: 1}
 # The stepper's recorded requests (firmware/stepper_node.py, firmware/stepper_vehicle.py) and their arity;
 # STEPPER_VEHICLE_REQUESTS come from its MAVLink vehicle, so only a run that had one can hold them.
 STEPPER_REQUESTS = {
     "traverse": 2, "abort": 0, "reset": 0, "sensors_lost": 0, "arm": 1, "disarm": 1, "params_changed": 1,
+    **NODE_RECORDS,
 }  # fmt: skip
 STEPPER_VEHICLE_REQUESTS = frozenset({"arm", "disarm", "params_changed"})
-COMMAND_FRAMES = {"wmr": "WMR_WHEEL_CMD", "stepper": "STP_MOTOR_CMD"}  # each vehicle's per-tick answer
+COMMAND_FRAMES = {"wmr": "WMR_DRIVE_CMD", "stepper": "STP_WHEEL_CMD"}  # each vehicle's (first) per-tick answer
 
 
 class ReplayError(ValueError):
@@ -281,7 +286,7 @@ def _load_run_folder(run_dir: Path) -> Recording:
     if firmware.vehicle == "stepper":
         without_vehicle = set(STEPPER_REQUESTS) - STEPPER_VEHICLE_REQUESTS
     else:
-        without_vehicle = {"sensors_lost"}
+        without_vehicle = {"sensors_lost", *NODE_RECORDS}
     if not firmware.mavlink and any(i.request not in without_vehicle for i in inputs):
         raise ReplayError(f"{inputs_path}: ground-station requests in a run without a vehicle (mavlink false)")
     messages = read_can_log(log_path)
@@ -320,9 +325,9 @@ def _load_bare_log(log_path: Path, case: str | None, scenario: str | None) -> Re
 
 
 def _vehicle_of(messages: Sequence[can.Message]) -> str:
-    """The vehicle whose firmware made a bare log: the stepper if it holds STP_MOTOR_CMD and no WMR_WHEEL_CMD."""
+    """The vehicle whose firmware made a bare log: the stepper if it holds STP_WHEEL_CMD and no WMR_DRIVE_CMD."""
     c = codec()
-    wmr_id, stepper_id = c.frame("WMR_WHEEL_CMD").frame_id, c.frame("STP_MOTOR_CMD").frame_id
+    wmr_id, stepper_id = c.frame(COMMAND_FRAMES["wmr"]).frame_id, c.frame(COMMAND_FRAMES["stepper"]).frame_id
     ids = {m.arbitration_id for m in messages if not m.is_extended_id}
     return "stepper" if stepper_id in ids and wmr_id not in ids else "wmr"
 
@@ -331,7 +336,7 @@ def _load_bare_stepper_log(
     log_path: Path, messages: Sequence[can.Message], case: str | None, scenario: str | None
 ) -> Recording:
     if case is not None or scenario is not None:
-        raise ReplayError(f"{log_path}: a log of the stepper (STP_MOTOR_CMD frames): --case and --scenario are "
+        raise ReplayError(f"{log_path}: a log of the stepper (STP_WHEEL_CMD frames): --case and --scenario are "
                           "the wmr's")  # fmt: skip
     _check_frames(log_path, messages, "stepper")
     notes = (
@@ -518,7 +523,7 @@ def _input(row: Any) -> Input:
     if not isinstance(args, list):
         raise TypeError("args must be a list")
     arity = {"sensors_lost": 0, "arm": 1, "disarm": 1, "set_mode": 1, "set_mission_current": 1,
-             "mission_replaced": 1, "params_changed": 1}.get(request, 2)  # fmt: skip
+             "mission_replaced": 1, "params_changed": 1, **NODE_RECORDS}.get(request, 2)  # fmt: skip
     if len(args) != arity:
         raise ValueError(f"{request} takes {arity} argument(s), not {len(args)}")
     if request == "set_mode":
@@ -669,6 +674,8 @@ def _apply_stepper_input(
     recorded firmware did not meet (it recorded only what it took) becomes a note."""
     request, args = entry.request, entry.args
     refusal = None
+    if request in NODE_RECORDS:
+        return _apply_node_record(node, entry)
     if request == "sensors_lost":
         return node.sensors_lost()
     if request == "traverse":
@@ -692,6 +699,8 @@ def _apply_input(node: WmrFirmwareNode, entry: Input, overrides: Mapping[str, fl
     """Make the recorded request again; returns the frames it makes the node send (a sensor loss's)."""
     vehicle = node.vehicle
     request, args = entry.request, entry.args
+    if request in NODE_RECORDS:
+        return _apply_node_record(node, entry)
     if request == "sensors_lost":
         return node.sensors_lost()
     assert vehicle is not None  # checked when the inputs were loaded
@@ -711,6 +720,14 @@ def _apply_input(node: WmrFirmwareNode, entry: Input, overrides: Mapping[str, fl
         vehicle.mission_replaced(args[0])
     elif request == "params_changed":
         vehicle.params_changed(dict(args[0]) | dict(overrides))
+    return []
+
+
+def _apply_node_record(node: WmrFirmwareNode | StepperFirmwareNode, entry: Input) -> list[can.Message]:
+    """The node's own records: skipped ticks are planned before the run (nothing to do here); the heartbeats
+    it announced while the ticks were silent are sent again."""
+    if entry.request == ANNOUNCED:
+        return [node.announce() for _ in range(int(entry.args[0]))]
     return []
 
 
@@ -832,6 +849,7 @@ class _Replay:
             for _ in range(announces):
                 node.heartbeat()
         inputs = recording.inputs
+        node.plan_skips([i.args for i in inputs if i.request == TICKS_SKIPPED])
         next_input = 0
         applied = 0
         has_params = any(i.request == "params_changed" for i in inputs)

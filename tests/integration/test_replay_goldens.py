@@ -26,7 +26,7 @@ LOGS = REPO_ROOT / "tests" / "logs"
 GOLDENS = ("vsc_no_disturbance", "vsc_disturbance", "kanayama_payload", "kanayama_no_disturbance", "vehicle_mission")
 CODEC = Codec()
 HB_CTRL = CODEC.frame("HB_CTRL").frame_id
-WMR_WHEEL_CMD = CODEC.frame("WMR_WHEEL_CMD").frame_id
+WMR_DRIVE_CMD = CODEC.frame("WMR_DRIVE_CMD").frame_id
 
 
 def _run(name: str, overrides: dict | None = None) -> replay.ReplayReport:
@@ -41,7 +41,7 @@ def test_each_golden_replays_ok(name):
     assert report.ticks >= 2500 and report.first_tick == 0
     # every firmware frame but the announce heartbeat was compared
     messages = replay.read_can_log(run_folder.find_can_log(LOGS / name))
-    firmware_frames = sum(1 for m in messages if m.arbitration_id in (HB_CTRL, WMR_WHEEL_CMD))
+    firmware_frames = sum(1 for m in messages if m.arbitration_id in (HB_CTRL, WMR_DRIVE_CMD))
     assert report.frames_compared == firmware_frames - 1
 
 
@@ -59,7 +59,7 @@ def test_the_mission_golden_diverges_without_its_arm_request(tmp_path):
     (run_dir / "inputs.json").write_text(json.dumps([r for r in rows if r["request"] != "arm"]))
     report = replay.replay(replay.load_recording(run_dir))
     assert not report.ok
-    assert report.first_divergence.frame == "WMR_WHEEL_CMD"
+    assert report.first_divergence.frame == "WMR_DRIVE_CMD"
     assert report.first_divergence.tick == 601  # the tick after the requests: the armed robot drives
 
 
@@ -67,17 +67,17 @@ def test_a_changed_vsc_gain_diverges_with_a_report_naming_tick_frame_and_signal(
     result = run_vsbot("replay", str(LOGS / "vsc_no_disturbance"), "--set", "VSC_K1=2")
     assert result.returncode == 1, result.stderr
     first = result.stdout.splitlines()[1]
-    assert first.startswith("DIVERGED at tick 501: WMR_WHEEL_CMD.Torque"), result.stdout
+    assert first.startswith("DIVERGED at tick 501: WMR_DRIVE_CMD.Torque"), result.stdout
     assert "recorded" in first and "replayed" in first
     assert "max |recorded - replayed|" in result.stdout and "PLANT_TICK Lockstep=1 Tick=501" in result.stdout
 
     as_json = json.loads(run_vsbot("replay", str(LOGS / "vsc_no_disturbance"), "--set", "VSC_K1=2", "--json").stdout)
     assert as_json["ok"] is False and as_json["overrides"] == {"VSC_K1": 2.0}
     divergence = as_json["first_divergence"]
-    assert (divergence["tick"], divergence["frame"]) == (501, "WMR_WHEEL_CMD")
+    assert (divergence["tick"], divergence["frame"]) == (501, "WMR_DRIVE_CMD")
     assert divergence["signal"] in ("TorqueLeft_Nm", "TorqueRight_Nm")
     assert divergence["recorded"] != divergence["replayed"]
-    drift = as_json["drift"]["WMR_WHEEL_CMD.TorqueLeft_Nm"]
+    drift = as_json["drift"]["WMR_DRIVE_CMD.TorqueLeft_Nm"]
     assert drift["max_abs_diff"] > 0.5 and 0 < drift["frames_differ"] <= as_json["frames_compared"]
 
 
@@ -88,7 +88,7 @@ def test_a_changed_kanayama_gain_diverges(name, setting):
     report = _run(name, replay.parse_overrides([setting]))
     assert not report.ok
     d = report.first_divergence
-    assert d.frame == "WMR_WHEEL_CMD" and d.signal.startswith("Torque") and d.tick >= 500
+    assert d.frame == "WMR_DRIVE_CMD" and d.signal.startswith("Torque") and d.tick >= 500
     assert report.ticks == 2500  # open loop: the whole log was fed, not just up to the divergence
 
 
@@ -109,13 +109,13 @@ def test_a_monkeypatched_control_law_diverges(monkeypatch):
     report = _run("vsc_disturbance")
     assert not report.ok
     d = report.first_divergence
-    assert d.frame == "WMR_WHEEL_CMD" and d.signal.startswith("Torque") and d.tick >= 0  # the VSC acts at rest too
+    assert d.frame == "WMR_DRIVE_CMD" and d.signal.startswith("Torque") and d.tick >= 0  # the VSC acts at rest too
 
 
 def test_a_bare_log_of_a_whole_run_from_a_foreign_logger_replays_ok(tmp_path):
     """A logger beside the firmware: every frame is 'received', and it started after the first announce."""
     messages = replay.read_can_log(LOGS / "vsc_disturbance" / "can.blf")
-    first_cmd = next(i for i, m in enumerate(messages) if m.arbitration_id == WMR_WHEEL_CMD)
+    first_cmd = next(i for i, m in enumerate(messages) if m.arbitration_id == WMR_DRIVE_CMD)
     foreign = [m for i, m in enumerate(messages) if not (i < first_cmd and m.arbitration_id == HB_CTRL)]
     log = tmp_path / "foreign.asc"
     run_folder.write_can_log(
@@ -210,7 +210,7 @@ def test_the_goldens_are_small():
 # -- the stepper ----------------------------------------------------------------------------------------
 
 STEPPER_GOLDEN = "stepper_traverse_abort"
-STP_MOTOR_CMD = CODEC.frame("STP_MOTOR_CMD").frame_id
+STP_COMMANDS = (CODEC.frame("STP_WHEEL_CMD").frame_id, CODEC.frame("STP_STRUCT_CMD").frame_id)
 
 
 def _stepper_with_inputs(tmp_path, change) -> replay.ReplayReport:
@@ -227,7 +227,7 @@ def _stepper_golden_replays_ok(name: str, ticks: int) -> replay.ReplayReport:
     assert report.ok, "\n".join(replay.format_report(report))
     assert (report.ticks, report.first_tick, report.last_tick) == (ticks, 0, ticks - 1)
     messages = replay.read_can_log(run_folder.find_can_log(LOGS / name))
-    firmware_frames = sum(1 for m in messages if m.arbitration_id in (HB_CTRL, STP_MOTOR_CMD))
+    firmware_frames = sum(1 for m in messages if m.arbitration_id in (HB_CTRL, *STP_COMMANDS))
     assert report.frames_compared == firmware_frames - 1  # all but the announce heartbeat
     return report
 
@@ -254,7 +254,7 @@ def test_a_changed_stepper_input_diverges_at_its_tick(tmp_path, change, tick, si
     report = _stepper_with_inputs(tmp_path, change)
     assert not report.ok
     d = report.first_divergence
-    assert (d.tick, d.frame) == (tick, "STP_MOTOR_CMD"), "\n".join(replay.format_report(report))
+    assert (d.tick, d.frame) == (tick, "STP_WHEEL_CMD"), "\n".join(replay.format_report(report))
     assert signal is None or d.signal == signal
     assert d.recorded != d.replayed
 
@@ -280,7 +280,7 @@ def test_a_changed_stepper_control_law_diverges(monkeypatch):
     report = _run(STEPPER_GOLDEN)
     assert not report.ok
     d = report.first_divergence
-    assert d.frame == "STP_MOTOR_CMD" and d.signal == "TorqueFront_Nm" and d.tick >= 0
+    assert d.frame == "STP_WHEEL_CMD" and d.signal == "TorqueFront_Nm" and d.tick >= 0
 
 
 def test_a_stepper_trial_run_folder_replays_ok(tmp_path):
@@ -337,26 +337,29 @@ def test_a_stepper_parameter_set_is_replayed_and_set_takes_the_steppers_own(tmp_
 # The traverse to the top. One replay of the whole golden takes ~3.5-4.5 s: each test replays its own.
 ON_TOP_GOLDEN = "stepper_traverse_on_top"
 # Its phases, as recorded (the tick of each phase's first control step): the swing-up from 3840, LAND from
-# 8006, the touch-down at 8490, CLIMB from 8979, ON_TOP from 10295, on top and held at 12716, then 0.3 s.
+# 8006, the touch-down at 8490, CLIMB from 8979, ON_TOP from 10293, on top and held, then 0.3 s: 13016 ticks.
 ON_TOP_LAND_TICKS = range(8007, 8491)
-ON_TOP_CLIMB_TICKS = range(8980, 10296)
+ON_TOP_CLIMB_TICKS = range(8980, 10294)
+ON_TOP_TICKS = 13016
 
 
 def test_the_on_top_golden_replays_ok_with_its_recorded_inputs():
-    report = _stepper_golden_replays_ok(ON_TOP_GOLDEN, 13017)
+    report = _stepper_golden_replays_ok(ON_TOP_GOLDEN, ON_TOP_TICKS)
     rows = json.loads((LOGS / ON_TOP_GOLDEN / "inputs.json").read_text())
     assert [(r["request"], r["args"]) for r in rows] == [("arm", [False]), ("traverse", [0.75, None])]  # detected
     assert report.inputs_applied == 2 and not any("refused" in note for note in report.notes)
 
 
 @pytest.mark.parametrize(
-    ("name", "default", "changed", "ticks"),
+    ("name", "default", "changed", "ticks", "frame"),
     [
-        ("land_psi_rate_radps", -0.1, -0.11, ON_TOP_LAND_TICKS),  # LAND's slow lowering of the shear [rad/s]
-        ("climb_front_ratio", 1.6, 1.68, ON_TOP_CLIMB_TICKS),  # the front's torque in the climb, x the rear's
+        # LAND's slow lowering of the shear [rad/s]: the structure motor's command
+        ("land_psi_rate_radps", -0.1, -0.11, ON_TOP_LAND_TICKS, "STP_STRUCT_CMD"),
+        # the front's torque in the climb, x the rear's: the wheels' command
+        ("climb_front_ratio", 1.6, 1.68, ON_TOP_CLIMB_TICKS, "STP_WHEEL_CMD"),
     ],
 )
-def test_a_changed_landing_or_climb_diverges_in_its_phase(monkeypatch, name, default, changed, ticks):
+def test_a_changed_landing_or_climb_diverges_in_its_phase(monkeypatch, name, default, changed, ticks, frame):
     """The traverse's constants are the firmware's own (not parameters, so not ``--set``): one changed in the
     replayed firmware leaves the run equal until the phase that uses it and diverges there, late in the run."""
     import firmware.core.stepper_controller as stepper_controller
@@ -371,13 +374,14 @@ def test_a_changed_landing_or_climb_diverges_in_its_phase(monkeypatch, name, def
     report = _run(ON_TOP_GOLDEN)
     assert not report.ok
     d = report.first_divergence
-    assert d.frame == "STP_MOTOR_CMD" and d.tick in ticks, "\n".join(replay.format_report(report))
-    assert d.recorded != d.replayed and report.ticks == 13017  # the whole log was fed
+    assert d.frame == frame and d.tick in ticks, "\n".join(replay.format_report(report))
+    assert d.recorded != d.replayed and report.ticks == ON_TOP_TICKS  # the whole log was fed
 
 
 def test_the_on_top_golden_is_small():
     files = {p.name: p.stat().st_size for p in (LOGS / ON_TOP_GOLDEN).iterdir()}
     assert set(files) == {"run.json", "firmware_config.json", "inputs.json", "can.blf"}
-    assert sum(files.values()) < 600_000, files  # 546 KiB: 13.7 s at ~4 frames a tick
+    # 647 KiB: 13.0 s at ~5 frames a tick (regression pin, 2026-12-23: tools/record_goldens.py, then du -b)
+    assert sum(files.values()) < 700_000, files
     messages = list(can.LogReader(LOGS / ON_TOP_GOLDEN / "can.blf"))
     assert messages[-1].timestamp <= 14.0  # simulated seconds

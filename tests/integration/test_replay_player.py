@@ -1,5 +1,7 @@
-"""python-can's ``can.player`` plays a golden log's plant frames into a running ``vsbot firmware`` process, and
-the firmware commands exactly what the golden recorded: a recorded run drives the real process too.
+"""python-can's ``can.player`` plays a golden log's plant frames into a running ``vsbot firmware`` process: a
+recorded run drives the real process too. At the log's pace the firmware commands what the golden recorded;
+played faster than the firmware computes, it answers only the newest tick it has and never an old one
+(issue 17), and either way its own run folder replays bit for bit, skipped ticks included.
 """
 
 from __future__ import annotations
@@ -22,11 +24,12 @@ LEAD_IN_S = 1.5  # before the first plant frame: the player's zenoh routes are u
 READY_TIMEOUT_S = 30.0
 CODEC = Codec()
 FIRMWARE_IDS = {f.frame_id for f in CODEC.frames if "CTRL" in f.senders}
-CMD = CODEC.frame("WMR_WHEEL_CMD").frame_id
+CMD = CODEC.frame("WMR_DRIVE_CMD").frame_id
+TICK = CODEC.frame("PLANT_TICK").frame_id
 
 
-@pytest.mark.slow
-def test_can_player_drives_the_firmware_process_as_recorded(tmp_path, endpoint, channel, spawn):
+def _play(tmp_path, endpoint, channel, spawn, *player_options: str) -> tuple[list, dict]:
+    """The golden's plant frames played into a firmware process; its CAN log (as it recorded it) and records."""
     golden = replay.read_can_log(GOLDEN / "can.blf")
     # can.player plays everything in a file: a temporary log with the plant's frames only, after a lead-in
     # frame the firmware refuses (an identifier not in the DBC: it neither starts the firmware nor matters if
@@ -39,7 +42,6 @@ def test_can_player_drives_the_firmware_process_as_recorded(tmp_path, endpoint, 
         if m.arbitration_id not in FIRMWARE_IDS
     ]
     run_folder.write_can_log(plant_log, [lead_in, *plant], channel=channel)
-
     out = tmp_path / "firmware"
     firmware = spawn(
         [
@@ -50,26 +52,57 @@ def test_can_player_drives_the_firmware_process_as_recorded(tmp_path, endpoint, 
     )  # fmt: skip
     firmware.wait_for_text("firmware wmr (", READY_TIMEOUT_S)
     player = spawn(
-        [sys.executable, "-m", "can.player", "-i", "vsbot-zenoh", "-c", channel, str(plant_log)],
+        [sys.executable, "-m", "can.player", "-i", "vsbot-zenoh", "-c", channel, *player_options, str(plant_log)],
         "can.player",
         env={"VSBOT_ZENOH_ENDPOINT": endpoint},
     )
     assert player.wait(READY_TIMEOUT_S + LEAD_IN_S + 30) == 0, f"player failed: {player.stderr_tail()}"
+    if firmware.wait(5) is None:  # played fast, the firmware skipped ticks: the last one it answered ends it
+        firmware.process.send_signal(signal.SIGINT)
     assert firmware.wait(30) == 0, f"firmware failed: {firmware.stderr_tail()}"
-
-    recorded = replay.read_can_log(out / "can.blf")
-    sent = from_first_command([(m.arbitration_id, bytes(m.data)) for m in recorded if not m.is_rx])
-    golden_sent = [(m.arbitration_id, bytes(m.data)) for m in golden if m.arbitration_id in FIRMWARE_IDS]
-    expected = from_first_command(golden_sent)
-    commands = [frame for frame in sent if frame[0] == CMD]
-    assert len(commands) == TICKS
-    assert commands == [frame for frame in expected if frame[0] == CMD]  # byte for byte, E2E included
-    assert comparable(sent) == comparable(expected)
-
-    # and the process's own records replay, announce heartbeats (wall clock) and all
+    # and the process's own records replay, announce heartbeats (wall clock) and skipped ticks and all
     result = run_vsbot("replay", str(out))
-    assert result.returncode == 0, result.stdout + result.stderr
-    assert result.stdout.startswith(f"OK: {len(expected)} firmware frames")
+    assert result.returncode == 0 and result.stdout.startswith("OK:"), result.stdout + result.stderr
+    return replay.read_can_log(out / "can.blf"), json.loads((out / "firmware.json").read_text())
+
+
+def _golden_commands() -> list[tuple[int, bytes]]:
+    golden = replay.read_can_log(GOLDEN / "can.blf")
+    return from_first_command([(m.arbitration_id, bytes(m.data)) for m in golden if m.arbitration_id in FIRMWARE_IDS])
+
+
+@pytest.mark.slow
+def test_can_player_drives_the_firmware_process_as_recorded(tmp_path, endpoint, channel, spawn):
+    recorded, stats = _play(tmp_path, endpoint, channel, spawn)
+    sent = from_first_command([(m.arbitration_id, bytes(m.data)) for m in recorded if not m.is_rx])
+    expected = _golden_commands()
+    commands = [frame for frame in sent if frame[0] == CMD]
+    golden_commands = [frame for frame in expected if frame[0] == CMD]
+    # Up to the first tick the firmware skipped (a loaded machine may deschedule it for longer than a tick:
+    # it then answers only the newest), byte for byte, E2E included; all of them on a machine that keeps up.
+    answered = len(commands) if not stats["skipped_ticks"] else next(
+        i for i, (_, data) in enumerate(commands) if CODEC.decode(CMD, data).values["SampleTick"] != i
+    )
+    assert answered >= 1 and commands[:answered] == golden_commands[:answered]
+    if not stats["skipped_ticks"]:
+        assert len(commands) == TICKS
+        assert comparable(sent) == comparable(expected)
+
+
+@pytest.mark.slow
+def test_played_faster_than_it_computes_the_firmware_answers_only_the_newest_tick(tmp_path, endpoint, channel, spawn):
+    """Issue 17: a firmware behind the plant worked through its backlog, and 1 in 16 late answers passed the
+    driver's counter check. Each command must answer the newest tick the firmware had received."""
+    recorded, stats = _play(tmp_path, endpoint, channel, spawn, "--ignore-timestamps")
+    assert stats["skipped_ticks"] > 0 and stats["ticks_handled"] + stats["skipped_ticks"] <= TICKS
+    newest, answers = None, 0
+    for message in recorded:
+        if message.arbitration_id == TICK and message.is_rx:
+            newest = CODEC.decode(TICK, bytes(message.data)).values["Tick"]
+        elif message.arbitration_id == CMD and not message.is_rx:
+            assert CODEC.decode(CMD, bytes(message.data)).values["SampleTick"] == newest % 65536
+            answers += 1
+    assert answers == stats["ticks_handled"]
 
 
 @pytest.mark.slow

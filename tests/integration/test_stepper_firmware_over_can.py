@@ -1,7 +1,7 @@
 """The stepper's firmware node against its plant over a python-can bus, in lockstep in one process.
 
 Only CAN frames cross (vsbot.wmr_lockstep.run_lockstep, its in-process bus): the plant's
-STP_MOTOR_ENC, GYRO and PLANT_TICK in, the firmware's STP_MOTOR_CMD and HB_CTRL out. The plant's ground
+STP_MOTOR_ENC, GYRO and PLANT_TICK in, the firmware's STP_WHEEL_CMD, STP_STRUCT_CMD and HB_CTRL out. The plant's ground
 truth is read for the assertions only.
 """
 
@@ -52,10 +52,11 @@ def test_same_seed_same_frames_on_both_sides_and_another_seed_differs() -> None:
 def test_at_rest_the_firmware_holds_the_shear_and_coasts_the_wheels() -> None:
     plant, firmware, result, _ = _run(1000)
     codec = Codec()
-    commands = [codec.decode(i, d).values for i, d in result.firmware_frames if codec.frame(i).name == "STP_MOTOR_CMD"]
-    assert len(commands) == 1000
-    assert all(c["TorqueFront_Nm"] == 0.0 and c["TorqueRear_Nm"] == 0.0 for c in commands[1:])
-    assert all(c["EnableStruct"] == 1 for c in commands[1:])
+    wheels = [codec.decode(i, d).values for i, d in result.firmware_frames if codec.frame(i).name == "STP_WHEEL_CMD"]
+    struct = [codec.decode(i, d).values for i, d in result.firmware_frames if codec.frame(i).name == "STP_STRUCT_CMD"]
+    assert len(wheels) == len(struct) == 1000
+    assert all(c["TorqueFront_Nm"] == 0.0 and c["TorqueRear_Nm"] == 0.0 for c in wheels[1:])
+    assert all(c["EnableStruct"] == 1 for c in struct[1:])
     assert firmware.mode is StepperMode.FOUR_WHEEL
     assert abs(plant.truth[-1].psi_rad) < math.radians(0.1)
     assert abs(firmware.telemetry[-1].gyro_bias_radps - plant.truth[-1].gyro_bias_radps) < 0.002
@@ -146,7 +147,8 @@ def test_frames_lost_for_twenty_ticks_latch_safe_with_the_wheels_disabled() -> N
     answers = []
     for tick in range(200, 225):  # PLANT_TICK alone: the encoder and gyro frames are missing
         answers = firmware.handle(encoder.message("PLANT_TICK", {"Lockstep": 1, "Tick": tick}, counter=tick % 16))
-    assert firmware.mode is StepperMode.SAFE and firmware.state.safe_reason == "sensor fault"  # the supervisor's
+    assert firmware.mode is StepperMode.SAFE
+    assert firmware.state.safe_reason == "STP_MOTOR_ENC E2E invalid: no valid frame in the last 20 ticks"
     command = Codec().decode(answers[0].arbitration_id, answers[0].data).values
     assert command["EnableWheels"] == 0
     assert firmware.request_traverse(ctl.TraverseRequest(FACE_AHEAD_M)).startswith("the robot is in SAFE")

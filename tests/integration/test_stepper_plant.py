@@ -32,47 +32,56 @@ FLAT = StepperPlantConfig(terrain=Terrain(step_height_m=0.0))
 
 
 def command(
-    counter: int,
+    tick: int,
     front: float = 0.0,
     rear: float = 0.0,
     struct: float = 0.0,
     *,
     wheels: bool = True,
     structure: bool = True,
-) -> can.Message:
-    data = CODEC.encode(
-        "STP_MOTOR_CMD",
-        {
-            "EnableWheels": int(wheels),
-            "EnableStruct": int(structure),
-            "TorqueFront_Nm": front,
-            "TorqueRear_Nm": rear,
-            "TorqueStruct_Nm": struct,
-        },
-        counter,
-    )
-    return can.Message(arbitration_id=CODEC.frame("STP_MOTOR_CMD").frame_id, data=data, is_extended_id=False)
+    brake: bool | None = None,
+) -> list[can.Message]:
+    """The firmware's STP_WHEEL_CMD and STP_STRUCT_CMD answering ``tick`` (the wheels brake when disabled)."""
+    sample = tick % 65536
+    wheel_values = {
+        "EnableWheels": int(wheels), "Brake": int(not wheels if brake is None else brake), "TorqueFront_Nm": front,
+        "TorqueRear_Nm": rear, "SampleTick": sample,
+    }  # fmt: skip
+    struct_values = {"EnableStruct": int(structure), "TorqueStruct_Nm": struct, "SampleTick": sample}
+    return [
+        can.Message(arbitration_id=CODEC.frame(name).frame_id, data=CODEC.encode(name, values, tick % 16),
+                    is_extended_id=False)
+        for name, values in (("STP_WHEEL_CMD", wheel_values), ("STP_STRUCT_CMD", struct_values))
+    ]  # fmt: skip
+
+
+def take(plant: StepperPlant, messages: list[can.Message]) -> bool:
+    """Offer the frames to the plant; True when the last of them completed this tick's answer."""
+    taken = False
+    for message in messages:
+        taken = plant.take_command(message)
+    return taken
 
 
 def decode(message: can.Message):
     return CODEC.decode(message.arbitration_id, bytes(message.data))
 
 
-def hold(plant: StepperPlant, front: float = 0.0, rear: float = 0.0, **enables) -> can.Message:
-    """This tick's command: the given wheel torques and a PD holding psi at 0 (from the true state: a test
+def hold(plant: StepperPlant, front: float = 0.0, rear: float = 0.0, **enables) -> list[can.Message]:
+    """This tick's commands: the given wheel torques and a PD holding psi at 0 (from the true state: a test
     stand-in for the firmware's structure loop)."""
     s = plant.physics.state()
     struct = max(-30.0, min(30.0, -200.0 * s.psi_rad - 20.0 * s.psi_rate_radps))
-    return command(plant.tick % 16, front, rear, struct, **enables)
+    return command(plant.tick, front, rear, struct, **enables)
 
 
 def run(plant: StepperPlant, ticks: int, *, answer=lambda tick: True, **torques) -> list[list[can.Message]]:
-    """``ticks`` lockstep cycles; a valid (psi-holding) command on every tick where ``answer(tick)``."""
+    """``ticks`` lockstep cycles; valid (psi-holding) commands on every tick where ``answer(tick)``."""
     frames = []
     for _ in range(ticks):
         frames.append(plant.sensor_frames())
         if answer(plant.tick):
-            assert plant.take_command(hold(plant, **torques))
+            assert take(plant, hold(plant, **torques))
         plant.advance()
     return frames
 
@@ -161,49 +170,71 @@ def test_gyro_sign_is_positive_when_the_front_rises() -> None:
     for _ in range(450):
         gyro = decode(plant.sensor_frames()[1]).values["GyroRate_radps"]
         rates.append((plant.truth[-1].pitch_rate_radps, gyro))
-        assert plant.take_command(command(plant.tick % 16, struct=-30.0))
+        assert take(plant, command(plant.tick, struct=-30.0))
         plant.advance()
     true_rate, measured = rates[-1]
     assert plant.truth[-1].pitch_rad > 0.2 and true_rate > 0.5 and measured > 0.5
     assert plant.truth[-1].front_floor_n == 0.0
 
 
-def test_take_command_accepts_only_the_counter_of_this_tick() -> None:
+def test_take_command_accepts_only_commands_naming_this_tick() -> None:
     plant = StepperPlant(FLAT)
-    run(plant, 37)
+    run(plant, 37, answer=lambda tick: tick < 10)
     plant.sensor_frames()
-    for stale in (plant.tick - 1, plant.tick + 1):
-        assert not plant.take_command(command(stale % 16, 1.0, 1.0))
-    assert plant.stale_commands == 2
-    assert plant.take_command(command(plant.tick % 16, 1.5, -2.0, 4.0))
+    assert not take(plant, command(plant.tick - 16, 1.0, 1.0))  # late, and its counter aliases the tick's
+    assert plant.stale_commands == 2 and plant.bad_commands == 0
+    assert not take(plant, command(plant.tick + 1, 1.0, 1.0))  # ahead: never a genuine command
+    assert plant.bad_commands == 2
+    assert take(plant, command(plant.tick, 1.5, -2.0, 4.0))
+    assert plant.commanded_torques() == pytest.approx((0.0, 0.0, 0.0))  # after the timeout: Enable must rise
+    plant.advance()
+    plant.sensor_frames()
+    take(plant, command(plant.tick, wheels=False, structure=False))
+    plant.advance()
+    plant.sensor_frames()
+    assert take(plant, command(plant.tick, 1.5, -2.0, 4.0))
     assert plant.commanded_torques() == pytest.approx((1.5, -2.0, 4.0))
 
 
-def test_a_corrupted_or_short_command_is_refused_and_flagged() -> None:
+def test_a_second_sender_of_the_commands_is_an_e2e_fault_within_three_ticks() -> None:
     plant = StepperPlant(FLAT)
-    run(plant, 19)
-    plant.sensor_frames()
-    good = command(plant.tick % 16, 2.0, 2.0)
-    bad = bytearray(good.data)
-    bad[3] ^= 0x40
-    assert not plant.take_command(can.Message(arbitration_id=good.arbitration_id, data=bytes(bad)))
-    assert not plant.take_command(can.Message(arbitration_id=good.arbitration_id, data=good.data[:7]))
-    assert plant.bad_commands == 2
-    plant.advance()
+    run(plant, 10)
+    for _ in range(3):
+        plant.sensor_frames()
+        assert take(plant, hold(plant))
+        assert not take(plant, command(plant.tick, 5.0, 5.0, 5.0))  # an impostor's, for the same tick
+        plant.advance()
+    assert plant.fault_cmd_e2e and plant.commanded_torques() == (0.0, 0.0, 0.0)
+    assert plant.bad_commands == 6
+
+
+def test_a_corrupted_or_short_command_is_refused_and_three_flag_e2e() -> None:
+    plant = StepperPlant(FLAT)
+    run(plant, 17)
+    for _ in range(3):
+        plant.sensor_frames()
+        good = command(plant.tick, 2.0, 2.0)
+        bad = bytearray(good[0].data)
+        bad[3] ^= 0x40
+        assert not plant.take_command(can.Message(arbitration_id=good[0].arbitration_id, data=bytes(bad)))
+        assert not plant.take_command(can.Message(arbitration_id=good[1].arbitration_id, data=good[1].data[:5]))
+        assert take(plant, hold(plant))  # the genuine frames after them still apply
+        plant.advance()
+    assert plant.bad_commands == 6
     frames = plant.sensor_frames()  # tick 20: status frames
     drv, struct = decode(frames[3]).values, decode(frames[4]).values
     assert drv["FaultCmdE2E"] == 1 and struct["FaultCmdE2E"] == 1
-    assert plant.take_command(command(plant.tick % 16))
-    assert not plant.fault_cmd_e2e
+    assert drv["DrvState"] == DRV_FAULT
 
 
-def test_is_command_recognises_only_the_motor_command() -> None:
+def test_is_command_recognises_only_the_motor_commands() -> None:
     plant = StepperPlant(FLAT)
-    assert plant.is_command(command(0))
+    assert all(plant.is_command(message) for message in command(0))
     assert not plant.is_command(plant.sensor_frames()[0])
-    wmr = CODEC.encode("WMR_WHEEL_CMD", {"Enable": 1, "TorqueLeft_Nm": 0.0, "TorqueRight_Nm": 0.0}, 0)
-    assert not plant.is_command(can.Message(arbitration_id=CODEC.frame("WMR_WHEEL_CMD").frame_id, data=wmr))
-    extended = command(0)
+    wmr = CODEC.encode("WMR_DRIVE_CMD", {"Enable": 1, "Brake": 0, "TorqueLeft_Nm": 0.0, "TorqueRight_Nm": 0.0,
+                                         "SampleTick": 0}, 0)  # fmt: skip
+    assert not plant.is_command(can.Message(arbitration_id=CODEC.frame("WMR_DRIVE_CMD").frame_id, data=wmr))
+    extended = command(0)[0]
     extended.is_extended_id = True
     assert not plant.is_command(extended)
 
@@ -211,9 +242,11 @@ def test_is_command_recognises_only_the_motor_command() -> None:
 def test_enable_bits_gate_each_motor_group() -> None:
     plant = StepperPlant(FLAT)
     plant.sensor_frames()
-    assert plant.take_command(command(0, 2.0, 2.0, 5.0, wheels=False))
+    assert take(plant, command(0, 2.0, 2.0, 5.0, wheels=False))
     assert plant.commanded_torques() == (0.0, 0.0, 5.0)
-    assert plant.take_command(command(0, 2.0, 2.0, 5.0, structure=False))
+    plant.advance()
+    plant.sensor_frames()
+    assert take(plant, command(1, 2.0, 2.0, 5.0, structure=False, brake=False))
     assert plant.commanded_torques() == (2.0, 2.0, 0.0)
     plant.advance()
     assert plant.applied.struct_nm == 0.0 and plant.applied.front_nm == pytest.approx(2.0)
@@ -231,7 +264,7 @@ def test_status_reports_the_applied_torques_after_the_motor_limits() -> None:
     assert struct["AppliedTorqueStruct_Nm"] == pytest.approx(applied.tau_struct_nm, abs=0.0005)
     assert applied.tau_front_nm == pytest.approx(1.0, abs=0.01)  # far below the limits at this speed
     # Beyond the peak, the motor gives its peak (the DBC's range is the motor's peak for the wheels).
-    plant.take_command(command(plant.tick % 16, 15.0, 15.0, 0.0))
+    take(plant, command(plant.tick, 15.0, 15.0, 0.0))
     plant.advance()
     assert plant.applied.front_nm <= 15.0
 
@@ -250,9 +283,10 @@ def test_watchdog_zeroes_torque_20_ms_after_the_last_command_and_needs_enable_to
     last_tick = 49
     frames = run(plant, 100, front=1.0, rear=1.0, answer=lambda tick: tick <= last_tick)
     applied = [t.tau_front_nm for t in plant.truth]  # truth[k] holds the torque of period k - 1
-    # Commands up to tick 49; the driver keeps the last one for 20 ms (periods 50..69 .. 70), zero after.
+    # Commands up to tick 49; the driver keeps the last one for 20 ms (periods 50..69 .. 70), then brakes.
     assert all(abs(a - 1.0) < 0.01 for a in applied[1 : last_tick + 22])
-    assert all(a == 0.0 for a in applied[last_tick + 22 :])
+    assert all(a <= 0.0 for a in applied[last_tick + 22 :])  # against the spin the 1 N m gave the wheels
+    assert applied[last_tick + 22] < 0.0
     assert plant.fault_cmd_timeout
     drv = {k: decode(frames[k][3]).values for k in (40, 60, 80)}
     assert drv[40]["DrvState"] == DRV_ENABLED and drv[40]["FaultCmdTimeout"] == 0
@@ -271,7 +305,8 @@ def test_watchdog_zeroes_torque_20_ms_after_the_last_command_and_needs_enable_to
 def test_without_any_command_the_driver_times_out_and_stays_disabled() -> None:
     plant = StepperPlant(FLAT)
     frames = run(plant, 41, answer=lambda tick: False)
-    assert all(t.tau_front_nm == t.tau_rear_nm == t.tau_struct_nm == 0.0 for t in plant.truth)
+    # No torque but the brake's, which a robot at rest hardly feels (the wheels settle on the floor).
+    assert all(t.tau_struct_nm == 0.0 and abs(t.tau_front_nm) < 0.01 and abs(t.tau_rear_nm) < 0.01 for t in plant.truth)
     assert decode(frames[20][3]).values["DrvState"] == DRV_DISABLED
     assert decode(frames[40][3]).values["DrvState"] == DRV_FAULT
 

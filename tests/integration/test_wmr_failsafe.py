@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from plant_sim.wmr_physics import WmrBody, wheel_rates_radps
+from plant_sim.wmr_plant import MotorDriver
 from protocol.bus import open_bus
 from protocol.codec import Codec
 from vsbot import wmr_records
@@ -57,7 +59,7 @@ def _wait_moving(processes: tuple[subprocess.Popen, ...], endpoint: str, channel
     fixed wait after the banners killed the firmware before its first torque on a loaded machine (the plant
     and the firmware still meeting, or the firmware still learning the gyro's bias at rest)."""
     codec = Codec()
-    command_id = codec.frame("WMR_WHEEL_CMD").frame_id
+    command_id = codec.frame("WMR_DRIVE_CMD").frame_id
     moving = 0
     deadline = time.monotonic() + timeout_s
     with open_bus(f"zenoh:{endpoint}", channel=channel) as bus:  # only receives: the pair runs as without it
@@ -69,6 +71,13 @@ def _wait_moving(processes: tuple[subprocess.Popen, ...], endpoint: str, channel
             if message is not None and message.arbitration_id == command_id:
                 values = codec.decode(message.arbitration_id, message.data).values
                 moving += values["TorqueLeft_Nm"] != 0.0 or values["TorqueRight_Nm"] != 0.0
+
+
+def _brake_torques(v_mps: float, w_radps: float) -> tuple[float, float]:
+    """What the default driver's brake applies at that speed (plant_sim.wmr_plant.MotorDriver)."""
+    driver, rates = MotorDriver(), wheel_rates_radps(v_mps, w_radps, WmrBody())
+    limit = driver.torque_limit_nm
+    return tuple(max(-limit, min(limit, -driver.brake_nm_per_radps * rate)) for rate in rates)
 
 
 def _finish(process: subprocess.Popen, timeout: float = 120.0) -> None:
@@ -103,12 +112,16 @@ def test_killing_the_firmware_trips_the_plants_watchdog(tmp_path, endpoint, chan
     assert trip is not None
     truth = wmr_records.load(tmp_path / "plant" / "truth.npz")
     tau = truth[:, wmr_records.TRUTH_COLUMNS.index("tau_r_nm")], truth[:, wmr_records.TRUTH_COLUMNS.index("tau_l_nm")]
-    moving = np.nonzero((np.abs(tau[0]) > 0) | (np.abs(tau[1]) > 0))[0]
-    assert moving.size, "the firmware was killed before it commanded any torque"
-    last_torque_tick = int(moving[-1])
-    # The driver applied the last command until its 20 ms watchdog ran out, then nothing.
-    assert trip - last_torque_tick <= 21
-    assert np.all(tau[0][trip + 1 :] == 0) and np.all(tau[1][trip + 1 :] == 0)
+    assert np.any(tau[0] != 0) or np.any(tau[1] != 0), "the firmware was killed before it commanded any torque"
+    # The driver applied the last command until its 20 ms watchdog ran out, then only braked (issue 17: the
+    # robot no longer coasts on): every torque after the trip is the shorted motor's, and the robot stops.
+    column = wmr_records.TRUTH_COLUMNS.index
+    brake = [_brake_torques(v, w) for v, w in zip(truth[:, column("v_mps")], truth[:, column("w_radps")], strict=True)]
+    braking = np.array([(tau[0][k], tau[1][k]) == brake[k] for k in range(len(brake))])
+    assert braking[trip:].all()
+    last_command_tick = int(np.nonzero(~braking)[0][-1])
+    assert trip - last_command_tick <= 21
+    assert abs(truth[-1, column("v_mps")]) < 0.01
 
 
 def test_killing_the_plant_puts_the_firmware_in_failsafe(tmp_path, endpoint, channel) -> None:

@@ -7,7 +7,7 @@ import dataclasses
 import pytest
 
 from protocol.codec import Codec
-from tests.firmware_frames import COMMAND_ID, comparable, from_first_command
+from tests.firmware_frames import COMMAND_ID, comparable, from_first_command, from_first_tick
 from vsbot import wmr_cases, wmr_run
 from vsbot.wmr_lockstep import LOCKSTEP_BUS, VIRTUAL_BUS
 
@@ -34,12 +34,13 @@ def test_another_seed_other_frames() -> None:
     assert first.plant_frames != second.plant_frames
 
 
-def test_the_firmware_answers_every_tick_with_the_ticks_counter() -> None:
+def test_the_firmware_answers_every_tick_naming_the_tick() -> None:
     run = _run("no_disturbance", ticks=500)
     codec = Codec()
-    command_id = codec.frame("WMR_WHEEL_CMD").frame_id
-    counters = [codec.decode(i, d).counter for i, d in run.firmware_frames if i == command_id]
-    assert counters == [tick % 16 for tick in range(500)]
+    command_id = codec.frame("WMR_DRIVE_CMD").frame_id
+    commands = [codec.decode(i, d) for i, d in run.firmware_frames if i == command_id]
+    assert [c.counter for c in commands] == [tick % 16 for tick in range(500)]
+    assert [c.values["SampleTick"] for c in commands] == list(range(500))
 
 
 @pytest.mark.slow
@@ -50,7 +51,7 @@ def test_two_processes_give_the_frames_of_one_process(tmp_path, endpoint) -> Non
         case, tmp_path / "run", bus=f"zenoh:{endpoint}", channel="lockstep-test", ticks=PROCESS_TICKS
     )
     assert processes.ticks == PROCESS_TICKS and len(processes.plant_frames) > 3 * PROCESS_TICKS
-    assert processes.plant_frames == inprocess.plant_frames
+    assert from_first_tick(processes.plant_frames) == inprocess.plant_frames
     commands = [frame for frame in from_first_command(processes.firmware_frames) if frame[0] == COMMAND_ID]
     assert commands == [frame for frame in from_first_command(inprocess.firmware_frames) if frame[0] == COMMAND_ID]
     assert comparable(processes.firmware_frames) == comparable(inprocess.firmware_frames)

@@ -11,6 +11,8 @@ from protocol.e2e import frame_crc
 
 FRAMES: tuple[FrameSpec, ...] = Codec().frames
 FRAME_NAMES: tuple[str, ...] = tuple(f.name for f in FRAMES)
+# The frames that may be sent (FrameEncoder refuses a retired one): what the tests of the stateful encoder take.
+LIVE_FRAMES: tuple[FrameSpec, ...] = tuple(f for f in FRAMES if not f.retired)
 
 
 def physical(signal: SignalSpec, raw: int) -> float | int:

@@ -165,30 +165,40 @@ def test_vsbot_frames_with_real_payloads_stay_within_the_worst_case(codec, frame
 # --- vehicle bus load ----------------------------------------------------------------------------------
 
 
+# ISO 11898-1: an error flag (6, up to 12 bits when the other nodes answer it), its delimiter (8) and the
+# intermission (3) before the failed frame is sent again.
+ERROR_FRAME_BITS = 12 + 8 + 3
+
+
 @pytest.mark.parametrize("vehicle", VEHICLES)
-def test_vehicle_fits_half_the_bus_at_1_khz_and_1_mbit(vehicle):
-    # Half the bus is the margin for retransmissions and arbitration delays at the 1 ms deadline.
+def test_a_ticks_frames_and_one_retransmission_fit_in_the_tick_at_1_khz_and_1_mbit(vehicle):
+    # The budget: in the worst case (most stuff bits, the cyclic frames averaged in) one tick's frames, plus an
+    # error frame and the retransmission of the largest frame, end before the 1 ms deadline. It replaces the
+    # rule of thumb "half the bus" once the stepper's commands named their tick (issue 17: 61 % worst case).
     load = vehicle_bus_load(vehicle, 1000.0, 1_000_000)
-    assert 0 < load.per_tick_bus_load_worst <= load.bus_load_worst <= 0.5
+    largest = max(frame.bits_worst for frame in load.frames)
+    assert load.bits_per_tick_worst + ERROR_FRAME_BITS + largest <= 1000
+    assert 0 < load.per_tick_bus_load_worst <= load.bus_load_worst < 2 / 3
     assert load.bus_load_nominal < load.bus_load_worst
 
 
 def test_wmr_load_from_the_published_frame_lengths():
-    # PerTick: 3 six-byte frames (115) and the 4-byte gyro (95) = 440 bits per 1 ms tick.
+    # PerTick: WMR_DRIVE_CMD (8 bytes, 135), WMR_WHEEL_ENC and PLANT_TICK (6 bytes, 115), GYRO (95) = 460 bits.
     # Cyclic: WMR_DRV_STATUS 135 bits at 50 Hz, heartbeats 3 x 115 + 135 bits at 10 Hz = 11550 bit/s.
     load = vehicle_bus_load("wmr", 1000.0, 1_000_000)
     assert load.per_tick_frames == 4
-    assert load.per_tick_bus_load_worst == pytest.approx(0.440)
-    assert load.bus_load_worst == pytest.approx((440_000 + 11_550) / 1e6)
+    assert load.per_tick_bus_load_worst == pytest.approx(0.460)
+    assert load.bus_load_worst == pytest.approx((460_000 + 11_550) / 1e6)
 
 
 def test_stepper_load_from_the_published_frame_lengths():
-    # PerTick: two 8-byte (135), PLANT_TICK (115), GYRO (95) = 480 bits per tick.
-    # Cyclic: STP_DRV_STATUS 135 and STP_STRUCT_STATUS 115 at 50 Hz, heartbeats 480 bits at 10 Hz.
+    # PerTick: STP_WHEEL_CMD and STP_MOTOR_ENC (8 bytes, 135), STP_STRUCT_CMD and PLANT_TICK (6 bytes, 115),
+    # GYRO (95) = 595 bits per tick. Cyclic: STP_DRV_STATUS 135 and STP_STRUCT_STATUS 115 at 50 Hz,
+    # heartbeats 480 bits at 10 Hz.
     load = vehicle_bus_load("stepper", 1000.0, 1_000_000)
-    assert load.per_tick_frames == 4
-    assert load.per_tick_bus_load_worst == pytest.approx(0.480)
-    assert load.bus_load_worst == pytest.approx((480_000 + 6_750 + 5_750 + 4_800) / 1e6)
+    assert load.per_tick_frames == 5
+    assert load.per_tick_bus_load_worst == pytest.approx(0.595)
+    assert load.bus_load_worst == pytest.approx((595_000 + 6_750 + 5_750 + 4_800) / 1e6)
 
 
 @pytest.mark.parametrize("vehicle", VEHICLES)

@@ -20,9 +20,9 @@ from protocol.e2e import frame_crc
 from protocol.errors import FrameError, UnknownFrameError
 from protocol.wire_message import WireMessage
 
-from .helpers import FRAMES, values_at
+from .helpers import FRAMES, LIVE_FRAMES, values_at
 
-frame_param = pytest.mark.parametrize("frame", FRAMES, ids=lambda f: f.name)
+frame_param = pytest.mark.parametrize("frame", LIVE_FRAMES, ids=lambda f: f.name)
 
 
 def _exact(value):
@@ -181,7 +181,7 @@ def test_the_generated_code_builds_valid_frames_without_the_generic_code(monkeyp
     monkeypatch.setattr(Codec, "_encode_generic", refuse)
     monkeypatch.setattr(Codec, "_decode_generic", refuse)
     codec = Codec()
-    for frame in codec.frames:
+    for frame in LIVE_FRAMES:
         for which in ("min", "mid", "max"):
             values = values_at(frame, which)
             data = codec.encode(frame.name, values, 9)
@@ -193,13 +193,13 @@ def test_the_generated_code_builds_valid_frames_without_the_generic_code(monkeyp
         codec.encode(frame.name, {k: float(v) for k, v in values_at(frame, "mid").items()}, 9)
     # A refusal does go to the generic code, which raises the error.
     with pytest.raises(AssertionError, match="generic"):
-        codec.encode("WMR_WHEEL_CMD", {"Enable": 1}, 0)
+        codec.encode("WMR_DRIVE_CMD", {"Enable": 1}, 0)
     with pytest.raises(AssertionError, match="generic"):
-        codec.decode(codec.frame("WMR_WHEEL_CMD").frame_id, b"")
+        codec.decode(codec.frame("WMR_DRIVE_CMD").frame_id, b"")
 
 
 def test_generated_messages_are_what_wire_message_classic_builds(codec):
-    for frame in codec.frames:
+    for frame in LIVE_FRAMES:
         message = FrameEncoder(codec).message(frame.name, values_at(frame, "mid"), counter=4)
         reference = WireMessage.classic(frame.frame_id, codec.encode(frame.name, values_at(frame, "mid"), 4))
         assert type(message) is WireMessage
@@ -218,6 +218,15 @@ def test_every_frame_has_its_generated_functions(codec):
 
 def test_refusals_are_still_frame_errors(codec):
     with pytest.raises(FrameError):
-        codec.encode("WMR_WHEEL_CMD", {"Enable": 1, "TorqueLeft_Nm": math.nan, "TorqueRight_Nm": 0.0}, 0)
+        codec.encode("WMR_DRIVE_CMD", {"Enable": 1, "TorqueLeft_Nm": math.nan, "TorqueRight_Nm": 0.0}, 0)
     with pytest.raises(FrameError):
         codec.decode(codec.frame("GYRO").frame_id, bytes(4))
+
+
+@pytest.mark.parametrize("frame", [f for f in FRAMES if f.retired], ids=lambda f: f.name)
+def test_a_retired_frame_decodes_for_old_logs_but_is_never_sent(codec, frame):
+    data = codec.encode(frame.name, values_at(frame, "mid"), 2)
+    assert codec.decode(frame.frame_id, data).name == frame.name
+    for send in (FrameEncoder(codec).encode, FrameEncoder(codec).message):
+        with pytest.raises(UnknownFrameError, match="retired"):
+            send(frame.name, values_at(frame, "mid"))

@@ -14,12 +14,13 @@ from protocol.codec import FrameDecoder, FrameEncoder
 # name, counter, values, bytes (hex), how the bytes were checked by hand
 GOLDEN = [
     pytest.param(
-        "WMR_WHEEL_CMD",
+        "WMR_DRIVE_CMD",
         5,
-        {"Enable": 1, "TorqueLeft_Nm": 1.5, "TorqueRight_Nm": -0.25},
-        # CRC 72 | counter 5 + Enable bit 4 = 15 | 1.5/0.0005 = 3000 = 0x0BB8 | -0.25/0.0005 = -500 = 0xFE0C
-        "7215b80b0cfe",
-        id="WMR_WHEEL_CMD",
+        {"Enable": 1, "Brake": 1, "TorqueLeft_Nm": 1.5, "TorqueRight_Nm": -0.25, "SampleTick": 0x1235},
+        # CRC BC | counter 5 + Enable bit 4 + Brake bit 5 = 35 | 1.5/0.0005 = 3000 = 0x0BB8 |
+        # -0.25/0.0005 = -500 = 0xFE0C | SampleTick 0x1235 little-endian (its low nibble is the counter)
+        "bc35b80b0cfe3512",
+        id="WMR_DRIVE_CMD",
     ),
     pytest.param(
         "GYRO",
@@ -38,18 +39,20 @@ GOLDEN = [
         id="PLANT_TICK",
     ),
     pytest.param(
-        "STP_MOTOR_CMD",
+        "STP_WHEEL_CMD",
         15,
-        {
-            "EnableWheels": 1,
-            "EnableStruct": 0,
-            "TorqueFront_Nm": 15.0,
-            "TorqueRear_Nm": -15.0,
-            "TorqueStruct_Nm": 12.345,
-        },
-        # CRC 89 | counter F + EnableWheels bit 4 = 1F | 30000 = 0x7530 | -30000 = 0x8AD0 | 12.345/0.001 = 0x3039
-        "891f3075d08a3930",
-        id="STP_MOTOR_CMD",
+        {"EnableWheels": 1, "Brake": 0, "TorqueFront_Nm": 15.0, "TorqueRear_Nm": -15.0, "SampleTick": 0xBEEF},
+        # CRC A2 | counter F + EnableWheels bit 4 = 1F | 30000 = 0x7530 | -30000 = 0x8AD0 | BEEF little-endian
+        "a21f3075d08aefbe",
+        id="STP_WHEEL_CMD",
+    ),
+    pytest.param(
+        "STP_STRUCT_CMD",
+        15,
+        {"EnableStruct": 0, "TorqueStruct_Nm": 12.345, "SampleTick": 0xBEEF},
+        # CRC 7D | counter F, EnableStruct 0 = 0F | 12.345/0.001 = 12345 = 0x3039 | BEEF little-endian
+        "7d0f3930efbe",
+        id="STP_STRUCT_CMD",
     ),
     pytest.param(
         "WMR_DRV_STATUS",

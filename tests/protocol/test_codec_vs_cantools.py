@@ -16,9 +16,9 @@ from hypothesis import strategies as st
 
 from protocol.codec import E2E_SIGNALS, DecodedFrame, FrameDecoder, FrameEncoder, FrameSpec
 
-from .helpers import FRAMES, physical, values_at
+from .helpers import LIVE_FRAMES, physical, values_at
 
-frame_param = pytest.mark.parametrize("frame", FRAMES, ids=lambda f: f.name)
+frame_param = pytest.mark.parametrize("frame", LIVE_FRAMES, ids=lambda f: f.name)
 _COUNTERS = st.integers(min_value=0, max_value=15)
 
 

@@ -115,8 +115,11 @@ def test_senders_and_receivers_are_dbc_nodes(db, frame):
 
 
 @frame_param
-def test_vsbot_vehicles_is_a_non_empty_subset_of_the_known_vehicles(db, frame):
+def test_vsbot_vehicles_is_a_non_empty_subset_of_the_known_vehicles_unless_retired(db, frame):
     written = str(_raw_attribute(db, frame, "VsbotVehicles")).split()
+    if frame.retired:
+        assert written == [], "a retired frame is on no vehicle's bus"
+        return
     assert written, "VsbotVehicles empty: the frame would be on no bus"
     assert set(written) <= set(VEHICLES)
     assert len(set(written)) == len(written)
@@ -218,10 +221,46 @@ def test_file_comment_states_the_e2e_layout():
 
 _HEARTBEATS = {"HB_CTRL", "HB_DRV", "HB_IMU", "HB_SIM"}
 _NEEDED = {
-    "wmr": {"WMR_WHEEL_CMD", "WMR_WHEEL_ENC", "GYRO", "PLANT_TICK", "WMR_DRV_STATUS"} | _HEARTBEATS,
-    "stepper": {"STP_MOTOR_CMD", "STP_MOTOR_ENC", "GYRO", "PLANT_TICK", "STP_DRV_STATUS", "STP_STRUCT_STATUS"}
-    | _HEARTBEATS,
-}
+    "wmr": {"WMR_DRIVE_CMD", "WMR_WHEEL_ENC", "GYRO", "PLANT_TICK", "WMR_DRV_STATUS"} | _HEARTBEATS,
+    "stepper": {
+        "STP_WHEEL_CMD", "STP_STRUCT_CMD", "STP_MOTOR_ENC", "GYRO", "PLANT_TICK", "STP_DRV_STATUS",
+        "STP_STRUCT_STATUS",
+    } | _HEARTBEATS,
+}  # fmt: skip
+
+# Every identifier the DBC has ever given, with the frame name it was given to: identifiers and names are never
+# reused, a frame whose layout changes gets a new identifier and name and the old one stays, retired. Add a
+# row for each new frame; never change or remove one.
+EVER_ASSIGNED = {
+    128: "WMR_WHEEL_CMD", 129: "STP_MOTOR_CMD", 132: "WMR_DRIVE_CMD", 133: "STP_WHEEL_CMD", 134: "STP_STRUCT_CMD",
+    256: "WMR_WHEEL_ENC", 257: "STP_MOTOR_ENC", 272: "GYRO", 288: "PLANT_TICK", 512: "WMR_DRV_STATUS",
+    513: "STP_DRV_STATUS", 514: "STP_STRUCT_STATUS", 1793: "HB_CTRL", 1794: "HB_DRV", 1795: "HB_IMU", 1796: "HB_SIM",
+}  # fmt: skip
+RETIRED = {"WMR_WHEEL_CMD", "STP_MOTOR_CMD"}
+
+
+def test_no_identifier_or_name_ever_assigned_is_gone_or_reused():
+    in_dbc = {f.frame_id: f.name for f in FRAMES}
+    assert in_dbc == EVER_ASSIGNED, "a frame was removed, renamed or added without its EVER_ASSIGNED row"
+    assert {f.name for f in FRAMES if f.retired} == RETIRED
+
+
+@frame_param
+def test_a_retired_frame_says_so_and_names_its_successor(frame):
+    if not frame.retired:
+        return
+    assert frame.comment.startswith("Retired"), frame.comment
+    assert "replaced by" in frame.comment
+
+
+@frame_param
+def test_every_command_names_the_tick_it_answers_in_sixteen_bits(frame):
+    # Issue 17: a 4-bit counter alone let a command 16 n ticks old pass as fresh.
+    if frame.retired or "CTRL" not in frame.senders or not frame.per_tick:
+        return
+    sample = frame.signal("SampleTick")
+    assert (sample.length, sample.is_signed, sample.scale, sample.offset) == (16, False, 1, 0)
+    assert (sample.minimum, sample.maximum, sample.unit) == (0, 65535, "tick")
 
 
 @pytest.mark.parametrize("vehicle", VEHICLES)
@@ -241,7 +280,7 @@ def test_vehicle_carries_none_of_the_other_vehicles_own_frames(codec, vehicle):
 
 
 def test_stepper_command_and_encoder_carry_the_structure_motor(codec):
-    command = codec.frame("STP_MOTOR_CMD")
+    command = codec.frame("STP_STRUCT_CMD")
     encoder = codec.frame("STP_MOTOR_ENC")
     assert command.signal("TorqueStruct_Nm").unit == "N.m"
     assert encoder.signal("EncStruct_cnt").unit == "count"
@@ -250,7 +289,8 @@ def test_stepper_command_and_encoder_carry_the_structure_motor(codec):
 
 
 @pytest.mark.parametrize(
-    "frame_name", ["WMR_WHEEL_CMD", "WMR_WHEEL_ENC", "STP_MOTOR_CMD", "STP_MOTOR_ENC", "GYRO", "PLANT_TICK"]
+    "frame_name",
+    ["WMR_DRIVE_CMD", "WMR_WHEEL_ENC", "STP_WHEEL_CMD", "STP_STRUCT_CMD", "STP_MOTOR_ENC", "GYRO", "PLANT_TICK"],
 )
 def test_control_loop_frames_are_per_tick(codec, frame_name):
     # The counter of these frames is the tick mod 16 and ties a command to its sample.

@@ -26,7 +26,7 @@ from .helpers import FRAMES, values_at, with_raw
 
 frame_param = pytest.mark.parametrize("frame", FRAMES, ids=lambda f: f.name)
 
-_WHEEL_CMD = {"Enable": 1, "TorqueLeft_Nm": 1.5, "TorqueRight_Nm": -0.25}
+_WHEEL_CMD = {"Enable": 1, "Brake": 0, "TorqueLeft_Nm": 1.5, "TorqueRight_Nm": -0.25, "SampleTick": 7}
 _TICK_VALUES = {"Lockstep": 1, "Tick": 1234}
 
 
@@ -95,8 +95,8 @@ def test_too_long_payload_is_a_dlc_error(codec, frame):
 
 
 def test_empty_payload_is_a_dlc_error(codec):
-    with pytest.raises(DlcError, match="WMR_WHEEL_CMD"):
-        codec.decode(codec.frame("WMR_WHEEL_CMD").frame_id, b"")
+    with pytest.raises(DlcError, match="WMR_DRIVE_CMD"):
+        codec.decode(codec.frame("WMR_DRIVE_CMD").frame_id, b"")
 
 
 # --- ranges on decoding ------------------------------------------------------------------------------
@@ -104,18 +104,18 @@ def test_empty_payload_is_a_dlc_error(codec):
 
 def test_torque_above_the_dbc_maximum_with_a_valid_crc_is_a_range_error(codec):
     # Raw 32000 fits the 16 signed bits but is 16 N·m, above the DBC's 15: a sender bug, not noise.
-    frame = codec.frame("WMR_WHEEL_CMD")
+    frame = codec.frame("WMR_DRIVE_CMD")
     forged = with_raw(frame, codec.encode(frame.name, _WHEEL_CMD, 0), "TorqueLeft_Nm", 32000)
     with pytest.raises(RangeError) as caught:
         codec.decode(frame.frame_id, forged)
     assert caught.value.signal == "TorqueLeft_Nm"
     message = str(caught.value)
-    assert "WMR_WHEEL_CMD" in message
+    assert "WMR_DRIVE_CMD" in message
     assert "TorqueLeft_Nm = 16 out of range [-15, 15]" in message
 
 
 def test_torque_below_the_dbc_minimum_is_a_range_error(codec):
-    frame = codec.frame("WMR_WHEEL_CMD")
+    frame = codec.frame("WMR_DRIVE_CMD")
     forged = with_raw(frame, codec.encode(frame.name, _WHEEL_CMD, 0), "TorqueRight_Nm", -30001)
     with pytest.raises(RangeError, match="TorqueRight_Nm") as caught:
         codec.decode(frame.frame_id, forged)
@@ -136,7 +136,7 @@ def test_undefined_node_state_is_a_range_error(codec):
 
 def test_forged_frame_at_the_bound_is_accepted(codec):
     # Control for the two tests above: the forging helper itself yields frames that decode.
-    frame = codec.frame("WMR_WHEEL_CMD")
+    frame = codec.frame("WMR_DRIVE_CMD")
     forged = with_raw(frame, codec.encode(frame.name, _WHEEL_CMD, 0), "TorqueLeft_Nm", 30000)
     assert codec.decode(frame.frame_id, forged).values["TorqueLeft_Nm"] == 15.0
 
@@ -230,8 +230,8 @@ def test_first_frame_of_each_identifier_is_accepted_with_any_counter(codec):
     decoder = FrameDecoder(codec)
     decoder.decode(codec.frame("PLANT_TICK").frame_id, _tick_frame(codec, 9))
     # Counters are per identifier: another frame's counter 2 is no jump.
-    wheel = codec.encode("WMR_WHEEL_CMD", _WHEEL_CMD, 2)
-    assert decoder.decode(codec.frame("WMR_WHEEL_CMD").frame_id, wheel).counter == 2
+    wheel = codec.encode("WMR_DRIVE_CMD", _WHEEL_CMD, 2)
+    assert decoder.decode(codec.frame("WMR_DRIVE_CMD").frame_id, wheel).counter == 2
 
 
 def test_max_counter_delta_3_tolerates_two_lost_frames(codec):
@@ -289,14 +289,14 @@ def test_decoder_refuses_an_unknown_identifier_too(codec):
 
 
 def _message_of_a_known_frame(codec, **flags):
-    frame = codec.frame("WMR_WHEEL_CMD")
+    frame = codec.frame("WMR_DRIVE_CMD")
     return can.Message(arbitration_id=frame.frame_id, data=codec.encode(frame.name, _WHEEL_CMD, 0), **flags)
 
 
 def test_classic_standard_message_of_a_known_frame_is_accepted(codec):
     # Control for the refusals below: the same bytes and id pass when the frame is classic 2.0A.
     message = _message_of_a_known_frame(codec, is_extended_id=False)
-    assert FrameDecoder(codec).decode_message(message).name == "WMR_WHEEL_CMD"
+    assert FrameDecoder(codec).decode_message(message).name == "WMR_DRIVE_CMD"
 
 
 @pytest.mark.parametrize(
@@ -310,11 +310,11 @@ def test_classic_standard_message_of_a_known_frame_is_accepted(codec):
     ids=["extended", "remote", "error", "fd"],
 )
 def test_non_classic_message_is_an_unknown_frame_error(codec, flags, kind):
-    # An extended 0x080 is a different frame from the standard 0x080, even with identical bytes.
+    # An extended 0x084 is a different frame from the standard 0x084, even with identical bytes.
     message = _message_of_a_known_frame(codec, **flags)
     with pytest.raises(UnknownFrameError) as caught:
         FrameDecoder(codec).decode_message(message)
-    assert "0x080" in str(caught.value)
+    assert "0x084" in str(caught.value)
     assert kind in str(caught.value)
 
 
@@ -324,9 +324,9 @@ def test_non_classic_message_is_an_unknown_frame_error(codec, flags, kind):
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 15.0005, -15.001, 1e9], ids=repr)
 def test_encoding_a_non_finite_or_out_of_range_value_is_a_range_error(codec, bad):
     with pytest.raises(RangeError) as caught:
-        codec.encode("WMR_WHEEL_CMD", {**_WHEEL_CMD, "TorqueLeft_Nm": bad}, 0)
+        codec.encode("WMR_DRIVE_CMD", {**_WHEEL_CMD, "TorqueLeft_Nm": bad}, 0)
     assert caught.value.signal == "TorqueLeft_Nm"
-    assert "WMR_WHEEL_CMD" in str(caught.value)
+    assert "WMR_DRIVE_CMD" in str(caught.value)
     assert "TorqueLeft_Nm" in str(caught.value)
     assert "outside [-15, 15]" in str(caught.value)
 
@@ -339,29 +339,29 @@ def test_encoding_an_undefined_state_is_a_range_error(codec):
 def test_encoding_with_a_missing_signal_is_a_signal_error(codec):
     values = {k: v for k, v in _WHEEL_CMD.items() if k != "TorqueRight_Nm"}
     with pytest.raises(SignalError) as caught:
-        codec.encode("WMR_WHEEL_CMD", values, 0)
-    assert "WMR_WHEEL_CMD" in str(caught.value)
+        codec.encode("WMR_DRIVE_CMD", values, 0)
+    assert "WMR_DRIVE_CMD" in str(caught.value)
     assert "TorqueRight_Nm missing" in str(caught.value)
 
 
 def test_encoding_with_an_unknown_signal_is_a_signal_error(codec):
     with pytest.raises(SignalError) as caught:
-        codec.encode("WMR_WHEEL_CMD", {**_WHEEL_CMD, "TorqueMiddle_Nm": 0.0}, 0)
-    assert "WMR_WHEEL_CMD" in str(caught.value)
+        codec.encode("WMR_DRIVE_CMD", {**_WHEEL_CMD, "TorqueMiddle_Nm": 0.0}, 0)
+    assert "WMR_DRIVE_CMD" in str(caught.value)
     assert "unknown signal(s) TorqueMiddle_Nm" in str(caught.value)
 
 
 def test_encoding_with_a_misspelt_signal_is_a_signal_error(codec):
     # Same number of signals, one name wrong: still refused (reported as the one missing).
-    values = {"Enable": 1, "TorqueLeft_Nm": 0.0, "TorqueRigth_Nm": 0.0}
+    values = {"Enable": 1, "Brake": 0, "TorqueLeft_Nm": 0.0, "TorqueRigth_Nm": 0.0, "SampleTick": 0}
     with pytest.raises(SignalError, match="TorqueRight_Nm"):
-        codec.encode("WMR_WHEEL_CMD", values, 0)
+        codec.encode("WMR_DRIVE_CMD", values, 0)
 
 
 def test_encoding_the_e2e_signals_yourself_is_a_signal_error(codec):
     # The codec owns the CRC and counter; a caller passing them is confused about who computes them.
     with pytest.raises(SignalError, match="E2E_CRC"):
-        codec.encode("WMR_WHEEL_CMD", {**_WHEEL_CMD, "E2E_CRC": 0}, 0)
+        codec.encode("WMR_DRIVE_CMD", {**_WHEEL_CMD, "E2E_CRC": 0}, 0)
 
 
 def test_encoding_an_unknown_frame_is_an_unknown_frame_error(codec):
@@ -381,8 +381,8 @@ def test_looking_up_an_unknown_frame_is_an_unknown_frame_error(codec):
 def test_encoding_errors_are_caught_as_frame_errors(codec):
     # What a sender loop relies on: one except clause for every refusal.
     for name, values in [
-        ("WMR_WHEEL_CMD", {**_WHEEL_CMD, "TorqueLeft_Nm": math.nan}),
-        ("WMR_WHEEL_CMD", {"Enable": 1}),
+        ("WMR_DRIVE_CMD", {**_WHEEL_CMD, "TorqueLeft_Nm": math.nan}),
+        ("WMR_DRIVE_CMD", {"Enable": 1}),
         ("NOPE", {}),
     ]:
         with pytest.raises(FrameError):
@@ -398,7 +398,7 @@ def _counter(data: bytes) -> int:
 
 def test_encoder_counts_0_to_15_then_wraps_per_frame(codec):
     encoder = FrameEncoder(codec)
-    wheel = [_counter(encoder.encode("WMR_WHEEL_CMD", _WHEEL_CMD)) for _ in range(18)]
+    wheel = [_counter(encoder.encode("WMR_DRIVE_CMD", _WHEEL_CMD)) for _ in range(18)]
     assert wheel == [*range(16), 0, 1]
     # Another frame has its own counter, untouched by the first.
     assert _counter(encoder.encode("PLANT_TICK", _TICK_VALUES)) == 0
@@ -421,13 +421,13 @@ def test_encoder_reduces_an_explicit_counter_mod_16(codec):
 def test_encoder_output_passes_the_decoder_frame_after_frame(codec):
     encoder, decoder = FrameEncoder(codec), FrameDecoder(codec)
     for _ in range(40):  # more than two wraps
-        message = encoder.message("WMR_WHEEL_CMD", _WHEEL_CMD)
+        message = encoder.message("WMR_DRIVE_CMD", _WHEEL_CMD)
         assert decoder.decode_message(message).values == _WHEEL_CMD
 
 
 def test_a_refused_encoding_does_not_advance_the_counter(codec):
     encoder = FrameEncoder(codec)
-    encoder.encode("WMR_WHEEL_CMD", _WHEEL_CMD)
+    encoder.encode("WMR_DRIVE_CMD", _WHEEL_CMD)
     with pytest.raises(RangeError):
-        encoder.encode("WMR_WHEEL_CMD", {**_WHEEL_CMD, "TorqueLeft_Nm": math.inf})
-    assert _counter(encoder.encode("WMR_WHEEL_CMD", _WHEEL_CMD)) == 1
+        encoder.encode("WMR_DRIVE_CMD", {**_WHEEL_CMD, "TorqueLeft_Nm": math.inf})
+    assert _counter(encoder.encode("WMR_DRIVE_CMD", _WHEEL_CMD)) == 1

@@ -11,7 +11,8 @@ from protocol.codec import FrameDecoder, FrameEncoder, WireMessage
 
 
 def _command() -> can.Message:
-    return FrameEncoder().message("WMR_WHEEL_CMD", {"Enable": 1, "TorqueRight_Nm": 1.5, "TorqueLeft_Nm": -0.25})
+    values = {"Enable": 1, "Brake": 0, "TorqueRight_Nm": 1.5, "TorqueLeft_Nm": -0.25, "SampleTick": 3}
+    return FrameEncoder().message("WMR_DRIVE_CMD", values, counter=3)
 
 
 def test_a_copy_equals_the_message_field_for_field_and_owns_its_data() -> None:

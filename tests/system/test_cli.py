@@ -38,14 +38,14 @@ def test_every_subcommand_explains_itself(command: list[str]) -> None:
 
 
 @pytest.mark.parametrize("vehicle", ["wmr", "stepper"])
-def test_busload_json_at_1khz_on_1mbit_is_at_most_half_the_bus(vehicle: str) -> None:
+def test_busload_json_at_1khz_on_1mbit_is_within_the_budget(vehicle: str) -> None:
     result = run_vsbot("can", "busload", "--vehicle", vehicle, "--json")
     assert result.returncode == 0, result.stderr
     load = json.loads(result.stdout)
     assert {"vehicle", "rate_hz", "bitrate", "frames_per_tick", "bits_per_tick_worst", "bus_load_worst"} <= set(load)
     assert load["vehicle"] == vehicle
     assert load["rate_hz"] == 1000 and load["bitrate"] == 1_000_000
-    assert 0 < load["bus_load_worst"] <= 0.5
+    assert 0 < load["bus_load_worst"] < 2 / 3  # tests/protocol/test_busload.py holds the budget itself
     # The worst-case bits per tick and the load are one figure in two units.
     assert load["bus_load_worst"] == pytest.approx(load["bits_per_tick_worst"] * load["rate_hz"] / load["bitrate"])
 
@@ -64,7 +64,7 @@ def test_busload_follows_rate_and_bitrate() -> None:
 def test_busload_table_names_every_frame() -> None:
     result = run_vsbot("can", "busload", "--vehicle", "stepper")
     assert result.returncode == 0
-    for frame in ("STP_MOTOR_CMD", "STP_MOTOR_ENC", "GYRO", "PLANT_TICK", "STP_DRV_STATUS", "HB_SIM"):
+    for frame in ("STP_WHEEL_CMD", "STP_STRUCT_CMD", "STP_MOTOR_ENC", "GYRO", "PLANT_TICK", "STP_DRV_STATUS", "HB_SIM"):
         assert frame in result.stdout
     assert "% worst case" in result.stdout
 

@@ -86,8 +86,8 @@ def _other_dbc_bare_log(tmp_path: Path) -> tuple[list[str], str]:
 
 
 def _no_firmware_frames(tmp_path: Path) -> tuple[list[str], str]:
-    run_folder.write_can_log(tmp_path / "plant.blf", _frames(lambda name: name not in ("WMR_WHEEL_CMD", "HB_CTRL")))
-    return [str(tmp_path / "plant.blf")], "plant.blf: no frames of the firmware (WMR_WHEEL_CMD)"
+    run_folder.write_can_log(tmp_path / "plant.blf", _frames(lambda name: name not in ("WMR_DRIVE_CMD", "HB_CTRL")))
+    return [str(tmp_path / "plant.blf")], "plant.blf: no frames of the firmware (WMR_DRIVE_CMD)"
 
 
 def _no_plant_ticks(tmp_path: Path) -> tuple[list[str], str]:
@@ -196,7 +196,7 @@ def _old_trial_folder(tmp_path: Path) -> tuple[list[str], str]:
 STEPPER_BAD_INPUT_PROCESS = {
     "stepper_set": lambda tmp_path: (
         [str(STEPPER_GOLDEN), "--set", "VSC_K1=2"],
-        "--set VSC_K1: not a parameter of the stepper (it has FS_SENSOR_TO, FS_LOCK_TO, FS_SENSOR_TICKS, ORIG_LAT",
+        "--set VSC_K1: not a parameter of the stepper (it has FS_SENSOR_TO, FS_LOCK_TO, FS_SENSOR_TICKS, FS_LAG_TICKS,",
     ),
     "stepper_corrupt_inputs": _stepper_inputs('[{"tick": 5, "requ', "inputs.json: unreadable JSON"),
 }
@@ -226,7 +226,7 @@ STEPPER_BAD_INPUT = {
     "stepper_bad_timing": _stepper_config(lambda c: c | {"timing": {"period": 1}}, "firmware_config.json: bad timing"),
     "stepper_armed_not_bool": _stepper_config(lambda c: c | {"armed": "yes"}, "armed must be true or false"),
     "stepper_config_for_a_wmr_log": _stepper_config(
-        lambda c: c, "frames of the wmr's firmware (WMR_WHEEL_CMD), but the run's firmware_config.json", GOLDEN
+        lambda c: c, "frames of the wmr's firmware (WMR_DRIVE_CMD), but the run's firmware_config.json", GOLDEN
     ),
     "unknown_vehicle": _stepper_config(lambda c: c | {"vehicle": "tank"}, "vehicle 'tank': replay knows the wmr and"),
     "stepper_bare_log_with_case": _stepper_bare_log_with_case,
@@ -323,7 +323,8 @@ def test_a_stepper_run_reports_as_the_wmr(tmp_path, capsys):
 
     result = run_vsbot("replay", str(STEPPER_GOLDEN))
     assert result.returncode == 0, result.stderr
-    assert result.stdout.startswith("OK: 3030 firmware frames equal the recorded ones, 3000 ticks (0..2999)")
+    # two commands a tick (STP_WHEEL_CMD, STP_STRUCT_CMD) and HB_CTRL every 100
+    assert result.stdout.startswith("OK: 6030 firmware frames equal the recorded ones, 3000 ticks (0..2999)")
     assert main(["replay", str(STEPPER_GOLDEN), "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     wmr = replay.replay(replay.load_recording(GOLDEN)).as_dict()
@@ -337,5 +338,5 @@ def test_a_stepper_run_reports_as_the_wmr(tmp_path, capsys):
     (run_dir / "inputs.json").write_text(json.dumps([r for r in rows if r["request"] != "abort"]))
     assert main(["replay", str(run_dir)]) == 1
     out = capsys.readouterr().out
-    assert out.startswith("DIVERGED at tick 1501: STP_MOTOR_CMD.TorqueFront_Nm recorded"), out
+    assert out.startswith("DIVERGED at tick 1501: STP_WHEEL_CMD.TorqueFront_Nm recorded"), out
     assert "PLANT_TICK Lockstep=1 Tick=1501" in out and "max |recorded - replayed|" in out

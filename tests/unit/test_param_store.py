@@ -26,7 +26,7 @@ def test_stepper_has_its_own_rows() -> None:
     store = ParamStore("stepper", None)
     # only what the stepper uses: its failsafe timing and the map origin (no tracker, path generator, torque cap)
     assert sorted(store.values()) == sorted(
-        ["FS_SENSOR_TO", "FS_LOCK_TO", "FS_SENSOR_TICKS", "ORIG_LAT", "ORIG_LON", "ORIG_ALT"]
+        ["FS_SENSOR_TO", "FS_LOCK_TO", "FS_SENSOR_TICKS", "FS_LAG_TICKS", "ORIG_LAT", "ORIG_LON", "ORIG_ALT"]
     )
     for name in ("VSC_K", "NAV_V_MAX", "CTL_TRQ_MAX"):
         with pytest.raises(ParamError, match="stepper"):

@@ -158,7 +158,7 @@ def test_tracking_to_holding_when_the_trajectory_ends():
 
 
 @pytest.mark.parametrize("fault_tick", [0, 3, 10])
-def test_failsafe_on_sensor_fault_commands_zero_torque_disabled(fault_tick):
+def test_failsafe_on_sensor_fault_commands_zero_torque_disabled_and_braking(fault_tick):
     # Tick 0: from IDLE; tick 3: from TRACKING; tick 10: from HOLDING (the trajectory ended at tick 6).
     config = WmrControllerConfig(start_delay_s=0.0, vsc=VscGains(k=10.0))
     trajectory = FakeTrajectory(0.005, posture=(0.3, 0.1, 0.2))  # an error, so torques would be non-zero
@@ -169,7 +169,7 @@ def test_failsafe_on_sensor_fault_commands_zero_torque_disabled(fault_tick):
         assert results[fault_tick - 1][1].tau_r_nm != 0.0
     for state, command, telemetry, _ in results[fault_tick:]:  # latched after the fault clears
         assert state.mode is FAILSAFE
-        assert command == WheelCommand(False, 0.0, 0.0)
+        assert command == WheelCommand(False, 0.0, 0.0, brake=True)  # the wheels brake
         assert (state.tau_r_nm, state.tau_l_nm) == (0.0, 0.0)  # the observer predicts with what was sent
         assert (telemetry.tau_r_nm, telemetry.tau_l_nm) == (0.0, 0.0)
     assert results[fault_tick][3] == (f"mode {before.name} -> FAILSAFE at tick {fault_tick}",)

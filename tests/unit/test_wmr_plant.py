@@ -26,11 +26,16 @@ PER_TICK = ["WMR_WHEEL_ENC", "GYRO", "PLANT_TICK"]
 HEARTBEATS = ["HB_DRV", "HB_IMU", "HB_SIM"]
 
 
-def command(counter: int, tau_r: float = 0.0, tau_l: float = 0.0, enable: bool = True) -> can.Message:
-    data = CODEC.encode(
-        "WMR_WHEEL_CMD", {"Enable": int(enable), "TorqueRight_Nm": tau_r, "TorqueLeft_Nm": tau_l}, counter
-    )
-    return can.Message(arbitration_id=CODEC.frame("WMR_WHEEL_CMD").frame_id, data=data, is_extended_id=False)
+def command(
+    tick: int, tau_r: float = 0.0, tau_l: float = 0.0, enable: bool = True, brake: bool = False
+) -> can.Message:
+    """The firmware's WMR_DRIVE_CMD answering ``tick``."""
+    values = {
+        "Enable": int(enable), "Brake": int(brake), "TorqueRight_Nm": tau_r, "TorqueLeft_Nm": tau_l,
+        "SampleTick": tick % 65536,
+    }  # fmt: skip
+    data = CODEC.encode("WMR_DRIVE_CMD", values, tick % 16)
+    return can.Message(arbitration_id=CODEC.frame("WMR_DRIVE_CMD").frame_id, data=data, is_extended_id=False)
 
 
 def decode(message: can.Message):
@@ -43,7 +48,7 @@ def run(plant: WmrPlant, ticks: int, tau=(0.5, 0.5), *, answer=lambda tick: True
     for _ in range(ticks):
         frames.append(plant.sensor_frames())
         if answer(plant.tick):
-            assert plant.take_command(command(plant.tick % 16, *tau))
+            assert plant.take_command(command(plant.tick, *tau))
         plant.advance()
     return frames
 
@@ -107,44 +112,50 @@ def test_encoder_and_gyro_frames_report_the_true_state():
 # -- commands ---------------------------------------------------------------------------------------------
 
 
-def test_take_command_accepts_the_counter_of_this_tick():
+def test_take_command_accepts_the_command_naming_this_tick():
     plant = WmrPlant(WmrPlantConfig())
     run(plant, 37, answer=lambda tick: False)
     plant.sensor_frames()
-    assert plant.take_command(command(37 % 16, 1.5, -2.0))
+    assert plant.take_command(command(37, 1.5, -2.0))
     assert plant.command == (True, 1.5, -2.0)
     assert plant.applied_torques() == (1.5, -2.0)
     assert (plant.stale_commands, plant.bad_commands) == (0, 0)
 
 
-@pytest.mark.parametrize("counter", [4, 6, 5 + 8])
-def test_take_command_refuses_a_stale_counter(counter):
+@pytest.mark.parametrize("age", [1, 2, 16, 32])
+def test_take_command_refuses_a_late_command_even_when_its_counter_aliases(age):
+    # Issue 17: "counter == tick % 16" let a command 16 n ticks old through.
     plant = WmrPlant(WmrPlantConfig())
-    run(plant, 5)  # commands (0.5, 0.5) on ticks 0..4; now at tick 5
-    assert not plant.take_command(command(counter, 3.0, 3.0))
+    run(plant, 40, answer=lambda tick: tick < 5)  # commands (0.5, 0.5) on ticks 0..4; now at tick 40
+    assert not plant.take_command(command(40 - age, 3.0, 3.0))  # a tick that got no answer in time
     assert plant.stale_commands == 1
     assert plant.command == (True, 0.5, 0.5)  # unchanged
     assert not plant.fault_cmd_e2e
 
 
-def test_take_command_refuses_a_corrupted_frame_and_flags_e2e():
+def test_take_command_refuses_a_repeated_command_as_an_e2e_error():
+    plant = WmrPlant(WmrPlantConfig())
+    run(plant, 5)
+    assert not plant.take_command(command(4, 3.0, 3.0))  # tick 4 was answered already
+    assert plant.bad_commands == 1 and plant.stale_commands == 0
+
+
+def test_take_command_refuses_a_corrupted_frame_and_three_in_the_window_flag_e2e():
     plant = WmrPlant(WmrPlantConfig())
     run(plant, 19)
-    good = command(19 % 16, 3.0, 3.0)
-    corrupted = bytearray(good.data)
-    corrupted[3] ^= 0x01  # one bit of TorqueLeft: the CRC no longer matches
-    bad = can.Message(arbitration_id=good.arbitration_id, data=corrupted, is_extended_id=False)
-    assert not plant.take_command(bad)
-    assert plant.bad_commands == 1
-    assert plant.fault_cmd_e2e
-    assert plant.command == (True, 0.5, 0.5)
-    plant.advance()
-    status = decode(plant.sensor_frames()[3])  # tick 20
-    assert status.name == "WMR_DRV_STATUS"
-    assert status.values["FaultCmdE2E"] == 1
-    # The next valid command clears it.
-    assert plant.take_command(command(20 % 16))
-    assert not plant.fault_cmd_e2e
+    for _ in range(3):
+        good = command(plant.tick, 3.0, 3.0)
+        corrupted = bytearray(good.data)
+        corrupted[3] ^= 0x01  # one bit of TorqueLeft: the CRC no longer matches
+        assert not plant.take_command(can.Message(arbitration_id=good.arbitration_id, data=corrupted))
+        assert plant.take_command(command(plant.tick, 0.5, 0.5))  # the genuine frame after it still applies
+        plant.advance()
+        plant.sensor_frames()
+    assert plant.bad_commands == 3 and plant.fault_cmd_e2e
+    assert plant.applied_torques() != (0.5, 0.5)  # the driver is in its fault
+    frames = run(plant, 21 - plant.tick % 20)  # to the next status frame (every 20 ticks)
+    status = next(decode(m) for m in frames[-1] if decode(m).name == "WMR_DRV_STATUS")
+    assert (status.values["FaultCmdE2E"], status.values["DrvState"]) == (1, DRV_FAULT)
 
 
 def test_take_command_refuses_a_frame_of_the_wrong_length():
@@ -152,10 +163,10 @@ def test_take_command_refuses_a_frame_of_the_wrong_length():
     plant.sensor_frames()
     good = command(0)
     assert not plant.take_command(can.Message(arbitration_id=good.arbitration_id, data=good.data[:5]))
-    assert (plant.bad_commands, plant.fault_cmd_e2e) == (1, True)
+    assert plant.bad_commands == 1 and not plant.fault_cmd_e2e  # one error is within the E2E window's tolerance
 
 
-def test_is_command_recognises_only_the_wheel_command():
+def test_is_command_recognises_only_the_drive_command():
     plant = WmrPlant(WmrPlantConfig())
     assert plant.is_command(command(0))
     assert not plant.is_command(plant.sensor_frames()[0])
@@ -176,7 +187,7 @@ def test_driver_clips_to_its_torque_limit():
     assert (status["AppliedTorqueRight_Nm"], status["AppliedTorqueLeft_Nm"]) == pytest.approx((2.0, -2.0))
 
 
-def test_driver_applies_zero_when_disabled():
+def test_driver_applies_zero_when_disabled_without_brake():
     plant = WmrPlant(WmrPlantConfig())
     plant.sensor_frames()
     assert plant.take_command(command(0, 3.0, 3.0, enable=False))
@@ -184,6 +195,25 @@ def test_driver_applies_zero_when_disabled():
     plant.advance()
     assert plant.truth[0][7:9] == (0.0, 0.0)
     assert plant.state == WmrState()  # nothing moved
+
+
+def _rolling(speed_mps: float) -> WmrPlant:
+    return WmrPlant(WmrPlantConfig(initial=WmrState(v_mps=speed_mps)))
+
+
+def test_disabled_with_brake_the_driver_stops_a_rolling_robot_within_a_second():
+    # Issue 17: after a disarm at 0.49 m/s the frictionless plant coasted for over 10 s.
+    plant = _rolling(0.5)
+    run(plant, 1000, answer=lambda tick: plant.take_command(command(tick, enable=False, brake=True)) and False)
+    assert abs(plant.state.v_mps) < 0.01
+    first = plant.truth[0]
+    assert first[7] < 0 and first[8] < 0  # against the motion
+
+
+def test_disabled_without_brake_a_rolling_robot_coasts():
+    plant = _rolling(0.5)
+    run(plant, 1000, answer=lambda tick: plant.take_command(command(tick, enable=False)) and False)
+    assert plant.state.v_mps == pytest.approx(0.5, abs=1e-6)
 
 
 def test_driver_status_states():
@@ -196,21 +226,20 @@ def test_driver_status_states():
     assert decode(frames[-1][3]).values["DrvState"] == DRV_ENABLED  # tick 20
 
 
-def test_watchdog_trips_on_the_first_tick_more_than_watchdog_s_after_the_last_command():
+def test_watchdog_trips_on_the_first_tick_more_than_watchdog_s_after_the_last_command_and_brakes():
     plant = WmrPlant(WmrPlantConfig())  # 1 kHz, watchdog 0.02 s
     run(plant, 60, tau=(1.0, 1.0), answer=lambda tick: tick <= 10)  # last valid command on tick 10
     applied = [row[7] for row in plant.truth]
-    # Ticks 10..30 are at most 20 ms after it: still driven; tick 31 is 21 ms after: zero torque.
+    # Ticks 10..30 are at most 20 ms after it: still driven; tick 31 is 21 ms after: the driver brakes.
     assert applied[:31] == [1.0] * 31
-    assert applied[31:] == [0.0] * 29
+    assert all(torque < 0 for torque in applied[31:])  # against the spin the 1 N m gave the wheels
     trip = 31
     assert trip - 10 == round(plant.config.driver.watchdog_s / plant.config.period_s) + 1  # reaction: 21 ticks
     assert plant.fault_cmd_timeout
     status = decode(plant.sensor_frames()[3]).values  # tick 60
     assert (status["FaultCmdTimeout"], status["DrvState"]) == (1, DRV_FAULT)
-    assert (status["AppliedTorqueRight_Nm"], status["AppliedTorqueLeft_Nm"]) == (0.0, 0.0)
     # A valid command clears the fault.
-    assert plant.take_command(command(60 % 16, 1.0, 1.0))
+    assert plant.take_command(command(60, 1.0, 1.0))
     assert not plant.fault_cmd_timeout
     assert plant.applied_torques() == (1.0, 1.0)
 
@@ -221,14 +250,14 @@ def test_watchdog_with_a_slower_tick_and_a_longer_timeout():
     run(plant, 30, tau=(1.0, 1.0), answer=lambda tick: tick == 0)
     applied = [row[7] for row in plant.truth]
     # 0.05 s / 4 ms = 12.5 ticks: tick 12 is 48 ms after the command, tick 13 is 52 ms.
-    assert applied.index(0.0) == 13
+    assert [torque == 1.0 for torque in applied].index(False) == 13
 
 
 def test_watchdog_flags_a_firmware_that_never_answers():
     plant = WmrPlant(WmrPlantConfig())
     run(plant, 25, answer=lambda tick: False)
     assert plant.fault_cmd_timeout  # after more than 20 ms without any command
-    assert all(row[7:9] == (0.0, 0.0) for row in plant.truth)
+    assert all(row[7:9] == (0.0, 0.0) for row in plant.truth)  # at rest: braking is no torque
 
 
 # -- determinism -----------------------------------------------------------------------------------------------

@@ -90,7 +90,7 @@ def test_sensor_loss_while_armed_latches_failsafe():
     answers = node.sensors_lost()
     assert v.failsafe and v.status().mode is modes.FAILSAFE and not v.status().armed
     assert node.state.mode is WmrMode.FAILSAFE
-    assert any(frame.arbitration_id == node.codec.frame("WMR_WHEEL_CMD").frame_id for frame in answers)
+    assert any(frame.arbitration_id == node.codec.frame("WMR_DRIVE_CMD").frame_id for frame in answers)
     tick(v, node, 600)
     assert v.status().mode is modes.FAILSAFE and "Failsafe" in v.arm(force=False)
     texts = [e.text for e in v.drain_events() if e.kind == "text"]

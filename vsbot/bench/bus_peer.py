@@ -7,7 +7,7 @@ the first is ``{"ready": true}`` once the bus is open.
 Roles:
 - ``send N``: N PLANT_TICK frames, Tick = 0..N-1, as fast as the bus takes them.
 - ``count N``: receive until N frames arrived (or 10 s of silence); report rate, loss and order.
-- ``pong``: answer every PLANT_TICK with one WMR_WHEEL_CMD whose counter is the tick mod 16.
+- ``pong``: answer every PLANT_TICK with one WMR_DRIVE_CMD whose counter is the tick mod 16.
 - ``ping N``: N ticks of 3 frames out (WMR_WHEEL_ENC, GYRO, PLANT_TICK) and 1 back; report the
   round trip times. The frames are the wmr's own, encoded from the DBC before the clock starts.
 """
@@ -88,9 +88,9 @@ def role_pong(bus: can.BusABC) -> None:
     encoder = FrameEncoder(codec)
     tick_id = codec.frame("PLANT_TICK").frame_id
     stop_id = codec.frame("HB_SIM").frame_id
-    command = {"Enable": 1, "TorqueLeft_Nm": 0.25, "TorqueRight_Nm": -0.25}
+    command = {"Enable": 1, "Brake": 0, "TorqueLeft_Nm": 0.25, "TorqueRight_Nm": -0.25}
     # Pre-encode the 16 possible replies: the benchmark measures the bus, not the codec.
-    replies = [encoder.message("WMR_WHEEL_CMD", command, counter=c) for c in range(16)]
+    replies = [encoder.message("WMR_DRIVE_CMD", {**command, "SampleTick": c}, counter=c) for c in range(16)]
     while True:
         message = bus.recv(IDLE_TIMEOUT_S)
         if message is None or message.arbitration_id == stop_id:
@@ -102,7 +102,7 @@ def role_pong(bus: can.BusABC) -> None:
 def role_ping(bus: can.BusABC, rounds: int) -> None:
     codec = Codec()
     encoder = FrameEncoder(codec)
-    command_id = codec.frame("WMR_WHEEL_CMD").frame_id
+    command_id = codec.frame("WMR_DRIVE_CMD").frame_id
     total = WARMUP_ROUNDS + rounds
     ticks = []
     for tick in range(total):

@@ -54,7 +54,7 @@ def register(commands) -> None:
     parser.add_argument(
         "--case", default=None, metavar="NAME",
         help=f"a bare wmr log's firmware case (default {engine.DEFAULT_CASE}; a run folder names its own; a "
-        "bare stepper log, told by its STP_MOTOR_CMD frames, takes none)",
+        "bare stepper log, told by its STP_WHEEL_CMD frames, takes none)",
     )  # fmt: skip
     parser.add_argument(
         "--scenario", default=None, metavar="S",
