@@ -1,6 +1,6 @@
 """The firmware's MAVLink transport: a TCP server and UDP outputs, MAVLink 2 from the first byte.
 
-**Ports** (``LinkConfig``, all loopback by default, like both SITLs; checklist §2 and §11):
+**Ports** (``LinkConfig``, all loopback by default, like both SITLs):
 
 - TCP server ``127.0.0.1:5760`` (ArduPilot SITL's SERIAL0): MAVProxy ``--master tcp:127.0.0.1:5760``, MAVSDK
   ``tcpout://127.0.0.1:5760``, the vsbot ground station. Several clients at once; reconnects are new clients.
@@ -16,9 +16,21 @@
 
 **Threads.** One I/O thread (``selectors``) accepts, reads and parses; each connection (a TCP client or a
 UDP peer) has its own pymavlink ``MAVLink`` object, hence its own parser state and signing state. Parsed
-messages go to a thread-safe inbox that the firmware loop drains with :meth:`MavlinkLink.receive`.
-:meth:`MavlinkLink.send` runs on the firmware thread: it packs and writes at once (non-blocking); only what
-a TCP socket cannot take right now is left to the I/O thread.
+messages go to a bounded inbox that the firmware loop drains a few at a time with
+:meth:`MavlinkLink.receive`. :meth:`MavlinkLink.send` runs on the firmware thread: it packs and writes at
+once (non-blocking); only what a TCP socket cannot take right now is left to the I/O thread.
+
+**Floods** cost little and never reach the control loop (``firmware.mavlink.intake_limits``): each peer has
+token buckets on messages and bytes, checked before its input is parsed, and a peer beyond them is not
+read until they refill (``stats.throttled`` counts the pauses). A TCP client is then slowed by TCP's flow
+control and loses nothing. Each UDP peer gets a socket of its own, connected to it on the output's port,
+so the kernel queues its datagrams apart from everyone else's and, while it is not read, drops what
+overflows (``stats.rate_limited``, from the kernel's count): a flood costs the firmware no reading at all.
+Datagrams that reach the output's shared socket (a new peer's first, peers beyond the cap) are charged
+to that socket's own buckets. The I/O thread wakes at most every ``IO_ROUND_MIN_S`` while input keeps
+coming, and parses in pieces of at most ``PARSE_PIECE_BYTES``, so the firmware thread never waits long
+for the lock or the GIL. The inbox, the UDP peers and the TCP clients are capped; what is beyond is
+dropped or closed, and counted.
 
 **Robustness.** Framing is done here, not by pymavlink's stream parser: a frame that fails to decode (bad
 CRC, bad length, bad flags) is counted in ``stats.bad_packets`` and the search for the next start byte
@@ -36,9 +48,11 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import math
 import selectors
 import socket
 import struct
+import sys
 import threading
 import time
 from collections import deque
@@ -48,11 +62,17 @@ from typing import BinaryIO
 # The v20 dialect module directly (not mavutil, which starts in MAVLink 1 until it hears MAVLink 2).
 from pymavlink.dialects.v20 import common as mavlink2
 
+from firmware.mavlink.intake_limits import IntakeLimits
 from firmware.mavlink.signing import (
     MSG_ID_RADIO_STATUS,
+    MSG_ID_SETUP_SIGNING,
     KeyStore,
     SigningConfig,
+    SigningKeyError,
+    SigningMAVLink,
     is_secure_address,
+    setup_signing_refusal,
+    udp_index,
 )
 from protocol.mavlink_frames import take_frames
 
@@ -62,13 +82,26 @@ INSTANCE_PORT_STEP = 10
 MAX_INSTANCE = 9  # 14540 + 9 stays below 14550 (see the module docstring)
 UDP_PEER_TIMEOUT_S = 10.0
 TCP_TX_LIMIT_BYTES = 1 << 20  # a client that stops reading loses packets beyond this, the others do not
+TCP_READ_BYTES = 4096  # per read of a TCP client: its buckets are checked between reads
+# A TCP client's receive buffer: small and fixed, so that one we do not read (over its rate) soon finds
+# its window closed and stops sending, instead of the kernel taking megabytes of it on our behalf.
+TCP_RCVBUF_BYTES = 64 * 1024
+UDP_READS_PER_EVENT = 256  # datagrams read at once from one UDP port before the others get their turn
+PARSE_PIECE_BYTES = 512  # parsed under the lock at once (a few tens of messages)
+IO_ROUND_MIN_S = 0.001  # the I/O thread wakes at most this often while input keeps coming (module docstring)
+PAUSE_MIN_S = 0.02  # a peer over its rate is left unread at least this long: few wake-ups for a flood
+LOG_DROPS_PERIOD_S = 10.0
+# The kernel's count of datagrams a socket dropped, sent with each datagram (Linux's SO_RXQ_OVFL).
+SO_RXQ_OVFL = getattr(socket, "SO_RXQ_OVFL", 40 if sys.platform.startswith("linux") else None)
+_DROPS = struct.Struct("=I")
+_ANCILLARY_BYTES = socket.CMSG_SPACE(_DROPS.size)
 _HOUSEKEEPING_PERIOD_S = 1.0
 _SELECT_TIMEOUT_S = 0.2
 _TLOG_STAMP = struct.Struct(">Q")
 
 
 class LinkError(Exception):
-    """A port cannot be opened; the message names it and what to do."""
+    """The link cannot start (a port is taken, the signing key file is unusable); one line: what and what to do."""
 
 
 @dataclass(frozen=True)
@@ -104,12 +137,18 @@ class LinkConfig:
     sysid: int = 1
     compid: int = 1
     signing: SigningConfig = field(default_factory=SigningConfig)
+    limits: IntakeLimits = field(default_factory=IntakeLimits)
 
     def __post_init__(self) -> None:
         if not 1 <= self.sysid <= 254 or self.sysid in (245, 255):
             raise ValueError(f"sysid {self.sysid} is not a vehicle id: use 1..254 except 245 (MAVSDK) and 255 (GCS)")
         if not 0 <= self.instance <= MAX_INSTANCE:
             raise ValueError(f"instance {self.instance} out of range 0..{MAX_INSTANCE}")
+        for name in sorted(self.signing.require | self.signing.trust):
+            index = udp_index(name)
+            if index is not None and index >= len(self.udp_targets):
+                outputs = f"udp0..udp{len(self.udp_targets) - 1}" if self.udp_targets else "none"
+                raise ValueError(f"signing names link {name}, but there is no such UDP output (outputs: {outputs})")
 
     def port(self, base: int, step: int = INSTANCE_PORT_STEP) -> int:
         """``base`` shifted by ``step`` per instance (0 stays 0: any free port)."""
@@ -132,9 +171,17 @@ class LinkStats:
     bad_packets: int = 0  # frames that failed to decode, bytes between frames, truncated datagrams
     unknown_messages: int = 0  # well-framed but not in the common dialect; dropped
     signing_refused: int = 0  # unsigned or badly signed input on a link that requires signatures
-    setup_signing_refused: int = 0  # SETUP_SIGNING from a non-loopback peer
+    setup_signing_refused: int = 0  # SETUP_SIGNING refused (unsigned and untrusted, remote, zero key)
     dropped_out: int = 0  # packets not sent: UDP send errors, TCP clients that stopped reading
     tcp_clients_accepted: int = 0
+    rate_limited: int = 0  # UDP datagrams dropped unparsed, by us or by the kernel, while over the rate
+    throttled: int = 0  # times a peer over its rate was left unread until its buckets refilled
+    inbox_dropped: int = 0  # parsed messages dropped: the firmware loop's inbox was full
+    peers_refused: int = 0  # datagrams from UDP peers beyond the cap, TCP clients beyond the cap
+
+    def drops(self) -> int:
+        """Input dropped for want of room or rate (not for being malformed)."""
+        return self.rate_limited + self.inbox_dropped + self.peers_refused
 
 
 class _Conn:
@@ -142,21 +189,28 @@ class _Conn:
 
     __slots__ = (
         "addr",
+        "byte_bucket",
         "closed",
         "configured",
+        "events",
+        "kernel_drops",
         "key",
         "last_heard_s",
         "mav",
+        "msg_bucket",
         "name",
+        "paused_until_s",
+        "rsock",
         "rxbuf",
         "secure",
         "sock",
         "tcp",
         "txbuf",
-        "writing",
     )
 
-    def __init__(self, key: str, name: str, sock: socket.socket, addr: tuple, tcp: bool, mav: mavlink2.MAVLink):
+    def __init__(
+        self, key: str, name: str, sock: socket.socket, addr: tuple, tcp: bool, mav: mavlink2.MAVLink, limits
+    ) -> None:
         self.key, self.name, self.sock, self.addr, self.tcp, self.mav = key, name, sock, addr, tcp, mav
         self.rxbuf = bytearray()
         self.txbuf = bytearray()
@@ -164,14 +218,30 @@ class _Conn:
         self.closed = False
         self.configured = False  # a configured UDP target: never forgotten
         self.last_heard_s = time.monotonic()
-        self.writing = False  # registered for EVENT_WRITE
+        self.msg_bucket, self.byte_bucket = limits.buckets(self.last_heard_s)
+        self.paused_until_s = 0.0  # not read before this (over its rate)
+        self.rsock: socket.socket | None = sock if tcp else None  # read on its own (TCP, connected UDP peer)
+        self.events = 0  # the selector events rsock is registered for
+        self.kernel_drops = 0  # rsock's datagrams the kernel dropped, as it last said
+
+    def over_rate(self, now_s: float) -> bool:
+        return not (self.msg_bucket.available(now_s) and self.byte_bucket.available(now_s))
+
+    def seconds_until_allowed(self, now_s: float) -> float:
+        return max(self.msg_bucket.seconds_until_available(now_s), self.byte_bucket.seconds_until_available(now_s))
 
 
 class _UdpEndpoint:
-    def __init__(self, index: int, sock: socket.socket, target: tuple[str, int], label: str) -> None:
+    """A UDP output's shared socket (it sends to every peer) and its peers."""
+
+    def __init__(self, index: int, sock: socket.socket, target: tuple[str, int], label: str, limits) -> None:
         self.index, self.sock, self.target, self.label = index, sock, target, label
         self.name = f"udp{index}"
         self.peers: dict[tuple, _Conn] = {}
+        self.bucket = limits.buckets(time.monotonic())[0]  # datagrams on the shared socket
+        self.paused_until_s = 0.0
+        self.kernel_drops = 0
+        self.reading = True
 
 
 def _allow_unsigned(_mav: mavlink2.MAVLink, _msg_id: int) -> bool:
@@ -181,6 +251,45 @@ def _allow_unsigned(_mav: mavlink2.MAVLink, _msg_id: int) -> bool:
 def _allow_radio_status_only(_mav: mavlink2.MAVLink, msg_id: int) -> bool:
     # Radios inject RADIO_STATUS and cannot sign it (devguide guide/message_signing.md).
     return msg_id == MSG_ID_RADIO_STATUS
+
+
+def _allow_radio_status_and_setup_signing(_mav: mavlink2.MAVLink, msg_id: int) -> bool:
+    # A trusted link that requires signatures: SETUP_SIGNING passes, to be judged by MavlinkLink._setup_signing.
+    return msg_id in (MSG_ID_RADIO_STATUS, MSG_ID_SETUP_SIGNING)
+
+
+def _bind_udp_output(local: tuple[str, int]) -> socket.socket:
+    """The shared socket of a UDP output on ``local``; OSError when the port is taken.
+
+    Its peers' sockets bind the same port (SO_REUSEADDR on all of them), which would let another firmware
+    bind it too: a first bind without the option proves the port free.
+    """
+    if local[1]:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+            probe.bind(local)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind(local)
+        sock.setblocking(False)
+        _count_kernel_drops(sock)
+    except OSError:
+        sock.close()
+        raise
+    return sock
+
+
+def _count_kernel_drops(sock: socket.socket) -> None:
+    if SO_RXQ_OVFL is not None:
+        with contextlib.suppress(OSError):
+            sock.setsockopt(socket.SOL_SOCKET, SO_RXQ_OVFL, 1)
+
+
+def _kernel_drops(ancillary: list) -> int | None:
+    for level, kind, data in ancillary:
+        if level == socket.SOL_SOCKET and kind == SO_RXQ_OVFL and len(data) >= _DROPS.size:
+            return _DROPS.unpack_from(data)[0]
+    return None
 
 
 class MavlinkLink:
@@ -194,9 +303,15 @@ class MavlinkLink:
         self.config = config or LinkConfig()
         self.stats = LinkStats()
         self._tlog = tlog
-        self._keys = KeyStore(self.config.signing.key_path)
+        try:
+            self._keys = KeyStore(self.config.signing.key_path)
+        except SigningKeyError as exc:  # checked by the CLI already; the file may have changed since
+            raise LinkError(str(exc)) from None
+        self._limits = self.config.limits
         self._lock = threading.Lock()  # conns, parsers/packers, buffers, tlog, stats
-        self._inbox: deque[Received] = deque()
+        self._inbox: deque[Received] = deque()  # at most limits.inbox_messages
+        self._drops_logged = 0  # stats.drops() when they were last logged
+        self._drops_log_due_s = 0.0
         self._conns: dict[str, _Conn] = {}
         self._udp: list[_UdpEndpoint] = []
         self._listener: socket.socket | None = None
@@ -243,12 +358,6 @@ class MavlinkLink:
         except BaseException:
             self._close_sockets()
             raise
-        if self._keys.key is None and cfg.signing.require:
-            log.warning(
-                "signing is required on %s but there is no key: unsigned input is accepted until a "
-                "SETUP_SIGNING arrives",
-                ", ".join(sorted(cfg.signing.require)),
-            )
         self._thread = threading.Thread(target=self._run, name="mavlink-io", daemon=True)
         self._thread.start()
         return self
@@ -256,6 +365,7 @@ class MavlinkLink:
     def _open_tcp(self, host: str, port: int) -> None:
         sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # restart while old clients are in TIME_WAIT
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, TCP_RCVBUF_BYTES)  # clients inherit it
         try:
             sock.bind((host, port))
             sock.listen(8)
@@ -275,23 +385,21 @@ class MavlinkLink:
         cfg = self.config
         local = (cfg.host, cfg.port(target.local_port, target.instance_step))
         remote = (socket.gethostbyname(target.host), cfg.port(target.port, target.instance_step))
-        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
-            sock.bind(local)
+            sock = _bind_udp_output(local)
         except OSError as exc:
-            sock.close()
             raise LinkError(
                 f"cannot bind udp {local[0]}:{local[1]} (output to {remote[0]}:{remote[1]}): "
                 f"{exc.strerror or exc}; is another vsbot firmware running? choose another instance"
             ) from None
-        sock.setblocking(False)
-        endpoint = _UdpEndpoint(index, sock, remote, target.label)
+        endpoint = _UdpEndpoint(index, sock, remote, target.label, self._limits)
         self._udp.append(endpoint)
+        assert self._selector is not None
+        self._selector.register(sock, selectors.EVENT_READ, ("udp", endpoint))
         conn = self._new_conn(endpoint.name, sock, remote, tcp=False)
         conn.configured = True
         endpoint.peers[remote] = conn
-        assert self._selector is not None
-        self._selector.register(sock, selectors.EVENT_READ, ("udp", endpoint))
+        self._connect_udp_peer(endpoint, conn)
 
     def close(self) -> None:
         """Stop the I/O thread, close every socket, persist the signing timestamp. Safe to call twice."""
@@ -306,8 +414,8 @@ class MavlinkLink:
 
     def _close_sockets(self) -> None:
         for conn in list(self._conns.values()):
-            if conn.tcp:
-                conn.sock.close()
+            if conn.rsock is not None:
+                conn.rsock.close()
         self._conns.clear()
         for endpoint in self._udp:
             endpoint.sock.close()
@@ -322,13 +430,14 @@ class MavlinkLink:
 
     # --- the firmware thread's side ------------------------------------------------------------------
 
-    def receive(self) -> list[Received]:
-        """Every message received since the last call, oldest first (empty list when none: cheap)."""
+    def receive(self, limit: int | None = None) -> list[Received]:
+        """The oldest ``limit`` (None: all) messages received and not yet taken (empty list when none: cheap);
+        the rest wait for the next call."""
         inbox = self._inbox
         if not inbox:
             return []
         out = []
-        while inbox:
+        while inbox and (limit is None or len(out) < limit):
             out.append(inbox.popleft())
         return out
 
@@ -422,13 +531,15 @@ class MavlinkLink:
         next_housekeeping_s = time.monotonic() + _HOUSEKEEPING_PERIOD_S
         selector = self._selector
         assert selector is not None
+        timeout_s = _SELECT_TIMEOUT_S
         while not self._stop.is_set():
             try:
-                events = selector.select(_SELECT_TIMEOUT_S)
+                events = selector.select(timeout_s)
             except (OSError, ValueError):
                 if self._stop.is_set():
                     return
                 raise
+            round_s = time.monotonic()
             for key, mask in events:
                 kind, obj = key.data
                 if kind == "wake":
@@ -437,16 +548,21 @@ class MavlinkLink:
                     self._accept()
                 elif kind == "udp":
                     self._read_udp(obj)
+                elif kind == "udp_peer":
+                    self._read_udp_peer(obj)
                 elif kind == "tcp":
                     if mask & selectors.EVENT_READ:
                         self._read_tcp(obj)
                     if mask & selectors.EVENT_WRITE and not obj.closed:
                         self._flush_tcp(obj)
-            self._update_write_interest()
             now_s = time.monotonic()
+            timeout_s = min(_SELECT_TIMEOUT_S, self._update_interest(now_s))
             if now_s >= next_housekeeping_s:
                 next_housekeeping_s = now_s + _HOUSEKEEPING_PERIOD_S
                 self._housekeeping(now_s)
+            if events and now_s - round_s < IO_ROUND_MIN_S:
+                # Let input gather in the kernel: a flood is then read in batches, not a wake-up a packet.
+                time.sleep(IO_ROUND_MIN_S - (now_s - round_s))
 
     def _drain_wake(self) -> None:
         assert self._wake_r is not None
@@ -458,7 +574,8 @@ class MavlinkLink:
 
     def _new_conn(self, name: str, sock: socket.socket, addr: tuple, *, tcp: bool) -> _Conn:
         key = f"{name}:{addr[0]}:{addr[1]}"
-        conn = _Conn(key, name, sock, addr, tcp, mavlink2.MAVLink(None, self.config.sysid, self.config.compid))
+        mav = SigningMAVLink(None, self.config.sysid, self.config.compid)
+        conn = _Conn(key, name, sock, addr, tcp, mav, self._limits)
         conn.mav.signing.link_id = self._next_link_id
         self._next_link_id = self._next_link_id % 255 + 1
         self._apply_signing(conn)
@@ -468,7 +585,7 @@ class MavlinkLink:
     def _apply_signing(self, conn: _Conn) -> None:
         signing = conn.mav.signing
         key = self._keys.key
-        if key is None:
+        if key is None:  # no key anywhere (no key file, so no link requires signatures): nothing to check
             signing.secret_key = None
             signing.sign_outgoing = False
             signing.allow_unsigned_callback = None
@@ -476,8 +593,12 @@ class MavlinkLink:
         signing.secret_key = key
         signing.sign_outgoing = True
         signing.timestamp = max(signing.timestamp, self._keys.timestamp, self._max_signing_timestamp())
-        required = self.config.signing.required_on(conn.name)
-        signing.allow_unsigned_callback = _allow_radio_status_only if required else _allow_unsigned
+        if not self.config.signing.required_on(conn.name):
+            signing.allow_unsigned_callback = _allow_unsigned
+        elif self.config.signing.trusted(conn.name):
+            signing.allow_unsigned_callback = _allow_radio_status_and_setup_signing
+        else:
+            signing.allow_unsigned_callback = _allow_radio_status_only
 
     def _max_signing_timestamp(self) -> int:
         return max((c.mav.signing.timestamp for c in self._conns.values()), default=0)
@@ -492,17 +613,26 @@ class MavlinkLink:
             except OSError as exc:  # e.g. EMFILE: keep serving the clients we have
                 log.warning("tcp accept failed: %s", exc)
                 return
-            sock.setblocking(False)
-            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # telemetry is many small packets
             with self._lock:
+                clients = sum(conn.tcp for conn in self._conns.values())
+                if clients >= self._limits.tcp_clients:
+                    self.stats.peers_refused += 1
+                    sock.close()
+                    continue
+                sock.setblocking(False)
+                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # telemetry is many small packets
                 conn = self._new_conn("tcp", sock, addr, tcp=True)
                 self.stats.tcp_clients_accepted += 1
             self._selector.register(sock, selectors.EVENT_READ, ("tcp", conn))
+            conn.events = selectors.EVENT_READ
             log.info("tcp client %s connected", conn.key)
 
     def _read_tcp(self, conn: _Conn) -> None:
+        now_s = time.monotonic()
+        if self._pause_if_over_rate(conn, now_s):  # its bytes wait in the kernel; TCP slows the sender
+            return
         try:
-            data = conn.sock.recv(65536)
+            data = conn.sock.recv(TCP_READ_BYTES)
         except (BlockingIOError, InterruptedError):
             return
         except OSError:
@@ -510,29 +640,104 @@ class MavlinkLink:
         if not data:
             self._drop_tcp(conn)
             return
-        with self._lock:
-            conn.last_heard_s = time.monotonic()
-            self._parse(conn, data)
+        conn.last_heard_s = now_s
+        self._parse(conn, data, now_s)
+
+    def _pause_if_over_rate(self, conn: _Conn, now_s: float) -> bool:
+        if not conn.over_rate(now_s):
+            return False
+        conn.paused_until_s = now_s + max(PAUSE_MIN_S, conn.seconds_until_allowed(now_s))
+        self.stats.throttled += 1
+        return True
 
     def _read_udp(self, endpoint: _UdpEndpoint) -> None:
-        for _ in range(256):  # bounded, so one flooding peer cannot starve the TCP clients
+        """The shared socket: new peers, peers beyond the cap, datagrams that came before a peer's socket."""
+        now_s = time.monotonic()
+        for _ in range(UDP_READS_PER_EVENT):  # bounded, so one flooding peer cannot starve the TCP clients
+            if not endpoint.bucket.available(now_s):
+                endpoint.paused_until_s = now_s + max(PAUSE_MIN_S, endpoint.bucket.seconds_until_available(now_s))
+                self.stats.throttled += 1
+                return
             try:
-                data, addr = endpoint.sock.recvfrom(65536)
+                data, ancillary, _flags, addr = endpoint.sock.recvmsg(65536, _ANCILLARY_BYTES)
             except (BlockingIOError, InterruptedError):
                 return
             except OSError:  # ICMP errors from an earlier send (port unreachable): not ours to act on
                 continue
-            with self._lock:
-                conn = endpoint.peers.get(addr)
+            endpoint.kernel_drops = self._add_kernel_drops(endpoint.kernel_drops, ancillary)
+            endpoint.bucket.spend(1)
+            conn = endpoint.peers.get(addr)
+            if conn is None:
+                conn = self._new_udp_peer(endpoint, addr)
                 if conn is None:
-                    conn = self._new_conn(endpoint.name, endpoint.sock, addr, tcp=False)
-                    endpoint.peers[addr] = conn
-                    log.info("udp peer %s heard", conn.key)
-                conn.last_heard_s = time.monotonic()
-                self._parse(conn, data)
-                if conn.rxbuf:  # a datagram carries whole packets: a tail is a truncated one
-                    self.stats.bad_packets += 1
-                    conn.rxbuf.clear()
+                    continue
+            conn.last_heard_s = now_s
+            if conn.over_rate(now_s):
+                self.stats.rate_limited += 1
+                continue
+            self._take_datagram(conn, data, now_s)
+
+    def _read_udp_peer(self, conn: _Conn) -> None:
+        """A UDP peer's own socket: read while the peer is within its rate; the kernel holds (and beyond its
+        buffer drops) the rest."""
+        assert conn.rsock is not None
+        now_s = time.monotonic()
+        for _ in range(UDP_READS_PER_EVENT):
+            if self._pause_if_over_rate(conn, now_s):
+                return
+            try:
+                data, ancillary, _flags, _addr = conn.rsock.recvmsg(65536, _ANCILLARY_BYTES)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:  # ICMP errors for what we sent it (nobody listens there): nothing to read
+                continue
+            conn.kernel_drops = self._add_kernel_drops(conn.kernel_drops, ancillary)
+            conn.last_heard_s = now_s
+            self._take_datagram(conn, data, now_s)
+
+    def _add_kernel_drops(self, before: int, ancillary: list) -> int:
+        drops = _kernel_drops(ancillary)
+        if drops is None or drops <= before:
+            return before
+        self.stats.rate_limited += drops - before
+        return drops
+
+    def _take_datagram(self, conn: _Conn, data: bytes, now_s: float) -> None:
+        if not self._parse(conn, data, now_s):
+            self.stats.rate_limited += 1  # the rest of a datagram of many packets
+        elif conn.rxbuf:  # a datagram carries whole packets: a tail is a truncated one
+            self.stats.bad_packets += 1
+        conn.rxbuf.clear()
+
+    def _new_udp_peer(self, endpoint: _UdpEndpoint, addr: tuple) -> _Conn | None:
+        with self._lock:
+            if len(endpoint.peers) >= self._limits.udp_peers:
+                self.stats.peers_refused += 1
+                return None
+            conn = self._new_conn(endpoint.name, endpoint.sock, addr, tcp=False)
+            endpoint.peers[addr] = conn
+        self._connect_udp_peer(endpoint, conn)
+        log.info("udp peer %s heard", conn.key)
+        return conn
+
+    def _connect_udp_peer(self, endpoint: _UdpEndpoint, conn: _Conn) -> None:
+        """A socket of the peer's own on the output's port, connected to it: the kernel gives it the peer's
+        datagrams from now on. Without one (an error) the peer is read on the shared socket."""
+        assert self._selector is not None
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            sock.bind(endpoint.sock.getsockname())
+            sock.connect(conn.addr)
+            sock.setblocking(False)
+        except OSError as exc:
+            sock.close()
+            log.info("udp peer %s read on the shared socket: %s", conn.key, exc)
+            return
+        _count_kernel_drops(sock)
+        conn.rsock = sock
+        self._selector.register(sock, selectors.EVENT_READ, ("udp_peer", conn))
+        conn.events = selectors.EVENT_READ
 
     def _flush_tcp(self, conn: _Conn) -> None:
         with self._lock:
@@ -548,30 +753,59 @@ class MavlinkLink:
         if conn.closed:
             self._drop_tcp(conn)
 
-    def _update_write_interest(self) -> None:
+    def _update_interest(self, now_s: float) -> float:
+        """Register each socket read on its own for what it needs now (read unless its peer is over its
+        rate, write while a TCP client has output waiting); returns the seconds until the first paused one
+        may be read again."""
         assert self._selector is not None
         with self._lock:
-            conns = [c for c in self._conns.values() if c.tcp]
+            conns = [c for c in self._conns.values() if c.rsock is not None]
+        next_resume_s = math.inf
         for conn in conns:
             if conn.closed:
                 self._drop_tcp(conn)
                 continue
-            want = bool(conn.txbuf)
-            if want != conn.writing:
-                events = selectors.EVENT_READ | (selectors.EVENT_WRITE if want else 0)
-                self._selector.modify(conn.sock, events, ("tcp", conn))
-                conn.writing = want
+            paused = conn.paused_until_s > now_s
+            if paused:
+                next_resume_s = min(next_resume_s, conn.paused_until_s - now_s)
+            want = (0 if paused else selectors.EVENT_READ) | (selectors.EVENT_WRITE if conn.txbuf else 0)
+            if want != conn.events:
+                self._register(conn.rsock, conn.events, want, (("tcp" if conn.tcp else "udp_peer"), conn))
+                conn.events = want
+        for endpoint in self._udp:
+            paused = endpoint.paused_until_s > now_s
+            if paused:
+                next_resume_s = min(next_resume_s, endpoint.paused_until_s - now_s)
+            if paused == endpoint.reading:
+                self._register(endpoint.sock, int(endpoint.reading), int(not paused), ("udp", endpoint))
+                endpoint.reading = not paused
+        return next_resume_s
+
+    def _register(self, sock: socket.socket, had: int, want: int, data: tuple) -> None:
+        assert self._selector is not None
+        if not want:
+            self._selector.unregister(sock)
+        elif not had:
+            self._selector.register(sock, want, data)
+        else:
+            self._selector.modify(sock, want, data)
 
     def _drop_tcp(self, conn: _Conn) -> None:
         with self._lock:
             if self._conns.pop(conn.key, None) is None:
                 return
             conn.closed = True
-        if self._selector is not None:
-            with contextlib.suppress(KeyError, ValueError):
-                self._selector.unregister(conn.sock)
-        conn.sock.close()
+        self._close_own_socket(conn)
         log.info("tcp client %s disconnected", conn.key)
+
+    def _close_own_socket(self, conn: _Conn) -> None:
+        if conn.rsock is None:
+            return
+        if self._selector is not None and conn.events:
+            with contextlib.suppress(KeyError, ValueError):
+                self._selector.unregister(conn.rsock)
+        conn.events = 0
+        conn.rsock.close()
 
     def _housekeeping(self, now_s: float) -> None:
         with self._lock:
@@ -580,42 +814,70 @@ class MavlinkLink:
                     if not conn.configured and now_s - conn.last_heard_s > UDP_PEER_TIMEOUT_S:
                         del endpoint.peers[addr]
                         self._conns.pop(conn.key, None)
+                        self._close_own_socket(conn)
                         log.info("udp peer %s silent for %.0f s; forgotten", conn.key, UDP_PEER_TIMEOUT_S)
             if self._keys.key is not None:
                 self._keys.save_timestamp(self._max_signing_timestamp())
+        drops = self.stats.drops()
+        if drops > self._drops_logged and now_s >= self._drops_log_due_s:
+            s = self.stats
+            log.warning(
+                "mavlink input dropped: %d over their peer's rate, %d for a full inbox, %d from peers beyond "
+                "the cap (totals); peers paused %d times",
+                s.rate_limited, s.inbox_dropped, s.peers_refused, s.throttled,
+            )  # fmt: skip
+            self._drops_logged = drops
+            self._drops_log_due_s = now_s + LOG_DROPS_PERIOD_S
 
-    # --- parsing (I/O thread, under the lock) --------------------------------------------------------
+    # --- parsing (I/O thread) ------------------------------------------------------------------------
 
-    def _parse(self, conn: _Conn, data: bytes) -> None:
-        conn.rxbuf += data
-        for msg in take_frames(conn.rxbuf, conn.mav, self.stats):
-            self._deliver(conn, msg)
+    def _parse(self, conn: _Conn, data: bytes, now_s: float) -> bool:
+        """Parse ``data`` a piece at a time under the lock, charging the peer's buckets; False when a UDP
+        peer's message bucket ran dry before the end (the rest is not parsed). A TCP read is parsed whole
+        (its buckets may overdraw by one read; the next read waits until they are positive again)."""
+        conn.byte_bucket.spend(len(data))
+        for start in range(0, len(data), PARSE_PIECE_BYTES):
+            if start and not conn.tcp and not conn.msg_bucket.available(now_s):
+                return False
+            with self._lock:
+                conn.rxbuf += data[start : start + PARSE_PIECE_BYTES]
+                messages = take_frames(conn.rxbuf, conn.mav, self.stats)
+                conn.msg_bucket.spend(len(messages))
+                for msg in messages:
+                    self._deliver(conn, msg)
+        return True
 
     def _deliver(self, conn: _Conn, msg: mavlink2.MAVLink_message) -> None:
         self.stats.packets_in += 1
-        if msg.get_msgId() == mavlink2.MAVLINK_MSG_ID_SETUP_SIGNING:
+        if msg.get_msgId() == MSG_ID_SETUP_SIGNING:
             self._setup_signing(conn, msg)  # handled here, never passed on, never logged (it holds the key)
             return
         if self._tlog is not None:
             self._tlog_write(bytes(msg.get_msgbuf()))
+        if len(self._inbox) >= self._limits.inbox_messages:
+            self.stats.inbox_dropped += 1  # the firmware loop is behind: the newest wait no longer
+            return
         self._inbox.append(Received(msg, conn.key, bool(msg.get_signed())))
 
     def _setup_signing(self, conn: _Conn, msg: mavlink2.MAVLink_setup_signing_message) -> None:
+        """A new key, if this peer may set one (see firmware.mavlink.signing); otherwise refused and counted."""
         if msg.target_system not in (0, self.config.sysid) or msg.target_component not in (0, self.config.compid):
             return
-        if not conn.secure:
-            self.stats.setup_signing_refused += 1
-            log.warning("SETUP_SIGNING from %s refused: keys are accepted only from loopback peers", conn.key)
-            return
         key = bytes(msg.secret_key)
-        new_key = None if key == bytes(len(key)) else key
+        signed = bool(msg.get_signed()) and self._keys.key is not None  # verified by pymavlink with that key
+        trusted = self.config.signing.trusted(conn.name)
+        reason = setup_signing_refusal(key, loopback=conn.secure, signed=signed, trusted=trusted)
+        if reason:
+            self.stats.setup_signing_refused += 1
+            log.warning("SETUP_SIGNING from %s refused: %s", conn.key, reason)
+            return
         try:
-            self._keys.replace(new_key, int(msg.initial_timestamp))
+            self._keys.replace(key, int(msg.initial_timestamp))
         except OSError as exc:
             log.warning("signing key from SETUP_SIGNING is in force but not saved: %s", exc)
         for other in self._conns.values():
             self._apply_signing(other)
-        log.info("signing %s by SETUP_SIGNING from %s", "enabled" if new_key else "disabled", conn.key)
+        log.info("signing key replaced by SETUP_SIGNING from %s", conn.key)
 
     # --- description ---------------------------------------------------------------------------------
 
@@ -640,5 +902,7 @@ class MavlinkLink:
         if self._keys.key is not None:
             required = ", ".join(sorted(cfg.signing.require)) or "no link"
             signing = f"on (outgoing signed; signatures required on {required})"
+        if cfg.signing.trust:
+            signing += f"; unsigned SETUP_SIGNING accepted on {', '.join(sorted(cfg.signing.trust))}"
         lines.append(f"  signing: {signing}")
         return "\n".join(lines)

@@ -1,18 +1,19 @@
 """The firmware's MAVLink services: heartbeat, telemetry streams, commands, parameters, and the seam to missions.
 
 :class:`MavlinkService` turns what a :class:`~firmware.vehicle_api.VehicleApi` reports into MAVLink and
-what ground stations send into vehicle calls, following ``shared/research/mavlink_vehicle_checklist.md``
-(QGroundControl, MAVProxy, MAVSDK). It owns no thread and no clock: the firmware loop calls
-:meth:`MavlinkService.poll` at tick boundaries and when idle, with the shell's monotonic wall time, and
-every vehicle call happens inside that call (DESIGN.md "Time"). With nothing received and nothing due a
-poll costs a few attribute reads.
+what ground stations send into vehicle calls, as QGroundControl, MAVProxy and MAVSDK expect. It owns no
+thread and no clock: the firmware loop calls :meth:`MavlinkService.poll` at tick boundaries and when idle,
+with the shell's monotonic wall time, and every vehicle call happens inside that call. With nothing received
+and nothing due a poll costs a few attribute reads; with a backlog it handles at most
+``MAX_MESSAGES_PER_POLL`` messages and leaves the rest for the next poll, so ground-station traffic never
+takes more than a small, fixed share of a tick from the control loop.
 
 **Identity.** HEARTBEAT type GROUND_ROVER, autopilot GENERIC, ``custom_mode`` from ``protocol.modes``
 (PX4 layout), base_mode CUSTOM_MODE_ENABLED | SAFETY_ARMED when armed, system_status STANDBY (disarmed),
 ACTIVE (armed), CRITICAL (failsafe). Sent at 1 Hz on every link, on a mode or arming change, and at once
 to a ground station the first time it is heard on a link (a one-shot `vsbot gcs` command starts sooner).
 
-**Streams** (default rates, checklist §8; any can be changed with SET_MESSAGE_INTERVAL except HEARTBEAT;
+**Streams** (default rates; any can be changed with SET_MESSAGE_INTERVAL except HEARTBEAT;
 the table is vehicle-wide, for every link): see :data:`DEFAULT_RATES_HZ`; the messages themselves are built
 by ``firmware.mavlink.status_messages``. Positions come from
 :class:`~firmware.vehicle_api.VehicleStatus` (world ENU) through ``protocol.geo`` with the origin from the
@@ -33,9 +34,10 @@ is ignored silently): every one is answered with a COMMAND_ACK to the sender's s
 came from; unknown commands get UNSUPPORTED; NaN parameters mean "unset". Refusals carry a STATUSTEXT with
 the reason.
 
-**Parameters**: all REAL32 (``protocol.params``); PARAM_REQUEST_LIST is streamed at PARAM_BURST values
-every PARAM_BURST_PERIOD_S; PARAM_SET always answers with the value in force, plus PARAM_ERROR and a
-STATUSTEXT when refused.
+**Parameters**: all REAL32 (``protocol.params``). Each link that sends PARAM_REQUEST_LIST gets a stream of
+its own, PARAM_BURST values every PARAM_BURST_PERIOD_S (a repeated request restarts it), and the links
+take turns within PARAM_MAX_PER_POLL values a poll, so every list completes however many read at once.
+PARAM_SET always answers with the value in force, plus PARAM_ERROR and a STATUSTEXT when refused.
 
 **Missions**: mission messages go to ``missions.handle`` (``firmware.core.mission_transfer.MissionTransfer``)
 and ``missions.poll`` runs every poll; see :class:`Missions`.
@@ -86,8 +88,10 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: 1.0,
 }
 MIN_INTERVAL_S = 0.01  # SET_MESSAGE_INTERVAL faster than 100 Hz is clamped (the loop shares the CPU)
+MAX_MESSAGES_PER_POLL = 4  # received messages handled per poll (up to ~80 µs each: a poll stays < 0.4 ms)
 PARAM_BURST = 10
-PARAM_BURST_PERIOD_S = 0.05  # 10 values per 50 ms = 200/s: no UDP buffer overruns (checklist §7)
+PARAM_BURST_PERIOD_S = 0.05  # 10 values per 50 ms = 200/s per link: no UDP buffer overruns in the GCS
+PARAM_MAX_PER_POLL = 10  # parameter values per poll, all links together
 STATUSTEXT_LEN = 50
 STATUSTEXT_MAX_CHUNKS = 8
 
@@ -154,6 +158,14 @@ class _Command:
     link: str
 
 
+@dataclass
+class _ParamStream:
+    """A link's PARAM_REQUEST_LIST: the next index to send, and when its next burst is due."""
+
+    index: int
+    due_s: float
+
+
 def _finite(value: float) -> bool:
     return math.isfinite(value)
 
@@ -218,8 +230,8 @@ class MavlinkService:
         self._started = False
         self._status_cache: VehicleStatus | None = None
         self._heartbeat_now = False
-        self._param_queue: dict[str, int] = {}  # link -> next param_index of a PARAM_REQUEST_LIST
-        self._param_next_s = -math.inf
+        self._param_streams: dict[str, _ParamStream] = {}  # link -> its PARAM_REQUEST_LIST's progress
+        self._param_next_s = math.inf  # when the first stream is due
         self._text_id = 0
         self._handlers: dict[int, Callable[[Received, float], None]] = {
             M.MAVLINK_MSG_ID_COMMAND_LONG: self._on_command_long,
@@ -232,7 +244,7 @@ class MavlinkService:
             M.MAVLINK_MSG_ID_MISSION_SET_CURRENT: self._on_mission_set_current,
             M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL: self._on_ftp,
             # REQUEST_DATA_STREAM (MAVProxy at connect) is ignored on purpose: streams follow the interval
-            # table, and ignoring it never disturbs the heartbeat (checklist §3).
+            # table, and ignoring it never disturbs the heartbeat.
         }
         self._commands: dict[int, Callable[[_Command, float], int]] = {
             M.MAV_CMD_COMPONENT_ARM_DISARM: self._cmd_arm_disarm,
@@ -267,13 +279,13 @@ class MavlinkService:
             # Every stream goes out once at the first poll, then at its rate.
             self._next_due_s = {msg_id: now_s for msg_id, iv in self._interval_s.items() if iv is not None}
             self._next_any_s = now_s
-        for rx in self._link.receive():
+        for rx in self._link.receive(MAX_MESSAGES_PER_POLL):
             self._on_message(rx, now_s)
         self._mission_output(self._missions.poll(now_s))
         events = self._vehicle.drain_events()
         if events:
             self._on_events(events)
-        if self._param_queue and now_s >= self._param_next_s:
+        if now_s >= self._param_next_s:
             self._stream_params(now_s)
         if now_s >= self._next_any_s:
             self._send_due_streams(now_s)
@@ -375,11 +387,11 @@ class MavlinkService:
                 self._heartbeat_now = True
                 self._status_cache = None
                 # A mode change moves the mission state (ACTIVE, PAUSED, COMPLETE): MISSION_CURRENT says so at
-                # once (checklist §6: on every change), not up to 1 s later with the stream; MAVSDK's
+                # once (on every change), not up to 1 s later with the stream; MAVSDK's
                 # is_mission_finished() stays false until it sees COMPLETE.
                 self._broadcast(self._msgs.mission_current(self._status()))
             elif event.kind == "params":
-                # The vehicle changed parameters itself; ground stations must hear the values (checklist §7).
+                # The vehicle changed parameters itself; ground stations must hear the values.
                 for name in event.names:
                     try:
                         self._broadcast(self._param_value(self._params.index_of(name)))
@@ -671,25 +683,40 @@ class MavlinkService:
         )
         self._reply(msg, rx.link)
 
-    def _on_param_request_list(self, rx: Received, _now_s: float) -> None:
-        if self._for_us(rx.msg):
-            self._param_queue[rx.link] = 0  # a repeated request restarts the list for that link
+    def _on_param_request_list(self, rx: Received, now_s: float) -> None:
+        if not self._for_us(rx.msg):
+            return
+        stream = self._param_streams.get(rx.link)
+        if stream is None:
+            self._param_streams[rx.link] = _ParamStream(0, now_s)
+            self._param_next_s = min(self._param_next_s, now_s)
+        else:
+            stream.index = 0  # a repeated request restarts the list for that link, at its pace
 
     def _stream_params(self, now_s: float) -> None:
-        budget = PARAM_BURST
+        """The due streams' next bursts, the links taking turns (the first served last time goes last)."""
+        budget = PARAM_MAX_PER_POLL
         count = len(self._params)
-        for link, index in list(self._param_queue.items()):
-            while budget and index < count:
-                if not self._link.send(self._param_value(index), link):
-                    index = count  # the link is gone
+        for link in list(self._param_streams):
+            stream = self._param_streams[link]
+            if stream.due_s > now_s:
+                continue
+            if not budget:
+                break
+            take, sent = min(PARAM_BURST, budget), 0
+            while sent < take and stream.index < count:
+                if not self._link.send(self._param_value(stream.index), link):
+                    stream.index = count  # the link is gone
                     break
-                index += 1
-                budget -= 1
-            if index >= count:
-                del self._param_queue[link]
-            else:
-                self._param_queue[link] = index
-        self._param_next_s = now_s + PARAM_BURST_PERIOD_S
+                stream.index += 1
+                sent += 1
+            budget -= sent
+            del self._param_streams[link]  # back in at the end: the next poll starts with another link
+            if stream.index < count:
+                # a whole burst: the next one in a period; cut short by the budget: the rest at the next poll
+                stream.due_s = now_s + PARAM_BURST_PERIOD_S if sent == PARAM_BURST else now_s
+                self._param_streams[link] = stream
+        self._param_next_s = min((s.due_s for s in self._param_streams.values()), default=math.inf)
 
     def _on_param_request_read(self, rx: Received, _now_s: float) -> None:
         m = rx.msg
@@ -731,7 +758,7 @@ class MavlinkService:
                     if name.startswith("ORIG_"):
                         self._msgs.origin = self._origin_from_params()
                     self._vehicle.params_changed(self._params.values())
-        # Always the value in force, to everyone (checklist §7): GCSs read the outcome from it.
+        # Always the value in force, to everyone: GCSs read the outcome from it.
         self._broadcast(self._param_value(index))
         if error is not None:
             self._param_error(rx, name, index, error)

@@ -265,23 +265,122 @@ def test_signing_not_required_accepts_unsigned_even_with_a_key(make_link, client
     assert receive_until(link, of_type("COMMAND_LONG")).signed
 
 
-def test_setup_signing_from_loopback_sets_and_persists_the_key(make_link, clients, tmp_path: Path) -> None:
+NEW_KEY = bytes(range(100, 132))
+
+
+def _signed_client(port: int, key: bytes, sysid: int = 255) -> Any:
+    conn = connect_tcp(port, sysid, 190)
+    conn.setup_signing(key, sign_outgoing=True)
+    return conn
+
+
+def _udp_peer(link: MavlinkLink) -> tuple[socket.socket, tuple[str, int]]:
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    return sock, link._udp[0].sock.getsockname()
+
+
+def test_setup_signing_on_a_trusted_link_replaces_and_persists_the_key(make_link, clients, tmp_path: Path) -> None:
     key_file = tmp_path / "signing.key"
+    key_file.write_text(KEY.hex() + "\n")
     tlog = (tmp_path / "run.tlog").open("wb")
-    link = make_link(tlog=tlog, signing=SigningConfig(key_path=key_file, require=frozenset({"*"})))
-    conn = connect_tcp(link.tcp_address[1])
+    signing = SigningConfig(key_path=key_file, require=frozenset({"*"}), trust=frozenset({"tcp"}))
+    link = make_link(tlog=tlog, signing=signing)
+    conn = connect_tcp(link.tcp_address[1])  # unsigned: the trusted link needs no signature for it
     clients.append(conn)
-    conn.mav.setup_signing_send(1, 1, list(KEY), 1000)
-    wait_for(key_file.exists, what="key file written")
-    assert key_from_text(key_file.read_text()) == KEY
+    conn.mav.setup_signing_send(1, 1, list(NEW_KEY), 1000)
+    wait_for(lambda: key_from_text(key_file.read_text()) == NEW_KEY, what="new key written")
     assert key_file.stat().st_mode & 0o077 == 0  # the key is private
     conn.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
-    wait_for(lambda: link.stats.signing_refused >= 1, what="unsigned refused once a key is set")
+    wait_for(lambda: link.stats.signing_refused >= 1, what="unsigned refused: signatures are still required")
+    signed = _signed_client(link.tcp_address[1], NEW_KEY, 254)
+    clients.append(signed)
+    signed.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+    assert receive_until(link, of_type("COMMAND_LONG")).signed
     assert all(rx.msg.get_type() != "SETUP_SIGNING" for rx in link.receive())  # never passed on
     link.close()
     tlog.close()
     assert int(key_file.with_name("signing.key.timestamp").read_text()) > 1000
-    assert KEY not in (tmp_path / "run.tlog").read_bytes()  # the key is never logged
+    assert NEW_KEY not in (tmp_path / "run.tlog").read_bytes()  # the key is never logged
+
+
+@pytest.mark.parametrize("new_key", [bytes(32), NEW_KEY], ids=["zero key", "new key"])
+@pytest.mark.parametrize("transport", ["tcp", "udp"])
+def test_unsigned_setup_signing_on_an_untrusted_link_is_refused(
+    make_link, clients, tmp_path: Path, new_key: bytes, transport: str
+) -> None:
+    # The attack: signatures required on tcp, an unsigned SETUP_SIGNING from loopback on a link that
+    # does not require them (udp) or on one that does (tcp). Neither may replace nor switch off the key.
+    key_file = tmp_path / "signing.key"
+    key_file.write_text(KEY.hex() + "\n")
+    before = key_file.read_bytes()
+    link = make_link(
+        udp_targets=(UdpTarget("127.0.0.1", free_udp_port(), 0),),
+        signing=SigningConfig(key_path=key_file, require=frozenset({"tcp"})),
+    )
+    setup = packet(mavlink2.MAVLink_setup_signing_message(1, 1, list(new_key), 1000))
+    if transport == "udp":
+        sock, address = _udp_peer(link)
+        sock.sendto(setup, address)
+        sock.close()
+        wait_for(lambda: link.stats.setup_signing_refused == 1, what="SETUP_SIGNING refused")
+    else:
+        raw = raw_tcp(link.tcp_address[1])
+        raw.sendall(setup)  # refused by the required signature already
+        wait_for(lambda: link.stats.signing_refused == 1, what="SETUP_SIGNING refused")
+        raw.close()
+    assert key_file.read_bytes() == before
+    unsigned = connect_tcp(link.tcp_address[1])
+    clients.append(unsigned)
+    unsigned.mav.param_set_send(1, 1, b"NAV_V_MAX", 0.9, mavlink2.MAV_PARAM_TYPE_REAL32)
+    wait_for(lambda: link.stats.signing_refused >= 1 + (transport == "tcp"), what="unsigned PARAM_SET refused")
+    assert [rx for rx in link.receive() if rx.msg.get_type() == "PARAM_SET"] == []
+    assert "signing: on" in link.ports_text()
+
+
+def test_setup_signing_signed_with_the_key_in_force_replaces_it(make_link, clients, tmp_path: Path) -> None:
+    key_file = tmp_path / "signing.key"
+    key_file.write_text(KEY.hex() + "\n")
+    link = make_link(signing=SigningConfig(key_path=key_file, require=frozenset({"tcp"})))
+    wrong = _signed_client(link.tcp_address[1], NEW_KEY, 253)  # signed, but not with the key in force
+    clients.append(wrong)
+    wrong.mav.setup_signing_send(1, 1, list(NEW_KEY), 1000)
+    wait_for(lambda: link.stats.signing_refused == 1, what="badly signed SETUP_SIGNING refused")
+    assert key_from_text(key_file.read_text()) == KEY
+    owner = _signed_client(link.tcp_address[1], KEY)
+    clients.append(owner)
+    owner.mav.setup_signing_send(1, 1, list(NEW_KEY), 1000)
+    wait_for(lambda: key_from_text(key_file.read_text()) == NEW_KEY, what="new key written")
+    assert link.stats.setup_signing_refused == 0
+
+
+def test_a_zero_key_is_refused_even_signed_on_a_trusted_link(make_link, clients, tmp_path: Path) -> None:
+    key_file = tmp_path / "signing.key"
+    key_file.write_text(KEY.hex() + "\n")
+    link = make_link(signing=SigningConfig(key_path=key_file, trust=frozenset({"tcp"})))
+    owner = _signed_client(link.tcp_address[1], KEY)
+    clients.append(owner)
+    owner.mav.setup_signing_send(1, 1, [0] * 32, 1000)
+    wait_for(lambda: link.stats.setup_signing_refused == 1, what="zero key refused")
+    assert key_from_text(key_file.read_text()) == KEY and "signing: on" in link.ports_text()
+
+
+def test_without_a_key_only_a_trusted_link_may_set_one(make_link, clients) -> None:
+    link = make_link(
+        udp_targets=(UdpTarget("127.0.0.1", free_udp_port(), 0),), signing=SigningConfig(trust=frozenset({"udp0"}))
+    )
+    conn = connect_tcp(link.tcp_address[1])
+    clients.append(conn)
+    conn.mav.setup_signing_send(1, 1, list(NEW_KEY), 1000)  # tcp is not trusted
+    wait_for(lambda: link.stats.setup_signing_refused == 1, what="SETUP_SIGNING on tcp refused")
+    assert "signing: off" in link.ports_text()
+    sock, address = _udp_peer(link)
+    sock.sendto(packet(mavlink2.MAVLink_setup_signing_message(1, 1, list(NEW_KEY), 1000)), address)
+    wait_for(lambda: link.ports_text().count("signing: on") == 1, what="key set from the trusted udp0")
+    sock.close()
+    link.send(heartbeat(link))
+    hb = recv_type(conn, "HEARTBEAT")
+    assert hb.get_msgbuf()[2] & mavlink2.MAVLINK_IFLAG_SIGNED  # in force on every link, in memory only
 
 
 def test_tlog_holds_every_packet_in_and_out(make_link, clients, tmp_path: Path) -> None:

@@ -518,8 +518,9 @@ class RecordingLink(MavlinkLink):
         self.inbox: list = []
         self.sent: list = []
 
-    def receive(self) -> list:
-        out, self.inbox = self.inbox, []
+    def receive(self, limit: int | None = None) -> list:
+        limit = len(self.inbox) if limit is None else limit
+        out, self.inbox = self.inbox[:limit], self.inbox[limit:]
         return out
 
     def send(self, msg: Any, link: str | None = None) -> bool:

@@ -59,6 +59,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     args.vehicle, args.bus, args.waypoints, args.udp_out = "wmr", DEFAULT_BUS_SPEC, None, []
     args.no_mavlink, args.udp_any_local_port = False, True
     args.mavlink_host, args.sysid, args.signing_key, args.signing_require = "127.0.0.1", 1, None, ""
+    args.signing_trust = ""
     run_dir = new_run_dir(args.runs, "wmr", "demo", mission.stem)
     args.params = run_dir / "param_store.json"  # the demo runs on the defaults, whatever the user has tuned
     args.can_log_format = run_folder.DEFAULT_CAN_LOG_FORMAT

@@ -147,11 +147,40 @@ def add_mavlink_arguments(parser: argparse.ArgumentParser) -> None:
         "--params", type=Path, default=None, metavar="FILE",
         help="parameter file, kept across restarts (default vsbot-params-wmr-N.json here)",
     )  # fmt: skip
-    link.add_argument("--signing-key", type=Path, default=None, metavar="FILE", help="MAVLink 2 signing key file")
     link.add_argument(
-        "--signing-require", default="", metavar="LINKS",
-        help="links whose input must be signed: tcp, udp, udp0, udp1 or * (comma-separated; default none)",
+        "--signing-key", type=_signing_key_file, default=None, metavar="FILE",
+        help="MAVLink 2 signing key file: 64 hex digits or a passphrase (e.g. 'openssl rand -hex 32 > FILE')",
     )  # fmt: skip
+    link.add_argument(
+        "--signing-require", type=_link_names, default="", metavar="LINKS",
+        help="links whose input must be signed (needs --signing-key): tcp, udp, udp0, udp1 or * (comma-separated)",
+    )  # fmt: skip
+    link.add_argument(
+        "--signing-trust", type=_link_names, default="", metavar="LINKS",
+        help="links on which an unsigned SETUP_SIGNING from this machine may set the key (default none: only "
+        "one signed with the key in force); a zero key is always refused",
+    )  # fmt: skip
+
+
+def _signing_key_file(text: str) -> Path:
+    """argparse type: a key file that holds a usable key (checked again when the link starts)."""
+    from firmware.mavlink.signing import SigningKeyError, read_key_file
+
+    try:
+        read_key_file(Path(text))
+    except SigningKeyError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+    return Path(text)
+
+
+def _link_names(text: str) -> str:
+    """argparse type: comma-separated MAVLink link names, normalised (forwarded as text to the firmware)."""
+    from firmware.mavlink.signing import SigningKeyError, parse_link_names
+
+    try:
+        return ",".join(sorted(parse_link_names(text)))
+    except SigningKeyError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
 
 
 def _rate(text: str) -> float:
@@ -283,6 +312,8 @@ def cmd_firmware(args: argparse.Namespace) -> int:
             wmr_records.save(args.out / "telemetry.npz", node.telemetry, wmr_records.TELEMETRY_COLUMNS)  # streamed
             wmr_run.save_frames(args.out / "firmware_frames.npz", recording.spool)
             summary = {**stats.as_dict(), "events": node.events}
+            if mavlink is not None:  # what the link received, refused and dropped
+                summary["mavlink"] = dataclasses.asdict(mavlink.link.stats)
             if publisher is not None:
                 summary["telemetry"] = publisher.summary()
             wmr_run.write_summary(args.out / "firmware.json", summary)
@@ -329,7 +360,7 @@ def _start_telemetry(args: argparse.Namespace, node):
 def link_config(args: argparse.Namespace):
     """The MAVLink links the options ask for (UserError for a malformed one)."""
     from firmware.mavlink.link import LinkConfig, UdpTarget
-    from firmware.mavlink.signing import SigningConfig
+    from firmware.mavlink.signing import SigningConfig, parse_link_names
 
     targets = []
     for index, text in enumerate(args.udp_out):
@@ -340,10 +371,12 @@ def link_config(args: argparse.Namespace):
     default_targets = LinkConfig().udp_targets
     if args.udp_any_local_port:
         default_targets = tuple(dataclasses.replace(target, local_port=0) for target in default_targets)
-    signing = SigningConfig(
-        key_path=args.signing_key, require=frozenset(args.signing_require.split(",")) if args.signing_require else ()
-    )
     try:
+        signing = SigningConfig(
+            key_path=args.signing_key,
+            require=parse_link_names(args.signing_require),
+            trust=parse_link_names(args.signing_trust),
+        )
         return LinkConfig(
             host=args.mavlink_host,
             tcp_port=args.tcp_port,
@@ -410,7 +443,7 @@ def finish_run(run_dir: Path, started_monotonic: float, result: str, **fields) -
 MAVLINK_OPTIONS = (
     ("mavlink_host", "--mavlink-host"), ("tcp_port", "--tcp-port"), ("instance", "--instance"),
     ("sysid", "--sysid"), ("params", "--params"), ("signing_key", "--signing-key"),
-    ("signing_require", "--signing-require"),
+    ("signing_require", "--signing-require"), ("signing_trust", "--signing-trust"),
 )  # fmt: skip
 
 
