@@ -1,6 +1,9 @@
-"""The parameter micro-service from the ground station's side: list, get, set (checklist §7).
+"""The parameter micro-service from the ground station's side: list, get, set.
 
 Every vsbot parameter is REAL32 on the wire; values are returned as the float32 the vehicle holds.
+A list completes even when values are lost or the vehicle is busy with other readers: what is missing
+once the stream ends (its last index arrived) or pauses for ``LIST_GAP_S`` is asked for by index, a
+batch at a time, as QGroundControl does, until every index is in or the time is up.
 Failures are :class:`ParamTransferError` (a LinkError: exit code 1) with the vehicle's PARAM_ERROR code or
 STATUSTEXT reason.
 """
@@ -16,6 +19,7 @@ REQUEST_TIMEOUT_S = 1.0
 RETRIES = 3
 # PARAM_REQUEST_LIST streams are paced by the vehicle; a gap this long means the rest was lost.
 LIST_GAP_S = 1.0
+READ_BATCH = 10  # missing indices asked for at once
 
 
 class ParamTransferError(LinkError):
@@ -38,29 +42,43 @@ def list_params(link: VehicleLink, timeout_s: float = 20.0) -> dict[str, float]:
     by_index: dict[int, tuple[str, float]] = {}
     count: int | None = None
     deadline = time.monotonic() + timeout_s
-    link.send(link.mav.param_request_list_encode(link.target_system, link.vehicle_compid))
+    request_list = link.mav.param_request_list_encode(link.target_system, link.vehicle_compid)
+    link.send(request_list)
     list_tries = 1
+    streaming = True  # the vehicle's stream may still bring what is missing
+    asked: set[int] = set()  # the indices last asked for one by one
     while count is None or len(by_index) < count:
         if time.monotonic() >= deadline:
             got = f"{len(by_index)} of {count}" if count is not None else "none"
             raise ParamTransferError(f"parameter list incomplete after {timeout_s:g} s: got {got}")
-        msg = link.wait_for(["PARAM_VALUE"], min(LIST_GAP_S, deadline - time.monotonic()))
+        wait_s = LIST_GAP_S if streaming else REQUEST_TIMEOUT_S
+        msg = link.wait_for(["PARAM_VALUE"], min(wait_s, deadline - time.monotonic()))
         if msg is not None:
             count = msg.param_count
             if 0 <= msg.param_index < count:
                 by_index[msg.param_index] = (_name_of(msg), msg.param_value)
+                streaming = streaming and msg.param_index != count - 1  # the stream's last value: it is over
+                if not streaming and len(by_index) < count and asked <= by_index.keys():
+                    asked = _request_missing(link, by_index, count)  # the next batch, at once
             continue
         if count is None:
             if list_tries >= RETRIES:
                 raise ParamTransferError(f"no PARAM_VALUE from the vehicle after {RETRIES} PARAM_REQUEST_LISTs")
-            link.send(link.mav.param_request_list_encode(link.target_system, link.vehicle_compid))
+            link.send(request_list)
             list_tries += 1
             continue
-        # A gap: ask for the missing indices one by one (10 at a time, as QGroundControl does).
-        missing = [i for i in range(count) if i not in by_index][:10]
-        for index in missing:
-            link.send(link.mav.param_request_read_encode(link.target_system, link.vehicle_compid, b"", index))
+        # A gap: the stream is over (or lost), or requests went unanswered: ask again for what is missing.
+        streaming = False
+        asked = _request_missing(link, by_index, count)
     return {name: value for _, (name, value) in sorted(by_index.items())}
+
+
+def _request_missing(link: VehicleLink, by_index: dict[int, tuple[str, float]], count: int) -> set[int]:
+    """PARAM_REQUEST_READ by index for the first READ_BATCH missing indices; returns them."""
+    missing = [i for i in range(count) if i not in by_index][:READ_BATCH]
+    for index in missing:
+        link.send(link.mav.param_request_read_encode(link.target_system, link.vehicle_compid, b"", index))
+    return set(missing)
 
 
 def _check_name(name: str) -> None:
@@ -106,7 +124,7 @@ def set_param(link: VehicleLink, name: str, value: float) -> float:
                 break
             if msg.get_type() == "PARAM_ERROR":
                 error = short_enum_name("MAV_PARAM_ERROR", msg.error)
-                continue  # the vehicle also sends the value in force (checklist §7)
+                continue  # the vehicle also sends the value in force
             echo = msg
             break
         if echo is None:

@@ -1,8 +1,9 @@
 """What a MAVLink flood costs the firmware process: the link's I/O thread per datagram, and the control thread's
 wake-up delay (the GIL it waits for), with no flood and with one.
 
-Usage: ``.venv/bin/python tools/time_mavlink_intake.py [RATE] [SECONDS] [--tcp] [--switch=S]`` (default 10,000 packets/s for
-5 s over UDP). A :class:`~firmware.mavlink.link.MavlinkLink` runs in this process; the flood
+Usage: ``.venv/bin/python tools/time_mavlink_intake.py [RATE] [SECONDS] [--tcp] [--switch=S]`` (default
+10,000 packets/s for 5 s over UDP; ``--switch``: sys.setswitchinterval). A
+:class:`~firmware.mavlink.link.MavlinkLink` runs in this process; the flood
 (``tests/system/child_mavlink_flood.py``) comes from a child process. A stand-in control thread sleeps to
 each 1 ms tick, takes what ``receive`` hands out and records how late it woke. Prints one JSON object:
 datagrams or packets sent, what the link counted, the I/O thread's CPU time per packet sent [µs], and
@@ -58,10 +59,8 @@ def phase(rate: float, seconds: float, tcp: bool) -> dict:
     link = MavlinkLink(LinkConfig(tcp_port=0, udp_targets=(UdpTarget("127.0.0.1", target_port, 0),))).start()
     try:
         io_thread = next(t for t in threading.enumerate() if t.name == "mavlink-io")
-        if tcp:
-            address = f"127.0.0.1:{link.tcp_address[1]}"
-        else:
-            address = "127.0.0.1:{}".format(link._udp[0].sock.getsockname()[1])
+        port = link.tcp_address[1] if tcp else link.udp_address(0)[1]
+        address = f"127.0.0.1:{port}"
         flood = None
         if rate > 0:
             command = [sys.executable, "-m", "tests.system.child_mavlink_flood", "tcp" if tcp else "udp", address]

@@ -147,7 +147,7 @@ class LinkConfig:
         for name in sorted(self.signing.require | self.signing.trust):
             index = udp_index(name)
             if index is not None and index >= len(self.udp_targets):
-                outputs = f"udp0..udp{len(self.udp_targets) - 1}" if self.udp_targets else "none"
+                outputs = ", ".join(f"udp{i}" for i in range(len(self.udp_targets))) or "none"
                 raise ValueError(f"signing names link {name}, but there is no such UDP output (outputs: {outputs})")
 
     def port(self, base: int, step: int = INSTANCE_PORT_STEP) -> int:
@@ -445,6 +445,10 @@ class MavlinkLink:
         """Keys of the connections now open (TCP clients and UDP peers)."""
         with self._lock:
             return list(self._conns)
+
+    def udp_address(self, index: int) -> tuple[str, int]:
+        """The local address UDP output ``index`` sends from and is answered on (after start())."""
+        return self._udp[index].sock.getsockname()[:2]
 
     def is_secure(self, link: str) -> bool:
         conn = self._conns.get(link)

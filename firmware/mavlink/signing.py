@@ -68,8 +68,8 @@ def key_from_text(text: str) -> bytes:
     if _HEX.fullmatch(first):
         if len(first) != 2 * KEY_LEN:
             raise SigningKeyError(
-                f"its {len(first)} hex digits are no key: a key is {2 * KEY_LEN} hex digits "
-                "(a passphrase needs a character that is not a hex digit)"
+                f"it holds {len(first)} hex digits, not {2 * KEY_LEN} (a passphrase needs a character that is "
+                "not a hex digit)"
             )
         key = bytes.fromhex(first)
     else:
@@ -153,7 +153,7 @@ class SigningConfig:
         if self.require and self.key_path is None:
             raise SigningKeyError(
                 f"signatures are required on {', '.join(sorted(self.require))} but there is no key file: "
-                "give one, or require nothing"
+                "give one (--signing-key FILE) or require none"
             )
 
     def required_on(self, link_name: str) -> bool:

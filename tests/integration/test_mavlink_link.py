@@ -277,7 +277,7 @@ def _signed_client(port: int, key: bytes, sysid: int = 255) -> Any:
 def _udp_peer(link: MavlinkLink) -> tuple[socket.socket, tuple[str, int]]:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
-    return sock, link._udp[0].sock.getsockname()
+    return sock, link.udp_address(0)
 
 
 def test_setup_signing_on_a_trusted_link_replaces_and_persists_the_key(make_link, clients, tmp_path: Path) -> None:

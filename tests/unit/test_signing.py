@@ -26,9 +26,10 @@ KEY = bytes(range(32))
 def test_a_hex_key_and_a_passphrase_are_read() -> None:
     assert key_from_text(KEY.hex() + "\n") == KEY
     assert key_from_text(KEY.hex().upper()) == KEY
-    assert key_from_text("correct horse battery staple\nsecond line ignored") == hashlib.sha256(
-        b"correct horse battery staple"
-    ).digest()
+    assert (
+        key_from_text("correct horse battery staple\nsecond line ignored")
+        == hashlib.sha256(b"correct horse battery staple").digest()
+    )
 
 
 @pytest.mark.parametrize(
@@ -38,8 +39,8 @@ def test_a_hex_key_and_a_passphrase_are_read() -> None:
         (b"  \n\n", "empty"),
         (b"\x00\x01\x02" * 20, "binary"),
         (bytes(range(128, 256)), "binary"),
-        (b"ab" * 31, "62 hex digits"),
-        (b"ab" * 33, "66 hex digits"),
+        (b"ab" * 31, "62 hex digits, not 64"),
+        (b"ab" * 33, "66 hex digits, not 64"),
         (b"00" * 32, "all zeros"),
         (b"x" * 5000, "larger than"),
     ],

@@ -558,6 +558,8 @@ def _serve(args: argparse.Namespace, case: wmr_cases.WmrCase) -> int:
 
 
 def cmd_up(args: argparse.Namespace) -> int:
+    if not args.no_mavlink:
+        link_config(args)  # a bad link or signing option: refused here, before a run folder or a process
     if args.vehicle == "stepper":
         from vsbot.commands.stepper import cmd_stepper_up
 
