@@ -25,12 +25,12 @@ token buckets on messages and bytes, checked before its input is parsed, and a p
 read until they refill (``stats.throttled`` counts the pauses). A TCP client is then slowed by TCP's flow
 control and loses nothing. Each UDP peer gets a socket of its own, connected to it on the output's port,
 so the kernel queues its datagrams apart from everyone else's and, while it is not read, drops what
-overflows (``stats.rate_limited``, from the kernel's count): a flood costs the firmware no reading at all.
+overflows (``stats.rate_limited``, from the kernel's count, read every second): a flood costs the
+firmware no reading at all.
 Datagrams that reach the output's shared socket (a new peer's first, peers beyond the cap) are charged
-to that socket's own buckets. The I/O thread wakes at most every ``IO_ROUND_MIN_S`` while input keeps
-coming, and parses in pieces of at most ``PARSE_PIECE_BYTES``, so the firmware thread never waits long
-for the lock or the GIL. The inbox, the UDP peers and the TCP clients are capped; what is beyond is
-dropped or closed, and counted.
+to that socket's own buckets. Input is parsed in pieces of at most ``PARSE_PIECE_BYTES``, so the
+firmware thread never waits long for the lock. The inbox, the UDP peers and the TCP clients are capped;
+what is beyond is dropped or closed, and counted.
 
 **Robustness.** Framing is done here, not by pymavlink's stream parser: a frame that fails to decode (bad
 CRC, bad length, bad flags) is counted in ``stats.bad_packets`` and the search for the next start byte
@@ -86,15 +86,16 @@ TCP_READ_BYTES = 4096  # per read of a TCP client: its buckets are checked betwe
 # A TCP client's receive buffer: small and fixed, so that one we do not read (over its rate) soon finds
 # its window closed and stops sending, instead of the kernel taking megabytes of it on our behalf.
 TCP_RCVBUF_BYTES = 64 * 1024
+# A UDP socket (shared or a peer's) holds a ground station's burst (a thousand small datagrams) while the
+# I/O thread is busy; the kernel caps it at net.core.rmem_max.
+UDP_PEER_RCVBUF_BYTES = 1 << 20
 UDP_READS_PER_EVENT = 256  # datagrams read at once from one UDP port before the others get their turn
 PARSE_PIECE_BYTES = 512  # parsed under the lock at once (a few tens of messages)
-IO_ROUND_MIN_S = 0.001  # the I/O thread wakes at most this often while input keeps coming (module docstring)
 PAUSE_MIN_S = 0.02  # a peer over its rate is left unread at least this long: few wake-ups for a flood
 LOG_DROPS_PERIOD_S = 10.0
-# The kernel's count of datagrams a socket dropped, sent with each datagram (Linux's SO_RXQ_OVFL).
-SO_RXQ_OVFL = getattr(socket, "SO_RXQ_OVFL", 40 if sys.platform.startswith("linux") else None)
-_DROPS = struct.Struct("=I")
-_ANCILLARY_BYTES = socket.CMSG_SPACE(_DROPS.size)
+# Linux's SO_MEMINFO: a socket's memory counters, the last of them the datagrams the kernel dropped.
+SO_MEMINFO = getattr(socket, "SO_MEMINFO", 55 if sys.platform.startswith("linux") else None)
+_MEMINFO = struct.Struct("=9I")
 _HOUSEKEEPING_PERIOD_S = 1.0
 _SELECT_TIMEOUT_S = 0.2
 _TLOG_STAMP = struct.Struct(">Q")
@@ -270,26 +271,23 @@ def _bind_udp_output(local: tuple[str, int]) -> socket.socket:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_PEER_RCVBUF_BYTES)
         sock.bind(local)
         sock.setblocking(False)
-        _count_kernel_drops(sock)
     except OSError:
         sock.close()
         raise
     return sock
 
 
-def _count_kernel_drops(sock: socket.socket) -> None:
-    if SO_RXQ_OVFL is not None:
-        with contextlib.suppress(OSError):
-            sock.setsockopt(socket.SOL_SOCKET, SO_RXQ_OVFL, 1)
-
-
-def _kernel_drops(ancillary: list) -> int | None:
-    for level, kind, data in ancillary:
-        if level == socket.SOL_SOCKET and kind == SO_RXQ_OVFL and len(data) >= _DROPS.size:
-            return _DROPS.unpack_from(data)[0]
-    return None
+def _kernel_drops(sock: socket.socket) -> int:
+    """The datagrams the kernel dropped on ``sock`` so far (its receive buffer was full); 0 where unknown."""
+    if SO_MEMINFO is None:
+        return 0
+    try:
+        return _MEMINFO.unpack(sock.getsockopt(socket.SOL_SOCKET, SO_MEMINFO, _MEMINFO.size))[8]
+    except (OSError, struct.error):
+        return 0
 
 
 class MavlinkLink:
@@ -410,6 +408,7 @@ class MavlinkLink:
             self._thread = None
         with self._lock:
             self._keys.save_timestamp(self._max_signing_timestamp(), force=True)
+            self._count_kernel_drops()
             self._close_sockets()
 
     def _close_sockets(self) -> None:
@@ -543,7 +542,6 @@ class MavlinkLink:
                 if self._stop.is_set():
                     return
                 raise
-            round_s = time.monotonic()
             for key, mask in events:
                 kind, obj = key.data
                 if kind == "wake":
@@ -564,9 +562,6 @@ class MavlinkLink:
             if now_s >= next_housekeeping_s:
                 next_housekeeping_s = now_s + _HOUSEKEEPING_PERIOD_S
                 self._housekeeping(now_s)
-            if events and now_s - round_s < IO_ROUND_MIN_S:
-                # Let input gather in the kernel: a flood is then read in batches, not a wake-up a packet.
-                time.sleep(IO_ROUND_MIN_S - (now_s - round_s))
 
     def _drain_wake(self) -> None:
         assert self._wake_r is not None
@@ -663,12 +658,11 @@ class MavlinkLink:
                 self.stats.throttled += 1
                 return
             try:
-                data, ancillary, _flags, addr = endpoint.sock.recvmsg(65536, _ANCILLARY_BYTES)
+                data, addr = endpoint.sock.recvfrom(65536)
             except (BlockingIOError, InterruptedError):
                 return
             except OSError:  # ICMP errors from an earlier send (port unreachable): not ours to act on
                 continue
-            endpoint.kernel_drops = self._add_kernel_drops(endpoint.kernel_drops, ancillary)
             endpoint.bucket.spend(1)
             conn = endpoint.peers.get(addr)
             if conn is None:
@@ -690,21 +684,23 @@ class MavlinkLink:
             if self._pause_if_over_rate(conn, now_s):
                 return
             try:
-                data, ancillary, _flags, _addr = conn.rsock.recvmsg(65536, _ANCILLARY_BYTES)
+                data = conn.rsock.recv(65536)
             except (BlockingIOError, InterruptedError):
                 return
             except OSError:  # ICMP errors for what we sent it (nobody listens there): nothing to read
                 continue
-            conn.kernel_drops = self._add_kernel_drops(conn.kernel_drops, ancillary)
             conn.last_heard_s = now_s
             self._take_datagram(conn, data, now_s)
 
-    def _add_kernel_drops(self, before: int, ancillary: list) -> int:
-        drops = _kernel_drops(ancillary)
-        if drops is None or drops <= before:
-            return before
-        self.stats.rate_limited += drops - before
-        return drops
+    def _count_kernel_drops(self) -> None:
+        """Add what the kernel dropped on the UDP sockets since the last call to ``stats.rate_limited``."""
+        holders = [e for e in self._udp] + [c for c in self._conns.values() if not c.tcp and c.rsock is not None]
+        for holder in holders:
+            sock = holder.sock if isinstance(holder, _UdpEndpoint) else holder.rsock
+            drops = _kernel_drops(sock)
+            if drops > holder.kernel_drops:
+                self.stats.rate_limited += drops - holder.kernel_drops
+                holder.kernel_drops = drops
 
     def _take_datagram(self, conn: _Conn, data: bytes, now_s: float) -> None:
         if not self._parse(conn, data, now_s):
@@ -731,6 +727,7 @@ class MavlinkLink:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_PEER_RCVBUF_BYTES)
             sock.bind(endpoint.sock.getsockname())
             sock.connect(conn.addr)
             sock.setblocking(False)
@@ -738,7 +735,6 @@ class MavlinkLink:
             sock.close()
             log.info("udp peer %s read on the shared socket: %s", conn.key, exc)
             return
-        _count_kernel_drops(sock)
         conn.rsock = sock
         self._selector.register(sock, selectors.EVENT_READ, ("udp_peer", conn))
         conn.events = selectors.EVENT_READ
@@ -813,6 +809,7 @@ class MavlinkLink:
 
     def _housekeeping(self, now_s: float) -> None:
         with self._lock:
+            self._count_kernel_drops()
             for endpoint in self._udp:
                 for addr, conn in list(endpoint.peers.items()):
                     if not conn.configured and now_s - conn.last_heard_s > UDP_PEER_TIMEOUT_S:

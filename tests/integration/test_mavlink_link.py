@@ -14,6 +14,7 @@ import pytest
 from pymavlink.dialects.v10 import common as mavlink1
 from pymavlink.dialects.v20 import common as mavlink2
 
+from firmware.mavlink.intake_limits import IntakeLimits
 from firmware.mavlink.link import LinkConfig, LinkError, MavlinkLink, Received, UdpTarget
 from firmware.mavlink.signing import SigningConfig, key_from_text
 from tests.integration.mavlink_helpers import connect_tcp, free_udp_port, mavutil, recv_type, wait_for
@@ -263,6 +264,110 @@ def test_signing_not_required_accepts_unsigned_even_with_a_key(make_link, client
     conn.setup_signing(hashlib.sha256(b"correct horse battery staple").digest(), sign_outgoing=True)
     conn.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
     assert receive_until(link, of_type("COMMAND_LONG")).signed
+
+
+# --- intake limits: a flood is refused before parsing, a ground station's bursts never are -------------
+
+
+def _pings(count: int, sysid: int = 255) -> list[bytes]:
+    mav = mavlink2.MAVLink(None, sysid, 190)
+    out = []
+    for seq in range(count):
+        out.append(mavlink2.MAVLink_ping_message(seq, seq, 0, 0).pack(mav))
+        mav.seq = (mav.seq + 1) & 0xFF
+    return out
+
+
+def _drain(link: MavlinkLink, into: list[Received], settle_s: float = 0.5, timeout_s: float = 10.0) -> None:
+    """Take what the link hands out until nothing new came for ``settle_s``."""
+    deadline, quiet_since = time.monotonic() + timeout_s, time.monotonic()
+    while time.monotonic() < deadline and time.monotonic() - quiet_since < settle_s:
+        got = link.receive()
+        if got:
+            into += got
+            quiet_since = time.monotonic()
+        time.sleep(0.002)
+
+
+def test_a_flooding_udp_peer_is_cut_to_its_rate_and_another_peer_is_untouched(make_link) -> None:
+    limits = IntakeLimits(messages_per_s=100, message_burst=50)
+    link = make_link(udp_targets=(UdpTarget("127.0.0.1", free_udp_port(), 0),), limits=limits)
+    flooder, address = _udp_peer(link)
+    station, _ = _udp_peer(link)
+    received: list[Received] = []
+    start = time.monotonic()
+    for data in _pings(5000, sysid=201):  # as fast as Python sends: far above 100/s
+        flooder.sendto(data, address)
+    for data in _pings(20, sysid=255):  # a ground station beside it, within its own rate
+        station.sendto(data, address)
+    while time.monotonic() < start + 1.5:  # the kernel's drops are counted every second
+        received += link.receive()
+        time.sleep(0.002)
+    elapsed = time.monotonic() - start
+    flooder.close()
+    station.close()
+    assert sum(rx.msg.get_srcSystem() == 255 for rx in received) == 20  # every one of the station's
+    from_flooder = sum(rx.msg.get_srcSystem() == 201 for rx in received)
+    assert 0 < from_flooder <= limits.message_burst + limits.messages_per_s * elapsed + 1
+    assert link.stats.rate_limited > 0 and link.stats.throttled > 0  # counted
+    assert link.stats.packets_in <= len(received) + 2  # the rest was never parsed
+
+
+def test_a_flooding_tcp_client_is_slowed_not_dropped(make_link, clients) -> None:
+    limits = IntakeLimits(messages_per_s=2000, message_burst=200)
+    link = make_link(limits=limits)
+    received: list[Received] = []
+    with raw_tcp(link.tcp_address[1]) as sock:
+        start = time.monotonic()
+        sock.sendall(b"".join(_pings(3000)))  # TCP flow control holds what the link does not read yet
+        _drain(link, received)
+        elapsed = time.monotonic() - start
+    assert [rx.msg.seq for rx in received] == list(range(3000))  # all, in order
+    assert link.stats.throttled > 0 and link.stats.rate_limited == 0
+    assert elapsed >= (3000 - limits.message_burst - 4096 // 14) / limits.messages_per_s * 0.9  # at its rate
+
+
+def test_a_ground_stations_bursts_never_meet_the_limits(make_link, clients) -> None:
+    # A 500-item mission upload and a parameter file, back to back, over TCP and over UDP, default limits.
+    link = make_link(udp_targets=(UdpTarget("127.0.0.1", free_udp_port(), 0),))
+    mav = mavlink2.MAVLink(None, 255, 190)
+    items = [mavlink2.MAVLink_mission_item_int_message(1, 1, i, 6, 16, 0, 1, 0, 0, 0, 0, i, i, 1.0).pack(mav)
+             for i in range(500)]  # fmt: skip
+    sets = [mavlink2.MAVLink_param_set_message(1, 1, b"NAV_V_MAX", 0.5, 9).pack(mav) for _ in range(30)]
+    udp, address = _udp_peer(link)
+    received: list[Received] = []
+    with raw_tcp(link.tcp_address[1]) as sock:
+        sock.sendall(b"".join(items + sets))
+        _drain(link, received)
+    udp.sendto(sets[0], address)  # a new peer's first datagram makes it a socket of its own
+    peer = f"udp0:127.0.0.1:{udp.getsockname()[1]}"
+    wait_for(lambda: peer in link.links(), what="udp peer")
+    for data in items + sets:
+        udp.sendto(data, address)
+    _drain(link, received)
+    udp.close()
+    assert len(received) == 2 * (500 + 30) + 1, link.stats
+    assert link.stats.throttled == link.stats.rate_limited == link.stats.inbox_dropped == 0
+
+
+def test_the_inbox_and_the_peers_are_capped(make_link, clients) -> None:
+    limits = IntakeLimits(inbox_messages=100, udp_peers=2, tcp_clients=1)
+    link = make_link(udp_targets=(UdpTarget("127.0.0.1", free_udp_port(), 0),), limits=limits)
+    with raw_tcp(link.tcp_address[1]) as sock:  # nobody takes from the inbox
+        sock.sendall(b"".join(_pings(300)))
+        wait_for(lambda: link.stats.inbox_dropped == 200, what="the inbox's excess dropped")
+        assert len(link.receive()) == 100
+        second = raw_tcp(link.tcp_address[1])  # one TCP client is the cap: the next is closed at once
+        second.settimeout(2)
+        assert second.recv(10) == b""
+        second.close()
+    peers = [_udp_peer(link) for _ in range(3)]  # the configured target is one of the two peers
+    for sock, address in peers:
+        sock.sendto(_pings(1)[0], address)
+    wait_for(lambda: link.stats.peers_refused == 1 + 2, what="the TCP client and two UDP peers beyond the caps")
+    for sock, _ in peers:
+        sock.close()
+    assert len([key for key in link.links() if key.startswith("udp0:")]) == 2
 
 
 NEW_KEY = bytes(range(100, 132))

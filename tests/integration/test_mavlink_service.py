@@ -16,7 +16,13 @@ import pytest
 
 from firmware.mavlink.link import LinkConfig, MavlinkLink, UdpTarget
 from firmware.mavlink.param_store import ParamStore
-from firmware.mavlink.service import MavlinkService
+from firmware.mavlink.service import (
+    MAX_MESSAGES_PER_POLL,
+    PARAM_BURST,
+    PARAM_BURST_PERIOD_S,
+    PARAM_MAX_PER_POLL,
+    MavlinkService,
+)
 from firmware.mavlink.status_messages import CAPABILITIES
 from firmware.vehicle_api import VehicleEvent
 from protocol.geo import Origin
@@ -592,3 +598,43 @@ def test_param_list_is_paced() -> None:
     assert sum(m.get_type() == "PARAM_VALUE" for m, _ in link.sent) == 10
     service.poll(1.06)
     assert sum(m.get_type() == "PARAM_VALUE" for m, _ in link.sent) == 20
+
+
+def test_ten_concurrent_param_lists_each_complete_at_their_own_pace() -> None:
+    # Issue 17: with one shared budget, the lists of many readers were cut short. Each link streams its own.
+    link = RecordingLink()
+    service = MavlinkService(link, FakeVehicle(), ParamStore("wmr", None), FakeMissions())
+    service.poll(0.0)
+    count = len(params_for("wmr"))
+    links = [f"udp0:127.0.0.1:{4000 + i}" if i % 2 else f"tcp:127.0.0.1:{4000 + i}" for i in range(10)]
+    link.inbox = [_rx(M.MAVLink_param_request_list_message(1, 1), name) for name in links]
+    got: dict[str, list[tuple[float, int]]] = {name: [] for name in links}
+    for step in range(1, 400):  # 1 kHz polls for 0.4 s
+        now = 1.0 + step * 0.001
+        link.sent.clear()
+        service.poll(now)
+        values = [(m, to) for m, to in link.sent if m.get_type() == "PARAM_VALUE"]
+        assert len(values) <= PARAM_MAX_PER_POLL
+        for msg, to in values:
+            got[to].append((now, msg.param_index))
+    for name in links:
+        assert sorted(index for _, index in got[name]) == list(range(count)), name  # complete, each once
+        times = [t for t, _ in got[name]]
+        for i in range(len(times) - PARAM_BURST):  # paced per link: PARAM_BURST values per period
+            assert times[i + PARAM_BURST] - times[i] >= PARAM_BURST_PERIOD_S - 1e-9, name
+        assert times[-1] - 1.0 <= math.ceil(count / PARAM_BURST) * PARAM_BURST_PERIOD_S + 0.05, name
+
+
+def test_a_poll_handles_a_few_messages_and_the_rest_wait_their_turn_in_order() -> None:
+    link = RecordingLink()
+    service = MavlinkService(link, FakeVehicle(), ParamStore("wmr", None), FakeMissions())
+    service.poll(0.0)
+    link.inbox = [_rx(M.MAVLink_ping_message(i, i, 0, 0)) for i in range(50)]
+    answered: list[int] = []
+    for step in range(1, 20):
+        link.sent.clear()
+        service.poll(step * 0.001)
+        pings = [m.seq for m, _ in link.sent if m.get_type() == "PING"]
+        assert len(pings) <= MAX_MESSAGES_PER_POLL
+        answered += pings
+    assert answered == list(range(50))
