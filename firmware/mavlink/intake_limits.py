@@ -32,8 +32,8 @@ class IntakeLimits:
     bytes_per_s: float = 100_000.0
     byte_burst: float = 100_000.0
     inbox_messages: int = 2000
-    udp_peers: int = 16
-    tcp_clients: int = 16
+    udp_peers: int = 32
+    tcp_clients: int = 32
 
     def __post_init__(self) -> None:
         for name in ("messages_per_s", "message_burst", "bytes_per_s", "byte_burst"):

@@ -81,7 +81,7 @@ log = logging.getLogger(__name__)
 INSTANCE_PORT_STEP = 10
 MAX_INSTANCE = 9  # 14540 + 9 stays below 14550 (see the module docstring)
 UDP_PEER_TIMEOUT_S = 10.0
-TCP_TX_LIMIT_BYTES = 1 << 20  # a client that stops reading loses packets beyond this, the others do not
+TCP_TX_LIMIT_BYTES = 256 * 1024  # a client that stops reading loses packets beyond this, the others do not
 TCP_READ_BYTES = 4096  # per read of a TCP client: its buckets are checked between reads
 # A TCP client's receive buffer: small and fixed, so that one we do not read (over its rate) soon finds
 # its window closed and stops sending, instead of the kernel taking megabytes of it on our behalf.
@@ -617,6 +617,7 @@ class MavlinkLink:
                 if clients >= self._limits.tcp_clients:
                     self.stats.peers_refused += 1
                     sock.close()
+                    log.warning("tcp client %s:%s refused: %d clients is the limit", *addr[:2], clients)
                     continue
                 sock.setblocking(False)
                 sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # telemetry is many small packets
@@ -712,6 +713,8 @@ class MavlinkLink:
     def _new_udp_peer(self, endpoint: _UdpEndpoint, addr: tuple) -> _Conn | None:
         with self._lock:
             if len(endpoint.peers) >= self._limits.udp_peers:
+                if not self.stats.peers_refused % 1000:  # a flood from many ports: not a line per datagram
+                    log.warning("udp peer %s:%s ignored: %d peers is the limit", *addr[:2], len(endpoint.peers))
                 self.stats.peers_refused += 1
                 return None
             conn = self._new_conn(endpoint.name, endpoint.sock, addr, tcp=False)

@@ -8,6 +8,7 @@ tests never meet each other's robots or the user's files. ``gcs(...)`` runs ``vs
 from __future__ import annotations
 
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -95,6 +96,13 @@ class VehicleStack:
         finally:
             link.close()
         raise AssertionError(f"still calibrating after {timeout_s:g} s: {self.log('firmware')}")
+
+    def firmware_udp_port(self) -> int:
+        """The local port of the firmware's UDP output (``--udp-any-local-port``), from its start-up lines."""
+        found = re.search(r"udp0 127\.0\.0\.1:(\d+) ->", self.log("firmware"))
+        if found is None:
+            raise AssertionError(f"no udp0 line in the firmware's log: {self.log('firmware')}")
+        return int(found.group(1))
 
     def log(self, role: str) -> str:
         path = self.folder / f"{role}.log"

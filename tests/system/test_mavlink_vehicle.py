@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
+import sys
 import time
 
 import pytest
@@ -15,6 +17,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mav
 
 from protocol import modes
+from protocol.params import params_for
 from tests.conftest import REPO_ROOT
 from tests.system.stack import VehicleStack, command, recv
 
@@ -242,6 +245,27 @@ def test_two_ground_stations_at_once(stack):
     finally:
         first.close()
         second.close()
+
+
+def test_ten_concurrent_parameter_lists_all_complete(stack):
+    # Issue 17: with 45 readers, 46 % of the lists were cut short. Ten at once, half over TCP, half over UDP.
+    udp = f"udpout:127.0.0.1:{stack.firmware_udp_port()}"
+    command = [sys.executable, "-m", "vsbot", "gcs", "--quiet", "param", "list", "--json"]
+    readers = [
+        subprocess.Popen(
+            [*command[:4], "--connect", stack.connect if i % 2 else udp, *command[4:]],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            cwd=REPO_ROOT,
+        )
+        for i in range(10)
+    ]
+    outcomes = [reader.communicate(timeout=60) for reader in readers]
+    names = [spec.name for spec in params_for("wmr")]
+    for reader, (out, err) in zip(readers, outcomes, strict=True):
+        assert reader.returncode == 0, err
+        assert list(json.loads(out)) == names
 
 
 def test_wait_ready_holds_until_the_gyro_bias_is_learnt_then_arming_is_accepted_at_once(tmp_path):
