@@ -1,7 +1,10 @@
 """A vehicle's firmware with its MAVLink link: the CAN node, the vehicle, the services and the links, composed.
 
 The same for every vehicle: firmware.wmr_mavlink and firmware.stepper_mavlink build their node and vehicle
-and hand them to :func:`start`. The services run at tick boundaries (``run_firmware``'s ``between_ticks``).
+and hand them to :func:`start`. The services run at tick boundaries (``run_firmware``'s ``between_ticks``),
+after the tick's command went out, and each call handles a bounded share of what ground stations sent
+(``firmware.mavlink.service.MAX_MESSAGES_PER_POLL``; the link's I/O thread rate-limits every peer before
+that), so ground-station traffic, a flood included, never takes the control loop's ticks.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ class MavlinkFirmware:
     params: ParamStore
 
     def between_ticks(self, now_s: float) -> None:
+        """The MAVLink services' turn: a few received messages, what is due to send (bounded work)."""
         self.service.poll(now_s)
 
     def close(self) -> None:

@@ -20,17 +20,14 @@ messages go to a bounded inbox that the firmware loop drains a few at a time wit
 :meth:`MavlinkLink.receive`. :meth:`MavlinkLink.send` runs on the firmware thread: it packs and writes at
 once (non-blocking); only what a TCP socket cannot take right now is left to the I/O thread.
 
-**Floods** cost little and never reach the control loop (``firmware.mavlink.intake_limits``): each peer has
-token buckets on messages and bytes, checked before its input is parsed, and a peer beyond them is not
-read until they refill (``stats.throttled`` counts the pauses). A TCP client is then slowed by TCP's flow
-control and loses nothing. Each UDP peer gets a socket of its own, connected to it on the output's port,
-so the kernel queues its datagrams apart from everyone else's and, while it is not read, drops what
-overflows (``stats.rate_limited``, from the kernel's count, read every second): a flood costs the
-firmware no reading at all.
-Datagrams that reach the output's shared socket (a new peer's first, peers beyond the cap) are charged
-to that socket's own buckets. Input is parsed in pieces of at most ``PARSE_PIECE_BYTES``, so the
-firmware thread never waits long for the lock. The inbox, the UDP peers and the TCP clients are capped;
-what is beyond is dropped or closed, and counted.
+**Floods** cost little and never reach the control loop (``firmware.mavlink.intake_limits``): a peer over
+its token buckets (messages, bytes) is not read until they refill (``stats.throttled``). TCP's flow control
+then slows it, losing nothing; each UDP peer has a socket of its own, connected to it on the output's port,
+so the kernel queues its datagrams apart from the others' and drops its excess (``stats.rate_limited``, the
+kernel's count). The output's shared socket (a new peer's first datagram, peers beyond the cap) has buckets
+of its own. Input is parsed in pieces of ``PARSE_PIECE_BYTES``, so the firmware thread never waits long for
+the lock; the inbox, the UDP peers and the TCP clients are capped, and what is beyond is dropped or closed,
+and counted. SETUP_SIGNING is handled here, by ``firmware.mavlink.signing``'s rules.
 
 **Robustness.** Framing is done here, not by pymavlink's stream parser: a frame that fails to decode (bad
 CRC, bad length, bad flags) is counted in ``stats.bad_packets`` and the search for the next start byte
@@ -128,7 +125,7 @@ class LinkConfig:
 
     ``host``: the address the TCP server and the UDP outputs bind (loopback by default; ``0.0.0.0`` to be
     reachable from other machines). ``tcp_port``: None = no TCP server, 0 = any free port (tests).
-    ``sysid``/``compid``: the vehicle's ids, used to pack every packet (checklist §1: 1..254, compid 1).
+    ``sysid``/``compid``: the vehicle's ids, used to pack every packet (1..254, compid 1 the autopilot).
     """
 
     host: str = "127.0.0.1"
