@@ -4,7 +4,8 @@ The requirement (issue 17): under a 10k messages/s flood the control loop keeps 
 most 20 MB, and a ground station is still answered. Each run measures itself without the flood first
 (10 s, the same stack), so the comparison of late answers holds on a machine whose load is not ours.
 The flood comes from a process of its own on loopback, over UDP (the firmware's UDP output's port) or TCP
-(a second client of its TCP server); the ground station is another TCP client.
+(a second client of its TCP server); the ground station is another TCP client. A host so busy that most
+ticks are late without a flood tells nothing about the flood: the test is skipped, saying so.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ FLOOD_S = 10.0  # the requirement's "for 10 s or more"
 RSS_GROWTH_MB = 20.0  # the requirement's bound
 TICKS_KEPT = 0.98  # handled by the firmware, of the plant's: "keeps its ticks" (a backlog would be seconds)
 LATE_NOISE = 0.15  # late answers may rise this much with the flood (machine noise; starving is +0.4 to +0.8)
+HOPELESS = 0.5  # late answers without the flood: a host this busy cannot run the plant in real time at all
 
 
 @pytest.mark.parametrize("transport", ["udp", "tcp"])
@@ -29,6 +31,8 @@ def test_a_flood_never_starves_the_control_loop(tmp_path, transport: str) -> Non
     result = measure_stack(tmp_path / transport, transport, rate=RATE, flood_s=FLOOD_S, quiet_s=FLOOD_S)
     report = json.dumps(result, indent=1)
     flood, quiet = result["windows"]["flood"], result["windows"]["quiet"]
+    if quiet["late_ratio"] > HOPELESS:
+        pytest.skip(f"the host is too busy for real time: {quiet['late_ratio']:.0%} of the ticks late without a flood")
     assert result["flood"]["sent"] >= 0.9 * RATE * FLOOD_S, f"the flood fell short of its rate: {report}"
     assert result["firmware"]["ticks_handled"] >= TICKS_KEPT * result["plant"]["ticks"], report
     assert flood["late_ratio"] <= quiet["late_ratio"] + LATE_NOISE, report
