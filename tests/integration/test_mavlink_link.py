@@ -14,6 +14,7 @@ import pytest
 from pymavlink.dialects.v10 import common as mavlink1
 from pymavlink.dialects.v20 import common as mavlink2
 
+from firmware.mavlink.intake_limits import IntakeLimits
 from firmware.mavlink.link import LinkConfig, LinkError, MavlinkLink, Received, UdpTarget
 from firmware.mavlink.signing import SigningConfig, key_from_text
 from tests.integration.mavlink_helpers import connect_tcp, free_udp_port, mavutil, recv_type, wait_for
@@ -265,23 +266,226 @@ def test_signing_not_required_accepts_unsigned_even_with_a_key(make_link, client
     assert receive_until(link, of_type("COMMAND_LONG")).signed
 
 
-def test_setup_signing_from_loopback_sets_and_persists_the_key(make_link, clients, tmp_path: Path) -> None:
+# --- intake limits: a flood is refused before parsing, a ground station's bursts never are -------------
+
+
+def _pings(count: int, sysid: int = 255) -> list[bytes]:
+    mav = mavlink2.MAVLink(None, sysid, 190)
+    out = []
+    for seq in range(count):
+        out.append(mavlink2.MAVLink_ping_message(seq, seq, 0, 0).pack(mav))
+        mav.seq = (mav.seq + 1) & 0xFF
+    return out
+
+
+def _drain(link: MavlinkLink, into: list[Received], settle_s: float = 0.5, timeout_s: float = 10.0) -> None:
+    """Take what the link hands out until nothing new came for ``settle_s``."""
+    deadline, quiet_since = time.monotonic() + timeout_s, time.monotonic()
+    while time.monotonic() < deadline and time.monotonic() - quiet_since < settle_s:
+        got = link.receive()
+        if got:
+            into += got
+            quiet_since = time.monotonic()
+        time.sleep(0.002)
+
+
+def test_a_flooding_udp_peer_is_cut_to_its_rate_and_another_peer_is_untouched(make_link) -> None:
+    limits = IntakeLimits(messages_per_s=100, message_burst=50)
+    link = make_link(udp_targets=(UdpTarget("127.0.0.1", free_udp_port(), 0),), limits=limits)
+    flooder, address = _udp_peer(link)
+    station, _ = _udp_peer(link)
+    received: list[Received] = []
+    start = time.monotonic()
+    for data in _pings(5000, sysid=201):  # as fast as Python sends: far above 100/s
+        flooder.sendto(data, address)
+    for data in _pings(20, sysid=255):  # a ground station beside it, within its own rate
+        station.sendto(data, address)
+    while time.monotonic() < start + 1.5:  # the kernel's drops are counted every second
+        received += link.receive()
+        time.sleep(0.002)
+    elapsed = time.monotonic() - start
+    flooder.close()
+    station.close()
+    assert sum(rx.msg.get_srcSystem() == 255 for rx in received) == 20  # every one of the station's
+    from_flooder = sum(rx.msg.get_srcSystem() == 201 for rx in received)
+    assert 0 < from_flooder <= limits.message_burst + limits.messages_per_s * elapsed + 1
+    assert link.stats.rate_limited > 0 and link.stats.throttled > 0  # counted
+    assert link.stats.packets_in <= len(received) + 2  # the rest was never parsed
+
+
+def test_a_flooding_tcp_client_is_slowed_not_dropped(make_link, clients) -> None:
+    limits = IntakeLimits(messages_per_s=2000, message_burst=200)
+    link = make_link(limits=limits)
+    received: list[Received] = []
+    with raw_tcp(link.tcp_address[1]) as sock:
+        start = time.monotonic()
+        sock.sendall(b"".join(_pings(3000)))  # TCP flow control holds what the link does not read yet
+        _drain(link, received)
+        elapsed = time.monotonic() - start
+    assert [rx.msg.seq for rx in received] == list(range(3000))  # all, in order
+    assert link.stats.throttled > 0 and link.stats.rate_limited == 0
+    assert elapsed >= (3000 - limits.message_burst - 4096 // 14) / limits.messages_per_s * 0.9  # at its rate
+
+
+def test_a_ground_stations_bursts_never_meet_the_limits(make_link, clients) -> None:
+    # A 500-item mission upload and a parameter file, back to back, over TCP and over UDP, default limits.
+    link = make_link(udp_targets=(UdpTarget("127.0.0.1", free_udp_port(), 0),))
+    mav = mavlink2.MAVLink(None, 255, 190)
+    items = [mavlink2.MAVLink_mission_item_int_message(1, 1, i, 6, 16, 0, 1, 0, 0, 0, 0, i, i, 1.0).pack(mav)
+             for i in range(500)]  # fmt: skip
+    sets = [mavlink2.MAVLink_param_set_message(1, 1, b"NAV_V_MAX", 0.5, 9).pack(mav) for _ in range(30)]
+    udp, address = _udp_peer(link)
+    received: list[Received] = []
+    with raw_tcp(link.tcp_address[1]) as sock:
+        sock.sendall(b"".join(items + sets))
+        _drain(link, received)
+    udp.sendto(sets[0], address)  # a new peer's first datagram makes it a socket of its own
+    peer = f"udp0:127.0.0.1:{udp.getsockname()[1]}"
+    wait_for(lambda: peer in link.links(), what="udp peer")
+    for data in items + sets:
+        udp.sendto(data, address)
+    _drain(link, received)
+    udp.close()
+    assert len(received) == 2 * (500 + 30) + 1, link.stats
+    assert link.stats.throttled == link.stats.rate_limited == link.stats.inbox_dropped == 0
+
+
+def test_the_inbox_and_the_peers_are_capped(make_link, clients) -> None:
+    limits = IntakeLimits(inbox_messages=100, udp_peers=2, tcp_clients=1)
+    link = make_link(udp_targets=(UdpTarget("127.0.0.1", free_udp_port(), 0),), limits=limits)
+    with raw_tcp(link.tcp_address[1]) as sock:  # nobody takes from the inbox
+        sock.sendall(b"".join(_pings(300)))
+        wait_for(lambda: link.stats.inbox_dropped == 200, what="the inbox's excess dropped")
+        assert len(link.receive()) == 100
+        second = raw_tcp(link.tcp_address[1])  # one TCP client is the cap: the next is closed at once
+        second.settimeout(2)
+        assert second.recv(10) == b""
+        second.close()
+    peers = [_udp_peer(link) for _ in range(3)]  # the configured target is one of the two peers
+    for sock, address in peers:
+        sock.sendto(_pings(1)[0], address)
+    wait_for(lambda: link.stats.peers_refused == 1 + 2, what="the TCP client and two UDP peers beyond the caps")
+    for sock, _ in peers:
+        sock.close()
+    assert len([key for key in link.links() if key.startswith("udp0:")]) == 2
+
+
+NEW_KEY = bytes(range(100, 132))
+
+
+def _signed_client(port: int, key: bytes, sysid: int = 255) -> Any:
+    conn = connect_tcp(port, sysid, 190)
+    conn.setup_signing(key, sign_outgoing=True)
+    return conn
+
+
+def _udp_peer(link: MavlinkLink) -> tuple[socket.socket, tuple[str, int]]:
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    return sock, link.udp_address(0)
+
+
+def test_setup_signing_on_a_trusted_link_replaces_and_persists_the_key(make_link, clients, tmp_path: Path) -> None:
     key_file = tmp_path / "signing.key"
+    key_file.write_text(KEY.hex() + "\n")
     tlog = (tmp_path / "run.tlog").open("wb")
-    link = make_link(tlog=tlog, signing=SigningConfig(key_path=key_file, require=frozenset({"*"})))
-    conn = connect_tcp(link.tcp_address[1])
+    signing = SigningConfig(key_path=key_file, require=frozenset({"*"}), trust=frozenset({"tcp"}))
+    link = make_link(tlog=tlog, signing=signing)
+    conn = connect_tcp(link.tcp_address[1])  # unsigned: the trusted link needs no signature for it
     clients.append(conn)
-    conn.mav.setup_signing_send(1, 1, list(KEY), 1000)
-    wait_for(key_file.exists, what="key file written")
-    assert key_from_text(key_file.read_text()) == KEY
+    conn.mav.setup_signing_send(1, 1, list(NEW_KEY), 1000)
+    wait_for(lambda: key_from_text(key_file.read_text()) == NEW_KEY, what="new key written")
     assert key_file.stat().st_mode & 0o077 == 0  # the key is private
     conn.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
-    wait_for(lambda: link.stats.signing_refused >= 1, what="unsigned refused once a key is set")
+    wait_for(lambda: link.stats.signing_refused >= 1, what="unsigned refused: signatures are still required")
+    signed = _signed_client(link.tcp_address[1], NEW_KEY, 254)
+    clients.append(signed)
+    signed.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+    assert receive_until(link, of_type("COMMAND_LONG")).signed
     assert all(rx.msg.get_type() != "SETUP_SIGNING" for rx in link.receive())  # never passed on
     link.close()
     tlog.close()
     assert int(key_file.with_name("signing.key.timestamp").read_text()) > 1000
-    assert KEY not in (tmp_path / "run.tlog").read_bytes()  # the key is never logged
+    assert NEW_KEY not in (tmp_path / "run.tlog").read_bytes()  # the key is never logged
+
+
+@pytest.mark.parametrize("new_key", [bytes(32), NEW_KEY], ids=["zero key", "new key"])
+@pytest.mark.parametrize("transport", ["tcp", "udp"])
+def test_unsigned_setup_signing_on_an_untrusted_link_is_refused(
+    make_link, clients, tmp_path: Path, new_key: bytes, transport: str
+) -> None:
+    # The issue's attack: signatures required on tcp, an unsigned SETUP_SIGNING from loopback on a link that
+    # does not require them (udp) or on one that does (tcp). Neither may replace nor switch off the key.
+    key_file = tmp_path / "signing.key"
+    key_file.write_text(KEY.hex() + "\n")
+    before = key_file.read_bytes()
+    link = make_link(
+        udp_targets=(UdpTarget("127.0.0.1", free_udp_port(), 0),),
+        signing=SigningConfig(key_path=key_file, require=frozenset({"tcp"})),
+    )
+    setup = packet(mavlink2.MAVLink_setup_signing_message(1, 1, list(new_key), 1000))
+    if transport == "udp":
+        sock, address = _udp_peer(link)
+        sock.sendto(setup, address)
+        sock.close()
+        wait_for(lambda: link.stats.setup_signing_refused == 1, what="SETUP_SIGNING refused")
+    else:
+        raw = raw_tcp(link.tcp_address[1])
+        raw.sendall(setup)  # refused by the required signature already
+        wait_for(lambda: link.stats.signing_refused == 1, what="SETUP_SIGNING refused")
+        raw.close()
+    assert key_file.read_bytes() == before
+    unsigned = connect_tcp(link.tcp_address[1])
+    clients.append(unsigned)
+    unsigned.mav.param_set_send(1, 1, b"NAV_V_MAX", 0.9, mavlink2.MAV_PARAM_TYPE_REAL32)
+    wait_for(lambda: link.stats.signing_refused >= 1 + (transport == "tcp"), what="unsigned PARAM_SET refused")
+    assert [rx for rx in link.receive() if rx.msg.get_type() == "PARAM_SET"] == []
+    assert "signing: on" in link.ports_text()
+
+
+def test_setup_signing_signed_with_the_key_in_force_replaces_it(make_link, clients, tmp_path: Path) -> None:
+    key_file = tmp_path / "signing.key"
+    key_file.write_text(KEY.hex() + "\n")
+    link = make_link(signing=SigningConfig(key_path=key_file, require=frozenset({"tcp"})))
+    wrong = _signed_client(link.tcp_address[1], NEW_KEY, 253)  # signed, but not with the key in force
+    clients.append(wrong)
+    wrong.mav.setup_signing_send(1, 1, list(NEW_KEY), 1000)
+    wait_for(lambda: link.stats.signing_refused == 1, what="badly signed SETUP_SIGNING refused")
+    assert key_from_text(key_file.read_text()) == KEY
+    owner = _signed_client(link.tcp_address[1], KEY)
+    clients.append(owner)
+    owner.mav.setup_signing_send(1, 1, list(NEW_KEY), 1000)
+    wait_for(lambda: key_from_text(key_file.read_text()) == NEW_KEY, what="new key written")
+    assert link.stats.setup_signing_refused == 0
+
+
+def test_a_zero_key_is_refused_even_signed_on_a_trusted_link(make_link, clients, tmp_path: Path) -> None:
+    key_file = tmp_path / "signing.key"
+    key_file.write_text(KEY.hex() + "\n")
+    link = make_link(signing=SigningConfig(key_path=key_file, trust=frozenset({"tcp"})))
+    owner = _signed_client(link.tcp_address[1], KEY)
+    clients.append(owner)
+    owner.mav.setup_signing_send(1, 1, [0] * 32, 1000)
+    wait_for(lambda: link.stats.setup_signing_refused == 1, what="zero key refused")
+    assert key_from_text(key_file.read_text()) == KEY and "signing: on" in link.ports_text()
+
+
+def test_without_a_key_only_a_trusted_link_may_set_one(make_link, clients) -> None:
+    link = make_link(
+        udp_targets=(UdpTarget("127.0.0.1", free_udp_port(), 0),), signing=SigningConfig(trust=frozenset({"udp0"}))
+    )
+    conn = connect_tcp(link.tcp_address[1])
+    clients.append(conn)
+    conn.mav.setup_signing_send(1, 1, list(NEW_KEY), 1000)  # tcp is not trusted
+    wait_for(lambda: link.stats.setup_signing_refused == 1, what="SETUP_SIGNING on tcp refused")
+    assert "signing: off" in link.ports_text()
+    sock, address = _udp_peer(link)
+    sock.sendto(packet(mavlink2.MAVLink_setup_signing_message(1, 1, list(NEW_KEY), 1000)), address)
+    wait_for(lambda: link.ports_text().count("signing: on") == 1, what="key set from the trusted udp0")
+    sock.close()
+    link.send(heartbeat(link))
+    hb = recv_type(conn, "HEARTBEAT")
+    assert hb.get_msgbuf()[2] & mavlink2.MAVLINK_IFLAG_SIGNED  # in force on every link, in memory only
 
 
 def test_tlog_holds_every_packet_in_and_out(make_link, clients, tmp_path: Path) -> None:
