@@ -7,6 +7,8 @@ The file is JSON, one object ``{"NAME": value, ...}`` holding only the values th
 defaults (so a changed default reaches vehicles that never set that parameter). It is rewritten atomically
 on every successful :meth:`ParamStore.set`: a temporary file in the same directory, written, fsynced, then
 ``os.replace``d over the old one; a crash leaves either the old or the new file, never half of one.
+A process killed between the two leaves its temporary file behind: :func:`remove_stale_temps` (run when a
+store opens its file, and before a process's first write of any file) removes those of dead writers only.
 """
 
 from __future__ import annotations
@@ -16,13 +18,19 @@ import json
 import logging
 import math
 import os
+import re
+import socket
 import tempfile
+import time
+import zlib
 from pathlib import Path
 
 from protocol.params import ParamError, ParamSpec, check_value, float32, params_for
 from protocol.params import spec as spec_by_name
 
-__all__ = ["ParamError", "ParamFileError", "ParamSaveError", "ParamStore", "atomic_write_bytes"]
+__all__ = [
+    "ParamError", "ParamFileError", "ParamSaveError", "ParamStore", "atomic_write_bytes", "remove_stale_temps",
+]  # fmt: skip
 
 log = logging.getLogger(__name__)
 
@@ -35,13 +43,82 @@ class ParamSaveError(ParamError):
     """A valid value could not be written to the parameter file; the value in force is unchanged."""
 
 
+# A temporary file of atomic_write_bytes: ".NAME.HOST-PID-RANDOM.tmp" beside NAME. HOST is a hash of this
+# machine's name (several machines may share a folder), PID the writer's process id; RANDOM is mkstemp's.
+_HOST = f"{zlib.crc32(socket.gethostname().encode()):08x}"
+_TEMP = r"(?P<host>[0-9a-f]{8})-(?P<pid>[0-9]+)-[a-z0-9_]{8}\.tmp"
+_OLD_TEMP = r"[a-z0-9_]{8}\.tmp"  # what writers before the HOST-PID names left: mkstemp's name alone
+STALE_TEMP_AGE_S = 600.0  # a temp file no live writer here can own (other machine's, old name) after this
+_swept: set[Path] = set()  # targets this process has swept already
+
+
+def _temp_prefix(path: Path) -> str:
+    return f".{path.name}.{_HOST}-{os.getpid()}-"
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except PermissionError:  # another user's process
+        return True
+    except (ProcessLookupError, OverflowError):  # none, or a pid the kernel cannot have given
+        return False
+    return True
+
+
+def _stale(match: re.Match[str], temp: Path, now_s: float) -> bool:
+    """Whether no live writer can own ``temp``: this process's own (it is not writing it now), or a
+    dead process's on this machine; others' (other machines, the old names) once they are old."""
+    if match.group("pid") is not None:
+        pid = int(match.group("pid"))
+        if match.group("host") == _HOST and (pid == os.getpid() or not _pid_alive(pid)):
+            return True
+    try:
+        return now_s - temp.stat().st_mtime > STALE_TEMP_AGE_S
+    except OSError:
+        return False
+
+
+def remove_stale_temps(path: Path) -> list[Path]:
+    """Remove the temporary files that killed writers of ``path`` left beside it; returns those removed.
+
+    Only files named as :func:`atomic_write_bytes` names its temporaries for ``path`` are looked at, and
+    of those only the ones no live process can be writing (:func:`_stale`): another firmware saving the
+    same file at this moment keeps its temporary file. Errors (a folder that cannot be read) are ignored.
+    """
+    pattern = re.compile(re.escape(f".{path.name}.") + f"(?:{_TEMP}|{_OLD_TEMP})$")
+    removed = []
+    now_s = time.time()
+    try:
+        entries = list(os.scandir(path.parent))
+    except OSError:
+        return removed
+    for entry in entries:
+        match = pattern.match(entry.name)
+        temp = path.parent / entry.name
+        if match is None or not entry.is_file(follow_symlinks=False) or not _stale(match, temp, now_s):
+            continue
+        with contextlib.suppress(FileNotFoundError):  # another process removed it first
+            temp.unlink()
+            removed.append(temp)
+    if removed:
+        log.info("removed %d stale temporary file(s) of %s", len(removed), path)
+    return removed
+
+
 def atomic_write_bytes(path: Path, data: bytes, mode: int = 0o644) -> None:
     """Replace ``path`` by ``data`` atomically (temp file + fsync + os.replace + directory fsync).
 
     On any failure the old file is untouched and the temporary file is removed; the OSError propagates.
+    A process's first write of ``path`` first removes what killed writers left (:func:`remove_stale_temps`).
     """
     directory = path.parent
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+    if path not in _swept:
+        remove_stale_temps(path)
+        _swept.add(path)
+    fd, tmp_name = tempfile.mkstemp(prefix=_temp_prefix(path), suffix=".tmp", dir=directory)
     try:
         with os.fdopen(fd, "wb") as tmp:
             tmp.write(data)
@@ -79,6 +156,9 @@ class ParamStore:
         self._defaults = {s.name: float32(s.default) for s in self._specs}
         self._values = dict(self._defaults)
         self._foreign: dict[str, float] = {}  # entries of retired or other-vehicle parameters, kept on save
+        if path is not None:
+            remove_stale_temps(path)  # what a firmware killed while saving left (the file itself is whole)
+            _swept.add(path)
         if path is not None and path.exists():
             self._load(path)
 

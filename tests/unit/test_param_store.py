@@ -122,3 +122,55 @@ def test_a_store_without_a_file_keeps_values_in_memory() -> None:
     store = ParamStore("wmr", None)
     assert store.set("VSC_K1", 2.0) == 2.0
     assert store.get("VSC_K1") == 2.0
+
+
+# -- temporary files left by killed writers ----------------------------------------------------------------
+
+
+def _dead_pid() -> int:
+    import subprocess
+    import sys
+
+    child = subprocess.Popen([sys.executable, "-c", "pass"])
+    child.wait()
+    return child.pid  # reaped: no process has it (until the kernel reuses it, far later)
+
+
+def _temp(folder: Path, name: str, age_s: float = 0.0) -> Path:
+    path = folder / name
+    path.write_text("{}")
+    if age_s:
+        stamp = path.stat().st_mtime - age_s
+        os.utime(path, (stamp, stamp))
+    return path
+
+
+def test_opening_the_store_removes_only_the_temporary_files_no_live_writer_owns(tmp_path: Path) -> None:
+    from firmware.mavlink import param_store
+
+    host, me = param_store._HOST, os.getpid()
+    dead = _temp(tmp_path, f".params.json.{host}-{_dead_pid()}-abcd1234.tmp")
+    mine = _temp(tmp_path, f".params.json.{host}-{me}-abcd1234.tmp")  # a previous process that had this pid
+    old_name_old = _temp(tmp_path, ".params.json.k3j_x9qa.tmp", age_s=2 * param_store.STALE_TEMP_AGE_S)
+    kept = [
+        _temp(tmp_path, f".params.json.{host}-1-abcd1234.tmp"),  # pid 1 is alive: another writer, maybe
+        _temp(tmp_path, f".params.json.0badc0de-{_dead_pid()}-abcd1234.tmp"),  # another machine's, recent
+        _temp(tmp_path, ".params.json.k3j_x9qb.tmp"),  # the old naming, recent: a writer may be at it
+        _temp(tmp_path, f".other.json.{host}-{_dead_pid()}-abcd1234.tmp"),  # another file's
+        _temp(tmp_path, ".params.json.bak", age_s=2 * param_store.STALE_TEMP_AGE_S),  # not a temp file at all
+        _temp(tmp_path, "params.json.tmp", age_s=2 * param_store.STALE_TEMP_AGE_S),
+    ]
+    ParamStore("wmr", tmp_path / "params.json")
+    assert not dead.exists() and not mine.exists() and not old_name_old.exists()
+    assert all(path.exists() for path in kept)
+
+
+def test_a_save_names_its_temporary_file_after_its_writer(tmp_path: Path, monkeypatch) -> None:
+    from firmware.mavlink import param_store
+
+    seen = []
+    real_replace = os.replace
+    monkeypatch.setattr(os, "replace", lambda src, dst: (seen.append(Path(src).name), real_replace(src, dst)))
+    ParamStore("wmr", tmp_path / "params.json").set("NAV_V_MAX", 0.3)
+    assert len(seen) == 1 and seen[0].startswith(f".params.json.{param_store._HOST}-{os.getpid()}-")
+    assert [p.name for p in tmp_path.iterdir()] == ["params.json"]
