@@ -27,6 +27,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import stat
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -53,6 +55,13 @@ PLAN_FIRMWARE_TYPE = 0
 PLAN_VEHICLE_TYPE = 10
 
 WPL_HEADER = "QGC WPL 110"
+
+# Limits of what is read, so that no file makes the reader fail other than with one line: MISSION_COUNT is
+# a uint16; a QGroundControl .plan item is about 300 bytes (a .waypoints line 60), so 64 MiB holds the most
+# items a vehicle can be sent with room to spare; a .plan nests 5 levels deep (complex items a few more).
+MAX_ITEMS = 65535
+MAX_FILE_BYTES = 64 * 1024 * 1024
+MAX_JSON_DEPTH = 32
 
 
 class MissionFileError(ValueError):
@@ -286,15 +295,22 @@ def _xy_text(value: float, frame: int) -> str:
 
 
 def _read_text(path: Path) -> str:
-    """The file's text, or MissionFileError naming the file and why it cannot be read."""
+    """The file's text, or MissionFileError naming the file and why it cannot be read (not a regular file,
+    larger than MAX_FILE_BYTES, not UTF-8)."""
     name = str(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        with path.open("rb") as file:
+            if not stat.S_ISREG(os.fstat(file.fileno()).st_mode):
+                raise MissionFileError(f"{name}: not a regular file")
+            data = file.read(MAX_FILE_BYTES + 1)
     except OSError as error:
         raise MissionFileError(f"{name}: cannot read: {error.strerror or error}") from None
+    if len(data) > MAX_FILE_BYTES:
+        raise MissionFileError(f"{name}: larger than {MAX_FILE_BYTES >> 20} MiB: not a mission file")
+    try:
+        return data.decode("utf-8")
     except UnicodeDecodeError:
         raise MissionFileError(f"{name}: not a UTF-8 text file") from None
-    return text
 
 
 # ------------------------------------------------------------------------------------------ .plan
@@ -309,13 +325,28 @@ def _reject_constant(token: str) -> float:
     raise MissionFileError(f"{token} is not JSON; write null for an unset parameter")
 
 
+def _json_depth_exceeds(doc: object, limit: int) -> bool:
+    """Whether ``doc`` nests lists and objects more than ``limit`` levels deep (walked without recursion)."""
+    level = [doc]
+    for _ in range(limit):
+        level = [c for v in level if isinstance(v, list | dict) for c in (v.values() if isinstance(v, dict) else v)]
+        if not level:
+            return False
+    return any(isinstance(v, list | dict) for v in level)
+
+
 def parse_plan(text: str, name: str = "<plan>") -> Mission:
+    too_deep = MissionFileError(f"{name}: JSON nested more than {MAX_JSON_DEPTH} levels deep: not a .plan file")
     try:
         doc = json.loads(text, parse_constant=_reject_constant)
     except MissionFileError as error:
         raise MissionFileError(f"{name}: {error}") from None
     except json.JSONDecodeError as error:
         raise MissionFileError(f"{name}: line {error.lineno}: not valid JSON ({error.msg})") from None
+    except RecursionError:  # deeper than the interpreter's recursion limit, far beyond MAX_JSON_DEPTH
+        raise too_deep from None
+    if _json_depth_exceeds(doc, MAX_JSON_DEPTH):
+        raise too_deep
     if not isinstance(doc, dict) or doc.get("fileType") != "Plan":
         found = doc.get("fileType") if isinstance(doc, dict) else type(doc).__name__
         raise MissionFileError(f"{name}: fileType is {found!r}, not 'Plan': is this a QGroundControl .plan file?")
@@ -325,6 +356,8 @@ def parse_plan(text: str, name: str = "<plan>") -> Mission:
     raw_items = mission.get("items")
     if not isinstance(raw_items, list):
         raise MissionFileError(f"{name}: mission.items must be a list")
+    if len(raw_items) > MAX_ITEMS:
+        raise MissionFileError(f"{name}: {len(raw_items)} items, more than a mission can have ({MAX_ITEMS})")
     items = []
     for index, raw in enumerate(raw_items):
         where = f"{name}: item {index}"
@@ -419,6 +452,8 @@ def parse_waypoints(text: str, name: str = "<waypoints>") -> Mission:
     if not lines or lines[0].strip() != WPL_HEADER:
         first = lines[0].strip()[:40] if lines else ""
         raise MissionFileError(f"{name}: line 1: expected the header {WPL_HEADER!r}, found {first!r}")
+    if len(lines) > MAX_ITEMS + 2:  # the header and home
+        raise MissionFileError(f"{name}: {len(lines)} lines, more than a mission can have ({MAX_ITEMS} items)")
     home: Home | None = None
     items: list[MissionItem] = []
     expected_seq = 0

@@ -16,7 +16,8 @@ import time
 from collections.abc import Callable, Sequence
 
 from vsbot.child_process import end_with_parent, pin_from_parent
-from vsbot.commands.errors import UserError, positive_int
+from vsbot.commands.arguments import positive_float, positive_int
+from vsbot.commands.errors import UserError
 
 EXIT_USAGE = 2
 
@@ -36,16 +37,6 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str):  # type: ignore[override]
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not value > 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"{text!r} must be a positive finite number")
-    return value
 
 
 # -- vsbot can busload ------------------------------------------------------------------------------
@@ -228,7 +219,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     )
     busload.add_argument("--vehicle", required=True, choices=VEHICLES, help="which robot's frames")
     busload.add_argument(
-        "--rate", type=_positive_float, default=1000.0, metavar="HZ", help="control rate (default 1000)"
+        "--rate", type=positive_float, default=1000.0, metavar="HZ", help="control rate (default 1000)"
     )
     busload.add_argument(
         "--bitrate", type=positive_int, default=1_000_000, metavar="BPS", help="bus bitrate in bit/s (default 1000000)"

@@ -207,31 +207,60 @@ class RunInfo(NamedTuple):
     started_utc: str
     duration_s: float | None
     result: str
+    corrupt: str | None = None  # what is wrong with its run.json (None: it is readable)
 
 
 def list_runs(root: Path) -> list[RunInfo]:
-    """Run folders under ``root`` (with a readable run.json), newest first."""
-    runs = []
+    """Run folders under ``root`` (each with a run.json), newest first.
+
+    A run.json that cannot be read, is not JSON or holds no object gives a RunInfo whose ``corrupt`` says
+    what is wrong (placed by the folder's modification time)."""
+    runs: list[tuple[str, RunInfo]] = []
     if not root.is_dir():
-        return runs
+        return []
     for manifest_path in root.glob(f"*/{MANIFEST}"):
-        try:
-            m = json.loads(manifest_path.read_text())
-        except (OSError, ValueError):
+        m, problem = _read_manifest(manifest_path)
+        if problem is not None:
+            try:
+                when = datetime.fromtimestamp(manifest_path.parent.stat().st_mtime, UTC).isoformat()
+            except OSError:
+                when = ""
+            info = RunInfo(manifest_path.parent, "?", "?", "", "", None, "CORRUPT", problem)
+            runs.append((when, info))
             continue
-        runs.append(
-            RunInfo(
-                manifest_path.parent,
-                str(m.get("vehicle", "?")),
-                str(m.get("scenario", "?")),
-                str(m.get("case", "")),
-                str(m.get("started_utc", "")),
-                m.get("duration_s"),
-                str(m.get("result", "unknown")),
-            )
+        info = RunInfo(
+            manifest_path.parent,
+            str(m.get("vehicle", "?")),
+            str(m.get("scenario", "?")),
+            str(m.get("case", "")),
+            str(m.get("started_utc", "")),
+            m.get("duration_s"),
+            str(m.get("result", "unknown")),
         )
-    runs.sort(key=lambda r: (r.started_utc, r.path.name), reverse=True)
-    return runs
+        runs.append((info.started_utc, info))
+    runs.sort(key=lambda entry: (entry[0], entry[1].path.name), reverse=True)
+    return [info for _, info in runs]
+
+
+def _read_manifest(path: Path) -> tuple[dict, str | None]:
+    """A run.json's object, or what is wrong with the file (one line)."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        return {}, f"{MANIFEST} is not UTF-8 text"
+    except OSError as error:
+        return {}, f"{MANIFEST} cannot be read ({error.strerror or error})"
+    if not text.strip():
+        return {}, f"{MANIFEST} is empty"
+    try:
+        manifest = json.loads(text)
+    except json.JSONDecodeError as error:
+        return {}, f"{MANIFEST} is not valid JSON (line {error.lineno} column {error.colno}: {error.msg})"
+    except RecursionError:
+        return {}, f"{MANIFEST} is JSON nested too deep to read"
+    if not isinstance(manifest, dict):
+        return {}, f"{MANIFEST} holds a JSON {type(manifest).__name__}, not an object"
+    return manifest, None
 
 
 def write_firmware_records(

@@ -133,7 +133,7 @@ def _not_a_run_folder(tmp_path: Path) -> tuple[list[str], str]:
 
 
 def _nonexistent(tmp_path: Path) -> tuple[list[str], str]:
-    return [str(tmp_path / "nowhere")], "nowhere: no such run folder or CAN log"
+    return [str(tmp_path / "nowhere")], "nowhere' does not exist"
 
 
 def _set(*settings: str, expected: str) -> Callable[[Path], tuple[list[str], str]]:
@@ -251,10 +251,10 @@ BAD_INPUT = {
     "bad_inputs": _bad_inputs,
     "not_a_run_folder": _not_a_run_folder,
     "nonexistent_path": _nonexistent,
-    "set_unknown_name": _set("VSC_K9=1", expected="--set 'VSC_K9=1': no parameter 'VSC_K9'"),
-    "set_not_a_number": _set("VSC_K1=abc", expected="--set 'VSC_K1=abc': 'abc' is not a number"),
-    "set_out_of_range": _set("VSC_K1=1000", expected="--set 'VSC_K1=1000': VSC_K1=1000 is out of range"),
-    "set_without_value": _set("VSC_K1", expected="--set 'VSC_K1': write NAME=VALUE"),
+    "set_unknown_name": _set("VSC_K9=1", expected="--set: 'VSC_K9=1': no parameter 'VSC_K9'"),
+    "set_not_a_number": _set("VSC_K1=abc", expected="--set: 'VSC_K1=abc': 'abc' is not a number"),
+    "set_out_of_range": _set("VSC_K1=1000", expected="--set: 'VSC_K1=1000': VSC_K1=1000 is out of range"),
+    "set_without_value": _set("VSC_K1", expected="--set: 'VSC_K1': write NAME=VALUE"),
     "set_nan": _set("VSC_K1=nan", expected="VSC_K1 must be a finite number"),
     "case_for_a_run_folder": _case_for_run_folder,
     "unknown_case": _unknown_case,
@@ -270,7 +270,8 @@ def test_bad_input_is_one_line_with_exit_code_2(tmp_path, name):
     assert "Traceback" not in result.stderr and result.stdout == ""
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1, result.stderr
-    assert lines[0].startswith("vsbot: error: ") and expected in lines[0], lines[0]
+    # checked as the command line is parsed (argparse names the subcommand) or when the run is read
+    assert lines[0].startswith(("vsbot: error: ", "vsbot replay: error: ")) and expected in lines[0], lines[0]
 
 
 @pytest.mark.parametrize("name", list(STEPPER_BAD_INPUT))
@@ -285,7 +286,8 @@ def test_bad_stepper_input_is_one_line_with_exit_code_2(tmp_path, name, capsys):
     assert out == ""
     lines = err.strip().splitlines()
     assert len(lines) == 1, err
-    assert lines[0].startswith("vsbot: error: ") and expected in lines[0], lines[0]
+    # checked as the command line is parsed (argparse names the subcommand) or when the run is read
+    assert lines[0].startswith(("vsbot: error: ", "vsbot replay: error: ")) and expected in lines[0], lines[0]
 
 
 def test_ok_and_its_counts(tmp_path):

@@ -44,10 +44,16 @@ def test_two_trials_in_worker_processes_pass_the_step_and_report_every_figure(tm
     assert json.loads((out / "run.json").read_text())["vehicle"] == "stepper"
 
 
-@pytest.mark.parametrize("height", ["0", "nan", "-0.05", "0.3"])
-def test_a_step_the_robot_cannot_pass_is_refused_in_one_line(height: str, tmp_path) -> None:
+PASSABLE = "the traverse passes steps from 0.110 up to 0.120 m (height detected"
+
+
+@pytest.mark.parametrize(
+    ("height", "expected"),
+    [("0", PASSABLE), ("nan", "--height: 'nan' must be a finite number"), ("-0.05", PASSABLE), ("0.3", PASSABLE)],
+)
+def test_a_step_the_robot_cannot_pass_is_refused_in_one_line(height: str, expected: str, tmp_path) -> None:
     result = run_vsbot("stepper-trials", "--height", height, "--out", str(tmp_path))
     assert result.returncode == 2
-    assert "the traverse passes steps from 0.110 up to 0.120 m (height detected" in result.stderr
+    assert expected in result.stderr
     assert "Traceback" not in result.stderr and len(result.stderr.strip().splitlines()) == 1
     assert not any(tmp_path.iterdir())  # refused before anything ran

@@ -27,8 +27,8 @@ DECODER = FrameDecoder()
 @pytest.mark.parametrize(
     ("args", "expected"),
     [
-        (["--k1", "nan"], "k1 = nan is not a finite number"),
-        (["--k", "inf"], "k = inf is not a finite number"),
+        (["--k1", "nan"], "--k1: 'nan' must be a finite number"),
+        (["--k", "inf"], "--k: 'inf' must be a finite number"),
         (["--k", "-1"], "k = -1.0 must not be negative"),
         (["--k1", "-0.5"], "k1 = -0.5 must not be negative"),
         (["--waypoints", "0,0;1,0;1,0"], "coincide"),

@@ -18,12 +18,15 @@ from pathlib import Path
 
 from protocol.bus import DEFAULT_BUS_SPEC
 from vsbot import child_process, run_folder, wmr_cases
+from vsbot.commands import arguments as arg
 from vsbot.commands.errors import UserError
 from vsbot.commands.wmr import (
     RUNS_DIR,
     STOPPED_EXIT_CODES,
     RecordsError,
     finish_run,
+    instance,
+    link_config,
     new_run_dir,
     start_stack,
     stop_stack,
@@ -50,15 +53,30 @@ def _step(connect: str, what: str, *args: str, timeout_s: float = 30.0) -> None:
     print(f"vsbot demo: {what} ({time.monotonic() - started:.1f} s)", flush=True)
 
 
-def cmd_demo(args: argparse.Namespace) -> int:
-    mission = args.mission if args.mission.suffix else MISSIONS_DIR / f"{args.mission}.plan"
+def _mission(text: str) -> Path:
+    """``--mission``: an example's name or a mission file, read and checked here (before anything starts)."""
+    from groundstation.mission_files import MissionFileError, read_mission
+
+    mission = Path(text) if Path(text).suffix else MISSIONS_DIR / f"{text}.plan"
     if not mission.is_file():
         choices = ", ".join(sorted(p.stem for p in MISSIONS_DIR.glob("*.plan")))
-        raise UserError(f"no mission file {mission}: give a .plan/.waypoints file or one of: {choices}")
+        raise argparse.ArgumentTypeError(
+            f"no mission file {mission}: give a .plan/.waypoints file or one of: {choices}"
+        )
+    try:
+        read_mission(mission)
+    except MissionFileError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+    return mission
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    mission = args.mission
     case = wmr_cases.case("no_disturbance")
     args.vehicle, args.bus, args.waypoints, args.udp_out = "wmr", DEFAULT_BUS_SPEC, None, []
     args.no_mavlink, args.udp_any_local_port = False, True
     args.mavlink_host, args.sysid, args.signing_key, args.signing_require = "127.0.0.1", 1, None, ""
+    link_config(args)  # the ports with --instance: refused before anything starts
     run_dir = new_run_dir(args.runs, "wmr", "demo", mission.stem)
     args.params = run_dir / "param_store.json"  # the demo runs on the defaults, whatever the user has tuned
     args.can_log_format = run_folder.DEFAULT_CAN_LOG_FORMAT
@@ -112,13 +130,15 @@ def register(commands) -> None:
         ),
     )
     demo.add_argument(
-        "--mission", type=Path, default=Path("square"), metavar="NAME|FILE",
+        "--mission", type=_mission, default=MISSIONS_DIR / "square.plan", metavar="NAME|FILE",
         help="an example (square, paper, figure_eight) or a .plan/.waypoints file (default square)",
     )  # fmt: skip
-    demo.add_argument("--timeout", type=float, default=90.0, metavar="S", help="time the mission may take (90)")
-    demo.add_argument("--runs", type=Path, default=RUNS_DIR, metavar="DIR", help="where run folders go (default runs/)")
-    demo.add_argument("--tcp-port", type=int, default=5760, metavar="PORT", help="the firmware's TCP port (5760)")
-    demo.add_argument("--instance", type=int, default=0, metavar="N", help="port offset +10 N, for parallel demos")
+    demo.add_argument("--timeout", type=arg.seconds, default=90.0, metavar="S", help="time the mission may take (90)")
+    demo.add_argument(
+        "--runs", type=arg.output_dir, default=str(RUNS_DIR), metavar="DIR", help="where run folders go (default runs/)"
+    )
+    demo.add_argument("--tcp-port", type=arg.port, default=5760, metavar="PORT", help="the firmware's TCP port (5760)")
+    demo.add_argument("--instance", type=instance, default=0, metavar="N", help="port offset +10 N, for parallel demos")
     demo.add_argument(
         "--lockstep", action="store_true",
         help="plant in lockstep instead of real time: no deadline misses, the tracker's own accuracy",

@@ -34,6 +34,7 @@ from groundstation.connection import (
 from groundstation.mission_files import Mission, MissionFileError, float32, mission_text, read_mission, write_mission
 from protocol import params as param_table
 from protocol.modes import ModeError, mode_by_name, pymavlink_mode_map, selectable_names
+from vsbot.commands import arguments as arg
 from vsbot.commands.errors import UserError
 
 EXIT_FAILED = 1
@@ -49,33 +50,6 @@ class ConditionFailed(LinkError):
 
 
 # -- helpers -------------------------------------------------------------------------------------------
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not value > 0 or math.isinf(value):
-        raise argparse.ArgumentTypeError(f"{text!r} must be a positive finite number")
-    return value
-
-
-def _seq(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if not 0 <= value < 65536:
-        raise argparse.ArgumentTypeError(f"{text!r} must be in 0..65535")
-    return value
-
-
-def _id(text: str) -> int:
-    value = _seq(text)
-    if not 1 <= value <= 255:
-        raise argparse.ArgumentTypeError(f"{text!r} must be in 1..255")
-    return value
 
 
 def _guarded(function: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
@@ -305,6 +279,25 @@ def cmd_watch(args: argparse.Namespace) -> int:
 RERUN_MODES = {"spawn": 0, "save": 1, "serve": 0}  # mode -> number of arguments
 
 
+class _RerunTarget(argparse.Action):
+    """``--rerun spawn | save FILE.rrd | serve``, checked as it is parsed (save: a file that can be written)."""
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        mode, rest = values[0], values[1:]
+        if mode not in RERUN_MODES:
+            raise argparse.ArgumentError(self, f"{mode!r}: use spawn, save FILE.rrd or serve")
+        if len(rest) != RERUN_MODES[mode]:
+            raise argparse.ArgumentError(
+                self, "save takes one FILE.rrd" if mode == "save" else f"{mode} takes no argument"
+            )
+        if mode == "save":
+            try:
+                values = [mode, str(arg.output_file(rest[0]))]
+            except argparse.ArgumentTypeError as error:
+                raise argparse.ArgumentError(self, f"save {error}") from None
+        setattr(namespace, self.dest, values)
+
+
 def _watch_rerun(args: argparse.Namespace) -> int:
     """``watch --rerun``: the firmware's zenoh telemetry into Rerun (spawned viewer, .rrd file, or served)."""
     import signal
@@ -316,11 +309,7 @@ def _watch_rerun(args: argparse.Namespace) -> int:
     from protocol.telemetry import robot_key
     from protocol.zenoh_session import ZenohEndpointError, check_endpoint, default_endpoint, open_session
 
-    mode, rest = args.rerun[0], args.rerun[1:]
-    if mode not in RERUN_MODES:
-        raise UserError(f"--rerun {mode!r}: use spawn, save FILE.rrd or serve")
-    if len(rest) != RERUN_MODES[mode]:
-        raise UserError("--rerun save takes one FILE.rrd" if mode == "save" else f"--rerun {mode} takes no argument")
+    mode, rest = args.rerun[0], args.rerun[1:]  # checked by _RerunTarget
     try:
         robot_key(args.robot)
         endpoint = check_endpoint(args.zenoh or default_endpoint())
@@ -540,18 +529,13 @@ def cmd_param_get(args: argparse.Namespace) -> int:
 
 
 def cmd_param_set(args: argparse.Namespace) -> int:
-    try:
-        value = float(args.value)
-    except ValueError:
-        raise UserError(f"parameter value {args.value!r} is not a number") from None
+    value = args.value  # a finite float (arguments.finite_float)
     try:
         spec = param_table.spec(args.name)
     except param_table.ParamError:
         spec = None  # a name outside protocol/params.py: the vehicle decides
     if spec is not None:
         param_table.check_value(spec, value)  # out of range: exit 2 before anything is sent
-    if not math.isfinite(value):
-        raise UserError(f"parameter value {args.value!r} must be finite")
     with _open(args) as link:
         in_force = params_client.set_param(link, args.name, value)
     print(f"{args.name} = {_number(in_force)}")
@@ -690,6 +674,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     )
     gcs.add_argument(
         "--connect",
+        type=arg.mavlink_connection,
         default=DEFAULT_CONNECT,
         metavar="URL",
         help=f"pymavlink connection string: tcp:HOST:PORT, udpin:HOST:PORT, udp:..., udpout:... "
@@ -698,13 +683,17 @@ def register(commands: argparse._SubParsersAction) -> None:
     gcs.add_argument(
         "--timeout",
         dest="timeout_s",
-        type=_positive_float,
+        type=arg.seconds,
         default=DEFAULT_HEARTBEAT_TIMEOUT_S,
         metavar="S",
         help=f"seconds to wait for the vehicle's heartbeat (default {DEFAULT_HEARTBEAT_TIMEOUT_S:g})",
     )
-    gcs.add_argument("--sysid", type=_id, default=GCS_SYSID, help=f"our MAVLink system id (default {GCS_SYSID})")
-    gcs.add_argument("--compid", type=_id, default=GCS_COMPID, help=f"our MAVLink component id (default {GCS_COMPID})")
+    gcs.add_argument(
+        "--sysid", type=arg.mavlink_id, default=GCS_SYSID, help=f"our MAVLink system id (default {GCS_SYSID})"
+    )
+    gcs.add_argument(
+        "--compid", type=arg.mavlink_id, default=GCS_COMPID, help=f"our MAVLink component id (default {GCS_COMPID})"
+    )
     gcs.add_argument("--quiet", action="store_true", help="no progress bars and no confirmation lines")
     gcs.set_defaults(vehicle_compid=AUTOPILOT_COMPID)
     sub = gcs.add_subparsers(dest="gcs_command", metavar="GCS_COMMAND", required=True, parser_class=type(gcs))
@@ -734,7 +723,7 @@ def register(commands: argparse._SubParsersAction) -> None:
         description="Check FILE, then upload its items (MISSION_COUNT, MISSION_ITEM_INT for each request, "
         "the vehicle's MISSION_ACK). A bad file is reported with its line or item before connecting.",
     )
-    upload.add_argument("file", metavar="FILE", help="a .plan or .waypoints file")
+    upload.add_argument("file", type=arg.input_file, metavar="FILE", help="a .plan or .waypoints file")
     upload.set_defaults(handler=_guarded(cmd_mission_upload))
     download = mission_sub.add_parser(
         "download",
@@ -742,7 +731,9 @@ def register(commands: argparse._SubParsersAction) -> None:
         description="Download the vehicle's mission. With FILE (.plan or .waypoints) write it there, with "
         "the vehicle's HOME_POSITION as home; without FILE print the items.",
     )
-    download.add_argument("file", metavar="FILE", nargs="?", default=None, help="where to write it")
+    download.add_argument(
+        "file", type=arg.output_file, metavar="FILE", nargs="?", default=None, help="where to write it"
+    )
     download.set_defaults(handler=_guarded(cmd_mission_download))
     clear = mission_sub.add_parser("clear", help="delete the vehicle's mission", description="MISSION_CLEAR_ALL.")
     clear.set_defaults(handler=_guarded(cmd_mission_clear))
@@ -751,7 +742,7 @@ def register(commands: argparse._SubParsersAction) -> None:
         help="make item SEQ the current one",
         description="MAV_CMD_DO_SET_MISSION_CURRENT (or the MISSION_SET_CURRENT message if unsupported).",
     )
-    current.add_argument("seq", type=_seq, metavar="SEQ", help="item number, 0 = first")
+    current.add_argument("seq", type=arg.mission_seq, metavar="SEQ", help="item number, 0 = first")
     current.set_defaults(handler=_guarded(cmd_mission_current))
 
     arm = sub.add_parser(
@@ -772,7 +763,9 @@ def register(commands: argparse._SubParsersAction) -> None:
         description="MAV_CMD_DO_SET_MODE param1=1 (custom mode), param2=the mode's custom_mode from "
         "protocol/modes.py; succeeds when the vehicle's heartbeat shows the mode.",
     )
-    mode.add_argument("name", metavar="NAME", help=f"one of {', '.join(selectable_names())} (any case)")
+    mode.add_argument(
+        "name", type=arg.selectable_mode, metavar="NAME", help=f"one of {', '.join(selectable_names())} (any case)"
+    )
     mode.set_defaults(handler=_guarded(cmd_mode))
 
     start = sub.add_parser(
@@ -781,8 +774,8 @@ def register(commands: argparse._SubParsersAction) -> None:
         description="MAV_CMD_MISSION_START (300): param1 the first item, param2 the last (NaN = to the end). "
         "The vehicle must be armed and have a mission.",
     )
-    start.add_argument("--first", type=_seq, default=0, metavar="SEQ", help="first item (default 0)")
-    start.add_argument("--last", type=_seq, default=None, metavar="SEQ", help="last item (default: the end)")
+    start.add_argument("--first", type=arg.mission_seq, default=0, metavar="SEQ", help="first item (default 0)")
+    start.add_argument("--last", type=arg.mission_seq, default=None, metavar="SEQ", help="last item (default: the end)")
     start.set_defaults(handler=_guarded(cmd_start))
 
     traverse = sub.add_parser(
@@ -792,10 +785,16 @@ def register(commands: argparse._SubParsersAction) -> None:
         "to the step's face, param2 its height (-1: the robot detects it). The robot must be armed, at rest on "
         "four wheels, its gyro bias learnt; a refusal prints the robot's reason (exit 1).",
     )
-    traverse.add_argument("distance", type=float, metavar="DISTANCE_M", help="front tyre to the step's face [m]")
-    traverse.add_argument("--height", type=float, default=None, metavar="H_M", help="step height (default: detect)")
+    traverse.add_argument(
+        "distance", type=arg.finite_float, metavar="DISTANCE_M", help="front tyre to the step's face [m]"
+    )
+    traverse.add_argument(
+        "--height", type=arg.finite_float, default=None, metavar="H_M", help="step height (default: detect)"
+    )
     traverse.add_argument("--wait", action="store_true", help="wait until the robot is back in Hold on top")
-    traverse.add_argument("--wait-timeout", dest="wait_s", type=float, default=120.0, metavar="S", help="for --wait")
+    traverse.add_argument(
+        "--wait-timeout", dest="wait_s", type=arg.seconds, default=120.0, metavar="S", help="for --wait"
+    )
     traverse.set_defaults(handler=_guarded(cmd_traverse))
 
     param = sub.add_parser(
@@ -810,7 +809,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     plist.add_argument("--json", action="store_true", help="print one JSON object name -> value")
     plist.set_defaults(handler=_guarded(cmd_param_list))
     pget = param_sub.add_parser("get", help="one parameter's value", description="PARAM_REQUEST_READ by name.")
-    pget.add_argument("name", metavar="NAME")
+    pget.add_argument("name", type=arg.param_name, metavar="NAME")
     pget.set_defaults(handler=_guarded(cmd_param_get))
     pset = param_sub.add_parser(
         "set",
@@ -818,8 +817,8 @@ def register(commands: argparse._SubParsersAction) -> None:
         description="PARAM_SET (REAL32); values of parameters in protocol/params.py are range-checked first "
         "(exit 2). Succeeds when the vehicle echoes the new value; exits 1 if it keeps another.",
     )
-    pset.add_argument("name", metavar="NAME")
-    pset.add_argument("value", metavar="VALUE")
+    pset.add_argument("name", type=arg.param_name, metavar="NAME")
+    pset.add_argument("value", type=arg.finite_float, metavar="VALUE")
     pset.set_defaults(handler=_guarded(cmd_param_set))
 
     wait = sub.add_parser(
@@ -831,7 +830,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     )
     what = wait.add_mutually_exclusive_group(required=True)
     what.add_argument("--mission-complete", action="store_true", help="MISSION_CURRENT.mission_state COMPLETE")
-    what.add_argument("--mode", metavar="NAME", default=None, help="the heartbeat shows mode NAME")
+    what.add_argument("--mode", type=arg.mode_name, metavar="NAME", default=None, help="the heartbeat shows mode NAME")
     what.add_argument("--armed", action="store_true", help="the heartbeat shows armed")
     what.add_argument("--disarmed", action="store_true", help="the heartbeat shows disarmed")
     what.add_argument(
@@ -842,7 +841,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     wait.add_argument(
         "--timeout",
         dest="wait_timeout_s",
-        type=_positive_float,
+        type=arg.seconds,
         default=300.0,
         metavar="S",
         help="give up after S seconds (default 300)",
@@ -859,23 +858,31 @@ def register(commands: argparse._SubParsersAction) -> None:
     watch.add_argument("--once", action="store_true", help="print one snapshot (after at most 1.5 s) and exit")
     live = watch.add_argument_group("Rerun (the firmware's zenoh telemetry instead of MAVLink; protocol/telemetry.py)")
     live.add_argument(
-        "--rerun", nargs="+", default=None, metavar="MODE",
+        "--rerun", nargs="+", action=_RerunTarget, default=None, metavar="MODE",
         help="spawn (a viewer), save FILE.rrd, or serve (gRPC and web viewer): map, paper 1's error plots, state",
     )  # fmt: skip
     live.add_argument(
-        "--zenoh", default=None, metavar="ENDPOINT", help="zenoh meeting point (default $VSBOT_ZENOH_ENDPOINT or "
-        "tcp/127.0.0.1:7447, the CAN bus's)",
+        "--zenoh", type=arg.zenoh_endpoint, default=None, metavar="ENDPOINT",
+        help="zenoh meeting point (default $VSBOT_ZENOH_ENDPOINT or tcp/127.0.0.1:7447, the CAN bus's)",
     )  # fmt: skip
-    live.add_argument("--robot", default="wmr-1", metavar="ID", help="robot id of the keys (default wmr-1)")
     live.add_argument(
-        "--timeout", dest="watch_timeout_s", type=_positive_float, default=None, metavar="S",
+        "--robot",
+        type=arg.zenoh_chunk("robot id"),
+        default="wmr-1",
+        metavar="ID",
+        help="robot id of the keys (default wmr-1)",
+    )
+    live.add_argument(
+        "--timeout", dest="watch_timeout_s", type=arg.seconds, default=None, metavar="S",
         help="exit 1 if no telemetry arrived within S seconds (default: keep waiting, saying for what)",
     )  # fmt: skip
     live.add_argument(
-        "--until-idle", dest="until_idle_s", type=_positive_float, default=None, metavar="S",
+        "--until-idle", dest="until_idle_s", type=arg.seconds, default=None, metavar="S",
         help="end when telemetry stopped for S seconds (e.g. the firmware ended; default: until Ctrl-C)",
     )  # fmt: skip
-    live.add_argument("--web-port", type=int, default=9090, metavar="PORT", help="web viewer port for serve (9090)")
+    live.add_argument(
+        "--web-port", type=arg.port, default=9090, metavar="PORT", help="web viewer port for serve (9090)"
+    )
     watch.set_defaults(handler=_guarded(cmd_watch))
 
     mode_map = sub.add_parser(
@@ -888,6 +895,10 @@ def register(commands: argparse._SubParsersAction) -> None:
     )
     mode_map.add_argument("--install", action="store_true", help="write (merge) the map file")
     mode_map.add_argument(
-        "--path", metavar="FILE", default=None, help="map file (default ~/.pymavlink/custom_mode_map.json)"
+        "--path",
+        type=arg.creatable_file,
+        metavar="FILE",
+        default=None,
+        help="map file (default ~/.pymavlink/custom_mode_map.json)",
     )
     mode_map.set_defaults(handler=_guarded(cmd_mode_map))

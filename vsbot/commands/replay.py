@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
 from vsbot import replay as engine
+from vsbot.commands import arguments as arg
 from vsbot.commands.errors import UserError
 
 EXIT_DIVERGED = 1
@@ -24,6 +24,25 @@ def cmd_replay(args: argparse.Namespace) -> int:
     else:
         print("\n".join(engine.format_report(report)))
     return 0 if report.ok else EXIT_DIVERGED
+
+
+def _override(text: str) -> str:
+    """``--set NAME=VALUE``: a wmr parameter of protocol/params.py and a value in its range."""
+    try:
+        engine.parse_overrides([text])
+    except engine.ReplayError as error:
+        raise argparse.ArgumentTypeError(str(error).removeprefix("--set ")) from None
+    return text
+
+
+def _scenario(text: str) -> str:
+    """``--scenario``: paper, or waypoints:X,Y;X,Y;... (what a bare wmr log's firmware ran)."""
+    if text == "paper":
+        return text
+    if text.startswith("waypoints:"):
+        arg.waypoints(text.removeprefix("waypoints:"))
+        return text
+    raise argparse.ArgumentTypeError(f"unknown scenario {text!r}: use paper or waypoints:X,Y;X,Y;...")
 
 
 def register(commands) -> None:
@@ -44,20 +63,23 @@ def register(commands) -> None:
         ),
     )
     parser.add_argument(
-        "source", type=Path, metavar="RUN_OR_LOG", help="a run folder (wmr or stepper), or a .blf/.asc/.log file"
+        "source",
+        type=arg.input_path,
+        metavar="RUN_OR_LOG",
+        help="a run folder (wmr or stepper), or a .blf/.asc/.log file",
     )
     parser.add_argument(
-        "--set", action="append", default=[], metavar="NAME=VALUE",
+        "--set", type=_override, action="append", default=[], metavar="NAME=VALUE",
         help="replay with this parameter (protocol/params.py names, e.g. VSC_K1=2; with a vehicle it overrides "
         "every recorded parameter set); repeatable",
     )  # fmt: skip
     parser.add_argument(
-        "--case", default=None, metavar="NAME",
+        "--case", type=arg.case_name, default=None, metavar="NAME",
         help=f"a bare wmr log's firmware case (default {engine.DEFAULT_CASE}; a run folder names its own; a "
         "bare stepper log, told by its STP_MOTOR_CMD frames, takes none)",
     )  # fmt: skip
     parser.add_argument(
-        "--scenario", default=None, metavar="S",
+        "--scenario", type=_scenario, default=None, metavar="S",
         help=f"a bare wmr log's scenario: paper or waypoints:X,Y;X,Y;... (default {engine.DEFAULT_SCENARIO})",
     )  # fmt: skip
     parser.add_argument(

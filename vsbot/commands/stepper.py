@@ -13,7 +13,8 @@ from pathlib import Path
 # plain dataclasses; the plant itself (MuJoCo) is imported only by the commands that run it
 from plant_sim.stepper_model import DEFAULT_BODY, DEFAULT_TERRAIN
 from vsbot import child_process, run_folder
-from vsbot.commands.errors import UserError, positive_int
+from vsbot.commands import arguments as arg
+from vsbot.commands.errors import UserError
 from vsbot.commands.wmr import RUNS_DIR, new_run_dir
 from vsbot.stepper_launch import SAFE_END_NO_LINK_S, SAFE_END_S, LaunchTraverse
 
@@ -145,15 +146,16 @@ def add_stepper_arguments(parser: argparse.ArgumentParser) -> None:
     height_m = DEFAULT_TERRAIN.step_height_m
     group = parser.add_argument_group("stepper (--vehicle stepper)")
     group.add_argument(
-        "--step-height", type=float, default=height_m, metavar="H_M",
+        "--step-height", type=arg.non_negative_float, default=height_m, metavar="H_M",
         help=f"plant: the step's height [m] (default {height_m:g}; 0: flat ground)",
     )  # fmt: skip
     group.add_argument(
-        "--step-x", type=float, default=None, metavar="X_M",
+        "--step-x", type=arg.finite_float, default=None, metavar="X_M",
         help="plant: the step's face [m] ahead of the axles' midpoint at the start (default 1.0)",
     )  # fmt: skip
     group.add_argument(
-        "--traverse", default=None, metavar="FACE_M[,HEIGHT_M]",
+        "--traverse", type=arg.numbers((1, 2), "FACE_M or FACE_M,HEIGHT_M in metres"), default=None,
+        metavar="FACE_M[,HEIGHT_M]",
         help="firmware: pass the step whose face is FACE_M ahead of the front tyre (height detected unless "
         "given) as soon as the gyro bias is learnt, once; stop 1 s after all four wheels are on top, or after 5 s "
         "in SAFE unless an operator resets it (1 s with --no-mavlink)",
@@ -462,20 +464,20 @@ def register(commands: argparse._SubParsersAction) -> None:
             "the records folder. Exit 0 when every run succeeded."
         ),
     )
-    trials.add_argument("--runs", type=positive_int, default=20, metavar="N", help="number of trials (default 20)")
+    trials.add_argument("--runs", type=arg.positive_int, default=20, metavar="N", help="number of trials (default 20)")
     trials.add_argument(
-        "--height", type=float, default=height_m, metavar="H_M",
+        "--height", type=arg.finite_float, default=height_m, metavar="H_M",
         help=f"the step's height [m] (default {height_m:g}: 1.2 x the wheel radius)",
     )  # fmt: skip
-    trials.add_argument("--seed", type=int, default=0, help="seed of the variations and the sensors (default 0)")
+    trials.add_argument("--seed", type=arg.seed, default=0, help="seed of the variations and the sensors (default 0)")
     trials.add_argument(
-        "--jobs", type=positive_int, default=child_process.usable_cpus(), metavar="N",
+        "--jobs", type=arg.positive_int, default=child_process.usable_cpus(), metavar="N",
         help="trials run at once, in worker processes (default: one per CPU, here %(default)s; 1: in this "
         "process); the figures are the same for any N (each trial is seeded by --seed and its number)",
     )  # fmt: skip
     trials.add_argument("--json", action="store_true", help='print {"runs": [...], "summary": {...}}')
     trials.add_argument(
-        "--out", type=Path, default=None, metavar="DIR",
+        "--out", type=arg.output_dir, default=None, metavar="DIR",
         help="records folder (default: a new run folder under runs/, listed by vsbot runs)",
     )  # fmt: skip
     trials.set_defaults(handler=cmd_stepper_trials)

@@ -17,7 +17,8 @@ from pathlib import Path
 
 from protocol.bus import DEFAULT_BUS_SPEC, SPEC_HELP, open_bus
 from vsbot import child_process, run_folder, wmr_cases, wmr_records, wmr_run
-from vsbot.commands.errors import UserError, positive_int
+from vsbot.commands import arguments as arg
+from vsbot.commands.errors import UserError
 from vsbot.frame_spool import RecordingBus, RowSpool
 from vsbot.wmr_lockstep import LOCKSTEP_BUS, VIRTUAL_BUS
 
@@ -63,32 +64,34 @@ def _scenario(args: argparse.Namespace) -> str | None:
     return wmr_run.WAYPOINTS_PREFIX + waypoints if waypoints else args.scenario
 
 
-def _finite_float(text: str) -> float:
-    """A float option; NaN and infinity pass through so that the gain check names them."""
-    try:
-        return float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-
-
 def add_case_arguments(parser: argparse.ArgumentParser) -> None:
     cases = ", ".join(wmr_cases.CASES)
-    parser.add_argument("--case", default="no_disturbance", metavar="NAME", help=f"one of: {cases}")
-    parser.add_argument("--waypoints", default=None, metavar="X,Y;X,Y", help="follow these waypoints [m] instead")
+    parser.add_argument("--case", type=arg.case_name, default="no_disturbance", metavar="NAME", help=f"one of: {cases}")
+    parser.add_argument(
+        "--waypoints", type=arg.waypoints, default=None, metavar="X,Y;X,Y", help="follow these waypoints [m] instead"
+    )
     parser.add_argument("--controller", choices=["vsc", "kanayama"], default=None, help="override the case's tracker")
-    parser.add_argument("--k", type=_finite_float, default=None, help="VSC gain k [1/s] (override)")
-    parser.add_argument("--k1", type=_finite_float, default=None, help="VSC switching gain k1 (override)")
-    parser.add_argument("--boundary-layer", type=_finite_float, default=None, metavar="PHI", help="VSC phi (0: sign)")
-    parser.add_argument("--seed", type=int, default=None, help="seed of the plant's noise (default: the case's)")
+    parser.add_argument("--k", type=arg.finite_float, default=None, help="VSC gain k [1/s] (override)")
+    parser.add_argument("--k1", type=arg.finite_float, default=None, help="VSC switching gain k1 (override)")
+    parser.add_argument(
+        "--boundary-layer", type=arg.finite_float, default=None, metavar="PHI", help="VSC phi (0: sign)"
+    )
+    parser.add_argument(
+        "--seed", type=arg.seed, default=None, help="seed of the plant's noise, 0 or more (default: the case's)"
+    )
     mismatch = parser.add_argument_group("model mismatch the firmware does not know (plant side)")
     mismatch.add_argument("--payload", action="store_true", help="body mass +50 %% and CoG offset doubled")
     mismatch.add_argument(
-        "--wheel-radius-error", type=_finite_float, default=None, metavar="FRACTION", help="true r = r (1 + FRACTION)"
+        "--wheel-radius-error",
+        type=arg.finite_float,
+        default=None,
+        metavar="FRACTION",
+        help="true r = r (1 + FRACTION)",
     )
     mismatch.add_argument(
         "--friction-viscous",
         dest="friction_viscous_nm_per_radps",
-        type=_finite_float,
+        type=arg.finite_float,
         default=None,
         metavar="NM_PER_RADPS",
         help="viscous friction at each wheel",
@@ -96,7 +99,7 @@ def add_case_arguments(parser: argparse.ArgumentParser) -> None:
     mismatch.add_argument(
         "--friction-coulomb",
         dest="friction_coulomb_nm",
-        type=_finite_float,
+        type=arg.finite_float,
         default=None,
         metavar="NM",
         help="Coulomb friction at each wheel",
@@ -118,10 +121,23 @@ def add_node_arguments(parser: argparse.ArgumentParser) -> None:
         help="drive this built-in trajectory and stop (default: none, run until stopped, driven over MAVLink)",
     )
     add_case_arguments(parser)
-    parser.add_argument("--bus", default=DEFAULT_BUS_SPEC, metavar="SPEC", help=f"CAN bus: {SPEC_HELP} (default zenoh)")
-    parser.add_argument("--channel", default="vsbot", help="CAN channel name on a zenoh bus (default vsbot)")
-    parser.add_argument("--ticks", type=int, default=None, help="run this many ticks (default: the scenario and 1 s)")
-    parser.add_argument("--out", type=Path, default=None, metavar="DIR", help="write this node's records here")
+    parser.add_argument(
+        "--bus",
+        type=arg.bus_spec,
+        default=DEFAULT_BUS_SPEC,
+        metavar="SPEC",
+        help=f"CAN bus: {SPEC_HELP} (default zenoh)",
+    )
+    parser.add_argument(
+        "--channel", type=arg.zenoh_chunk("CAN channel"), default="vsbot",
+        help="CAN channel name on a zenoh bus (default vsbot)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--ticks", type=arg.positive_int, default=None, help="run this many ticks (default: the scenario and 1 s)"
+    )
+    parser.add_argument(
+        "--out", type=arg.output_dir, default=None, metavar="DIR", help="write this node's records here"
+    )
     parser.add_argument(
         "--can-log-format", choices=sorted(run_folder.CAN_LOG_FORMATS), default=run_folder.DEFAULT_CAN_LOG_FORMAT,
         help="the firmware's CAN log in the run folder: blf (default), asc, or log (candump)",
@@ -131,20 +147,30 @@ def add_node_arguments(parser: argparse.ArgumentParser) -> None:
 def add_mavlink_arguments(parser: argparse.ArgumentParser) -> None:
     link = parser.add_argument_group("MAVLink (ground stations: vsbot gcs, MAVProxy, QGroundControl, MAVSDK)")
     link.add_argument("--no-mavlink", action="store_true", help="no MAVLink link (batch runs of a scenario)")
-    link.add_argument("--mavlink-host", default="127.0.0.1", metavar="ADDR", help="address to bind (loopback)")
-    link.add_argument("--tcp-port", type=int, default=5760, metavar="PORT", help="TCP server port (default 5760)")
+    link.add_argument(
+        "--mavlink-host", type=arg.host, default="127.0.0.1", metavar="ADDR", help="address to bind (loopback)"
+    )
+    link.add_argument(
+        "--tcp-port", type=arg.port_or_any, default=5760, metavar="PORT",
+        help="TCP server port (default 5760; 0: any free port)",
+    )  # fmt: skip
     link.add_argument(
         "--udp-out",
+        type=arg.host_port,
         action="append",
         default=[],
         metavar="HOST:PORT",
         help="UDP output (repeatable; default 127.0.0.1:14550 for QGC and 127.0.0.1:14540 for MAVSDK)",
     )
     link.add_argument("--udp-any-local-port", action="store_true", help="send UDP from any free port (tests)")
-    link.add_argument("--instance", type=int, default=0, metavar="N", help="several robots: every port +10 N")
-    link.add_argument("--sysid", type=int, default=1, metavar="ID", help="MAVLink system id (default 1)")
     link.add_argument(
-        "--params", type=Path, default=None, metavar="FILE",
+        "--instance", type=instance, default=0, metavar="N", help="several robots: every port +10 N (default 0)"
+    )
+    link.add_argument(
+        "--sysid", type=arg.vehicle_id, default=1, metavar="ID", help="MAVLink system id (default 1; 1..254, not 245)"
+    )
+    link.add_argument(
+        "--params", type=arg.output_file, default=None, metavar="FILE",
         help="parameter file, kept across restarts (default vsbot-params-wmr-N.json here)",
     )  # fmt: skip
     link.add_argument("--signing-key", type=Path, default=None, metavar="FILE", help="MAVLink 2 signing key file")
@@ -154,29 +180,35 @@ def add_mavlink_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
 
 
-def _rate(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not value >= 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"{text!r} must be 0 (off) or a positive rate")
+def _telemetry_rate(text: str) -> float:
+    """``--telemetry-rate``: 0 (off) or a rate up to the control rate."""
+    value = arg.non_negative_float(text)
+    if value > 1.0 / wmr_cases.PERIOD_S:
+        raise argparse.ArgumentTypeError(f"{text!r} Hz is above the control rate {1.0 / wmr_cases.PERIOD_S:g} Hz")
     return value
+
+
+def instance(text: str) -> int:
+    """``--instance N``: 0..firmware.mavlink.link.MAX_INSTANCE (imported only when given: pymavlink)."""
+    from firmware.mavlink.link import MAX_INSTANCE
+
+    return arg.whole(0, MAX_INSTANCE, what=f"an instance in 0..{MAX_INSTANCE}")(text)
 
 
 def add_telemetry_arguments(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("zenoh telemetry (keys and schema: protocol/telemetry.py)")
     group.add_argument(
-        "--telemetry-rate", type=_rate, default=50.0, metavar="HZ",
+        "--telemetry-rate", type=_telemetry_rate, default=50.0, metavar="HZ",
         help="publish every stream at this rate, up to the control rate (default 50; 0 = off)",
     )  # fmt: skip
     group.add_argument(
-        "--zenoh", default=None, metavar="ENDPOINT",
+        "--zenoh", type=arg.zenoh_endpoint, default=None, metavar="ENDPOINT",
         help="zenoh meeting point for telemetry (default: the --bus's, else tcp/127.0.0.1:7447)",
     )  # fmt: skip
     group.add_argument(
-        "--robot-id", default=None, metavar="ID", help="telemetry keys vsbot/ID/telemetry/* (default wmr-SYSID)"
-    )
+        "--robot-id", type=arg.zenoh_chunk("robot id"), default=None, metavar="ID",
+        help="telemetry keys vsbot/ID/telemetry/* (default wmr-SYSID)",
+    )  # fmt: skip
 
 
 def _stop_on_signals() -> threading.Event:
@@ -327,15 +359,14 @@ def _start_telemetry(args: argparse.Namespace, node):
 
 
 def link_config(args: argparse.Namespace):
-    """The MAVLink links the options ask for (UserError for a malformed one)."""
+    """The MAVLink links the options ask for; UserError for one that cannot be (a port past 65535 once the
+    instance offset is added). ``vsbot up`` and ``vsbot demo`` call it too, before they start anything."""
     from firmware.mavlink.link import LinkConfig, UdpTarget
     from firmware.mavlink.signing import SigningConfig
 
     targets = []
     for index, text in enumerate(args.udp_out):
-        host, _, port = text.rpartition(":")
-        if not host or not port.isdigit():
-            raise UserError(f"--udp-out {text!r} is not HOST:PORT")
+        host, _, port = text.rpartition(":")  # checked by arguments.host_port
         targets.append(UdpTarget(host, int(port), 0 if args.udp_any_local_port else 18570 + index * 10))
     default_targets = LinkConfig().udp_targets
     if args.udp_any_local_port:
@@ -344,7 +375,7 @@ def link_config(args: argparse.Namespace):
         key_path=args.signing_key, require=frozenset(args.signing_require.split(",")) if args.signing_require else ()
     )
     try:
-        return LinkConfig(
+        config = LinkConfig(
             host=args.mavlink_host,
             tcp_port=args.tcp_port,
             udp_targets=tuple(targets) if args.udp_out else default_targets,
@@ -354,6 +385,22 @@ def link_config(args: argparse.Namespace):
         )
     except ValueError as error:
         raise UserError(str(error)) from None
+    _check_ports(config)
+    return config
+
+
+def _check_ports(config) -> None:
+    """Every port of ``config`` with its instance offset is a port (at most 65535)."""
+    ports = [("--tcp-port", config.port(config.tcp_port or 0))]
+    for target in config.udp_targets:
+        ports.append(("--udp-out", config.port(target.port, target.instance_step)))
+        ports.append(("the UDP output's local port", config.port(target.local_port, target.instance_step)))
+    for what, port in ports:
+        if port > arg.PORT_MAX:
+            raise UserError(
+                f"{what} with --instance {config.instance} is port {port}, above {arg.PORT_MAX}: "
+                "choose a lower port or instance"
+            )
 
 
 def _start_mavlink(args: argparse.Namespace, case: wmr_cases.WmrCase, scenario: str | None, tlog=None):
@@ -388,7 +435,10 @@ def new_run_dir(root: Path, vehicle: str, scenario: str, case: str) -> Path:
     while path.exists():
         suffix += 1
         path = root / f"{stamp}-{vehicle}-{scenario}-{case}-{suffix}"
-    path.mkdir(parents=True)
+    try:
+        path.mkdir(parents=True)
+    except OSError as error:  # a default runs/ that is a file, or in a folder this user cannot write
+        raise UserError(f"cannot create the run folder {path}: {error.strerror or error}") from None
     run_folder.write_manifest(
         path, vehicle=vehicle, scenario=scenario, case=case, result="running", argv=sys.argv[1:], duration_s=None
     )
@@ -525,6 +575,8 @@ def _serve(args: argparse.Namespace, case: wmr_cases.WmrCase) -> int:
 
 
 def cmd_up(args: argparse.Namespace) -> int:
+    if not args.no_mavlink:
+        link_config(args)  # its ports and ids refused here, before a run folder or a process exists
     if args.vehicle == "stepper":
         from vsbot.commands.stepper import cmd_stepper_up
 
@@ -606,6 +658,16 @@ class RecordsError(UserError):
     """A run folder's records could not be read or its summary written."""
 
 
+def _case_list(text: str) -> list[str]:
+    """``--cases A,B``: case names, each one of wmr_cases.CASES."""
+    return [arg.case_name(name) for name in arg.name_list("case names")(text)]
+
+
+def _paper_bus(text: str) -> str:
+    """``paper --bus``: an in-process bus (virtual, lockstep) or, with --processes, any bus spec."""
+    return text if text in (VIRTUAL_BUS, LOCKSTEP_BUS) else arg.bus_spec(text)
+
+
 PAPER_KEYS = (
     "max_abs_x_ec", "max_abs_y_ec", "max_abs_theta_ec", "max_abs_v_e", "max_abs_w_e",
     "rms_x_ec", "rms_y_ec", "rms_theta_ec", "torque_tv", "diverged",
@@ -613,13 +675,10 @@ PAPER_KEYS = (
 
 
 def cmd_paper(args: argparse.Namespace) -> int:
-    names = args.cases.split(",") if args.cases else list(wmr_cases.CASES)
+    names = args.cases or list(wmr_cases.CASES)
     cases = []
     for name in names:
-        try:
-            case = wmr_cases.case(name.strip())
-        except wmr_cases.UnknownCaseError as error:
-            raise UserError(str(error)) from None
+        case = wmr_cases.case(name)
         cases.append(case if args.seed is None else wmr_cases.with_seed(case, args.seed))
     inprocess_bus = args.bus or VIRTUAL_BUS
     if not args.processes and inprocess_bus not in (VIRTUAL_BUS, LOCKSTEP_BUS):
@@ -718,7 +777,11 @@ def register(commands) -> None:
     timing.add_argument("--lockstep", action="store_true", help="step only when the firmware answered (default)")
     timing.add_argument("--realtime", action="store_true", help="pace by the wall clock; count deadline misses")
     plant.add_argument(
-        "--wait-firmware", type=float, default=30.0, metavar="S", help="seconds to wait for the firmware (default 30)"
+        "--wait-firmware",
+        type=arg.seconds,
+        default=30.0,
+        metavar="S",
+        help="seconds to wait for the firmware (default 30)",
     )
     add_stepper_arguments(plant)
     plant.set_defaults(handler=cmd_plant)
@@ -756,8 +819,10 @@ def register(commands) -> None:
         "run in real time until Ctrl-C, driven by ground stations over MAVLink",
     )
     add_case_arguments(up)
-    up.add_argument("--bus", default=DEFAULT_BUS_SPEC, metavar="SPEC", help=f"CAN bus: {SPEC_HELP}")
-    up.add_argument("--runs", type=Path, default=RUNS_DIR, metavar="DIR", help="where run folders go (default runs/)")
+    up.add_argument("--bus", type=arg.bus_spec, default=DEFAULT_BUS_SPEC, metavar="SPEC", help=f"CAN bus: {SPEC_HELP}")
+    up.add_argument(
+        "--runs", type=arg.output_dir, default=str(RUNS_DIR), metavar="DIR", help="where run folders go (default runs/)"
+    )
     up.add_argument(
         "--pin", action="store_true",
         help="lockstep: pin plant and firmware each to a CPU of its own (with two or more; default: left to the "
@@ -785,25 +850,27 @@ def register(commands) -> None:
             "the same frames a quarter faster) or, with --processes, as two OS processes over --bus (default zenoh)."
         ),
     )
-    paper.add_argument("--out", type=Path, required=True, metavar="DIR", help="folder for figures and records")
+    paper.add_argument(
+        "--out", type=arg.output_dir, required=True, metavar="DIR", help="folder for figures and records"
+    )
     paper.add_argument("--json", action="store_true", help='print {"cases": {NAME: {...}}} (SI units)')
     paper.add_argument("--processes", action="store_true", help="each case as two OS processes over --bus")
     paper.add_argument(
-        "--bus", default=None, metavar="SPEC",
+        "--bus", type=_paper_bus, default=None, metavar="SPEC",
         help="in one process: virtual (python-can's, default) or lockstep; with --processes: "
         f"{SPEC_HELP} (default zenoh)",
     )  # fmt: skip
-    paper.add_argument("--cases", default=None, metavar="A,B", help="only these cases (default: all)")
+    paper.add_argument("--cases", type=_case_list, default=None, metavar="A,B", help="only these cases (default: all)")
     paper.add_argument(
         "--seed",
-        type=int,
+        type=arg.seed,
         default=None,
         metavar="S",
         help="seed of the plant's noise for every case (default: each case's own, 1); a seed sweep shows "
         "which differences between cases are systematic",
     )
     paper.add_argument(
-        "--jobs", type=positive_int, default=child_process.usable_cpus(), metavar="N",
+        "--jobs", type=arg.positive_int, default=child_process.usable_cpus(), metavar="N",
         help="cases run at once in one process each (default: one per CPU, here %(default)s; 1: in this process; "
         "--processes runs one at a time); records and figures are the same for any N",
     )  # fmt: skip
