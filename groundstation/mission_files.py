@@ -57,10 +57,11 @@ PLAN_VEHICLE_TYPE = 10
 WPL_HEADER = "QGC WPL 110"
 
 # Limits of what is read, so that no file makes the reader fail other than with one line: MISSION_COUNT is
-# a uint16; a QGroundControl .plan item is about 300 bytes (a .waypoints line 60), so 64 MiB holds the most
-# items a vehicle can be sent with room to spare; a .plan nests 5 levels deep (complex items a few more).
+# a uint16; a .plan item as QGroundControl (and plan_text) writes it is about 420 bytes, a .waypoints line
+# 45, so 32 MiB holds the most items a vehicle can be sent; a .plan nests 5 levels deep (complex items a few
+# more).
 MAX_ITEMS = 65535
-MAX_FILE_BYTES = 64 * 1024 * 1024
+MAX_FILE_BYTES = 32 * 1024 * 1024
 MAX_JSON_DEPTH = 32
 
 
@@ -300,12 +301,13 @@ def _read_text(path: Path) -> str:
     name = str(path)
     try:
         with path.open("rb") as file:
-            if not stat.S_ISREG(os.fstat(file.fileno()).st_mode):
+            info = os.fstat(file.fileno())
+            if not stat.S_ISREG(info.st_mode):
                 raise MissionFileError(f"{name}: not a regular file")
-            data = file.read(MAX_FILE_BYTES + 1)
+            data = file.read(MAX_FILE_BYTES + 1) if info.st_size <= MAX_FILE_BYTES else b""
     except OSError as error:
         raise MissionFileError(f"{name}: cannot read: {error.strerror or error}") from None
-    if len(data) > MAX_FILE_BYTES:
+    if info.st_size > MAX_FILE_BYTES or len(data) > MAX_FILE_BYTES:
         raise MissionFileError(f"{name}: larger than {MAX_FILE_BYTES >> 20} MiB: not a mission file")
     try:
         return data.decode("utf-8")
@@ -345,8 +347,6 @@ def parse_plan(text: str, name: str = "<plan>") -> Mission:
         raise MissionFileError(f"{name}: line {error.lineno}: not valid JSON ({error.msg})") from None
     except RecursionError:  # deeper than the interpreter's recursion limit, far beyond MAX_JSON_DEPTH
         raise too_deep from None
-    if _json_depth_exceeds(doc, MAX_JSON_DEPTH):
-        raise too_deep
     if not isinstance(doc, dict) or doc.get("fileType") != "Plan":
         found = doc.get("fileType") if isinstance(doc, dict) else type(doc).__name__
         raise MissionFileError(f"{name}: fileType is {found!r}, not 'Plan': is this a QGroundControl .plan file?")
@@ -358,6 +358,8 @@ def parse_plan(text: str, name: str = "<plan>") -> Mission:
         raise MissionFileError(f"{name}: mission.items must be a list")
     if len(raw_items) > MAX_ITEMS:
         raise MissionFileError(f"{name}: {len(raw_items)} items, more than a mission can have ({MAX_ITEMS})")
+    if _json_depth_exceeds(doc, MAX_JSON_DEPTH):  # after the count: the walk visits every value
+        raise too_deep
     items = []
     for index, raw in enumerate(raw_items):
         where = f"{name}: item {index}"

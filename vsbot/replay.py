@@ -416,7 +416,7 @@ def _read_json(path: Path, missing: str) -> Any:
         raise ReplayError(missing)
     try:
         return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError) as error:
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as error:  # RecursionError: nested too deep
         raise ReplayError(f"{path}: unreadable JSON ({error})") from None
 
 

@@ -192,7 +192,7 @@ def write_manifest(run_dir: Path, **fields: Any) -> dict:
     manifest = {"format": FORMAT, "dbc_sha256": dbc_sha256(), "started_utc": datetime.now(UTC).isoformat()}
     path = run_dir / MANIFEST
     if path.is_file():
-        with contextlib.suppress(ValueError):
+        with contextlib.suppress(ValueError, RecursionError):
             manifest |= json.loads(path.read_text())
     manifest |= fields
     write_json(path, manifest)

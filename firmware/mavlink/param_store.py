@@ -165,7 +165,7 @@ class ParamStore:
     def _load(self, path: Path) -> None:
         try:
             raw = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:  # Recursion: too deep
             reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             raise ParamFileError(
                 f"parameter file {path} is unreadable ({reason}): fix it or delete it to start from defaults"

@@ -629,7 +629,7 @@ def cmd_mode_map(args: argparse.Namespace) -> int:
     if path.exists():
         try:
             existing = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as error:
             raise UserError(f"{path}: existing mode map is not readable JSON ({error}): fix or remove it") from None
         if not isinstance(existing, dict) or not all(isinstance(v, dict) for v in existing.values()):
             raise UserError(f"{path}: existing mode map is not {{MAV_TYPE: {{custom_mode: NAME}}}}: fix or remove it")
