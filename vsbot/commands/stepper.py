@@ -150,7 +150,7 @@ def add_stepper_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"plant: the step's height [m] (default {height_m:g}; 0: flat ground)",
     )  # fmt: skip
     group.add_argument(
-        "--step-x", type=arg.finite_float, default=None, metavar="X_M",
+        "--step-x", type=arg.positive_float, default=None, metavar="X_M",
         help="plant: the step's face [m] ahead of the axles' midpoint at the start (default 1.0)",
     )  # fmt: skip
     group.add_argument(
