@@ -13,11 +13,11 @@ and :func:`nav_from_params`; a change applies from the next tick.
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Sequence
 
 from firmware.core import wmr_supervisor as sv
 from firmware.core.kanayama import KanayamaGains
+from firmware.core.mission import MissionItem, check_item_limits
 from firmware.core.tracking_error import Posture
 from firmware.core.trajectory import TrajectoryLimits
 from firmware.core.vsc import VscGains
@@ -76,7 +76,7 @@ def nav_from_params(values: dict[str, float]) -> sv.NavSettings:
         ddw_max_radps3=values["NAV_DDW_MAX"],
     )
     origin = Origin(values["ORIG_LAT"], values["ORIG_LON"], values["ORIG_ALT"])
-    return sv.NavSettings(limits, values["NAV_CORNER_TOL"], values["NAV_ACC_RAD"], origin)
+    return sv.NavSettings(limits, values["NAV_CORNER_TOL"], values["NAV_ACC_RAD"], origin, values["NAV_MAX_DIST"])
 
 
 class WmrVehicle:
@@ -279,11 +279,16 @@ class WmrVehicle:
         if x_m is None or y_m is None:
             pose = self._pose()
             x_m, y_m = pose.x_m, pose.y_m
-        if not (math.isfinite(x_m) and math.isfinite(y_m)):
-            return "home must be finite"
-        self.sup = sv.set_home(self.sup, (x_m, y_m))
-        self._events.append(VehicleEvent("text", f"home set at ({x_m:.2f}, {y_m:.2f}) m", sv.SEVERITY_INFO))
-        return None
+        self.sup, reason = sv.set_home(self.sup, (x_m, y_m), self._context(), self.nav)
+        if reason is None:
+            self._events.append(VehicleEvent("text", f"home set at ({x_m:.2f}, {y_m:.2f}) m", sv.SEVERITY_INFO))
+        return reason
+
+    def check_mission_item(self, item: MissionItem) -> None:
+        """For the mission upload: raise MissionItemError for an item beyond NAV_MAX_DIST from home."""
+        home, pose = self.sup.home_xy_m, self._pose()
+        centre = home if home is not None else (pose.x_m, pose.y_m)
+        check_item_limits(item, self.nav.origin, home, centre, self.nav.max_dist_m)
 
     def mission_replaced(self, items: Sequence) -> None:
         self._record("mission_replaced", tuple(items))

@@ -11,8 +11,9 @@ generator and missions, ``FS_`` failsafes, ``ORIG_`` the local tangent plane's o
 reused: a retired parameter stays listed with ``retired=True`` and is neither sent nor accepted.
 
 Each vehicle lists only the parameters it uses: the stepper its failsafe timing (``FS_``: the silence or the
-stale ticks before SAFE) and the map origin (``ORIG_``); its balancer and traverse constants are the
-firmware's own (firmware/core/stepper_params.py and the traverse), not tunable over the link.
+stale ticks before SAFE), the map origin (``ORIG_``) and the distance limit ``NAV_MAX_DIST``; its balancer
+and traverse constants are the firmware's own (firmware/core/stepper_params.py and the traverse), not
+tunable over the link.
 
 The origin's latitude and longitude are float32 too, which rounds them to about half a metre; that rounded
 origin is the one in force on both sides of the link (the vehicle converts with the value it echoes), so
@@ -86,6 +87,15 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("NAV_DDW_MAX", 4.0, 0.01, 40.0, "rad/s^3", "path generator: angular jerk limit"),
     ParamSpec("NAV_CORNER_TOL", 0.1, 0.005, 5.0, "m", "path generator: how far a cut corner may pass a waypoint"),
     ParamSpec("NAV_ACC_RAD", 0.2, 0.01, 100.0, "m", "waypoint acceptance radius when the item gives none"),
+    ParamSpec(
+        "NAV_MAX_DIST",
+        1000.0,
+        1.0,
+        10000.0,
+        "m",
+        "farthest a mission item may be from home, home from the robot, a step traverse ahead",
+        vehicles=BOTH,
+    ),
     ParamSpec(
         "FS_SENSOR_TO",
         0.25,

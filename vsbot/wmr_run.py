@@ -14,7 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware.core.trajectory import paper_trajectory, waypoint_trajectory
+from firmware.core.trajectory import paper_trajectory
+from firmware.core.waypoint_plan import waypoint_trajectory
 from firmware.wmr_node import WmrFirmwareNode
 from plant_sim.wmr_plant import WmrPlant
 from vsbot import child_process, npz_stream, wmr_cases, wmr_records

@@ -1,4 +1,4 @@
-"""Mission items and the mission executor: pure, on plain numbers (no clock, no I/O).
+"""Mission items as this vehicle stores and checks them: pure, on plain numbers (no clock, no I/O).
 
 **Items.** :class:`MissionItem` mirrors MAVLink's MISSION_ITEM_INT field for field and is stored 1:1, so a
 download returns exactly what was uploaded. :func:`validate_item` checks one item and raises
@@ -14,35 +14,19 @@ Frames and scaling (MAVLink ``services/mission.md``):
 
 World frame: ENU (x east, y north, theta CCW from east), see ``protocol.geo``.
 
-**Executor.** :func:`start_run` plans a run and :func:`mission_step` advances it by one control tick, giving
-the reference the tracker follows and the events the shell reports. The motion is split into *segments*:
-consecutive NAV_WAYPOINTs form one :func:`~firmware.core.trajectory.waypoint_trajectory` from the robot's pose
-when the segment begins, so the reference is continuous through them (corners cut within the tolerance). A
-segment ends at a waypoint with a hold time, before a NAV_DELAY, at home for an RTL (then the mission
-completes) or at the last item. Holds and delays keep the reference at rest; DO_CHANGE_SPEED caps the cruise
-speed of the legs after it; other DO_/CONDITION_ items are skipped with a text.
+**Limits.** :func:`check_item_limits` refuses a position farther than NAV_MAX_DIST from home (MAVLink
+``MAV_MISSION_INVALID_PARAM5_X`` / ``6_Y``), so that no stored mission can ask for a drive the vehicle was not
+meant to make. The executor (``firmware.core.mission_run``) checks every item again
+when a run starts, against the home and limit in force then.
 """
 
 from __future__ import annotations
 
-import itertools
 import math
-import re
-from collections.abc import Sequence
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, fields
 
-import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from firmware.core.tracking_error import Posture
-from firmware.core.trajectory import (
-    ReferenceSample,
-    Trajectory,
-    TrajectoryError,
-    TrajectoryLimits,
-    waypoint_trajectory,
-)
-from firmware.vehicle_api import MISSION_STATE_ACTIVE, MISSION_STATE_COMPLETE
 from protocol.geo import Origin
 from protocol.stepper_commands import MAV_CMD_STEP_TRAVERSE, decode_step_traverse
 
@@ -324,426 +308,37 @@ def item_position(item: MissionItem, origin: Origin, home_xy_m: tuple[float, flo
     return home_xy_m[0] + east_m, home_xy_m[1] + north_m
 
 
-# ---------------------------------------------------------------------------------------------- events
-
-
-@dataclass(frozen=True)
-class ItemReached:
-    """NAV item ``seq`` was reached (MISSION_ITEM_REACHED); once per NAV item of a run."""
-
-    seq: int
-
-
-@dataclass(frozen=True)
-class CurrentChanged:
-    """The current item is now ``seq`` (send MISSION_CURRENT now)."""
-
-    seq: int
-
-
-@dataclass(frozen=True)
-class MissionText:
-    """A STATUSTEXT: ``severity`` is MAV_SEVERITY (4 warning, 6 info)."""
-
-    severity: int
-    text: str
-
-
-@dataclass(frozen=True)
-class MissionComplete:
-    """The last item is done; the reference rests at the final posture from now on."""
-
-
-MissionEvent = ItemReached | CurrentChanged | MissionText | MissionComplete
-
-
-# ---------------------------------------------------------------------------------------------- plan
-
-MIN_TURN_SPEED_MPS = 0.05  # slowest corner speed the path generator may choose (its default)
-_SAME_POINT_M = 1e-3  # consecutive waypoints closer than this are one point
-
-
-@dataclass(frozen=True)
-class _Config:
-    origin: Origin
-    home_xy_m: tuple[float, float] | None
-    limits: TrajectoryLimits
-    corner_tolerance_m: float
-    default_acceptance_m: float
-    dt_s: float
-
-
-@dataclass(frozen=True)
-class _Target:
-    """A point a drive segment passes: a NAV_WAYPOINT, or home for an RTL."""
-
-    seq: int
-    xy_m: tuple[float, float]
-    acceptance_m: float
-    cap_mps: float  # cruise cap of the leg arriving here
-    after: tuple[MissionEvent, ...] = ()  # emitted right after ItemReached(seq): texts of the DO items that follow
-
-
-@dataclass(frozen=True)
-class _Scan:
-    """The items of the next segment, read from ``items[index]`` on (no trajectory yet)."""
-
-    before: tuple[MissionEvent, ...]  # texts of DO items before the first NAV item
-    targets: tuple[_Target, ...]
-    hold_s: float  # rest this long at the end (a waypoint's hold time)
-    delay_seq: int | None  # the segment is this NAV_DELAY
-    delay_s: float
-    complete: bool  # the mission completes when the segment ends
-    next_index: int
-    cap_mps: float  # cruise cap after the segment
-
-
-@dataclass(frozen=True)
-class _Drive:
-    trajectory: Trajectory
-    t0_tick: int
-    targets: tuple[_Target, ...]
-    pass_times_s: tuple[float, ...]  # when the reference passes each target, from the segment's start
-    reached: int  # targets[:reached] are reached
-    later: tuple[_Target, ...]  # still to drive to with a new trajectory (corners that could not be cut)
-    hold_s: float
-    complete: bool
-
-
-@dataclass(frozen=True)
-class _Rest:
-    posture: Posture
-    until_tick: int | None  # the next segment begins at this tick; None: forever (mission complete)
-    reached_seq: int | None = None  # a NAV_DELAY reached when the rest ends
-
-
-@dataclass(frozen=True)
-class MissionRun:
-    """A mission being run. Read ``state`` (MISSION_STATE_ACTIVE/COMPLETE), ``current_seq`` and
-    ``target_xy_m`` (world ENU [m]; None during a delay and after completion); the rest is the executor's."""
-
-    items: tuple[MissionItem, ...]
-    config: _Config
-    state: int
-    current_seq: int
-    target_xy_m: tuple[float, float] | None
-    segment: _Drive | _Rest
-    next_index: int
-    cap_mps: float
-    rest_posture: Posture  # where the reference last came to rest
-    pending: tuple[MissionEvent, ...] = field(default=())
-
-
-def _ticks(duration_s: float, dt_s: float) -> int:
-    """Whole ticks covering ``duration_s`` (the tiny slack absorbs float error in e.g. 0.3 / 0.1)."""
-    return max(math.ceil(duration_s / dt_s - 1e-9), 0)
-
-
-def _speed_change(item: MissionItem, cap_mps: float, limits: TrajectoryLimits) -> tuple[float, list[MissionEvent]]:
-    speed = item.param2
-    if _unset(speed) or speed == -1.0:
-        return cap_mps, []
-    if speed == -2.0:
-        text = f"item {item.seq}: speed back to the default {limits.v_max_mps:g} m/s"
-        return limits.v_max_mps, [MissionText(mavlink.MAV_SEVERITY_INFO, text)]
-    if speed > limits.v_max_mps:
-        text = f"item {item.seq}: speed {speed:g} m/s is above NAV_V_MAX: limited to {limits.v_max_mps:g} m/s"
-        return limits.v_max_mps, [MissionText(mavlink.MAV_SEVERITY_WARNING, text)]
-    return speed, [MissionText(mavlink.MAV_SEVERITY_INFO, f"item {item.seq}: speed {speed:g} m/s")]
-
-
-def _acceptance_m(item: MissionItem, cfg: _Config) -> float:
-    radius = item.param2
-    # NaN and 0 mean "the vehicle's default" (a zero radius could only be met at the segment's end).
-    return cfg.default_acceptance_m if _unset(radius) or radius <= 0.0 else radius
-
-
-def _hold_s(item: MissionItem) -> float:
-    return 0.0 if _unset(item.param1) else item.param1
-
-
-def _home(item: MissionItem, cfg: _Config) -> tuple[float, float]:
-    if cfg.home_xy_m is None:
-        raise MissionPlanError(f"item {item.seq}: RETURN_TO_LAUNCH needs a home position, and there is none: set home")
-    return cfg.home_xy_m
-
-
-def _scan(items: Sequence[MissionItem], index: int, cap_mps: float, cfg: _Config) -> _Scan:
-    """Read the items of the segment that begins at ``items[index]``."""
-    before: list[MissionEvent] = []
-    sink = before  # where DO items' texts go: before the first target, else after the last one
-    targets: list[tuple[_Target, list[MissionEvent]]] = []
-
-    def done(i: int, hold_s: float = 0.0, complete: bool = False) -> _Scan:
-        frozen = tuple(replace(t, after=tuple(after)) for t, after in targets)
-        return _Scan(tuple(before), frozen, hold_s, None, 0.0, complete, i, cap_mps)
-
-    i = index
-    while i < len(items):
-        item = items[i]
-        if item.command == DO_CHANGE_SPEED:
-            cap_mps, texts = _speed_change(item, cap_mps, cfg.limits)
-            sink.extend(texts)
-        elif item.command == NAV_WAYPOINT:
-            xy = item_position(item, cfg.origin, cfg.home_xy_m)
-            sink = []
-            targets.append((_Target(item.seq, xy, _acceptance_m(item, cfg), cap_mps), sink))
-            if _hold_s(item) > 0.0:
-                return done(i + 1, hold_s=_hold_s(item))
-        elif item.command == NAV_DELAY:
-            if targets:
-                return done(i)  # stop at the last waypoint; the delay is the next segment
-            return _Scan(tuple(before), (), 0.0, item.seq, item.param1, False, i + 1, cap_mps)
-        elif item.command == NAV_RETURN_TO_LAUNCH:
-            home = _home(item, cfg)
-            if targets and math.dist(targets[-1][0].xy_m, home) < _SAME_POINT_M:
-                sink.append(ItemReached(item.seq))  # the last waypoint is home: reached with it
-            else:
-                targets.append((_Target(item.seq, home, cfg.default_acceptance_m, cap_mps), []))
-            return done(i + 1, complete=True)
-        else:
-            text = f"item {item.seq}: {command_name(item.command)} is not supported by this vehicle: skipped"
-            sink.append(MissionText(mavlink.MAV_SEVERITY_WARNING, text))
-        i += 1
-    return done(i, complete=True)
-
-
-def _trajectory(start: Posture, targets: Sequence[_Target], cfg: _Config) -> Trajectory:
-    caps = [t.cap_mps for t in targets]
-    return waypoint_trajectory(
-        [(start.x_m, start.y_m), *(t.xy_m for t in targets)],
-        cfg.limits,
-        start_heading_rad=start.theta_rad,
-        leg_speeds_mps=caps,
-        corner_tolerance_m=cfg.corner_tolerance_m,
-        min_turn_speed_mps=min(MIN_TURN_SPEED_MPS, *caps),
-        dt_s=cfg.dt_s,
-    )
-
-
-def _pass_times_s(traj: Trajectory, start: Posture, targets: Sequence[_Target]) -> tuple[float, ...]:
-    """When the reference passes each target: crosses the corner's bisector line (last target: the end).
-
-    The cut turn is symmetric about the bisector, so this is the moment of closest approach.
-    """
-    pts = [np.array([start.x_m, start.y_m]), *(np.array(t.xy_m) for t in targets)]
-    xy = traj.table[:, :2]
-    times, k = [], 0
-    for i in range(1, len(pts)):
-        if i == len(pts) - 1:
-            times.append(traj.duration_s)
-            break
-        u_in = (pts[i] - pts[i - 1]) / np.linalg.norm(pts[i] - pts[i - 1])
-        u_out = (pts[i + 1] - pts[i]) / np.linalg.norm(pts[i + 1] - pts[i])
-        ahead = np.nonzero((xy[k:] - pts[i]) @ (u_in + u_out) >= 0.0)[0]
-        k = k + int(ahead[0]) if ahead.size else len(xy) - 1
-        times.append(min(float(traj.times_s[k]), traj.duration_s))
-    return tuple(times)
-
-
-def _skip_coincident(targets: Sequence[_Target], xy_m: tuple[float, float]) -> int:
-    """How many leading targets are already reached from ``xy_m`` (within their acceptance radius)."""
-    n = 0
-    while n < len(targets) and math.dist(targets[n].xy_m, xy_m) <= max(targets[n].acceptance_m, _SAME_POINT_M):
-        n += 1
-    return n
-
-
-def _plan_error(err: TrajectoryError, start: Posture, targets: Sequence[_Target]) -> MissionPlanError:
-    """The path generator's message with its waypoint numbers turned into item numbers."""
-    labels = ["the start", *(f"item {t.seq}" for t in targets)]
-    text = re.sub(r"\bwaypoint (\d+)", lambda m: labels[int(m.group(1))], str(err))
-    return MissionPlanError(f"segment from ({start.x_m:.2f}, {start.y_m:.2f}): {text}")
-
-
-def _check_plan(items: Sequence[MissionItem], index: int, pose: Posture, cfg: _Config) -> None:
-    """Plan every segment from where the previous one ends, so that a bad mission fails before it moves."""
-    cap, posture = cfg.limits.v_max_mps, pose
-    while index < len(items):
-        scan = _scan(items, index, cap, cfg)
-        targets = scan.targets[_skip_coincident(scan.targets, (posture.x_m, posture.y_m)) :]
-        for a, b in itertools.pairwise(targets):
-            if math.dist(a.xy_m, b.xy_m) < _SAME_POINT_M:
-                raise MissionPlanError(
-                    f"items {a.seq} and {b.seq} are the same point ({a.xy_m[0]:.3f}, {a.xy_m[1]:.3f}) m: remove one "
-                    "or give the first a hold time"
-                )
-        if targets:
-            try:
-                posture = _trajectory(posture, targets, cfg).end.posture
-            except TrajectoryError as err:
-                raise _plan_error(err, posture, targets) from None
-        if scan.complete:
-            return
-        index, cap = scan.next_index, scan.cap_mps
-
-
-def start_run(
-    items: Sequence[MissionItem],
-    first_seq: int,
-    pose: Posture,
-    home_xy_m: tuple[float, float] | None,
+def check_item_limits(
+    item: MissionItem,
     origin: Origin,
-    limits: TrajectoryLimits,
-    corner_tolerance_m: float,
-    default_acceptance_m: float,
-    dt_s: float,
-    tick: int,
-) -> MissionRun:
-    """Plan a run of ``items`` from the item with seq ``first_seq``, the robot at ``pose`` (world ENU) at ``tick``.
+    home_xy_m: tuple[float, float] | None,
+    centre_xy_m: tuple[float, float],
+    max_dist_m: float,
+) -> None:
+    """Raise :class:`MissionItemError` if ``item``'s position is farther than ``max_dist_m`` [m] from
+    ``centre_xy_m`` (home, world ENU; without a home the vehicle's position); items without one pass.
 
-    Every segment is planned up front (from the end of the previous one) so that a mission that cannot be
-    driven raises :class:`MissionPlanError` here, naming the item; each segment's trajectory is built again
-    from the robot's actual pose when it begins. Missions start at the cruise cap ``limits.v_max_mps``.
-    ``corner_tolerance_m`` and ``default_acceptance_m`` [m]: NAV_CORNER_TOL and NAV_ACC_RAD; ``dt_s`` the
-    control period [s]. The first :func:`mission_step` reports ``CurrentChanged`` for the first item.
+    The result names the coordinate that is off most: INVALID_PARAM5_X (latitude, north) or
+    INVALID_PARAM6_Y (longitude, east). An offset item without a home passes here (running it says why not).
     """
-    items = tuple(items)
-    if not items:
-        raise MissionPlanError("the mission is empty: upload one first")
-    seqs = [item.seq for item in items]
-    if first_seq not in seqs:
-        raise MissionPlanError(f"no item {first_seq} in the mission (items {seqs[0]}..{seqs[-1]}): start from one")
-    for item in items:
-        try:
-            validate_item(item, max(seqs) + 1)
-        except MissionItemError as err:
-            raise MissionPlanError(err.reason) from None
-    cfg = _Config(origin, home_xy_m, limits, corner_tolerance_m, default_acceptance_m, dt_s)
-    index = seqs.index(first_seq)
-    _check_plan(items, index, pose, cfg)
-    return MissionRun(
-        items=items,
-        config=cfg,
-        state=MISSION_STATE_ACTIVE,
-        current_seq=first_seq,
-        target_xy_m=None,
-        segment=_Rest(pose, tick),  # the first segment begins at the first step
-        next_index=index,
-        cap_mps=limits.v_max_mps,
-        rest_posture=pose,
-        pending=(CurrentChanged(first_seq),),
+    if item.command != NAV_WAYPOINT or item.frame not in GLOBAL_FRAMES | LOCAL_FRAMES:
+        return
+    if item.frame == mavlink.MAV_FRAME_LOCAL_OFFSET_NED and home_xy_m is None:
+        return
+    east_m, north_m = item_position(item, origin, home_xy_m)
+    d_east, d_north = east_m - centre_xy_m[0], north_m - centre_xy_m[1]
+    distance = math.hypot(d_east, d_north)
+    if distance <= max_dist_m:
+        return
+    north_is_off = abs(d_north) >= abs(d_east)
+    result = mavlink.MAV_MISSION_INVALID_PARAM5_X if north_is_off else mavlink.MAV_MISSION_INVALID_PARAM6_Y
+    raise MissionItemError(
+        result,
+        f"item {item.seq}: {distance_text(distance)} from home, beyond NAV_MAX_DIST {max_dist_m:g} m: move the "
+        "waypoint closer or raise NAV_MAX_DIST",
     )
 
 
-# ---------------------------------------------------------------------------------------------- step
-
-
-def mission_step(run: MissionRun, tick: int, pose: Posture) -> tuple[MissionRun, ReferenceSample, tuple]:
-    """Advance ``run`` to ``tick`` with the robot's estimated ``pose`` (world ENU).
-
-    Returns the new run, the reference for this tick and the events (:data:`MissionEvent`, in order).
-    """
-    events: list[MissionEvent] = list(run.pending)
-    run = replace(run, pending=())
-    # Each transition consumes an item or ends a segment, so this terminates; the bound is a guard.
-    for _ in range(4 * len(run.items) + 8):
-        run, changed = _advance(run, tick, pose, events)
-        if not changed:
-            break
-    return run, _reference(run, tick), tuple(events)
-
-
-def _reference(run: MissionRun, tick: int) -> ReferenceSample:
-    seg = run.segment
-    if isinstance(seg, _Drive):
-        return seg.trajectory.sample((tick - seg.t0_tick) * run.config.dt_s)
-    p = seg.posture
-    return ReferenceSample(p.x_m, p.y_m, p.theta_rad, 0.0, 0.0, 0.0, 0.0)
-
-
-def _advance(run: MissionRun, tick: int, pose: Posture, events: list) -> tuple[MissionRun, bool]:
-    """One transition, if one is due at ``tick``: (run, whether something changed)."""
-    seg = run.segment
-    if isinstance(seg, _Rest):
-        if seg.until_tick is None or tick < seg.until_tick:
-            return run, False
-        if seg.reached_seq is not None:
-            events.append(ItemReached(seg.reached_seq))
-        return _begin(run, tick, pose, events), True
-    t_s = (tick - seg.t0_tick) * run.config.dt_s
-    ended = t_s >= seg.trajectory.duration_s
-    reached = seg.reached
-    for j in range(len(seg.targets) - 1, seg.reached - 1, -1):
-        # In order: a target qualifying means the robot is past the ones before it too.
-        target = seg.targets[j]
-        if ended or (t_s >= seg.pass_times_s[j] and math.dist(target.xy_m, pose[:2]) <= target.acceptance_m):
-            reached = j + 1
-            break
-    for j in range(seg.reached, reached):
-        run = _reach(run, seg.targets, j, events)
-    run = replace(run, segment=replace(seg, reached=reached))
-    if not ended:
-        return run, reached != seg.reached
-    run = replace(run, rest_posture=seg.trajectory.end.posture)
-    if seg.later:
-        return _start_drive(run, seg.later, seg.hold_s, seg.complete, tick, pose, events), True
-    return _end_segment(run, seg.hold_s, seg.complete, tick, events), True
-
-
-def _reach(run: MissionRun, targets: Sequence[_Target], j: int, events: list) -> MissionRun:
-    events.append(ItemReached(targets[j].seq))
-    events.extend(targets[j].after)
-    if j + 1 < len(targets):
-        return _set_current(run, targets[j + 1].seq, targets[j + 1].xy_m, events)
-    return run
-
-
-def _set_current(run: MissionRun, seq: int, target_xy_m: tuple[float, float] | None, events: list) -> MissionRun:
-    if seq != run.current_seq:
-        events.append(CurrentChanged(seq))
-    return replace(run, current_seq=seq, target_xy_m=target_xy_m)
-
-
-def _end_segment(run: MissionRun, hold_s: float, complete: bool, tick: int, events: list) -> MissionRun:
-    if hold_s > 0.0:
-        return replace(run, segment=_Rest(run.rest_posture, tick + _ticks(hold_s, run.config.dt_s)))
-    if complete:
-        events.append(MissionComplete())
-        return replace(run, state=MISSION_STATE_COMPLETE, target_xy_m=None, segment=_Rest(run.rest_posture, None))
-    return replace(run, segment=_Rest(run.rest_posture, tick))  # the next segment begins this tick
-
-
-def _begin(run: MissionRun, tick: int, pose: Posture, events: list) -> MissionRun:
-    """Begin the segment at ``run.next_index``, from ``pose``."""
-    if run.next_index >= len(run.items):
-        return _end_segment(run, 0.0, True, tick, events)
-    scan = _scan(run.items, run.next_index, run.cap_mps, run.config)
-    events.extend(scan.before)
-    run = replace(run, next_index=scan.next_index, cap_mps=scan.cap_mps)
-    if scan.delay_seq is not None:
-        run = _set_current(run, scan.delay_seq, None, events)
-        until = tick + _ticks(scan.delay_s, run.config.dt_s)
-        return replace(run, segment=_Rest(run.rest_posture, until, scan.delay_seq))
-    n_skip = _skip_coincident(scan.targets, (pose.x_m, pose.y_m))
-    for j in range(n_skip):
-        run = _set_current(run, scan.targets[j].seq, scan.targets[j].xy_m, events)
-        run = _reach(run, scan.targets, j, events)
-    if n_skip < len(scan.targets):
-        return _start_drive(run, scan.targets[n_skip:], scan.hold_s, scan.complete, tick, pose, events)
-    return _end_segment(run, scan.hold_s, scan.complete, tick, events)
-
-
-def _start_drive(
-    run: MissionRun,
-    targets: tuple[_Target, ...],
-    hold_s: float,
-    complete: bool,
-    tick: int,
-    pose: Posture,
-    events: list,
-) -> MissionRun:
-    """A drive through ``targets`` from ``pose``; if the corners cannot be cut from here (the robot is not
-    where the plan expected), stop at the first target and go on from there."""
-    cfg, later = run.config, ()
-    try:
-        traj = _trajectory(pose, targets, cfg)
-    except TrajectoryError as err:
-        text = f"{_plan_error(err, pose, targets)}: stopping at item {targets[0].seq} first"
-        events.append(MissionText(mavlink.MAV_SEVERITY_WARNING, text))
-        later, targets = targets[1:], targets[:1]
-        # One leg from rest to rest always fits (the target is farther than _SAME_POINT_M: not skipped).
-        traj = _trajectory(pose, targets, cfg)
-    run = _set_current(run, targets[0].seq, targets[0].xy_m, events)
-    drive = _Drive(traj, tick, targets, _pass_times_s(traj, pose, targets), 0, later, hold_s, complete)
-    return replace(run, segment=drive)
+def distance_text(distance_m: float) -> str:
+    """A distance as a text shows it: metres, or kilometres from 10 km."""
+    return f"{distance_m / 1000.0:,.1f} km" if distance_m >= 10_000.0 else f"{distance_m:,.0f} m"

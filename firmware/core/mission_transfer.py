@@ -22,6 +22,7 @@ The caller (the MAVLink shell) sends the returned messages; this class never sen
 from __future__ import annotations
 
 import enum
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import ClassVar, NamedTuple
 
@@ -76,12 +77,21 @@ class MissionTransfer:
     """Vehicle side of mission upload/download/clear for system ``sysid``, component ``compid``.
 
     ``max_items``: the most items a mission may have (MISSION_COUNT above it -> MAV_MISSION_NO_SPACE).
+    ``check_item``: the vehicle's own check of an item (e.g. its distance from home), raising
+    MissionItemError with the MAV_MISSION_RESULT for the ACK; it runs after :func:`validate_item`.
     ``handle(msg, now_s)`` for each received mission message, ``poll(now_s)`` regularly (every tick will do)
     for re-requests and the timeout; ``now_s`` is the caller's clock [s], non-decreasing.
     """
 
-    def __init__(self, sysid: int, compid: int, max_items: int = DEFAULT_MAX_ITEMS) -> None:
+    def __init__(
+        self,
+        sysid: int,
+        compid: int,
+        max_items: int = DEFAULT_MAX_ITEMS,
+        check_item: Callable[[MissionItem], None] | None = None,
+    ) -> None:
         self.sysid, self.compid, self.max_items = sysid, compid, max_items
+        self._check_item = check_item
         self._mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self._stored: tuple[MissionItem, ...] = ()
         self._state = _State.IDLE
@@ -211,6 +221,8 @@ class MissionTransfer:
         try:
             item = MissionItem.from_mavlink(msg)
             validate_item(item, self.max_items)
+            if self._check_item is not None:
+                self._check_item(item)
         except MissionItemError as err:
             self._ack(out, sender, err.result, int(getattr(msg, "mission_type", 0)))
             out.texts.append((mavlink.MAV_SEVERITY_ERROR, f"Mission rejected: {err.reason}"))

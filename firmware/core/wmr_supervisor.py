@@ -6,8 +6,9 @@ boundary as function calls and return the new state and, when refused, the reaso
 (``allows_arming``, ``requires_mission``) instead of switching on their names where it can.
 
 - **Hold**: a rest reference at the posture the robot had on entering Hold (or on arming).
-- **Mission**: the stored mission from its current item (``firmware.core.mission``: a continuous
-  reference through the waypoints); when it completes the vehicle enters Hold where it stopped.
+- **Mission**: the stored mission from its current item (``firmware.core.mission_run``: a continuous
+  reference through the waypoints); when it completes, or its start check fails after the request was
+  accepted (a long mission is checked over several ticks), the vehicle enters Hold where it stopped.
 - **Return**: a straight run to home, then Hold.
 - **Scenario**: the built-in trajectory given at launch; the tracker's scenario step drives it, the
   supervisor only keeps it armed.
@@ -25,6 +26,7 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 from firmware.core import mission as missions
+from firmware.core import mission_run
 from firmware.core.tracking_error import Posture
 from firmware.core.trajectory import ReferenceSample, TrajectoryError, TrajectoryLimits
 from firmware.vehicle_api import (
@@ -45,12 +47,16 @@ SEVERITY_WARNING, SEVERITY_NOTICE, SEVERITY_INFO = 4, 5, 6
 
 @dataclass(frozen=True)
 class NavSettings:
-    """What missions and Return are planned with (parameters NAV_* and ORIG_*)."""
+    """What missions and Return are planned with (parameters NAV_* and ORIG_*).
+
+    ``max_dist_m`` (NAV_MAX_DIST): the farthest a mission item may be from home, and home from the robot.
+    """
 
     limits: TrajectoryLimits = field(default_factory=TrajectoryLimits)
     corner_tolerance_m: float = 0.1
     default_acceptance_m: float = 0.2
     origin: Origin = field(default_factory=lambda: Origin(47.397742, 8.545594, 488.0))
+    max_dist_m: float = 1000.0
 
 
 class TickContext(NamedTuple):
@@ -72,7 +78,7 @@ class Supervisor(NamedTuple):
     home_xy_m: tuple[float, float] | None
     items: tuple = ()  # the stored mission (firmware.core.mission.MissionItem)
     current_seq: int = 0
-    run: object | None = None  # firmware.core.mission.MissionRun of Mission or Return
+    run: object | None = None  # firmware.core.mission_run.MissionRun of Mission or Return
     mission_state: int = MISSION_STATE_NO_MISSION
 
 
@@ -203,7 +209,7 @@ def request_mode(
 
 
 def _plan(items: Sequence, first_seq: int, ctx: TickContext, home: tuple[float, float] | None, nav: NavSettings):
-    return missions.start_run(
+    return mission_run.start_run(
         items,
         first_seq,
         ctx.pose,
@@ -214,6 +220,7 @@ def _plan(items: Sequence, first_seq: int, ctx: TickContext, home: tuple[float, 
         nav.default_acceptance_m,
         ctx.dt_s,
         ctx.tick,
+        nav.max_dist_m,
     )
 
 
@@ -270,8 +277,21 @@ def replace_mission(sup: Supervisor, items: Sequence) -> tuple[Supervisor, tuple
     return sup._replace(items=tuple(items), current_seq=0, mission_state=state), events
 
 
-def set_home(sup: Supervisor, xy_m: tuple[float, float]) -> Supervisor:
-    return sup._replace(home_xy_m=xy_m)
+def set_home(
+    sup: Supervisor, xy_m: tuple[float, float], ctx: TickContext, nav: NavSettings
+) -> tuple[Supervisor, str | None]:
+    """Home at ``xy_m`` (world ENU [m]); refused when not finite or farther than NAV_MAX_DIST from the robot
+    (as ArduPilot refuses a home far from its origin): missions relative to home and Return stay near."""
+    x_m, y_m = xy_m
+    if not (math.isfinite(x_m) and math.isfinite(y_m)):
+        return sup, "DO_SET_HOME: home must be finite"
+    distance = math.hypot(x_m - ctx.pose.x_m, y_m - ctx.pose.y_m)
+    if distance > nav.max_dist_m:
+        return sup, (
+            f"DO_SET_HOME refused: home would be {missions.distance_text(distance)} from the robot, beyond "
+            f"NAV_MAX_DIST {nav.max_dist_m:g} m"
+        )
+    return sup._replace(home_xy_m=(x_m, y_m)), None
 
 
 def enter_failsafe(sup: Supervisor) -> Supervisor:
@@ -285,16 +305,18 @@ def reference_for_tick(
     """The reference of this tick (Hold, Mission, Return; Scenario is driven by the scenario step)."""
     if sup.run is None or not sup.armed:
         return sup, _rest(sup.hold), ()
-    run, reference, run_events = missions.mission_step(sup.run, tick, pose)
+    run, reference, run_events = mission_run.mission_step(sup.run, tick, pose)
     events: list[Event] = []
     is_return = sup.mode is modes.RETURN
     for event in run_events:
-        if isinstance(event, missions.ItemReached) and not is_return:
+        if isinstance(event, mission_run.ItemReached) and not is_return:
             events.append(Event("item_reached", seq=event.seq))
-        elif isinstance(event, missions.CurrentChanged) and not is_return:
+        elif isinstance(event, mission_run.CurrentChanged) and not is_return:
             events.append(Event("mission_current", seq=event.seq))
-        elif isinstance(event, missions.MissionText):
+        elif isinstance(event, mission_run.MissionText):
             events.append(Event("text", event.text, event.severity))
+        elif isinstance(event, mission_run.MissionFailed):
+            return _failed(sup, reference, event.reason, tuple(events), is_return)
     sup = sup._replace(run=run, current_seq=sup.current_seq if is_return else run.current_seq)
     if run.state == MISSION_STATE_COMPLETE:
         stop = reference.posture
@@ -306,3 +328,14 @@ def reference_for_tick(
         events.append(Event("mode", f"mode {sup.mode.name} -> Hold"))
         sup = sup._replace(mode=modes.HOLD, hold=stop, run=None)
     return sup, reference, tuple(events)
+
+
+def _failed(
+    sup: Supervisor, reference: ReferenceSample, reason: str, events: tuple[Event, ...], is_return: bool
+) -> tuple[Supervisor, ReferenceSample, tuple[Event, ...]]:
+    """The run ended without completing (its check failed): Hold where the reference rests."""
+    text = f"Return: {reason}" if is_return else f"mission cannot start: {reason}"
+    state = sup.mission_state if is_return else MISSION_STATE_NOT_STARTED
+    failed = sup._replace(mode=modes.HOLD, hold=reference.posture, run=None, mission_state=state)
+    more = (Event("text", text, SEVERITY_WARNING), Event("mode", f"mode {sup.mode.name} -> Hold"))
+    return failed, reference, events + more

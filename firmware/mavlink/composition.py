@@ -36,7 +36,9 @@ class MavlinkFirmware:
 def start(node: Any, vehicle: Any, params: ParamStore, link_config: LinkConfig, tlog=None) -> MavlinkFirmware:
     """Open the links (LinkError when a port is taken) and the services around ``vehicle``."""
     link = MavlinkLink(link_config, tlog=tlog).start()
-    missions = MissionTransfer(link_config.sysid, link_config.compid, max_items=MAX_MISSION_ITEMS)
+    # The vehicle's own item check (its distance limit), if it has one, refuses an item in the upload's ACK.
+    check_item = getattr(vehicle, "check_mission_item", None)
+    missions = MissionTransfer(link_config.sysid, link_config.compid, MAX_MISSION_ITEMS, check_item)
     service = MavlinkService(link, vehicle, params, missions, sysid=link_config.sysid, compid=link_config.compid)
     service.poll(time.monotonic())
     return MavlinkFirmware(node, vehicle, link, service, params)

@@ -8,12 +8,11 @@ from typing import NamedTuple
 
 import pytest
 
-from firmware.core.mission import (
+from firmware.core.mission import MissionItem, MissionPlanError
+from firmware.core.mission_run import (
     CurrentChanged,
     ItemReached,
     MissionComplete,
-    MissionItem,
-    MissionPlanError,
     MissionRun,
     MissionText,
     mission_step,

@@ -24,9 +24,10 @@ def test_defaults_in_table_order(tmp_path: Path) -> None:
 
 def test_stepper_has_its_own_rows() -> None:
     store = ParamStore("stepper", None)
-    # only what the stepper uses: its failsafe timing and the map origin (no tracker, path generator, torque cap)
+    # only what the stepper uses: its failsafe timing, the map origin and the distance limit (no tracker,
+    # path generator, torque cap)
     assert sorted(store.values()) == sorted(
-        ["FS_SENSOR_TO", "FS_LOCK_TO", "FS_SENSOR_TICKS", "ORIG_LAT", "ORIG_LON", "ORIG_ALT"]
+        ["FS_SENSOR_TO", "FS_LOCK_TO", "FS_SENSOR_TICKS", "ORIG_LAT", "ORIG_LON", "ORIG_ALT", "NAV_MAX_DIST"]
     )
     for name in ("VSC_K", "NAV_V_MAX", "CTL_TRQ_MAX"):
         with pytest.raises(ParamError, match="stepper"):

@@ -10,15 +10,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from firmware.core import trajectory as trajectory_module
+from firmware.core import waypoint_plan
 from firmware.core.trajectory import (
     ReferenceSample,
     Trajectory,
     TrajectoryError,
     TrajectoryLimits,
     paper_trajectory,
-    waypoint_trajectory,
 )
+from firmware.core.waypoint_plan import waypoint_trajectory
 
 LIMITS = TrajectoryLimits()
 SQUARE = [(0.0, 0.0), (3.0, 0.0), (3.0, 3.0), (0.0, 3.0)]
@@ -292,7 +292,8 @@ def test_bad_waypoint_request_raises_one_clear_line_before_generating(case: str,
     def never(*args, **kwargs):
         raise AssertionError("generated a trajectory for a bad request")
 
-    monkeypatch.setattr(trajectory_module, "_build", never)
+    monkeypatch.setattr(waypoint_plan, "phase_geometry", never)
+    monkeypatch.setattr(waypoint_plan, "Trajectory", never)
     with pytest.raises(TrajectoryError, match=message) as info:
         waypoint_trajectory(**kwargs)
     assert "\n" not in str(info.value)

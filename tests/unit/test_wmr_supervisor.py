@@ -105,7 +105,7 @@ def test_home_is_where_it_boots():
 def test_return_needs_home_and_armed():
     _, refused, _ = sv.request_mode(booted()._replace(home_xy_m=None), modes.RETURN, ctx(), NAV)
     assert "home" in refused
-    sup = sv.set_home(booted(), (0.0, 0.0))
+    sup, _ = sv.set_home(booted(), (0.0, 0.0), ctx(), NAV)
     _, refused, _ = sv.request_mode(sup, modes.RETURN, ctx(), NAV)
     assert "armed" in refused
 
