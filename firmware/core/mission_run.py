@@ -28,7 +28,8 @@ import math
 import re
 from bisect import bisect_right
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
+from typing import NamedTuple
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -52,11 +53,11 @@ from firmware.vehicle_api import MISSION_STATE_ACTIVE, MISSION_STATE_COMPLETE, M
 from protocol.geo import Origin
 
 # Planning work per control period (units of firmware.core.waypoint_plan, about a microsecond each). A step
-# may overrun it by its own cost (at most UNIT_COST["fit"]), so a period plans for well under a millisecond.
-PLAN_UNITS_PER_TICK = 500
+# may overrun it by its own cost (at most UNIT_COST["plan"]), so a period plans for well under a millisecond.
+PLAN_UNITS_PER_TICK = 300
 MIN_TURN_SPEED_MPS = 0.05  # slowest corner speed the path generator may choose (its default)
 _SAME_POINT_M = 1e-3  # consecutive waypoints closer than this are one point
-_ITEM_UNITS = 6  # checking one item, or reading it into a segment
+_ITEM_UNITS = 6  # checking one item, or reading it into a segment (about 3-4 us)
 _ORIGIN = Posture(0.0, 0.0, 0.0)
 _MAX_TICKS = 2**62  # a hold or delay longer than this many ticks (1.5e8 years at 1 kHz) is forever
 
@@ -104,8 +105,7 @@ MissionEvent = ItemReached | CurrentChanged | MissionText | MissionComplete | Mi
 # ---------------------------------------------------------------------------------------------- state
 
 
-@dataclass(frozen=True)
-class _Config:
+class _Config(NamedTuple):
     origin: Origin
     home_xy_m: tuple[float, float] | None
     limits: TrajectoryLimits
@@ -115,8 +115,7 @@ class _Config:
     max_dist_m: float
 
 
-@dataclass(frozen=True)
-class _Target:
+class _Target(NamedTuple):
     """A point a drive segment passes: a NAV_WAYPOINT, or home for an RTL."""
 
     seq: int
@@ -126,8 +125,7 @@ class _Target:
     after: tuple[MissionEvent, ...] = ()  # emitted right after ItemReached(seq): texts of the DO items that follow
 
 
-@dataclass(frozen=True)
-class _Scan:
+class _Scan(NamedTuple):
     """The items of one segment, read from ``items[index]`` on (no trajectory yet)."""
 
     before: tuple[MissionEvent, ...]  # texts of DO items before the first NAV item
@@ -140,8 +138,7 @@ class _Scan:
     cap_mps: float  # cruise cap after the segment
 
 
-@dataclass(frozen=True)
-class _Reading:
+class _Reading(NamedTuple):
     """A segment being read item by item (a :class:`_Scan` once finished)."""
 
     index: int  # its first item
@@ -151,8 +148,7 @@ class _Reading:
     targets: tuple[_Target, ...] = ()
 
 
-@dataclass(frozen=True)
-class _Check:
+class _Check(NamedTuple):
     """The start check under way: ``stage`` "items" (each valid, within limits), then "segments" (each read,
     then planned from ``posture``, where the one before ends)."""
 
@@ -168,8 +164,7 @@ class _Check:
     scans: tuple[_Scan, ...] = ()
 
 
-@dataclass(frozen=True)
-class _Drive:
+class _Drive(NamedTuple):
     trajectory: Trajectory
     t0_tick: int
     targets: tuple[_Target, ...]
@@ -180,8 +175,7 @@ class _Drive:
     complete: bool
 
 
-@dataclass(frozen=True)
-class _Planning:
+class _Planning(NamedTuple):
     """A drive's trajectory being planned from ``pose`` (the reference rests at the run's rest posture)."""
 
     plan: waypoint_plan.WaypointPlan
@@ -193,15 +187,13 @@ class _Planning:
     fallback: bool  # already planned to the first target only
 
 
-@dataclass(frozen=True)
-class _Rest:
+class _Rest(NamedTuple):
     posture: Posture
     until_tick: int | None  # the next segment begins at this tick; None: forever (mission complete)
     reached_seq: int | None = None  # a NAV_DELAY reached when the rest ends
 
 
-@dataclass(frozen=True)
-class MissionRun:
+class MissionRun(NamedTuple):
     """A mission being run. Read ``state`` (MISSION_STATE_ACTIVE/COMPLETE, NOT_STARTED after a failure),
     ``current_seq`` and ``target_xy_m`` (world ENU [m]; None during a delay and after completion); the rest
     is the executor's."""
@@ -216,7 +208,7 @@ class MissionRun:
     check: _Check | None  # the start check, until it has passed
     scans: tuple[_Scan, ...] = ()  # every segment, in order (from the check)
     next_scan: int = 0
-    pending: tuple[MissionEvent, ...] = field(default=())
+    pending: tuple[MissionEvent, ...] = ()
     spent: tuple[int, float] = (0, 0.0)  # (tick, planning units spent in that tick's period)
 
     @property
@@ -235,7 +227,7 @@ def _budget(run: MissionRun, tick: int) -> float:
 
 def _charge(run: MissionRun, tick: int, units: float) -> MissionRun:
     spent_tick, spent = run.spent
-    return replace(run, spent=(tick, units + (spent if spent_tick == tick else 0.0)))
+    return run._replace(spent=(tick, units + (spent if spent_tick == tick else 0.0)))
 
 
 def _ticks(duration_s: float, dt_s: float) -> int:
@@ -292,7 +284,7 @@ def _read(
 
     def say(texts: Sequence[MissionEvent]) -> None:  # DO items' texts: before the first target, else after the last
         if targets:
-            targets[-1] = replace(targets[-1], after=targets[-1].after + tuple(texts))
+            targets[-1] = targets[-1]._replace(after=targets[-1].after + tuple(texts))
         else:
             before.extend(texts)
 
@@ -324,7 +316,7 @@ def _read(
         i += 1
     if i >= len(items):
         return done(i, complete=True), spent
-    return replace(reading, at=i, cap_mps=cap, before=tuple(before), targets=tuple(targets)), spent
+    return reading._replace(at=i, cap_mps=cap, before=tuple(before), targets=tuple(targets)), spent
 
 
 def _skip_coincident(targets: Sequence[_Target], xy_m: tuple[float, float]) -> int:
@@ -366,7 +358,7 @@ def _check_step(check: _Check, items: Sequence[MissionItem], cfg: _Config, budge
         return _check_planning(check, budget)
     if check.reading is None:  # the next segment, from where the previous one ended
         if check.scans and (check.scans[-1].complete or check.scans[-1].next_index >= len(items)):
-            return replace(check, stage="done"), 1.0
+            return check._replace(stage="done"), 1.0
         index, cap = (
             (check.first_index, cfg.limits.v_max_mps)
             if not check.scans
@@ -375,11 +367,11 @@ def _check_step(check: _Check, items: Sequence[MissionItem], cfg: _Config, budge
                 check.scans[-1].cap_mps,
             )
         )
-        check = replace(check, reading=_Reading(index, index, cap))
+        check = check._replace(reading=_Reading(index, index, cap))
     result, spent = _read(check.reading, items, cfg, budget)
     if isinstance(result, _Reading):
-        return replace(check, reading=result), spent
-    return _check_segment(replace(check, reading=None), result, cfg), spent + len(result.targets)
+        return check._replace(reading=result), spent
+    return _check_segment(check._replace(reading=None), result, cfg), spent + len(result.targets)
 
 
 def _check_items(check: _Check, items: Sequence[MissionItem], cfg: _Config, budget: float) -> tuple[_Check, float]:
@@ -394,8 +386,8 @@ def _check_items(check: _Check, items: Sequence[MissionItem], cfg: _Config, budg
             raise MissionPlanError(err.reason) from None
         i, spent = i + 1, spent + _ITEM_UNITS
     if i < len(items):
-        return replace(check, at=i), spent
-    return replace(check, stage="segments", at=0), spent
+        return check._replace(at=i), spent
+    return check._replace(stage="segments", at=0), spent
 
 
 def _check_segment(check: _Check, scan: _Scan, cfg: _Config) -> _Check:
@@ -408,10 +400,10 @@ def _check_segment(check: _Check, scan: _Scan, cfg: _Config) -> _Check:
                 f"items {a.seq} and {b.seq} are the same point ({a.xy_m[0]:.3f}, {a.xy_m[1]:.3f}) m: remove one "
                 "or give the first a hold time"
             )
-    check = replace(check, scans=(*check.scans, scan))
+    check = check._replace(scans=(*check.scans, scan))
     if not targets:
         return check
-    return replace(check, planning=_plan_of(posture, targets, cfg), planned=scan, targets=targets)
+    return check._replace(planning=_plan_of(posture, targets, cfg), planned=scan, targets=targets)
 
 
 def _check_planning(check: _Check, budget: float) -> tuple[_Check, float]:
@@ -421,9 +413,9 @@ def _check_planning(check: _Check, budget: float) -> tuple[_Check, float]:
     except TrajectoryError as err:
         raise _plan_error(err, check.posture, check.targets) from None
     if plan.trajectory is None:
-        return replace(check, planning=plan), spent
+        return check._replace(planning=plan), spent
     end = plan.trajectory.end.posture
-    return replace(check, planning=None, planned=None, targets=(), posture=end), spent
+    return check._replace(planning=None, planned=None, targets=(), posture=end), spent
 
 
 def start_run(
@@ -482,12 +474,12 @@ def _continue_check(run: MissionRun, tick: int, begin_tick: int, *, raise_errors
     except MissionPlanError as err:
         if raise_errors:
             raise
-        failed = replace(run, check=None, state=MISSION_STATE_NOT_STARTED, segment=_Rest(run.rest_posture, None))
-        return replace(_charge(failed, tick, spent), pending=(*run.pending, MissionFailed(str(err))))
+        failed = run._replace(check=None, state=MISSION_STATE_NOT_STARTED, segment=_Rest(run.rest_posture, None))
+        return _charge(failed, tick, spent)._replace(pending=(*run.pending, MissionFailed(str(err))))
     run = _charge(run, tick, spent)
     if check is None or check.stage != "done":
-        return replace(run, check=check)
-    return replace(run, check=None, scans=check.scans, segment=_Rest(run.rest_posture, begin_tick))
+        return run._replace(check=check)
+    return run._replace(check=None, scans=check.scans, segment=_Rest(run.rest_posture, begin_tick))
 
 
 # ---------------------------------------------------------------------------------------------- step
@@ -501,7 +493,7 @@ def mission_step(run: MissionRun, tick: int, pose: Posture) -> tuple[MissionRun,
     if run.check is not None:
         run = _continue_check(run, tick, tick)
     events: list[MissionEvent] = list(run.pending)
-    run = replace(run, pending=())
+    run = run._replace(pending=())
     # Each transition consumes an item or ends a segment, so this terminates; the bound is a guard.
     for _ in range(4 * len(run.items) + 8):
         run, changed = _advance(run, tick, pose, events)
@@ -542,10 +534,10 @@ def _advance(run: MissionRun, tick: int, pose: Posture, events: list) -> tuple[M
             break
     for j in range(seg.reached, reached):
         run = _reach(run, seg.targets, j, events)
-    run = replace(run, segment=replace(seg, reached=reached))
+    run = run._replace(segment=seg._replace(reached=reached))
     if not ended:
         return run, reached != seg.reached
-    run = replace(run, rest_posture=seg.trajectory.end.posture)
+    run = run._replace(rest_posture=seg.trajectory.end.posture)
     if seg.later:
         return _start_drive(run, seg.later, seg.hold_s, seg.complete, tick, pose, events), True
     return _end_segment(run, seg.hold_s, seg.complete, tick, events), True
@@ -562,16 +554,16 @@ def _reach(run: MissionRun, targets: Sequence[_Target], j: int, events: list) ->
 def _set_current(run: MissionRun, seq: int, target_xy_m: tuple[float, float] | None, events: list) -> MissionRun:
     if seq != run.current_seq:
         events.append(CurrentChanged(seq))
-    return replace(run, current_seq=seq, target_xy_m=target_xy_m)
+    return run._replace(current_seq=seq, target_xy_m=target_xy_m)
 
 
 def _end_segment(run: MissionRun, hold_s: float, complete: bool, tick: int, events: list) -> MissionRun:
     if hold_s > 0.0:
-        return replace(run, segment=_Rest(run.rest_posture, tick + _ticks(hold_s, run.config.dt_s)))
+        return run._replace(segment=_Rest(run.rest_posture, tick + _ticks(hold_s, run.config.dt_s)))
     if complete:
         events.append(MissionComplete())
-        return replace(run, state=MISSION_STATE_COMPLETE, target_xy_m=None, segment=_Rest(run.rest_posture, None))
-    return replace(run, segment=_Rest(run.rest_posture, tick))  # the next segment begins this tick
+        return run._replace(state=MISSION_STATE_COMPLETE, target_xy_m=None, segment=_Rest(run.rest_posture, None))
+    return run._replace(segment=_Rest(run.rest_posture, tick))  # the next segment begins this tick
 
 
 def _begin(run: MissionRun, tick: int, pose: Posture, events: list) -> MissionRun:
@@ -580,11 +572,11 @@ def _begin(run: MissionRun, tick: int, pose: Posture, events: list) -> MissionRu
         return _end_segment(run, 0.0, True, tick, events)
     scan = run.scans[run.next_scan]
     events.extend(scan.before)
-    run = replace(run, next_scan=run.next_scan + 1)
+    run = run._replace(next_scan=run.next_scan + 1)
     if scan.delay_seq is not None:
         run = _set_current(run, scan.delay_seq, None, events)
         until = tick + _ticks(scan.delay_s, run.config.dt_s)
-        return replace(run, segment=_Rest(run.rest_posture, until, scan.delay_seq))
+        return run._replace(segment=_Rest(run.rest_posture, until, scan.delay_seq))
     n_skip = _skip_coincident(scan.targets, (pose.x_m, pose.y_m))
     for j in range(n_skip):
         run = _set_current(run, scan.targets[j].seq, scan.targets[j].xy_m, events)
@@ -606,7 +598,7 @@ def _start_drive(
     """Plan a drive through ``targets`` from ``pose`` (it starts in the tick its planning ends)."""
     run = _set_current(run, targets[0].seq, targets[0].xy_m, events)
     planning = _Planning(_plan_of(pose, targets, run.config), pose, targets, (), hold_s, complete, False)
-    run, _ = _continue_planning(replace(run, segment=planning), tick, events)
+    run, _ = _continue_planning(run._replace(segment=planning), tick, events)
     return run
 
 
@@ -631,16 +623,16 @@ def _continue_planning(run: MissionRun, tick: int, events: list) -> tuple[Missio
         events.append(MissionText(mavlink.MAV_SEVERITY_WARNING, text))
         # One leg from rest to rest always fits (the target is farther than _SAME_POINT_M: not skipped).
         first = _plan_of(seg.pose, seg.targets[:1], run.config)
-        fallback = replace(seg, plan=first, targets=seg.targets[:1], later=seg.targets[1:], fallback=True)
-        return _continue_planning(_charge(replace(run, segment=fallback), tick, 1.0), tick, events)
+        fallback = seg._replace(plan=first, targets=seg.targets[:1], later=seg.targets[1:], fallback=True)
+        return _continue_planning(_charge(run._replace(segment=fallback), tick, 1.0), tick, events)
     run = _charge(run, tick, spent)
     if plan.trajectory is None:
-        return replace(run, segment=replace(seg, plan=plan)), False
+        return run._replace(segment=seg._replace(plan=plan)), False
     traj = plan.trajectory
     drive = _Drive(traj, tick, seg.targets, traj.pass_times_s[1:], 0, seg.later, seg.hold_s, seg.complete)
-    return replace(run, segment=drive), True
+    return run._replace(segment=drive), True
 
 
 def _fail(run: MissionRun, reason: str, events: list) -> MissionRun:
     events.append(MissionFailed(reason))
-    return replace(run, state=MISSION_STATE_NOT_STARTED, target_xy_m=None, segment=_Rest(run.rest_posture, None))
+    return run._replace(state=MISSION_STATE_NOT_STARTED, target_xy_m=None, segment=_Rest(run.rest_posture, None))

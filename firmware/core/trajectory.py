@@ -148,16 +148,26 @@ def _quadrature(phase: Phase, a_s: float, b_s: float) -> Point:
     return dx * half, dy * half
 
 
+# The quadrature nodes of every piece as fractions of the turn's duration, and their weights (x 1/2 of a piece).
+_PIECE_U = (np.arange(TURN_PIECES)[:, None] + 0.5 * (1.0 + _GL_X[None, :])) / TURN_PIECES
+_PIECE_W = np.broadcast_to(_GL_W[None, :] * (0.5 / TURN_PIECES), _PIECE_U.shape)
+_PIECE_SIN2 = np.sin(math.tau * _PIECE_U)  # what the heading and the speed need at the nodes, once
+_PIECE_RAMP = 0.5 * (1.0 - np.cos(math.pi * _PIECE_U))
+
+
 def turn_checkpoints(phase: Phase) -> tuple[Point, ...]:
-    """Displacements from the phase's start to the ends of its TURN_PIECES pieces (TURN_PIECES + 1 points)."""
+    """Displacements from the phase's start to the ends of its TURN_PIECES pieces (TURN_PIECES + 1 points).
+
+    The same rule as a sample's (:func:`phase_displacement`), all pieces at once.
+    """
     T = phase.duration_s
-    x = y = 0.0
-    points = [(0.0, 0.0)]
-    for j in range(TURN_PIECES):
-        dx, dy = _quadrature(phase, T * j / TURN_PIECES, T * (j + 1) / TURN_PIECES)
-        x, y = x + dx, y + dy
-        points.append((x, y))
-    return tuple(points)
+    w_p = 2.0 * phase.dtheta_rad / T
+    theta = phase.theta0_rad + (w_p * T) * (0.5 * _PIECE_U - _PIECE_SIN2 / (2.0 * math.tau))
+    v = phase.v0_mps + phase.dv_mps * _PIECE_RAMP
+    weight = _PIECE_W * (T * v)
+    xs = np.concatenate([[0.0], np.cumsum(np.sum(weight * np.cos(theta), axis=1))])
+    ys = np.concatenate([[0.0], np.cumsum(np.sum(weight * np.sin(theta), axis=1))])
+    return tuple(zip(xs.tolist(), ys.tolist(), strict=True))
 
 
 def phase_displacement(phase: Phase, tau_s: float, checkpoints: Sequence[Point]) -> Point:

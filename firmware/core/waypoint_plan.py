@@ -15,9 +15,11 @@ estimate fixed here, so the split is deterministic and a lockstep run is reprodu
 
 from __future__ import annotations
 
+import heapq
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
+from typing import NamedTuple
 
 from firmware.core.tracking_error import wrap_angle_rad
 from firmware.core.trajectory import (
@@ -37,21 +39,21 @@ from firmware.core.trajectory import (
     turn_duration_s,
 )
 
-# Estimated work units (about microseconds) of one step of each stage, per item; see the module docstring.
-# The bisections (a leg's corner-speed fit, a straight's cruise speed) dominate; a turn's shape and its
-# checkpoints are 16 x 6 evaluations of the integrand.
+# Work units (about microseconds, measured with tools/time_mission_planning.py on the 2-core reference machine)
+# of one item of each stage. A turn's shape is 16 x 6 evaluations of the integrand; a leg's corner-speed fit
+# and a straight's cruise speed are bisections; the rest is arithmetic.
 UNIT_COST = {
     "points": 1,
     "args": 1,
     "legs": 2,
     "shapes": 90,
     "speeds": 2,
-    "floor": 4,
-    "sweep": 4,
-    "fit": 300,
-    "plan": 250,
-    "build": 5,
-    "build_turn": 90,
+    "floor": 3,
+    "sweep": 3,
+    "fit": 60,
+    "plan": 100,
+    "build": 3,
+    "build_turn": 12,
 }
 
 
@@ -64,6 +66,7 @@ class TurnShape:
     t_in_m: float  # from the turn's start to the waypoint, along the incoming leg
     t_out_m: float  # from the waypoint to the turn's end, along the outgoing leg
     cut_m: float  # closest approach to the waypoint
+    checkpoints: tuple[Point, ...] = ()  # the turn's checkpoints (firmware.core.trajectory) at unit speed
 
 
 NO_TURN = TurnShape(0.0, 0.0, 0.0, 0.0, 0.0)
@@ -80,7 +83,15 @@ def turn_shape(dtheta_rad: float, limits: TrajectoryLimits) -> TurnShape:
     # The incoming leg is the X axis, the waypoint (t_in, 0); the turn ends t_out along the outgoing leg.
     t_out = y_end / math.sin(dtheta_rad)
     t_in = x_end - t_out * math.cos(dtheta_rad)
-    return TurnShape(dtheta_rad, T, t_in, t_out, math.hypot(x_mid - t_in, y_mid))
+    return TurnShape(dtheta_rad, T, t_in, t_out, math.hypot(x_mid - t_in, y_mid), points)
+
+
+def _turn_geometry(phase: Phase, unit: Sequence[Point]) -> tuple[Point, tuple[Point, ...]]:
+    """:func:`phase_geometry` of a constant-speed turn from its shape at unit speed heading along X: the same
+    points scaled by the speed and rotated by the start heading."""
+    v, c, s = phase.v0_mps, math.cos(phase.theta0_rad), math.sin(phase.theta0_rad)
+    points = tuple((v * (c * x - s * y), v * (s * x + c * y)) for x, y in unit)
+    return points[-1], points
 
 
 def _finite_point(i: int, p: object) -> Point:
@@ -124,10 +135,10 @@ class _Request:
     dt_s: float
 
 
-@dataclass(frozen=True)
-class WaypointPlan:
+class WaypointPlan(NamedTuple):
     """A :func:`waypoint_trajectory` being computed; :func:`advance` takes it further, ``trajectory`` is the
-    result once ``done``. Each field is what the stages have computed so far (see :func:`advance`)."""
+    result once ``done``. Each field is what the stages have computed so far (see :func:`advance`); a named
+    tuple because every step makes a new one."""
 
     request: _Request
     stage: str = "points"
@@ -139,8 +150,10 @@ class WaypointPlan:
     shapes: tuple[TurnShape, ...] = ()
     speeds: tuple[float, ...] = ()
     sweep: int = 0
-    changed: bool = False
+    dirty: tuple[int, ...] = ()  # legs the corner-speed sweep still checks (a heap), and in the next sweep
+    dirty_next: tuple[int, ...] = ()
     phases: tuple[Phase, ...] = ()
+    units: tuple[tuple[Point, ...], ...] = ()  # per phase: a turn's checkpoints at unit speed, else ()
     head: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the planner's time, heading and speed
     pass_times_s: tuple[float, ...] = ()
     origins: tuple[Point, ...] = ()
@@ -243,9 +256,9 @@ def _stage_points(plan: WaypointPlan, budget: float) -> tuple[WaypointPlan, floa
     items = _chunk(plan, budget, "points", len(raw))
     for i in items:
         pts.append(_finite_point(i, raw[i]))
-    plan = replace(plan, pts=tuple(pts), index=items.stop)
+    plan = plan._replace(pts=tuple(pts), index=items.stop)
     if items.stop == len(raw):
-        plan = replace(plan, stage="args", index=0)
+        plan = plan._replace(stage="args", index=0)
     return plan, len(items) * UNIT_COST["points"] + 1
 
 
@@ -272,7 +285,7 @@ def _stage_args(plan: WaypointPlan, _budget: float) -> tuple[WaypointPlan, float
         raise TrajectoryError(
             f"min_turn_speed_mps={req.min_turn_speed_mps:g} exceeds the lowest leg speed {min(caps):g} m/s"
         )
-    return replace(plan, caps=tuple(caps), stage="legs", index=0), n_legs * UNIT_COST["args"] + 1
+    return plan._replace(caps=tuple(caps), stage="legs", index=0), n_legs * UNIT_COST["args"] + 1
 
 
 def _stage_legs(plan: WaypointPlan, budget: float) -> tuple[WaypointPlan, float]:
@@ -285,9 +298,9 @@ def _stage_legs(plan: WaypointPlan, budget: float) -> tuple[WaypointPlan, float]
             raise TrajectoryError(f"waypoints {j} and {j + 1} coincide at ({x0:g}, {y0:g}); remove the duplicate")
         lengths.append(length)
         bearings.append(math.atan2(y1 - y0, x1 - x0))
-    plan = replace(plan, lengths=tuple(lengths), bearings=tuple(bearings), index=items.stop)
+    plan = plan._replace(lengths=tuple(lengths), bearings=tuple(bearings), index=items.stop)
     if items.stop == plan.n_legs:  # event i sits at waypoint i: rest at both ends, a cut corner in between
-        plan = replace(plan, stage="shapes", index=1, shapes=(NO_TURN,))
+        plan = plan._replace(stage="shapes", index=1, shapes=(NO_TURN,))
     return plan, len(items) * UNIT_COST["legs"]
 
 
@@ -307,9 +320,9 @@ def _stage_shapes(plan: WaypointPlan, budget: float) -> tuple[WaypointPlan, floa
         spent += UNIT_COST["shapes"] if dtheta else UNIT_COST["speeds"]
         i += 1
     if i < plan.n_legs:
-        return replace(plan, shapes=tuple(shapes), index=i), spent
+        return plan._replace(shapes=tuple(shapes), index=i), spent
     shapes.append(NO_TURN)
-    return replace(plan, shapes=tuple(shapes), stage="speeds", index=1, speeds=(0.0,) * (plan.n_legs + 1)), spent + 1
+    return plan._replace(shapes=tuple(shapes), stage="speeds", index=1, speeds=(0.0,) * (plan.n_legs + 1)), spent + 1
 
 
 def _stage_speeds(plan: WaypointPlan, budget: float) -> tuple[WaypointPlan, float]:
@@ -328,8 +341,8 @@ def _stage_speeds(plan: WaypointPlan, budget: float) -> tuple[WaypointPlan, floa
         speeds[i] = min(cap, req.corner_tolerance_m / cut) if cut > 0 else cap
     cost = max(len(items), 1) * UNIT_COST["speeds"]
     if items.stop < plan.n_legs:
-        return replace(plan, speeds=tuple(speeds), index=items.stop), cost
-    return replace(plan, speeds=tuple(speeds), stage="floor", index=0), cost
+        return plan._replace(speeds=tuple(speeds), index=items.stop), cost
+    return plan._replace(speeds=tuple(speeds), stage="floor", index=0), cost
 
 
 def _need_m(plan: WaypointPlan, j: int, v0: float, v1: float) -> float:
@@ -355,43 +368,54 @@ def _stage_floor(plan: WaypointPlan, budget: float) -> tuple[WaypointPlan, float
             )
     cost = len(items) * UNIT_COST["floor"]
     if items.stop < plan.n_legs:
-        return replace(plan, index=items.stop), cost
-    return replace(plan, stage="sweep", index=0, sweep=0, changed=False), cost
+        return plan._replace(index=items.stop), cost
+    return plan._replace(stage="sweep", index=0, sweep=0, dirty=tuple(range(plan.n_legs))), cost
 
 
 def _stage_sweep(plan: WaypointPlan, budget: float) -> tuple[WaypointPlan, float]:
     """Lower corner speeds until every leg fits. Speeds only fall, and never below the floor because every leg
     fits at the floor (checked before); lowering one end can lengthen the neighbouring leg's speed ramp, so
-    sweep until nothing changes."""
-    speeds, j, changed, spent = list(plan.speeds), plan.index, plan.changed, 0.0
-    start = j
-    while j < plan.n_legs and (j == start or spent < budget):
-        if _need_m(plan, j, speeds[j], speeds[j + 1]) > plan.lengths[j]:
-            speeds[j], speeds[j + 1] = _fit_leg(
-                lambda v0, v1, j=j: _need_m(plan, j, v0, v1),
-                plan.lengths[j],
-                speeds[j],
-                speeds[j + 1],
-                plan.request.min_turn_speed_mps,
-            )
-            changed = True
-            spent += UNIT_COST["fit"]
-        else:
-            spent += UNIT_COST["sweep"]
-        j += 1
-    plan = replace(plan, speeds=tuple(speeds), index=j, changed=changed)
-    if j < plan.n_legs:
+    sweep the legs in order until nothing changes.
+
+    A leg that fitted and whose end speeds have not changed since still fits, so a sweep visits only the legs
+    next to a changed speed (``dirty``: this sweep's, in order; ``dirty_next``: legs behind a change, for the
+    next sweep). The fits happen in the same order, with the same result, as sweeping every leg.
+    """
+    speeds, dirty, later = list(plan.speeds), list(plan.dirty), set(plan.dirty_next)
+    spent, last = 0.0, plan.n_legs
+    while dirty and (spent == 0.0 or spent < budget):
+        j = heapq.heappop(dirty)
+        while dirty and dirty[0] == j:
+            heapq.heappop(dirty)
+        spent += UNIT_COST["sweep"]
+        if _need_m(plan, j, speeds[j], speeds[j + 1]) <= plan.lengths[j]:
+            continue
+        v0, v1 = _fit_leg(
+            lambda v0, v1, j=j: _need_m(plan, j, v0, v1),
+            plan.lengths[j],
+            speeds[j],
+            speeds[j + 1],
+            plan.request.min_turn_speed_mps,
+        )
+        if v0 != speeds[j] and j > 0:
+            later.add(j - 1)
+        if v1 != speeds[j + 1] and j + 1 < last:
+            heapq.heappush(dirty, j + 1)
+        speeds[j], speeds[j + 1] = v0, v1
+        spent += UNIT_COST["fit"]
+    plan = plan._replace(speeds=tuple(speeds), dirty=tuple(dirty), dirty_next=tuple(sorted(later)))
+    if dirty:
         return plan, spent
-    if not changed:
-        return replace(plan, stage="plan", index=0), spent
+    if not later:
+        return plan._replace(stage="plan", index=0), spent
     if plan.sweep + 1 >= 1000:  # pragma: no cover - the speeds fall monotonically to a fit; this guards the loop
         raise TrajectoryError("could not fit the corner speeds to the legs; space the waypoints further apart")
-    return replace(plan, index=0, sweep=plan.sweep + 1, changed=False), spent
+    return plan._replace(dirty=plan.dirty_next, dirty_next=(), sweep=plan.sweep + 1), spent
 
 
 def _stage_plan(plan: WaypointPlan, budget: float) -> tuple[WaypointPlan, float]:
     req, limits, shapes, speeds = plan.request, plan.request.limits, plan.shapes, plan.speeds
-    j, spent, times = plan.index, 0.0, list(plan.pass_times_s)
+    j, spent, times, units = plan.index, 0.0, list(plan.pass_times_s), list(plan.units)
     if j == 0:
         planner = Planner(plan.bearings[0] if req.start_heading_rad is None else req.start_heading_rad)
         if req.start_heading_rad is not None:
@@ -399,7 +423,7 @@ def _stage_plan(plan: WaypointPlan, budget: float) -> tuple[WaypointPlan, float]
             if abs(spin) > 1e-12:
                 planner.turn(spin, limits)
             planner.theta_rad = req.start_heading_rad + spin  # heading along the first leg, modulo 2 pi
-        times = [0.0]
+        times, units = [0.0], [()] * len(planner.phases)
     else:
         t_s, theta, v = plan.head
         planner = Planner(theta, t_s, v)
@@ -409,19 +433,23 @@ def _stage_plan(plan: WaypointPlan, budget: float) -> tuple[WaypointPlan, float]
         v0, v1 = speeds[j], speeds[j + 1]
         free = plan.lengths[j] - v0 * shapes[j].t_out_m - v1 * shapes[j + 1].t_in_m
         planner.straight(max(free, 0.0), v1, plan.caps[j], limits)
+        units.extend([()] * (len(planner.phases) - len(units)))
         if j + 1 < plan.n_legs:
             # The cut turn is symmetric about the corner's bisector: it passes the waypoint at its midpoint.
             times.append(planner.t_s + 0.5 * shapes[j + 1].duration_s)
             planner.turn(shapes[j + 1].dtheta_rad, limits)
+            if len(planner.phases) > len(units):
+                units.append(shapes[j + 1].checkpoints)
         spent += UNIT_COST["plan"]
         j += 1
-    plan = replace(plan, phases=tuple(planner.phases), head=(planner.t_s, planner.theta_rad, planner.v_mps), index=j)
+    head = (planner.t_s, planner.theta_rad, planner.v_mps)
+    plan = plan._replace(phases=tuple(planner.phases), units=tuple(units), head=head, index=j)
     if j < plan.n_legs:
-        return replace(plan, pass_times_s=tuple(times)), spent
+        return plan._replace(pass_times_s=tuple(times)), spent
     if not planner.phases:  # pragma: no cover - a leg always has a ramp up and down
         raise TrajectoryError("empty trajectory")
     times.append(planner.t_s)
-    return replace(plan, pass_times_s=tuple(times), stage="build", index=0, origins=(plan.pts[0],)), spent
+    return plan._replace(pass_times_s=tuple(times), stage="build", index=0, origins=(plan.pts[0],)), spent
 
 
 def _stage_build(plan: WaypointPlan, budget: float) -> tuple[WaypointPlan, float]:
@@ -430,20 +458,21 @@ def _stage_build(plan: WaypointPlan, budget: float) -> tuple[WaypointPlan, float
     x, y = origins[-1]
     start = k
     while k < len(plan.phases) and (k == start or spent < budget):
-        (dx, dy), points = phase_geometry(plan.phases[k])
+        phase, unit = plan.phases[k], plan.units[k]
+        (dx, dy), points = _turn_geometry(phase, unit) if unit else phase_geometry(phase)
         x, y = x + dx, y + dy
         origins.append((x, y))
         checkpoints.append(points)
         spent += UNIT_COST["build_turn"] if points else UNIT_COST["build"]
         k += 1
-    plan = replace(plan, origins=tuple(origins), checkpoints=tuple(checkpoints), index=k)
+    plan = plan._replace(origins=tuple(origins), checkpoints=tuple(checkpoints), index=k)
     if k < len(plan.phases):
         return plan, spent
     req = plan.request
     trajectory = Trajectory(
         req.dt_s, plan.phases, plan.origins, plan.checkpoints, plan.pts, req.corner_tolerance_m, plan.pass_times_s
     )
-    return replace(plan, trajectory=trajectory), spent
+    return plan._replace(trajectory=trajectory), spent
 
 
 _STAGES: dict[str, Callable[[WaypointPlan, float], tuple[WaypointPlan, float]]] = {
