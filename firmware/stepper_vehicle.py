@@ -20,9 +20,13 @@ applied at tick boundaries (the MAVLink services call in between two control ste
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
+from pymavlink.dialects.v20 import common as mavlink
+
 from firmware.core import stepper_controller as ctl
+from firmware.core.mission import MissionItem, MissionItemError, check_item_limits, distance_text
 from firmware.core.stepper_modes import StepperMode
 from firmware.core.stepper_params import NOMINAL
 from firmware.failsafe_timing import with_failsafe_params
@@ -35,6 +39,8 @@ from firmware.vehicle_api import (
     VehicleEvent,
     VehicleStatus,
 )
+from protocol import params
+from protocol.geo import Origin
 from protocol.modes import HOLD, STEPPER_SAFE, Mode, mode_by_name
 from protocol.stepper_commands import MAV_CMD_STEP_TRAVERSE, decode_step_traverse
 
@@ -64,6 +70,8 @@ class StepperVehicle:
         self._mission: list = []
         self._mission_seq = 0
         self._mission_state = MISSION_STATE_NO_MISSION
+        self._max_dist_m = params.spec("NAV_MAX_DIST").default
+        self._origin = Origin(*(params.spec(name).default for name in ("ORIG_LAT", "ORIG_LON", "ORIG_ALT")))
 
     # -- what the robot is doing ---------------------------------------------------------------------
 
@@ -186,9 +194,32 @@ class StepperVehicle:
         return None
 
     def set_home(self, x_m: float | None, y_m: float | None) -> str | None:
+        """Home here, or at (x, y) if that is within NAV_MAX_DIST of the robot (as the wmr's)."""
         status = self.status()
-        self._home = (status.x_m, 0.0) if x_m is None or y_m is None else (x_m, y_m)
+        if x_m is None or y_m is None:
+            self._home = (status.x_m, 0.0)
+            return None
+        if not (math.isfinite(x_m) and math.isfinite(y_m)):
+            return "DO_SET_HOME: home must be finite"
+        distance = math.hypot(x_m - status.x_m, y_m - status.y_m)
+        if distance > self._max_dist_m:
+            return (
+                f"DO_SET_HOME refused: home would be {distance_text(distance)} from the robot, beyond NAV_MAX_DIST "
+                f"{self._max_dist_m:g} m"
+            )
+        self._home = (x_m, y_m)
         return None
+
+    def check_mission_item(self, item: MissionItem) -> None:
+        """For the mission upload: raise MissionItemError for a waypoint beyond NAV_MAX_DIST from home, or a
+        STEP_TRAVERSE whose step is farther ahead than a traverse may start (the controller's bound)."""
+        if item.command == MAV_CMD_STEP_TRAVERSE and item.param1 > ctl.MAX_FACE_AHEAD_M:
+            raise MissionItemError(
+                mavlink.MAV_MISSION_INVALID_PARAM1,
+                f"item {item.seq}: STEP_TRAVERSE step face {item.param1:g} m ahead: at most "
+                f"{ctl.MAX_FACE_AHEAD_M:g} m (the step ahead)",
+            )
+        check_item_limits(item, self._origin, self._home, self._home, self._max_dist_m)
 
     def mission_replaced(self, items: Sequence) -> None:
         self._mission = list(items)
@@ -196,10 +227,14 @@ class StepperVehicle:
         self._mission_state = MISSION_STATE_NOT_STARTED if items else MISSION_STATE_NO_MISSION
 
     def params_changed(self, values: dict[str, float]) -> None:
-        """The failsafe timing (FS_*) into the node; the ORIG_* origin is the MAVLink service's. The
-        balancer's and the traverse's constants are the firmware's own (firmware.core), not parameters."""
+        """The failsafe timing (FS_*) into the node, NAV_MAX_DIST and the ORIG_* origin for the limits on home
+        and mission items. The balancer's and the traverse's constants are the firmware's own (firmware.core),
+        not parameters."""
         self._record("params_changed", (tuple(sorted(values.items())),))  # one argument: the name-value pairs
         self.node.timing = with_failsafe_params(self.node.timing, values)
+        self._max_dist_m = values.get("NAV_MAX_DIST", self._max_dist_m)
+        if all(name in values for name in ("ORIG_LAT", "ORIG_LON", "ORIG_ALT")):
+            self._origin = Origin(values["ORIG_LAT"], values["ORIG_LON"], values["ORIG_ALT"])
 
     def command(self, command: int, params: Sequence[float]) -> str | None:
         """A vehicle-specific command (one of :attr:`commands`): None when accepted, else the reason."""

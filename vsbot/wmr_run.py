@@ -7,6 +7,7 @@ records: the plant's ground truth, the firmware's telemetry, and the frames each
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import time
 from dataclasses import dataclass, field
@@ -14,10 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
+from firmware.core.mission import distance_text
 from firmware.core.trajectory import paper_trajectory
 from firmware.core.waypoint_plan import waypoint_trajectory
 from firmware.wmr_node import WmrFirmwareNode
 from plant_sim.wmr_plant import WmrPlant
+from protocol import params
 from vsbot import child_process, npz_stream, wmr_cases, wmr_records
 from vsbot.frame_spool import SENT_FIELDS, FrameSpool
 from vsbot.wmr_cases import WmrCase
@@ -47,17 +50,40 @@ class CaseRun:
 WAYPOINTS_PREFIX = "waypoints:"
 
 
+MAX_WAYPOINTS = 500  # as many as a stored mission may have (firmware.mavlink.composition.MAX_MISSION_ITEMS)
+
+
 def parse_waypoints(text: str) -> list[tuple[float, float]]:
-    """``"X,Y;X,Y;..."`` in metres -> [(x, y), ...]; ValueError names the bad point."""
+    """``"X,Y;X,Y;..."`` in metres -> [(x, y), ...]; ValueError names the bad point.
+
+    Refused as a mission would be: fewer than 2 or more than MAX_WAYPOINTS points, a coordinate that is not a
+    finite number, a point farther from the first than NAV_MAX_DIST's default (the robot starts at the first).
+    """
+    items = text.split(";")
+    if len(items) > MAX_WAYPOINTS:
+        raise ValueError(f"{len(items)} waypoints: at most {MAX_WAYPOINTS}")
     points = []
-    for index, item in enumerate(text.split(";")):
+    for index, item in enumerate(items):
         parts = item.split(",")
         try:
             if len(parts) != 2:
                 raise ValueError
-            points.append((float(parts[0]), float(parts[1])))
+            x, y = float(parts[0]), float(parts[1])
         except ValueError:
             raise ValueError(f"waypoint {index} {item.strip()!r} is not 'X,Y' in metres (write X,Y;X,Y;...)") from None
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise ValueError(f"waypoint {index} {item.strip()!r} is not finite: give X,Y in metres")
+        points.append((x, y))
+    if len(points) < 2:
+        raise ValueError(f"{text!r} has {len(points)} waypoint: give at least 2 (X,Y;X,Y;... in metres)")
+    max_dist_m = params.spec("NAV_MAX_DIST").default
+    for index, (x, y) in enumerate(points):
+        distance = math.dist((x, y), points[0])
+        if distance > max_dist_m:
+            raise ValueError(
+                f"waypoint {index} ({x:g}, {y:g}) is {distance_text(distance)} from the first, beyond NAV_MAX_DIST "
+                f"{max_dist_m:g} m"
+            )
     return points
 
 

@@ -28,6 +28,7 @@ from dataclasses import dataclass, fields
 from pymavlink.dialects.v20 import common as mavlink
 
 from protocol.geo import Origin
+from protocol.params import spec
 from protocol.stepper_commands import MAV_CMD_STEP_TRAVERSE, decode_step_traverse
 
 # ---------------------------------------------------------------------------------------------- items
@@ -46,6 +47,7 @@ NAV_FIRST, NAV_LAST = 16, 95  # MAV_CMD_NAV_* range (MAV_CMD_NAV_LAST = 95)
 SUPPORTED_NAV = (NAV_WAYPOINT, NAV_DELAY, NAV_RETURN_TO_LAUNCH)
 
 _INT32_MAX = 2**31 - 1
+MIN_SPEED_MPS = spec("NAV_V_MAX").minimum  # the slowest cruise a mission may ask for (slower never arrives)
 
 
 def frame_name(frame: int) -> str:
@@ -186,8 +188,8 @@ def validate_item(item: MissionItem, max_items: int) -> None:
     """Raise :class:`MissionItemError` if this vehicle cannot store and run ``item``; return None if it can.
 
     Supported: NAV_WAYPOINT (param1 hold [s] >= 0, param2 acceptance radius [m] >= 0; NaN = 0 / default;
-    param3/4 ignored), NAV_DELAY (param1 delay [s] >= 0), DO_CHANGE_SPEED (param2 speed [m/s] > 0, -1 or NaN
-    no change, -2 back to the default), NAV_RETURN_TO_LAUNCH. Other NAV commands are refused
+    param3/4 ignored), NAV_DELAY (param1 delay [s] >= 0), DO_CHANGE_SPEED (param2 speed [m/s] >= 0.01, -1 or
+    NaN no change, -2 back to the default), NAV_RETURN_TO_LAUNCH. Other NAV commands are refused
     (MAV_MISSION_UNSUPPORTED); other known commands (DO_, CONDITION_, camera...) are stored and skipped at run
     time. Fence and rally items (mission_type 1, 2) are refused.
     """
@@ -282,10 +284,11 @@ def _check_speed(item: MissionItem, where: str) -> None:
     speed = item.param2
     if _unset(speed) or speed in (-1.0, -2.0):
         return
-    if not (math.isfinite(speed) and speed > 0.0):
+    if not (math.isfinite(speed) and speed >= MIN_SPEED_MPS):
         raise MissionItemError(
             mavlink.MAV_MISSION_INVALID_PARAM2,
-            f"{where}: DO_CHANGE_SPEED param2 (speed, m/s) must be > 0, -1 (no change) or -2 (default), not {speed!r}",
+            f"{where}: DO_CHANGE_SPEED param2 (speed, m/s) must be at least {MIN_SPEED_MPS:g} (NAV_V_MAX's lowest), "
+            f"-1 (no change) or -2 (default), not {speed!r}",
         )
 
 

@@ -57,6 +57,7 @@ from protocol.geo import Origin
 PLAN_UNITS_PER_TICK = 300
 MIN_TURN_SPEED_MPS = 0.05  # slowest corner speed the path generator may choose (its default)
 _SAME_POINT_M = 1e-3  # consecutive waypoints closer than this are one point
+MAX_TRANSITIONS = 32
 _ITEM_UNITS = 6  # checking one item, or reading it into a segment (about 3-4 us)
 _ORIGIN = Posture(0.0, 0.0, 0.0)
 _MAX_TICKS = 2**62  # a hold or delay longer than this many ticks (1.5e8 years at 1 kHz) is forever
@@ -494,8 +495,9 @@ def mission_step(run: MissionRun, tick: int, pose: Posture) -> tuple[MissionRun,
         run = _continue_check(run, tick, tick)
     events: list[MissionEvent] = list(run.pending)
     run = run._replace(pending=())
-    # Each transition consumes an item or ends a segment, so this terminates; the bound is a guard.
-    for _ in range(4 * len(run.items) + 8):
+    # Each transition consumes an item or ends a segment. At most MAX_TRANSITIONS per tick: a chain of zero
+    # delays or already reached waypoints goes on in the next tick instead of stalling this one.
+    for _ in range(MAX_TRANSITIONS):
         run, changed = _advance(run, tick, pose, events)
         if not changed:
             break

@@ -63,6 +63,15 @@ def _scenario(args: argparse.Namespace) -> str | None:
     return wmr_run.WAYPOINTS_PREFIX + waypoints if waypoints else args.scenario
 
 
+def _waypoints(text: str) -> str:
+    """--waypoints: checked at parse time (wmr_run.parse_waypoints), kept as the text the scenario names."""
+    try:
+        wmr_run.parse_waypoints(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+    return text
+
+
 def _finite_float(text: str) -> float:
     """A float option; NaN and infinity pass through so that the gain check names them."""
     try:
@@ -74,7 +83,9 @@ def _finite_float(text: str) -> float:
 def add_case_arguments(parser: argparse.ArgumentParser) -> None:
     cases = ", ".join(wmr_cases.CASES)
     parser.add_argument("--case", default="no_disturbance", metavar="NAME", help=f"one of: {cases}")
-    parser.add_argument("--waypoints", default=None, metavar="X,Y;X,Y", help="follow these waypoints [m] instead")
+    parser.add_argument(
+        "--waypoints", type=_waypoints, default=None, metavar="X,Y;X,Y", help="follow these waypoints [m] instead"
+    )
     parser.add_argument("--controller", choices=["vsc", "kanayama"], default=None, help="override the case's tracker")
     parser.add_argument("--k", type=_finite_float, default=None, help="VSC gain k [1/s] (override)")
     parser.add_argument("--k1", type=_finite_float, default=None, help="VSC switching gain k1 (override)")
