@@ -23,7 +23,6 @@ World frame: ENU (x east, y north, theta CCW from east), see ``protocol.geo``.
 
 from __future__ import annotations
 
-import itertools
 import math
 import re
 from bisect import bisect_right
@@ -140,13 +139,19 @@ class _Scan(NamedTuple):
 
 
 class _Reading(NamedTuple):
-    """A segment being read item by item (a :class:`_Scan` once finished)."""
+    """A segment being read item by item; ``scan`` once finished. The check plans it from ``from_xy_m``: as
+    the targets come, it counts the leading ones already there (``skipped``) and notes the first two of the
+    rest at the same point (``same``: the first one's index)."""
 
     index: int  # its first item
     at: int  # the next item to read
     cap_mps: float
+    from_xy_m: tuple[float, float]
     before: tuple[MissionEvent, ...] = ()
     targets: tuple[_Target, ...] = ()
+    skipped: int = 0
+    same: int | None = None
+    scan: _Scan | None = None
 
 
 class _Check(NamedTuple):
@@ -209,6 +214,7 @@ class MissionRun(NamedTuple):
     check: _Check | None  # the start check, until it has passed
     scans: tuple[_Scan, ...] = ()  # every segment, in order (from the check)
     next_scan: int = 0
+    skipped: int = 0  # targets of scans[next_scan] already reported reached (they were where the robot is)
     pending: tuple[MissionEvent, ...] = ()
     spent: tuple[int, float] = (0, 0.0)  # (tick, planning units spent in that tick's period)
 
@@ -273,15 +279,23 @@ def _home(item: MissionItem, cfg: _Config) -> tuple[float, float]:
     return cfg.home_xy_m
 
 
-def _read(
-    reading: _Reading, items: Sequence[MissionItem], cfg: _Config, budget: float
-) -> tuple[_Reading | _Scan, float]:
-    """Read items of the segment until it ends (a :class:`_Scan`) or ``budget`` is spent: (result, units)."""
+def _read(reading: _Reading, items: Sequence[MissionItem], cfg: _Config, budget: float) -> tuple[_Reading, float]:
+    """Read items of the segment until it ends (``scan`` set) or ``budget`` is spent: (reading, units)."""
     before, targets, cap = list(reading.before), list(reading.targets), reading.cap_mps
-    i, spent = reading.at, 0.0
+    i, spent, skipped, same = reading.at, 0.0, reading.skipped, reading.same
 
-    def done(next_index: int, hold_s: float = 0.0, complete: bool = False) -> _Scan:
-        return _Scan(tuple(before), tuple(targets), hold_s, None, 0.0, complete, next_index, cap)
+    def add(target: _Target) -> None:
+        nonlocal skipped, same
+        k = len(targets)
+        if k == skipped and _already_at(target, reading.from_xy_m):
+            skipped += 1
+        elif same is None and k - 1 >= skipped and math.dist(targets[-1].xy_m, target.xy_m) < _SAME_POINT_M:
+            same = k - 1
+        targets.append(target)
+
+    def done(next_index: int, hold_s: float = 0.0, complete: bool = False) -> _Reading:
+        scan = _Scan(tuple(before), tuple(targets), hold_s, None, 0.0, complete, next_index, cap)
+        return reading._replace(scan=scan, targets=scan.targets, skipped=skipped, same=same)
 
     def say(texts: Sequence[MissionEvent]) -> None:  # DO items' texts: before the first target, else after the last
         if targets:
@@ -297,19 +311,19 @@ def _read(
             say(texts)
         elif item.command == NAV_WAYPOINT:
             xy = item_position(item, cfg.origin, cfg.home_xy_m)
-            targets.append(_Target(item.seq, xy, _acceptance_m(item, cfg), cap))
+            add(_Target(item.seq, xy, _acceptance_m(item, cfg), cap))
             if _hold_s(item) > 0.0:
                 return done(i + 1, hold_s=_hold_s(item)), spent
         elif item.command == NAV_DELAY:
             if targets:
                 return done(i), spent  # stop at the last waypoint; the delay is the next segment
-            return _Scan(tuple(before), (), 0.0, item.seq, item.param1, False, i + 1, cap), spent
+            return reading._replace(scan=_Scan(tuple(before), (), 0.0, item.seq, item.param1, False, i + 1, cap)), spent
         elif item.command == NAV_RETURN_TO_LAUNCH:
             home = _home(item, cfg)
             if targets and math.dist(targets[-1].xy_m, home) < _SAME_POINT_M:
                 say([ItemReached(item.seq)])  # the last waypoint is home: reached with it
             else:
-                targets.append(_Target(item.seq, home, cfg.default_acceptance_m, cap))
+                add(_Target(item.seq, home, cfg.default_acceptance_m, cap))
             return done(i + 1, complete=True), spent
         else:
             text = f"item {item.seq}: {command_name(item.command)} is not supported by this vehicle: skipped"
@@ -317,15 +331,14 @@ def _read(
         i += 1
     if i >= len(items):
         return done(i, complete=True), spent
-    return reading._replace(at=i, cap_mps=cap, before=tuple(before), targets=tuple(targets)), spent
+    return reading._replace(
+        at=i, cap_mps=cap, before=tuple(before), targets=tuple(targets), skipped=skipped, same=same
+    ), spent
 
 
-def _skip_coincident(targets: Sequence[_Target], xy_m: tuple[float, float]) -> int:
-    """How many leading targets are already reached from ``xy_m`` (within their acceptance radius)."""
-    n = 0
-    while n < len(targets) and math.dist(targets[n].xy_m, xy_m) <= max(targets[n].acceptance_m, _SAME_POINT_M):
-        n += 1
-    return n
+def _already_at(target: _Target, xy_m: tuple[float, float]) -> bool:
+    """``target`` is reached from ``xy_m`` (within its acceptance radius)."""
+    return math.dist(target.xy_m, xy_m) <= max(target.acceptance_m, _SAME_POINT_M)
 
 
 def _plan_of(start: Posture, targets: Sequence[_Target], cfg: _Config) -> waypoint_plan.WaypointPlan:
@@ -368,11 +381,12 @@ def _check_step(check: _Check, items: Sequence[MissionItem], cfg: _Config, budge
                 check.scans[-1].cap_mps,
             )
         )
-        check = check._replace(reading=_Reading(index, index, cap))
-    result, spent = _read(check.reading, items, cfg, budget)
-    if isinstance(result, _Reading):
-        return check._replace(reading=result), spent
-    return _check_segment(check._replace(reading=None), result, cfg), spent + len(result.targets)
+        check = check._replace(reading=_Reading(index, index, cap, (check.posture.x_m, check.posture.y_m)))
+    reading, spent = _read(check.reading, items, cfg, budget)
+    if reading.scan is None:
+        return check._replace(reading=reading), spent
+    # Building the plan's request copies the targets (about 0.1 us each).
+    return _check_segment(check._replace(reading=None), reading, cfg), spent + 0.1 * len(reading.targets)
 
 
 def _check_items(check: _Check, items: Sequence[MissionItem], cfg: _Config, budget: float) -> tuple[_Check, float]:
@@ -391,16 +405,17 @@ def _check_items(check: _Check, items: Sequence[MissionItem], cfg: _Config, budg
     return check._replace(stage="segments", at=0), spent
 
 
-def _check_segment(check: _Check, scan: _Scan, cfg: _Config) -> _Check:
+def _check_segment(check: _Check, reading: _Reading, cfg: _Config) -> _Check:
     """A segment has been read: plan it from ``check.posture`` (if it drives anywhere)."""
-    posture = check.posture
-    targets = scan.targets[_skip_coincident(scan.targets, (posture.x_m, posture.y_m)) :]
-    for a, b in itertools.pairwise(targets):
-        if math.dist(a.xy_m, b.xy_m) < _SAME_POINT_M:
-            raise MissionPlanError(
-                f"items {a.seq} and {b.seq} are the same point ({a.xy_m[0]:.3f}, {a.xy_m[1]:.3f}) m: remove one "
-                "or give the first a hold time"
-            )
+    scan = reading.scan
+    assert scan is not None
+    if reading.same is not None:
+        a, b = scan.targets[reading.same], scan.targets[reading.same + 1]
+        raise MissionPlanError(
+            f"items {a.seq} and {b.seq} are the same point ({a.xy_m[0]:.3f}, {a.xy_m[1]:.3f}) m: remove one "
+            "or give the first a hold time"
+        )
+    targets, posture = scan.targets[reading.skipped :], check.posture
     check = check._replace(scans=(*check.scans, scan))
     if not targets:
         return check
@@ -569,20 +584,28 @@ def _end_segment(run: MissionRun, hold_s: float, complete: bool, tick: int, even
 
 
 def _begin(run: MissionRun, tick: int, pose: Posture, events: list) -> MissionRun:
-    """Begin the next segment (read by the check), from ``pose``."""
+    """Begin the next segment (read by the check), from ``pose``.
+
+    Leading targets already reached from ``pose`` are reported reached, at most MAX_TRANSITIONS of them per
+    tick (``run.skipped``: how many of this segment's are so far).
+    """
     if run.next_scan >= len(run.scans):
         return _end_segment(run, 0.0, True, tick, events)
-    scan = run.scans[run.next_scan]
-    events.extend(scan.before)
-    run = run._replace(next_scan=run.next_scan + 1)
+    scan, n_skip = run.scans[run.next_scan], run.skipped
+    if n_skip == 0:
+        events.extend(scan.before)
     if scan.delay_seq is not None:
-        run = _set_current(run, scan.delay_seq, None, events)
+        run = _set_current(run._replace(next_scan=run.next_scan + 1), scan.delay_seq, None, events)
         until = tick + _ticks(scan.delay_s, run.config.dt_s)
         return run._replace(segment=_Rest(run.rest_posture, until, scan.delay_seq))
-    n_skip = _skip_coincident(scan.targets, (pose.x_m, pose.y_m))
-    for j in range(n_skip):
-        run = _set_current(run, scan.targets[j].seq, scan.targets[j].xy_m, events)
-        run = _reach(run, scan.targets, j, events)
+    targets, limit = scan.targets, n_skip + MAX_TRANSITIONS
+    while n_skip < len(targets) and _already_at(targets[n_skip], (pose.x_m, pose.y_m)):
+        if n_skip == limit:  # more of them: go on in the next tick
+            return run._replace(skipped=n_skip, segment=_Rest(run.rest_posture, tick + 1))
+        run = _set_current(run, targets[n_skip].seq, targets[n_skip].xy_m, events)
+        run = _reach(run, targets, n_skip, events)
+        n_skip += 1
+    run = run._replace(next_scan=run.next_scan + 1, skipped=0)
     if n_skip < len(scan.targets):
         return _start_drive(run, scan.targets[n_skip:], scan.hold_s, scan.complete, tick, pose, events)
     return _end_segment(run, scan.hold_s, scan.complete, tick, events)

@@ -44,7 +44,7 @@ from firmware.core.trajectory import (
 # and a straight's cruise speed are bisections; the rest is arithmetic.
 UNIT_COST = {
     "points": 1,
-    "args": 1,
+    "args": 0.2,
     "legs": 2,
     "shapes": 90,
     "speeds": 2,

@@ -34,6 +34,12 @@ DECODER = FrameDecoder()
         (["--waypoints", "0,0;1,0;1,0"], "coincide"),
         (["--waypoints", "0,0;1,0;0,0.01"], "tighter than the limits allow"),
         (["--waypoints", "0,0;1,x"], "is not 'X,Y' in metres"),
+        (["--waypoints", "0,0;1e9,0"], "beyond NAV_MAX_DIST 1000 m"),  # was a numpy MemoryError traceback
+        (["--waypoints", "0,0;1001,0"], "beyond NAV_MAX_DIST 1000 m"),
+        (["--waypoints", "0,0;nan,0"], "is not finite"),
+        (["--waypoints", "0,0;1,inf"], "is not finite"),
+        (["--waypoints", "0,0"], "give at least 2"),
+        (["--waypoints", ";".join(["0,0"] * 501)], "at most 500"),
         (["--case", "moonwalk"], "unknown case 'moonwalk'"),
         (["--wheel-radius-error", "0.9"], "must lie within (-0.5, 0.5)"),
         (["--friction-coulomb", "-1"], "must not be negative"),

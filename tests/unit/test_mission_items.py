@@ -8,6 +8,8 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from firmware.core.mission import (
+    MIN_SPEED_MPS,
+    check_item_limits,
     MissionItem,
     MissionItemError,
     MissionPlanError,
@@ -116,6 +118,8 @@ def test_an_unknown_command_is_unsupported() -> None:
         (MissionItem(3, 2, 178, param2=0.0), mavlink.MAV_MISSION_INVALID_PARAM2),
         (MissionItem(3, 2, 178, param2=-3.0), mavlink.MAV_MISSION_INVALID_PARAM2),
         (MissionItem(3, 2, 178, param2=math.inf), mavlink.MAV_MISSION_INVALID_PARAM2),
+        (MissionItem(3, 2, 178, param2=0.001), mavlink.MAV_MISSION_INVALID_PARAM2),  # slower than NAV_V_MAX's lowest
+        (MissionItem(3, 2, 178, param2=1e-45), mavlink.MAV_MISSION_INVALID_PARAM2),
         (waypoint(seq=10), mavlink.MAV_MISSION_INVALID_SEQUENCE),
         (waypoint(mission_type=1), mavlink.MAV_MISSION_UNSUPPORTED),
     ],
@@ -205,3 +209,55 @@ def test_local_ned_is_north_x_east_y() -> None:
 def test_an_offset_item_without_home_cannot_be_placed() -> None:
     with pytest.raises(MissionPlanError, match="item 3: LOCAL_OFFSET_NED"):
         item_position(waypoint(frame=7), ORIGIN, None)
+
+
+# ---------------------------------------------------------------------------------------------- distance limit
+
+INT32_MAX, INT32_MIN = 2**31 - 1, -(2**31)
+LIMIT_M = 1000.0
+
+
+def limit_result(item: MissionItem, home=HOME_XY_M) -> int | None:
+    """The MAV_MISSION_RESULT check_item_limits refuses ``item`` with (1000 m from ``home``), None if it passes."""
+    try:
+        check_item_limits(item, ORIGIN, home, home if home is not None else (0.0, 0.0), LIMIT_M)
+    except MissionItemError as err:
+        assert f"item {item.seq}" in err.reason and "NAV_MAX_DIST 1000 m" in err.reason and "\n" not in err.reason
+        return err.result
+    return None
+
+
+def local(frame: int, north_m: float, east_m: float) -> MissionItem:
+    return MissionItem(3, frame, 16, param2=NAN, x=round(north_m * 1e4), y=round(east_m * 1e4))
+
+
+@pytest.mark.parametrize(
+    ("item", "result"),
+    [
+        (local(1, 0.0, 900.0), None),  # LOCAL_NED, from the world origin: 900 m east, 900.1 m from home
+        (local(1, 0.0, 1200.0), mavlink.MAV_MISSION_INVALID_PARAM6_Y),  # east is y
+        (local(1, -1200.0, 0.0), mavlink.MAV_MISSION_INVALID_PARAM5_X),  # north is x
+        (local(7, 999.0, 0.0), None),  # LOCAL_OFFSET_NED: from home
+        (local(7, 0.0, -1001.0), mavlink.MAV_MISSION_INVALID_PARAM6_Y),
+        (MissionItem(3, 1, 16, x=INT32_MAX, y=INT32_MAX), mavlink.MAV_MISSION_INVALID_PARAM5_X),  # 214 km
+        (MissionItem(3, 7, 16, x=INT32_MIN, y=0), mavlink.MAV_MISSION_INVALID_PARAM5_X),
+        (MissionItem(3, 7, 16, x=0, y=INT32_MIN), mavlink.MAV_MISSION_INVALID_PARAM6_Y),
+        (waypoint(x=473977420 + 50_000), None),  # global, 556 m north of the origin
+        (waypoint(x=1, y=0), mavlink.MAV_MISSION_INVALID_PARAM5_X),  # the issue's lat 1e-7, lon 0
+        (waypoint(x=900_000_000), mavlink.MAV_MISSION_INVALID_PARAM5_X),  # the north pole
+        (waypoint(x=473977420, y=-1_800_000_000), mavlink.MAV_MISSION_INVALID_PARAM6_Y),  # the antimeridian
+        (MissionItem(3, 2, 178, param2=0.3, x=INT32_MAX, y=INT32_MIN), None),  # no position: x/y unused
+        (MissionItem(3, 2, 93, param1=5.0, x=INT32_MAX), None),
+    ],
+)
+def test_a_position_farther_from_home_than_the_limit_is_refused_with_its_coordinate(item, result) -> None:
+    assert limit_result(item) == result
+
+
+def test_an_offset_item_without_a_home_is_left_to_the_run_to_refuse() -> None:
+    assert limit_result(local(7, 5000.0, 0.0), home=None) is None
+
+
+def test_the_slowest_mission_speed_is_nav_v_max_s_lowest() -> None:
+    validate_item(MissionItem(3, 2, 178, param2=MIN_SPEED_MPS), 10)
+    validate_item(MissionItem(3, 2, 178, param2=1e30), 10)  # faster than NAV_V_MAX: limited when run

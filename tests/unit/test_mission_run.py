@@ -4,15 +4,18 @@ from __future__ import annotations
 
 import itertools
 import math
+import tracemalloc
 from typing import NamedTuple
 
 import pytest
 
+from firmware.core import mission_run
 from firmware.core.mission import MissionItem, MissionPlanError
 from firmware.core.mission_run import (
     CurrentChanged,
     ItemReached,
     MissionComplete,
+    MissionFailed,
     MissionRun,
     MissionText,
     mission_step,
@@ -20,7 +23,8 @@ from firmware.core.mission_run import (
 )
 from firmware.core.tracking_error import Posture
 from firmware.core.trajectory import ReferenceSample, TrajectoryLimits
-from firmware.vehicle_api import MISSION_STATE_ACTIVE, MISSION_STATE_COMPLETE
+from firmware.core.waypoint_plan import UNIT_COST, waypoint_trajectory
+from firmware.vehicle_api import MISSION_STATE_ACTIVE, MISSION_STATE_COMPLETE, MISSION_STATE_NOT_STARTED
 from protocol.geo import Origin
 
 NAN = float("nan")
@@ -324,3 +328,104 @@ def test_a_corner_that_cannot_be_cut_from_the_actual_pose_is_driven_to_and_stopp
     assert "stopping at item 1 first" in warning.text and "item 1" in warning.text
     # It came to rest at item 1 before turning to item 2.
     assert any(x == pytest.approx(4.0) and y == pytest.approx(0.0) for _, _, x, y in rest_spans(log))
+
+
+# ---------------------------------------------------------------------------------------------- far and long
+
+BUDGET = mission_run.PLAN_UNITS_PER_TICK
+# The most one step may overrun the budget by: a step of the planner, or an O(waypoints) one for 500 of them.
+LARGEST_STEP = max(max(UNIT_COST.values()), 500 * UNIT_COST["args"], 500 * 0.1)
+MB = 2**20
+
+
+def steps(run: MissionRun, ticks: int, tick: int = 0, pose: Posture = START):
+    """Step ``ticks`` ticks from ``tick`` feeding the reference back as the pose: (run, [(tick, ref, events)])."""
+    log = []
+    for k in range(tick, tick + ticks):
+        run, ref, events = mission_step(run, k, pose)
+        log.append((k, ref, events, run.spent))
+        pose = ref.posture
+    return run, log
+
+
+def planning_per_tick(log) -> list[float]:
+    return [units for k, _, _, (spent_tick, units) in log if spent_tick == k]
+
+
+def zigzag_items(n: int, leg_m: float, turn_deg: float) -> list[MissionItem]:
+    items, heading, x, y = [], 0.0, 0.0, 0.0
+    for i in range(n):
+        x, y = x + leg_m * math.cos(heading), y + leg_m * math.sin(heading)
+        items.append(wp(i, x, y))
+        heading += math.radians(turn_deg if i % 2 else -turn_deg)
+    return items
+
+
+@pytest.mark.parametrize("distance_m", [1_000.0, 10_000.0])
+def test_a_far_waypoint_is_planned_within_the_budget_and_memory_bound(distance_m: float) -> None:
+    tracemalloc.start()
+    try:
+        run = start_run([wp(0, distance_m, 0.0)], 0, START, (0.0, 0.0), ORIGIN, LIMITS, CORNER_M, ACCEPT_M, DT_S,
+                        0, max_dist_m=20_000.0)  # fmt: skip
+        run, log = steps(run, 200)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < 10 * MB, f"{peak / MB:.1f} MB"  # the issue's bound on a far mission's memory
+    assert max(planning_per_tick(log)) <= BUDGET + LARGEST_STEP
+    assert log[-1][1].v_mps > 0.0 and run.target_xy_m == pytest.approx((distance_m, 0.0))
+
+
+def test_a_500_waypoint_mission_is_checked_over_several_ticks_then_flown_as_one_trajectory() -> None:
+    items = zigzag_items(500, 2.0, 60.0)
+    run = start(items)
+    assert run.checking, "500 waypoints do not fit one tick's planning"
+    assert run.spent[1] <= BUDGET + LARGEST_STEP
+    run, log = steps(run, 3000)
+    assert max(planning_per_tick(log)) <= BUDGET + LARGEST_STEP
+    moving = [k for k, ref, _, _ in log if ref.v_mps > 0.0]
+    assert moving and moving[0] > 10, "the reference rests while the plan is computed"
+    # The drive is the trajectory through all 500 waypoints, the same as planned in one call.
+    points = [(0.0, 0.0), *((i.y / 1e4, i.x / 1e4) for i in items)]
+    whole = waypoint_trajectory(points, LIMITS, 0.0, leg_speeds_mps=[LIMITS.v_max_mps] * 500,
+                                corner_tolerance_m=CORNER_M, dt_s=DT_S)  # fmt: skip
+    for k, ref, _, _ in log[moving[0] :: 97]:
+        assert ref == whole.sample((k - moving[0] + 1) * DT_S)
+
+
+def test_an_item_beyond_the_distance_limit_refuses_the_start_naming_it_and_the_limit() -> None:
+    items = [wp(0, 3.0, 0.0), wp(1, 3.0, 1200.0)]
+    with pytest.raises(MissionPlanError, match=r"item 1: 1,200 m from home, beyond NAV_MAX_DIST 1000 m"):
+        start_run(items, 0, START, (0.0, 0.0), ORIGIN, LIMITS, CORNER_M, ACCEPT_M, DT_S, 0, max_dist_m=1000.0)
+
+
+def test_a_long_mission_whose_check_fails_late_ends_with_mission_failed() -> None:
+    items = [*zigzag_items(499, 2.0, 60.0), wp(499, 3.0, 1500.0)]
+    run = start_run(items, 0, START, (0.0, 0.0), ORIGIN, LIMITS, CORNER_M, ACCEPT_M, DT_S, 0, max_dist_m=1000.0)
+    assert run.checking
+    run, log = steps(run, 200)
+    failed = [(k, e) for k, _, events, _ in log for e in events if isinstance(e, MissionFailed)]
+    assert len(failed) == 1 and "item 499" in failed[0][1].reason and "NAV_MAX_DIST" in failed[0][1].reason
+    assert run.state == MISSION_STATE_NOT_STARTED
+    assert all(ref.v_mps == 0.0 and (ref.x_m, ref.y_m) == (0.0, 0.0) for _, ref, _, _ in log), "it never moved"
+
+
+@pytest.mark.parametrize("item", [delay(1, 1e9), wp(1, 3.0, 3.0, hold_s=3.4e38)], ids=["delay 1e9 s", "hold 3.4e38 s"])
+def test_an_enormous_delay_or_hold_is_a_long_rest_not_a_crash(item: MissionItem) -> None:
+    run = start([wp(0, 3.0, 0.0), item, wp(2, 0.0, 0.0)])
+    run, log = steps(run, 4000)
+    assert run.state == MISSION_STATE_ACTIVE
+    rest = run.segment
+    assert rest.until_tick is not None and rest.until_tick > 10**10
+    _, ref, _, _ = log[-1]
+    assert ref.v_mps == 0.0
+
+
+def test_a_chain_of_zero_delays_and_reached_waypoints_spreads_over_ticks() -> None:
+    items = [delay(i, 0.0) for i in range(250)] + [wp(250 + i, 0.0, 0.0) for i in range(250)]
+    run, log = steps(start([*items, wp(500, 1.0, 0.0)]), 60)
+    per_tick = [sum(isinstance(e, ItemReached) for e in events) for _, _, events, _ in log]
+    # At most MAX_TRANSITIONS transitions a tick, and a segment's waypoints already reached end the tick after
+    # MAX_TRANSITIONS of them.
+    assert max(per_tick) <= 2 * mission_run.MAX_TRANSITIONS
+    assert sum(per_tick) == 500 and run.state == MISSION_STATE_ACTIVE

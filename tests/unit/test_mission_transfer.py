@@ -7,7 +7,7 @@ import math
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from firmware.core.mission import MissionItem
+from firmware.core.mission import MissionItem, MissionItemError
 from firmware.core.mission_transfer import REREQUEST_S, TIMEOUT_S, MissionTransfer, TransferOutput
 
 NAN = float("nan")
@@ -336,3 +336,18 @@ def test_an_abandoned_download_times_out(transfer: MissionTransfer) -> None:
     out = transfer.poll(1.0 + TIMEOUT_S)
     assert out == TransferOutput([], None, [])  # nothing to say: a download changes nothing
     assert not transfer.busy
+
+
+def test_the_vehicle_s_own_check_refuses_an_item_with_its_result_and_keeps_the_old_mission() -> None:
+    def beyond_limit(item: MissionItem) -> None:
+        if item.x > 480_000_000:
+            raise MissionItemError(mavlink.MAV_MISSION_INVALID_PARAM5_X, f"item {item.seq}: beyond NAV_MAX_DIST")
+
+    transfer = MissionTransfer(*VEHICLE, max_items=20, check_item=beyond_limit)
+    old = mission(2)
+    assert_ack(do_upload(transfer, Gcs(MAVSDK), old), mavlink.MAV_MISSION_ACCEPTED, MAVSDK)
+    far = mission(3, lat0=479999000)  # item 1 is at 480000000: within; item 2 beyond
+    out = do_upload(transfer, Gcs(QGC), far)
+    assert_ack(out, mavlink.MAV_MISSION_INVALID_PARAM5_X, QGC)
+    assert out.stored is None and transfer.stored == tuple(old)
+    assert "item 2" in out.texts[0][1] and not transfer.busy

@@ -25,3 +25,24 @@ def test_the_defaults_are_the_nodes_own() -> None:
     before = node.timing
     StepperVehicle(node).params_changed(params.defaults("stepper"))
     assert node.timing == before
+
+
+def test_home_and_mission_items_are_limited_as_the_wmr_s() -> None:
+    import pytest
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from firmware.core.mission import MissionItem, MissionItemError
+    from protocol.stepper_commands import MAV_CMD_STEP_TRAVERSE
+
+    vehicle = StepperVehicle(StepperFirmwareNode())
+    vehicle.params_changed(params.defaults("stepper") | {"NAV_MAX_DIST": 100.0})
+    refused = vehicle.set_home(-1e6, 0.0)
+    assert refused is not None and "NAV_MAX_DIST 100 m" in refused
+    assert vehicle.set_home(3.0, 0.0) is None and vehicle.status().home_x_m == 3.0
+    vehicle.check_mission_item(MissionItem(0, 2, MAV_CMD_STEP_TRAVERSE, param1=0.75, param2=-1.0))
+    with pytest.raises(MissionItemError) as info:
+        vehicle.check_mission_item(MissionItem(0, 2, MAV_CMD_STEP_TRAVERSE, param1=1e9, param2=-1.0))
+    assert info.value.result == mavlink.MAV_MISSION_INVALID_PARAM1
+    with pytest.raises(MissionItemError) as info:
+        vehicle.check_mission_item(MissionItem(1, 7, 16, x=200 * 10_000, y=0))
+    assert info.value.result == mavlink.MAV_MISSION_INVALID_PARAM5_X

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import tracemalloc
 
 import numpy as np
 import pytest
@@ -145,16 +146,100 @@ def test_paper_has_straights_a_left_and_a_right_curve_in_that_order(paper: Traje
     assert tab[:, Y].max() > 2.0  # the left curve moved it sideways
 
 
-def test_sample_is_exact_at_grid_points_and_continuous_between(paper: Trajectory) -> None:
-    for k, t in enumerate(paper.times_s.tolist()):
-        assert paper.sample(t) == ReferenceSample(*paper.table[k].tolist())
-    assert paper.sample(0.29) == ReferenceSample(*paper.table[29].tolist())  # 0.29 / 0.01 rounds down to 28
-    # Between grid points sample() integrates from the row before: it agrees with a grid twice as fine.
+def test_sample_is_a_function_of_time_alone_and_the_table_is_its_grid(paper: Trajectory) -> None:
+    times = paper.times_s.tolist()
+    table = paper.table
+    for k in (0, 1, 140, 600, 1300, 1900, 2030, len(times) - 1):
+        assert paper.sample(times[k]) == ReferenceSample(*table[k].tolist())
+    # No state between calls: any order of samples gives the same values.
+    forward = [paper.sample(t) for t in times[::7]]
+    backward = [paper.sample(t) for t in reversed(times[::7])]
+    assert forward == backward[::-1]
+    # Between grid points the same closed form: it agrees with a grid twice as fine.
     fine = paper_trajectory(dt_s=paper.dt_s / 2.0)
+    fine_table = fine.table
     for k in (140, 600, 1300, 1900, 2030):
-        mid = paper.sample(0.5 * (paper.times_s[k] + paper.times_s[k + 1]))
-        np.testing.assert_allclose(mid, fine.table[2 * k + 1], rtol=0.0, atol=1e-12)
-    np.testing.assert_allclose(paper.sample(paper.times_s[901] - 1e-12), paper.table[901], rtol=0.0, atol=1e-11)
+        mid = paper.sample(0.5 * (times[k] + times[k + 1]))
+        np.testing.assert_allclose(mid, fine_table[2 * k + 1], rtol=0.0, atol=1e-12)
+    np.testing.assert_allclose(paper.sample(times[901] - 1e-12), table[901], rtol=0.0, atol=1e-11)
+
+
+def _posture_by_mpmath(traj: Trajectory, t_s: float) -> tuple[float, float]:
+    """Eq. (2) integrated phase by phase to 30 digits (mpmath), independently of the module's rules."""
+    import mpmath as mp
+
+    mp.mp.dps = 30
+    x, y = (mp.mpf(c) for c in traj.start.posture[:2])
+    for p in traj.phases:
+        if p.t0_s >= t_s:
+            break
+        T, th0, v0, dv = mp.mpf(p.duration_s), mp.mpf(p.theta0_rad), mp.mpf(p.v0_mps), mp.mpf(p.dv_mps)
+        w_p = 2 * mp.mpf(p.dtheta_rad) / T
+
+        def theta(t, T=T, th0=th0, w_p=w_p):
+            return th0 + w_p * (t / 2 - T / (4 * mp.pi) * mp.sin(2 * mp.pi * t / T))
+
+        def v(t, T=T, v0=v0, dv=dv):
+            return v0 + dv / 2 * (1 - mp.cos(mp.pi * t / T))
+
+        end = min(T, mp.mpf(t_s) - mp.mpf(p.t0_s))
+        x += mp.quad(lambda t, v=v, theta=theta: v(t) * mp.cos(theta(t)), [0, end / 2, end])
+        y += mp.quad(lambda t, v=v, theta=theta: v(t) * mp.sin(theta(t)), [0, end / 2, end])
+    return float(x), float(y)
+
+
+@pytest.mark.parametrize("t_s", [0.7, 3.0, 5.3, 6.01, 6.7262, 7.9, 10.0, 12.5, 14.9, 17.0, 19.5, 20.3])
+def test_positions_match_a_30_digit_quadrature(paper: Trajectory, t_s: float) -> None:
+    # A requirement of the lazy evaluation (issue 17): as accurate as the 1 ms table was, ~1e-9 m or better.
+    sample = paper.sample(t_s)
+    assert (sample.x_m, sample.y_m) == pytest.approx(_posture_by_mpmath(paper, t_s), abs=1e-12)
+
+
+def test_a_slow_long_turn_is_as_accurate() -> None:
+    # NAV_W_MAX at its lowest (0.01 rad/s): a 90 degree turn of 314 s, one phase of 16 checkpoints.
+    traj = paper_trajectory(TrajectoryLimits(w_max_radps=0.01))
+    turn = next(p for p in traj.phases if p.kind == "turn")
+    assert turn.duration_s > 300.0
+    for t_s in (turn.t0_s + 0.3 * turn.duration_s, turn.t0_s + 0.77 * turn.duration_s, traj.duration_s - 1.0):
+        sample = traj.sample(t_s)
+        assert (sample.x_m, sample.y_m) == pytest.approx(_posture_by_mpmath(traj, t_s), abs=1e-10)
+
+
+# Regression pin (2026-12-23): rows of the 1 ms table the firmware sampled before issue 17 (commit d5da167,
+# ``paper_trajectory(dt_s=0.001).table[k]``), to the issue's tolerance for the lazy evaluation (1e-9 m; the
+# largest difference measured over the whole trajectory is 5.2e-13 m, the table's own accumulated rounding).
+OLD_PAPER_ROWS = [
+    (500, 0.019569337278444194, 0.0, 0.0),  # accelerate
+    (1767, 0.42580741075837514, 0.0, 0.0),  # cruise
+    (6500, 2.3047416526417455, 0.08399257075100357, 0.5634354262895697),  # left turn
+    (7900, 2.5145753756949567, 0.5757724141036964, 1.5506534354445967),  # left turn
+    (12000, 2.515382581214749, 2.215767752053792, 1.5707963267948966),  # cruise
+    (13200, 2.564327646022088, 2.69009191747002, 1.1793485547165887),  # right turn
+    (19800, 5.00596612857537, 2.9687799839460394, 0.0),  # decelerate
+    (20343, 5.030765162429702, 2.9687799839460394, 0.0),  # the end
+]
+
+
+@pytest.mark.parametrize(("k", "x_m", "y_m", "theta_rad"), OLD_PAPER_ROWS)
+def test_matches_the_old_per_millisecond_table(k: int, x_m: float, y_m: float, theta_rad: float) -> None:
+    sample = paper_trajectory(dt_s=0.001).sample(k * 0.001)
+    assert (sample.x_m, sample.y_m, sample.theta_rad) == pytest.approx((x_m, y_m, theta_rad), abs=1e-9)
+
+
+def test_a_10_km_straight_is_built_and_sampled_without_a_table_over_its_duration() -> None:
+    # 20,000 s at the 1 kHz control rate: a per-millisecond table of 7 doubles would be 1.1 GB.
+    tracemalloc.start()
+    try:
+        traj = waypoint_trajectory([(0.0, 0.0), (10_000.0, 0.0)], dt_s=0.001)
+        samples = [traj.sample(t) for t in np.linspace(0.0, traj.duration_s, 1001).tolist()]
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert traj.duration_s > 20_000.0
+    assert peak < 10 * 2**20, f"peak {peak / 2**20:.1f} MB"  # the issue's bound on a far mission's memory
+    assert samples[-1].x_m == pytest.approx(10_000.0, abs=1e-9) and samples[500].x_m == pytest.approx(5_000.0)
+    # What it keeps does not depend on the distance: the same phases as a 10 m straight's.
+    assert len(traj.phases) == len(waypoint_trajectory([(0.0, 0.0), (10.0, 0.0)]).phases) == 3
 
 
 def test_same_request_same_trajectory() -> None:

@@ -183,3 +183,30 @@ def test_disarm_pauses_the_mission():
     assert not sup.armed and sup.run is None
     _, reference, _ = sv.reference_for_tick(sup, 2000, Posture(0.0, 0.0, 0.0))
     assert reference.v_mps == 0.0
+
+
+def test_a_home_farther_than_nav_max_dist_from_the_robot_is_refused_and_kept():
+    nav = sv.NavSettings(max_dist_m=100.0)
+    sup = booted()
+    far, reason = sv.set_home(sup, (0.0, 101.0), ctx(), nav)
+    assert far is sup and "NAV_MAX_DIST 100 m" in reason
+    _, reason = sv.set_home(sup, (NAN, 0.0), ctx(), nav)
+    assert "finite" in reason
+    near, reason = sv.set_home(sup, (60.0, 80.0), ctx(pose=Posture(0.0, 0.0, 0.0)), nav)
+    assert reason is None and near.home_xy_m == (60.0, 80.0)
+
+
+def test_a_mission_whose_check_fails_after_the_start_was_accepted_holds_with_a_text():
+    # 500 items are checked over several ticks; the far one at the end is found after the start was accepted.
+    items = [local_waypoint(i, 0.0, 2.0 + 2.0 * i) for i in range(499)] + [local_waypoint(499, 0.0, 1500.0)]
+    sup, _ = sv.replace_mission(booted(), items)
+    sup, _ = sv.request_arm(sup, ctx(), NAV, force=False)
+    sup, reason, _ = sv.request_mission_start(sup, 0, ctx(), NAV)
+    assert reason is None and sup.mode is modes.MISSION
+    texts = []
+    for tick in range(1001, 1200):
+        sup, reference, events = sv.reference_for_tick(sup, tick, ORIGIN_POSE)
+        texts += [e.text for e in events if e.kind == "text"]
+        assert reference.v_mps == 0.0
+    assert sup.mode is modes.HOLD and sup.run is None and sup.mission_state == MISSION_STATE_NOT_STARTED
+    assert any("mission cannot start" in t and "item 499" in t and "NAV_MAX_DIST" in t for t in texts)

@@ -117,3 +117,21 @@ def test_a_scenario_through_the_vehicle_gives_the_frames_of_the_plain_node():
     through = run_lockstep(wmr_run.make_plant(case), node, ticks)
     assert through.firmware_frames == plain.firmware_frames
     assert v.status().mode is modes.SCENARIO and v.status().armed
+
+
+def test_home_and_mission_items_are_limited_by_nav_max_dist():
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from firmware.core.mission import MissionItem, MissionItemError
+
+    v, _ = vehicle()
+    v.params_changed(params.defaults("wmr") | {"NAV_MAX_DIST": 50.0})
+    assert v.set_home(40.0, 0.0) is None
+    refused = v.set_home(0.0, 60.0)
+    assert refused is not None and "NAV_MAX_DIST 50 m" in refused
+    assert v.status().home_x_m == 40.0  # kept
+    assert v.set_home(None, None) is None and v.status().home_x_m == 0.0  # "use current": here
+    v.check_mission_item(MissionItem(0, 7, 16, x=0, y=49 * 10_000))  # 49 m east of home
+    with pytest.raises(MissionItemError) as info:
+        v.check_mission_item(MissionItem(0, 7, 16, x=0, y=51 * 10_000))
+    assert info.value.result == mavlink.MAV_MISSION_INVALID_PARAM6_Y
