@@ -116,7 +116,8 @@ def sample_cost_us(repeat: int = 5) -> float:
 
 def main(argv: list[str]) -> int:
     if argv[:1] == ["--child"]:
-        print(json.dumps(run_case(argv[1]) if argv[1] != "sample" else {"sample_us_p50": sample_cost_us()}))
+        result = run_case(argv[1]) if argv[1] != "sample" else {"sample_us_p50": sample_cost_us()}
+        sys.stdout.write(json.dumps(result) + "\n")
         return 0
     as_json = "--json" in argv
     cases = [a for a in argv if a != "--json"] or list(CASES)
@@ -130,10 +131,10 @@ def main(argv: list[str]) -> int:
         else:
             results[case] = json.loads(child.stdout)
     if as_json:
-        print(json.dumps(results, indent=1))
+        sys.stdout.write(json.dumps(results, indent=1) + "\n")
     else:
         for case, result in results.items():
-            print(case, result)
+            sys.stdout.write(f"{case} {result}\n")
     return 0
 
 

@@ -9,10 +9,10 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from firmware.core.mission import (
     MIN_SPEED_MPS,
-    check_item_limits,
     MissionItem,
     MissionItemError,
     MissionPlanError,
+    check_item_limits,
     item_position,
     validate_item,
 )
