@@ -138,8 +138,7 @@ def control_step(
 ) -> tuple[ControllerState, WheelCommand, Telemetry, tuple[str, ...]]:
     """One tick of a scenario: the trajectory starts by itself after ``start_delay_s`` and ends in HOLDING."""
     start_tick = inputs.tick if state.mode is WmrMode.IDLE else state.start_tick
-    # Trajectory time as a whole number of periods times dt_s: it then falls exactly on a trajectory
-    # built on the control period's grid, whose rows need no integration.
+    # Trajectory time as a whole number of periods times dt_s, the same float on every run and replay.
     t_s = (inputs.tick - start_tick - round(config.start_delay_s / dt_s)) * dt_s
     mode = next_mode(state.mode, start=True, finished=t_s > trajectory.duration_s, sensor_fault=inputs.sensor_fault)
     events: tuple[str, ...] = ()
