@@ -37,7 +37,7 @@ from firmware.vehicle_api import MISSION_STATE_NO_MISSION, VehicleEvent, Vehicle
 from protocol import modes
 from protocol.geo import Origin
 from protocol.modes import Mode
-from protocol.params import float32
+from protocol.params import float32, spec
 
 _SEVERITY_CRITICAL = 2
 
@@ -76,7 +76,9 @@ def nav_from_params(values: dict[str, float]) -> sv.NavSettings:
         ddw_max_radps3=values["NAV_DDW_MAX"],
     )
     origin = Origin(values["ORIG_LAT"], values["ORIG_LON"], values["ORIG_ALT"])
-    return sv.NavSettings(limits, values["NAV_CORNER_TOL"], values["NAV_ACC_RAD"], origin, values["NAV_MAX_DIST"])
+    # A run recorded before NAV_MAX_DIST existed replays with its default.
+    max_dist_m = values.get("NAV_MAX_DIST", spec("NAV_MAX_DIST").default)
+    return sv.NavSettings(limits, values["NAV_CORNER_TOL"], values["NAV_ACC_RAD"], origin, max_dist_m)
 
 
 class WmrVehicle:
