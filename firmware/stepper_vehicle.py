@@ -11,7 +11,8 @@ command a step traverse with ``MAV_CMD_USER_1`` (protocol.stepper_commands), dir
 MISSION_START runs the first STEP_TRAVERSE item from the start item on (other items are stored and
 skipped: the stepper drives only straight ahead to its step), with MISSION_CURRENT ACTIVE while it runs,
 MISSION_ITEM_REACHED and COMPLETE once all four wheels are on top; SAFE during a mission sets it back to
-NOT_STARTED.
+NOT_STARTED. As on the wmr, a home farther than NAV_MAX_DIST from the robot is refused, and so is an upload
+with a waypoint that far from home or a STEP_TRAVERSE whose step is beyond the traverse's 20 m.
 
 Disarmed, every motor is off (the pantograph at its centre needs no holding torque on four wheels);
 armed, the firmware holds the shear and the wheels coast until a traverse is commanded. Requests are

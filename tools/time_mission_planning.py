@@ -7,20 +7,22 @@ does: boot at the origin, arm, store the mission, MISSION_START at tick 1000 (``
 then ``reference_for_tick`` every tick (``first_tick_ms``: the tick right after the request, in the same
 control period; ``worst_tick_ms``: the slowest of the first 3000 ticks; ``planning_ticks``: ticks the
 reference rests before it moves; ``worst_planning_tick_ms`` the slowest of those and the first moving one).
-Times are the thread's CPU time (``time.thread_time``: a tick the OS preempted does not count; the garbage
-collector does). ``rss_extra_mb``: peak RSS after the run minus before the request.
-``sample_us_p50``: the median cost of one ``Trajectory.sample`` on the control grid of the paper trajectory.
+Times are the thread's CPU time (``time.thread_time``: a tick the OS preempted does not count), with the
+cyclic garbage collector off as in the firmware's loop (``firmware.wmr_process.no_gc_pauses``).
+``rss_extra_mb``: peak RSS after the run minus before the request. ``sample_us_p50``: the median cost of one
+``Trajectory.sample`` on the control grid of the paper trajectory.
 
 Cases: ``wp100m``, ``wp1km``, ``wp10km`` (one NAV_WAYPOINT that far east, LOCAL_NED), ``zigzag500`` (500
 waypoints, 2 m legs turning 60 degrees left and right), ``zigzag500tight`` (0.7 m legs, 30 degrees: the
-corner speeds need about 1,600 fits, the slowest plan of this kind). NAV_MAX_DIST is raised to 20 km here so that the
-10 km case is flown rather than refused. It runs against whatever ``firmware`` is first on ``sys.path``,
-so the same script measures an older tree (``PYTHONPATH=old-tree``).
+corner speeds need about 1,600 fits, the slowest plan of this kind). NAV_MAX_DIST is raised to 20 km here so
+that the 10 km case is flown rather than refused. It runs against whatever ``firmware`` is first on
+``sys.path``, so the same script measures an older tree (``PYTHONPATH=old-tree``).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import gc
 import json
 import math
 import resource
@@ -72,6 +74,9 @@ def run_case(case: str) -> dict:
     sup = sv.initial_supervisor(origin, scenario=False)
     sup, _ = sv.replace_mission(sup, items)
     sup, _ = sv.request_arm(sup, ctx(START_TICK - 1), nav, force=True)
+    gc.collect()  # as firmware.wmr_process.no_gc_pauses runs the firmware's loop
+    gc.freeze()
+    gc.disable()
     rss_before = _rss_mb()
     started = time.thread_time()
     sup, reason, _ = sv.request_mission_start(sup, 0, ctx(START_TICK - 1), nav)
