@@ -202,19 +202,15 @@ def param_name(text: str) -> str:
 
 
 def waypoints(text: str) -> str:
-    """``X,Y;X,Y;...`` in metres: one or more points of two numbers (the text is passed on unchanged)."""
+    """``X,Y;X,Y;...`` in metres, refused as a mission would be (:func:`vsbot.wmr_run.parse_waypoints`)."""
     if not text.strip():
         raise argparse.ArgumentTypeError("empty waypoint list: write X,Y;X,Y;... in metres")
-    for index, point in enumerate(text.split(";")):
-        parts = point.split(",")
-        try:
-            if len(parts) != 2:
-                raise ValueError
-            float(parts[0]), float(parts[1])
-        except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"waypoint {index} {point.strip()!r} is not 'X,Y' in metres (write X,Y;X,Y;...)"
-            ) from None
+    from vsbot.wmr_run import parse_waypoints
+
+    try:
+        parse_waypoints(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
     return text
 
 
