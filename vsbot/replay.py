@@ -7,11 +7,11 @@ order, and the recorded asynchronous inputs (``inputs.json``) are applied after 
 (DESIGN.md "Time"). Open loop: the recorded plant frames are fed whatever the replayed firmware answers, so
 a changed gain (``--set``) shows how far the outputs would have moved on the same sensor data.
 
-What is compared: the firmware's own frames (the DBC's sender CTRL: WMR_DRIVE_CMD, or STP_WHEEL_CMD and STP_STRUCT_CMD, and HB_CTRL),
-classified by
-identifier, not by ``is_rx`` (a foreign logger sees the firmware's frames as received too). The recorded
-and the replayed firmware frames are matched as two streams in order, so the interleaving of plant and
-firmware frames in the log does not matter (a logger between two processes may see them cross).
+What is compared: the firmware's own frames (the DBC's sender CTRL: WMR_DRIVE_CMD, or STP_WHEEL_CMD and
+STP_STRUCT_CMD, and HB_CTRL), classified by identifier, not by ``is_rx`` (a foreign logger sees the
+firmware's frames as received too). The recorded and the replayed firmware frames are matched as two streams
+in order, so the interleaving of plant and firmware frames in the log does not matter (a logger between two
+processes may see them cross).
 
 Not compared: the HB_CTRL announce frames the process sends before the first tick (their number depends on
 the wall clock; they are replayed to keep HB_CTRL's rolling counter in step, not compared), and, in a run

@@ -27,7 +27,10 @@ def test_stepper_has_its_own_rows() -> None:
     # only what the stepper uses: its failsafe timing, the map origin and the distance limit (no tracker,
     # path generator, torque cap)
     assert sorted(store.values()) == sorted(
-        ["FS_SENSOR_TO", "FS_LOCK_TO", "FS_SENSOR_TICKS", "FS_LAG_TICKS", "ORIG_LAT", "ORIG_LON", "ORIG_ALT", "NAV_MAX_DIST"]
+        [
+            *("FS_SENSOR_TO", "FS_LOCK_TO", "FS_SENSOR_TICKS", "FS_LAG_TICKS"),
+            *("ORIG_LAT", "ORIG_LON", "ORIG_ALT", "NAV_MAX_DIST"),
+        ]
     )
     for name in ("VSC_K", "NAV_V_MAX", "CTL_TRQ_MAX"):
         with pytest.raises(ParamError, match="stepper"):
