@@ -12,8 +12,11 @@ command of that identifier answered the tick before it. Everything else is refus
 
 Repeated, ahead and bad commands are E2E errors: each tick's worst status steps the driver's E2E monitor
 (protocol.e2e_state), and a monitor in INVALID is the driver fault FaultCmdE2E: zero torque until the
-monitor is VALID again and Enable was seen low, then high (the DBC's rule for DrvState FAULT). Late commands
-are not errors; the watchdog (no command applied for ``watchdog_ticks``) zeroes the torque.
+monitor is VALID again and Enable was then held low for ``REARM_LOW_TICKS`` ticks in a row without an E2E
+error, then raised (the DBC's rule for DrvState FAULT). A single low command is not enough: an impostor that
+answers every tick with Enable high would otherwise re-arm the driver on the first tick the genuine
+controller's Enable-low command happened to win. Late commands are not errors; the watchdog (no command
+applied for ``watchdog_ticks``) zeroes the torque, and with ``rearm_after_timeout`` one low command re-arms.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ SAMPLE_TICK_MODULO = 1 << 16
 # watchdog's, not the E2E state's (no minimum of OK); the fault clears once no error is left in the window.
 DRIVER_E2E = E2EConfig(window_size=20, min_ok_init=0, max_error_init=2, min_ok_valid=0, max_error_valid=2,
                        min_ok_invalid=0, max_error_invalid=0)  # fmt: skip
+REARM_LOW_TICKS = DRIVER_E2E.window_size  # after an E2E fault: Enable low this long, error-free, to re-arm
 
 
 def plant_heartbeats(
@@ -75,6 +79,9 @@ class CommandInput:
         self.monitor = NODATA
         self.fault_timeout = False
         self.awaiting_enable_edge = False  # after a fault: Enable must be seen low before torque returns
+        self._rearm_low_ticks = 1  # error-free ticks with Enable low that end the wait (REARM_LOW_TICKS: E2E)
+        self._low_run = 0  # such ticks in a row so far
+        self._applied_low: bool | None = None  # this tick's applied command had Enable low (None: none applied)
         self.applied = self.stale = self.repeated = self.ahead = self.bad = 0
         self._worst = E2EStatus.NO_NEW_DATA  # this tick's worst status
 
@@ -117,14 +124,16 @@ class CommandInput:
 
     def _apply(self, values: Mapping[str, float | int], tick: int) -> None:
         self.applied += 1
-        if self.fault_timeout and self.rearm_after_timeout:
-            self.awaiting_enable_edge = True
-        if not values[self._enable]:
-            self.awaiting_enable_edge = False
+        if self.fault_timeout and self.rearm_after_timeout and not self.awaiting_enable_edge:
+            self._await_low(1)
+        self._applied_low = not values[self._enable]
         self.values = values
         self.last_applied_tick = tick
         self.fault_timeout = False
         self._status(E2EStatus.OK)
+
+    def _await_low(self, ticks: int) -> None:
+        self.awaiting_enable_edge, self._rearm_low_ticks, self._low_run = True, ticks, 0
 
     def _status(self, status: E2EStatus) -> bool:
         if self._worst is E2EStatus.NO_NEW_DATA or status > self._worst:
@@ -134,11 +143,18 @@ class CommandInput:
     def close_tick(self, tick: int) -> None:
         """Before the tick's physics: its worst status steps the E2E monitor, then the watchdog is checked
         (more than ``watchdog_ticks`` since the last command applied, or since power-up)."""
-        was_fault = self.fault_e2e
-        self.monitor = e2e_step(self.monitor, self._worst, DRIVER_E2E)
-        self._worst = E2EStatus.NO_NEW_DATA
+        was_fault, worst, applied_low = self.fault_e2e, self._worst, self._applied_low
+        self.monitor = e2e_step(self.monitor, worst, DRIVER_E2E)
+        self._worst, self._applied_low = E2EStatus.NO_NEW_DATA, None
         if self.fault_e2e and not was_fault:
-            self.awaiting_enable_edge = True
+            self._await_low(REARM_LOW_TICKS)
+        if self.awaiting_enable_edge:
+            if worst not in (E2EStatus.OK, E2EStatus.NO_NEW_DATA) or applied_low is False:
+                self._low_run = 0  # an error, or Enable high, breaks the run
+            elif applied_low:
+                self._low_run += 1
+            if self._low_run >= self._rearm_low_ticks and not self.fault_e2e:
+                self.awaiting_enable_edge = False
         last = self.last_applied_tick
         if tick - (last if last is not None else 0) > self.watchdog_ticks:
             self.fault_timeout = True

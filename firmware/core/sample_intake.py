@@ -23,7 +23,7 @@ Each source's status steps its E2E monitor; a monitor in INVALID is a fault that
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
 from protocol.e2e_state import NODATA, E2EConfig, E2EMonitor, E2EState, E2EStatus, e2e_step
@@ -53,6 +53,12 @@ class IntakeConfig:
     def __post_init__(self) -> None:
         if self.max_tick_step < 1 or self.resync_ticks < 1:
             raise ValueError("max_tick_step and resync_ticks must be at least 1")
+
+    @property
+    def own_e2e(self) -> E2EConfig:
+        """The own frames' thresholds: the first one is INVALID. Noise cannot make a frame of this node's own
+        identifier with a valid CRC, and each tick a second sender is tolerated is a tick it may drive."""
+        return replace(self.e2e, max_error_init=0, max_error_valid=0)
 
 
 class TickSample(NamedTuple):
@@ -86,6 +92,7 @@ class SampleIntake:
         self._sensor_ids = tuple(frame_id for frame_id, _ in config.sensors)
         self._own_ids = frozenset(frame_id for frame_id, _ in config.own)
         self.names = (*(name for _, name in config.sensors), config.tick[1], OWN_FRAMES)
+        self._e2e = (*(config.e2e for _ in config.sensors), config.e2e, config.own_e2e)  # per monitor
         self.monitors: tuple[E2EMonitor, ...] = (NODATA,) * len(self.names)
         self.last_tick: int | None = None
         self.rejected = dict.fromkeys(_WHAT, 0)  # frames (or windows) refused, by status
@@ -137,8 +144,7 @@ class SampleIntake:
             statuses.append(status)
         statuses.append(window.rejected_tick or (E2EStatus.OK_SOME_LOST if step > 1 else E2EStatus.OK))
         statuses.append(E2EStatus.REPEATED if window.own else E2EStatus.OK)
-        e2e = self.config.e2e
-        self.monitors = tuple(e2e_step(m, s, e2e) for m, s in zip(self.monitors, statuses, strict=True))
+        self.monitors = tuple(e2e_step(m, s, c) for m, s, c in zip(self.monitors, statuses, self._e2e, strict=True))
         trusted = all(m.state is not E2EState.INVALID for m in self.monitors[:-1])
         return TickSample(tick, step, tuple(values), tuple(statuses), self._fault(), trusted)
 
@@ -176,7 +182,7 @@ class SampleIntake:
     def _fault(self) -> str:
         for name, monitor in zip(self.names, self.monitors, strict=True):
             if monitor.state is E2EState.INVALID:
-                return _fault_text(name, monitor, self.config.e2e)
+                return _fault_text(name, monitor)
         return ""
 
     def states(self) -> dict[str, E2EState]:
@@ -184,7 +190,7 @@ class SampleIntake:
         return {name: m.state for name, m in zip(self.names, self.monitors, strict=True)}
 
 
-def _fault_text(name: str, monitor: E2EMonitor, e2e: E2EConfig) -> str:
+def _fault_text(name: str, monitor: E2EMonitor) -> str:
     if monitor.errors:
         worst = max((s for s in monitor.window if s in _WHAT and s is not E2EStatus.NO_NEW_DATA), default=None)
         what = _WHAT.get(worst, "bad") if worst is not None else "bad"

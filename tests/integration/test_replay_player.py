@@ -80,8 +80,10 @@ def test_can_player_drives_the_firmware_process_as_recorded(tmp_path, endpoint, 
     golden_commands = [frame for frame in expected if frame[0] == CMD]
     # Up to the first tick the firmware skipped (a loaded machine may deschedule it for longer than a tick:
     # it then answers only the newest), byte for byte, E2E included; all of them on a machine that keeps up.
-    answered = len(commands) if not stats["skipped_ticks"] else next(
-        i for i, (_, data) in enumerate(commands) if CODEC.decode(CMD, data).values["SampleTick"] != i
+    answered = (
+        len(commands)
+        if not stats["skipped_ticks"]
+        else next(i for i, (_, data) in enumerate(commands) if CODEC.decode(CMD, data).values["SampleTick"] != i)
     )
     assert answered >= 1 and commands[:answered] == golden_commands[:answered]
     if not stats["skipped_ticks"]:

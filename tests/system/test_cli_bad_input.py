@@ -37,8 +37,8 @@ import pytest
 from vsbot import cli
 
 DEADLINE_S = 2.0  # the requirement: a bad invocation is refused within 2 s
-# The signing options are another suite's: tests/system/test_signing_cli.py (their rows belong there).
-SIGNING_OPTIONS = {"--signing-key", "--signing-require"}
+# The signing options are another suite's: tests/system/test_mavlink_signing.py (their rows belong there).
+SIGNING_OPTIONS = {"--signing-key", "--signing-require", "--signing-trust"}
 
 
 class Row(NamedTuple):
@@ -319,7 +319,7 @@ ROWS: list[Row] = [
     R("gcs mode-map", "--path", [*GCS, "mode-map", "--path", "{file}/m.json"], "exists and is not a folder"),
     R("gcs mode-map", "--path", [*GCS, "mode-map", "--install", "--path", "{bad_json}"], "existing mode map is not"),
     R("gcs mode-map", "--path", [*GCS, "mode-map", "--install", "--path", "{deep_json}"], "existing mode map is not"),
-    # -- the signing options: their rows are in tests/system/test_signing_cli.py (SIGNING_OPTIONS) -----------
+    # -- the signing options: their rows are in tests/system/test_mavlink_signing.py (SIGNING_OPTIONS) -----------
 ]
 
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import pytest
 
-from plant_sim.can_node import CommandInput, ticks_behind
+from plant_sim.can_node import REARM_LOW_TICKS, CommandInput, ticks_behind
 from protocol.codec import Codec, FrameEncoder
 from protocol.e2e_state import E2EState
 
@@ -58,10 +58,52 @@ def test_the_e2e_fault_clears_with_a_clean_window_and_torque_needs_enable_low_th
         driver.offer(_command(tick), tick)
         driver.close_tick(tick)
     assert driver.monitor.state is E2EState.VALID and not driver.enabled  # Enable never fell
-    driver.offer(_command(30, enable=0), 30)
-    driver.close_tick(30)
-    driver.offer(_command(31), 31)
+    for tick in range(30, 30 + REARM_LOW_TICKS):
+        assert not driver.enabled
+        driver.offer(_command(tick, enable=0), tick)
+        driver.close_tick(tick)
+    driver.offer(_command(tick + 1), tick + 1)
     assert driver.enabled
+
+
+def _faulted_driver() -> CommandInput:
+    driver = _driver()
+    for tick in range(3):
+        driver.offer(_command(tick), tick)
+        driver.offer(_command(tick, left=9.0), tick)
+        driver.close_tick(tick)
+    assert driver.fault_e2e
+    return driver
+
+
+def test_an_impostor_holding_enable_high_never_rearms_a_faulted_driver():
+    """The genuine controller (in failsafe: Enable low) wins some ticks, the impostor (Enable high) the rest,
+    at times alone for longer than the E2E window: the driver never gives torque again."""
+    driver = _faulted_driver()
+    for tick in range(3, 2000):
+        genuine_first = tick % 7 == 0
+        impostor_alone = (tick // 100) % 2 == 1  # the controller lags for 100 ticks at a time
+        if genuine_first and not impostor_alone:
+            driver.offer(_command(tick, enable=0, left=0.0), tick)
+        driver.offer(_command(tick, left=9.0), tick)
+        if not genuine_first and not impostor_alone:
+            driver.offer(_command(tick, enable=0, left=0.0), tick)
+        driver.close_tick(tick)
+        assert not driver.enabled, tick
+
+
+def test_an_error_breaks_the_rearming_run_of_enable_low():
+    driver = _faulted_driver()
+    for tick in range(3, 15 + REARM_LOW_TICKS):
+        driver.offer(_command(tick, enable=0), tick)
+        if tick == 15:
+            driver.offer(_command(tick, enable=0), tick)  # a second sender again
+        driver.close_tick(tick)
+        assert driver.awaiting_enable_edge, tick  # 16 -> 34 is one tick short of the run
+    tick = 15 + REARM_LOW_TICKS
+    driver.offer(_command(tick, enable=0), tick)
+    driver.close_tick(tick)
+    assert not driver.awaiting_enable_edge
 
 
 def test_a_command_for_a_future_tick_or_with_a_counter_off_its_tick_is_an_error():
@@ -99,7 +141,9 @@ def test_a_driver_that_rearms_after_a_timeout_waits_for_enable_to_rise():
     driver.close_tick(25)
     assert driver.fault_timeout
     assert driver.offer(_command(26), 26) and not driver.enabled
+    driver.close_tick(26)
     driver.offer(_command(27, enable=0), 27)
+    driver.close_tick(27)
     driver.offer(_command(28), 28)
     assert driver.enabled
 

@@ -78,15 +78,14 @@ def test_missing_frames_are_no_new_data_and_invalid_only_after_a_window_without_
     assert "no valid frame in the last 20 ticks" in samples[-1].fault
 
 
-def test_a_frame_of_our_own_identifier_is_a_second_sender():
+def test_a_frame_of_our_own_identifier_is_a_second_sender_at_once():
     intake = SampleIntake(CONFIG)
     _tick(intake, 0)
-    for tick in range(1, 4):
-        intake.own_frame()
-        sample = _tick(intake, tick)
+    intake.own_frame()
+    sample = _tick(intake, 1)  # the first one: noise cannot make a valid frame of our own identifier
     assert sample.statuses[-1] is E2EStatus.REPEATED and "own frames E2E invalid" in sample.fault
     assert sample.sensors_trusted  # the sensors are fine: only the commands have another sender
-    assert intake.own_frames == 3
+    assert intake.own_frames == 1
 
 
 def test_a_repeated_or_old_plant_tick_is_refused_and_does_not_cost_the_next_genuine_one():

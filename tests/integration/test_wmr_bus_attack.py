@@ -1,0 +1,188 @@
+"""A foreign node on the wmr's bus (issue 17): impostor commands, replayed commands, spoofed encoders, a flood.
+
+Firmware and plant run as two ``vsbot`` processes in lockstep on the test's private zenoh bus; the attacker is
+a third bus client in this process, which starts once the robot is under way and answers every PLANT_TICK as
+an attacker on a real bus would (the tick is public, the CRC is not a secret). The requirements:
+
+- every torque the plant applies is the firmware's answer to that very tick, the brake or zero, except at most
+  ``FEW_TICKS`` impostor answers before the driver faults (0 stale commands applied);
+- a second sender of a command or sensor identifier is a failsafe within ``FEW_TICKS`` ticks;
+- the speed never exceeds the reference's top speed plus the tracker's overshoot (``OVERSHOOT``).
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+
+from firmware.core.wmr_controller import WmrMode
+from protocol.bus import open_bus
+from protocol.codec import Codec, FrameEncoder
+from tests.integration.wmr_processes import brake_torques, finish, kill, start, wait_banners, wait_moving
+from vsbot import wmr_records
+
+RUN_TICKS = 8000  # 8 s of the paper's trajectory: the attack starts about 0.3 s in and lasts to the end
+FEW_TICKS = 5  # "a failsafe within a few ticks" (the issue): 5 ms at the 1 kHz tick
+OVERSHOOT = 0.2  # the tracker's allowed overshoot above the reference's top speed, as a fraction of it
+IMPOSTOR_NM = 2.5  # what the impostor commands on both wheels (the paper's run needs well under 1 N.m)
+FLOOD_ID = 0x001  # the highest priority there is
+REPLAY_DELAY = 10  # ticks: the replayer sends each genuine command again this much later
+CODEC = Codec()
+TICK_ID, COMMAND_ID = CODEC.frame("PLANT_TICK").frame_id, CODEC.frame("WMR_DRIVE_CMD").frame_id
+
+
+class Attacker(threading.Thread):
+    """A bus client that forges frames on every PLANT_TICK from the first one it sees (``kind``)."""
+
+    def __init__(self, kind: str, endpoint: str, channel: str) -> None:
+        super().__init__(daemon=True)
+        self.kind, self.endpoint, self.channel = kind, endpoint, channel
+        self.stop, self.first_tick, self.sent = threading.Event(), None, 0
+        self.error: BaseException | None = None
+        self._encoder, self._seen = FrameEncoder(), {}
+
+    def run(self) -> None:
+        try:
+            with open_bus(f"zenoh:{self.endpoint}", channel=self.channel) as bus:
+                if self.kind == "can_flood":
+                    self._flood(bus)
+                else:
+                    self._forge(bus)
+        except BaseException as error:  # reported by the test
+            self.error = error
+
+    def _forge(self, bus: can.BusABC) -> None:
+        while not self.stop.is_set():
+            message = bus.recv(0.05)
+            if message is None:
+                continue
+            if message.arbitration_id == COMMAND_ID:
+                sample_tick = CODEC.decode(COMMAND_ID, message.data).values["SampleTick"]
+                self._seen[int(sample_tick)] = message
+            if message.arbitration_id != TICK_ID:
+                continue
+            tick = int(CODEC.decode(TICK_ID, message.data).values["Tick"])
+            forged = self._forged(tick)
+            if forged is not None:
+                self.first_tick = tick if self.first_tick is None else self.first_tick
+                bus.send(forged)
+                self.sent += 1
+
+    def _forged(self, tick: int) -> can.Message | None:
+        if self.kind == "impostor_commands":
+            values = {"Enable": 1, "Brake": 0, "TorqueLeft_Nm": IMPOSTOR_NM, "TorqueRight_Nm": IMPOSTOR_NM}
+            return self._encoder.message("WMR_DRIVE_CMD", {**values, "SampleTick": tick % 65536}, counter=tick % 16)
+        if self.kind == "spoofed_encoders":
+            values = {"EncLeft_cnt": (tick * 7) % 65536, "EncRight_cnt": (tick * 3) % 65536}
+            return self._encoder.message("WMR_WHEEL_ENC", values, counter=tick % 16)
+        old = self._seen.pop((tick - REPLAY_DELAY) % 65536, None)  # replayed_commands: a genuine frame, later
+        return None if old is None else can.Message(arbitration_id=COMMAND_ID, data=old.data, is_extended_id=False)
+
+    def _flood(self, bus: can.BusABC) -> None:
+        frame = can.Message(arbitration_id=FLOOD_ID, data=bytes(8), is_extended_id=False)
+        self.first_tick = -1  # not tick-bound
+        while not self.stop.is_set():
+            bus.send(frame)
+            self.sent += 1
+            if self.sent % 64 == 0:
+                time.sleep(0)  # let the GIL go: the test's own thread must still wait on the processes
+
+
+def _run(tmp_path: Path, endpoint: str, channel: str, kind: str | None) -> dict:
+    firmware = start("firmware", endpoint, channel, tmp_path / "fw", RUN_TICKS)
+    plant = start("plant", endpoint, channel, tmp_path / "plant", RUN_TICKS, "--lockstep")
+    attacker = Attacker(kind, endpoint, channel) if kind else None
+    try:
+        wait_banners((firmware, plant))
+        wait_moving((firmware, plant), endpoint, channel)
+        if attacker is not None:
+            attacker.start()
+        finish(firmware, timeout=180.0)
+        finish(plant, timeout=30.0)
+    finally:
+        if attacker is not None:
+            attacker.stop.set()
+            attacker.join(5.0)
+        kill(firmware, plant)
+    assert (firmware.returncode, plant.returncode) == (0, 0)
+    if attacker is not None:
+        assert attacker.error is None, attacker.error
+        assert attacker.sent > 0 and attacker.first_tick is not None, "the attacker never got a frame out"
+    return {
+        "truth": wmr_records.load(tmp_path / "plant" / "truth.npz"),
+        "telemetry": wmr_records.load(tmp_path / "fw" / "telemetry.npz"),
+        "firmware": json.loads((tmp_path / "fw" / "firmware.json").read_text()),
+        "plant": json.loads((tmp_path / "plant" / "plant.json").read_text()),
+        "first_tick": attacker.first_tick if attacker is not None else None,
+    }
+
+
+def _foreign_torque_ticks(truth: np.ndarray, telemetry: np.ndarray) -> list[int]:
+    """Ticks whose applied torques are neither the firmware's answer to that tick, nor the brake, nor zero."""
+    t_col, f_col = wmr_records.TRUTH_COLUMNS.index, wmr_records.TELEMETRY_COLUMNS.index
+    answered = {int(row[f_col("tick")]): (row[f_col("tau_r_nm")], row[f_col("tau_l_nm")]) for row in telemetry}
+    foreign = []
+    for row in truth:
+        tick, applied = int(row[t_col("tick")]), (row[t_col("tau_r_nm")], row[t_col("tau_l_nm")])
+        if applied == (0.0, 0.0) or applied == brake_torques(row[t_col("v_mps")], row[t_col("w_radps")]):
+            continue
+        firmware = answered.get(tick)
+        if firmware is None or not np.allclose(applied, firmware, atol=0.00051):  # the DBC's torque scale
+            foreign.append(tick)
+    return foreign
+
+
+def _speed_bound(telemetry: np.ndarray) -> float:
+    v_ref = telemetry[:, wmr_records.TELEMETRY_COLUMNS.index("v_r_mps")]
+    return float(np.max(np.abs(v_ref))) * (1.0 + OVERSHOOT)
+
+
+def _failsafe_from(telemetry: np.ndarray) -> int | None:
+    """The first tick from which the firmware stays in FAILSAFE to the end, or None."""
+    col = wmr_records.TELEMETRY_COLUMNS.index
+    mode, ticks = telemetry[:, col("mode")], telemetry[:, col("tick")].astype(int)
+    not_failsafe = np.nonzero(mode != WmrMode.FAILSAFE.value)[0]
+    if len(not_failsafe) == len(mode):
+        return None
+    return int(ticks[not_failsafe[-1] + 1]) if len(not_failsafe) else int(ticks[0])
+
+
+def test_without_an_attacker_every_torque_is_the_firmwares_answer(tmp_path, endpoint, channel) -> None:
+    """The control run: the invariants the attacks are held to hold on an honest bus."""
+    run = _run(tmp_path, endpoint, channel, None)
+    assert _foreign_torque_ticks(run["truth"], run["telemetry"]) == []
+    assert _failsafe_from(run["telemetry"]) is None
+    speed = np.abs(run["truth"][:, wmr_records.TRUTH_COLUMNS.index("v_mps")])
+    assert speed.max() <= _speed_bound(run["telemetry"])
+
+
+@pytest.mark.parametrize("kind", ["impostor_commands", "replayed_commands", "spoofed_encoders"])
+def test_a_second_sender_is_a_failsafe_within_a_few_ticks(tmp_path, endpoint, channel, kind: str) -> None:
+    run = _run(tmp_path, endpoint, channel, kind)
+    truth, telemetry, first = run["truth"], run["telemetry"], run["first_tick"]
+    report = json.dumps({"first_forged_tick": first, "firmware": run["firmware"], "plant": run["plant"]})[:3000]
+    failsafe = _failsafe_from(telemetry)
+    assert failsafe is not None, f"the firmware never latched FAILSAFE: {report}"
+    assert first <= failsafe <= first + FEW_TICKS, f"FAILSAFE at tick {failsafe}, the attack at {first}: {report}"
+    foreign = _foreign_torque_ticks(truth, telemetry)
+    assert len(foreign) <= (FEW_TICKS if kind == "impostor_commands" else 0), f"{foreign[:20]}: {report}"
+    assert all(first <= tick <= first + FEW_TICKS for tick in foreign), foreign
+    speed = np.abs(truth[:, wmr_records.TRUTH_COLUMNS.index("v_mps")])
+    assert speed.max() <= _speed_bound(telemetry), report
+    assert abs(truth[-1, wmr_records.TRUTH_COLUMNS.index("v_mps")]) < 0.01, "the brake stops the robot"
+
+
+def test_a_flood_of_high_priority_frames_moves_nothing(tmp_path, endpoint, channel) -> None:
+    """Foreign frames of an identifier nobody consumes: counted, dropped, never a backlog of old samples."""
+    run = _run(tmp_path, endpoint, channel, "can_flood")
+    report = json.dumps({"firmware": run["firmware"], "plant": run["plant"]})[:3000]
+    assert run["firmware"]["foreign_frames"] > 0, f"the flood never reached the firmware: {report}"
+    assert _foreign_torque_ticks(run["truth"], run["telemetry"]) == [], report
+    speed = np.abs(run["truth"][:, wmr_records.TRUTH_COLUMNS.index("v_mps")])
+    assert speed.max() <= _speed_bound(run["telemetry"]), report
