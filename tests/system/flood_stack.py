@@ -41,8 +41,8 @@ def late_answers(blf: Path, period_s: float, windows: dict[str, tuple[float, flo
     """Per wall-time window, the plant's ticks and how many the firmware answered late, from its CAN log.
 
     Tick k's frames leave the plant at t0 + k * period (real time); t0 is estimated as the earliest
-    arrival minus k * period. A tick is late when the firmware's WMR_WHEEL_CMD after that tick's
-    PLANT_TICK left more than a period after the tick's schedule, or never: the plant's deadline miss,
+    arrival minus k * period. A tick is late when the firmware's WMR_DRIVE_CMD naming it (SampleTick) left
+    more than a period after the tick's schedule, or never: the plant's deadline miss,
     seen from the firmware's side (the way back, tens of µs, is not counted).
     """
     import can
@@ -50,7 +50,7 @@ def late_answers(blf: Path, period_s: float, windows: dict[str, tuple[float, flo
     from protocol.codec import Codec
 
     codec = Codec()
-    tick_id, command_id = codec.frame("PLANT_TICK").frame_id, codec.frame("WMR_WHEEL_CMD").frame_id
+    tick_id, command_id = codec.frame("PLANT_TICK").frame_id, codec.frame("WMR_DRIVE_CMD").frame_id
     arrived: dict[int, float] = {}
     answered: dict[int, float] = {}
     tick = None
@@ -59,7 +59,9 @@ def late_answers(blf: Path, period_s: float, windows: dict[str, tuple[float, flo
             tick = int(codec.decode(tick_id, message.data).values["Tick"])
             arrived[tick] = message.timestamp
         elif not message.is_rx and message.arbitration_id == command_id and tick is not None:
-            answered.setdefault(tick, message.timestamp)
+            sample_tick = int(codec.decode(command_id, message.data).values["SampleTick"])
+            named = tick - (tick - sample_tick) % 65536  # the tick it answers, never after the newest
+            answered.setdefault(named, message.timestamp)
     t0 = min(t - k * period_s for k, t in arrived.items())
     out = {}
     for name, (start, end) in windows.items():

@@ -88,9 +88,9 @@ def _case_rows(command: str) -> list[Row]:
         (["--step-height", "nan"], "--step-height: 'nan' must be 0 or a positive finite number"),
         (["--step-height", "-0.1"], "must be 0 or a positive finite number"),
         (["--step-x", "inf"], "--step-x: 'inf' must be a positive finite number"),
-        (["--traverse", "x"], "--traverse: 'x' is not FACE_M or FACE_M,HEIGHT_M"),
-        (["--traverse", "1,2,3"], "'1,2,3' is not FACE_M or FACE_M,HEIGHT_M"),
-        (["--traverse", "nan"], "'nan' is not FACE_M or FACE_M,HEIGHT_M"),
+        (["--traverse", "x"], "--traverse: 'x': give FACE_M or FACE_M,HEIGHT_M in metres"),
+        (["--traverse", "1,2,3"], "'1,2,3': give FACE_M or FACE_M,HEIGHT_M"),
+        (["--traverse", "nan"], "'nan': step face distance nan m"),
     ]
     return [R(command, args[0], [*base, *args], expected) for args, expected in rows]
 
@@ -189,7 +189,7 @@ ROWS: list[Row] = [
     R("firmware", "--zenoh", [*FIRMWARE, "--zenoh", "tcp/127.0.0.1:0"], "port 0 is not in 1..65535"),
     R("firmware", "--robot-id", [*FIRMWARE, "--robot-id", "a/b"], "robot id 'a/b' is not usable in a zenoh key"),
     R("firmware", "--robot-id", [*FIRMWARE, "--robot-id", ""], "robot id '' is not usable"),
-    R("firmware", "--traverse", ["firmware", "--vehicle", "stepper", "--traverse", "1,0.5"], "--traverse '1,0.5':"),
+    R("firmware", "--traverse", ["firmware", "--vehicle", "stepper", "--traverse", "1,0.5"], "--traverse: '1,0.5': step height"),
     *_case_rows("up"),
     *_mavlink_rows("up"),
     R("up", "--bus", [*UP, "--bus", "bogus"], "unknown bus spec 'bogus'"),

@@ -196,7 +196,7 @@ def _old_trial_folder(tmp_path: Path) -> tuple[list[str], str]:
 STEPPER_BAD_INPUT_PROCESS = {
     "stepper_set": lambda tmp_path: (
         [str(STEPPER_GOLDEN), "--set", "VSC_K1=2"],
-        "--set VSC_K1: not a parameter of the stepper (it has NAV_MAX_DIST, FS_SENSOR_TO, FS_LOCK_TO, FS_SENSOR_TICKS, "
+        "--set VSC_K1: not a parameter of the stepper (it has NAV_MAX_DIST, FS_SENSOR_TO, FS_LOCK_TO, FS_SENSOR_TICKS, FS_LAG_TICKS, "
         "ORIG_LAT",
     ),
     "stepper_corrupt_inputs": _stepper_inputs('[{"tick": 5, "requ', "inputs.json: unreadable JSON"),
@@ -333,7 +333,7 @@ def test_a_stepper_run_reports_as_the_wmr(tmp_path, capsys):
     wmr = replay.replay(replay.load_recording(GOLDEN)).as_dict()
     assert set(report) == set(wmr)
     assert (report["ok"], report["frames_compared"], report["ticks"], report["first_divergence"]) == (
-        True, 3030, 3000, None,
+        True, 6030, 3000, None,
     )  # fmt: skip
 
     run_dir = _stepper_copy(tmp_path)

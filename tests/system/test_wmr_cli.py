@@ -125,9 +125,9 @@ def test_up_runs_the_paper_scenario_as_two_processes(tmp_path) -> None:
     assert json.loads((run_dir / "inputs.json").read_text()) == []
     frames = list(can.LogReader(run_dir / "can.blf"))
     names = {DECODER.codec.frame(f.arbitration_id).name for f in frames}
-    assert {"WMR_WHEEL_ENC", "GYRO", "PLANT_TICK", "WMR_WHEEL_CMD", "HB_CTRL"} <= names
+    assert {"WMR_WHEEL_ENC", "GYRO", "PLANT_TICK", "WMR_DRIVE_CMD", "HB_CTRL"} <= names
     ticks = summary["plant"]["ticks"]
-    commands = [f for f in frames if f.arbitration_id == DECODER.codec.frame("WMR_WHEEL_CMD").frame_id]
+    commands = [f for f in frames if f.arbitration_id == DECODER.codec.frame("WMR_DRIVE_CMD").frame_id]
     assert len(commands) == ticks, "one command per tick in the log"
     listed = json.loads(run_vsbot("runs", "--root", str(tmp_path), "--json").stdout)
     assert [entry["path"] for entry in listed] == [str(run_dir)]

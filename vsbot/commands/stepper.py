@@ -154,7 +154,7 @@ def add_stepper_arguments(parser: argparse.ArgumentParser) -> None:
         help="plant: the step's face [m] ahead of the axles' midpoint at the start (default 1.0)",
     )  # fmt: skip
     group.add_argument(
-        "--traverse", type=arg.numbers((1, 2), "FACE_M or FACE_M,HEIGHT_M in metres"), default=None,
+        "--traverse", type=_traverse_arg, default=None,
         metavar="FACE_M[,HEIGHT_M]",
         help="firmware: pass the step whose face is FACE_M ahead of the front tyre (height detected unless "
         "given) as soon as the gyro bias is learnt, once; stop 1 s after all four wheels are on top, or after 5 s "
@@ -164,19 +164,35 @@ def add_stepper_arguments(parser: argparse.ArgumentParser) -> None:
 
 def parse_traverse(text: str):
     """``FACE_M[,HEIGHT_M]`` -> TraverseRequest, refused (UserError) if the robot could not do it."""
+    try:
+        return _traverse_request(text)
+    except ValueError as error:
+        raise UserError(f"--traverse {text!r}: {error}") from None
+
+
+def _traverse_arg(text: str) -> str:
+    """argparse type of ``--traverse``: refused at parse time as :func:`parse_traverse` refuses it."""
+    try:
+        _traverse_request(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(f"{text!r}: {error}") from None
+    return text
+
+
+def _traverse_request(text: str):
     from firmware.core import stepper_controller as ctl
 
     parts = text.split(",")
     try:
         numbers = [float(p) for p in parts]
     except ValueError:
-        raise UserError(f"--traverse {text!r}: give FACE_M or FACE_M,HEIGHT_M in metres") from None
+        raise ValueError("give FACE_M or FACE_M,HEIGHT_M in metres") from None
     if len(numbers) not in (1, 2):
-        raise UserError(f"--traverse {text!r}: give FACE_M or FACE_M,HEIGHT_M in metres")
+        raise ValueError("give FACE_M or FACE_M,HEIGHT_M in metres")
     request = ctl.TraverseRequest(numbers[0], numbers[1] if len(numbers) == 2 else None)
     refusal = ctl.traverse_refusal(ctl.StepperControllerState(started=True), request)
     if refusal is not None and not refusal.startswith("gyro bias not learnt"):
-        raise UserError(f"--traverse {text!r}: {refusal}")
+        raise ValueError(refusal)
     return request
 
 
