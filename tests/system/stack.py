@@ -168,3 +168,19 @@ def command(link, cmd: int, *params: float, target_system: int = 1, timeout_s: f
         elif msg.command == cmd:
             return msg, texts
     return None, texts
+
+
+def small_square(path, side_m: float = 0.6):
+    """missions/square.waypoints shrunk about home to ``side_m`` (2 m there): the same items, a shorter run."""
+    lines = (REPO_ROOT / "missions" / "square.waypoints").read_text().splitlines()
+    home = lines[1].split("\t")
+    home_lat, home_lon = float(home[8]), float(home[9])
+    out = lines[:3]
+    for line in lines[3:]:
+        fields = line.split("\t")
+        scale = side_m / 2.0
+        fields[8] = f"{home_lat + (float(fields[8]) - home_lat) * scale:.7f}"
+        fields[9] = f"{home_lon + (float(fields[9]) - home_lon) * scale:.7f}"
+        out.append("\t".join(fields))
+    path.write_text("\n".join(out) + "\n")
+    return path

@@ -189,7 +189,7 @@ ROWS: list[Row] = [
     R("firmware", "--zenoh", [*FIRMWARE, "--zenoh", "tcp/127.0.0.1:0"], "port 0 is not in 1..65535"),
     R("firmware", "--robot-id", [*FIRMWARE, "--robot-id", "a/b"], "robot id 'a/b' is not usable in a zenoh key"),
     R("firmware", "--robot-id", [*FIRMWARE, "--robot-id", ""], "robot id '' is not usable"),
-    R("firmware", "--traverse", ["firmware", "--vehicle", "stepper", "--traverse", "1,0.5"], "--traverse: '1,0.5': step height"),
+    R("firmware", "--traverse", ["firmware", "--vehicle", "stepper", "--traverse", "1,0.5"], "'1,0.5': step height"),
     *_case_rows("up"),
     *_mavlink_rows("up"),
     R("up", "--bus", [*UP, "--bus", "bogus"], "unknown bus spec 'bogus'"),

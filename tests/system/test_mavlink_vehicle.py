@@ -19,7 +19,7 @@ from pymavlink.dialects.v20 import common as mav
 from protocol import modes
 from protocol.params import params_for
 from tests.conftest import REPO_ROOT
-from tests.system.stack import VehicleStack, command, recv
+from tests.system.stack import VehicleStack, command, recv, small_square
 
 pytestmark = pytest.mark.slow
 MISSIONS = REPO_ROOT / "missions"
@@ -156,24 +156,8 @@ def in_mode(link, mode, timeout_s: float = 5.0):
     )
 
 
-def _small_square(path, side_m: float = 0.6):
-    """missions/square.waypoints shrunk about home to ``side_m`` (2 m there): the same items, a shorter run."""
-    lines = (MISSIONS / "square.waypoints").read_text().splitlines()
-    home = lines[1].split("\t")
-    home_lat, home_lon = float(home[8]), float(home[9])
-    out = lines[:3]
-    for line in lines[3:]:
-        fields = line.split("\t")
-        scale = side_m / 2.0
-        fields[8] = f"{home_lat + (float(fields[8]) - home_lat) * scale:.7f}"
-        fields[9] = f"{home_lon + (float(fields[9]) - home_lon) * scale:.7f}"
-        out.append("\t".join(fields))
-    path.write_text("\n".join(out) + "\n")
-    return path
-
-
 def test_a_mission_flown_through_the_ground_station_with_a_pause(stack, tmp_path):
-    ok(stack.gcs("mission", "upload", str(_small_square(tmp_path / "small_square.waypoints"))))
+    ok(stack.gcs("mission", "upload", str(small_square(tmp_path / "small_square.waypoints"))))
     ok(stack.gcs("arm"))
     try:
         ok(stack.gcs("start"))

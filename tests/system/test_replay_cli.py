@@ -196,8 +196,8 @@ def _old_trial_folder(tmp_path: Path) -> tuple[list[str], str]:
 STEPPER_BAD_INPUT_PROCESS = {
     "stepper_set": lambda tmp_path: (
         [str(STEPPER_GOLDEN), "--set", "VSC_K1=2"],
-        "--set VSC_K1: not a parameter of the stepper (it has NAV_MAX_DIST, FS_SENSOR_TO, FS_LOCK_TO, FS_SENSOR_TICKS, FS_LAG_TICKS, "
-        "ORIG_LAT",
+        "--set VSC_K1: not a parameter of the stepper (it has NAV_MAX_DIST, FS_SENSOR_TO, FS_LOCK_TO, "
+        "FS_SENSOR_TICKS, FS_LAG_TICKS, ORIG_LAT",
     ),
     "stepper_corrupt_inputs": _stepper_inputs('[{"tick": 5, "requ', "inputs.json: unreadable JSON"),
 }
