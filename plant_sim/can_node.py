@@ -11,17 +11,21 @@ command of that identifier answered the tick before it. Everything else is refus
 - **bad**: CRC, DLC or range failed.
 
 Repeated, ahead and bad commands are E2E errors: each tick's worst status steps the driver's E2E monitor
-(protocol.e2e_state), and a monitor in INVALID is the driver fault FaultCmdE2E: zero torque until the
-monitor is VALID again and Enable was then held low for ``REARM_LOW_TICKS`` ticks in a row without an E2E
-error, then raised (the DBC's rule for DrvState FAULT). A single low command is not enough: an impostor that
-answers every tick with Enable high would otherwise re-arm the driver on the first tick the genuine
-controller's Enable-low command happened to win. Late commands are not errors; the watchdog (no command
-applied for ``watchdog_ticks``) zeroes the torque, and with ``rearm_after_timeout`` one low command re-arms.
+(protocol.e2e_state), and a monitor in INVALID is the driver fault FaultCmdE2E. A repeated command is INVALID
+at once (one controller never answers a tick twice: it is a second sender, and each tick it is tolerated is a
+tick it may drive); ahead and bad ones at three within 20 ticks (bus noise corrupts a frame now and then).
+The fault means zero torque until the monitor is VALID again and Enable was then held low for
+``REARM_LOW_TICKS`` ticks in a row without an E2E error, then raised (the DBC's rule for DrvState FAULT). A
+single low command is not enough: an impostor that answers every tick with Enable high would otherwise re-arm
+the driver on the first tick the genuine controller's Enable-low command happened to win. Late commands are not
+errors; the watchdog (no command applied for ``watchdog_ticks``) zeroes the torque, and with
+``rearm_after_timeout`` one low command re-arms.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import replace
 
 import can
 
@@ -35,6 +39,7 @@ SAMPLE_TICK_MODULO = 1 << 16
 # watchdog's, not the E2E state's (no minimum of OK); the fault clears once no error is left in the window.
 DRIVER_E2E = E2EConfig(window_size=20, min_ok_init=0, max_error_init=2, min_ok_valid=0, max_error_valid=2,
                        min_ok_invalid=0, max_error_invalid=0)  # fmt: skip
+SECOND_SENDER_E2E = replace(DRIVER_E2E, max_error_init=0, max_error_valid=0)  # a tick whose worst status is REPEATED
 REARM_LOW_TICKS = DRIVER_E2E.window_size  # after an E2E fault: Enable low this long, error-free, to re-arm
 
 
@@ -144,7 +149,8 @@ class CommandInput:
         """Before the tick's physics: its worst status steps the E2E monitor, then the watchdog is checked
         (more than ``watchdog_ticks`` since the last command applied, or since power-up)."""
         was_fault, worst, applied_low = self.fault_e2e, self._worst, self._applied_low
-        self.monitor = e2e_step(self.monitor, worst, DRIVER_E2E)
+        config = SECOND_SENDER_E2E if worst is E2EStatus.REPEATED else DRIVER_E2E
+        self.monitor = e2e_step(self.monitor, worst, config)
         self._worst, self._applied_low = E2EStatus.NO_NEW_DATA, None
         if self.fault_e2e and not was_fault:
             self._await_low(REARM_LOW_TICKS)

@@ -6,7 +6,9 @@ an attacker on a real bus would (the tick is public, the CRC is not a secret). T
 
 - every torque the plant applies is the firmware's answer to that very tick, the brake or zero, except at most
   ``FEW_TICKS`` impostor answers before the driver faults (0 stale commands applied);
-- a second sender of a command or sensor identifier is a failsafe within ``FEW_TICKS`` ticks;
+- a second sender of a command or sensor identifier is a failsafe within ``FEW_TICKS`` of the ticks the
+  firmware handles (it answers only the newest tick, and cannot react before its process runs: in lockstep an
+  impostor's instant answers let the plant race ahead of it);
 - the speed never exceeds the reference's top speed plus the tracker's overshoot (``OVERSHOOT``).
 """
 
@@ -27,7 +29,8 @@ from protocol.codec import Codec, FrameEncoder
 from tests.integration.wmr_processes import brake_torques, finish, kill, start, wait_banners, wait_moving
 from vsbot import wmr_records
 
-RUN_TICKS = 8000  # 8 s of the paper's trajectory: the attack starts about 0.3 s in and lasts to the end
+RUN_TICKS = 8000  # 8 s of the paper's trajectory: the attack starts at cruising speed and lasts to the end
+UNDER_WAY = 2500  # commands with torque before the attack: 2.5 s in, the robot near its top speed
 FEW_TICKS = 5  # "a failsafe within a few ticks" (the issue): 5 ms at the 1 kHz tick
 OVERSHOOT = 0.2  # the tracker's allowed overshoot above the reference's top speed, as a fraction of it
 IMPOSTOR_NM = 2.5  # what the impostor commands on both wheels (the paper's run needs well under 1 N.m)
@@ -44,12 +47,19 @@ class Attacker(threading.Thread):
         super().__init__(daemon=True)
         self.kind, self.endpoint, self.channel = kind, endpoint, channel
         self.stop, self.first_tick, self.sent = threading.Event(), None, 0
+        self.go = threading.Event()  # set once the robot is under way: the bus is open and routed long before
         self.error: BaseException | None = None
         self._encoder, self._seen = FrameEncoder(), {}
 
     def run(self) -> None:
         try:
             with open_bus(f"zenoh:{self.endpoint}", channel=self.channel) as bus:
+                while not self.go.is_set():  # keep up with the traffic meanwhile: no backlog when it starts
+                    bus.recv(0.01)
+                    if self.stop.is_set():
+                        return
+                while bus.recv(0) is not None:
+                    pass
                 if self.kind == "can_flood":
                     self._flood(bus)
                 else:
@@ -100,9 +110,11 @@ def _run(tmp_path: Path, endpoint: str, channel: str, kind: str | None) -> dict:
     attacker = Attacker(kind, endpoint, channel) if kind else None
     try:
         wait_banners((firmware, plant))
-        wait_moving((firmware, plant), endpoint, channel)
         if attacker is not None:
             attacker.start()
+        wait_moving((firmware, plant), endpoint, channel, commands=UNDER_WAY)
+        if attacker is not None:
+            attacker.go.set()
         finish(firmware, timeout=180.0)
         finish(plant, timeout=30.0)
     finally:
@@ -169,7 +181,9 @@ def test_a_second_sender_is_a_failsafe_within_a_few_ticks(tmp_path, endpoint, ch
     report = json.dumps({"first_forged_tick": first, "firmware": run["firmware"], "plant": run["plant"]})[:3000]
     failsafe = _failsafe_from(telemetry)
     assert failsafe is not None, f"the firmware never latched FAILSAFE: {report}"
-    assert first <= failsafe <= first + FEW_TICKS, f"FAILSAFE at tick {failsafe}, the attack at {first}: {report}"
+    handled = telemetry[:, wmr_records.TELEMETRY_COLUMNS.index("tick")].astype(int)
+    reaction = int(np.searchsorted(handled, failsafe) - np.searchsorted(handled, first))
+    assert 0 <= reaction <= FEW_TICKS, f"FAILSAFE at tick {failsafe}, {reaction} handled ticks after {first}: {report}"
     foreign = _foreign_torque_ticks(truth, telemetry)
     assert len(foreign) <= (FEW_TICKS if kind == "impostor_commands" else 0), f"{foreign[:20]}: {report}"
     assert all(first <= tick <= first + FEW_TICKS for tick in foreign), foreign

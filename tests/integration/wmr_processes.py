@@ -44,8 +44,14 @@ def wait_banners(processes: tuple[subprocess.Popen, ...]) -> None:
         assert first_line(process), process.stderr.read() if process.stderr else ""
 
 
-def wait_moving(processes: tuple[subprocess.Popen, ...], endpoint: str, channel: str, timeout_s: float = 60.0) -> None:
-    """Until the firmware has commanded torque for ``MOVING_COMMANDS`` ticks, as seen on the bus itself: a
+def wait_moving(
+    processes: tuple[subprocess.Popen, ...],
+    endpoint: str,
+    channel: str,
+    timeout_s: float = 60.0,
+    commands: int = MOVING_COMMANDS,
+) -> None:
+    """Until the firmware has commanded torque for ``commands`` ticks, as seen on the bus itself: a
     fixed wait after the banners killed the firmware before its first torque on a loaded machine (the plant
     and the firmware still meeting, or the firmware still learning the gyro's bias at rest)."""
     codec = Codec()
@@ -53,7 +59,7 @@ def wait_moving(processes: tuple[subprocess.Popen, ...], endpoint: str, channel:
     moving = 0
     deadline = time.monotonic() + timeout_s
     with open_bus(f"zenoh:{endpoint}", channel=channel) as bus:  # only receives: the pair runs as without it
-        while moving < MOVING_COMMANDS:
+        while moving < commands:
             assert time.monotonic() < deadline, f"{moving} commands with torque within {timeout_s} s"
             for process in processes:
                 assert process.poll() is None, process.stderr.read() if process.stderr else ""

@@ -38,13 +38,36 @@ def test_a_late_command_is_never_applied_whatever_its_age(age):
     assert driver.stale == 1 and driver.values is None
 
 
-def test_a_second_command_for_an_answered_tick_is_repeated_and_three_make_the_e2e_fault():
+def test_a_second_command_for_an_answered_tick_is_repeated_and_the_e2e_fault_at_once():
     driver = _driver()
-    for tick in range(3):
-        assert driver.offer(_command(tick), tick)
-        assert not driver.offer(_command(tick, left=9.0), tick)  # an impostor's, after the genuine one
+    assert driver.offer(_command(0), 0)
+    driver.close_tick(0)
+    assert driver.offer(_command(1), 1)
+    assert not driver.offer(_command(1, left=9.0), 1)  # an impostor's, after the genuine one
+    driver.close_tick(1)
+    assert driver.repeated == 1 and driver.fault_e2e and not driver.enabled
+
+
+def test_a_late_answer_to_a_tick_an_impostor_answered_first_is_repeated():
+    """In lockstep the plant steps on once a tick is answered: the genuine answer comes a tick later."""
+    driver = _driver()
+    assert driver.offer(_command(5, left=9.0), 5)  # the impostor, first
+    driver.close_tick(5)
+    assert not driver.offer(_command(5), 6)  # the firmware's answer to 5, during 6
+    driver.close_tick(6)
+    assert (driver.repeated, driver.stale) == (1, 0) and driver.fault_e2e
+
+
+def test_corrupted_frames_fault_the_driver_only_at_three_within_the_window():
+    driver = _driver()
+    for tick in range(40):
+        driver.offer(_command(tick), tick)
+        if tick in (5, 20):
+            bad = _command(tick)
+            bad.data[3] ^= 0x40
+            driver.offer(bad, tick)
         driver.close_tick(tick)
-    assert driver.repeated == 3 and driver.fault_e2e and not driver.enabled
+    assert driver.bad == 2 and not driver.fault_e2e and driver.enabled
 
 
 def test_the_e2e_fault_clears_with_a_clean_window_and_torque_needs_enable_low_then_high():
