@@ -36,6 +36,8 @@ import subprocess
 import sys
 from collections.abc import Iterator
 
+from vsbot.stop_signals import STOP_SIGNALS
+
 PARENT_PID_ENV = "VSBOT_PARENT_PID"
 CPU_ENV = "VSBOT_CPU"  # the CPU a child pins itself to
 PIN_ENV = "VSBOT_PIN"  # set (to anything but ""): launchers pin a lockstep pair as ``--pin`` does
@@ -50,14 +52,23 @@ ONE_THREAD_ZENOH_RUNTIMES = (
 
 def popen(args: list[str], *, cpu: int | None = None, lockstep: bool = False, **kwargs) -> subprocess.Popen:
     """subprocess.Popen for a ``vsbot`` child that is to end with this process (and to run on ``cpu``);
-    ``lockstep``: one half of a lockstep pair (zenoh's runtimes on one thread each)."""
+    ``lockstep``: one half of a lockstep pair (zenoh's runtimes on one thread each).
+
+    The child starts with SIGINT and SIGTERM blocked (the mask survives fork and exec) and vsbot's main
+    unblocks them once its handlers are set: a stop that arrives while the interpreter is still starting
+    waits for them, where it used to hit Python's site import and end the child with code 1 and a traceback.
+    """
     env = dict(kwargs.pop("env", None) or os.environ)
     env[PARENT_PID_ENV] = str(os.getpid())
     if cpu is not None:
         env[CPU_ENV] = str(cpu)
     if cpu is not None or lockstep:
         env.setdefault("ZENOH_RUNTIME", ONE_THREAD_ZENOH_RUNTIMES)
-    return subprocess.Popen(args, env=env, **kwargs)
+    held = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+    try:
+        return subprocess.Popen(args, env=env, **kwargs)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)
 
 
 def popen_pair(
@@ -127,8 +138,8 @@ def stop_signals_held() -> Iterator[None]:
     """Within: SIGINT and SIGTERM are held, and the first is handled as usual on leaving.
 
     For starting a stack: a stop that arrives between two ``popen`` calls (or inside one) would otherwise leave
-    a child started that the launcher has no handle on. Handlers, not a signal mask: children start with the
-    default dispositions (exec resets caught signals), not with the signals blocked.
+    a child started that the launcher has no handle on. Handlers, not a signal mask, here: the children get
+    their mask from :func:`popen`.
     """
     held: list[int] = []
     stops = (signal.SIGINT, signal.SIGTERM)

@@ -12,9 +12,9 @@ import importlib
 import json
 import signal
 import sys
-import time
 from collections.abc import Callable, Sequence
 
+from vsbot import stop_signals
 from vsbot.child_process import end_with_parent, pin_from_parent
 from vsbot.commands.arguments import positive_float, positive_int
 from vsbot.commands.errors import UserError
@@ -307,44 +307,24 @@ def _user_errors() -> tuple[type[Exception], ...]:
     return tuple(errors)
 
 
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised as Ctrl-C's KeyboardInterrupt: what handles that (a launcher stopping its processes and
-    finishing its run folder, ``finally`` blocks removing temporary files) handles this too."""
-
-
-# Signals this close after the first are the same stop said twice: ``timeout`` signals the process and then
-# its group; a stack stopped as a group gets SIGTERM from outside and SIGINT from its launcher. Later ones
-# interrupt again (a second Ctrl-C to cut a long stop short).
-SAME_STOP_S = 1.0
-_first_stop_s: float | None = None
-
-
-def _on_stop_signal(signum: int, _frame) -> None:
-    global _first_stop_s
-    now = time.monotonic()
-    if _first_stop_s is not None and now - _first_stop_s < SAME_STOP_S:
-        return
-    _first_stop_s = now
-    raise Terminated if signum == signal.SIGTERM else KeyboardInterrupt
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     end_with_parent()  # a child of vsbot up (or another vsbot) stops when that parent dies
     pin_from_parent()  # and runs on the CPU that parent gave it, before any thread starts
     # After end_with_parent, whose own SIGTERM (the parent gone already) should just end the process. The plant
     # and firmware processes and the ground station's live commands install their own handlers (a stop flag
     # their loops poll).
-    signal.signal(signal.SIGINT, _on_stop_signal)
-    signal.signal(signal.SIGTERM, _on_stop_signal)
+    stop_signals.install_raising()
     argv = list(sys.argv[1:] if argv is None else argv)
     try:  # the parser too: a signal during its imports (a stack stopped as it starts) is no traceback either
+        # held since child_process.popen when this is a launcher's child: a stop from then on applies now
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, stop_signals.STOP_SIGNALS)
         args = build_parser(argv[0] if argv else None).parse_args(argv)
         return args.handler(args)
     except _user_errors() as error:
         print(f"vsbot: error: {error}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt as stop:
-        terminated = isinstance(stop, Terminated)
+        terminated = isinstance(stop, stop_signals.Terminated)
         print("vsbot: terminated" if terminated else "vsbot: interrupted", file=sys.stderr)
         return 143 if terminated else 130  # 128 + the signal
     except BrokenPipeError:

@@ -12,7 +12,7 @@ from pathlib import Path
 
 # plain dataclasses; the plant itself (MuJoCo) is imported only by the commands that run it
 from plant_sim.stepper_model import DEFAULT_BODY, DEFAULT_TERRAIN
-from vsbot import child_process, run_folder
+from vsbot import child_process, run_folder, stop_signals
 from vsbot.commands import arguments as arg
 from vsbot.commands.errors import UserError
 from vsbot.commands.wmr import RUNS_DIR, new_run_dir
@@ -200,7 +200,6 @@ def cmd_stepper_plant(args: argparse.Namespace) -> int:
     from plant_sim.stepper_plant import StepperPlant, StepperPlantConfig
     from plant_sim.wmr_process import run_plant
     from protocol.bus import open_bus
-    from vsbot.commands.wmr import _stop_on_signals
     from vsbot.frame_spool import RowSpool
 
     terrain = DEFAULT_TERRAIN._replace(step_height_m=args.step_height)
@@ -213,7 +212,7 @@ def cmd_stepper_plant(args: argparse.Namespace) -> int:
         raise UserError(f"stepper plant: {error}") from None
     plant = StepperPlant(config)
     plant.truth = RowSpool(None)  # only the last tick's goes into plant.json: a long run's truth is not kept
-    stop = _stop_on_signals()
+    stop = stop_signals.stop_event()
     bus = open_bus(args.bus, channel=args.channel)
     mode = "lockstep" if lockstep else "real time"
     step = f"step {terrain.step_height_m:g} m at x = {terrain.step_x_m:g} m"
@@ -237,7 +236,6 @@ def cmd_stepper_firmware(args: argparse.Namespace) -> int:
     from firmware.stepper_node import StepperFirmwareNode
     from firmware.wmr_process import run_firmware
     from protocol.bus import open_bus
-    from vsbot.commands.wmr import _stop_on_signals
     from vsbot.frame_spool import RecordingBus, RowSpool
 
     request = parse_traverse(args.traverse) if args.traverse else None
@@ -255,7 +253,7 @@ def cmd_stepper_firmware(args: argparse.Namespace) -> int:
     # for firmware_config.json: vsbot replay starts the node so (a parameter set may change the timing later;
     # it is an input of its own)
     armed_at_start, timing_at_start = node.armed, node.timing
-    stop = _stop_on_signals()
+    stop = stop_signals.stop_event()
     safe_end_s = SAFE_END_S if mavlink is not None else SAFE_END_NO_LINK_S
     launch = LaunchTraverse(request, node.timing.period_s, safe_end_s=safe_end_s) if request else None
 

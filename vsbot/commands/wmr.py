@@ -9,14 +9,13 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 import zipfile
 from datetime import UTC, datetime
 from pathlib import Path
 
 from protocol.bus import DEFAULT_BUS_SPEC, SPEC_HELP, open_bus
-from vsbot import child_process, run_folder, wmr_cases, wmr_records, wmr_run
+from vsbot import child_process, run_folder, stop_signals, wmr_cases, wmr_records, wmr_run
 from vsbot.commands import arguments as arg
 from vsbot.commands.errors import UserError
 from vsbot.frame_spool import RecordingBus, RowSpool
@@ -240,17 +239,6 @@ def add_telemetry_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
 
 
-def _stop_on_signals() -> threading.Event:
-    stop = threading.Event()
-
-    def handler(signum, _frame):
-        stop.set()
-
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)
-    return stop
-
-
 def cmd_plant(args: argparse.Namespace) -> int:
     from plant_sim.wmr_process import run_plant
 
@@ -264,7 +252,7 @@ def cmd_plant(args: argparse.Namespace) -> int:
     plant = wmr_run.make_plant(case, lockstep=lockstep)
     scenario = _scenario(args)
     ticks = args.ticks if args.ticks is not None else scenario and wmr_run.run_ticks(case, scenario)
-    stop = _stop_on_signals()
+    stop = stop_signals.stop_event()
     bus = open_bus(args.bus, channel=args.channel)
     recording = RecordingBus(bus, record=args.out is not None)
     plant.truth = RowSpool(tuple if args.out else None, len(wmr_records.TRUTH_COLUMNS))  # as the firmware's telemetry
@@ -298,7 +286,7 @@ def cmd_firmware(args: argparse.Namespace) -> int:
     if scenario is None and args.no_mavlink:
         raise UserError("without --scenario or --waypoints the firmware is driven over MAVLink: drop --no-mavlink")
     ticks = args.ticks if args.ticks is not None else scenario and wmr_run.run_ticks(case, scenario)
-    stop = _stop_on_signals()
+    stop = stop_signals.stop_event()
     mavlink = None
     tlog = None
     if args.out:

@@ -1,0 +1,70 @@
+"""How vsbot's processes take SIGINT and SIGTERM: as one stop, said once or twice, and never lost.
+
+Until a command installs its own (:func:`stop_event`), a stop raises KeyboardInterrupt (``Terminated`` for
+SIGTERM) in the main thread: vsbot's main reports it and exits 130 or 143. A stack stopped as a group gets
+SIGTERM from outside and SIGINT from its launcher, and GNU ``timeout`` signals a process and then its group:
+signals within ``SAME_STOP_S`` of the first are the same stop said twice. Later ones interrupt again (a second
+Ctrl-C cuts a long stop short).
+
+A stop is also remembered (:func:`requested`): a command's loop that installs :func:`stop_event` after the
+stop arrived starts stopped. The raise alone could be lost: Python runs a handler wherever the main thread
+is, and an exception raised inside a finalizer or a library's catch-all is swallowed, after which the
+launcher's second signal fell within ``SAME_STOP_S`` and was ignored (a plant that waited for its firmware
+until its launcher killed it).
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+
+STOP_SIGNALS = frozenset((signal.SIGINT, signal.SIGTERM))
+SAME_STOP_S = 1.0
+_first_stop_s: float | None = None
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised as Ctrl-C's KeyboardInterrupt: what handles that (a launcher stopping its processes and
+    finishing its run folder, ``finally`` blocks removing temporary files) handles this too."""
+
+
+def requested() -> bool:
+    """A stop signal has arrived in this process."""
+    return _first_stop_s is not None
+
+
+def _is_repeat() -> bool:
+    """Note a stop signal now; True when it repeats the first (within SAME_STOP_S of it)."""
+    global _first_stop_s
+    now = time.monotonic()
+    if _first_stop_s is not None and now - _first_stop_s < SAME_STOP_S:
+        return True
+    _first_stop_s = now
+    return False
+
+
+def _raise_stop(signum: int, _frame) -> None:
+    if not _is_repeat():
+        raise Terminated if signum == signal.SIGTERM else KeyboardInterrupt
+
+
+def install_raising() -> None:
+    """SIGINT and SIGTERM raise KeyboardInterrupt / Terminated (vsbot's main, before any command runs)."""
+    for signum in STOP_SIGNALS:
+        signal.signal(signum, _raise_stop)
+
+
+def stop_event() -> threading.Event:
+    """SIGINT and SIGTERM set the returned event, which a command's loop polls; set already if a stop came."""
+    stop = threading.Event()
+
+    def handler(_signum, _frame) -> None:
+        _is_repeat()
+        stop.set()
+
+    for signum in STOP_SIGNALS:
+        signal.signal(signum, handler)
+    if requested():
+        stop.set()
+    return stop
