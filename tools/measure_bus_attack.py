@@ -40,7 +40,7 @@ def measure(kind: str, index: int) -> dict:
         "failsafe_after_handled_ticks": None
         if failsafe is None
         else int(np.searchsorted(handled, failsafe) - np.searchsorted(handled, first)),
-        "foreign_torque_ticks": len(attack._foreign_torque_ticks(truth, telemetry)),
+        "foreign_torque_ticks": len(attack._foreign_torque_ticks(run)),
         "v_at_attack_mps": round(float(speed[first]), 4) if first >= 0 else None,
         "v_max_mps": round(float(speed.max()), 4),
         "v_bound_mps": round(attack._speed_bound(telemetry), 4),

@@ -1,10 +1,12 @@
 """A foreign node on the wmr's bus (issue 17): impostor commands, replayed commands, spoofed encoders, a flood.
 
-Firmware and plant run as two ``vsbot`` processes in lockstep on the test's private zenoh bus; the attacker is
+Firmware and plant run as two ``vsbot`` processes, in lockstep and in real time, on the test's private zenoh
+bus; the attacker is
 a third bus client in this process, which starts once the robot is under way and answers every PLANT_TICK as
 an attacker on a real bus would (the tick is public, the CRC is not a secret). The requirements:
 
-- every torque the plant applies is the firmware's answer to that very tick, the brake or zero, except at most
+- every torque the plant applies is the firmware's answer to that very tick (in real time: to it or, while
+  answers are late, the last one applied, at most the watchdog's ticks old), the brake or zero, except at most
   ``FEW_TICKS`` impostor answers before the driver faults (0 stale commands applied);
 - a second sender of a command or sensor identifier is a failsafe within ``FEW_TICKS`` of the ticks the
   firmware handles (it answers only the newest tick, and cannot react before its process runs: in lockstep an
@@ -24,10 +26,11 @@ import numpy as np
 import pytest
 
 from firmware.core.wmr_controller import WmrMode
+from plant_sim.wmr_plant import MotorDriver
 from protocol.bus import open_bus
 from protocol.codec import Codec, FrameEncoder
 from tests.integration.wmr_processes import brake_torques, finish, kill, start, wait_banners, wait_moving
-from vsbot import wmr_records
+from vsbot import wmr_cases, wmr_records
 
 RUN_TICKS = 8000  # 8 s of the paper's trajectory: the attack starts at cruising speed and lasts to the end
 UNDER_WAY = 2500  # commands with torque before the attack: 2.5 s in, the robot near its top speed
@@ -104,9 +107,13 @@ class Attacker(threading.Thread):
                 time.sleep(0)  # let the GIL go: the test's own thread must still wait on the processes
 
 
-def _run(tmp_path: Path, endpoint: str, channel: str, kind: str | None) -> dict:
+CLOCKS = pytest.mark.parametrize("clock", ["--lockstep", "--realtime"], ids=["lockstep", "realtime"])
+HELD_TICKS = round(MotorDriver().watchdog_s / wmr_cases.PERIOD_S)  # a command is held this long, then the watchdog
+
+
+def _run(tmp_path: Path, endpoint: str, channel: str, kind: str | None, clock: str = "--lockstep") -> dict:
     firmware = start("firmware", endpoint, channel, tmp_path / "fw", RUN_TICKS)
-    plant = start("plant", endpoint, channel, tmp_path / "plant", RUN_TICKS, "--lockstep")
+    plant = start("plant", endpoint, channel, tmp_path / "plant", RUN_TICKS, clock)
     attacker = Attacker(kind, endpoint, channel) if kind else None
     try:
         wait_banners((firmware, plant))
@@ -132,20 +139,23 @@ def _run(tmp_path: Path, endpoint: str, channel: str, kind: str | None) -> dict:
         "firmware": json.loads((tmp_path / "fw" / "firmware.json").read_text()),
         "plant": json.loads((tmp_path / "plant" / "plant.json").read_text()),
         "first_tick": attacker.first_tick if attacker is not None else None,
+        "held_ticks": 0 if clock == "--lockstep" else HELD_TICKS,
     }
 
 
-def _foreign_torque_ticks(truth: np.ndarray, telemetry: np.ndarray) -> list[int]:
-    """Ticks whose applied torques are neither the firmware's answer to that tick, nor the brake, nor zero."""
+def _foreign_torque_ticks(run: dict) -> list[int]:
+    """Ticks whose applied torques are neither the firmware's answer to that tick (or, in real time, to one of
+    the ``held_ticks`` before it: the command in force while answers are late), nor the brake, nor zero."""
     t_col, f_col = wmr_records.TRUTH_COLUMNS.index, wmr_records.TELEMETRY_COLUMNS.index
+    telemetry, held = run["telemetry"], run["held_ticks"]
     answered = {int(row[f_col("tick")]): (row[f_col("tau_r_nm")], row[f_col("tau_l_nm")]) for row in telemetry}
     foreign = []
-    for row in truth:
+    for row in run["truth"]:
         tick, applied = int(row[t_col("tick")]), (row[t_col("tau_r_nm")], row[t_col("tau_l_nm")])
         if applied == (0.0, 0.0) or applied == brake_torques(row[t_col("v_mps")], row[t_col("w_radps")]):
             continue
-        firmware = answered.get(tick)
-        if firmware is None or not np.allclose(applied, firmware, atol=0.00051):  # the DBC's torque scale
+        candidates = [answered[k] for k in range(tick - held, tick + 1) if k in answered]
+        if not any(np.allclose(applied, c, atol=0.00051) for c in candidates):  # the DBC's torque scale
             foreign.append(tick)
     return foreign
 
@@ -165,18 +175,20 @@ def _failsafe_from(telemetry: np.ndarray) -> int | None:
     return int(ticks[not_failsafe[-1] + 1]) if len(not_failsafe) else int(ticks[0])
 
 
-def test_without_an_attacker_every_torque_is_the_firmwares_answer(tmp_path, endpoint, channel) -> None:
+@CLOCKS
+def test_without_an_attacker_every_torque_is_the_firmwares_answer(tmp_path, endpoint, channel, clock) -> None:
     """The control run: the invariants the attacks are held to hold on an honest bus."""
-    run = _run(tmp_path, endpoint, channel, None)
-    assert _foreign_torque_ticks(run["truth"], run["telemetry"]) == []
+    run = _run(tmp_path, endpoint, channel, None, clock)
+    assert _foreign_torque_ticks(run) == []
     assert _failsafe_from(run["telemetry"]) is None
     speed = np.abs(run["truth"][:, wmr_records.TRUTH_COLUMNS.index("v_mps")])
     assert speed.max() <= _speed_bound(run["telemetry"])
 
 
+@CLOCKS
 @pytest.mark.parametrize("kind", ["impostor_commands", "replayed_commands", "spoofed_encoders"])
-def test_a_second_sender_is_a_failsafe_within_a_few_ticks(tmp_path, endpoint, channel, kind: str) -> None:
-    run = _run(tmp_path, endpoint, channel, kind)
+def test_a_second_sender_is_a_failsafe_within_a_few_ticks(tmp_path, endpoint, channel, kind: str, clock) -> None:
+    run = _run(tmp_path, endpoint, channel, kind, clock)
     truth, telemetry, first = run["truth"], run["telemetry"], run["first_tick"]
     report = json.dumps({"first_forged_tick": first, "firmware": run["firmware"], "plant": run["plant"]})[:3000]
     failsafe = _failsafe_from(telemetry)
@@ -184,7 +196,7 @@ def test_a_second_sender_is_a_failsafe_within_a_few_ticks(tmp_path, endpoint, ch
     handled = telemetry[:, wmr_records.TELEMETRY_COLUMNS.index("tick")].astype(int)
     reaction = int(np.searchsorted(handled, failsafe) - np.searchsorted(handled, first))
     assert 0 <= reaction <= FEW_TICKS, f"FAILSAFE at tick {failsafe}, {reaction} handled ticks after {first}: {report}"
-    foreign = _foreign_torque_ticks(truth, telemetry)
+    foreign = _foreign_torque_ticks(run)
     assert len(foreign) <= (FEW_TICKS if kind == "impostor_commands" else 0), f"{foreign[:20]}: {report}"
     assert all(first <= tick <= first + FEW_TICKS for tick in foreign), foreign
     speed = np.abs(truth[:, wmr_records.TRUTH_COLUMNS.index("v_mps")])
@@ -192,11 +204,12 @@ def test_a_second_sender_is_a_failsafe_within_a_few_ticks(tmp_path, endpoint, ch
     assert abs(truth[-1, wmr_records.TRUTH_COLUMNS.index("v_mps")]) < 0.01, "the brake stops the robot"
 
 
-def test_a_flood_of_high_priority_frames_moves_nothing(tmp_path, endpoint, channel) -> None:
+@CLOCKS
+def test_a_flood_of_high_priority_frames_moves_nothing(tmp_path, endpoint, channel, clock) -> None:
     """Foreign frames of an identifier nobody consumes: counted, dropped, never a backlog of old samples."""
-    run = _run(tmp_path, endpoint, channel, "can_flood")
+    run = _run(tmp_path, endpoint, channel, "can_flood", clock)
     report = json.dumps({"firmware": run["firmware"], "plant": run["plant"]})[:3000]
     assert run["firmware"]["foreign_frames"] > 0, f"the flood never reached the firmware: {report}"
-    assert _foreign_torque_ticks(run["truth"], run["telemetry"]) == [], report
+    assert _foreign_torque_ticks(run) == [], report
     speed = np.abs(run["truth"][:, wmr_records.TRUTH_COLUMNS.index("v_mps")])
     assert speed.max() <= _speed_bound(run["telemetry"]), report
