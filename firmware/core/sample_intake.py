@@ -94,6 +94,8 @@ class SampleIntake:
         self.names = (*(name for _, name in config.sensors), config.tick[1], OWN_FRAMES)
         self._e2e = (*(config.e2e for _ in config.sensors), config.e2e, config.own_e2e)  # per monitor
         self.monitors: tuple[E2EMonitor, ...] = (NODATA,) * len(self.names)
+        self._all_ok = (E2EStatus.OK,) * len(self.names)
+        self._steady = False  # every monitor VALID with a window of OK only: an all-OK tick changes nothing
         self.last_tick: int | None = None
         self.rejected = dict.fromkeys(_WHAT, 0)  # frames (or windows) refused, by status
         self.own_frames = 0  # frames of the node's own identifiers received
@@ -107,6 +109,7 @@ class SampleIntake:
     def reset(self) -> None:
         """Forget every expectation (the frames fell silent): the next sequence is taken as new."""
         self.monitors = (NODATA,) * len(self.names)
+        self._steady = False
         self.last_tick = None
         self._window = _Window()
         self._candidate = None
@@ -144,7 +147,13 @@ class SampleIntake:
             statuses.append(status)
         statuses.append(window.rejected_tick or (E2EStatus.OK_SOME_LOST if step > 1 else E2EStatus.OK))
         statuses.append(E2EStatus.REPEATED if window.own else E2EStatus.OK)
-        self.monitors = tuple(e2e_step(m, s, c) for m, s, c in zip(self.monitors, statuses, self._e2e, strict=True))
+        all_ok = tuple(statuses) == self._all_ok
+        if all_ok and self._steady:  # the steady state at 1 kHz: nothing to step, no fault
+            return TickSample(tick, step, tuple(values), self._all_ok, "", True)
+        before = self.monitors
+        self.monitors = tuple(e2e_step(m, s, c) for m, s, c in zip(before, statuses, self._e2e, strict=True))
+        # e2e_step returns a steady monitor itself: all unchanged after an all-OK tick means all steady
+        self._steady = all_ok and all(a is b for a, b in zip(before, self.monitors, strict=True))
         trusted = all(m.state is not E2EState.INVALID for m in self.monitors[:-1])
         return TickSample(tick, step, tuple(values), tuple(statuses), self._fault(), trusted)
 
@@ -167,8 +176,12 @@ class SampleIntake:
         self, window: _Window, frame_id: int, expected: int
     ) -> tuple[E2EStatus, Mapping[str, float | int] | None]:
         frames = window.frames.get(frame_id, ())
-        if frame_id in window.bad:
+        if window.bad and frame_id in window.bad:
             return E2EStatus.ERROR, None
+        if len(frames) == 1:  # the usual case
+            counter, values = frames[0]
+            if counter == expected:
+                return E2EStatus.OK, values
         if not frames:
             return E2EStatus.NO_NEW_DATA, None
         if any(counter != expected for counter, _ in frames):
