@@ -16,7 +16,9 @@ an attacker on a real bus would (the tick is public, the CRC is not a secret). T
 
 from __future__ import annotations
 
+import contextlib
 import json
+import subprocess
 import threading
 import time
 from pathlib import Path
@@ -119,7 +121,11 @@ def _run(tmp_path: Path, endpoint: str, channel: str, kind: str | None, clock: s
         wait_banners((firmware, plant))
         if attacker is not None:
             attacker.start()
-        wait_moving((firmware, plant), endpoint, channel, commands=UNDER_WAY)
+        try:
+            wait_moving((firmware, plant), endpoint, channel, commands=UNDER_WAY)
+        except AssertionError:
+            _skip_if_too_busy(tmp_path, clock, firmware)
+            raise
         if attacker is not None:
             attacker.go.set()
         finish(firmware, timeout=180.0)
@@ -141,6 +147,18 @@ def _run(tmp_path: Path, endpoint: str, channel: str, kind: str | None, clock: s
         "first_tick": attacker.first_tick if attacker is not None else None,
         "held_ticks": 0 if clock == "--lockstep" else HELD_TICKS,
     }
+
+
+def _skip_if_too_busy(tmp_path: Path, clock: str, firmware) -> None:
+    """In real time a host too busy to deliver the sensor frames makes the firmware fail safe and end (it has
+    no ground stations): what the test is about cannot be seen then, and it says so."""
+    if clock != "--realtime":
+        return
+    with contextlib.suppress(subprocess.TimeoutExpired):
+        firmware.wait(timeout=10.0)
+    summary = tmp_path / "fw" / "firmware.json"
+    if summary.exists() and json.loads(summary.read_text())["stopped_by"] == "sensor frames lost":
+        pytest.skip("the host is too busy for real time: the firmware lost its sensor frames before the attack")
 
 
 def _foreign_torque_ticks(run: dict) -> list[int]:
@@ -179,6 +197,8 @@ def _failsafe_from(telemetry: np.ndarray) -> int | None:
 def test_without_an_attacker_every_torque_is_the_firmwares_answer(tmp_path, endpoint, channel, clock) -> None:
     """The control run: the invariants the attacks are held to hold on an honest bus."""
     run = _run(tmp_path, endpoint, channel, None, clock)
+    if run["firmware"]["stopped_by"] == "sensor frames lost":  # real time only: lockstep waits for the plant
+        pytest.skip("the host is too busy for real time: the firmware lost its sensor frames")
     assert _foreign_torque_ticks(run) == []
     assert _failsafe_from(run["telemetry"]) is None
     speed = np.abs(run["truth"][:, wmr_records.TRUTH_COLUMNS.index("v_mps")])

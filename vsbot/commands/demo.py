@@ -82,11 +82,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
     args.params = run_dir / "param_store.json"  # the demo runs on the defaults, whatever the user has tuned
     args.can_log_format = run_folder.DEFAULT_CAN_LOG_FORMAT
     connect = f"tcp:127.0.0.1:{args.tcp_port + 10 * args.instance}"
-    print(f"vsbot demo: mission {mission}; run folder {run_dir}", flush=True)
     started = time.monotonic()
     result = "failed"
     stack: tuple = ()
-    try:
+    try:  # from the banner on: a stop that comes as soon as it is read ends the run as a stop
+        print(f"vsbot demo: mission {mission}; run folder {run_dir}", flush=True)
         with child_process.stop_signals_held():  # a stop while starting applies once both are started
             stack = start_stack(args, case, run_dir, realtime=not args.lockstep)
         _step(connect, "vehicle ready", "wait", "--ready", "--timeout", "20", timeout_s=30)

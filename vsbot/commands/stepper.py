@@ -404,7 +404,6 @@ def cmd_stepper_up(args: argparse.Namespace) -> int:
     parse_traverse(traverse)  # refused here, before anything starts
     run_dir = new_run_dir(args.runs, "stepper", "traverse", f"h{args.step_height:g}")
     mode = "--realtime" if args.realtime else "--lockstep"
-    print(f"vsbot up: stepper, traverse {traverse}, {mode[2:]}; run folder {run_dir}", flush=True)
     common = ["--vehicle", "stepper", "--bus", args.bus, "--channel", f"up-{os.getpid()}"]
     common += ["--step-height", repr(args.step_height)]
     if args.step_x is not None:
@@ -412,7 +411,8 @@ def cmd_stepper_up(args: argparse.Namespace) -> int:
     started = time.monotonic()
     firmware_args = [*common, "--traverse", traverse, "--out", str(run_dir), *_mavlink_forward(args)]
     stack: tuple = ()
-    try:
+    try:  # from the banner on: a stop that comes as soon as it is read ends the run as a stop
+        print(f"vsbot up: stepper, traverse {traverse}, {mode[2:]}; run folder {run_dir}", flush=True)
         with child_process.stop_signals_held():  # a stop while starting applies once both are started
             plant, firmware = child_process.popen_pair(
                 firmware_args, [mode, *common, "--out", str(run_dir)], lockstep=not args.realtime,

@@ -548,15 +548,15 @@ def _serve(args: argparse.Namespace, case: wmr_cases.WmrCase) -> int:
     """``vsbot up`` without a scenario: both processes in real time until Ctrl-C, ready for ground stations."""
     run_dir = new_run_dir(args.runs, args.vehicle, "mavlink", case.name)
     realtime = not args.lockstep
-    print(
-        f"vsbot up: wmr, driven over MAVLink, {'real time' if realtime else 'lockstep'}; run folder {run_dir}; "
-        "Ctrl-C stops both processes",
-        flush=True,
-    )
     started = time.monotonic()
     mode = "realtime" if realtime else "lockstep"
     stack: tuple = ()
-    try:
+    try:  # from the banner on: a stop that comes as soon as it is read ends the run as a stop
+        print(
+            f"vsbot up: wmr, driven over MAVLink, {'real time' if realtime else 'lockstep'}; run folder {run_dir}; "
+            "Ctrl-C stops both processes",
+            flush=True,
+        )
         with child_process.stop_signals_held():  # a stop while starting applies once both are started
             stack = start_stack(args, case, run_dir, realtime=realtime)
         while all(process.poll() is None for process in stack):
@@ -608,10 +608,11 @@ def cmd_up(args: argparse.Namespace) -> int:
     case = _case(args)
     run_dir = new_run_dir(args.runs, args.vehicle, "waypoints" if args.waypoints else args.scenario, case.name)
     mode = "--realtime" if args.realtime else "--lockstep"
-    print(f"vsbot up: wmr, scenario {args.scenario}, case {case.name}, {mode[2:]}; run folder {run_dir}", flush=True)
     start = time.monotonic()
     stack: tuple = ()
-    try:
+    try:  # from the banner on: a stop that comes as soon as it is read ends the run as a stop
+        what = f"scenario {args.scenario}, case {case.name}, {mode[2:]}"
+        print(f"vsbot up: wmr, {what}; run folder {run_dir}", flush=True)
         with child_process.stop_signals_held():  # a stop while starting applies once both are started
             stack = plant, firmware = start_stack(args, case, run_dir, realtime=args.realtime, scenario=args.scenario)
         while plant.poll() is None:
