@@ -31,11 +31,11 @@ from firmware.core.wmr_controller import WmrMode
 from plant_sim.wmr_plant import MotorDriver
 from protocol.bus import open_bus
 from protocol.codec import Codec, FrameEncoder
-from tests.integration.wmr_processes import brake_torques, finish, kill, start, wait_banners, wait_moving
+from tests.integration.wmr_processes import brake_torques, finish, kill, start, wait_banners, wait_tick
 from vsbot import wmr_cases, wmr_records
 
-RUN_TICKS = 8000  # 8 s of the paper's trajectory: the attack starts at cruising speed and lasts to the end
-UNDER_WAY = 2500  # commands with torque before the attack: 2.5 s in, the robot near its top speed
+RUN_TICKS = 10000  # 10 s of the paper's trajectory: the attack starts at cruising speed and lasts to the end
+UNDER_WAY = 3000  # the tick after which the attack starts: 3 s in, the robot near its top speed
 FEW_TICKS = 5  # "a failsafe within a few ticks" (the issue): 5 ms at the 1 kHz tick
 OVERSHOOT = 0.2  # the tracker's allowed overshoot above the reference's top speed, as a fraction of it
 IMPOSTOR_NM = 2.5  # what the impostor commands on both wheels (the paper's run needs well under 1 N.m)
@@ -122,7 +122,7 @@ def _run(tmp_path: Path, endpoint: str, channel: str, kind: str | None, clock: s
         if attacker is not None:
             attacker.start()
         try:
-            wait_moving((firmware, plant), endpoint, channel, commands=UNDER_WAY)
+            wait_tick((firmware, plant), endpoint, channel, UNDER_WAY)
         except AssertionError:
             _skip_if_too_busy(tmp_path, clock, firmware)
             raise

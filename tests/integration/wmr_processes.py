@@ -59,7 +59,7 @@ def wait_moving(
     moving = 0
     deadline = time.monotonic() + timeout_s
     with open_bus(f"zenoh:{endpoint}", channel=channel) as bus:  # only receives: the pair runs as without it
-        while moving < commands:
+        while moving < MOVING_COMMANDS:
             assert time.monotonic() < deadline, f"{moving} commands with torque within {timeout_s} s"
             for process in processes:
                 assert process.poll() is None, process.stderr.read() if process.stderr else ""
@@ -67,6 +67,24 @@ def wait_moving(
             if message is not None and message.arbitration_id == command_id:
                 values = codec.decode(message.arbitration_id, message.data).values
                 moving += values["TorqueLeft_Nm"] != 0.0 or values["TorqueRight_Nm"] != 0.0
+
+
+def wait_tick(processes: tuple[subprocess.Popen, ...], endpoint: str, channel: str, tick: int) -> int:
+    """Until a PLANT_TICK of ``tick`` or later is on the bus (returned): the run is that far, whenever this
+    observer's bus got routed (in real time on a loaded machine that can take seconds)."""
+    codec = Codec()
+    tick_id = codec.frame("PLANT_TICK").frame_id
+    deadline = time.monotonic() + 120.0
+    with open_bus(f"zenoh:{endpoint}", channel=channel) as bus:
+        while True:
+            assert time.monotonic() < deadline, f"no PLANT_TICK {tick} within 120 s"
+            for process in processes:
+                assert process.poll() is None, f"{process.args[3]} ended before tick {tick}"
+            message = bus.recv(0.1)
+            if message is not None and message.arbitration_id == tick_id:
+                seen = int(codec.decode(tick_id, message.data).values["Tick"])
+                if seen >= tick:
+                    return seen
 
 
 def finish(process: subprocess.Popen, timeout: float = 120.0) -> None:
