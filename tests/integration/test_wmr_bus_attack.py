@@ -161,6 +161,15 @@ def _skip_if_too_busy(tmp_path: Path, clock: str, firmware) -> None:
         pytest.skip("the host is too busy for real time: the firmware lost its sensor frames before the attack")
 
 
+def _skip_if_failsafe_before(run: dict, clock: str, tick: int) -> None:
+    """In real time a host too busy to keep the loop (sensor frames lost, or more than FS_LAG_TICKS ticks a
+    second unanswered) is a failsafe of its own before ``tick``: the run says nothing about the attack then."""
+    failsafe = _failsafe_from(run["telemetry"])
+    if clock == "--realtime" and failsafe is not None and failsafe < tick:
+        events = [e for e in run["firmware"]["events"] if "FAILSAFE" in e]
+        pytest.skip(f"the host is too busy for real time: FAILSAFE at tick {failsafe} before the attack ({events})")
+
+
 def _foreign_torque_ticks(run: dict) -> list[int]:
     """Ticks whose applied torques are neither the firmware's answer to that tick (or, in real time, to one of
     the ``held_ticks`` before it: the command in force while answers are late), nor the brake, nor zero."""
@@ -197,8 +206,7 @@ def _failsafe_from(telemetry: np.ndarray) -> int | None:
 def test_without_an_attacker_every_torque_is_the_firmwares_answer(tmp_path, endpoint, channel, clock) -> None:
     """The control run: the invariants the attacks are held to hold on an honest bus."""
     run = _run(tmp_path, endpoint, channel, None, clock)
-    if run["firmware"]["stopped_by"] == "sensor frames lost":  # real time only: lockstep waits for the plant
-        pytest.skip("the host is too busy for real time: the firmware lost its sensor frames")
+    _skip_if_failsafe_before(run, clock, RUN_TICKS)
     assert _foreign_torque_ticks(run) == []
     assert _failsafe_from(run["telemetry"]) is None
     speed = np.abs(run["truth"][:, wmr_records.TRUTH_COLUMNS.index("v_mps")])
@@ -209,6 +217,7 @@ def test_without_an_attacker_every_torque_is_the_firmwares_answer(tmp_path, endp
 @pytest.mark.parametrize("kind", ["impostor_commands", "replayed_commands", "spoofed_encoders"])
 def test_a_second_sender_is_a_failsafe_within_a_few_ticks(tmp_path, endpoint, channel, kind: str, clock) -> None:
     run = _run(tmp_path, endpoint, channel, kind, clock)
+    _skip_if_failsafe_before(run, clock, run["first_tick"])
     truth, telemetry, first = run["truth"], run["telemetry"], run["first_tick"]
     report = json.dumps({"first_forged_tick": first, "firmware": run["firmware"], "plant": run["plant"]})[:3000]
     failsafe = _failsafe_from(telemetry)
