@@ -5,7 +5,7 @@ marker, takes the length in the bogus header after it and discards that many byt
 noise before a valid frame can swallow the frame. Here a frame that does not decode costs one byte: the
 search for the next start marker goes on from the byte after the false one, which may lie inside it.
 
-Used by firmware.mavlink.link (every ground station's TCP and UDP peer) and groundstation.mavlink_socket.
+Used by firmware.common.mavlink.link (every ground station's TCP and UDP peer) and groundstation.mavlink_socket.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ _HEADER_V1, _HEADER_V2, _CRC_LEN = 6, 10, 2
 
 
 class FrameCounts(Protocol):
-    """Where :func:`take_frames` counts what it could not deliver (firmware.mavlink.link.LinkStats is one)."""
+    """Where :func:`take_frames` counts what it could not deliver (firmware.common.mavlink.link.LinkStats is one)."""
 
     bad_packets: int  # frames that failed to decode, runs of bytes between frames
     unknown_messages: int  # well-framed but not in the common dialect

@@ -22,7 +22,7 @@ PX4_SUB_AUTO_LOITER, PX4_SUB_AUTO_MISSION, PX4_SUB_AUTO_RTL = 3, 4, 5
 # vsbot's own main modes start at 8, above every PX4 main mode (PX4 uses 1..7), so no tool mistakes them.
 VSBOT_MAIN_SCENARIO, VSBOT_MAIN_FAILSAFE = 8, 9
 # The stepper's running control modes during a step traverse (paper 2): main mode 10, the sub mode the
-# mode-transfer state machine's state (firmware.core.stepper_modes.StepperMode's numbers; a test keeps them
+# mode-transfer state machine's state (firmware.stepper.core.modes.StepperMode's numbers; a test keeps them
 # equal). Entered by the traverse command (protocol.stepper_commands), never selected directly. Its SAFE
 # state (sub mode 4) is the stepper's Safe mode: the operator's abort (DO_SET_MODE Safe), also entered by
 # the machine's guards; Hold leaves it when the machine's reset guard allows (four wheels down, at rest).

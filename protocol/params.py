@@ -12,7 +12,7 @@ reused: a retired parameter stays listed with ``retired=True`` and is neither se
 
 Each vehicle lists only the parameters it uses: the stepper its failsafe timing (``FS_``: the silence or the
 stale ticks before SAFE), the map origin (``ORIG_``) and the distance limit ``NAV_MAX_DIST``; its balancer
-and traverse constants are the firmware's own (firmware/core/stepper_params.py and the traverse), not
+and traverse constants are the firmware's own (firmware/stepper/core/params.py and the traverse), not
 tunable over the link.
 
 The origin's latitude and longitude are float32 too, which rounds them to about half a metre; that rounded

@@ -87,7 +87,7 @@ id  stream           body      fields
 
 ``side``: rear_axle_x_m is the rear axle's odometry; the rear axle is at wheel-radius height while the
 step height is unknown, afterwards the front axle is taken as on the step (z = r + height) and the rear
-one B sin(pitch) below it (firmware.stepper_geometry; the odometry over-counts while the rear wheel rolls
+one B sin(pitch) below it (firmware.stepper.core.geometry; the odometry over-counts while the rear wheel rolls
 up the face). The wheels are circles of :data:`STEPPER_WHEEL_RADIUS_M` about the axles.
 """
 
@@ -180,7 +180,7 @@ STREAMS: tuple[StreamSpec, ...] = (
 )
 STREAM_BY_NAME = {s.name: s for s in STREAMS}
 STREAM_BY_ID = {s.stream_id: s for s in STREAMS}
-# The wmr's control state machine (firmware.core.wmr_controller.WmrMode; a test keeps them equal).
+# The wmr's control state machine (firmware.wmr.core.controller.WmrMode; a test keeps them equal).
 CONTROLLER_STATES = {0: "IDLE", 1: "TRACKING", 2: "HOLDING", 3: "FAILSAFE"}
 # Paper 1, Table 1: the body's diameter (= track width) [m], for drawing the robot's outline.
 WMR_BODY_DIAMETER_M = 0.5
@@ -190,14 +190,14 @@ WMR_STREAMS = ("pose", "errors", "torques", "estimator", "state", *COMMON_STREAM
 STEPPER_OWN_STREAMS = ("balance", "structure", "stepper_state", "stepper_torques", "side")
 STEPPER_STREAMS = (*STEPPER_OWN_STREAMS, *COMMON_STREAMS)
 VEHICLE_STREAMS = {"wmr": WMR_STREAMS, "stepper": STEPPER_STREAMS}
-# The stepper's running modes and traverse phases by number (firmware.core.stepper_modes.StepperMode and
-# firmware.core.stepper_traverse.TraversePhase; a test keeps them equal). NO_PHASE: no traverse running.
+# The stepper's running modes and traverse phases by number (firmware.stepper.core.modes.StepperMode and
+# firmware.stepper.core.traverse.TraversePhase; a test keeps them equal). NO_PHASE: no traverse running.
 STEPPER_MODES = {0: "FOUR_WHEEL", 1: "SWING_UP", 2: "TWO_WHEEL", 3: "LANDING", 4: "SAFE"}
 TRAVERSE_PHASES = {0: "APPROACH", 1: "SWING_UP", 2: "DRIVE", 3: "LAND", 4: "TOUCHED_DOWN", 5: "STANCE", 6: "CLIMB",
                    7: "ON_TOP"}  # fmt: skip
 NO_PHASE = 255
 # Paper 2's robot as the firmware's nominal model has it [m], for drawing the side view
-# (firmware.core.stepper_params.NOMINAL; a test keeps them equal).
+# (firmware.stepper.core.params.NOMINAL; a test keeps them equal).
 STEPPER_WHEEL_RADIUS_M = 0.10
 STEPPER_WHEELBASE_M = 0.30
 # The flat columns of a stepper run's per-tick array (groundstation.rerun_view.write_stepper_rrd): the tick,

@@ -1,5 +1,5 @@
-"""Fakes of the firmware's seams, for tests: a vehicle behind :class:`firmware.vehicle_api.VehicleApi` and a
-mission service with the interface of ``firmware.core.mission_transfer.MissionTransfer``.
+"""Fakes of the firmware's seams, for tests: a vehicle behind :class:`firmware.common.core.vehicle_api.VehicleApi` and a
+mission service with the interface of ``firmware.common.core.mission_transfer.MissionTransfer``.
 
 They record every call, so a test can assert what the MAVLink shell asked of the vehicle.
 """
@@ -10,7 +10,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from firmware.vehicle_api import (
+from firmware.common.core.vehicle_api import (
     MISSION_STATE_NO_MISSION,
     MISSION_STATE_NOT_STARTED,
     VehicleApi,

@@ -1,8 +1,8 @@
 """Development-time derivation of the wmr dynamics, eq. (5) of paper 1: tau = H(beta) dq/dt + G(beta, q).
 
 Run ``python tools/derive_wmr_dynamics.py`` (needs sympy, which vsbot does not need at run time) to
-regenerate the two checked-in copies of the model: ``plant_sim/wmr_model_generated.py`` (the plant's
-truth, evaluated with the plant's parameters) and ``firmware/core/wmr_model_generated.py`` (the
+regenerate the two checked-in copies of the model: ``plant_sim/wmr/model_generated.py`` (the plant's
+truth, evaluated with the plant's parameters) and ``firmware/wmr/core/model_generated.py`` (the
 firmware's nominal model, evaluated with its nominal parameters). They are the same code: the real
 robot's firmware would carry its own copy too, and the two packages may not import each other.
 ``--check`` exits 1 when a checked-in copy differs from what this script writes (about 30 s of sympy).
@@ -49,7 +49,10 @@ except ImportError:  # --check-stamp needs no sympy; the derivation does (derive
     sp = None
 
 ROOT = Path(__file__).resolve().parents[1]
-GENERATED = (ROOT / "plant_sim" / "wmr_model_generated.py", ROOT / "firmware" / "core" / "wmr_model_generated.py")
+GENERATED = (
+    ROOT / "plant_sim" / "wmr" / "model_generated.py",
+    ROOT / "firmware" / "wmr" / "core" / "model_generated.py",
+)
 PARAMETERS = ("M", "D", "a", "b", "r", "m", "l", "d", "r_A", "m_A")
 
 

@@ -54,7 +54,7 @@ def default_origin() -> Origin:
 def paper_path() -> list[tuple[float, float]]:
     """Paper 1's Fig. 4 shape as corners: 1.5 m straight, left 90 deg, straight, right 90 deg, straight.
 
-    firmware/core/trajectory.py paper_trajectory turns on arcs of about 0.8 m mean radius; a corner-cutting
+    firmware/common/core/trajectory.py paper_trajectory turns on arcs of about 0.8 m mean radius; a corner-cutting
     robot following these corners turns there too: the corners sit one turn radius past the straights
     (1.5 + 0.8 = 2.3 m), and the end is near the built-in trajectory's (5.03, 2.97) m.
     """

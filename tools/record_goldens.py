@@ -11,7 +11,7 @@ CAN log is the same bytes run after run (simulated timestamps, seeded noise). ``
 is the one field that is not reproduced; --check ignores it and a re-recording keeps the old one when
 nothing else changed.
 
-``stepper_traverse_abort`` is the stepper's (firmware/stepper_node.py behind its MAVLink vehicle, the MuJoCo
+``stepper_traverse_abort`` is the stepper's (firmware/stepper/node.py behind its MAVLink vehicle, the MuJoCo
 plant): armed, a traverse commanded, the operator's abort (DO_SET_MODE Safe) on the approach, the reset
 (Hold in Safe) once at rest, and a second traverse - every kind of input the stepper's shell records but a
 sensor loss; 3 s, so it stops before the swing-up (~3.7 s). ``stepper_traverse_on_top`` is the same vehicle
@@ -33,11 +33,11 @@ from pathlib import Path
 REPO_ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO_ROOT))
 
-from firmware.core.mission import MissionItem  # noqa: E402
-from firmware.stepper_node import StepperFirmwareNode  # noqa: E402
-from firmware.stepper_vehicle import StepperVehicle  # noqa: E402
-from firmware.wmr_node import WmrFirmwareNode  # noqa: E402
-from firmware.wmr_vehicle import WmrVehicle, params_from_config  # noqa: E402
+from firmware.common.core.mission import MissionItem  # noqa: E402
+from firmware.stepper.node import StepperFirmwareNode  # noqa: E402
+from firmware.stepper.vehicle import StepperVehicle  # noqa: E402
+from firmware.wmr.node import WmrFirmwareNode  # noqa: E402
+from firmware.wmr.vehicle import WmrVehicle, params_from_config  # noqa: E402
 from protocol import params  # noqa: E402
 from protocol.modes import HOLD, STEPPER_SAFE  # noqa: E402
 from protocol.stepper_commands import HEIGHT_DETECT, MAV_CMD_STEP_TRAVERSE  # noqa: E402
@@ -92,7 +92,7 @@ def record_mission(run_dir: Path) -> None:
     node = WmrFirmwareNode(config, None, timing, vehicle=vehicle)
     vehicle.node = node
     values = params.defaults("wmr") | {n: params.float32(v) for n, v in params_from_config(config).items()}
-    vehicle.params_changed(values)  # what firmware/wmr_mavlink.build does with the parameter store's values
+    vehicle.params_changed(values)  # what firmware/wmr/mavlink_firmware.build does with the parameter store's values
     waypoint = MissionItem(0, FRAME_LOCAL_OFFSET_NED, NAV_WAYPOINT, param2=0.05, x=500, y=2500)  # 0.05 N, 0.25 E
 
     def ground_station(tick: int) -> None:
@@ -193,13 +193,13 @@ def _record_stepper(
     *,
     must_end_early: bool = False,
 ) -> None:
-    """The stepper behind its MAVLink vehicle (as ``firmware/stepper_mavlink.build`` composes it, minus the
+    """The stepper behind its MAVLink vehicle (as ``firmware/stepper/mavlink_firmware.build`` composes it, minus the
     link) on its default plant (step 0.12 m at 1 m, seed 0): a ground station's requests between lockstep
     ticks, recorded by the node with the tick after which they applied. ``ground_station(node, vehicle,
     traverse)`` gives the between-ticks driver and an optional ``until`` that ends the run before ``ticks``
     (``must_end_early``: it has to); ``traverse()`` commands the default traverse (face from the plant's
     default, height detected) and says whether it was taken."""
-    from plant_sim.stepper_plant import StepperPlant, StepperPlantConfig
+    from plant_sim.stepper.plant import StepperPlant, StepperPlantConfig
     from vsbot.commands.stepper import _default_traverse
 
     node = StepperFirmwareNode()

@@ -3,7 +3,7 @@ wake-up delay (the GIL it waits for), with no flood and with one.
 
 Usage: ``.venv/bin/python tools/time_mavlink_intake.py [RATE] [SECONDS] [--tcp] [--switch=S]`` (default
 10,000 packets/s for 5 s over UDP; ``--switch``: sys.setswitchinterval). A
-:class:`~firmware.mavlink.link.MavlinkLink` runs in this process; the flood
+:class:`~firmware.common.mavlink.link.MavlinkLink` runs in this process; the flood
 (``tests/system/child_mavlink_flood.py``) comes from a child process. A stand-in control thread sleeps to
 each 1 ms tick, takes what ``receive`` hands out and records how late it woke. Prints one JSON object:
 datagrams or packets sent, what the link counted, the I/O thread's CPU time per packet sent [µs], and
@@ -26,7 +26,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from firmware.mavlink.link import LinkConfig, MavlinkLink, UdpTarget  # noqa: E402
+from firmware.common.mavlink.link import LinkConfig, MavlinkLink, UdpTarget  # noqa: E402
 
 
 def _thread_cpu_s(native_id: int) -> float:

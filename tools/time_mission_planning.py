@@ -8,7 +8,7 @@ then ``reference_for_tick`` every tick (``first_tick_ms``: the tick right after 
 control period; ``worst_tick_ms``: the slowest of the first 3000 ticks; ``planning_ticks``: ticks the
 reference rests before it moves; ``worst_planning_tick_ms`` the slowest of those and the first moving one).
 Times are the thread's CPU time (``time.thread_time``: a tick the OS preempted does not count), with the
-cyclic garbage collector off as in the firmware's loop (``firmware.wmr_process.no_gc_pauses``).
+cyclic garbage collector off as in the firmware's loop (``firmware.common.process_loop.no_gc_pauses``).
 ``rss_extra_mb``: peak RSS after the run minus before the request. ``sample_us_p50``: the median cost of one
 ``Trajectory.sample`` on the control grid of the paper trajectory.
 
@@ -37,7 +37,7 @@ WATCH_TICKS = 3000
 
 
 def _items(case: str) -> list:
-    from firmware.core.mission import MissionItem
+    from firmware.common.core.mission import MissionItem
 
     def wp(seq: int, east_m: float, north_m: float) -> MissionItem:
         return MissionItem(seq, 1, 16, param2=math.nan, x=round(north_m * 1e4), y=round(east_m * 1e4))
@@ -59,8 +59,8 @@ def _rss_mb() -> float:
 
 
 def run_case(case: str) -> dict:
-    from firmware.core import wmr_supervisor as sv
-    from firmware.core.tracking_error import Posture
+    from firmware.common.core.tracking_error import Posture
+    from firmware.wmr.core import supervisor as sv
 
     nav = sv.NavSettings()
     if any(f.name == "max_dist_m" for f in dataclasses.fields(nav)):
@@ -74,7 +74,7 @@ def run_case(case: str) -> dict:
     sup = sv.initial_supervisor(origin, scenario=False)
     sup, _ = sv.replace_mission(sup, items)
     sup, _ = sv.request_arm(sup, ctx(START_TICK - 1), nav, force=True)
-    gc.collect()  # as firmware.wmr_process.no_gc_pauses runs the firmware's loop
+    gc.collect()  # as firmware.common.process_loop.no_gc_pauses runs the firmware's loop
     gc.freeze()
     gc.disable()
     rss_before = _rss_mb()
@@ -106,7 +106,7 @@ def run_case(case: str) -> dict:
 
 
 def sample_cost_us(repeat: int = 5) -> float:
-    from firmware.core.trajectory import paper_trajectory
+    from firmware.common.core.trajectory import paper_trajectory
 
     traj = paper_trajectory(dt_s=0.001)
     times = [k * 0.001 for k in range(round(traj.duration_s / 0.001))]

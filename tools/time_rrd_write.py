@@ -37,8 +37,8 @@ def _peak_mb() -> float:
 
 
 def stepper_rows_source(ticks: int):
-    from firmware.stepper_node import StepperFirmwareNode
-    from plant_sim.stepper_plant import StepperPlant, StepperPlantConfig
+    from firmware.stepper.node import StepperFirmwareNode
+    from plant_sim.stepper.plant import StepperPlant, StepperPlantConfig
     from vsbot.commands.stepper import _telemetry_record, _telemetry_rows
     from vsbot.frame_spool import RowSpool
     from vsbot.wmr_lockstep import run_lockstep

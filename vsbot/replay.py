@@ -2,7 +2,7 @@
 
 The engine behind ``vsbot replay`` (the CLI is ``vsbot/commands/replay.py``). No plant, no network, no
 clock: the recorded plant frames go into a new firmware node of the run's vehicle
-(:class:`firmware.wmr_node.WmrFirmwareNode` or :class:`firmware.stepper_node.StepperFirmwareNode`), one by one in log
+(:class:`firmware.wmr.node.WmrFirmwareNode` or :class:`firmware.stepper.node.StepperFirmwareNode`), one by one in log
 order, and the recorded asynchronous inputs (``inputs.json``) are applied after the tick they followed
 (DESIGN.md "Time"). Open loop: the recorded plant frames are fed whatever the replayed firmware answers, so
 a changed gain (``--set``) shows how far the outputs would have moved on the same sensor data.
@@ -27,7 +27,7 @@ mid-run: comparison starts at its first PLANT_TICK, and the report says that the
 from its initial state.
 
 The stepper (``firmware_config.json`` vehicle "stepper", :func:`vsbot.run_folder.stepper_firmware_config`):
-its node with the recorded timing, armed as it started, with :class:`firmware.stepper_vehicle.StepperVehicle`
+its node with the recorded timing, armed as it started, with :class:`firmware.stepper.vehicle.StepperVehicle`
 when the run had MAVLink; its inputs are the node's own records (``STEPPER_REQUESTS``): a traverse request,
 the operator's abort (DO_SET_MODE Safe) and reset (Hold in Safe), arm/disarm and a sensor loss. Its controller
 takes from the table only its failsafe timing (FS_*) and the origin (ORIG_*); ``--set`` takes those.
@@ -47,14 +47,14 @@ from typing import Any, NamedTuple
 
 import can
 
-from firmware.can_node import ANNOUNCED, TICKS_SKIPPED
-from firmware.core import stepper_controller as stepper_ctl
-from firmware.core.mission import MissionItem
-from firmware.failsafe_timing import with_failsafe_params
-from firmware.stepper_node import StepperFirmwareNode, StepperTiming
-from firmware.stepper_vehicle import StepperVehicle
-from firmware.wmr_node import FirmwareTiming, WmrFirmwareNode
-from firmware.wmr_vehicle import WmrVehicle, config_from_params, params_from_config
+from firmware.common.can_node import ANNOUNCED, TICKS_SKIPPED
+from firmware.common.core.mission import MissionItem
+from firmware.common.failsafe_timing import with_failsafe_params
+from firmware.stepper.core import controller as stepper_ctl
+from firmware.stepper.node import StepperFirmwareNode, StepperTiming
+from firmware.stepper.vehicle import StepperVehicle
+from firmware.wmr.node import FirmwareTiming, WmrFirmwareNode
+from firmware.wmr.vehicle import WmrVehicle, config_from_params, params_from_config
 from protocol import modes, params
 from protocol.codec import COUNTER_SIGNAL, CRC_SIGNAL, Codec
 from protocol.dbc import dbc_sha256
@@ -69,10 +69,10 @@ REQUESTS = (
     "arm", "disarm", "set_mode", "mission_start", "set_mission_current", "set_home",
     "mission_replaced", "params_changed", "sensors_lost", TICKS_SKIPPED, ANNOUNCED,
 )  # fmt: skip
-# The node's own records (firmware/can_node.py), either vehicle's: ticks it skipped, heartbeats it sent while the
+# The node's own records (firmware/common/can_node.py), either vehicle's: ticks it skipped, heartbeats it sent while the
 # ticks were silent; their arity.
 NODE_RECORDS = {TICKS_SKIPPED: 2, ANNOUNCED: 1}
-# The stepper's recorded requests (firmware/stepper_node.py, firmware/stepper_vehicle.py) and their arity;
+# The stepper's recorded requests (firmware/stepper/node.py, firmware/stepper/vehicle.py) and their arity;
 # STEPPER_VEHICLE_REQUESTS come from its MAVLink vehicle, so only a run that had one can hold them.
 STEPPER_REQUESTS = {
     "traverse": 2, "abort": 0, "reset": 0, "sensors_lost": 0, "arm": 1, "disarm": 1, "params_changed": 1,
@@ -97,7 +97,7 @@ class Input(NamedTuple):
 @dataclasses.dataclass(frozen=True)
 class FirmwareSpec:
     """What rebuilds the firmware: the case (its controller and gains), the scenario, and whether a
-    MAVLink vehicle (:class:`firmware.wmr_vehicle.WmrVehicle`) ran between the node and the tracker."""
+    MAVLink vehicle (:class:`firmware.wmr.vehicle.WmrVehicle`) ran between the node and the tracker."""
 
     case: wmr_cases.WmrCase
     scenario: str | None
@@ -109,7 +109,7 @@ class FirmwareSpec:
 @dataclasses.dataclass(frozen=True)
 class StepperFirmwareSpec:
     """What rebuilds the stepper's firmware: the node's timing, whether it started armed, whether its MAVLink
-    vehicle (:class:`firmware.stepper_vehicle.StepperVehicle`) ran, and the launch's traverse (for reports)."""
+    vehicle (:class:`firmware.stepper.vehicle.StepperVehicle`) ran, and the launch's traverse (for reports)."""
 
     timing: StepperTiming
     mavlink: bool
@@ -542,7 +542,7 @@ def _param_values(pairs: Any) -> dict[str, float]:
 
 
 def _stepper_input(row: Any) -> Input:
-    """One inputs.json row of the stepper (firmware/stepper_node.py records them) as its call arguments."""
+    """One inputs.json row of the stepper (firmware/stepper/node.py records them) as its call arguments."""
     if not isinstance(row, dict):
         raise TypeError("not a JSON object")
     tick, request, args = row["tick"], row["request"], row["args"]
@@ -621,7 +621,7 @@ def _apply_to_scenario_node(config, timing: FirmwareTiming, overrides: Mapping[s
 
 
 def build_firmware(spec: FirmwareSpec, overrides: Mapping[str, float] | None = None) -> tuple[WmrFirmwareNode, list]:
-    """A fresh firmware as the run built it (``firmware/wmr_mavlink.build`` without link and parameter store
+    """A fresh firmware as the run built it (``firmware/wmr/mavlink_firmware.build`` without link and parameter store
     for a MAVLink run: the recorded ``params_changed`` inputs set its parameters). For a run without a
     vehicle the overrides go into the node's configuration here; with a vehicle :func:`replay` adds them to
     every recorded parameter set."""
@@ -645,17 +645,17 @@ def build_firmware(spec: FirmwareSpec, overrides: Mapping[str, float] | None = N
 def build_stepper_firmware(
     spec: StepperFirmwareSpec, overrides: Mapping[str, float] | None = None
 ) -> tuple[StepperFirmwareNode, StepperVehicle | None]:
-    """A fresh stepper node as the run built it (``firmware/stepper_mavlink.build`` without link and parameter
+    """A fresh stepper node as the run built it (``firmware/stepper/mavlink_firmware.build`` without link and parameter
     store when it had MAVLink), armed as it started. ``--set`` takes the stepper's parameters (its failsafe
     timing FS_* and the origin ORIG_*, which no CAN frame shows); with a vehicle :func:`replay` adds them to
-    every recorded parameter set too. Its balancer and traverse have no parameters (firmware.core constants)."""
+    every recorded parameter set too. Its balancer and traverse have no parameters (firmware.stepper.core constants)."""
     overrides = dict(overrides or {})
     foreign = [name for name in overrides if "stepper" not in params.spec(name).vehicles]
     if foreign:
         names = ", ".join(spec_.name for spec_ in params.params_for("stepper"))
         raise ReplayError(
             f"--set {', '.join(foreign)}: not a parameter of the stepper (it has {names}; its balancer and "
-            "traverse constants are in firmware/core)"
+            "traverse constants are in firmware/stepper/core)"
         )
     node = StepperFirmwareNode(with_failsafe_params(spec.timing, overrides))
     vehicle = StepperVehicle(node) if spec.mavlink else None  # it boots the node disarmed

@@ -140,8 +140,8 @@ def firmware_config(case: Any, scenario: str | None, *, mavlink: bool, vehicle: 
 
 
 def stepper_firmware_config(*, mavlink: bool, armed: bool, timing: Any, traverse: Any = None) -> dict:
-    """The stepper's firmware_config.json: its node (firmware.stepper_node) is rebuilt from ``timing``
-    (StepperTiming), armed or not at the start, with its MAVLink vehicle (firmware.stepper_vehicle) or not;
+    """The stepper's firmware_config.json: its node (firmware.stepper.node) is rebuilt from ``timing``
+    (StepperTiming), armed or not at the start, with its MAVLink vehicle (firmware.stepper.vehicle) or not;
     ``traverse`` (a TraverseRequest or None) is what the launch asked for, for the reader: the request
     itself is an input (inputs.json), applied at the tick the firmware took it."""
     return {

@@ -26,7 +26,7 @@ class _Node(Protocol):
 
 @dataclass
 class LaunchTraverse:
-    request: object  # firmware.core.stepper_controller.TraverseRequest
+    request: object  # firmware.stepper.core.controller.TraverseRequest
     period_s: float
     safe_end_s: float = SAFE_END_S
     on_top_hold_s: float = ON_TOP_HOLD_S

@@ -1,8 +1,8 @@
 """``vsbot stepper-trials``: seeded traverses of a step by the stepper, plant and firmware over CAN in lockstep.
 
 Each trial is one process-free lockstep run (vsbot.wmr_lockstep.run_lockstep over its in-process bus):
-the plant (plant_sim.stepper_plant, MuJoCo) with this trial's robot and step, the firmware node
-(firmware.stepper_node) told only the mission's nominal distance to the step and not its height. Varied
+the plant (plant_sim.stepper.plant, MuJoCo) with this trial's robot and step, the firmware node
+(firmware.stepper.node) told only the mission's nominal distance to the step and not its height. Varied
 per trial, from ``numpy.random.default_rng([seed, run])``, unknown to the firmware:
 
 - every mass and inertia x U(0.9, 1.1) (StepperBody.mass_scale),
@@ -28,12 +28,12 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware.core import stepper_controller as ctl
-from firmware.core.stepper_modes import StepperMode
-from firmware.core.stepper_traverse import TraversePhase
-from firmware.stepper_node import StepperFirmwareNode, StepperTiming
-from plant_sim.stepper_model import DEFAULT_BODY, DEFAULT_TERRAIN
-from plant_sim.stepper_plant import StepperPlant, StepperPlantConfig
+from firmware.stepper.core import controller as ctl
+from firmware.stepper.core.modes import StepperMode
+from firmware.stepper.core.traverse import TraversePhase
+from firmware.stepper.node import StepperFirmwareNode, StepperTiming
+from plant_sim.stepper.model import DEFAULT_BODY, DEFAULT_TERRAIN
+from plant_sim.stepper.plant import StepperPlant, StepperPlantConfig
 from vsbot.wmr_lockstep import run_lockstep
 
 PERIOD_S = 0.001

@@ -10,13 +10,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-from firmware.core.tracking_error import Posture
-from firmware.core.vsc import VscGains
-from firmware.core.wmr_controller import WmrControllerConfig
-from firmware.wmr_node import FirmwareTiming
-from plant_sim.disturbance import TorqueNoise
-from plant_sim.wmr_physics import WmrBody, WmrState
-from plant_sim.wmr_plant import WmrPlantConfig
+from firmware.common.core.tracking_error import Posture
+from firmware.wmr.core.controller import WmrControllerConfig
+from firmware.wmr.core.vsc import VscGains
+from firmware.wmr.node import FirmwareTiming
+from plant_sim.wmr.disturbance import TorqueNoise
+from plant_sim.wmr.physics import WmrBody, WmrState
+from plant_sim.wmr.plant import WmrPlantConfig
 
 PERIOD_S = 0.001
 BOUNDARY_LAYER = 0.05  # phi for the *_bl cases: |s| stays within ~phi, the switching becomes a slope
@@ -158,7 +158,7 @@ def plant_config(case_: WmrCase, *, lockstep: bool = True) -> WmrPlantConfig:
 
 
 def firmware_config(case_: WmrCase) -> WmrControllerConfig:
-    from firmware.core.kanayama import KanayamaGains
+    from firmware.wmr.core.kanayama import KanayamaGains
 
     e = case_.initial_error
     return WmrControllerConfig(

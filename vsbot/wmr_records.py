@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware.core.tracking_error import Posture, posture_error
+from firmware.common.core.tracking_error import Posture, posture_error
 from vsbot import npz_stream
 
 TRUTH_COLUMNS = (

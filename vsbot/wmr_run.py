@@ -15,11 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware.core.mission import distance_text
-from firmware.core.trajectory import paper_trajectory
-from firmware.core.waypoint_plan import waypoint_trajectory
-from firmware.wmr_node import WmrFirmwareNode
-from plant_sim.wmr_plant import WmrPlant
+from firmware.common.core.mission import distance_text
+from firmware.common.core.trajectory import paper_trajectory
+from firmware.common.core.waypoint_plan import waypoint_trajectory
+from firmware.wmr.node import WmrFirmwareNode
+from plant_sim.wmr.plant import WmrPlant
 from protocol import params
 from vsbot import child_process, npz_stream, wmr_cases, wmr_records
 from vsbot.frame_spool import SENT_FIELDS, FrameSpool
@@ -50,7 +50,7 @@ class CaseRun:
 WAYPOINTS_PREFIX = "waypoints:"
 
 
-MAX_WAYPOINTS = 500  # as many as a stored mission may have (firmware.mavlink.composition.MAX_MISSION_ITEMS)
+MAX_WAYPOINTS = 500  # as many as a stored mission may have (firmware.common.mavlink.composition.MAX_MISSION_ITEMS)
 
 
 def parse_waypoints(text: str) -> list[tuple[float, float]]:
@@ -109,7 +109,7 @@ def run_ticks(case: WmrCase, scenario: str = "paper") -> int:
 def make_plant(case: WmrCase, *, lockstep: bool = True) -> WmrPlant:
     config = wmr_cases.plant_config(case, lockstep=lockstep)
     if case.plant == "wmr-mj":
-        from plant_sim.wmr_mujoco import WmrMujocoPlant
+        from plant_sim.wmr.mujoco_sim import WmrMujocoPlant
 
         return WmrPlant(config, WmrMujocoPlant(config.body))
     return WmrPlant(config)

@@ -1,7 +1,7 @@
 """A closed-loop rig for the stepper's firmware core against StepperMujoco, in one process, no CAN.
 
-The plant's physics (plant_sim.stepper_mujoco) is read through the plant's own sensor models
-(plant_sim.sensors: 16-bit encoder counters, gyro with bias, drift and noise from one seeded Generator),
+The plant's physics (plant_sim.stepper.mujoco_sim) is read through the plant's own sensor models
+(plant_sim.common.sensors: 16-bit encoder counters, gyro with bias, drift and noise from one seeded Generator),
 and the firmware core (attitude + balancer) sees only those numbers, as it would behind the CAN node.
 Ground truth is recorded for the assertions.
 """
@@ -14,12 +14,12 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from firmware.core import stepper_attitude as att
-from firmware.core import stepper_balancer as bal
-from firmware.core.stepper_params import NOMINAL, WheelPair, balance_pitch_rad, unwrap_delta
-from plant_sim.sensors import EncoderModel, GyroModel
-from plant_sim.stepper_model import Terrain
-from plant_sim.stepper_mujoco import StepperMujoco
+from firmware.stepper.core import attitude as att
+from firmware.stepper.core import balancer as bal
+from firmware.stepper.core.params import NOMINAL, WheelPair, balance_pitch_rad, unwrap_delta
+from plant_sim.common.sensors import EncoderModel, GyroModel
+from plant_sim.stepper.model import Terrain
+from plant_sim.stepper.mujoco_sim import StepperMujoco
 
 DT_S = 0.001
 FLAT = Terrain(step_height_m=0.0)

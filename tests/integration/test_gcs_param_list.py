@@ -9,9 +9,9 @@ from typing import Any
 
 import pytest
 
-from firmware.mavlink.link import LinkConfig, MavlinkLink
-from firmware.mavlink.param_store import ParamStore
-from firmware.mavlink.service import MavlinkService
+from firmware.common.mavlink.link import LinkConfig, MavlinkLink
+from firmware.common.mavlink.param_store import ParamStore
+from firmware.common.mavlink.service import MavlinkService
 from groundstation.connection import VehicleLink
 from groundstation.params_client import ParamTransferError, list_params
 from protocol.params import params_for

@@ -14,9 +14,9 @@ import pytest
 from pymavlink.dialects.v10 import common as mavlink1
 from pymavlink.dialects.v20 import common as mavlink2
 
-from firmware.mavlink.intake_limits import IntakeLimits
-from firmware.mavlink.link import LinkConfig, LinkError, MavlinkLink, Received, UdpTarget
-from firmware.mavlink.signing import SigningConfig, key_from_text
+from firmware.common.mavlink.intake_limits import IntakeLimits
+from firmware.common.mavlink.link import LinkConfig, LinkError, MavlinkLink, Received, UdpTarget
+from firmware.common.mavlink.signing import SigningConfig, key_from_text
 from tests.integration.mavlink_helpers import connect_tcp, free_udp_port, mavutil, recv_type, wait_for
 
 KEY = bytes(range(32))

@@ -14,17 +14,17 @@ from typing import Any
 
 import pytest
 
-from firmware.mavlink.link import LinkConfig, MavlinkLink, UdpTarget
-from firmware.mavlink.param_store import ParamStore
-from firmware.mavlink.service import (
+from firmware.common.core.vehicle_api import VehicleEvent
+from firmware.common.mavlink.link import LinkConfig, MavlinkLink, UdpTarget
+from firmware.common.mavlink.param_store import ParamStore
+from firmware.common.mavlink.service import (
     MAX_MESSAGES_PER_POLL,
     PARAM_BURST,
     PARAM_BURST_PERIOD_S,
     PARAM_MAX_PER_POLL,
     MavlinkService,
 )
-from firmware.mavlink.status_messages import CAPABILITIES
-from firmware.vehicle_api import VehicleEvent
+from firmware.common.mavlink.status_messages import CAPABILITIES
 from protocol.geo import Origin
 from protocol.modes import HOLD, MISSION, RETURN
 from protocol.params import params_for
@@ -545,7 +545,7 @@ class CountingVehicle(FakeVehicle):
 
 
 def _rx(msg: Any, link: str = "tcp:127.0.0.1:9") -> Any:
-    from firmware.mavlink.link import Received
+    from firmware.common.mavlink.link import Received
 
     msg.pack(M.MAVLink(None, GCS_SYSID, GCS_COMPID))  # sets the header (source ids) as a received one has
     return Received(msg, link, False)

@@ -15,7 +15,7 @@ import sys
 import can
 import pytest
 
-import firmware.core.wmr_controller as wmr_controller
+import firmware.wmr.core.controller as wmr_controller
 from protocol import params
 from protocol.codec import Codec
 from tests.conftest import REPO_ROOT, run_vsbot
@@ -268,7 +268,7 @@ def test_a_refused_stepper_input_is_a_note(tmp_path):
 
 def test_a_changed_stepper_control_law_diverges(monkeypatch):
     """The golden guards the stepper's core: its balance of the approach drive, 10 % more torque here."""
-    import firmware.stepper_node as stepper_node
+    import firmware.stepper.node as stepper_node
 
     original = stepper_node.ctl.control_step
 
@@ -286,7 +286,7 @@ def test_a_changed_stepper_control_law_diverges(monkeypatch):
 def test_a_stepper_trial_run_folder_replays_ok(tmp_path):
     """What ``vsbot stepper-trials`` writes into each runNN (here for a trial cut short after its traverse
     request): firmware_config.json, inputs.json with the request at its tick, run.json."""
-    from plant_sim.stepper_plant import StepperPlant
+    from plant_sim.stepper.plant import StepperPlant
     from vsbot import stepper_trials as st
     from vsbot.commands.stepper import _write_trial_replay_records
 
@@ -362,7 +362,7 @@ def test_the_on_top_golden_replays_ok_with_its_recorded_inputs():
 def test_a_changed_landing_or_climb_diverges_in_its_phase(monkeypatch, name, default, changed, ticks, frame):
     """The traverse's constants are the firmware's own (not parameters, so not ``--set``): one changed in the
     replayed firmware leaves the run equal until the phase that uses it and diverges there, late in the run."""
-    import firmware.core.stepper_controller as stepper_controller
+    import firmware.stepper.core.controller as stepper_controller
 
     original = stepper_controller.traverse_params
     assert getattr(original(stepper_controller.TraverseRequest(0.75)), name) == default

@@ -11,13 +11,13 @@ import math
 
 import pytest
 
-from firmware.core import stepper_controller as ctl
-from firmware.core.stepper_modes import StepperMode
-from firmware.core.stepper_traverse import TraversePhase
-from firmware.stepper_node import StepperFirmwareNode
-from firmware.stepper_vehicle import StepperVehicle
-from plant_sim.stepper_model import DEFAULT_TERRAIN
-from plant_sim.stepper_plant import StepperPlant, StepperPlantConfig
+from firmware.stepper.core import controller as ctl
+from firmware.stepper.core.modes import StepperMode
+from firmware.stepper.core.traverse import TraversePhase
+from firmware.stepper.node import StepperFirmwareNode
+from firmware.stepper.vehicle import StepperVehicle
+from plant_sim.stepper.model import DEFAULT_TERRAIN
+from plant_sim.stepper.plant import StepperPlant, StepperPlantConfig
 from protocol.codec import Codec, FrameEncoder
 from vsbot.wmr_lockstep import run_lockstep
 
@@ -90,7 +90,7 @@ def test_the_vehicle_reports_calibrating_until_the_bias_is_learnt_then_one_heart
 
 @pytest.mark.slow
 def test_over_can_the_robot_lifts_its_front_and_lands_it_on_the_step_measuring_the_height() -> None:
-    """The front half of the traverse (firmware.core.stepper_traverse), now behind the CAN node."""
+    """The front half of the traverse (firmware.stepper.core.traverse), now behind the CAN node."""
     plant, firmware, result, refusals = _run(14000, requests={BIAS_LEARNT_TICK: ctl.TraverseRequest(FACE_AHEAD_M)})
     assert refusals[BIAS_LEARNT_TICK] is None
     assert result.missed_commands == 0

@@ -1,4 +1,4 @@
-"""The MuJoCo stepper (plant_sim.stepper_mujoco) behaves like the robot of paper 2 should.
+"""The MuJoCo stepper (plant_sim.stepper.mujoco_sim) behaves like the robot of paper 2 should.
 
 At rest on four wheels each wheel pair carries its static share of the weight (the load the trials compare
 touch-down forces against); energy does not grow without torque; the DBC's sign conventions hold (wheel
@@ -19,8 +19,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from plant_sim.stepper_model import DEFAULT_BODY, GRAVITY_MPS2, Terrain
-from plant_sim.stepper_mujoco import StepperMujoco
+from plant_sim.stepper.model import DEFAULT_BODY, GRAVITY_MPS2, Terrain
+from plant_sim.stepper.mujoco_sim import StepperMujoco
 
 DT_S = 0.001
 BODY = DEFAULT_BODY

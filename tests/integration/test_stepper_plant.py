@@ -1,4 +1,4 @@
-"""The stepper plant's CAN node (plant_sim.stepper_plant.StepperPlant) on the MuJoCo physics.
+"""The stepper plant's CAN node (plant_sim.stepper.plant.StepperPlant) on the MuJoCo physics.
 
 Frames are decoded with protocol.codec.Codec (names, values, E2E counter), never by bit offsets. Per tick
 the plant is driven the way the plant loop drives it: sensor_frames(), take_command(...), advance().
@@ -13,9 +13,9 @@ import can
 import numpy as np
 import pytest
 
-from plant_sim.sensors import ENCODER_MODULO
-from plant_sim.stepper_model import Terrain
-from plant_sim.stepper_plant import (
+from plant_sim.common.sensors import ENCODER_MODULO
+from plant_sim.stepper.model import Terrain
+from plant_sim.stepper.plant import (
     DRV_DISABLED,
     DRV_ENABLED,
     DRV_FAULT,

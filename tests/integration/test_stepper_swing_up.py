@@ -1,4 +1,4 @@
-"""The stepper's 4 -> 2 swing-up onto the rear wheels (firmware.core.stepper_swing_up) against the MuJoCo
+"""The stepper's 4 -> 2 swing-up onto the rear wheels (firmware.stepper.core.swing_up) against the MuJoCo
 stepper, in process, through the plant's sensor models (the rig of stepper_balance_rig: 16-bit encoder
 counters, gyro with bias, drift and noise, attitude with the bias known to 0.5 mrad/s).
 
@@ -19,10 +19,10 @@ import math
 
 import numpy as np
 
-from firmware.core import stepper_attitude as att
-from firmware.core import stepper_swing_up as su
-from firmware.core.stepper_params import NOMINAL, unwrap_delta
-from plant_sim.stepper_mujoco import StepperMujoco
+from firmware.stepper.core import attitude as att
+from firmware.stepper.core import swing_up as su
+from firmware.stepper.core.params import NOMINAL, unwrap_delta
+from plant_sim.stepper.mujoco_sim import StepperMujoco
 from tests.integration.stepper_balance_rig import (
     DT_S,
     FLAT,

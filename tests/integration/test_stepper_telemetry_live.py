@@ -1,7 +1,7 @@
 """The stepper's telemetry on zenoh: a plain zenoh subscriber decodes every stream with ``struct`` alone.
 
 The firmware node runs in process against its plant (the lockstep loop's in-process bus, as
-test_stepper_firmware_over_can), its records published by firmware.telemetry's StepperZenohTelemetry on a
+test_stepper_firmware_over_can), its records published by firmware.common.telemetry's StepperZenohTelemetry on a
 zenoh session of this test's own loopback endpoint (no multicast). The subscriber imports nothing from
 vsbot: the keys and struct layouts are copied from the docstring of protocol/telemetry.py, so an
 undocumented change of the wire fails here.
@@ -19,11 +19,11 @@ from collections import Counter
 import pytest
 import zenoh
 
-from firmware.core import stepper_controller as ctl
-from firmware.stepper_node import StepperFirmwareNode
-from firmware.telemetry import StepperZenohTelemetry, stepper_after_tick_hook
-from plant_sim.stepper_model import DEFAULT_TERRAIN
-from plant_sim.stepper_plant import StepperPlant, StepperPlantConfig
+from firmware.common.telemetry import StepperZenohTelemetry, stepper_after_tick_hook
+from firmware.stepper.core import controller as ctl
+from firmware.stepper.node import StepperFirmwareNode
+from plant_sim.stepper.model import DEFAULT_TERRAIN
+from plant_sim.stepper.plant import StepperPlant, StepperPlantConfig
 from protocol.zenoh_session import open_session
 from vsbot.wmr_lockstep import run_lockstep
 

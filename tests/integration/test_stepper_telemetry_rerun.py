@@ -9,12 +9,12 @@ from collections import Counter
 import pytest
 from rerun.chunk import RrdReader
 
-from firmware.core import stepper_controller as ctl
-from firmware.stepper_node import StepperFirmwareNode
-from firmware.telemetry import stepper_rows
+from firmware.common.telemetry import stepper_rows
+from firmware.stepper.core import controller as ctl
+from firmware.stepper.node import StepperFirmwareNode
 from groundstation import rerun_view
-from plant_sim.stepper_model import DEFAULT_TERRAIN
-from plant_sim.stepper_plant import StepperPlant, StepperPlantConfig
+from plant_sim.stepper.model import DEFAULT_TERRAIN
+from plant_sim.stepper.plant import StepperPlant, StepperPlantConfig
 from protocol import telemetry as tm
 from tests.rrd_rows import logged_rows
 from vsbot.wmr_lockstep import run_lockstep

@@ -1,4 +1,4 @@
-"""The side view's points (firmware.stepper_geometry, the ``side`` stream) against the plant's ground truth
+"""The side view's points (firmware.stepper.core.geometry, the ``side`` stream) against the plant's ground truth
 over the front half of a traverse: what the firmware believes is where the axles are.
 
 The firmware knows no absolute position: its x is the rear axle's odometry from the start, so the truth is
@@ -13,12 +13,12 @@ import math
 
 import pytest
 
-from firmware.core import stepper_controller as ctl
-from firmware.core.stepper_traverse import TraversePhase
-from firmware.stepper_node import StepperFirmwareNode
-from firmware.telemetry import stepper_bodies
-from plant_sim.stepper_model import DEFAULT_TERRAIN
-from plant_sim.stepper_plant import StepperPlant, StepperPlantConfig
+from firmware.common.telemetry import stepper_bodies
+from firmware.stepper.core import controller as ctl
+from firmware.stepper.core.traverse import TraversePhase
+from firmware.stepper.node import StepperFirmwareNode
+from plant_sim.stepper.model import DEFAULT_TERRAIN
+from plant_sim.stepper.plant import StepperPlant, StepperPlantConfig
 from vsbot.wmr_lockstep import run_lockstep
 
 FACE_AHEAD_M = DEFAULT_TERRAIN.step_x_m - 0.15 - 0.10

@@ -1,9 +1,9 @@
-"""The stepper's step traverse (firmware.core.stepper_traverse) against the MuJoCo stepper with the default
+"""The stepper's step traverse (firmware.stepper.core.traverse) against the MuJoCo stepper with the default
 step (0.12 m = 1.2 x the wheel radius, face at x = 1 m), in process, through the plant's sensor models
 (16-bit encoder counters on both wheel pairs and the shear, gyro with bias, drift and noise).
 
 From rest on four wheels 1 m before the step: approach on four wheels to a 0.14 m stand-off, swing up onto
-the rear wheels (firmware.core.stepper_swing_up) while driving towards the step (the front tyre kept clear
+the rear wheels (firmware.stepper.core.swing_up) while driving towards the step (the front tyre kept clear
 of the edge), the last centimetres balancing (DRIVE, 0.22 s), lower the front pair onto the top while
 creeping on, detect the touch-down and the height (first two tests: seed 0, touch-down 2.81 s after the
 first lift, 0.47 x the static wheel load, height +2.1 mm). Then (the slow test): the CoG sheared forward
@@ -19,11 +19,11 @@ import math
 import numpy as np
 import pytest
 
-from firmware.core import stepper_attitude as att
-from firmware.core import stepper_traverse as tr
-from firmware.core.stepper_params import NOMINAL, unwrap_delta
-from plant_sim.stepper_model import DEFAULT_TERRAIN
-from plant_sim.stepper_mujoco import StepperMujoco
+from firmware.stepper.core import attitude as att
+from firmware.stepper.core import traverse as tr
+from firmware.stepper.core.params import NOMINAL, unwrap_delta
+from plant_sim.stepper.model import DEFAULT_TERRAIN
+from plant_sim.stepper.mujoco_sim import StepperMujoco
 from tests.integration.stepper_balance_rig import DT_S, GYRO, STRUCT_ENCODER, WHEEL_ENCODER, absolute_shear_rad
 
 STEP_H_M = DEFAULT_TERRAIN.step_height_m

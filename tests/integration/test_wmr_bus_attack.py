@@ -27,8 +27,8 @@ import can
 import numpy as np
 import pytest
 
-from firmware.core.wmr_controller import WmrMode
-from plant_sim.wmr_plant import MotorDriver
+from firmware.wmr.core.controller import WmrMode
+from plant_sim.wmr.plant import MotorDriver
 from protocol.bus import open_bus
 from protocol.codec import Codec, FrameEncoder
 from tests.integration.wmr_processes import brake_torques, finish, kill, start, wait_banners, wait_tick

@@ -1,4 +1,4 @@
-"""The MuJoCo wmr (plant_sim.wmr_mujoco) against the analytic plant (plant_sim.wmr_physics).
+"""The MuJoCo wmr (plant_sim.wmr.mujoco_sim) against the analytic plant (plant_sim.wmr.physics).
 
 Acceptance: the same 10 s torque profile (accelerate, cruise, left turn, right turn, brake) from the same
 state at rest, MuJoCo at its own physics step, the analytic plant by RK4 at 1 ms, torques held over each
@@ -14,8 +14,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from plant_sim.wmr_mujoco import ROD_MASS_KG, WmrMujocoPlant, wmr_mjcf
-from plant_sim.wmr_physics import WmrBody, WmrState, rk4_step
+from plant_sim.wmr.mujoco_sim import ROD_MASS_KG, WmrMujocoPlant, wmr_mjcf
+from plant_sim.wmr.physics import WmrBody, WmrState, rk4_step
 
 CONTROL_DT_S = 0.001
 RUN_S = 10.0

@@ -9,8 +9,8 @@ import threading
 import time
 from pathlib import Path
 
-from plant_sim.wmr_physics import WmrBody, wheel_rates_radps
-from plant_sim.wmr_plant import MotorDriver
+from plant_sim.wmr.physics import WmrBody, wheel_rates_radps
+from plant_sim.wmr.plant import MotorDriver
 from protocol.bus import open_bus
 from protocol.codec import Codec
 
@@ -103,7 +103,7 @@ def kill(*processes: subprocess.Popen) -> None:
 
 
 def brake_torques(v_mps: float, w_radps: float) -> tuple[float, float]:
-    """What the default driver's brake applies at that speed (plant_sim.wmr_plant.MotorDriver)."""
+    """What the default driver's brake applies at that speed (plant_sim.wmr.plant.MotorDriver)."""
     driver, rates = MotorDriver(), wheel_rates_radps(v_mps, w_radps, WmrBody())
     limit = driver.torque_limit_nm
     return tuple(max(-limit, min(limit, -driver.brake_nm_per_radps * rate)) for rate in rates)

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from firmware.core.stepper_modes import StepperMode
+from firmware.stepper.core.modes import StepperMode
 from protocol import modes
 from protocol.stepper_commands import MAV_CMD_STEP_TRAVERSE, decode_step_traverse
 

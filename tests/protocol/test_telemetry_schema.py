@@ -7,11 +7,11 @@ import struct
 
 import pytest
 
-from firmware.core.stepper_modes import StepperMode
-from firmware.core.stepper_params import NOMINAL
-from firmware.core.stepper_traverse import TraversePhase
-from firmware.core.wmr_controller import WmrMode
-from firmware.core.wmr_model import NominalWmr
+from firmware.stepper.core.modes import StepperMode
+from firmware.stepper.core.params import NOMINAL
+from firmware.stepper.core.traverse import TraversePhase
+from firmware.wmr.core.controller import WmrMode
+from firmware.wmr.core.model import NominalWmr
 from protocol import telemetry as tm
 
 

@@ -452,7 +452,7 @@ class WorkStarted(BaseException):
 
 
 TRIPWIRES = [
-    "protocol.bus.open_bus", "vsbot.commands.wmr.open_bus", "firmware.mavlink.link.MavlinkLink.start",
+    "protocol.bus.open_bus", "vsbot.commands.wmr.open_bus", "firmware.common.mavlink.link.MavlinkLink.start",
     "vsbot.child_process.popen_pair", "vsbot.commands.wmr.new_run_dir", "vsbot.commands.stepper.new_run_dir",
     "vsbot.commands.demo.new_run_dir", "vsbot.commands.wmr._paper_case", "concurrent.futures.ProcessPoolExecutor",
     "vsbot.stepper_trials.trial_setups", "vsbot.replay.replay", "groundstation.connection.VehicleLink.open",

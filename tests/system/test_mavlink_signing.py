@@ -112,8 +112,8 @@ def test_a_bad_signing_option_refuses_to_start_with_one_line(tmp_path, command: 
 
 def test_the_firmware_package_refuses_the_same_without_the_cli(tmp_path) -> None:
     # The firmware's own check, for a key file that went bad after the CLI looked at it.
-    from firmware.mavlink.link import LinkConfig, LinkError, MavlinkLink
-    from firmware.mavlink.signing import SigningConfig
+    from firmware.common.mavlink.link import LinkConfig, LinkError, MavlinkLink
+    from firmware.common.mavlink.signing import SigningConfig
 
     key_file = tmp_path / "k.txt"
     key_file.write_bytes(b"")

@@ -1,6 +1,6 @@
 """Parameter saves under kill -9: a real ``vsbot firmware`` killed with SIGKILL while a ground station floods it
 with PARAM_SET leaves, once the next firmware has started on the same file, an intact parameter file and no
-temporary files beside it (firmware/mavlink/param_store.py: atomic writes, stale temporaries removed at start).
+temporary files beside it (firmware/common/mavlink/param_store.py: atomic writes, stale temporaries removed at start).
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import sys
 import time
 from pathlib import Path
 
-from firmware.mavlink.param_store import ParamStore
+from firmware.common.mavlink.param_store import ParamStore
 from protocol.params import float32
 from tests.system.stack import free_port, stop_process
 

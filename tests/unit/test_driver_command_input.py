@@ -1,4 +1,4 @@
-"""The motor driver's command intake (plant_sim/can_node.py CommandInput) with frames built from the DBC.
+"""The motor driver's command intake (plant_sim/common/can_node.py CommandInput) with frames built from the DBC.
 
 Issue 17: a command was applied whenever its 4-bit counter equalled the tick mod 16, so a command 16 n ticks
 old passed, and a second sender's command was applied on a quarter of the ticks.
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import pytest
 
-from plant_sim.can_node import REARM_LOW_TICKS, CommandInput, ticks_behind
+from plant_sim.common.can_node import REARM_LOW_TICKS, CommandInput, ticks_behind
 from protocol.codec import Codec, FrameEncoder
 from protocol.e2e_state import E2EState
 

@@ -1,4 +1,4 @@
-"""firmware.duration_stats: control-step timing in fixed memory, quantiles within 0.5 % of the exact ones."""
+"""firmware.common.duration_stats: control-step timing in fixed memory, quantiles within 0.5 % of the exact ones."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import random
 
 import pytest
 
-from firmware.duration_stats import RESOLUTION, DurationStats
+from firmware.common.duration_stats import RESOLUTION, DurationStats
 
 
 def exact_quantile(samples: list[int], q: float) -> int:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from firmware.mavlink.intake_limits import IntakeLimits, TokenBucket
+from firmware.common.mavlink.intake_limits import IntakeLimits, TokenBucket
 
 
 def test_a_bucket_starts_full_refills_at_its_rate_and_never_above_its_burst() -> None:

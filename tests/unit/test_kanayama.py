@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from firmware.core.kanayama import KanayamaGains, kanayama_command, kanayama_torques
-from firmware.core.tracking_error import Posture, posture_error
-from firmware.core.trajectory import ReferenceSample, Trajectory, paper_trajectory
-from firmware.core.wmr_model import NominalWmr
+from firmware.common.core.tracking_error import Posture, posture_error
+from firmware.common.core.trajectory import ReferenceSample, Trajectory, paper_trajectory
+from firmware.wmr.core.kanayama import KanayamaGains, kanayama_command, kanayama_torques
+from firmware.wmr.core.model import NominalWmr
 
 GAINS = KanayamaGains()
 MODEL = NominalWmr()

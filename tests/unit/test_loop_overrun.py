@@ -1,8 +1,8 @@
-"""The control-loop overrun detector (firmware/core/loop_overrun.py): unanswered ticks in a sliding window."""
+"""The control-loop overrun detector (firmware/common/core/loop_overrun.py): unanswered ticks in a sliding window."""
 
 from __future__ import annotations
 
-from firmware.core.loop_overrun import OverrunConfig, OverrunState, overrun_step
+from firmware.common.core.loop_overrun import OverrunConfig, OverrunState, overrun_step
 
 CONFIG = OverrunConfig(max_unanswered=200, window_ticks=1000)
 

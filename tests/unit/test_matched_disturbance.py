@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from firmware.core.wmr_model import NominalWmr, accelerations
-from plant_sim.disturbance import TorqueNoise
+from firmware.wmr.core.model import NominalWmr, accelerations
+from plant_sim.wmr.disturbance import TorqueNoise
 from vsbot import wmr_cases
 
 PERIODS = 20_000  # 20 s of 1 ms periods, as long as the paper run

@@ -7,7 +7,7 @@ import math
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from firmware.core.mission import (
+from firmware.common.core.mission import (
     MIN_SPEED_MPS,
     MissionItem,
     MissionItemError,

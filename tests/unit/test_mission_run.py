@@ -9,9 +9,9 @@ from typing import NamedTuple
 
 import pytest
 
-from firmware.core import mission_run
-from firmware.core.mission import MissionItem, MissionPlanError
-from firmware.core.mission_run import (
+from firmware.common.core import mission_run
+from firmware.common.core.mission import MissionItem, MissionPlanError
+from firmware.common.core.mission_run import (
     CurrentChanged,
     ItemReached,
     MissionComplete,
@@ -21,10 +21,10 @@ from firmware.core.mission_run import (
     mission_step,
     start_run,
 )
-from firmware.core.tracking_error import Posture
-from firmware.core.trajectory import ReferenceSample, TrajectoryLimits
-from firmware.core.waypoint_plan import UNIT_COST, waypoint_trajectory
-from firmware.vehicle_api import MISSION_STATE_ACTIVE, MISSION_STATE_COMPLETE, MISSION_STATE_NOT_STARTED
+from firmware.common.core.tracking_error import Posture
+from firmware.common.core.trajectory import ReferenceSample, TrajectoryLimits
+from firmware.common.core.vehicle_api import MISSION_STATE_ACTIVE, MISSION_STATE_COMPLETE, MISSION_STATE_NOT_STARTED
+from firmware.common.core.waypoint_plan import UNIT_COST, waypoint_trajectory
 from protocol.geo import Origin
 
 NAN = float("nan")

@@ -7,8 +7,8 @@ import math
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from firmware.core.mission import MissionItem, MissionItemError
-from firmware.core.mission_transfer import REREQUEST_S, TIMEOUT_S, MissionTransfer, TransferOutput
+from firmware.common.core.mission import MissionItem, MissionItemError
+from firmware.common.core.mission_transfer import REREQUEST_S, TIMEOUT_S, MissionTransfer, TransferOutput
 
 NAN = float("nan")
 VEHICLE = (1, 1)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from firmware.mavlink.param_store import ParamError, ParamFileError, ParamSaveError, ParamStore
+from firmware.common.mavlink.param_store import ParamError, ParamFileError, ParamSaveError, ParamStore
 from protocol.params import defaults, float32, params_for
 
 
@@ -150,8 +150,7 @@ def _temp(folder: Path, name: str, age_s: float = 0.0) -> Path:
 
 
 def test_opening_the_store_removes_only_the_temporary_files_no_live_writer_owns(tmp_path: Path) -> None:
-    from firmware.mavlink import param_store
-
+    from firmware.common.mavlink import param_store
     host, me = param_store._HOST, os.getpid()
     dead = _temp(tmp_path, f".params.json.{host}-{_dead_pid()}-abcd1234.tmp")
     mine = _temp(tmp_path, f".params.json.{host}-{me}-abcd1234.tmp")  # a previous process that had this pid
@@ -170,8 +169,7 @@ def test_opening_the_store_removes_only_the_temporary_files_no_live_writer_owns(
 
 
 def test_a_save_names_its_temporary_file_after_its_writer(tmp_path: Path, monkeypatch) -> None:
-    from firmware.mavlink import param_store
-
+    from firmware.common.mavlink import param_store
     seen = []
     real_replace = os.replace
     monkeypatch.setattr(os, "replace", lambda src, dst: (seen.append(Path(src).name), real_replace(src, dst)))

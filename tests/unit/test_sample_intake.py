@@ -1,4 +1,4 @@
-"""The firmware's per-tick intake (firmware/core/sample_intake.py) with plain identifiers and counters.
+"""The firmware's per-tick intake (firmware/common/core/sample_intake.py) with plain identifiers and counters.
 
 Issue 17: stale, replayed, duplicated and spoofed frames were used or cost genuine ones; each case here is a
 status the intake must give, and the E2E state it must reach within the thresholds of its configuration.
@@ -6,7 +6,7 @@ status the intake must give, and the E2E state it must reach within the threshol
 
 from __future__ import annotations
 
-from firmware.core.sample_intake import OWN_FRAMES, IntakeConfig, SampleIntake
+from firmware.common.core.sample_intake import OWN_FRAMES, IntakeConfig, SampleIntake
 from protocol.e2e_state import E2EConfig, E2EState, E2EStatus
 
 ENC, GYRO, TICK, CMD = 0x100, 0x110, 0x120, 0x82

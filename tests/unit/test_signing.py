@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from firmware.mavlink.link import LinkConfig, UdpTarget
-from firmware.mavlink.signing import (
+from firmware.common.mavlink.link import LinkConfig, UdpTarget
+from firmware.common.mavlink.signing import (
     KeyStore,
     SigningConfig,
     SigningKeyError,

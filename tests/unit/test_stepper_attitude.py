@@ -1,4 +1,4 @@
-"""Stepper attitude (firmware.core.stepper_attitude): pitch from the rate gyro with its bias estimated.
+"""Stepper attitude (firmware.stepper.core.attitude): pitch from the rate gyro with its bias estimated.
 
 Plain numbers: a gyro that reads true rate + bias (+ seeded noise where stated), fed tick by tick.
 """
@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from firmware.core.stepper_attitude import (
+from firmware.stepper.core.attitude import (
     AttitudeInputs,
     AttitudeParams,
     attitude_step,

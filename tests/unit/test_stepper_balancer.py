@@ -1,4 +1,4 @@
-"""Stepper gyro balancer (firmware.core.stepper_balancer): the LQR, the linear model, the pure step.
+"""Stepper gyro balancer (firmware.stepper.core.balancer): the LQR, the linear model, the pure step.
 
 Plain numbers; the closed loop against MuJoCo is tests/integration/test_stepper_balancer_closed_loop.py.
 """
@@ -10,8 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from firmware.core import stepper_balancer as bal
-from firmware.core.stepper_params import NOMINAL, balance_pitch_rad, struct_gravity_torque_nm
+from firmware.stepper.core import balancer as bal
+from firmware.stepper.core.params import NOMINAL, balance_pitch_rad, struct_gravity_torque_nm
 
 DT = 0.001
 REAR = bal.balancer_params("rear")

@@ -1,5 +1,5 @@
-"""firmware.core.stepper_controller with plain numbers: odometry, refusals, the hold, and the mode-transfer
-supervisor (firmware.core.stepper_modes) governing the traverse: its SAFE takes over, the traverse's
+"""firmware.stepper.core.controller with plain numbers: odometry, refusals, the hold, and the mode-transfer
+supervisor (firmware.stepper.core.modes) governing the traverse: its SAFE takes over, the traverse's
 requests, the operator's abort and reset."""
 
 from __future__ import annotations
@@ -8,11 +8,11 @@ import math
 
 import pytest
 
-from firmware.core import stepper_controller as ctl
-from firmware.core import stepper_modes as sm
-from firmware.core import stepper_traverse as tr
-from firmware.core.stepper_modes import RequestKind, StepperMode
-from firmware.core.stepper_params import NOMINAL, balance_pitch_rad
+from firmware.stepper.core import controller as ctl
+from firmware.stepper.core import modes as sm
+from firmware.stepper.core import traverse as tr
+from firmware.stepper.core.modes import RequestKind, StepperMode
+from firmware.stepper.core.params import NOMINAL, balance_pitch_rad
 
 DT_S = 0.001
 

@@ -1,4 +1,4 @@
-"""The stepper's parameters, geometry and MJCF (plant_sim.stepper_model).
+"""The stepper's parameters, geometry and MJCF (plant_sim.stepper.model).
 
 The geometry checks are what the issue asks of the design: the centre of gravity can be sheared beyond
 either axle, a step of 1.2 x the wheel radius is passable (the balance angles it needs lie inside the shear
@@ -15,7 +15,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from plant_sim.stepper_model import (
+from plant_sim.stepper.model import (
     ACTUATORS,
     DEFAULT_BODY,
     DEFAULT_TERRAIN,

@@ -1,4 +1,4 @@
-"""The stepper's mode-transfer state machine (firmware.core.stepper_modes): every transition, every guard,
+"""The stepper's mode-transfer state machine (firmware.stepper.core.modes): every transition, every guard,
 the abort path from each mode. Plain numbers: the estimates a tick would give, chosen per case (where a
 number is the closed-loop traverse's, it says so)."""
 
@@ -8,9 +8,9 @@ import math
 
 import pytest
 
-from firmware.core import stepper_modes as sm
-from firmware.core.stepper_modes import NO_REQUEST, Request, RequestKind, StepperMode
-from firmware.core.stepper_params import NOMINAL, balance_pitch_rad, balance_psi_rad, struct_gravity_torque_nm
+from firmware.stepper.core import modes as sm
+from firmware.stepper.core.modes import NO_REQUEST, Request, RequestKind, StepperMode
+from firmware.stepper.core.params import NOMINAL, balance_pitch_rad, balance_psi_rad, struct_gravity_torque_nm
 
 P = sm.ModeParams()
 T_REAR = math.radians(27.0)  # lifts the front wheel 0.136 m: over a 0.12 m step

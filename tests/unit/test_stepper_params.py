@@ -1,4 +1,4 @@
-"""The stepper firmware's nominal model (firmware.core.stepper_params) equals the plant's nominal robot.
+"""The stepper firmware's nominal model (firmware.stepper.core.params) equals the plant's nominal robot.
 
 The firmware must not import plant_sim; this test may, and catches one side changing without the other.
 """
@@ -9,9 +9,9 @@ import math
 
 import pytest
 
-from firmware.core import stepper_params as sp
-from plant_sim import stepper_model as sm
-from plant_sim.stepper_plant import StepperPlantConfig
+from firmware.stepper.core import params as sp
+from plant_sim.stepper import model as sm
+from plant_sim.stepper.plant import StepperPlantConfig
 
 BODY = sm.DEFAULT_BODY
 P = sp.NOMINAL

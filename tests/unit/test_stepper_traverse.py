@@ -1,4 +1,4 @@
-"""Stepper step traverse (firmware.core.stepper_traverse): its geometry and the pure step's hand-over, climb
+"""Stepper step traverse (firmware.stepper.core.traverse): its geometry and the pure step's hand-over, climb
 and on-top laws, on plain numbers. The closed loop against MuJoCo is tests/integration/test_stepper_traverse.py.
 """
 
@@ -9,9 +9,9 @@ import math
 
 import pytest
 
-from firmware.core import stepper_balancer as bal
-from firmware.core import stepper_traverse as tr
-from firmware.core.stepper_params import NOMINAL, balance_pitch_rad, balance_psi_rad, cog_in_axle_frame_m
+from firmware.stepper.core import balancer as bal
+from firmware.stepper.core import traverse as tr
+from firmware.stepper.core.params import NOMINAL, balance_pitch_rad, balance_psi_rad, cog_in_axle_frame_m
 
 DT = 0.001
 STEP_H_M = 0.12

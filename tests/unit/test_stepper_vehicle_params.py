@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from firmware.stepper_node import StepperFirmwareNode
-from firmware.stepper_vehicle import StepperVehicle
+from firmware.stepper.node import StepperFirmwareNode
+from firmware.stepper.vehicle import StepperVehicle
 from protocol import params
 
 
@@ -31,7 +31,7 @@ def test_home_and_mission_items_are_limited_as_the_wmr_s() -> None:
     import pytest
     from pymavlink.dialects.v20 import common as mavlink
 
-    from firmware.core.mission import MissionItem, MissionItemError
+    from firmware.common.core.mission import MissionItem, MissionItemError
     from protocol.stepper_commands import MAV_CMD_STEP_TRAVERSE
 
     vehicle = StepperVehicle(StepperFirmwareNode())

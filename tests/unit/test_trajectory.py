@@ -11,15 +11,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from firmware.core import waypoint_plan
-from firmware.core.trajectory import (
+from firmware.common.core import waypoint_plan
+from firmware.common.core.trajectory import (
     ReferenceSample,
     Trajectory,
     TrajectoryError,
     TrajectoryLimits,
     paper_trajectory,
 )
-from firmware.core.waypoint_plan import waypoint_trajectory
+from firmware.common.core.waypoint_plan import waypoint_trajectory
 
 LIMITS = TrajectoryLimits()
 SQUARE = [(0.0, 0.0), (3.0, 0.0), (3.0, 3.0), (0.0, 3.0)]

@@ -1,4 +1,4 @@
-"""The VSC of paper 1 (firmware.core.vsc): hand-computed torques per scenario, the reaching law on the
+"""The VSC of paper 1 (firmware.wmr.core.vsc): hand-computed torques per scenario, the reaching law on the
 nominal model, the eigenvalues of the sliding dynamics (17) for the paper's C, and gain validation.
 
 Convention under test (module docstring): p_ec = Rot(theta_c)^T (p_r - p_c), q_e = (v_c - v_r, w_r - w_c),
@@ -14,8 +14,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from firmware.core.tracking_error import Posture, posture_error, posture_error_rate, wrap_angle_rad
-from firmware.core.vsc import (
+from firmware.common.core.tracking_error import Posture, posture_error, posture_error_rate, wrap_angle_rad
+from firmware.wmr.core.model import NominalWmr
+from firmware.wmr.core.vsc import (
     PAPER_C,
     Reference,
     VscError,
@@ -25,8 +26,7 @@ from firmware.core.vsc import (
     velocity_from_error,
     vsc_torques,
 )
-from firmware.core.wmr_model import NominalWmr
-from plant_sim.wmr_physics import WmrBody, WmrState, accelerations, rk4_step
+from plant_sim.wmr.physics import WmrBody, WmrState, accelerations, rk4_step
 
 MODEL = NominalWmr()
 GAINS = VscGains(C=PAPER_C, k=0.5, k1=1.0)

@@ -8,8 +8,8 @@ import random
 import numpy as np
 import pytest
 
-from firmware.core import waypoint_plan as wp
-from firmware.core.trajectory import Trajectory
+from firmware.common.core import waypoint_plan as wp
+from firmware.common.core.trajectory import Trajectory
 
 SQUARE = [(0.0, 0.0), (3.0, 0.0), (3.0, 3.0), (0.0, 3.0)]
 LARGEST_STEP = max(wp.UNIT_COST.values())

@@ -1,7 +1,7 @@
-"""wmr control step (firmware.core.wmr_controller): the mode function, FAILSAFE, saturation, config checks.
+"""wmr control step (firmware.wmr.core.controller): the mode function, FAILSAFE, saturation, config checks.
 
 The trajectory is a fake with the interface control_step needs (duration_s, sample(t) -> 7-tuple), so
-these tests do not depend on firmware.core.trajectory.
+these tests do not depend on firmware.common.core.trajectory.
 """
 
 from __future__ import annotations
@@ -11,9 +11,8 @@ import math
 
 import pytest
 
-from firmware.core.tracking_error import Posture
-from firmware.core.vsc import Reference, VscGains
-from firmware.core.wmr_controller import (
+from firmware.common.core.tracking_error import Posture
+from firmware.wmr.core.controller import (
     ControlInputs,
     WheelCommand,
     WmrControllerConfig,
@@ -22,6 +21,7 @@ from firmware.core.wmr_controller import (
     initial_controller_state,
     next_mode,
 )
+from firmware.wmr.core.vsc import Reference, VscGains
 
 DT = 1e-3
 IDLE, TRACKING, HOLDING, FAILSAFE = WmrMode.IDLE, WmrMode.TRACKING, WmrMode.HOLDING, WmrMode.FAILSAFE

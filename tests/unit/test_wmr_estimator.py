@@ -1,7 +1,7 @@
-"""wmr estimator (firmware.core.wmr_estimator) against the true physics and the plant's sensor models.
+"""wmr estimator (firmware.wmr.core.estimator) against the true physics and the plant's sensor models.
 
-The robot is driven by plant_sim.wmr_physics.rk4_step; its encoders and gyro are read through
-plant_sim.sensors with a seeded Generator; the estimator sees only those numbers (and, like the
+The robot is driven by plant_sim.wmr.physics.rk4_step; its encoders and gyro are read through
+plant_sim.common.sensors with a seeded Generator; the estimator sees only those numbers (and, like the
 controller, the wheel accelerations predicted for the torque in force).
 """
 
@@ -16,7 +16,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from firmware.core.wmr_estimator import (
+from firmware.wmr.core.estimator import (
     ENCODER_MODULO,
     EncoderGyroSample,
     EstimatorParams,
@@ -26,8 +26,8 @@ from firmware.core.wmr_estimator import (
     initial_state,
     unwrap_delta,
 )
-from plant_sim.sensors import EncoderModel, GyroModel
-from plant_sim.wmr_physics import WmrBody, WmrState, derivative, rk4_step
+from plant_sim.common.sensors import EncoderModel, GyroModel
+from plant_sim.wmr.physics import WmrBody, WmrState, derivative, rk4_step
 
 DT = 1e-3
 ENCODER = EncoderModel()

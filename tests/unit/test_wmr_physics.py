@@ -1,4 +1,4 @@
-"""Physics of the wmr (plant_sim.wmr_physics): the checks that catch a wrong derivation of eq. (5).
+"""Physics of the wmr (plant_sim.wmr.physics): the checks that catch a wrong derivation of eq. (5).
 
 Energy: with no torque and no friction the constraint forces do no work, so T is constant; with torques
 dT/dt is the wheel power; friction only takes energy out. Structure: J H = K (the q-space mass matrix is
@@ -18,8 +18,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from plant_sim.wmr_model_generated import coriolis_vector, inertia_matrix, kinetic_energy_matrix
-from plant_sim.wmr_physics import (
+from plant_sim.wmr.model_generated import coriolis_vector, inertia_matrix, kinetic_energy_matrix
+from plant_sim.wmr.physics import (
     WmrBody,
     WmrState,
     accelerations,
@@ -270,10 +270,10 @@ def test_the_stamp_check_catches_a_hand_edit_and_a_changed_derivation(tmp_path, 
     assert expected in result.stderr and "run python tools/derive_wmr_dynamics.py" in result.stderr
 
 
-GENERATED_COPIES = ("plant_sim/wmr_model_generated.py", "firmware/core/wmr_model_generated.py")
+GENERATED_COPIES = ("plant_sim/wmr/model_generated.py", "firmware/wmr/core/model_generated.py")
 
 
 def test_plant_and_firmware_carry_the_same_generated_model():
-    plant = (REPO_ROOT / "plant_sim" / "wmr_model_generated.py").read_bytes()
-    firmware = (REPO_ROOT / "firmware" / "core" / "wmr_model_generated.py").read_bytes()
+    plant = (REPO_ROOT / "plant_sim" / "wmr" / "model_generated.py").read_bytes()
+    firmware = (REPO_ROOT / "firmware" / "wmr" / "core" / "model_generated.py").read_bytes()
     assert plant == firmware

@@ -1,4 +1,4 @@
-"""The wmr plant (plant_sim.wmr_plant.WmrPlant) and its sensor and disturbance models.
+"""The wmr plant (plant_sim.wmr.plant.WmrPlant) and its sensor and disturbance models.
 
 Frames are decoded with protocol.codec.Codec (names, values, E2E counter), never by bit offsets.
 Per tick the plant is driven the way its loops drive it: sensor_frames(), take_command(...), advance().
@@ -15,10 +15,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from plant_sim.disturbance import TorqueNoise
-from plant_sim.sensors import ENCODER_MODULO, EncoderModel, GyroModel
-from plant_sim.wmr_physics import WmrBody, WmrState, rk4_step
-from plant_sim.wmr_plant import DRV_DISABLED, DRV_ENABLED, DRV_FAULT, MotorDriver, WmrPlant, WmrPlantConfig
+from plant_sim.common.sensors import ENCODER_MODULO, EncoderModel, GyroModel
+from plant_sim.wmr.disturbance import TorqueNoise
+from plant_sim.wmr.physics import WmrBody, WmrState, rk4_step
+from plant_sim.wmr.plant import DRV_DISABLED, DRV_ENABLED, DRV_FAULT, MotorDriver, WmrPlant, WmrPlantConfig
 from protocol.codec import Codec
 
 CODEC = Codec()

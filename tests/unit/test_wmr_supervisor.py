@@ -9,15 +9,15 @@ import math
 
 import pytest
 
-from firmware.core import wmr_supervisor as sv
-from firmware.core.mission import MissionItem
-from firmware.core.tracking_error import Posture
-from firmware.vehicle_api import (
+from firmware.common.core.mission import MissionItem
+from firmware.common.core.tracking_error import Posture
+from firmware.common.core.vehicle_api import (
     MISSION_STATE_ACTIVE,
     MISSION_STATE_COMPLETE,
     MISSION_STATE_NO_MISSION,
     MISSION_STATE_NOT_STARTED,
 )
+from firmware.wmr.core import supervisor as sv
 from protocol import modes
 
 DT = 0.001

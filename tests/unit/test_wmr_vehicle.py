@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import pytest
 
-from firmware.core.wmr_controller import ControlInputs, WmrMode
-from firmware.wmr_node import WmrFirmwareNode
-from firmware.wmr_vehicle import WmrVehicle, config_from_params, params_from_config
+from firmware.wmr.core.controller import ControlInputs, WmrMode
+from firmware.wmr.node import WmrFirmwareNode
+from firmware.wmr.vehicle import WmrVehicle, config_from_params, params_from_config
 from protocol import modes, params
 from vsbot import wmr_cases, wmr_run
 from vsbot.wmr_lockstep import run_lockstep
@@ -122,7 +122,7 @@ def test_a_scenario_through_the_vehicle_gives_the_frames_of_the_plain_node():
 def test_home_and_mission_items_are_limited_by_nav_max_dist():
     from pymavlink.dialects.v20 import common as mavlink
 
-    from firmware.core.mission import MissionItem, MissionItemError
+    from firmware.common.core.mission import MissionItem, MissionItemError
 
     v, _ = vehicle()
     v.params_changed(params.defaults("wmr") | {"NAV_MAX_DIST": 50.0})

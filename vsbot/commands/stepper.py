@@ -11,7 +11,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 # plain dataclasses; the plant itself (MuJoCo) is imported only by the commands that run it
-from plant_sim.stepper_model import DEFAULT_BODY, DEFAULT_TERRAIN
+from plant_sim.stepper.model import DEFAULT_BODY, DEFAULT_TERRAIN
 from vsbot import child_process, run_folder, stop_signals
 from vsbot.commands import arguments as arg
 from vsbot.commands.errors import UserError
@@ -20,7 +20,7 @@ from vsbot.stepper_launch import SAFE_END_NO_LINK_S, SAFE_END_S, LaunchTraverse
 
 
 def cmd_stepper_trials(args: argparse.Namespace) -> int:
-    from firmware.core.stepper_controller import step_height_refusal
+    from firmware.stepper.core.controller import step_height_refusal
     from vsbot import stepper_trials as st
 
     refusal = step_height_refusal(args.height, detected=True)  # the trials leave the height to be detected
@@ -91,7 +91,7 @@ def _record_trial(out: Path, setup, seed: int) -> dict:
     run_folder.write_json(run_dir / run_folder.METRICS, trial.metrics)
     _write_trial_replay_records(run_dir, trial, seed)
     if setup.run == 0:
-        from firmware.telemetry import stepper_rows
+        from firmware.common.telemetry import stepper_rows
         from groundstation.rerun_view import write_stepper_rrd
 
         st.plot_traverse(trial, out / "traverse.png")
@@ -180,8 +180,7 @@ def _traverse_arg(text: str) -> str:
 
 
 def _traverse_request(text: str):
-    from firmware.core import stepper_controller as ctl
-
+    from firmware.stepper.core import controller as ctl
     parts = text.split(",")
     try:
         numbers = [float(p) for p in parts]
@@ -197,8 +196,8 @@ def _traverse_request(text: str):
 
 
 def cmd_stepper_plant(args: argparse.Namespace) -> int:
-    from plant_sim.stepper_plant import StepperPlant, StepperPlantConfig
-    from plant_sim.wmr_process import run_plant
+    from plant_sim.common.process_loop import run_plant
+    from plant_sim.stepper.plant import StepperPlant, StepperPlantConfig
     from protocol.bus import open_bus
     from vsbot.frame_spool import RowSpool
 
@@ -232,9 +231,9 @@ def cmd_stepper_plant(args: argparse.Namespace) -> int:
 
 
 def cmd_stepper_firmware(args: argparse.Namespace) -> int:
-    from firmware.core.stepper_controller import StepperTelemetry
-    from firmware.stepper_node import StepperFirmwareNode
-    from firmware.wmr_process import run_firmware
+    from firmware.common.process_loop import run_firmware
+    from firmware.stepper.core.controller import StepperTelemetry
+    from firmware.stepper.node import StepperFirmwareNode
     from protocol.bus import open_bus
     from vsbot.frame_spool import RecordingBus, RowSpool
 
@@ -279,7 +278,7 @@ def cmd_stepper_firmware(args: argparse.Namespace) -> int:
         publisher = _start_stepper_telemetry(args, node)
         hooks = [check_traverse] if request is not None else []
         if publisher is not None:
-            from firmware.telemetry import stepper_after_tick_hook
+            from firmware.common.telemetry import stepper_after_tick_hook
 
             hooks.append(stepper_after_tick_hook(publisher, node))
 
@@ -340,13 +339,13 @@ def _telemetry_record(t) -> tuple:
 
 
 def _telemetry_rows(spool) -> Iterator:
-    """firmware.telemetry.stepper_rows of the records in ``spool`` (a RowSpool of :func:`_telemetry_record`),
+    """firmware.common.telemetry.stepper_rows of the records in ``spool`` (a RowSpool of :func:`_telemetry_record`),
     rebuilt and given a spool chunk at a time, oldest first: neither the run's objects nor its rows are ever
     all in memory (groundstation.rerun_view.write_stepper_rrd takes the chunks)."""
-    from firmware.core.stepper_controller import StepperTelemetry
-    from firmware.core.stepper_modes import StepperMode
-    from firmware.core.stepper_traverse import TraversePhase
-    from firmware.telemetry import stepper_rows
+    from firmware.common.telemetry import stepper_rows
+    from firmware.stepper.core.controller import StepperTelemetry
+    from firmware.stepper.core.modes import StepperMode
+    from firmware.stepper.core.traverse import TraversePhase
 
     def rebuilt(row) -> StepperTelemetry:
         tick, mode, phase, pitch, rate, psi, bias, four, *rest = row
@@ -360,9 +359,9 @@ def _telemetry_rows(spool) -> Iterator:
 
 
 def _start_stepper_mavlink(args: argparse.Namespace, tlog):
-    from firmware import stepper_mavlink
-    from firmware.mavlink.link import LinkError
-    from firmware.mavlink.param_store import ParamFileError
+    from firmware.common.mavlink.link import LinkError
+    from firmware.common.mavlink.param_store import ParamFileError
+    from firmware.stepper import mavlink_firmware as stepper_mavlink
     from vsbot.commands.wmr import link_config
 
     params_path = args.params or Path(f"vsbot-params-stepper-{args.instance}.json")
@@ -376,7 +375,7 @@ def _start_stepper_mavlink(args: argparse.Namespace, tlog):
 
 def _start_stepper_telemetry(args: argparse.Namespace, node):
     """The stepper's zenoh telemetry publisher the options ask for (None: ``--telemetry-rate 0``)."""
-    from firmware.telemetry import StepperZenohTelemetry
+    from firmware.common.telemetry import StepperZenohTelemetry
     from protocol.bus import parse_bus_spec
     from protocol.zenoh_session import ZenohEndpointError
 

@@ -189,7 +189,7 @@ def add_mavlink_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _signing_key_file(text: str) -> Path:
     """argparse type: a key file that holds a usable key (checked again when the link starts)."""
-    from firmware.mavlink.signing import SigningKeyError, read_key_file
+    from firmware.common.mavlink.signing import SigningKeyError, read_key_file
 
     try:
         read_key_file(Path(text))
@@ -200,7 +200,7 @@ def _signing_key_file(text: str) -> Path:
 
 def _link_names(text: str) -> str:
     """argparse type: comma-separated MAVLink link names, normalised (forwarded as text to the firmware)."""
-    from firmware.mavlink.signing import SigningKeyError, parse_link_names
+    from firmware.common.mavlink.signing import SigningKeyError, parse_link_names
 
     try:
         return ",".join(sorted(parse_link_names(text)))
@@ -217,8 +217,8 @@ def _telemetry_rate(text: str) -> float:
 
 
 def instance(text: str) -> int:
-    """``--instance N``: 0..firmware.mavlink.link.MAX_INSTANCE (imported only when given: pymavlink)."""
-    from firmware.mavlink.link import MAX_INSTANCE
+    """``--instance N``: 0..firmware.common.mavlink.link.MAX_INSTANCE (imported only when given: pymavlink)."""
+    from firmware.common.mavlink.link import MAX_INSTANCE
 
     return arg.whole(0, MAX_INSTANCE, what=f"an instance in 0..{MAX_INSTANCE}")(text)
 
@@ -240,7 +240,7 @@ def add_telemetry_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def cmd_plant(args: argparse.Namespace) -> int:
-    from plant_sim.wmr_process import run_plant
+    from plant_sim.common.process_loop import run_plant
 
     if args.vehicle == "stepper":
         from vsbot.commands.stepper import cmd_stepper_plant
@@ -274,8 +274,8 @@ def cmd_plant(args: argparse.Namespace) -> int:
 
 
 def cmd_firmware(args: argparse.Namespace) -> int:
-    from firmware.telemetry import after_tick_hook
-    from firmware.wmr_process import run_firmware
+    from firmware.common.process_loop import run_firmware
+    from firmware.common.telemetry import after_tick_hook
 
     if args.vehicle == "stepper":
         from vsbot.commands.stepper import cmd_stepper_firmware
@@ -355,7 +355,7 @@ def cmd_firmware(args: argparse.Namespace) -> int:
 
 def _start_telemetry(args: argparse.Namespace, node):
     """The zenoh telemetry publisher the options ask for (None: ``--telemetry-rate 0``)."""
-    from firmware.telemetry import ZenohTelemetry
+    from firmware.common.telemetry import ZenohTelemetry
     from protocol.bus import parse_bus_spec
     from protocol.zenoh_session import ZenohEndpointError
 
@@ -380,8 +380,8 @@ def _start_telemetry(args: argparse.Namespace, node):
 def link_config(args: argparse.Namespace):
     """The MAVLink links the options ask for; UserError for one that cannot be (a port past 65535 once the
     instance offset is added). ``vsbot up`` and ``vsbot demo`` call it too, before they start anything."""
-    from firmware.mavlink.link import LinkConfig, UdpTarget
-    from firmware.mavlink.signing import SigningConfig, parse_link_names
+    from firmware.common.mavlink.link import LinkConfig, UdpTarget
+    from firmware.common.mavlink.signing import SigningConfig, parse_link_names
 
     targets = []
     for index, text in enumerate(args.udp_out):
@@ -425,9 +425,9 @@ def _check_ports(config) -> None:
 
 
 def _start_mavlink(args: argparse.Namespace, case: wmr_cases.WmrCase, scenario: str | None, tlog=None):
-    from firmware import wmr_mavlink
-    from firmware.mavlink.link import LinkError
-    from firmware.mavlink.param_store import ParamFileError
+    from firmware.common.mavlink.link import LinkError
+    from firmware.common.mavlink.param_store import ParamFileError
+    from firmware.wmr import mavlink_firmware as wmr_mavlink
 
     link = link_config(args)
     params_path = args.params or Path(f"vsbot-params-wmr-{args.instance}.json")

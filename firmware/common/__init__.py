@@ -1,0 +1,1 @@
+"""What both vehicles' firmware shares, vehicle-blind: CAN node base, MAVLink, failsafes, telemetry."""

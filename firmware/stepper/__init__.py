@@ -1,0 +1,1 @@
+"""The stepper's firmware: its CAN node, vehicle and MAVLink composition."""

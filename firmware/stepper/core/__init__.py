@@ -1,0 +1,1 @@
+"""The stepper firmware's functional core: parameters, modes, balancer, swing-up and traverse as pure steps."""

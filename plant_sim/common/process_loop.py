@@ -1,0 +1,180 @@
+"""The plant process's loop: the time master of a run, in lockstep or in real time (DESIGN.md "Time").
+
+- Lockstep: before tick 0 the plant waits for the firmware's heartbeat; then it sends tick k's frames
+  and steps only when the command for tick k arrived. A command that does not come within
+  ``command_timeout_s`` is counted; from then on the plant does not wait any more (the firmware is
+  gone) and runs on with whatever its motor driver does, i.e. the watchdog zeroes the torque, until a
+  command comes again.
+- Real time: the plant paces the ticks by the wall clock and applies whatever command arrived last; a
+  tick whose command had not arrived by the next tick is a deadline miss.
+"""
+
+from __future__ import annotations
+
+import gc
+import threading
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+import can
+
+from plant_sim.common.can_node import NODE_BOOT, plant_heartbeats
+from plant_sim.wmr.plant import WmrPlant
+from protocol.codec import Codec, FrameEncoder
+from protocol.dbc import protocol_hash16
+from protocol.zenoh_bus import lockstep_receive_spin_s
+
+ANNOUNCE_PERIOD_S = 0.1  # the heartbeats' cycle time in the DBC
+
+
+@dataclass
+class PlantRunStats:
+    ticks: int = 0
+    command_timeouts: int = 0  # lockstep: ticks the plant gave up waiting
+    deadline_misses: int = 0  # real time: ticks without their command in time
+    stale_commands: int = 0
+    bad_commands: int = 0
+    watchdog_trip_tick: int | None = None  # first tick at which the driver watchdog zeroed the torque
+    firmware_seen: bool = False
+    loop_wall_s: float = 0.0  # wall time from tick 0 to the end
+    stopped_by: str = "end"
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def wait_for_firmware(bus: can.BusABC, timeout_s: float, stop: threading.Event, period_s: float = 0.001) -> bool:
+    """Wait until a firmware heartbeat (HB_CTRL) is on the bus, sending the plant's nodes' heartbeats (NodeState
+    BOOT) every ANNOUNCE_PERIOD_S meanwhile. Their counters are a boot encoder's, so the frames from tick 0 on
+    are those of an in-process run."""
+    codec = Codec()
+    hb_id = codec.frame("HB_CTRL").frame_id
+    boot = FrameEncoder(codec)
+    protocol_hash = protocol_hash16()
+    now = time.monotonic()
+    deadline, next_announce = now + timeout_s, now
+    while now < deadline and not stop.is_set():
+        if now >= next_announce:
+            send_frames(bus, plant_heartbeats(boot, 0, period_s, protocol_hash, NODE_BOOT))
+            next_announce = now + ANNOUNCE_PERIOD_S
+        message = bus.recv(max(0.0, min(0.05, next_announce - now)))
+        if message is not None and message.arbitration_id == hb_id:
+            return True
+        now = time.monotonic()
+    return False
+
+
+def run_plant(*args, **kwargs) -> PlantRunStats:
+    """Run the plant on ``bus`` for ``ticks`` ticks (None: until ``stop``); see :func:`_run_plant`."""
+    with no_gc_pauses():
+        return _run_plant(*args, **kwargs)
+
+
+def _run_plant(
+    plant: WmrPlant,
+    bus: can.BusABC,
+    ticks: int | None,
+    *,
+    command_timeout_s: float = 1.0,
+    start_timeout_s: float = 30.0,
+    stop: threading.Event | None = None,
+) -> PlantRunStats:
+    """Run the plant on ``bus`` for ``ticks`` ticks (None: until ``stop``)."""
+    stop = stop or threading.Event()
+    stats = PlantRunStats()
+    stats.firmware_seen = wait_for_firmware(bus, start_timeout_s, stop, plant.config.period_s)
+    if not stats.firmware_seen:
+        # Stopped while waiting (Ctrl-C, SIGTERM, vsbot up stopping a stack whose firmware was slow to start):
+        # asked for, not a failure.
+        stats.stopped_by = "stopped before the firmware was heard" if stop.is_set() else "no firmware heartbeat"
+        return stats
+    # The firmware's heartbeat proves the way firmware -> plant. On a zenoh bus the way back is ready
+    # only once the firmware's subscription has reached us; tick 0 sent earlier would be lost.
+    wait_for_peers = getattr(bus, "wait_for_peers", None)
+    if wait_for_peers is not None:
+        wait_for_peers(5.0)
+    lockstep = plant.config.lockstep
+    period = plant.config.period_s
+    if lockstep and (set_receive_spin := getattr(bus, "set_receive_spin", None)) is not None:
+        set_receive_spin(lockstep_receive_spin_s())  # the firmware's answer comes within a tick's computing
+    waiting = True  # lockstep: does the firmware answer? (False after a timeout, until it answers again)
+    start = time.monotonic()
+    while (ticks is None or plant.tick < ticks) and not stop.is_set():
+        k = plant.tick
+        send_frames(bus, plant.sensor_frames())
+        if lockstep:
+            answered, heard = _take_commands(plant, bus, command_timeout_s if waiting else 0.0)
+            if waiting and not answered:
+                stats.command_timeouts += 1
+            # Wait again as soon as the firmware is heard from, even with a late (stale) command.
+            waiting = answered or heard
+        else:
+            deadline = start + (k + 1) * period
+            answered = False
+            while True:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    break
+                message = bus.recv(remaining)
+                if message is not None and plant.is_command(message):
+                    answered |= plant.take_command(message)
+            stats.deadline_misses += not answered
+        plant.advance()
+        if plant.fault_cmd_timeout and stats.watchdog_trip_tick is None:
+            stats.watchdog_trip_tick = plant.tick - 1
+    stats.ticks = plant.tick
+    stats.loop_wall_s = time.monotonic() - start
+    stats.stale_commands = plant.stale_commands
+    stats.bad_commands = plant.bad_commands
+    if stop.is_set():
+        stats.stopped_by = "stopped"
+    return stats
+
+
+def _take_commands(plant: WmrPlant, bus: can.BusABC, timeout_s: float) -> tuple[bool, bool]:
+    """Receive until this tick's command is taken or ``timeout_s`` passes.
+
+    Returns (taken, heard): whether this tick's command was taken, and whether any command came at all.
+    """
+    deadline = time.monotonic() + timeout_s
+    heard = False
+    while True:
+        remaining = deadline - time.monotonic()
+        message = bus.recv(max(0.0, remaining))
+        if message is None:
+            return False, heard
+        if plant.is_command(message):
+            heard = True
+            if plant.take_command(message):
+                return True, True
+
+
+@contextmanager
+def no_gc_pauses():
+    """Keep the cyclic garbage collector out of the loop.
+
+    Its full collections walk every object the run has recorded so far and grow to 100 ms and more,
+    longer than the firmware's sensor timeout. The loop makes no reference cycles (tuples of numbers),
+    so reference counting frees everything; what exists before the loop is frozen out of later scans.
+    """
+    gc.collect()
+    gc.freeze()
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+        gc.unfreeze()
+
+
+def send_frames(bus: can.BusABC, messages: list[can.Message]) -> None:
+    """A tick's frames, in order: as one batch where the bus can (one socket write on vsbot-zenoh)."""
+    send_batch = getattr(bus, "send_batch", None)
+    if send_batch is not None:
+        send_batch(messages)
+    else:
+        for message in messages:
+            bus.send(message)

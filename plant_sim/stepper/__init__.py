@@ -1,0 +1,1 @@
+"""The stepper's plant: its model, its MuJoCo scene and its CAN node."""

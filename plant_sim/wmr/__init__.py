@@ -1,0 +1,1 @@
+"""The wheeled mobile robot's plant: its physics (generated model, MuJoCo) and its CAN node."""
