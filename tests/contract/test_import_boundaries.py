@@ -6,12 +6,16 @@ proves the check bites by linting a scratch copy of the layout with one forbidde
 
 from __future__ import annotations
 
+import pkgutil
+import re
 import shutil
 import subprocess
 import sys
 import textwrap
+import tomllib
 from pathlib import Path
 
+import firmware
 from tests.conftest import REPO_ROOT
 
 PACKAGES = ("firmware", "plant_sim", "groundstation", "protocol", "vsbot")
@@ -33,13 +37,22 @@ def _lint_imports(cwd: Path) -> subprocess.CompletedProcess:
 def test_import_contracts_hold() -> None:
     result = _lint_imports(REPO_ROOT)
     assert result.returncode == 0, result.stdout + result.stderr
-    assert "2 kept, 0 broken" in result.stdout
+    contracts = _contracts()
+    assert f"{len(contracts)} kept, 0 broken" in result.stdout
 
 
-def test_import_contracts_catch_a_firmware_importing_the_plant(tmp_path: Path) -> None:
+def _contracts() -> list[dict]:
+    return tomllib.loads((REPO_ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]["contracts"]
+
+
+def _copy_layout(tmp_path: Path) -> None:
     for package in PACKAGES:
         shutil.copytree(REPO_ROOT / package, tmp_path / package, ignore=shutil.ignore_patterns("__pycache__"))
     shutil.copy(REPO_ROOT / "pyproject.toml", tmp_path / "pyproject.toml")
+
+
+def test_import_contracts_catch_a_firmware_importing_the_plant(tmp_path: Path) -> None:
+    _copy_layout(tmp_path)
     (tmp_path / "firmware" / "cheat.py").write_text(
         textwrap.dedent(
             """
@@ -50,3 +63,25 @@ def test_import_contracts_catch_a_firmware_importing_the_plant(tmp_path: Path) -
     result = _lint_imports(tmp_path)
     assert result.returncode != 0
     assert "firmware.cheat -> plant_sim" in result.stdout
+
+
+CORES = ("firmware.common.core", "firmware.wmr.core", "firmware.stepper.core")
+
+
+def test_the_core_contract_names_every_shell_module() -> None:
+    """A new shell module cannot slip past the core contract: every firmware module outside core/ is listed."""
+    (contract,) = [c for c in _contracts() if c.get("source_modules") == list(CORES)]
+    modules = {m.name for m in pkgutil.walk_packages(firmware.__path__, "firmware.") if not m.ispkg}
+    shell = {m for m in modules if not m.startswith(CORES)}
+    listed = {m for m in contract["forbidden_modules"] if m.startswith("firmware.")}
+    assert {m for m in shell if not any(m == f or m.startswith(f + ".") for f in listed)} == set()
+    assert {f for f in listed if not any(m == f or m.startswith(f + ".") for m in shell)} == set()
+
+
+def test_import_contracts_catch_a_core_importing_the_shell_or_a_clock(tmp_path: Path) -> None:
+    _copy_layout(tmp_path)
+    (tmp_path / "firmware" / "wmr" / "core" / "cheat.py").write_text("import time\nfrom firmware.wmr import node\n")
+    result = _lint_imports(tmp_path)
+    assert result.returncode != 0
+    assert re.search(r"firmware\.wmr\.core\.cheat -> firmware\.wmr\.node", result.stdout), result.stdout
+    assert "firmware.wmr.core.cheat -> time" in result.stdout
