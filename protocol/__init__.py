@@ -9,6 +9,7 @@ What lives here, and nowhere else:
 - :mod:`protocol.bus`: ``open_bus(spec)`` for any python-can bus, and :mod:`protocol.zenoh_bus`,
   the default bus, a python-can ``BusABC`` over eclipse-zenoh (interface name ``vsbot-zenoh``).
 - :mod:`protocol.zenoh_keys`: zenoh key expressions and payload layouts.
+- :mod:`protocol.gc_pauses`: the garbage collector held off in the firmware's and the plant's loops.
 
 Conventions, stated once (docstrings repeat them where they matter):
 

@@ -8,7 +8,7 @@ then ``reference_for_tick`` every tick (``first_tick_ms``: the tick right after 
 control period; ``worst_tick_ms``: the slowest of the first 3000 ticks; ``planning_ticks``: ticks the
 reference rests before it moves; ``worst_planning_tick_ms`` the slowest of those and the first moving one).
 Times are the thread's CPU time (``time.thread_time``: a tick the OS preempted does not count), with the
-cyclic garbage collector off as in the firmware's loop (``firmware.common.process_loop.no_gc_pauses``).
+cyclic garbage collector off as in the firmware's loop (``protocol.gc_pauses.no_gc_pauses``).
 ``rss_extra_mb``: peak RSS after the run minus before the request. ``sample_us_p50``: the median cost of one
 ``Trajectory.sample`` on the control grid of the paper trajectory.
 
@@ -74,7 +74,7 @@ def run_case(case: str) -> dict:
     sup = sv.initial_supervisor(origin, scenario=False)
     sup, _ = sv.replace_mission(sup, items)
     sup, _ = sv.request_arm(sup, ctx(START_TICK - 1), nav, force=True)
-    gc.collect()  # as firmware.common.process_loop.no_gc_pauses runs the firmware's loop
+    gc.collect()  # as protocol.gc_pauses.no_gc_pauses runs the firmware's loop
     gc.freeze()
     gc.disable()
     rss_before = _rss_mb()

@@ -13,16 +13,15 @@ is a simulation), so there the timeout is ``lockstep_sensor_timeout_s`` (0.5 s).
 
 from __future__ import annotations
 
-import gc
 import threading
 import time
 from collections.abc import Callable
-from contextlib import contextmanager
 from dataclasses import dataclass
 
 import can
 
 from firmware.wmr.node import WmrFirmwareNode
+from protocol.gc_pauses import no_gc_pauses
 from protocol.zenoh_bus import lockstep_receive_spin_s
 
 ANNOUNCE_PERIOD_S = 0.1  # HB_CTRL's cycle time in the DBC
@@ -184,23 +183,3 @@ def _linger(node: WmrFirmwareNode, bus: can.BusABC, linger_s: float) -> None:
         for answer in node.sensors_lost():
             bus.send(answer)
         time.sleep(0.02)
-
-
-@contextmanager
-def no_gc_pauses():
-    """Keep the cyclic garbage collector out of the loop.
-
-    Its full collections walk every object the run has recorded so far and grow to 100 ms and more,
-    longer than the firmware's sensor timeout. The loop makes no reference cycles (tuples of numbers),
-    so reference counting frees everything; what exists before the loop is frozen out of later scans.
-    """
-    gc.collect()
-    gc.freeze()
-    was_enabled = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if was_enabled:
-            gc.enable()
-        gc.unfreeze()

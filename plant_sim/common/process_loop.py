@@ -11,10 +11,8 @@
 
 from __future__ import annotations
 
-import gc
 import threading
 import time
-from contextlib import contextmanager
 from dataclasses import dataclass
 
 import can
@@ -23,6 +21,7 @@ from plant_sim.common.can_node import NODE_BOOT, plant_heartbeats
 from plant_sim.wmr.plant import WmrPlant
 from protocol.codec import Codec, FrameEncoder
 from protocol.dbc import protocol_hash16
+from protocol.gc_pauses import no_gc_pauses
 from protocol.zenoh_bus import lockstep_receive_spin_s
 
 ANNOUNCE_PERIOD_S = 0.1  # the heartbeats' cycle time in the DBC
@@ -148,26 +147,6 @@ def _take_commands(plant: WmrPlant, bus: can.BusABC, timeout_s: float) -> tuple[
             heard = True
             if plant.take_command(message):
                 return True, True
-
-
-@contextmanager
-def no_gc_pauses():
-    """Keep the cyclic garbage collector out of the loop.
-
-    Its full collections walk every object the run has recorded so far and grow to 100 ms and more,
-    longer than the firmware's sensor timeout. The loop makes no reference cycles (tuples of numbers),
-    so reference counting frees everything; what exists before the loop is frozen out of later scans.
-    """
-    gc.collect()
-    gc.freeze()
-    was_enabled = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if was_enabled:
-            gc.enable()
-        gc.unfreeze()
 
 
 def send_frames(bus: can.BusABC, messages: list[can.Message]) -> None:
