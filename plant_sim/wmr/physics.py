@@ -1,7 +1,8 @@
 """Physics of the wmr (paper 1, eq. 5): pure functions of state, wheel torques and step size.
 
 tau = H(beta) q_dot + G(beta, q), with H and G derived from the Lagrangian (tools/derive_wmr_dynamics.py,
-generated into :mod:`plant_sim.wmr.model_generated`), and the kinematics
+generated into :mod:`plant_sim.wmr.model_generated`; the firmware's copy is the same code on purpose, see
+firmware.wmr.core.model), and the kinematics
 
     x_dot = v cos(theta),  y_dot = v sin(theta),  theta_dot = w,
     beta_dot = (sin(beta) v - (d + l cos(beta)) w) / d,

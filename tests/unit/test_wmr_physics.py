@@ -274,6 +274,10 @@ GENERATED_COPIES = ("plant_sim/wmr/model_generated.py", "firmware/wmr/core/model
 
 
 def test_plant_and_firmware_carry_the_same_generated_model():
+    """Two copies on purpose: firmware and plant may not import each other (a real robot's firmware carries its
+    own model), and the bench's model mismatch is in the parameters each evaluates it with, not in the code.
+    Both are what tools/derive_wmr_dynamics.py writes: the same bytes here, its stamp in
+    test_generated_model_is_current."""
     plant = (REPO_ROOT / "plant_sim" / "wmr" / "model_generated.py").read_bytes()
     firmware = (REPO_ROOT / "firmware" / "wmr" / "core" / "model_generated.py").read_bytes()
     assert plant == firmware

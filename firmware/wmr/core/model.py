@@ -2,7 +2,8 @@
 
 The plant may differ (payload, CoG shift, wheel radius error, friction): the firmware does not know.
 H and G come from the same derivation as the plant's (tools/derive_wmr_dynamics.py), generated into
-:mod:`firmware.wmr.core.model_generated`, because the firmware may not import the plant.
+:mod:`firmware.wmr.core.model_generated`. The plant has its own copy on purpose, as a real robot's firmware
+would: firmware and plant may not import each other (tests/unit/test_wmr_physics.py keeps both the script's output).
 """
 
 from __future__ import annotations
