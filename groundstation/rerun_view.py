@@ -605,7 +605,7 @@ class StepperArrayLog:
     """Logs a stepper run's per-tick rows to ``rec`` with the live view's entity paths, a chunk at a time.
 
     Rows: one per tick, ``columns`` naming them; they need the ``tick`` and the fields of
-    protocol.telemetry.STEPPER_COLUMNS (firmware.common.telemetry.stepper_rows makes exactly that). Time series as
+    protocol.telemetry.STEPPER_COLUMNS (firmware.stepper.telemetry.stepper_rows makes exactly that). Time series as
     columns (every row); the side view every :data:`SIDE_SNAPSHOT_S` and at the run's last row; the terrain,
     the mode panel and the state log when they change. What decides the last three carries over from one
     chunk to the next, so a run logged in chunks gives the same recording as logged whole, without the whole
@@ -704,7 +704,7 @@ def write_stepper_rrd(
 ) -> None:  # fmt: skip
     """A ``.rrd`` of a stepper run with the live view's entity paths and :func:`stepper_blueprint`.
 
-    ``rows``/``columns``: as :class:`StepperArrayLog` (``firmware.common.telemetry.stepper_rows(node.telemetry)``
+    ``rows``/``columns``: as :class:`StepperArrayLog` (``firmware.stepper.telemetry.stepper_rows(node.telemetry)``
     and protocol.telemetry.STEPPER_COLUMNS): one array, or the run's arrays a chunk at a time, oldest first;
     ``period_s``: the control period (sim time = tick x period); ``name``: the recording's id and name.
     """

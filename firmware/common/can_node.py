@@ -255,5 +255,9 @@ class FirmwareNode:
         """The plant's ticks started again at or below the last one answered: its sensors restarted too."""
         self.events.append(f"plant restarted (tick {self.last_tick} -> {tick})")
 
+    def sensors_lost(self) -> list[can.Message]:
+        """The frames fell silent (the process shell's timeout): fail safe; the commands to send now."""
+        raise NotImplementedError
+
     def heartbeat(self, tick: int = 0) -> can.Message:
         raise NotImplementedError

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import can
 
-from firmware.wmr.node import WmrFirmwareNode
+from firmware.common.can_node import FirmwareNode
 from protocol.gc_pauses import no_gc_pauses
 from protocol.zenoh_bus import lockstep_receive_spin_s
 
@@ -55,7 +55,7 @@ def run_firmware(*args, **kwargs) -> FirmwareRunStats:
 
 
 def _run_firmware(
-    node: WmrFirmwareNode,
+    node: FirmwareNode,
     bus: can.BusABC,
     ticks: int | None,
     *,
@@ -176,7 +176,7 @@ def _send_all(bus: can.BusABC, messages: list[can.Message]) -> None:
             bus.send(message)
 
 
-def _linger(node: WmrFirmwareNode, bus: can.BusABC, linger_s: float) -> None:
+def _linger(node: FirmwareNode, bus: can.BusABC, linger_s: float) -> None:
     """Keep commanding zero for a moment, so that a plant that is still there coasts to a stop."""
     end = time.monotonic() + linger_s
     while time.monotonic() < end:

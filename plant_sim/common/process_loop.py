@@ -14,17 +14,41 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import dataclass
+from typing import Any, Protocol
 
 import can
 
 from plant_sim.common.can_node import NODE_BOOT, plant_heartbeats
-from plant_sim.wmr.plant import WmrPlant
 from protocol.codec import Codec, FrameEncoder
 from protocol.dbc import protocol_hash16
 from protocol.gc_pauses import no_gc_pauses
 from protocol.zenoh_bus import lockstep_receive_spin_s
 
 ANNOUNCE_PERIOD_S = 0.1  # the heartbeats' cycle time in the DBC
+
+
+class Plant(Protocol):
+    """What the loop drives of a plant (plant_sim.wmr.plant.WmrPlant, plant_sim.stepper.plant.StepperPlant)."""
+
+    config: Any  # its lockstep and period_s
+    tick: int  # the next tick to run
+
+    def sensor_frames(self) -> list[can.Message]: ...
+
+    def is_command(self, message: can.Message) -> bool: ...
+
+    def take_command(self, message: can.Message) -> bool: ...
+
+    def advance(self) -> None: ...
+
+    @property
+    def fault_cmd_timeout(self) -> bool: ...
+
+    @property
+    def stale_commands(self) -> int: ...
+
+    @property
+    def bad_commands(self) -> int: ...
 
 
 @dataclass
@@ -71,7 +95,7 @@ def run_plant(*args, **kwargs) -> PlantRunStats:
 
 
 def _run_plant(
-    plant: WmrPlant,
+    plant: Plant,
     bus: can.BusABC,
     ticks: int | None,
     *,
@@ -131,7 +155,7 @@ def _run_plant(
     return stats
 
 
-def _take_commands(plant: WmrPlant, bus: can.BusABC, timeout_s: float) -> tuple[bool, bool]:
+def _take_commands(plant: Plant, bus: can.BusABC, timeout_s: float) -> tuple[bool, bool]:
     """Receive until this tick's command is taken or ``timeout_s`` passes.
 
     Returns (taken, heard): whether this tick's command was taken, and whether any command came at all.

@@ -1,7 +1,7 @@
 """The stepper's telemetry on zenoh: a plain zenoh subscriber decodes every stream with ``struct`` alone.
 
 The firmware node runs in process against its plant (the lockstep loop's in-process bus, as
-test_stepper_firmware_over_can), its records published by firmware.common.telemetry's StepperZenohTelemetry on a
+test_stepper_firmware_over_can), its records published by firmware.stepper.telemetry's StepperZenohTelemetry on a
 zenoh session of this test's own loopback endpoint (no multicast). The subscriber imports nothing from
 vsbot: the keys and struct layouts are copied from the docstring of protocol/telemetry.py, so an
 undocumented change of the wire fails here.
@@ -19,9 +19,9 @@ from collections import Counter
 import pytest
 import zenoh
 
-from firmware.common.telemetry import StepperZenohTelemetry, stepper_after_tick_hook
 from firmware.stepper.core import controller as ctl
 from firmware.stepper.node import StepperFirmwareNode
+from firmware.stepper.telemetry import StepperZenohTelemetry, stepper_after_tick_hook
 from plant_sim.stepper.model import DEFAULT_TERRAIN
 from plant_sim.stepper.plant import StepperPlant, StepperPlantConfig
 from protocol.zenoh_session import open_session

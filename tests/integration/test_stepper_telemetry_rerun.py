@@ -9,9 +9,9 @@ from collections import Counter
 import pytest
 from rerun.chunk import RrdReader
 
-from firmware.common.telemetry import stepper_rows
 from firmware.stepper.core import controller as ctl
 from firmware.stepper.node import StepperFirmwareNode
+from firmware.stepper.telemetry import stepper_rows
 from groundstation import rerun_view
 from plant_sim.stepper.model import DEFAULT_TERRAIN
 from plant_sim.stepper.plant import StepperPlant, StepperPlantConfig

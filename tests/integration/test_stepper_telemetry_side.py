@@ -13,10 +13,10 @@ import math
 
 import pytest
 
-from firmware.common.telemetry import stepper_bodies
 from firmware.stepper.core import controller as ctl
 from firmware.stepper.core.traverse import TraversePhase
 from firmware.stepper.node import StepperFirmwareNode
+from firmware.stepper.telemetry import stepper_bodies
 from plant_sim.stepper.model import DEFAULT_TERRAIN
 from plant_sim.stepper.plant import StepperPlant, StepperPlantConfig
 from vsbot.wmr_lockstep import run_lockstep

@@ -127,7 +127,7 @@ def test_recording_bus_without_record_only_passes_frames_through() -> None:
 def test_stepper_telemetry_spooled_as_records_gives_the_streams_rows_bit_for_bit(small_spills) -> None:
     # vsbot stepper firmware spools each tick's StepperTelemetry as a cheap record and builds the streams'
     # rows (telemetry.rrd) at the end, a spool chunk at a time: the same numbers as from the objects.
-    from firmware.common.telemetry import stepper_rows
+    from firmware.stepper.telemetry import stepper_rows
     from vsbot import stepper_trials as st
     from vsbot.commands.stepper import _telemetry_record, _telemetry_rows
     from vsbot.frame_spool import RowSpool

@@ -6,12 +6,12 @@ import math
 
 import pytest
 
-from firmware.common.telemetry import stepper_bodies, stepper_payloads, stepper_rows
 from firmware.stepper.core.controller import StepperTelemetry
 from firmware.stepper.core.geometry import believed_side_links, rear_axle_z_m, side_links
 from firmware.stepper.core.modes import StepperMode
 from firmware.stepper.core.params import NOMINAL, parts_in_axle_frame
 from firmware.stepper.core.traverse import TraversePhase
+from firmware.stepper.telemetry import stepper_bodies, stepper_payloads, stepper_rows
 from protocol import telemetry as tm
 
 R, B, L = NOMINAL.wheel_radius_m, NOMINAL.wheelbase_m, NOMINAL.leg_length_m

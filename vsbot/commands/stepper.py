@@ -91,7 +91,7 @@ def _record_trial(out: Path, setup, seed: int) -> dict:
     run_folder.write_json(run_dir / run_folder.METRICS, trial.metrics)
     _write_trial_replay_records(run_dir, trial, seed)
     if setup.run == 0:
-        from firmware.common.telemetry import stepper_rows
+        from firmware.stepper.telemetry import stepper_rows
         from groundstation.rerun_view import write_stepper_rrd
 
         st.plot_traverse(trial, out / "traverse.png")
@@ -278,7 +278,7 @@ def cmd_stepper_firmware(args: argparse.Namespace) -> int:
         publisher = _start_stepper_telemetry(args, node)
         hooks = [check_traverse] if request is not None else []
         if publisher is not None:
-            from firmware.common.telemetry import stepper_after_tick_hook
+            from firmware.stepper.telemetry import stepper_after_tick_hook
 
             hooks.append(stepper_after_tick_hook(publisher, node))
 
@@ -339,13 +339,13 @@ def _telemetry_record(t) -> tuple:
 
 
 def _telemetry_rows(spool) -> Iterator:
-    """firmware.common.telemetry.stepper_rows of the records in ``spool`` (a RowSpool of :func:`_telemetry_record`),
+    """firmware.stepper.telemetry.stepper_rows of the records in ``spool`` (a RowSpool of :func:`_telemetry_record`),
     rebuilt and given a spool chunk at a time, oldest first: neither the run's objects nor its rows are ever
     all in memory (groundstation.rerun_view.write_stepper_rrd takes the chunks)."""
-    from firmware.common.telemetry import stepper_rows
     from firmware.stepper.core.controller import StepperTelemetry
     from firmware.stepper.core.modes import StepperMode
     from firmware.stepper.core.traverse import TraversePhase
+    from firmware.stepper.telemetry import stepper_rows
 
     def rebuilt(row) -> StepperTelemetry:
         tick, mode, phase, pitch, rate, psi, bias, four, *rest = row
@@ -375,7 +375,7 @@ def _start_stepper_mavlink(args: argparse.Namespace, tlog):
 
 def _start_stepper_telemetry(args: argparse.Namespace, node):
     """The stepper's zenoh telemetry publisher the options ask for (None: ``--telemetry-rate 0``)."""
-    from firmware.common.telemetry import StepperZenohTelemetry
+    from firmware.stepper.telemetry import StepperZenohTelemetry
     from protocol.bus import parse_bus_spec
     from protocol.zenoh_session import ZenohEndpointError
 

@@ -275,7 +275,7 @@ def cmd_plant(args: argparse.Namespace) -> int:
 
 def cmd_firmware(args: argparse.Namespace) -> int:
     from firmware.common.process_loop import run_firmware
-    from firmware.common.telemetry import after_tick_hook
+    from firmware.wmr.telemetry import after_tick_hook
 
     if args.vehicle == "stepper":
         from vsbot.commands.stepper import cmd_stepper_firmware
@@ -355,7 +355,7 @@ def cmd_firmware(args: argparse.Namespace) -> int:
 
 def _start_telemetry(args: argparse.Namespace, node):
     """The zenoh telemetry publisher the options ask for (None: ``--telemetry-rate 0``)."""
-    from firmware.common.telemetry import ZenohTelemetry
+    from firmware.wmr.telemetry import WmrZenohTelemetry
     from protocol.bus import parse_bus_spec
     from protocol.zenoh_session import ZenohEndpointError
 
@@ -366,7 +366,9 @@ def _start_telemetry(args: argparse.Namespace, node):
         endpoint = parse_bus_spec(args.bus).endpoint
     robot_id = args.robot_id or f"wmr-{args.sysid}"
     try:
-        publisher = ZenohTelemetry.open(endpoint, robot_id, rate_hz=args.telemetry_rate, period_s=node.timing.period_s)
+        publisher = WmrZenohTelemetry.open(
+            endpoint, robot_id, rate_hz=args.telemetry_rate, period_s=node.timing.period_s
+        )
     except (ValueError, ZenohEndpointError) as error:
         raise UserError(f"telemetry: {error}") from None
     print(
