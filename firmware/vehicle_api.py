@@ -3,7 +3,7 @@
 The MAVLink shell (``firmware.mavlink``) knows nothing of wheels or pendulums: it asks the vehicle
 questions through :class:`VehicleApi` and streams the :class:`VehicleStatus` the vehicle reports. A vehicle
 (``firmware.wmr_vehicle`` for the wmr) implements it. Every call happens on the firmware's loop thread at a
-tick boundary, so a request is applied between two control steps (DESIGN.md "Time") and the vehicle can
+tick boundary, so a request is applied between two control steps (docs/architecture.md, "Time") and the vehicle can
 record it with that tick.
 
 Frames: world ENU (x east, y north, theta CCW from east), SI units; ``protocol.geo`` converts to NED/WGS84.

@@ -4,7 +4,7 @@
 the CAN node (:class:`firmware.wmr_node.WmrFirmwareNode`) its per-tick control function. Requests from
 ground stations are applied when they are called, which is at a tick boundary (the firmware loop polls
 the MAVLink services between control steps), and each is recorded with that tick in :attr:`inputs`, so
-a run can be replayed with its asynchronous inputs (DESIGN.md "Time").
+a run can be replayed with its asynchronous inputs (docs/architecture.md, "Time").
 
 Parameters (``protocol.params``) map onto the controller's configuration in :func:`config_from_params`
 and :func:`nav_from_params`; a change applies from the next tick.

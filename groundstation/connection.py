@@ -21,11 +21,11 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 # The vehicle is a GENERIC autopilot: the common dialect has every message it speaks, and its v20 module
-# sends MAVLink 2 from the first byte, as the vehicle and QGC/MAVSDK expect (checklist §2).
+# sends MAVLink 2 from the first byte, as the vehicle and QGC/MAVSDK expect .
 from groundstation.mavlink_socket import mavlink, open_mavlink, split_url
 
 DEFAULT_CONNECT = "tcp:127.0.0.1:5760"
-GCS_SYSID, GCS_COMPID = 255, 190  # QGroundControl's ids (checklist §1)
+GCS_SYSID, GCS_COMPID = 255, 190  # QGroundControl's ids
 AUTOPILOT_COMPID = 1
 DEFAULT_HEARTBEAT_TIMEOUT_S = 5.0
 HEARTBEAT_PERIOD_S = 1.0

@@ -1,6 +1,6 @@
 """The mission micro-service from the ground station's side: upload, download, clear, set current.
 
-Sequences (devguide services/mission.md, checklist §6):
+Sequences (MAVLink devguide, services/mission.md):
 
 - upload: MISSION_COUNT -> answer each MISSION_REQUEST_INT (or legacy MISSION_REQUEST) with MISSION_ITEM_INT
   -> the vehicle's final MISSION_ACK. Seq 0 is the first real item (GENERIC personality) and carries
@@ -26,7 +26,7 @@ from groundstation.mission_files import Home, MissionItem
 Progress = Callable[[int, int], None]
 
 MISSION_TYPE_MISSION = 0
-# The vehicle drops a transfer after about 5 s of silence (checklist §6); resend a little before that.
+# The vehicle drops a transfer after about 5 s of silence ; resend a little before that.
 ITEM_TIMEOUT_S = 1.5
 RETRIES = 3
 

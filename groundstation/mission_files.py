@@ -1,7 +1,7 @@
 """Mission files: QGroundControl ``.plan`` JSON and QGC WPL 110 ``.waypoints`` text.
 
 The in-memory form is :class:`Mission`: the items the vehicle stores (its seq 0 is the first real item,
-the GENERIC personality of the checklist §5/§6) plus an optional planned home, which is *not* a mission
+the GENERIC personality, see docs/mavlink.md) plus an optional planned home, which is *not* a mission
 item and is never uploaded.
 
 Home and seq 0, per format:
@@ -37,7 +37,7 @@ MAV_CMD_NAV_WAYPOINT = 16
 MAV_FRAME_GLOBAL = 0
 
 # Frames whose x/y are latitude/longitude (degrees, 1e7 on the wire) -- the *_INT variants included,
-# since QGroundControl and MAVProxy send the non-INT numbers inside MISSION_ITEM_INT (checklist §0.6).
+# since QGroundControl and MAVProxy send the non-INT numbers inside MISSION_ITEM_INT.
 GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
 # Frames whose x/y are metres (1e4 on the wire): LOCAL_NED (from the origin), LOCAL_OFFSET_NED (from home);
 # the vsbot vehicle supports these two (LOCAL_FRD/FLU would need the vehicle's attitude at upload).

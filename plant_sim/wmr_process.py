@@ -1,4 +1,4 @@
-"""The plant process's loop: the time master of a run, in lockstep or in real time (DESIGN.md "Time").
+"""The plant process's loop: the time master of a run, in lockstep or in real time (docs/architecture.md).
 
 - Lockstep: before tick 0 the plant waits for the firmware's heartbeat; then it sends tick k's frames
   and steps only when the command for tick k arrived. A command that does not come within

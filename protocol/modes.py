@@ -1,8 +1,8 @@
 """The vehicle modes: one table for both robots, the single source of HEARTBEAT.custom_mode.
 
 Numbers use PX4's custom_mode layout, ``custom_mode = main_mode << 16 | sub_mode << 24``, because MAVSDK
-decodes every GENERIC autopilot's custom_mode that way and cannot be configured otherwise (see
-``../shared/research/mavlink_vehicle_checklist.md`` §5): MAVSDK then shows Hold, Mission and Return by
+decodes every GENERIC autopilot's custom_mode that way and cannot be configured otherwise (docs/mavlink.md,
+"Modes"): MAVSDK then shows Hold, Mission and Return by
 their own names. MAVProxy learns the names from the pymavlink custom mode map that
 ``vsbot gcs mode-map --install`` writes (:func:`pymavlink_mode_map`); QGroundControl from AVAILABLE_MODES.
 
@@ -190,7 +190,7 @@ def mode_by_standard_mode(standard_mode: int) -> Mode:
 
 
 def decode_set_mode(param1: float, param2: float, param3: float) -> Mode:
-    """The mode a MAV_CMD_DO_SET_MODE asks for, decoded as the checklist (§5) recommends.
+    """The mode a MAV_CMD_DO_SET_MODE asks for, decoded for each ground station that sends it.
 
     - ``param1`` must have MAV_MODE_FLAG_CUSTOM_MODE_ENABLED (bit 0) set.
     - ``param2 >= 65536``: a whole custom_mode (MAVProxy with vsbot's mode map, the vsbot ground station).

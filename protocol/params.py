@@ -2,7 +2,7 @@
 
 Every parameter is MAV_PARAM_TYPE_REAL32 on the wire, whatever it means: with a GENERIC autopilot MAVSDK and
 QGroundControl decode integer parameters byte-wise and MAVProxy by C cast, and float is the one encoding all
-three agree on (checklist §7). Integers (a choice, a count) are exact in a float up to 2**24. Values are
+three agree on (docs/mavlink.md). Integers (a choice, a count) are exact in a float up to 2**24. Values are
 range-checked against this table; the value in force is always the float32 the wire carries.
 
 Names are at most 16 characters (MAVLink's limit) with a subsystem prefix: ``VSC_`` the sliding-mode

@@ -31,7 +31,7 @@ Payload: little-endian, a 12-byte header and a fixed body per stream::
 
 Streams (id, key chunk, body as ``struct`` format after the header, fields with units). World frame ENU
 (x east, y north, theta counter-clockwise from east); errors in the robot's frame, paper 1 eq. (3);
-``v_e = v_c - v_r``, ``w_e = w_r - w_c`` (README "The VSC convention"); torques positive driving forward:
+``v_e = v_c - v_r``, ``w_e = w_r - w_c`` (docs/wmr.md, "The VSC convention"); torques positive driving forward:
 
 ==  ==========  ===========  =====================================================================
 id  stream      body         fields

@@ -3,7 +3,7 @@ BLFWriter a frame at a time, on the same spooled frames, and check the two files
 
 Usage: ``.venv/bin/python tools/time_can_log_write.py [FRAMES]`` (default 1,000,000; ~10 s). Prints one JSON
 object: frames, the seconds and microseconds a frame of each writer, their ratio, and whether the files match.
-The README's long-run figures come from this.
+docs/performance.md's long-run figures come from this.
 """
 
 from __future__ import annotations

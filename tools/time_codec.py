@@ -4,7 +4,7 @@
 Usage: ``.venv/bin/python tools/time_codec.py [RUNS]`` (default 7 runs of 4,800 calls each; a few seconds).
 Prints one JSON object: per frame, the median and the fastest run of each. To compare two versions, run it
 in each checkout alternately (``PYTHONPATH=CHECKOUT``): the machine is shared, single runs mislead.
-The README's per-frame codec figures come from this.
+docs/performance.md's per-frame codec figures come from this.
 """
 
 from __future__ import annotations

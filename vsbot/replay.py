@@ -4,7 +4,7 @@ The engine behind ``vsbot replay`` (the CLI is ``vsbot/commands/replay.py``). No
 clock: the recorded plant frames go into a new firmware node of the run's vehicle
 (:class:`firmware.wmr_node.WmrFirmwareNode` or :class:`firmware.stepper_node.StepperFirmwareNode`), one by one in log
 order, and the recorded asynchronous inputs (``inputs.json``) are applied after the tick they followed
-(DESIGN.md "Time"). Open loop: the recorded plant frames are fed whatever the replayed firmware answers, so
+(docs/architecture.md, "Time"). Open loop: the recorded plant frames are fed whatever the replayed firmware answers, so
 a changed gain (``--set``) shows how far the outputs would have moved on the same sensor data.
 
 What is compared: the firmware's own frames (the DBC's sender CTRL: WMR_DRIVE_CMD, or STP_WHEEL_CMD and

@@ -5,7 +5,7 @@ answered by a MISSION_ITEM_INT (or a legacy MISSION_ITEM, converted) -> vehicle 
 Download: GCS MISSION_REQUEST_LIST -> vehicle MISSION_COUNT -> GCS MISSION_REQUEST_INT(seq) (or the legacy
 MISSION_REQUEST) -> vehicle MISSION_ITEM_INT -> ... -> GCS MISSION_ACK.
 
-Rules this follows (research checklist section 6):
+Rules this follows:
 
 - every reply goes to the exact sysid/compid of the GCS that started the transfer and echoes mission_type;
 - an upload is atomic: the stored mission changes only when the final ACK ACCEPTED goes out. A timeout, a

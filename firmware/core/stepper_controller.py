@@ -1,6 +1,6 @@
 """The stepper's control step: what the firmware runs each tick between the CAN frames in and out.
 
-Pure and tick-driven (DESIGN.md): raw encoder counters and the gyro sample in, three motor torques and
+Pure and tick-driven (docs/architecture.md): raw encoder counters and the gyro sample in, three motor torques and
 the enable bits out, with the tick's telemetry. It owns the shell-free parts the CAN node must not hold:
 
 - **odometry**: the three 16-bit counters unwrapped into angles (wheel angles against their legs; the

@@ -1,6 +1,6 @@
 """The variable structure (sliding-mode) tracker of paper 1: eqs. (3), (4), (6)-(8), as a pure function.
 
-Sign convention (the one under which the paper's printed C is stable; see README "The VSC convention"):
+Sign convention (the one under which the paper's printed C is stable; see docs/wmr.md, "The VSC convention"):
 
 - posture error p_ec = Rot(theta_c)^T (p_r - p_c), eq. (3), reference minus current;
 - velocity error q_e = (v_e, w_e) with v_e = v_c - v_r (as printed) and w_e = w_r - w_c, which is
@@ -140,7 +140,7 @@ def sliding_dynamics_jacobian(
 
     On the surface q_e = -C p_ec, so q_c follows from the velocity-error convention
     (:func:`velocity_from_error`, the inverse of what the controller uses); ``literal`` uses
-    q_e = q_c - q_r in both rows instead (the reading the README warns about). Central differences of
+    q_e = q_c - q_r in both rows instead (the reading docs/wmr.md warns about). Central differences of
     eq. (4).
     """
 

@@ -1,4 +1,4 @@
-"""DESIGN.md: firmware, plant and ground station never import each other; protocol imports none of them.
+"""docs/architecture.md: firmware, plant and ground station never import each other; protocol imports none of them.
 
 The contracts live in pyproject.toml ([tool.importlinter]); this test runs import-linter on them, and
 proves the check bites by linting a scratch copy of the layout with one forbidden import added.
@@ -43,7 +43,7 @@ def test_import_contracts_catch_a_firmware_importing_the_plant(tmp_path: Path) -
     (tmp_path / "firmware" / "cheat.py").write_text(
         textwrap.dedent(
             """
-            import plant_sim  # reads the plant's ground truth: exactly what DESIGN.md forbids
+            import plant_sim  # reads the plant's ground truth: exactly what docs/architecture.md forbids
             """
         )
     )

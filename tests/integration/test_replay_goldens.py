@@ -1,6 +1,6 @@
 """The golden runs in tests/logs replay frame for frame; a changed gain or control law makes them diverge.
 
-The goldens are written only by ``tools/record_goldens.py`` (on purpose, see README "Workflow: tests");
+The goldens are written only by ``tools/record_goldens.py`` (on purpose, see docs/testing.md);
 these tests read them and write only into tmp_path.
 """
 

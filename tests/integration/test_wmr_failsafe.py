@@ -1,4 +1,4 @@
-"""Failsafes of the wmr, by killing the other process mid-run (DESIGN.md: real processes, real sockets).
+"""Failsafes of the wmr, by killing the other process mid-run (real processes, real sockets).
 
 - Firmware killed: the plant stops waiting for commands after its lockstep timeout, and its motor
   driver's watchdog zeroes the torque ``watchdog_s`` (20 ms of plant time) after the last command.

@@ -70,7 +70,7 @@ def test_python_cans_virtual_bus_and_the_lockstep_bus_carry_the_same_frames() ->
 
 @pytest.mark.slow
 def test_paper_expectations_hold() -> None:
-    """The README's results: small bounded errors; the payload favours the VSC; the boundary layer pays."""
+    """docs/wmr.md's results: small bounded errors; the payload favours the VSC; the boundary layer pays."""
     names = ("no_disturbance", "payload_vsc", "payload_vsc_bl", "payload_kanayama")
     metrics = {name: wmr_run.run_inprocess(wmr_cases.case(name)).metrics for name in names}
     assert not any(m["diverged"] for m in metrics.values())

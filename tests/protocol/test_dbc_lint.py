@@ -175,7 +175,7 @@ def test_physical_signals_have_a_unit(frame):
     assert scaled == []
 
 
-# The unit suffix in a signal name (DESIGN.md "Habits") must agree with the DBC unit.
+# The unit suffix in a signal name (docs/architecture.md, "Habits") must agree with the DBC unit.
 _SUFFIX_UNITS = {"_Nm": "N.m", "_radps": "rad/s", "_cnt": "count", "_s": "s", "_us": "us", "_V": "V", "_degC": "degC"}
 
 

@@ -1,6 +1,6 @@
 """A small pymavlink vehicle for testing ``vsbot gcs`` before the firmware's MAVLink side exists.
 
-It behaves as the checklist asks of the real one (GENERIC autopilot, GROUND_ROVER, sysid 1 / compid 1,
+It behaves as docs/mavlink.md describes the real one (GENERIC autopilot, GROUND_ROVER, sysid 1 / compid 1,
 PX4-layout custom_mode from protocol.modes, REAL32 params from protocol.params, missions via
 MISSION_REQUEST_INT, seq 0 = first item) but has no robot: MISSION_START "completes" the mission after
 ``mission_duration_s``. Arming is refused (DENIED + STATUSTEXT "PreArm: ...") while no mission is stored,

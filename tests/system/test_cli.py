@@ -94,7 +94,7 @@ def test_bad_input_is_one_line_with_exit_code_2(args: list[str], expected: str) 
 
 def test_bench_bus_json_reports_measured_figures() -> None:
     # A small run: this checks that the benchmark works end to end and what it reports, not how fast
-    # the machine is (DESIGN.md: performance lives in benchmarks, never in timed assertions).
+    # the machine is (docs/architecture.md: performance lives in benchmarks, never in timed assertions).
     result = run_vsbot("bench", "bus", "--frames", "3000", "--rounds", "100", "--repeat", "1", "--json", timeout=240)
     assert result.returncode == 0, result.stderr
     report = json.loads(result.stdout)

@@ -43,7 +43,7 @@ def heartbeat(link) -> object:
     return msg
 
 
-def test_identity_as_the_checklist_asks(stack):
+def test_identity_is_a_generic_ground_rover(stack):
     link = stack.mavlink()
     try:
         hb = heartbeat(link)

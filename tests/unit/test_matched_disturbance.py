@@ -1,8 +1,8 @@
-"""How often the paper's torque noise breaks Lemma 2's bound k1 > alpha on this robot (README, paper 1's cases).
+"""How often the paper's torque noise breaks Lemma 2's bound k1 > alpha on this robot (docs/wmr.md, results).
 
 The matched disturbance is eta = H^-1 nu (eq. 10-11): what the plant's noise nu does to the accelerations
 (v_dot, w_dot) that the sliding variable s integrates. It is computed here from the firmware's nominal model
-and the plant's noise model, per 1 ms period as the plant draws it. The README's claims about
+and the plant's noise model, per 1 ms period as the plant draws it. docs/wmr.md's claims about
 ``disturbance_large_*`` and ``disturbance_heavy_*`` rest on these fractions.
 """
 

@@ -453,7 +453,7 @@ def cmd_mode(args: argparse.Namespace) -> int:
     if not mode.user_selectable:
         raise ModeError(f"mode {mode.name} cannot be selected: choose one of {', '.join(selectable_names())}")
     with _open(args) as link:
-        # param1 = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2 = the whole custom_mode (checklist §5).
+        # param1 = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2 = the whole custom_mode (docs/mavlink.md, "Modes").
         link.command_ok(
             mavlink.MAV_CMD_DO_SET_MODE,
             [mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode.custom_mode, 0],
