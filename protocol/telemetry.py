@@ -1,94 +1,12 @@
 """Firmware telemetry on zenoh: key expressions, the versioned payload schema, and Rerun entity paths.
 
-Any zenoh client can read it with ``struct`` alone; this docstring is the reference.
-
-Keys (schema version :data:`SCHEMA_VERSION`)::
-
-    vsbot/<robot-id>/telemetry/<stream>       e.g. vsbot/wmr-1/telemetry/pose
-    vsbot/<robot-id>/telemetry/*              every stream of one robot
-    vsbot/*/telemetry/*                       every robot
-
-``<robot-id>`` is ``<vehicle>-<MAVLink sysid>`` by default (``wmr-1``; the stepper will be ``stepper-N``),
-or whatever ``vsbot firmware --robot-id`` says (one zenoh key chunk: letters, digits, ``_ . -``). The
-firmware joins the same zenoh mesh as the CAN bus (peer sessions, meeting at ``tcp/127.0.0.1:7447`` unless
-told otherwise, see :mod:`protocol.zenoh_keys`). Samples are published with congestion control DROP: a
-slow subscriber loses samples, it never slows the control loop.
-
-Rate: every ``N``-th control tick, ``N = round(control rate / telemetry rate)`` (``vsbot firmware
---telemetry-rate HZ``, default 50, at most the control rate; 0 turns telemetry off). The rate is in ticks,
-so a lockstep run (faster than real time) publishes the same ticks as a real-time one. Each due tick
-publishes one sample on every stream of its vehicle.
-
-Payload: little-endian, a 12-byte header and a fixed body per stream::
-
-    offset size field
-    0      1    schema version (uint8, 1); a reader refuses other versions
-    1      1    stream id (uint8, the table below)
-    2      2    control period in microseconds (uint16); sim time = tick x period
-    4      4    boot id (uint32): random per firmware start; a new one means the firmware restarted
-    8      4    tick (uint32): the plant's tick counter this sample belongs to
-    12     ..   body
-
-Streams (id, key chunk, body as ``struct`` format after the header, fields with units). World frame ENU
-(x east, y north, theta counter-clockwise from east); errors in the robot's frame, paper 1 eq. (3);
-``v_e = v_c - v_r``, ``w_e = w_r - w_c`` (docs/wmr.md, "The VSC convention"); torques positive driving forward:
-
-==  ==========  ===========  =====================================================================
-id  stream      body         fields
-==  ==========  ===========  =====================================================================
-1   pose        ``<6d2f``    x_m, y_m, theta_rad (estimated pose, float64); x_r_m, y_r_m, theta_r_rad
-                             (reference pose, float64); v_r_mps, w_r_radps (reference velocities)
-2   errors      ``<7f``      x_ec_m, y_ec_m, theta_ec_rad (posture error p_ec); v_e_mps, w_e_radps
-                             (velocity error q_e); s1, s2 (sliding surface, 1/s-scaled; NaN under Kanayama)
-3   torques     ``<2f``      tau_r_nm, tau_l_nm (commanded wheel torques, after saturation)
-4   estimator   ``<3f``      beta_rad (caster angle), v_mps (forward speed), w_radps (yaw rate)
-5   state       ``<4BI2HB3x``  controller_state (:data:`CONTROLLER_STATES`), armed (0/1), failsafe (0/1),
-                             sensors_ok (0/1), custom_mode (uint32, protocol.modes: the HEARTBEAT's),
-                             mission_seq, mission_total (uint16), mission_state (uint8, MISSION_STATE_*)
-6   timing      ``<4f3I``    control_step_us (this tick's control step), control_step_max_us (longest since
-                             the previous sample), publish_us (the previous sample's publishing cost),
-                             tick_rate_hz (ticks handled per wall second since the previous sample);
-                             ticks_skipped (plant ticks never answered: the tick counter jumped),
-                             overruns (control steps longer than the period), ticks_handled (all cumulative)
-7   bus         ``<f3I``     bus_load (fraction of the CAN bitrate, nominal frame lengths at the measured
-                             tick rate); e2e_errors (CRC, DLC, range), counter_jumps,
-                             missing_sensor_ticks (ticks without fresh encoders and gyro) (cumulative)
-==  ==========  ===========  =====================================================================
-
-Deadline misses are ``ticks_skipped + overruns``. Ids 1..31 are common or wmr streams; 32..63 are the
-stepper's own. A vehicle publishes its streams (:data:`VEHICLE_STREAMS`): the wmr 1..7, the stepper the
-common ``timing`` and ``bus`` (6, 7) and 32..36. Every stream has the same header, so a reader skips a
-stream id it does not know. A new field or a changed layout is a new schema version; a new stream id is
-not (the stepper's were added in version 1); streams are never renumbered and retired ids stay listed here.
-
-Stepper streams (paper 2). Sagittal plane, x forward, z up (protocol/vsbot.dbc): pitch positive when the
-front rises, psi (pantograph shear) positive when it moves the beam forward over the axles, torques
-positive rolling forward. The side view's frame is the firmware's belief: x from the rear axle's
-odometry (0 where the firmware started, ``rear_x_m = r (phi_rear + psi - pitch)``), z = 0 on the floor:
-
-==  ===============  ========  ==================================================================
-id  stream           body      fields
-==  ===============  ========  ==================================================================
-32  balance          ``<3f``   pitch_rad, pitch_rate_radps (gyro less its bias), gyro_bias_radps
-                               (the attitude's bias estimate, learnt at standstill on four wheels)
-33  structure        ``<2f``   psi_rad (pantograph shear), struct_nm (commanded structure torque)
-34  stepper_state    ``<4B``   mode (:data:`STEPPER_MODES`), phase (:data:`TRAVERSE_PHASES`, 255 =
-                               :data:`NO_PHASE`: no traverse), four_wheels_down (0/1: the controller
-                               expects four wheels down), sensors_ok (0/1: this tick's encoder and gyro
-                               frames arrived valid)
-35  stepper_torques  ``<2f``   front_nm, rear_nm (commanded wheel-pair torques)
-36  side             ``<14f``  rear_axle_x_m, rear_axle_z_m, front_axle_x_m, front_axle_z_m,
-                               rear_pivot_x_m, rear_pivot_z_m, front_pivot_x_m, front_pivot_z_m (the
-                               beam's pivots), rear_link_x_m, rear_link_z_m, front_link_x_m,
-                               front_link_z_m (the lower link's ends on the legs), step_face_x_m (NaN:
-                               no traverse), height_m (detected step height; NaN before the front
-                               touches down on it)
-==  ===============  ========  ==================================================================
-
-``side``: rear_axle_x_m is the rear axle's odometry; the rear axle is at wheel-radius height while the
-step height is unknown, afterwards the front axle is taken as on the step (z = r + height) and the rear
-one B sin(pitch) below it (firmware.stepper_geometry; the odometry over-counts while the rear wheel rolls
-up the face). The wheels are circles of :data:`STEPPER_WHEEL_RADIUS_M` about the axles.
+Any zenoh client reads it with ``struct`` alone. Keys are ``vsbot/<robot-id>/telemetry/<stream>``; a
+payload is a 12-byte little-endian header (schema version, stream id, control period, boot id, tick) and a
+fixed body per stream (:data:`STREAMS`); ids 1..31 are common or wmr streams, 32..63 the stepper's. Samples
+go out with congestion control DROP, so a slow subscriber loses samples and never slows the control loop;
+the rate counts ticks, so lockstep and real-time runs publish the same ticks. A new field or layout is a
+new :data:`SCHEMA_VERSION`; stream ids are never renumbered. Every key, field, unit and the versioning rules:
+docs/telemetry.md, "Payload reference".
 """
 
 from __future__ import annotations
