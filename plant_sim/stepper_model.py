@@ -1,36 +1,14 @@
 """The stepper (paper 2, "A Four-wheeled Robot to Pass over Steps by Changing Running Control Modes"):
 every physical parameter in one place, the geometry the firmware's designers reason with, and the MJCF.
 
-The paper (its text stops after section 2) gives the structure only: two wheeled inverted pendulums joined
-by a pantograph (parallelogram) mechanism; one DC servo motor drives the front wheels, one the rear wheels,
-both on the lower part of the body; a structure motor on the pantograph beam shears the parallelogram so
-that the centre of gravity goes beyond the front or the rear axle; a rotary encoder on each motor; a rate
-gyro on the beam for the body's pitch rate; steps higher than the wheel radius are passed. No number is
-given, so every value below is a choice for a plausible research robot of that kind, with its reason.
-
-Sagittal plane (x forward, z up, y left). The mechanism, as a MuJoCo tree with two joint couplings:
-
-- **beam** (the upper side of the parallelogram; battery, electronics, structure motor): the root, with
-  slide x, slide z and a pitch hinge about -y (so the pitch is positive when the front rises, the DBC's
-  gyro convention). Its frame origin is the middle of the line through its two pivots, x along that line.
-- **legs** (the two pendulums; each carries its wheel motor near the axle): hinged to the beam at
-  (-B/2, 0, 0) (rear) and (+B/2, 0, 0) (front), hanging down by L to the wheel axle. The shear angle psi
-  is the rear leg's hinge angle about +y: psi > 0 swings the legs' lower ends backward under the beam,
-  i.e. it moves the beam, and with it the centre of gravity, forward over the axles (the DBC's structure
-  convention). The front leg's angle is tied to the rear leg's by an equality constraint (psi_front = psi):
-  that is what the parallelogram does.
-- **lower link** (the lower side of the parallelogram): hinged to the rear leg ``link_below_pivot_m``
-  below the beam, kept parallel to the beam by a second equality (link angle = -psi). It is the lowest
-  part between the axles, the "belly" that must not touch the step's edge.
-- **wheels**: each wheel pair as one wheel in the plane (mass and inertia of the pair), hinged at the leg's
-  lower end about +y (positive rolls forward). The wheel motor acts between leg and wheel, so its torque
-  reacts on the leg: the inverted-pendulum coupling the gyro balancer uses. Encoders measure wheel angles
-  relative to the legs and psi, i.e. motor angles.
-
-Because the legs are equal and parallel, the axle line is parallel to the beam and B long in every shear:
-with four wheels on flat ground the beam stays level and only slides forward by L sin(psi) and down by
-L (1 - cos(psi)) over the axles. On two wheels the robot is one rigid inverted pendulum whose centre of
-gravity the structure motor moves (:func:`cog_in_axle_frame_m`).
+The paper gives the structure only (two wheeled inverted pendulums joined by a pantograph, a motor for each
+wheel pair and one that shears the pantograph, an encoder on each motor, a rate gyro on the beam), no
+numbers: every value below is a choice for a plausible research robot of that kind, with its reason.
+In MuJoCo the beam is the root, the legs hang from it, the parallelogram is two joint equalities, and each
+wheel pair is one wheel in the sagittal plane (x forward, z up, y left). The axle line stays parallel to the
+beam and B long at every shear, so on two wheels the robot is one rigid inverted pendulum whose centre of
+gravity the structure motor moves (:func:`cog_in_axle_frame_m`). The bodies and joints:
+docs/stepper.md, "The plant's model".
 """
 
 from __future__ import annotations

@@ -2,33 +2,10 @@
 :mod:`plant_sim.wmr_physics`, but as a free rigid body on three real wheel contacts.
 
 Geometry, masses and inertias follow tools/derive_wmr_dynamics.py, and every physical value comes from
-:class:`plant_sim.wmr_physics.WmrBody`:
-
-- chassis: a free body whose frame origin is C, the midpoint of the drive axle, at axle height (z = r
-  above the ground); body x forward, y left, z up. Its inertial is the body disc: mass M at the CoG
-  (a, b, 0), yaw inertia M D^2 / 8 and M D^2 / 16 about the horizontal diameters (a uniform thin disc).
-- drive wheels: uniform discs (mass m, spin inertia m r^2 / 2, m r^2 / 4 about a diameter) on hinges along
-  body +y at (0, -D/2, 0) (right) and (0, +D/2, 0) (left). A positive rotation about +y rolls a wheel
-  forward, so both hinge angles are positive forward and the motors (gear 1) take ctrl = (tau_R, tau_L) in
-  N m, positive driving forward.
-- caster: a fork (the derivation's massless rod; 0.1 g here, see ``ROD_MASS_KG``) on a vertical hinge at
-  the pivot (l, 0) whose angle is beta (0 = rod along body +x), carrying the caster wheel (disc of mass
-  m_A, radius r_A) at pivot + d (cos beta, sin beta) on a hinge along the fork's y axis (perpendicular to
-  the rod). A trailing caster in forward motion sits at beta = pi.
-- wheel friction: viscous ``wheel_viscous_nm_per_radps`` as hinge damping (the same law as the analytic
-  plant), Coulomb ``wheel_coulomb_nm`` as MuJoCo's dry-friction constraint (``frictionloss``), which
-  sticks near zero speed where the analytic plant uses a tanh.
-
-Only the three wheels touch the ground (the chassis disc sits r - its half-thickness above it). The
-wheels' contact geoms are crowned tyres: ellipsoids of revolution about the axle with the wheel's radius
-and width, which touch a plane at one point, the contact point of the derivation; the wheel cylinders are
-drawn but do not collide. A cylinder lying on a plane touches it at two points, one per rim (a flat tyre
-as wide as the wheel), and with friction 1 the scrub of those point pairs locks the caster's swivel and
-the robot's yaw entirely (measured: w stays 0 under 0.2 N m of differential torque, even at a width of
-1 mm); ``flat_tyres=True`` builds that variant. What the analytic model assumes away is left to MuJoCo:
-rolling without slip is only as good as the friction cone and the soft contact, the robot rests on
-compliant contacts and may tilt and shift its load between the wheels; the constants below keep these
-differences small in the normal driving of this robot.
+:class:`plant_sim.wmr_physics.WmrBody`; only the three wheels touch the ground, on crowned tyres (a flat
+tyre's two contact points lock the caster's swivel and the robot's yaw: ``flat_tyres=True`` builds that
+variant). What the analytic model assumes away (rolling without slip, rigid contacts) is left to MuJoCo.
+The bodies, joints, friction and tyre geometry: docs/wmr.md, "The MuJoCo plant".
 
 Conventions of :class:`plant_sim.wmr_physics.WmrState`: (x, y) of C and heading theta in the world,
 v the forward speed of C, w the yaw rate (counter-clockwise seen from above), beta the caster angle,

@@ -1,33 +1,15 @@
 """Frames encoded and decoded from vsbot.dbc, with the E2E checks.
 
-The codec is compiled once from the cantools database: every signal becomes a (start bit, length,
-sign, scale, offset, raw range) record, and a frame is packed into one little-endian integer. It is a
-few times faster than calling cantools per frame, which matters at 1 kHz in Python, and it is tested
-against cantools bit for bit (``tests/protocol/test_codec_vs_cantools.py``). Code names frames and
-signals; no bit offsets or identifiers appear outside the DBC.
+Compiled once from the cantools database, and tested against cantools bit for bit
+(``tests/protocol/test_codec_vs_cantools.py``); code names frames and signals, never bit offsets. The hot
+path is generated: per frame, ``Codec.__init__`` writes and ``exec``s an encode, message and decode function
+with every bit position, scale and bound a literal, since a loop over records cost too much of a 1 kHz tick
+in Python. Whatever is not a plain valid frame falls back to the generic loops, which raise the errors.
+The DBC stays the single source: the generated source comes from it at run time (``Codec._sources``).
 
-The hot path is generated code. A loop over the records pays, per signal, for unpacking a record tuple
-and for the loop itself, and per frame for the CRC's loop over bytes and a few call levels: in the
-lockstep loop (~8 frames a tick) that was ~45 us of a ~110 us tick. So ``Codec.__init__`` writes, per
-frame, the source of three functions from the frame's records and ``exec``s it once (as
-``collections.namedtuple`` and ``dataclasses`` do): ``encode_<FRAME>(values, counter) -> bytes``,
-``message_<FRAME>(values, counter) -> WireMessage`` (what FrameEncoder.message returns) and
-``decode_<FRAME>(data) -> DecodedFrame``. In them every start bit, mask, scale, bound and the CRC's start
-register are literals, the signals are unrolled, and the CRC takes two bytes a lookup out of the packed
-integer (protocol.e2e.frame_crc_expression). They only do the happy path: whenever a frame is not a
-plain valid one (a missing, unknown or out-of-range signal, NaN, a wrong DLC, CRC or range on decoding,
-a value of an odd type) they call the generic loops, ``Codec._encode_generic`` / ``_decode_generic``,
-which give the result or raise the error exactly as they always did. The generated source comes from
-the DBC at run time, so the DBC stays the single source of truth; ``Codec._sources`` holds it to read
-when debugging. ``tests/protocol/test_codec_generated.py`` checks the generated code against the
-generic loops bit for bit, errors included.
-
-Three layers:
-
-- :class:`Codec` — stateless: ``encode(name, values, counter) -> bytes``,
-  ``decode(frame_id, data) -> DecodedFrame`` (DLC, CRC and range checks).
-- :class:`FrameEncoder` — keeps one rolling counter per frame (or takes the caller's, e.g. tick mod 16).
-- :class:`FrameDecoder` — additionally checks that each frame's counter advanced by one.
+Three layers: :class:`Codec` (stateless encode and decode with DLC, CRC and range checks),
+:class:`FrameEncoder` (one rolling counter per frame, or the caller's), :class:`FrameDecoder` (also checks
+that each frame's counter advanced by one). Details: docs/protocol.md, "The codec".
 """
 
 from __future__ import annotations

@@ -1,38 +1,14 @@
 """Replay a recorded CAN log into a fresh firmware and compare every frame it sends with the recorded one.
 
 The engine behind ``vsbot replay`` (the CLI is ``vsbot/commands/replay.py``). No plant, no network, no
-clock: the recorded plant frames go into a new firmware node of the run's vehicle
-(:class:`firmware.wmr_node.WmrFirmwareNode` or :class:`firmware.stepper_node.StepperFirmwareNode`), one by one in log
-order, and the recorded asynchronous inputs (``inputs.json``) are applied after the tick they followed
-(docs/architecture.md, "Time"). Open loop: the recorded plant frames are fed whatever the replayed firmware answers, so
-a changed gain (``--set``) shows how far the outputs would have moved on the same sensor data.
+clock: the recorded plant frames go into a new firmware node of the run's vehicle in log order, and the
+recorded asynchronous inputs (``inputs.json``) are applied after the tick they followed (docs/architecture.md,
+"Time"). Open loop: the recorded plant frames are fed whatever the replayed firmware answers, so a changed
+gain (``--set``) shows how far the outputs would have moved on the same sensor data.
 
-What is compared: the firmware's own frames (the DBC's sender CTRL: WMR_DRIVE_CMD, or STP_WHEEL_CMD and
-STP_STRUCT_CMD, and HB_CTRL), classified by identifier, not by ``is_rx`` (a foreign logger sees the
-firmware's frames as received too). The recorded and the replayed firmware frames are matched as two streams
-in order, so the interleaving of plant and firmware frames in the log does not matter (a logger between two
-processes may see them cross).
-
-Not compared: the HB_CTRL announce frames the process sends before the first tick (their number depends on
-the wall clock; they are replayed to keep HB_CTRL's rolling counter in step, not compared), and, in a run
-without a vehicle, everything after a sensor loss (the process stopped there and sent a varying number of
-zero commands).
-
-Sources (:func:`load_recording`): a run folder (``vsbot/run_folder.py``: run.json with the DBC hash,
-firmware_config.json, inputs.json and the CAN log) or a bare log (BLF, ASC, candump .log: anything
-``can.LogReader`` reads), whose firmware is then the default one (``DEFAULT_CASE``, ``DEFAULT_SCENARIO``, no
-vehicle) unless the caller names a case and scenario. A bare log of the stepper (STP_WHEEL_CMD frames, no
-WMR_DRIVE_CMD) gets the stepper's batch node, armed and without a vehicle, and no inputs. A bare log may start
-mid-run: comparison starts at its first PLANT_TICK, and the report says that the replayed firmware then starts
-from its initial state.
-
-The stepper (``firmware_config.json`` vehicle "stepper", :func:`vsbot.run_folder.stepper_firmware_config`):
-its node with the recorded timing, armed as it started, with :class:`firmware.stepper_vehicle.StepperVehicle`
-when the run had MAVLink; its inputs are the node's own records (``STEPPER_REQUESTS``): a traverse request,
-the operator's abort (DO_SET_MODE Safe) and reset (Hold in Safe), arm/disarm and a sensor loss. Its controller
-takes from the table only its failsafe timing (FS_*) and the origin (ORIG_*); ``--set`` takes those.
-
-Everything wrong with the input raises :class:`ReplayError`, one line naming the file and the problem.
+What is and is not compared, the sources it reads (:func:`load_recording`) and the stepper's inputs:
+docs/replay.md, "What replay compares". Everything wrong with the input raises :class:`ReplayError`, one line
+naming the file and the problem.
 """
 
 from __future__ import annotations

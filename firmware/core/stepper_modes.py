@@ -4,45 +4,11 @@ of the firmware's control step (firmware.core.stepper_controller runs it every t
     FOUR_WHEEL --lift(side, pitch)--> SWING_UP --caught--> TWO_WHEEL --land--> LANDING --touch-down--> FOUR_WHEEL
     any --abort / sensor fault / guard violated--> SAFE --reset (four wheels down, at rest)--> FOUR_WHEEL
 
-The manoeuvre (firmware.core.stepper_traverse) drives the motors and issues the requests at its phase
-changes; this machine accepts or refuses them against what the estimates say, and its guards end any mode
-in SAFE. Its parameters are the supervisor's tolerances, not the manoeuvre's timing: a faster or slower
-traverse must pass them unchanged.
-
-- **FOUR_WHEEL**: statically stable on four wheels: at rest, driving to the step, shearing the CoG over the
-  ``side`` axle before a lift (the traverse's SHEAR), and astride the step's edge after the touch-down (the
-  hand-over and the climb). A lift request is accepted only with the gyro bias learnt, four wheels down
-  (contact inferred, below, up to the tick before: at the hand-over the other pair may just be rising), at
-  rest, the CoG over the ``side`` axle (the balance pitch of the measured shear on that pair within
-  ``lift_balance_window_rad`` of the ground's pitch: the swing-up hands over with the CoG just ahead of the
-  axle, 2.5 deg), and a target pitch that some shear inside the range balances. Aborts when the pitch
-  leaves the ground's by ``four_wheel_tip_rad``.
-- **SWING_UP** (4 -> 2): the robot rises on the ``side`` pair, the structure motor's torque moving the CoG
-  (the paper: "we make effective use of the driving torque of the motor which changes the body's
-  structure"). Caught (-> TWO_WHEEL) once the pitch is within ``catch_window_rad`` of the target and the
-  pitch rate below ``catch_rate_radps`` (the balancer can take it from there); an overshoot past the target
-  or ``swing_up_timeout_ticks`` aborts.
-- **TWO_WHEEL**: the gyro balancer (firmware.core.stepper_balancer) on the ``side`` wheels. Aborts when
-  the pitch leaves the balance pitch by ``tip_margin_rad``. A land request is accepted near a standstill
-  (``land_speed_mps``, ``land_rate_radps``) within ``land_window_rad`` of the balance pitch.
-- **LANDING** (2 -> 4): the manoeuvre lowers the lifted pair (the traverse lowers the balancer's shear
-  reference: a slow descent of its own). Touch-down is the manoeuvre's touch-down request (its detector
-  saw the lifted pair stop on the ground) once the pitch has come down by ``touch_down_drop_rad`` from
-  where the landing started, or the contact inference holding for ``contact_ticks`` ticks where the
-  ground's pitch is known; ``landing_timeout_ticks`` without either aborts.
-- **SAFE**: stop and stay (:func:`safe_output`: the shear and both axles held where SAFE found them, every
-  motor off without trusted sensors); a robot on two wheels first comes down onto four on its balancer (the
-  controller's descent). Latched until a reset request finds four wheels down, at rest, sensors healthy.
-
-In every mode but SAFE: a sensor fault, an abort request, or the shear past its limit switch
-(``struct_range_rad - struct_limit_switch_rad``: the end stop is 1 deg away) is SAFE.
-
-Contact inference (:func:`wheels_consistent`), from the encoders and the gyro only: four wheels are down
-when the pitch equals the pitch the ground implies (0 on flat ground, asin(h / B) with the front pair on a
-step of height h, anywhere between the two while the rear pair climbs the face: ``ground_span_rad``), the
-pitch rate is small, and both wheel pairs roll at the same speed (r (phi + psi - pitch) differentiated: on
-the ground both axles move with the beam; a lifted wheel spins free). Where the ground's pitch is not
-known (NaN: the front over a step whose height is still to be detected) no contact is inferred.
+The manoeuvre (firmware.core.stepper_traverse) drives the motors and asks for each transition; this machine
+accepts or refuses it against what the estimates say (contact inferred from the encoders and the gyro only:
+:func:`wheels_consistent`), and its guards end any mode in SAFE. Its parameters are the supervisor's
+tolerances, not the manoeuvre's timing, so a faster or slower traverse must pass them unchanged. Each mode's
+guards and the contact inference: docs/stepper.md, "The mode-transfer state machine".
 
 Times are ticks (the plant's counter); angles rad, rates rad/s, speeds m/s. Pitch positive front up.
 """

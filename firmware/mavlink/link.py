@@ -1,44 +1,13 @@
 """The firmware's MAVLink transport: a TCP server and UDP outputs, MAVLink 2 from the first byte.
 
-**Ports** (``LinkConfig``, all loopback by default, like both SITLs):
+Ports as both SITLs use them (TCP 5760 for MAVProxy, MAVSDK and vsbot gcs; UDP to 14550 for QGroundControl
+and to 14540 for MAVSDK), loopback by default, shifted per instance for several robots (:class:`LinkConfig`).
+One I/O thread accepts, reads and frames; each connection has its own pymavlink parser and signing state;
+parsed messages wait in a bounded inbox that the firmware loop drains a few at a time, so floods and
+garbage never reach the control loop. Everything in and out can go to a MAVProxy ``.tlog``.
 
-- TCP server ``127.0.0.1:5760`` (ArduPilot SITL's SERIAL0): MAVProxy ``--master tcp:127.0.0.1:5760``, MAVSDK
-  ``tcpout://127.0.0.1:5760``, the vsbot ground station. Several clients at once; reconnects are new clients.
-- UDP to ``127.0.0.1:14550`` (QGroundControl auto-connects there) sent from the fixed local port 18570
-  (PX4 SITL's), and to ``127.0.0.1:14540`` (MAVSDK ``udpin://0.0.0.0:14540``) from 14530 (not PX4's 14580,
-  which instance 3's QGroundControl output would use here). A UDP output also answers whatever address
-  sends to it (each such peer is a link of its own, forgotten after ``UDP_PEER_TIMEOUT_S`` of silence).
-- **Instance offset** for several robots on one machine (instance 0..9): +10 per instance on the TCP
-  port, the QGroundControl output and its local port, as ArduPilot SITL's ``-I N`` and ``sim_vehicle.py``
-  do; +1 per instance on the MAVSDK output and its local port, as PX4 SITL does for 14540+i (MAVSDK users
-  connect instance i on ``udpin://0.0.0.0:1454i``). Instance 1: tcp 5770, udp 18580 -> 14560 and
-  14531 -> 14541. One step for all would collide: 14540 + 10 is instance 0's 14550.
-
-**Threads.** One I/O thread (``selectors``) accepts, reads and parses; each connection (a TCP client or a
-UDP peer) has its own pymavlink ``MAVLink`` object, hence its own parser state and signing state. Parsed
-messages go to a bounded inbox that the firmware loop drains a few at a time with
-:meth:`MavlinkLink.receive`. :meth:`MavlinkLink.send` runs on the firmware thread: it packs and writes at
-once (non-blocking); only what a TCP socket cannot take right now is left to the I/O thread.
-
-**Floods** cost little and never reach the control loop (``firmware.mavlink.intake_limits``): a peer over
-its token buckets (messages, bytes) is not read until they refill (``stats.throttled``). TCP's flow control
-then slows it, losing nothing; each UDP peer has a socket of its own, connected to it on the output's port,
-so the kernel queues its datagrams apart from the others' and drops its excess (``stats.rate_limited``, the
-kernel's count). The output's shared socket (a new peer's first datagram, peers beyond the cap) has buckets
-of its own. Input is parsed in pieces of ``PARSE_PIECE_BYTES``, so the firmware thread never waits long for
-the lock; the inbox, the UDP peers and the TCP clients are capped, and what is beyond is dropped or closed,
-and counted. SETUP_SIGNING is handled here, by ``firmware.mavlink.signing``'s rules.
-
-**Robustness.** Framing is done here, not by pymavlink's stream parser: a frame that fails to decode (bad
-CRC, bad length, bad flags) is counted in ``stats.bad_packets`` and the search for the next start byte
-resumes one byte after the bad one, so garbage costs at most the frames it overlaps. A UDP datagram's
-truncated tail is dropped with the datagram. A frame with a message id outside the common dialect is
-counted in ``stats.unknown_messages`` and skipped like a bad one (its CRC cannot be checked).
-
-**tlog.** With ``tlog=`` a binary file, every packet in and out is written as an 8-byte big-endian
-timestamp (µs since the Unix epoch) followed by the raw packet (except SETUP_SIGNING, which carries
-the key): MAVProxy's ``.tlog`` format, readable by
-``mavutil.mavlink_connection(path)`` and MAVExplorer. A broadcast is written once.
+Ports, instance offsets, threads, flood limits, framing and the tlog format: docs/mavlink.md,
+"Reference: the transport".
 """
 
 from __future__ import annotations

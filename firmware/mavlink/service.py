@@ -3,44 +3,12 @@
 :class:`MavlinkService` turns what a :class:`~firmware.vehicle_api.VehicleApi` reports into MAVLink and
 what ground stations send into vehicle calls, as QGroundControl, MAVProxy and MAVSDK expect. It owns no
 thread and no clock: the firmware loop calls :meth:`MavlinkService.poll` at tick boundaries and when idle,
-with the shell's monotonic wall time, and every vehicle call happens inside that call. With nothing received
-and nothing due a poll costs a few attribute reads; with a backlog it handles at most
-``MAX_MESSAGES_PER_POLL`` messages and leaves the rest for the next poll, so ground-station traffic never
-takes more than a small, fixed share of a tick from the control loop.
+with the shell's monotonic wall time, and every vehicle call happens inside that call. With a backlog a
+poll handles at most ``MAX_MESSAGES_PER_POLL`` messages, so ground-station traffic never takes more than a
+small, fixed share of a tick from the control loop.
 
-**Identity.** HEARTBEAT type GROUND_ROVER, autopilot GENERIC, ``custom_mode`` from ``protocol.modes``
-(PX4 layout), base_mode CUSTOM_MODE_ENABLED | SAFETY_ARMED when armed, system_status STANDBY (disarmed),
-ACTIVE (armed), CRITICAL (failsafe). Sent at 1 Hz on every link, on a mode or arming change, and at once
-to a ground station the first time it is heard on a link (a one-shot `vsbot gcs` command starts sooner).
-
-**Streams** (default rates; any can be changed with SET_MESSAGE_INTERVAL except HEARTBEAT;
-the table is vehicle-wide, for every link): see :data:`DEFAULT_RATES_HZ`; the messages themselves are built
-by ``firmware.mavlink.status_messages``. Positions come from
-:class:`~firmware.vehicle_api.VehicleStatus` (world ENU) through ``protocol.geo`` with the origin from the
-parameters ORIG_LAT/LON/ALT: LOCAL_POSITION_NED x north = y_m, y east = x_m; yaw = pi/2 - theta.
-Emulated values, stated so nobody mistakes them for measurements:
-
-- GPS_RAW_INT: fix 3 (3D), 10 satellites, HDOP/VDOP 1.0, the position of the vehicle's estimate.
-- SYS_STATUS / BATTERY_STATUS: a constant 12.0 V battery at 100 %, current unknown (-1).
-- SERVO_OUTPUT_RAW: wheel torques as pseudo-PWM, 1500 µs + 500 µs x tau / torque_limit (1000..2000),
-  servo1 = left wheel, servo2 = right wheel, positive driving forward. ACTUATOR_OUTPUT_STATUS: the same
-  torques normalised to -1..1, actuator[0] left, actuator[1] right.
-- SYS_STATUS sensors GYRO, ACCEL, MAG, GPS present and enabled, healthy while ``sensors_ok``; GEOFENCE
-  healthy (no fence: MAVProxy would announce a breach otherwise); PREARM_CHECK healthy when the vehicle
-  looks armable (sensors ok, no failsafe, the mode allows arming; the vehicle still decides).
-
-**Commands** (COMMAND_LONG and COMMAND_INT, addressed to own sysid or 0 and compid 1 or 0; anything else
-is ignored silently): every one is answered with a COMMAND_ACK to the sender's sysid/compid, on the link it
-came from; unknown commands get UNSUPPORTED; NaN parameters mean "unset". Refusals carry a STATUSTEXT with
-the reason.
-
-**Parameters**: all REAL32 (``protocol.params``). Each link that sends PARAM_REQUEST_LIST gets a stream of
-its own, PARAM_BURST values every PARAM_BURST_PERIOD_S (a repeated request restarts it), and the links
-take turns within PARAM_MAX_PER_POLL values a poll, so every list completes however many read at once.
-PARAM_SET always answers with the value in force, plus PARAM_ERROR and a STATUSTEXT when refused.
-
-**Missions**: mission messages go to ``missions.handle`` (``firmware.core.mission_transfer.MissionTransfer``)
-and ``missions.poll`` runs every poll; see :class:`Missions`.
+Identity, the streams and their emulated values, commands, parameters and missions: docs/mavlink.md,
+"Reference: the services".
 """
 
 from __future__ import annotations
