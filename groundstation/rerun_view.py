@@ -2,27 +2,11 @@
 
 Entity paths and the timeline are constants of :mod:`protocol.telemetry` (``sim_time`` = tick x period).
 The same paths and blueprint serve the live view (``vsbot gcs watch --rerun``) and the ``.rrd`` a run folder
-holds, so a recording opened later with ``rerun FILE.rrd`` looks like the live view did:
-
-- a top-down map (a 3D view looking straight down on the ground plane, ENU): reference path, actual
-  (estimated) path, the robot's outline and heading, and the reference pose; the paths are logged as
-  the path so far, thinned to one point per :data:`PATH_SPACING_M`, every :data:`PATH_SNAPSHOT_S` of sim time;
-- time series of x_ec, y_ec, theta_ec (paper 1 Fig. 5), v_e, w_e (Fig. 6), s1, s2, both torques (Fig. 7);
-- a state panel (controller state, vehicle mode, armed, mission item) and a log of its changes;
-- estimator internals, loop timing, CAN bus counters (tabs).
-
-When the firmware restarts (a new boot id, or the tick going back) the live view continues on the same
-timeline: the new boot's sim time starts where the old one ended, and the state log says so.
-
-The stepper (paper 2) has its own layout, :func:`stepper_blueprint` (the live logger sends it when the first
-stepper stream arrives; :func:`write_stepper_rrd` saves a run's arrays with it):
-
-- a side view (the sagittal plane, x forward, z up, drawn at y = 0 in a 3D view seen from the robot's right:
-  a 2D view would draw z downwards): the beam, legs and lower link where the firmware believes they are,
-  both wheels, the floor, and the step once the traverse knows its face (and, after the touch-down, height);
-- time series of pitch and pitch rate, the shear psi, the three torques;
-- a mode panel (running mode, traverse phase, four wheels down, sensors) and the state log; the mode and
-  phase numbers, gyro bias, loop timing and CAN bus counters in tabs.
+holds, so a recording opened later looks like the live view did. The wmr's layout is a top-down map, paper
+1's error and torque series, a state panel and tabs; the stepper's (:func:`stepper_blueprint`,
+:func:`write_stepper_rrd`) a side view, pitch, shear and torques, a mode panel and tabs. When the firmware
+restarts the live view continues on the same timeline and says so. Every panel: docs/telemetry.md,
+"The Rerun view".
 """
 
 from __future__ import annotations

@@ -77,11 +77,9 @@ LOCKSTEP_RECEIVE_SPIN_S = 0.0005
 
 def lockstep_receive_spin_s() -> float:
     """How long a lockstep process (the plant, and the firmware once the plant's ticks say lockstep) polls
-    before it blocks: :data:`LOCKSTEP_RECEIVE_SPIN_S`, pinned to a CPU or not. Measured 2026-12-17, the wmr
-    paper case as two unpinned processes with one-thread zenoh runtimes (vsbot/child_process.py), three runs
-    each in turn: 2.91-2.99x real time without polling, 3.13-3.24x with it on an idle machine; beside one busy
-    process 1.96-2.10x and 1.90x (the poll yields the CPU between looks, so it mostly takes turns with the
-    other process; real-time runs, which wait most of each period, never poll)."""
+    before it blocks: :data:`LOCKSTEP_RECEIVE_SPIN_S`, pinned to a CPU or not. The poll yields the CPU
+    between looks, so beside a busy process it mostly takes turns with it; real-time runs, which wait most of
+    each period, never poll. Measured gains: docs/performance.md, "Pinning, measured again"."""
     return LOCKSTEP_RECEIVE_SPIN_S
 
 

@@ -1,27 +1,12 @@
 """zenoh key expressions and payload layouts used by vsbot, versioned; any zenoh client can use them.
 
-Meeting point: every vsbot process opens a zenoh *peer* session with multicast scouting off. The first
-to start listens on :data:`DEFAULT_ENDPOINT` (``tcp/127.0.0.1:7447``, zenoh's customary port); the
-others listen on an ephemeral port of the same host and connect to it, and zenoh's gossip joins them
-into a full mesh, so no process relays another's traffic and any of them may stop or restart. A
-foreign zenoh client joins by connecting to the same endpoint (``zenoh.Config`` with
-``connect/endpoints: ["tcp/127.0.0.1:7447"]`` and ``scouting/multicast/enabled: false``).
-
-CAN frames (wire version :data:`CAN_WIRE_VERSION`):
-
-- key ``vsbot/can/<channel>/<sender>``: one publisher per bus instance, so zenoh keeps each sender's
-  frame order; subscribe to ``vsbot/can/<channel>/*`` to see the whole bus.
-- payload, little-endian, one or more frames back to back (a sender may batch the frames of one
-  tick into one sample; a receiver takes them in order)::
-
-      offset size field
-      0      1    version (1)
-      1      1    flags: bit0 extended id, bit1 remote, bit2 error frame, bit3 CAN FD, bit4 BRS, bit5 ESI
-      2      1    data length in bytes (0..64); for a remote frame, its DLC
-      3      1    reserved, 0
-      4      4    arbitration id (uint32)
-      8      8    timestamp, seconds since the Unix epoch, sender's clock (float64)
-      16     n    data; a remote frame carries DLC zero bytes, which receivers ignore
+Every vsbot process opens a zenoh peer session with multicast scouting off and meets the others at
+:data:`DEFAULT_ENDPOINT` (the first to start listens there, the others connect and zenoh's gossip makes a
+full mesh), so no process relays another's traffic and any may stop or restart. CAN frames go on
+``vsbot/can/<channel>/<sender>`` (one publisher per bus instance keeps each sender's order) with a 16-byte
+little-endian header per frame, wire version :data:`CAN_WIRE_VERSION`; telemetry keys are in
+:mod:`protocol.telemetry`. The meeting rules, keys and byte layouts: docs/architecture.md, "zenoh keys and
+payloads".
 """
 
 from __future__ import annotations

@@ -2,28 +2,14 @@
 
 ``vsbot up``, ``vsbot paper --processes`` and the benches start the plant and the firmware as processes; if
 the parent dies without stopping them (SIGKILL, a crash, a closed terminal), a real-time plant would go on
-burning a core and holding its bus port.
+burning a core and holding its bus port. So the parent passes its pid in the environment (:func:`popen`)
+and the child asks the Linux kernel for a SIGTERM when that parent dies (prctl PR_SET_PDEATHSIG), which
+the plant and the firmware handle as Ctrl-C. Elsewhere (not Linux) nothing changes.
 
-The parent passes its pid in the environment (:func:`popen`); the child, at start (vsbot.cli.main), asks the
-Linux kernel for a SIGTERM when that parent dies (prctl PR_SET_PDEATHSIG), which the plant and the firmware
-handle as Ctrl-C: they stop and write their records. Elsewhere (not Linux) nothing changes.
-
-**Lockstep pairs.** In lockstep the launchers (``vsbot up``, ``vsbot paper --processes``, ``vsbot bench
-loop``) start the plant and the firmware with zenoh's runtimes on one worker thread each
-(``ZENOH_RUNTIME``, unless set; :func:`popen` ``lockstep``): the two take turns, so more threads only add
-hand-overs. They are left to the scheduler. Pinning each to a CPU of its own (:func:`pair_cpus`: the first
-two this process may use, the next two for ``vsbot up --instance 1`` and so on, round the CPUs there are)
-is asked for with ``--pin`` or ``VSBOT_PIN=1``; the child pins itself, and so every thread it starts, at
-start (:func:`pin_from_parent`, ``VSBOT_CPU``). It used to be the default, and it is not any more because
-a pinned process cannot move away from whatever else runs on its CPU. Measured 2026-12-17, the wmr paper
-case as two processes (``wmr_run.run_processes``, three runs of each in turn, the lockstep polling of
-protocol.zenoh_bus on in both):
-- nothing else of ours running (the other sessions' load about 2.5): pinned 3.00-3.17x real time, unpinned
-  3.13-3.24x;
-- with one busy process beside them (``python3 -c "while True: pass"``, as another test, build or session
-  is, here, most of the time): pinned 0.44x, unpinned 1.90x.
-Real-time runs were never pinned (`vsbot demo`, one run each: 1.9-2.0 % deadline misses pinned against
-1.2-2.1 % unpinned).
+Lockstep pairs run zenoh's runtimes on one worker thread each (``ZENOH_RUNTIME``): the two take turns, so
+more threads only add hand-overs. Pinning each to a CPU of its own (:func:`pair_cpus`,
+:func:`pin_from_parent`) is opt-in (``--pin``, ``VSBOT_PIN=1``), since a pinned process cannot move away
+from whatever else runs on its CPU; the measurements: docs/performance.md, "Pinning, measured again".
 """
 
 from __future__ import annotations

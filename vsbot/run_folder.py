@@ -1,28 +1,12 @@
 """The run folder: what every run leaves behind, so it can be listed, inspected and replayed.
 
-Layout (``FORMAT`` 1; every file optional except ``run.json``; names are constants below)::
-
-    RUN/
-      run.json              manifest: format, vehicle, scenario, case, started_utc, duration_s, result,
-                            dbc_sha256, can_log, argv
-      firmware_config.json  how to rebuild the firmware: vehicle, case (WmrCase fields), scenario (or null),
-                            mavlink (bool: a vehicle behind MAVLink services, or the plain scenario node);
-                            the stepper's: vehicle "stepper", mavlink, armed (at the start), timing
-                            (StepperTiming fields), traverse (the launch-time request, or null)
-      inputs.json           the asynchronous inputs the firmware applied, in order:
-                            [{"tick": K, "request": NAME, "args": [...]}], applied after tick K's command
-                            (K = -1: before the first tick)
-      params.json           the parameters in force at the end (runs with MAVLink)
-      can.blf               every CAN frame the firmware received and sent, in order (BLF by default;
-                            can.asc or can.log, candump's format, on request)
-      mavlink.tlog          every MAVLink packet in and out (MAVProxy's tlog)
-      metrics.json          tracking metrics and the processes' statistics
-      telemetry.rrd         the firmware's telemetry for Rerun (``rerun telemetry.rrd``): the live view's
-                            entity paths and blueprint (groundstation.rerun_view)
-      truth.npz, telemetry.npz, plant.json, firmware.json, *_frames.npz   the processes' own records
-
-The CAN log's timestamps are wall time for runs of processes and tick x period for in-process lockstep runs
-(so those logs are identical run after run).
+``run.json`` is the manifest (format :data:`FORMAT`, vehicle, scenario, case, start, duration, result, the
+DBC's SHA-256, the command line); ``firmware_config.json`` and ``inputs.json`` rebuild the firmware and its
+asynchronous inputs for ``vsbot replay``; the CAN log, the MAVLink tlog, the metrics, the Rerun recording and
+the processes' own records complete it. Every file but ``run.json`` is optional; the names are constants
+below. The CAN log's timestamps are wall time for runs of processes and tick x period for in-process
+lockstep runs (so those logs are identical run after run). Every file and field: docs/replay.md,
+"Run folder format".
 """
 
 from __future__ import annotations

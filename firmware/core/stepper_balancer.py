@@ -1,26 +1,14 @@
 """The stepper's gyro balancer for 2-wheeled mode, on the rear or on the front wheels, driving while balancing.
 
-With the structure motor holding the shear psi, the robot on two wheels is one rigid body on one wheel
-pair: a wheeled inverted pendulum. :func:`linear_model` linearizes it about its equilibrium (the CoG over
-the contact point: :func:`firmware.core.stepper_params.balance_pitch_rad`), :func:`lqr` designs a state
-feedback on it (continuous Riccati equation solved through the Hamiltonian's stable eigenvectors, numpy
-only), and :func:`balancer_step` runs it each tick:
+With the structure motor holding the shear psi, the robot on two wheels is a wheeled inverted pendulum.
+:func:`linear_model` linearizes it about its equilibrium, :func:`lqr` designs a state feedback on it (numpy
+only), scheduled on psi, and :func:`balancer_step` runs it each tick:
 
     tau_wheel = -K(psi) . [pitch - pitch0(psi), pitch rate, x - x_ref, v - v_ref]
 
-- pitch and pitch rate from the gyro (firmware.core.stepper_attitude); x, v the rolling wheel's axle
-  position and speed from its encoder: x = r (phi + psi - pitch) (the encoder measures the wheel against
-  its leg, which turns with psi and the pitch);
-- x_ref, v_ref follow the velocity command (v_ref ramps at ``max_accel_mps2``; x_ref integrates v_ref),
-  so a commanded speed is driven while balancing and a push is returned to where the robot was;
-- K is scheduled on psi (designed on a grid, interpolated): psi moves the CoG and with it the pendulum;
-- the wheel torque saturates at the motor's limits (peak current and back-EMF at the wheel's speed);
-  anti-windup: while it saturates, x_ref is dragged along (back-calculation) so that the position error
-  cannot wind up, and the position error is bounded by ``max_position_error_m`` at all times;
-- the structure motor holds psi at its reference: a PD on the structure encoder plus two feedforwards,
-  the gravity load of the shear (:func:`~firmware.core.stepper_params.struct_gravity_torque_nm`) and the
-  wheel motor's reaction (the wheel torque acts on its leg with the opposite sign and would shear the
-  pantograph: the generalized force of a wheel torque tau on psi is -tau).
+with the pitch from the gyro, x and v from the rolling wheel's encoder, x_ref and v_ref following the
+velocity command (so it drives while balancing), saturation with anti-windup, and the structure motor
+holding psi with gravity and reaction feedforwards. Details: docs/stepper.md, "The gyro balancer".
 
 Signs as in protocol/vsbot.dbc: pitch positive front up; torques positive drive forward / shear forward.
 Units: rad, rad/s, m, m/s, N m, s.

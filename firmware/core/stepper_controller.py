@@ -1,28 +1,13 @@
 """The stepper's control step: what the firmware runs each tick between the CAN frames in and out.
 
-Pure and tick-driven (docs/architecture.md): raw encoder counters and the gyro sample in, three motor torques and
-the enable bits out, with the tick's telemetry. It owns the shell-free parts the CAN node must not hold:
-
-- **odometry**: the three 16-bit counters unwrapped into angles (wheel angles against their legs; the
-  shear absolute: the structure encoder is homed at psi = 0 and its counter wraps every 115 deg, beyond
-  the +-55 deg range, so the first reading is absolute), and each axle's rolling speed r (phi + psi -
-  pitch)' low-passed over ``SPEED_FILTER_S``;
-- **attitude** (firmware.core.stepper_attitude): pitch from the gyro with its bias learnt at standstill on
-  four wheels;
-- **the supervisor**: the mode-transfer state machine (firmware.core.stepper_modes.mode_step) runs every
-  tick on the estimates (:func:`mode_inputs`) and decides the running mode: it is what telemetry,
-  HEARTBEAT and the events report. The traverse (firmware.core.stepper_traverse) is the manoeuvre; it
-  issues the machine's requests at its phase changes (:func:`traverse_request`): the swing-up's SHEAR ->
-  RISE hand-over asks for LIFT on the rear wheels to its target pitch, entering LAND asks for LAND, its
-  touch-down detector for TOUCH_DOWN. The hand-over astride the edge, the climb and on top are FOUR_WHEEL
-  (the ground's pitch asin(h / B) astride, anywhere down to 0 while the rear climbs, 0 on top). A refused
-  request, or SAFE entered by any of the machine's guards (tipping, the shear at its limit switch, a
-  swing-up overshooting or timing out, a landing timing out, a sensor fault) or by the operator's ABORT,
-  ends the traverse and commands firmware.core.stepper_modes.safe_output; RESET leaves SAFE only as the
-  machine's guard allows (four wheels down, at rest, sensors healthy);
-- **what drives the motors**: standing on four wheels, the wheels coast and the shear is held where it
-  was (gravity feedforward and a PD); a traverse runs firmware.core.stepper_traverse from there; SAFE:
-  safe_output.
+Pure and tick-driven (docs/architecture.md): raw encoder counters and the gyro sample in, three motor torques
+and the enable bits out, with the tick's telemetry. It owns the shell-free parts the CAN node must not hold:
+odometry (the counters unwrapped, each axle's rolling speed), attitude (firmware.core.stepper_attitude), the
+supervisor (firmware.core.stepper_modes, run every tick on the estimates, deciding the running mode that
+telemetry and HEARTBEAT report) and what drives the motors (held on four wheels, the traverse
+firmware.core.stepper_traverse, or SAFE's output). The traverse asks the supervisor for each transition
+(:func:`traverse_request`); a refusal or any guard ends it in SAFE. How each part works:
+docs/stepper.md, "The control step".
 
 Units: rad, rad/s, m, m/s, N m; pitch positive front up (protocol/vsbot.dbc).
 """

@@ -1,25 +1,12 @@
 """The stepper's 4 -> 2 swing-up (paper 2): shear the CoG over one axle, then rise with the balance.
 
 The robot lifts its other wheel pair "making effective use of the driving torque of the motor which
-changes the body's structure": the structure motor moves the CoG, not the wheels. Three phases, one pure
-step function (:func:`swing_up_step`), ticks counted in the state (no clock):
-
-- **SHEAR** (four wheels down): the ``on`` wheel motor holds its axle where it stands (a PD on the axle
-  position from its encoder, x = r (phi + psi - pitch)); the structure motor moves psi along a quintic
-  (minimum-jerk) ramp, ``shear_duration_s`` long, from where it is to ``psi_lift`` =
-  balance_psi_rad(handover_pitch_rad, on): the CoG not quite over the ``on`` axle (2.5 deg of balance
-  pitch: the other pair still carries a few newtons). Gravity feedforward (struct_gravity_torque_nm), the
-  wheel motor's reaction, and a PD with the ramp's rate as its velocity reference.
-- **RISE**: once the ramp is done with psi there (or the pitch has already risen by
-  ``liftoff_pitch_rad``), the gyro balancer (firmware.core.stepper_balancer) takes over, near its
-  operating point: at rest, the pitch ``handover_pitch_rad`` below the balance pitch of the measured psi,
-  so its first torque is nose up and lifts the other pair (the previous attempt, handing over at the end
-  stop with the balance pitch below zero and psi stepped to the target, was 27 deg off and fell). Its
-  shear reference then follows a second quintic ramp, ``rise_duration_s`` long, from the shear at
-  hand-over to the target shear balance_psi_rad(target pitch, on); the balancer's equilibrium follows
-  the measured psi, so the pitch rises with it. A velocity command (``SwingUpInputs.speed_cmd_mps``) drives
-  meanwhile: the step traverse rises while it rolls towards the step.
-- **BALANCED**: the ramp done, the shear is held at the target: the 2-wheeled mode's balance.
+changes the body's structure": the structure motor moves the CoG, not the wheels. One pure step function
+(:func:`swing_up_step`), ticks counted in the state (no clock), three phases: SHEAR (four wheels down, the
+shear on a minimum-jerk ramp until the CoG is nearly over the ``on`` axle), RISE (the gyro balancer takes
+over near its operating point and its shear reference ramps to the target pitch's, while a velocity command
+drives), BALANCED (the shear held at the target). Each phase and why it hands over there: docs/stepper.md,
+"The swing-up".
 
 Units: rad, rad/s, m, m/s, N m, s. Signs as in protocol/vsbot.dbc (pitch positive front up).
 """

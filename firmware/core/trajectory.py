@@ -1,29 +1,12 @@
 """Path generator of paper 1: the reference p_r, q_r and dq_r/dt that every tracker follows.
 
-Paper 1 (section 4) assumes "a predesigned path generator produces continuous desired trajectories p_r, q_r
-and dq_r/dt"; Fig. 4 is a straight, a left curve, a straight, a right curve and a straight, from rest to
-rest. This module builds such trajectories as a sequence of :class:`Phase` s, each with closed-form speed and
-turn rate, so that every sample is exact (not interpolated):
-
-- **Speed changes** are raised-cosine ramps on a straight, ``v = v0 + dv (1 - cos(pi u)) / 2`` with
-  u = tau / T in [0, 1]: the acceleration ``dv pi / (2 T) sin(pi u)`` starts and ends at zero, so v and
-  v_dot are continuous; T is the shortest that keeps |v_dot| <= a_max and the jerk <= jerk_max.
-- **Turns** run at constant speed with a sin^2 turn-rate bump, ``w = w_p sin^2(pi u)``, w_p = 2 dtheta / T:
-  w and w_dot start and end at zero, so the curvature kappa = w / v rises and falls smoothly (C1 in arc
-  length, unlike a clothoid whose piecewise-linear curvature would make w_dot jump). T is the shortest that
-  keeps |w| <= w_max, |w_dot| <= dw_max and the angular jerk <= ddw_max; it does not depend on the speed, so
-  the turn's size scales with the speed (the turn radius is about v T / dtheta).
-- **Spins** (turns at v = 0) align the robot when a start heading is given.
-
-So p_r is C2, q_r is C1 and dq_r/dt is continuous everywhere, and all stay within :class:`TrajectoryLimits`.
-The posture is the integral of eq. (2), x_dot = v cos(theta), y_dot = v sin(theta), theta_dot = w, evaluated
-on demand from the phases (no table over the duration: memory and cost do not grow with the distance):
-theta in closed form; on a straight (ramps, cruises) x and y in closed form too; in a turn by 6-point
-Gauss-Legendre quadrature from the nearest of :data:`TURN_PIECES` + 1 checkpoints computed once per phase
-(error about 1e-16 of the turn's length). The position where each phase starts is computed once, when the
-trajectory is built. theta_rad is continuous (not wrapped): it may leave (-pi, pi].
-
-Waypoint trajectories (corners cut within a tolerance) are planned by ``firmware.core.waypoint_plan``.
+Paper 1 assumes "a predesigned path generator produces continuous desired trajectories"; this module builds
+them as a sequence of :class:`Phase` s with closed-form speed and turn rate (raised-cosine speed ramps,
+sin^2 turn-rate bumps, spins at rest), so that p_r is C2, q_r is C1 and dq_r/dt is continuous, all within
+:class:`TrajectoryLimits`, and every sample is exact rather than interpolated. The posture is evaluated on
+demand from the phases (closed form on straights, Gauss-Legendre quadrature in turns), so memory and cost
+do not grow with the distance. Waypoint trajectories are planned by ``firmware.core.waypoint_plan``.
+The formulas and their reasons: docs/wmr.md, "The path generator".
 
 Frame: x forward, y left, theta counter-clockwise from the X axis; q = (v [m/s], w [rad/s]).
 """
