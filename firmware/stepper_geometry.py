@@ -16,10 +16,7 @@ Heights: the encoders and the gyro do not say how high an axle is. While the ste
 rear axle is taken as on the floor (z = r); once the traverse has detected the height (the front pair's
 touch-down on the step) the front axle is taken as on the step (z = r + h) and the rear one follows from
 the pitch, B sin(pitch) lower: on the floor astride the edge, on the top once the rear pair has climbed.
-
-How close that is (tests/integration/test_stepper_telemetry_side.py, seed 0): both axles within 2.2 mm of
-the plant's through the front's touch-down on the step. While the rear pair climbs the face its odometry
-counts the roll up the face as forward travel: by ON_TOP every point is about 9 cm ahead of the truth.
+How close that is: docs/stepper.md, "The side view's accuracy".
 """
 
 from __future__ import annotations
