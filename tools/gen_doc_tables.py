@@ -1,11 +1,12 @@
-"""Writes the tables of docs/ that have a source in the code: the parameters and the CAN frames.
+"""Writes the tables of docs/ that have a source in the code: the parameters, the modes and the CAN frames.
 
     .venv/bin/python tools/gen_doc_tables.py           # rewrite every table between its markers
     .venv/bin/python tools/gen_doc_tables.py --check   # exit 1 if a doc's table is stale (writes nothing)
 
 Each table sits between ``<!-- NAME:start -->`` and ``<!-- NAME:end -->`` in its page; the rest of the page
-is hand-written. ``params-table`` in docs/mavlink.md comes from protocol/params.py, ``frames-table`` in
-docs/protocol.md from protocol/vsbot.dbc. tests/contract/test_doc_tables.py runs the check.
+is hand-written. ``params-table`` and ``modes-table`` in docs/mavlink.md come from protocol/params.py and
+protocol/modes.py, ``frames-table`` in docs/protocol.md from protocol/vsbot.dbc.
+tests/contract/test_doc_tables.py runs the check.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from protocol.dbc import load_database  # noqa: E402
+from protocol.modes import MODES  # noqa: E402
 from protocol.params import PARAMS, ParamSpec  # noqa: E402
 
 
@@ -54,8 +56,22 @@ def frames_table() -> str:
     return "\n".join(head + rows)
 
 
+def modes_table() -> str:
+    """Every mode in force: its HEARTBEAT custom_mode (PX4's layout), vehicles, what it does, arming."""
+    head = ["| mode | custom_mode | vehicles | what the robot does | arming | selectable |", "|---" * 6 + "|"]
+    rows = [
+        f"| {m.name} | 0x{m.custom_mode:08X} | {', '.join(m.vehicles)} | {m.description} "
+        f"| {'yes' if m.allows_arming else 'no'}{' (needs a mission)' if m.requires_mission else ''} "
+        f"| {'yes' if m.user_selectable else 'no'} |"
+        for m in MODES
+        if not m.retired
+    ]
+    return "\n".join(head + rows)
+
+
 TABLES: dict[str, tuple[Path, Callable[[], str]]] = {
     "params-table": (REPO / "docs" / "mavlink.md", params_table),
+    "modes-table": (REPO / "docs" / "mavlink.md", modes_table),
     "frames-table": (REPO / "docs" / "protocol.md", frames_table),
 }
 

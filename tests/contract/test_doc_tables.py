@@ -30,3 +30,11 @@ def test_every_frame_of_the_dbc_has_a_row() -> None:
     rows = _tool().frames_table()
     for message in load_database().messages:
         assert f"| 0x{message.frame_id:03X} | `{message.name}`" in rows
+
+
+def test_every_mode_in_force_has_a_row() -> None:
+    from protocol.modes import MODES
+
+    rows = _tool().modes_table()
+    for mode in MODES:
+        assert (f"| {mode.name} | 0x{mode.custom_mode:08X} |" in rows) != mode.retired
