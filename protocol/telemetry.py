@@ -1,39 +1,5 @@
 """Firmware telemetry on zenoh: key expressions, the versioned payload schema, and Rerun entity paths.
 
-Any zenoh client can read it with ``struct`` alone; this docstring is the reference.
-
-Keys (schema version :data:`SCHEMA_VERSION`)::
-
-    vsbot/<robot-id>/telemetry/<stream>       e.g. vsbot/wmr-1/telemetry/pose
-    vsbot/<robot-id>/telemetry/*              every stream of one robot
-    vsbot/*/telemetry/*                       every robot
-
-``<robot-id>`` is ``<vehicle>-<MAVLink sysid>`` by default (``wmr-1``; the stepper will be ``stepper-N``),
-or whatever ``vsbot firmware --robot-id`` says (one zenoh key chunk: letters, digits, ``_ . -``). The
-firmware joins the same zenoh mesh as the CAN bus (peer sessions, meeting at ``tcp/127.0.0.1:7447`` unless
-told otherwise, see :mod:`protocol.zenoh_keys`). Samples are published with congestion control DROP: a
-slow subscriber loses samples, it never slows the control loop.
-
-Rate: every ``N``-th control tick, ``N = round(control rate / telemetry rate)`` (``vsbot firmware
---telemetry-rate HZ``, default 50, at most the control rate; 0 turns telemetry off). The rate is in ticks,
-so a lockstep run (faster than real time) publishes the same ticks as a real-time one. Each due tick
-publishes one sample on every stream of its vehicle.
-
-Payload: little-endian, a 12-byte header and a fixed body per stream::
-
-    offset size field
-    0      1    schema version (uint8, 1); a reader refuses other versions
-    1      1    stream id (uint8, the table below)
-    2      2    control period in microseconds (uint16); sim time = tick x period
-    4      4    boot id (uint32): random per firmware start; a new one means the firmware restarted
-    8      4    tick (uint32): the plant's tick counter this sample belongs to
-    12     ..   body
-
-Streams (id, key chunk, body as ``struct`` format after the header, fields with units). World frame ENU
-(x east, y north, theta counter-clockwise from east); errors in the robot's frame, paper 1 eq. (3);
-``v_e = v_c - v_r``, ``w_e = w_r - w_c`` (README "The VSC convention"); torques positive driving forward:
-
-==  ==========  ===========  =====================================================================
 id  stream      body         fields
 ==  ==========  ===========  =====================================================================
 1   pose        ``<6d2f``    x_m, y_m, theta_rad (estimated pose, float64); x_r_m, y_r_m, theta_r_rad
@@ -89,6 +55,14 @@ id  stream           body      fields
 step height is unknown, afterwards the front axle is taken as on the step (z = r + height) and the rear
 one B sin(pitch) below it (firmware.stepper.core.geometry; the odometry over-counts while the rear wheel rolls
 up the face). The wheels are circles of :data:`STEPPER_WHEEL_RADIUS_M` about the axles.
+=======
+Any zenoh client reads it with ``struct`` alone. Keys are ``vsbot/<robot-id>/telemetry/<stream>``; a
+payload is a 12-byte little-endian header (schema version, stream id, control period, boot id, tick) and a
+fixed body per stream (:data:`STREAMS`); ids 1..31 are common or wmr streams, 32..63 the stepper's. Samples
+go out with congestion control DROP, so a slow subscriber loses samples and never slows the control loop;
+the rate counts ticks, so lockstep and real-time runs publish the same ticks. A new field or layout is a
+new :data:`SCHEMA_VERSION`; stream ids are never renumbered. Every key, field, unit and the versioning rules:
+docs/telemetry.md, "Payload reference".
 """
 
 from __future__ import annotations
