@@ -575,12 +575,33 @@ def _share(model: StepperParams, total_nm: float, wheel_rate_radps: float) -> fl
     return max(low, min(high, total_nm / 2.0))
 
 
+class _Tick(NamedTuple):
+    """What every phase reads of this tick: the rear axle's odometry, absolute and from the start [m], the
+    rear axle's ground speed [m/s] and the rear wheel's filtered rate against its leg [rad/s]."""
+
+    x_abs_m: float
+    x_m: float
+    speed_mps: float
+    wheel_rate_radps: float
+
+
 def traverse_step(
     state: TraverseState, inputs: TraverseInputs, params: TraverseParams, dt_s: float
 ) -> tuple[TraverseState, TraverseOutput]:
-    """One tick: the new state and the three motor torques [N m]."""
-    model = params.model
-    r = model.wheel_radius_m
+    """One tick: the new state and the three motor torques [N m].
+
+    The filters and the odometry are the same for every phase (:func:`_measure`); the phase's own step (one
+    free function per phase, as PX4's, in :data:`_PHASE_STEPS`) does the rest and names the next phase.
+    """
+    state, tick = _measure(state, inputs, params, dt_s)
+    return _PHASE_STEPS[state.phase](state, inputs, params, dt_s, tick)
+
+
+def _measure(
+    state: TraverseState, inputs: TraverseInputs, params: TraverseParams, dt_s: float
+) -> tuple[TraverseState, _Tick]:
+    """The tick counted, the wheel, shear and front wheel rates filtered, and the rear axle's odometry."""
+    r = params.model.wheel_radius_m
     x_abs = r * (inputs.wheel_rear_rad + inputs.psi_rad - inputs.pitch_rad)
     if not state.initialized:
         state = state._replace(
@@ -609,327 +630,425 @@ def traverse_step(
         last_front_rad=inputs.wheel_front_rad,
         front_rate_radps=front_rate,
     )
-    x = x_abs - state.x0_m
     speed = r * (wheel_rate + psi_rate - inputs.pitch_rate_radps)
+    return state, _Tick(x_abs, x_abs - state.x0_m, speed, wheel_rate)
 
-    if state.phase is TraversePhase.APPROACH:
-        wanted = _clip(params.approach_position_gain_per_s * (params.standoff_x_m - x), params.approach_speed_mps)
-        step = params.approach_accel_mps2 * dt_s
-        speed_ref = state.speed_ref_mps + _clip(wanted - state.speed_ref_mps, step)
-        error = speed_ref - speed
-        integral = state.speed_integral_m + error * dt_s
-        total = params.speed_kp_nm_per_mps * error + params.speed_ki_nm_per_m * integral
-        wheel = _share(model, total, wheel_rate)
-        struct = _four_wheel_struct(params, state, inputs, 2.0 * wheel, state.psi_hold_rad, 0.0)
-        state = state._replace(speed_ref_mps=speed_ref, speed_integral_m=integral)
-        if abs(params.standoff_x_m - x) < params.approach_tolerance_m and abs(speed) < params.arrive_speed_mps:
-            state = state._replace(phase=TraversePhase.SWING_UP, phase_ticks=0)
-        return state, TraverseOutput(wheel, wheel, struct, TraversePhase.APPROACH, True)
 
-    if state.phase is TraversePhase.SWING_UP:
-        command = 0.0
-        if state.swing_up.phase is not su.SwingUpPhase.SHEAR:
-            command = _rise_speed_cmd_mps(params, x, speed, inputs.pitch_rad)
-        su_inputs = su.SwingUpInputs(
-            inputs.pitch_rad, inputs.pitch_rate_radps, inputs.wheel_rear_rad, inputs.psi_rad, command
-        )
-        sw, out = su.swing_up_step(state.swing_up, su_inputs, params.swing_up, dt_s)
-        state = state._replace(swing_up=sw)
-        if state.lift_tick < 0 and sw.phase is not su.SwingUpPhase.SHEAR:
-            state = state._replace(lift_tick=state.tick)
-        if sw.phase is su.SwingUpPhase.BALANCED:
-            # The balancer's position reference restarts where the robot is: the rise creeps ahead of it
-            # (the lean it takes), and DRIVE or LAND's constant creep then first rolled back towards it
-            # (0.3 m of bound: ~0.7 s lost).
-            sw = sw._replace(balancer=sw.balancer._replace(x_ref_m=sw.balancer.x_m))
-            state = state._replace(
-                phase=TraversePhase.DRIVE, phase_ticks=0, psi_ref_rad=params.swing_up.psi_target_rad, swing_up=sw
-            )
-            # The rise drove there: DRIVE skipped, if the balancer has settled (see _balance_settled).
-            there = abs(params.drive_x_m - x) < params.arrive_tolerance_m and abs(speed) < params.rise_land_speed_mps
-            settled = _balance_settled(params, inputs)
-            if there and settled:
-                state = state._replace(phase=TraversePhase.LAND)
-        shear = sw.phase is su.SwingUpPhase.SHEAR  # four wheels still down: the attitude may use the ground
-        return state, TraverseOutput(out.front_nm, out.rear_nm, out.struct_nm, TraversePhase.SWING_UP, shear)
+def _approach(
+    state: TraverseState, inputs: TraverseInputs, params: TraverseParams, dt_s: float, tick: _Tick
+) -> tuple[TraverseState, TraverseOutput]:
+    x, speed = tick.x_m, tick.speed_mps
+    wanted = _clip(params.approach_position_gain_per_s * (params.standoff_x_m - x), params.approach_speed_mps)
+    step = params.approach_accel_mps2 * dt_s
+    speed_ref = state.speed_ref_mps + _clip(wanted - state.speed_ref_mps, step)
+    error = speed_ref - speed
+    integral = state.speed_integral_m + error * dt_s
+    total = params.speed_kp_nm_per_mps * error + params.speed_ki_nm_per_m * integral
+    wheel = _share(params.model, total, tick.wheel_rate_radps)
+    struct = _four_wheel_struct(params, state, inputs, 2.0 * wheel, state.psi_hold_rad, 0.0)
+    state = state._replace(speed_ref_mps=speed_ref, speed_integral_m=integral)
+    if abs(params.standoff_x_m - x) < params.approach_tolerance_m and abs(speed) < params.arrive_speed_mps:
+        state = state._replace(phase=TraversePhase.SWING_UP, phase_ticks=0)
+    return state, TraverseOutput(wheel, wheel, struct, TraversePhase.APPROACH, True)
 
-    b = params.balancer
-    if state.phase is TraversePhase.DRIVE:
-        # The command from the balancer's own position reference (the plan), not the measured position:
-        # the plan converges on drive_x without overshoot and the balancer tracks the plan; the same law on
-        # the measured position overshot by 3 cm once the reference no longer lagged (the rear tyre met
-        # the face while landing).
-        planned = state.swing_up.balancer.x_ref_m - state.x0_m
-        command = _clip(params.drive_position_gain_per_s * (params.drive_x_m - planned), params.drive_speed_mps)
-        bal_inputs = bal.BalancerInputs(
-            inputs.pitch_rad, inputs.pitch_rate_radps, inputs.wheel_rear_rad, inputs.psi_rad, state.psi_ref_rad, command
-        )
-        balancer, out = bal.balancer_step(state.swing_up.balancer, bal_inputs, b, dt_s)
-        state = state._replace(swing_up=state.swing_up._replace(balancer=balancer))
-        # There by the measured or the planned position: the balancer holds the robot a few centimetres
-        # off its reference where its pitch offset (the CoG the model does not know) asks for it, and with
-        # the command on the plan nothing drives that error away (seed 0, run 8: stalled 4.1 cm past).
-        near = min(abs(params.drive_x_m - x), abs(params.drive_x_m - planned)) < params.arrive_tolerance_m
-        if near and abs(speed) < params.arrive_speed_mps and _balance_settled(params, inputs):
-            # The position reference restarts where the robot is (as from the rise, see SWING_UP): it may
-            # still lag by the rise's creep, and LAND would roll back towards it.
-            balancer = balancer._replace(x_ref_m=balancer.x_m)
-            state = state._replace(
-                phase=TraversePhase.LAND, phase_ticks=0, swing_up=state.swing_up._replace(balancer=balancer)
-            )
-        return state, TraverseOutput(out.front_nm, out.rear_nm, out.struct_nm, TraversePhase.DRIVE, False)
 
-    if state.phase is TraversePhase.LAND:
-        # Fast while the gyro's pitch has the tyre above the slow zone; the reference leads the pitch by at most
-        # ``land_fast_lead_rad`` of balance pitch (the pitch lags it: on the reference alone the fast part ended
-        # with the tyre still 2.5 cm up).
-        slow_pitch = params.land_slow_pitch_rad
-        fast = state.land_fast and inputs.pitch_rad > slow_pitch
-        leading = balance_pitch_rad(model, state.psi_ref_rad, "rear") < slow_pitch - params.land_fast_lead_rad
-        rate = params.land_fast_psi_rate_radps if fast and not leading else params.land_psi_rate_radps
-        slow_ticks = 0 if fast else state.slow_ticks + 1
-        state = state._replace(land_had_fast=state.land_had_fast or fast)
-        # The pre-shift (see ``land_shift_rate_radps``): only after a fast part, so that the tyre is within
-        # ``land_slow_clearance_m`` of the tallest step's top (SAFE's descent is slow from any height).
-        shifting = (
-            params.land_shift_rate_radps > 0.0 and state.land_had_fast and slow_ticks * dt_s > params.land_shift_delay_s
-        )
-        pitch0 = math.nan
-        if shifting:
-            if not math.isfinite(state.shift_pitch0_rad):
-                state = state._replace(
-                    shift_pitch0_rad=inputs.pitch_rad,
-                    shift_balance0_rad=balance_pitch_rad(model, inputs.psi_rad, "rear"),
-                )
-            elapsed = (slow_ticks * dt_s) - params.land_shift_delay_s
-            pitch0 = state.shift_pitch0_rad + params.land_shift_pitch_rate_radps * elapsed
-            limit = balance_psi_rad(model, pitch0 + params.land_shift_max_rad, "rear")
-            rate = params.land_shift_rate_radps if state.psi_ref_rad < limit else 0.0
-        psi_ref = max(state.psi_ref_rad + rate * dt_s, -model.struct_range_rad + model.struct_limit_switch_rad)
-        lead = b.psi_kd_nm_per_radps / b.psi_kp_nm_per_rad * rate
-        bal_inputs = bal.BalancerInputs(
-            inputs.pitch_rad,
-            inputs.pitch_rate_radps,
-            inputs.wheel_rear_rad,
-            inputs.psi_rad,
-            psi_ref + lead,
-            params.land_shift_speed_mps if shifting else params.land_speed_mps,
-            pitch0,
-        )
-        balancer, out = bal.balancer_step(state.swing_up.balancer, bal_inputs, b, dt_s)
-        if shifting:
-            rear_nm = _clip(out.rear_nm, params.land_shift_max_torque_nm)
-            # The reaction feedforward follows the bounded torque, within the structure motor's bounds (the
-            # balancer's struct torque may already be at them: 30.4 N m went out once, outside the DBC's range).
-            s_low, s_high = bal.struct_torque_bounds_nm(model, balancer.psi_rate_radps)
-            struct_nm = max(s_low, min(s_high, out.struct_nm + rear_nm - out.rear_nm))
-            out = out._replace(rear_nm=rear_nm, struct_nm=struct_nm)
+def _swing_up(
+    state: TraverseState, inputs: TraverseInputs, params: TraverseParams, dt_s: float, tick: _Tick
+) -> tuple[TraverseState, TraverseOutput]:
+    x, speed = tick.x_m, tick.speed_mps
+    command = 0.0
+    if state.swing_up.phase is not su.SwingUpPhase.SHEAR:
+        command = _rise_speed_cmd_mps(params, x, speed, inputs.pitch_rad)
+    su_inputs = su.SwingUpInputs(
+        inputs.pitch_rad, inputs.pitch_rate_radps, inputs.wheel_rear_rad, inputs.psi_rad, command
+    )
+    sw, out = su.swing_up_step(state.swing_up, su_inputs, params.swing_up, dt_s)
+    state = state._replace(swing_up=sw)
+    if state.lift_tick < 0 and sw.phase is not su.SwingUpPhase.SHEAR:
+        state = state._replace(lift_tick=state.tick)
+    if sw.phase is su.SwingUpPhase.BALANCED:
+        # The balancer's position reference restarts where the robot is: the rise creeps ahead of it
+        # (the lean it takes), and DRIVE or LAND's constant creep then first rolled back towards it
+        # (0.3 m of bound: ~0.7 s lost).
+        sw = sw._replace(balancer=sw.balancer._replace(x_ref_m=sw.balancer.x_m))
         state = state._replace(
-            swing_up=state.swing_up._replace(balancer=balancer), psi_ref_rad=psi_ref, slow_ticks=slow_ticks
+            phase=TraversePhase.DRIVE, phase_ticks=0, psi_ref_rad=params.swing_up.psi_target_rad, swing_up=sw
         )
-        # The balance pitch the height is taken from: the measured shear's, or while pre-shifting the one at
-        # the pre-shift's start plus the gyro's pitch change since (a fraction of a second: little drift).
-        if math.isfinite(state.shift_pitch0_rad):
-            balance_now = state.shift_balance0_rad + inputs.pitch_rad - state.shift_pitch0_rad
-        else:
-            balance_now = balance_pitch_rad(model, inputs.psi_rad, "rear")
-        # Fast, the tyre is still above any step the lift is for: the detector is not armed yet.
-        falling = 0 if fast else state.falling_ticks + (inputs.pitch_rate_radps < params.touch_rate_radps)
-        state = state._replace(falling_ticks=falling, land_fast=fast)
-        armed = falling >= params.arm_ticks  # the pitch must have come down first: not the balancer's overshoot
-        if armed and inputs.pitch_rate_radps > params.touch_rate_radps:
-            state = state._replace(
-                touch_count=state.touch_count + 1,
-                touch_pitch_sum_rad=state.touch_pitch_sum_rad + inputs.pitch_rad,
-                touch_balance_sum_rad=state.touch_balance_sum_rad + balance_now,
-            )
-        else:
-            state = state._replace(touch_count=0, touch_pitch_sum_rad=0.0, touch_balance_sum_rad=0.0)
-        if state.touch_count >= params.touch_ticks:
-            pitch = state.touch_balance_sum_rad / state.touch_count
-            height = model.wheelbase_m * math.sin(pitch)
-            astride = math.asin(height / model.wheelbase_m)
-            psi_to = four_wheel_psi_rad(model, astride, params.shift_fraction)
-            full = psi_to - balance_psi_rad(model, astride, "rear")
-            left = max(0.1, min(1.0, (psi_to - inputs.psi_rad) / full)) if full > 0.0 else 1.0
-            # The hand-over's ramp shortened by the share of its shear the pre-shift has done (the same peak
-            # rate); the climb's start scaled with it (climb_overlap_s is for the full ramp).
-            start_s, _ = su.min_jerk(1.0 - params.climb_overlap_s / params.shift_duration_s)
-            state = state._replace(
-                shift_left=left,
-                climb_psi_rad=psi_to - full * (1.0 - start_s),
-                phase=TraversePhase.TOUCHED_DOWN,
-                phase_ticks=0,
-                touch_tick=state.tick,
-                height_m=height,
-                gyro_height_m=model.wheelbase_m * math.sin(state.touch_pitch_sum_rad / state.touch_count),
-                psi_hold_rad=inputs.psi_rad,
-                psi_ref_rad=inputs.psi_rad,
-                psi_to_rad=four_wheel_psi_rad(model, math.asin(height / model.wheelbase_m), params.shift_fraction),
-                touch_pitch_rad=inputs.pitch_rad,
-                hold_rear_x_m=x_abs,
-                hold_front_x_m=r * (inputs.wheel_front_rad + inputs.psi_rad - inputs.pitch_rad),
-            )
-        return state, TraverseOutput(out.front_nm, out.rear_nm, out.struct_nm, TraversePhase.LAND, False)
+        # The rise drove there: DRIVE skipped, if the balancer has settled (see _balance_settled).
+        there = abs(params.drive_x_m - x) < params.arrive_tolerance_m and abs(speed) < params.rise_land_speed_mps
+        settled = _balance_settled(params, inputs)
+        if there and settled:
+            state = state._replace(phase=TraversePhase.LAND)
+    shear = sw.phase is su.SwingUpPhase.SHEAR  # four wheels still down: the attitude may use the ground
+    return state, TraverseOutput(out.front_nm, out.rear_nm, out.struct_nm, TraversePhase.SWING_UP, shear)
 
-    pitch_ref = _astride_pitch_rad(model, state.height_m)
-    rear, front = _hold_axles(params, state, inputs, speed)
-    if state.phase is TraversePhase.TOUCHED_DOWN:
-        # 2 -> 4: both axles held, the CoG sheared forward on a minimum-jerk ramp, and the rear wheel's
-        # torque keeps the nose on the step (see _nose_down_nm).
-        elapsed = state.phase_ticks * dt_s
-        shift_s = params.shift_duration_s * state.shift_left
-        psi_ref, rate = su.ramp_rad(state.psi_hold_rad, state.psi_to_rad, elapsed, shift_s)
-        # The axle hold would cancel the nose-down torque (it moves the axle back): it fades out while the
-        # nose is up.
-        lift = inputs.pitch_rad - state.touch_pitch_rad
-        rear = rear * max(0.0, min(1.0, 1.0 - lift / params.hold_fade_pitch_rad))
-        rear += _nose_down_nm(params, state, inputs)
-        low, high = bal.wheel_torque_bounds_nm(model, state.wheel_rate_radps)
-        rear = max(low, min(high, rear))
-        struct = _four_wheel_struct(params, state, inputs, rear + front, psi_ref, rate)
-        state = state._replace(psi_ref_rad=psi_ref)
-        if params.climb_overlap_s > 0.0 and (
-            elapsed >= shift_s - params.climb_overlap_s * state.shift_left
-            or (params.climb_on_psi and psi_ref >= state.climb_psi_rad)
-        ):
-            # The climb's drive starts while the shear still finishes its ramp (the rear is light already).
-            state = state._replace(
-                phase=TraversePhase.CLIMB,
-                phase_ticks=0,
-                ramp_elapsed0_s=elapsed,
-                ramp_duration_s=shift_s,
-                speed_ref_mps=0.0,
-                speed_integral_m=0.0,
-            )
-        elif elapsed >= shift_s + params.shift_settle_s:
-            state = state._replace(phase=TraversePhase.STANCE, phase_ticks=0, psi_hold_rad=state.psi_to_rad)
-        return state, TraverseOutput(front, rear, struct, TraversePhase.TOUCHED_DOWN, False)
 
-    if state.phase is TraversePhase.STANCE:
-        # Four wheels down astride the step's edge, both axles and the shear held. The attitude is not
-        # pulled to the astride pitch: asin(h / B) with the detected h is ~0.4 deg off (its +2 mm), more
-        # than the gyro has drifted since the touch-down.
-        struct = _four_wheel_struct(params, state, inputs, rear + front, state.psi_hold_rad, 0.0)
-        if state.phase_ticks >= params.stance_ticks:
-            state = state._replace(
-                phase=TraversePhase.CLIMB,
-                phase_ticks=0,
-                psi_ref_rad=state.psi_hold_rad,
-                psi_to_rad=four_wheel_psi_rad(model, inputs.pitch_rad, params.climb_fraction),
-                speed_ref_mps=0.0,
-                speed_integral_m=0.0,
-                ramp_elapsed0_s=0.0,
-                ramp_duration_s=params.climb_shear_s,
-            )
-        return state, TraverseOutput(front, rear, struct, TraversePhase.STANCE, False, pitch_ref)
-
-    if state.phase is TraversePhase.CLIMB:
-        elapsed = state.phase_ticks * dt_s
-        ramp = state.ramp_elapsed0_s + elapsed  # on the shear ramp: the climb's own, or the hand-over's
-        scheduled = four_wheel_psi_rad(model, max(0.0, inputs.pitch_rad), params.climb_fraction)
-        on_ramp = ramp < state.ramp_duration_s
-        ramp_psi, ramp_rate = (
-            su.ramp_rad(state.psi_hold_rad, state.psi_to_rad, ramp, state.ramp_duration_s) if on_ramp else (0.0, 0.0)
+def _drive(
+    state: TraverseState, inputs: TraverseInputs, params: TraverseParams, dt_s: float, tick: _Tick
+) -> tuple[TraverseState, TraverseOutput]:
+    x, speed = tick.x_m, tick.speed_mps
+    # The command from the balancer's own position reference (the plan), not the measured position:
+    # the plan converges on drive_x without overshoot and the balancer tracks the plan; the same law on
+    # the measured position overshot by 3 cm once the reference no longer lagged (the rear tyre met
+    # the face while landing).
+    planned = state.swing_up.balancer.x_ref_m - state.x0_m
+    command = _clip(params.drive_position_gain_per_s * (params.drive_x_m - planned), params.drive_speed_mps)
+    bal_inputs = bal.BalancerInputs(
+        inputs.pitch_rad, inputs.pitch_rate_radps, inputs.wheel_rear_rad, inputs.psi_rad, state.psi_ref_rad, command
+    )
+    balancer, out = bal.balancer_step(state.swing_up.balancer, bal_inputs, params.balancer, dt_s)
+    state = state._replace(swing_up=state.swing_up._replace(balancer=balancer))
+    # There by the measured or the planned position: the balancer holds the robot a few centimetres
+    # off its reference where its pitch offset (the CoG the model does not know) asks for it, and with
+    # the command on the plan nothing drives that error away (seed 0, run 8: stalled 4.1 cm past).
+    near = min(abs(params.drive_x_m - x), abs(params.drive_x_m - planned)) < params.arrive_tolerance_m
+    if near and abs(speed) < params.arrive_speed_mps and _balance_settled(params, inputs):
+        # The position reference restarts where the robot is (as from the rise, see SWING_UP): it may
+        # still lag by the rise's creep, and LAND would roll back towards it.
+        balancer = balancer._replace(x_ref_m=balancer.x_m)
+        state = state._replace(
+            phase=TraversePhase.LAND, phase_ticks=0, swing_up=state.swing_up._replace(balancer=balancer)
         )
-        if on_ramp and ramp_psi <= scheduled:
-            # The CoG forward to just behind the front axle: the rear pair unloaded to ~20 % of the weight.
-            psi_ref, rate = ramp_psi, ramp_rate
-        else:
-            # The pitch falls as the rear climbs, which brings the CoG forward over the axles: the shear is
-            # scheduled on the gyro's pitch to keep it at ``climb_fraction`` (short of the front axle).
-            # Also while the ramp still runs, once the rear climbs (the pitch falls) before it ends: the ramp
-            # went on to the astride shear while the pitch fell, the CoG passed the front axle's and the rear
-            # pair flew off the edge's corner (seed 0, run 0, the climb's approach at 0.3 m/s).
-            step = params.climb_psi_rate_radps * dt_s
-            move = (scheduled - state.psi_ref_rad) * dt_s / params.climb_psi_filter_s
-            psi_ref = state.psi_ref_rad + _clip(move, step)
-            rate = (psi_ref - state.psi_ref_rad) / dt_s
-        state = state._replace(psi_ref_rad=psi_ref)
-        if ramp >= state.ramp_duration_s - params.climb_overlap_s:
-            # Into the face at the contact speed, the climbing speed once the pitch falls (the rear is going
-            # up). Both 0.15 m/s by default: 0.1 m/s into the face lowered the rear's contact force in 5 of 6
-            # seeds (1.33-1.42 x the static wheel load instead of 1.49-1.78 x) but cost 0.3 s; it matters
-            # more when the rear meets the face early (0.05 m position bound: 2.6 x at 0.15 m/s).
-            climbing = state.touch_pitch_rad - inputs.pitch_rad > params.climbing_pitch_rad
-            wanted = params.climb_speed_mps if climbing else params.climb_contact_speed_mps
-            # Faster while the rear tyre is still well short of the face by the mission's distance (its
-            # +-2 cm and a margin): the rear lands 3-12 cm from it, 0.15 m/s took up to 0.8 s to get there.
-            if not climbing and params.step_face_x_m - r - x > params.climb_near_gap_m:
-                wanted = params.climb_approach_speed_mps
-            # Over the corner: once the pitch is down by ``climb_top_drop`` of the astride pitch the rear
-            # axle is above the edge and only rolls forward onto the top (its last ~6 cm).
-            over = state.touch_pitch_rad - inputs.pitch_rad > params.climb_top_drop * pitch_ref
-            if over:
-                wanted = params.climb_top_speed_mps
-            step = params.climb_accel_mps2 * dt_s
-            speed_ref = state.speed_ref_mps + _clip(wanted - state.speed_ref_mps, step)
-            error = speed_ref - speed
-            # The nose's rise over its resting pitch: a low-pass of the pitch (the touch-down's pitch may be a
-            # few tenths of a degree off the resting one, taken while the front still bounced).
-            nose_ref = state.nose_ref_rad if math.isfinite(state.nose_ref_rad) else inputs.pitch_rad
-            nose_ref += (inputs.pitch_rad - nose_ref) * dt_s / params.climb_nose_ref_s
-            lift = inputs.pitch_rad - nose_ref
-            state = state._replace(nose_ref_rad=nose_ref)
-            guarded = params.climb_nose_guard and not climbing and lift > params.climb_nose_free_rad
-            # Not wound up while the nose guard holds the rear's drive back (the robot rolled back meanwhile,
-            # the full integral then drove it into the face at 0.55 m/s).
-            integral = state.speed_integral_m + (min(0.0, error) if guarded else error) * dt_s
-            limit = params.climb_max_torque_nm / params.climb_ki_nm_per_m
-            integral = max(-limit, min(limit, integral))
-            total = params.speed_kp_nm_per_mps * error + params.climb_ki_nm_per_m * integral
-            total = max(-params.climb_max_torque_nm, min(params.climb_max_torque_nm, total))
-            rear = total
-            if guarded:
-                # The nose up before the rear climbs (the front still light, the hand-over's shear not done):
-                # the rear's drive lifts it further by reaction (4.8 deg, the front re-landing at 3.6 x with the
-                # climb from 1.2 s before the ramp's end, seed 0, run 8). As in TOUCHED_DOWN: the drive fades
-                # out and the nose-down torque acts.
-                over = lift - params.climb_nose_free_rad
-                k_pitch, k_rate, _, _ = params.balancer.gains.at(inputs.psi_rad)
-                nose_down = -(k_pitch * lift + k_rate * inputs.pitch_rate_radps)
-                rear = rear * max(0.0, 1.0 - over / params.hold_fade_pitch_rad) + nose_down
-            low, high = bal.wheel_torque_bounds_nm(model, state.wheel_rate_radps)
-            rear = max(low, min(high, rear))
-            # Traction control on the front pair: off the step (the nose up while the hand-over's shear still
-            # accelerates) or slipping, its wheel spins up far faster than the robot rolls (25 rad/s, seed 0)
-            # and lands spinning; its torque is cut by how much it outruns the rear.
-            front_speed = r * (state.front_rate_radps + state.psi_rate_radps - inputs.pitch_rate_radps)
-            excess = front_speed - max(speed, speed_ref) - params.climb_slip_tolerance_mps
-            front = params.climb_front_ratio * total - params.climb_slip_gain_nm_per_mps * max(0.0, excess)
-            low, high = bal.wheel_torque_bounds_nm(model, state.front_rate_radps)
-            front = max(low, min(high, front))
-            state = state._replace(speed_ref_mps=speed_ref, speed_integral_m=integral)
-        struct = _four_wheel_struct(params, state, inputs, rear + front, psi_ref, rate)
-        # On top: the pitch has come down by most of the astride pitch (relative to the touch-down's, so the
-        # gyro's drift over the ~15 s since the lift does not count) and stopped falling. Or, whatever the
-        # pitch says, the rear has rolled ``climb_max_m`` since the touch-down: with 0.9 of an astride pitch
-        # 8 mm too high (a trial's height error) the drift left it undetected and the robot drove on over
-        # the far end of the step.
-        dropped = state.touch_pitch_rad - inputs.pitch_rad > params.on_top_drop * pitch_ref
-        still = abs(inputs.pitch_rate_radps) < params.on_top_rate_radps
-        rolled_far = x_abs - state.hold_rear_x_m > params.climb_max_m
-        count = state.on_top_count + 1 if (dropped and still) or rolled_far else 0
-        state = state._replace(on_top_count=count)
-        if count >= params.on_top_ticks:
-            x_front = r * (inputs.wheel_front_rad + inputs.psi_rad - inputs.pitch_rad)
-            state = state._replace(
-                phase=TraversePhase.ON_TOP,
-                phase_ticks=0,
-                on_top_tick=state.tick,
-                hold_rear_x_m=x_abs,
-                hold_front_x_m=x_front,
-                psi_hold_rad=inputs.psi_rad,
-                psi_to_rad=four_wheel_psi_rad(model, 0.0, 0.5),
-                speed_ref_mps=max(0.0, speed),
-                speed_integral_m=0.0,
-            )
-        return state, TraverseOutput(front, rear, struct, TraversePhase.CLIMB, False, pitch_ref)
+    return state, TraverseOutput(out.front_nm, out.rear_nm, out.struct_nm, TraversePhase.DRIVE, False)
 
+
+class _LandShear(NamedTuple):
+    """LAND's shear rate this tick and how it was chosen (see :func:`_land_shear`)."""
+
+    fast: bool  # the fast part: the tyre above the slow zone
+    slow_ticks: int
+    shifting: bool  # the pre-shift
+    pitch0_rad: float  # the pre-shift's pitch reference for the balancer (NaN: none)
+    rate_radps: float
+
+
+def _land_shear(
+    state: TraverseState, inputs: TraverseInputs, params: TraverseParams, dt_s: float
+) -> tuple[TraverseState, _LandShear]:
+    """LAND's shear rate: fast, slow or the pre-shift's, and the pre-shift's start remembered."""
+    model = params.model
+    # Fast while the gyro's pitch has the tyre above the slow zone; the reference leads the pitch by at most
+    # ``land_fast_lead_rad`` of balance pitch (the pitch lags it: on the reference alone the fast part ended
+    # with the tyre still 2.5 cm up).
+    slow_pitch = params.land_slow_pitch_rad
+    fast = state.land_fast and inputs.pitch_rad > slow_pitch
+    leading = balance_pitch_rad(model, state.psi_ref_rad, "rear") < slow_pitch - params.land_fast_lead_rad
+    rate = params.land_fast_psi_rate_radps if fast and not leading else params.land_psi_rate_radps
+    slow_ticks = 0 if fast else state.slow_ticks + 1
+    state = state._replace(land_had_fast=state.land_had_fast or fast)
+    # The pre-shift (see ``land_shift_rate_radps``): only after a fast part, so that the tyre is within
+    # ``land_slow_clearance_m`` of the tallest step's top (SAFE's descent is slow from any height).
+    shifting = (
+        params.land_shift_rate_radps > 0.0 and state.land_had_fast and slow_ticks * dt_s > params.land_shift_delay_s
+    )
+    pitch0 = math.nan
+    if shifting:
+        if not math.isfinite(state.shift_pitch0_rad):
+            state = state._replace(
+                shift_pitch0_rad=inputs.pitch_rad,
+                shift_balance0_rad=balance_pitch_rad(model, inputs.psi_rad, "rear"),
+            )
+        elapsed = (slow_ticks * dt_s) - params.land_shift_delay_s
+        pitch0 = state.shift_pitch0_rad + params.land_shift_pitch_rate_radps * elapsed
+        limit = balance_psi_rad(model, pitch0 + params.land_shift_max_rad, "rear")
+        rate = params.land_shift_rate_radps if state.psi_ref_rad < limit else 0.0
+    return state, _LandShear(fast, slow_ticks, shifting, pitch0, rate)
+
+
+def _land(
+    state: TraverseState, inputs: TraverseInputs, params: TraverseParams, dt_s: float, tick: _Tick
+) -> tuple[TraverseState, TraverseOutput]:
+    model, b = params.model, params.balancer
+    state, shear = _land_shear(state, inputs, params, dt_s)
+    rate = shear.rate_radps
+    psi_ref = max(state.psi_ref_rad + rate * dt_s, -model.struct_range_rad + model.struct_limit_switch_rad)
+    lead = b.psi_kd_nm_per_radps / b.psi_kp_nm_per_rad * rate
+    bal_inputs = bal.BalancerInputs(
+        inputs.pitch_rad,
+        inputs.pitch_rate_radps,
+        inputs.wheel_rear_rad,
+        inputs.psi_rad,
+        psi_ref + lead,
+        params.land_shift_speed_mps if shear.shifting else params.land_speed_mps,
+        shear.pitch0_rad,
+    )
+    balancer, out = bal.balancer_step(state.swing_up.balancer, bal_inputs, b, dt_s)
+    if shear.shifting:
+        rear_nm = _clip(out.rear_nm, params.land_shift_max_torque_nm)
+        # The reaction feedforward follows the bounded torque, within the structure motor's bounds (the
+        # balancer's struct torque may already be at them: 30.4 N m went out once, outside the DBC's range).
+        s_low, s_high = bal.struct_torque_bounds_nm(model, balancer.psi_rate_radps)
+        struct_nm = max(s_low, min(s_high, out.struct_nm + rear_nm - out.rear_nm))
+        out = out._replace(rear_nm=rear_nm, struct_nm=struct_nm)
+    state = state._replace(
+        swing_up=state.swing_up._replace(balancer=balancer), psi_ref_rad=psi_ref, slow_ticks=shear.slow_ticks
+    )
+    state = _land_touch_down(state, inputs, params, tick, shear.fast)
+    return state, TraverseOutput(out.front_nm, out.rear_nm, out.struct_nm, TraversePhase.LAND, False)
+
+
+def _land_touch_down(
+    state: TraverseState, inputs: TraverseInputs, params: TraverseParams, tick: _Tick, fast: bool
+) -> TraverseState:
+    """LAND's touch-down detector: the pitch stops falling for ``touch_ticks``; then the height and TOUCHED_DOWN."""
+    model = params.model
+    r = model.wheel_radius_m
+    # The balance pitch the height is taken from: the measured shear's, or while pre-shifting the one at
+    # the pre-shift's start plus the gyro's pitch change since (a fraction of a second: little drift).
+    if math.isfinite(state.shift_pitch0_rad):
+        balance_now = state.shift_balance0_rad + inputs.pitch_rad - state.shift_pitch0_rad
+    else:
+        balance_now = balance_pitch_rad(model, inputs.psi_rad, "rear")
+    # Fast, the tyre is still above any step the lift is for: the detector is not armed yet.
+    falling = 0 if fast else state.falling_ticks + (inputs.pitch_rate_radps < params.touch_rate_radps)
+    state = state._replace(falling_ticks=falling, land_fast=fast)
+    armed = falling >= params.arm_ticks  # the pitch must have come down first: not the balancer's overshoot
+    if armed and inputs.pitch_rate_radps > params.touch_rate_radps:
+        state = state._replace(
+            touch_count=state.touch_count + 1,
+            touch_pitch_sum_rad=state.touch_pitch_sum_rad + inputs.pitch_rad,
+            touch_balance_sum_rad=state.touch_balance_sum_rad + balance_now,
+        )
+    else:
+        state = state._replace(touch_count=0, touch_pitch_sum_rad=0.0, touch_balance_sum_rad=0.0)
+    if state.touch_count < params.touch_ticks:
+        return state
+    pitch = state.touch_balance_sum_rad / state.touch_count
+    height = model.wheelbase_m * math.sin(pitch)
+    astride = math.asin(height / model.wheelbase_m)
+    psi_to = four_wheel_psi_rad(model, astride, params.shift_fraction)
+    full = psi_to - balance_psi_rad(model, astride, "rear")
+    left = max(0.1, min(1.0, (psi_to - inputs.psi_rad) / full)) if full > 0.0 else 1.0
+    # The hand-over's ramp shortened by the share of its shear the pre-shift has done (the same peak
+    # rate); the climb's start scaled with it (climb_overlap_s is for the full ramp).
+    start_s, _ = su.min_jerk(1.0 - params.climb_overlap_s / params.shift_duration_s)
+    return state._replace(
+        shift_left=left,
+        climb_psi_rad=psi_to - full * (1.0 - start_s),
+        phase=TraversePhase.TOUCHED_DOWN,
+        phase_ticks=0,
+        touch_tick=state.tick,
+        height_m=height,
+        gyro_height_m=model.wheelbase_m * math.sin(state.touch_pitch_sum_rad / state.touch_count),
+        psi_hold_rad=inputs.psi_rad,
+        psi_ref_rad=inputs.psi_rad,
+        psi_to_rad=four_wheel_psi_rad(model, math.asin(height / model.wheelbase_m), params.shift_fraction),
+        touch_pitch_rad=inputs.pitch_rad,
+        hold_rear_x_m=tick.x_abs_m,
+        hold_front_x_m=r * (inputs.wheel_front_rad + inputs.psi_rad - inputs.pitch_rad),
+    )
+
+
+def _touched_down(
+    state: TraverseState, inputs: TraverseInputs, params: TraverseParams, dt_s: float, tick: _Tick
+) -> tuple[TraverseState, TraverseOutput]:
+    model = params.model
+    rear, front = _hold_axles(params, state, inputs, tick.speed_mps)
+    # 2 -> 4: both axles held, the CoG sheared forward on a minimum-jerk ramp, and the rear wheel's
+    # torque keeps the nose on the step (see _nose_down_nm).
+    elapsed = state.phase_ticks * dt_s
+    shift_s = params.shift_duration_s * state.shift_left
+    psi_ref, rate = su.ramp_rad(state.psi_hold_rad, state.psi_to_rad, elapsed, shift_s)
+    # The axle hold would cancel the nose-down torque (it moves the axle back): it fades out while the
+    # nose is up.
+    lift = inputs.pitch_rad - state.touch_pitch_rad
+    rear = rear * max(0.0, min(1.0, 1.0 - lift / params.hold_fade_pitch_rad))
+    rear += _nose_down_nm(params, state, inputs)
+    low, high = bal.wheel_torque_bounds_nm(model, state.wheel_rate_radps)
+    rear = max(low, min(high, rear))
+    struct = _four_wheel_struct(params, state, inputs, rear + front, psi_ref, rate)
+    state = state._replace(psi_ref_rad=psi_ref)
+    if params.climb_overlap_s > 0.0 and (
+        elapsed >= shift_s - params.climb_overlap_s * state.shift_left
+        or (params.climb_on_psi and psi_ref >= state.climb_psi_rad)
+    ):
+        # The climb's drive starts while the shear still finishes its ramp (the rear is light already).
+        state = state._replace(
+            phase=TraversePhase.CLIMB,
+            phase_ticks=0,
+            ramp_elapsed0_s=elapsed,
+            ramp_duration_s=shift_s,
+            speed_ref_mps=0.0,
+            speed_integral_m=0.0,
+        )
+    elif elapsed >= shift_s + params.shift_settle_s:
+        state = state._replace(phase=TraversePhase.STANCE, phase_ticks=0, psi_hold_rad=state.psi_to_rad)
+    return state, TraverseOutput(front, rear, struct, TraversePhase.TOUCHED_DOWN, False)
+
+
+def _stance(
+    state: TraverseState, inputs: TraverseInputs, params: TraverseParams, dt_s: float, tick: _Tick
+) -> tuple[TraverseState, TraverseOutput]:
+    pitch_ref = _astride_pitch_rad(params.model, state.height_m)
+    rear, front = _hold_axles(params, state, inputs, tick.speed_mps)
+    # Four wheels down astride the step's edge, both axles and the shear held. The attitude is not
+    # pulled to the astride pitch: asin(h / B) with the detected h is ~0.4 deg off (its +2 mm), more
+    # than the gyro has drifted since the touch-down.
+    struct = _four_wheel_struct(params, state, inputs, rear + front, state.psi_hold_rad, 0.0)
+    if state.phase_ticks >= params.stance_ticks:
+        state = state._replace(
+            phase=TraversePhase.CLIMB,
+            phase_ticks=0,
+            psi_ref_rad=state.psi_hold_rad,
+            psi_to_rad=four_wheel_psi_rad(params.model, inputs.pitch_rad, params.climb_fraction),
+            speed_ref_mps=0.0,
+            speed_integral_m=0.0,
+            ramp_elapsed0_s=0.0,
+            ramp_duration_s=params.climb_shear_s,
+        )
+    return state, TraverseOutput(front, rear, struct, TraversePhase.STANCE, False, pitch_ref)
+
+
+def _climb(
+    state: TraverseState, inputs: TraverseInputs, params: TraverseParams, dt_s: float, tick: _Tick
+) -> tuple[TraverseState, TraverseOutput]:
+    pitch_ref = _astride_pitch_rad(params.model, state.height_m)
+    rear, front = _hold_axles(params, state, inputs, tick.speed_mps)
+    ramp = state.ramp_elapsed0_s + state.phase_ticks * dt_s  # on the shear ramp: the climb's own, or the hand-over's
+    psi_ref, rate = _climb_shear(state, inputs, params, dt_s, ramp)
+    state = state._replace(psi_ref_rad=psi_ref)
+    if ramp >= state.ramp_duration_s - params.climb_overlap_s:
+        state, rear, front = _climb_drive(state, inputs, params, dt_s, tick, pitch_ref)
+    struct = _four_wheel_struct(params, state, inputs, rear + front, psi_ref, rate)
+    state = _climb_on_top(state, inputs, params, tick, pitch_ref)
+    return state, TraverseOutput(front, rear, struct, TraversePhase.CLIMB, False, pitch_ref)
+
+
+def _climb_shear(
+    state: TraverseState, inputs: TraverseInputs, params: TraverseParams, dt_s: float, ramp: float
+) -> tuple[float, float]:
+    """CLIMB's shear reference and rate: its ramp, or scheduled on the pitch once that asks for less."""
+    scheduled = four_wheel_psi_rad(params.model, max(0.0, inputs.pitch_rad), params.climb_fraction)
+    on_ramp = ramp < state.ramp_duration_s
+    ramp_psi, ramp_rate = (
+        su.ramp_rad(state.psi_hold_rad, state.psi_to_rad, ramp, state.ramp_duration_s) if on_ramp else (0.0, 0.0)
+    )
+    if on_ramp and ramp_psi <= scheduled:
+        # The CoG forward to just behind the front axle: the rear pair unloaded to ~20 % of the weight.
+        return ramp_psi, ramp_rate
+    # The pitch falls as the rear climbs, which brings the CoG forward over the axles: the shear is
+    # scheduled on the gyro's pitch to keep it at ``climb_fraction`` (short of the front axle).
+    # Also while the ramp still runs, once the rear climbs (the pitch falls) before it ends: the ramp
+    # went on to the astride shear while the pitch fell, the CoG passed the front axle's and the rear
+    # pair flew off the edge's corner (seed 0, run 0, the climb's approach at 0.3 m/s).
+    step = params.climb_psi_rate_radps * dt_s
+    move = (scheduled - state.psi_ref_rad) * dt_s / params.climb_psi_filter_s
+    psi_ref = state.psi_ref_rad + _clip(move, step)
+    return psi_ref, (psi_ref - state.psi_ref_rad) / dt_s
+
+
+def _climb_speed_mps(
+    state: TraverseState, inputs: TraverseInputs, params: TraverseParams, tick: _Tick, pitch_ref: float
+) -> tuple[float, bool]:
+    """CLIMB's wanted speed, and whether the rear is climbing (the pitch falls)."""
+    # Into the face at the contact speed, the climbing speed once the pitch falls (the rear is going
+    # up). Both 0.15 m/s by default: 0.1 m/s into the face lowered the rear's contact force in 5 of 6
+    # seeds (1.33-1.42 x the static wheel load instead of 1.49-1.78 x) but cost 0.3 s; it matters
+    # more when the rear meets the face early (0.05 m position bound: 2.6 x at 0.15 m/s).
+    climbing = state.touch_pitch_rad - inputs.pitch_rad > params.climbing_pitch_rad
+    wanted = params.climb_speed_mps if climbing else params.climb_contact_speed_mps
+    # Faster while the rear tyre is still well short of the face by the mission's distance (its
+    # +-2 cm and a margin): the rear lands 3-12 cm from it, 0.15 m/s took up to 0.8 s to get there.
+    if not climbing and params.step_face_x_m - params.model.wheel_radius_m - tick.x_m > params.climb_near_gap_m:
+        wanted = params.climb_approach_speed_mps
+    # Over the corner: once the pitch is down by ``climb_top_drop`` of the astride pitch the rear
+    # axle is above the edge and only rolls forward onto the top (its last ~6 cm).
+    over = state.touch_pitch_rad - inputs.pitch_rad > params.climb_top_drop * pitch_ref
+    if over:
+        wanted = params.climb_top_speed_mps
+    return wanted, climbing
+
+
+def _climb_drive(
+    state: TraverseState, inputs: TraverseInputs, params: TraverseParams, dt_s: float, tick: _Tick, pitch_ref: float
+) -> tuple[TraverseState, float, float]:
+    """CLIMB's drive (the state, the rear and the front wheel torques [N m]): a speed PI with a nose guard on
+    the rear pair, traction control on the front pair."""
+    model = params.model
+    r = model.wheel_radius_m
+    speed = tick.speed_mps
+    wanted, climbing = _climb_speed_mps(state, inputs, params, tick, pitch_ref)
+    step = params.climb_accel_mps2 * dt_s
+    speed_ref = state.speed_ref_mps + _clip(wanted - state.speed_ref_mps, step)
+    error = speed_ref - speed
+    # The nose's rise over its resting pitch: a low-pass of the pitch (the touch-down's pitch may be a
+    # few tenths of a degree off the resting one, taken while the front still bounced).
+    nose_ref = state.nose_ref_rad if math.isfinite(state.nose_ref_rad) else inputs.pitch_rad
+    nose_ref += (inputs.pitch_rad - nose_ref) * dt_s / params.climb_nose_ref_s
+    lift = inputs.pitch_rad - nose_ref
+    state = state._replace(nose_ref_rad=nose_ref)
+    guarded = params.climb_nose_guard and not climbing and lift > params.climb_nose_free_rad
+    # Not wound up while the nose guard holds the rear's drive back (the robot rolled back meanwhile,
+    # the full integral then drove it into the face at 0.55 m/s).
+    integral = state.speed_integral_m + (min(0.0, error) if guarded else error) * dt_s
+    limit = params.climb_max_torque_nm / params.climb_ki_nm_per_m
+    integral = max(-limit, min(limit, integral))
+    total = params.speed_kp_nm_per_mps * error + params.climb_ki_nm_per_m * integral
+    total = max(-params.climb_max_torque_nm, min(params.climb_max_torque_nm, total))
+    rear = total
+    if guarded:
+        # The nose up before the rear climbs (the front still light, the hand-over's shear not done):
+        # the rear's drive lifts it further by reaction (4.8 deg, the front re-landing at 3.6 x with the
+        # climb from 1.2 s before the ramp's end, seed 0, run 8). As in TOUCHED_DOWN: the drive fades
+        # out and the nose-down torque acts.
+        over = lift - params.climb_nose_free_rad
+        k_pitch, k_rate, _, _ = params.balancer.gains.at(inputs.psi_rad)
+        nose_down = -(k_pitch * lift + k_rate * inputs.pitch_rate_radps)
+        rear = rear * max(0.0, 1.0 - over / params.hold_fade_pitch_rad) + nose_down
+    low, high = bal.wheel_torque_bounds_nm(model, state.wheel_rate_radps)
+    rear = max(low, min(high, rear))
+    # Traction control on the front pair: off the step (the nose up while the hand-over's shear still
+    # accelerates) or slipping, its wheel spins up far faster than the robot rolls (25 rad/s, seed 0)
+    # and lands spinning; its torque is cut by how much it outruns the rear.
+    front_speed = r * (state.front_rate_radps + state.psi_rate_radps - inputs.pitch_rate_radps)
+    excess = front_speed - max(speed, speed_ref) - params.climb_slip_tolerance_mps
+    front = params.climb_front_ratio * total - params.climb_slip_gain_nm_per_mps * max(0.0, excess)
+    low, high = bal.wheel_torque_bounds_nm(model, state.front_rate_radps)
+    front = max(low, min(high, front))
+    return state._replace(speed_ref_mps=speed_ref, speed_integral_m=integral), rear, front
+
+
+def _climb_on_top(
+    state: TraverseState, inputs: TraverseInputs, params: TraverseParams, tick: _Tick, pitch_ref: float
+) -> TraverseState:
+    """CLIMB's end: on top for ``on_top_ticks`` in a row, then ON_TOP with both axles held where they are."""
+    r = params.model.wheel_radius_m
+    # On top: the pitch has come down by most of the astride pitch (relative to the touch-down's, so the
+    # gyro's drift over the ~15 s since the lift does not count) and stopped falling. Or, whatever the
+    # pitch says, the rear has rolled ``climb_max_m`` since the touch-down: with 0.9 of an astride pitch
+    # 8 mm too high (a trial's height error) the drift left it undetected and the robot drove on over
+    # the far end of the step.
+    dropped = state.touch_pitch_rad - inputs.pitch_rad > params.on_top_drop * pitch_ref
+    still = abs(inputs.pitch_rate_radps) < params.on_top_rate_radps
+    rolled_far = tick.x_abs_m - state.hold_rear_x_m > params.climb_max_m
+    count = state.on_top_count + 1 if (dropped and still) or rolled_far else 0
+    state = state._replace(on_top_count=count)
+    if count < params.on_top_ticks:
+        return state
+    x_front = r * (inputs.wheel_front_rad + inputs.psi_rad - inputs.pitch_rad)
+    return state._replace(
+        phase=TraversePhase.ON_TOP,
+        phase_ticks=0,
+        on_top_tick=state.tick,
+        hold_rear_x_m=tick.x_abs_m,
+        hold_front_x_m=x_front,
+        psi_hold_rad=inputs.psi_rad,
+        psi_to_rad=four_wheel_psi_rad(params.model, 0.0, 0.5),
+        speed_ref_mps=max(0.0, tick.speed_mps),
+        speed_integral_m=0.0,
+    )
+
+
+def _on_top(
+    state: TraverseState, inputs: TraverseInputs, params: TraverseParams, dt_s: float, tick: _Tick
+) -> tuple[TraverseState, TraverseOutput]:
     # ON_TOP: four wheels on the step, the rear pair just over the edge: both pairs drive on by
     # ``on_top_advance_m`` (the speed PI, torque shared) so the rear tyre rolls off the edge onto the top,
     # then the axles are held; the shear goes back to the CoG midway between the axles; the attitude may use
     # the level ground again.
+    r = params.model.wheel_radius_m
+    x_abs, speed = tick.x_abs_m, tick.speed_mps
+    rear, front = _hold_axles(params, state, inputs, speed)
     elapsed = state.phase_ticks * dt_s
     psi_ref, rate = su.ramp_rad(state.psi_hold_rad, state.psi_to_rad, elapsed, params.level_duration_s)
     advanced = x_abs - state.hold_rear_x_m
@@ -940,7 +1059,7 @@ def traverse_step(
         error = speed_ref - speed
         integral = state.speed_integral_m + error * dt_s
         total = params.speed_kp_nm_per_mps * error + params.speed_ki_nm_per_m * integral
-        rear = front = _share(model, total, wheel_rate)
+        rear = front = _share(params.model, total, tick.wheel_rate_radps)
         state = state._replace(speed_ref_mps=speed_ref, speed_integral_m=integral)
         levelled = elapsed >= params.level_duration_s  # the shear back midway: both pairs loaded
         if abs(params.on_top_advance_m - advanced) < 0.005 and abs(speed) < params.arrive_speed_mps and levelled:
@@ -948,6 +1067,19 @@ def traverse_step(
             state = state._replace(on_top_held=True, hold_rear_x_m=x_abs, hold_front_x_m=x_front)
     struct = _four_wheel_struct(params, state, inputs, rear + front, psi_ref, rate)
     return state, TraverseOutput(front, rear, struct, TraversePhase.ON_TOP, True, 0.0)
+
+
+# Each phase's step, PX4-style free functions: (state, inputs, params, dt_s, the tick's odometry) -> (state, output).
+_PHASE_STEPS = {
+    TraversePhase.APPROACH: _approach,
+    TraversePhase.SWING_UP: _swing_up,
+    TraversePhase.DRIVE: _drive,
+    TraversePhase.LAND: _land,
+    TraversePhase.TOUCHED_DOWN: _touched_down,
+    TraversePhase.STANCE: _stance,
+    TraversePhase.CLIMB: _climb,
+    TraversePhase.ON_TOP: _on_top,
+}
 
 
 def _balance_settled(params: TraverseParams, inputs: TraverseInputs) -> bool:
