@@ -1,13 +1,12 @@
-"""A run's CAN log written as BLF from arrays of frames: the file python-can's BLFWriter writes, built in bulk.
+"""A run's CAN log written as BLF from arrays of frames, through python-can's public writer API.
 
-A process writes its CAN log when it stops. Frame by frame (a ``can.Message`` each, then
-``BLFWriter.on_message_received``) that took ~7 us a frame, and a real-time firmware logs about five
-frames a tick: two minutes of writing after an hour's run, a quarter of an hour after a day's. For the
-frames vsbot logs (classic CAN data frames, 11-bit identifiers) every BLF object is the same 48 bytes
-(object header, its v1 header with a nanosecond timestamp, the CAN message), so here numpy builds a
-whole array of them at once and python-can's own writer packs the stream into its compressed containers
-and writes the file header. The result is the file python-can writes frame by frame, byte for byte
-(tests/unit/test_blf_bulk.py compares them), so any BLF reader, python-can's included, reads it the same.
+A process writes its CAN log when it stops, from the frames its spool kept (vsbot.frame_spool). The
+writer is python-can's ``can.BLFWriter``, a ``can.Listener``: each frame goes to its
+``on_message_received`` as a ``can.Message``. One message object is refilled for every frame (its public
+attributes; the writer packs a message into its buffer at once and keeps no reference to it) and the
+channel is the writer's, which saves building a message and parsing its channel a frame. The file is
+the one python-can writes, whatever its BLF internals (tests/unit/test_blf_bulk.py compares them byte for
+byte); `.venv/bin/python tools/time_can_log_write.py` measures the cost.
 
 Frames come as arrays of :data:`FRAME_RECORD` (vsbot.frame_spool keeps its records so).
 """
@@ -19,35 +18,12 @@ from pathlib import Path
 
 import can
 import numpy as np
-from can.io import blf
 
-# A frame as the bulk writer takes it: wall or simulated time [s], identifier, received (1) or sent (0),
+# A frame as the writer takes it: wall or simulated time [s], identifier, received (1) or sent (0),
 # DLC, the data bytes (zero-padded to 8).
 FRAME_RECORD = np.dtype(
     [("timestamp_s", "<f8"), ("arbitration_id", "<u4"), ("is_rx", "u1"), ("dlc", "u1"), ("data", "S8")]
 )
-
-# One BLF CAN_MESSAGE object: blf.OBJ_HEADER_BASE_STRUCT, blf.OBJ_HEADER_V1_STRUCT, blf.CAN_MSG_STRUCT in a row.
-_CAN_OBJECT = np.dtype(
-    [
-        ("signature", "S4"),
-        ("header_size", "<u2"),
-        ("header_version", "<u2"),
-        ("object_size", "<u4"),
-        ("object_type", "<u4"),
-        ("flags", "<u4"),
-        ("client_index", "<u2"),
-        ("object_version", "<u2"),
-        ("timestamp_ns", "<u8"),
-        ("channel", "<u2"),
-        ("message_flags", "u1"),
-        ("dlc", "u1"),
-        ("arbitration_id", "<u4"),
-        ("data", "S8"),
-    ]
-)
-_HEADER_SIZE = blf.OBJ_HEADER_BASE_STRUCT.size + blf.OBJ_HEADER_V1_STRUCT.size
-assert _CAN_OBJECT.itemsize == _HEADER_SIZE + blf.CAN_MSG_STRUCT.size  # 48: no padding after the message
 
 
 def blf_channel(channel: str | int | None) -> int:
@@ -56,64 +32,21 @@ def blf_channel(channel: str | int | None) -> int:
     return 1 if number is None else number + 1
 
 
-class _BulkBLFWriter(can.BLFWriter):
-    """python-can's BLFWriter, fed whole arrays of CAN_MESSAGE objects instead of one message at a time.
-
-    Its containers cut the object stream every ``max_container_size`` bytes whatever the objects' bounds (a
-    frame at a time, it flushes the first ``max_container_size`` bytes as soon as it holds that many), so
-    the stream is cut here at the same offsets and each piece goes through the writer's own ``_flush``.
-    """
-
-    def __init__(self, file: Path) -> None:
-        super().__init__(file)
-        self._pending = b""  # the object stream past the last full container
-
-    def write_records(self, records: np.ndarray, channel: int) -> None:
-        if len(records) == 0:
-            return
-        timestamps = records["timestamp_s"]
-        if self.start_timestamp is None:
-            # as BLFWriter._add_object: truncated to milliseconds, the precision of the file header's start
-            self.start_timestamp = int(float(timestamps[0]) * 1000) / 1000
-        self.stop_timestamp = float(timestamps[-1])
-        objects = np.zeros(len(records), _CAN_OBJECT)
-        objects["signature"] = b"LOBJ"
-        objects["header_size"] = _HEADER_SIZE
-        objects["header_version"] = 1
-        objects["object_size"] = _CAN_OBJECT.itemsize
-        objects["object_type"] = blf.CAN_MESSAGE
-        objects["flags"] = blf.TIME_ONE_NANS
-        # int((t - start) * 1e9), at least 0: the same float operations, truncated towards zero
-        objects["timestamp_ns"] = np.maximum((timestamps - self.start_timestamp) * 1e9, 0.0).astype(np.uint64)
-        objects["channel"] = channel
-        objects["message_flags"] = np.where(records["is_rx"] != 0, 0, blf.DIR)
-        objects["dlc"] = records["dlc"]
-        objects["arbitration_id"] = records["arbitration_id"]
-        objects["data"] = records["data"]
-        self.object_count += len(records)
-        stream = self._pending + objects.tobytes()
-        size = self.max_container_size
-        whole = len(stream) // size * size
-        for start in range(0, whole, size):
-            self._buffer, self._buffer_size = [stream[start : start + size]], size
-            self._flush()
-        self._pending = stream[whole:]
-
-    def stop(self) -> None:
-        self._buffer, self._buffer_size = [self._pending], len(self._pending)
-        super().stop()
-
-
 def write_blf(path: Path, chunks: Iterable[np.ndarray], channel: str | int | None = "vsbot") -> int:
     """Write the frames of ``chunks`` (arrays of :data:`FRAME_RECORD`, in order) to the BLF file ``path``, as
-    python-can writes them on channel ``channel``; returns the number of frames."""
-    number = blf_channel(channel)
+    python-can's BLFWriter writes them on channel ``channel``; returns the number of frames."""
+    # The channel named once: a message without one is logged on the writer's (python-can parses a name per frame).
+    message = can.Message(is_extended_id=False, channel=None)
     count = 0
-    writer = _BulkBLFWriter(path)
-    try:
+    with can.BLFWriter(path, channel=blf_channel(channel)) as writer:
         for chunk in chunks:
-            writer.write_records(chunk, number)
+            # numpy's S8 drops trailing zero bytes; the writer pads the data to 8 again, so the bytes match
+            for timestamp, arbitration_id, is_rx, dlc, data in chunk.tolist():
+                message.timestamp = timestamp
+                message.arbitration_id = arbitration_id
+                message.is_rx = bool(is_rx)
+                message.dlc = dlc
+                message.data = data
+                writer.on_message_received(message)
             count += len(chunk)
-    finally:
-        writer.stop()
     return count

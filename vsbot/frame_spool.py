@@ -27,7 +27,7 @@ import numpy as np
 from vsbot.blf_bulk import FRAME_RECORD
 from vsbot.run_folder import LoggedFrame
 
-RECORD = FRAME_RECORD  # what the run's BLF log is written from in bulk (vsbot.blf_bulk)
+RECORD = FRAME_RECORD  # what the run's BLF log is written from (vsbot.blf_bulk)
 _PACK = struct.Struct("<dIBB8s")  # the same bytes as RECORD (numpy packs a structured dtype without padding)
 SPILL_BYTES = 1 << 20
 # *_frames.npz's arrays of the frames a process sent: name -> (RECORD field, dtype stored)

@@ -83,7 +83,8 @@ def write_can_log(path: Path, frames: Iterable[LoggedFrame] | Any, channel: str 
     """Write ``frames`` as python-can's writer for the file's suffix (.blf, .asc, .log) does; returns the count.
 
     ``frames``: LoggedFrame items, or a vsbot.frame_spool.FrameSpool (what a process recorded). A .blf file is
-    built in bulk (vsbot.blf_bulk: the same bytes, ~7 times faster from a spool); the text formats frame by frame.
+    written from arrays of frames (vsbot.blf_bulk: python-can's BLFWriter, one message refilled a frame); the
+    text formats frame by frame.
     """
     tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
     spool_chunks = getattr(frames, "chunks", None)

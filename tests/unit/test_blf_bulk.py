@@ -1,4 +1,5 @@
-"""vsbot.blf_bulk: a run's BLF log built in bulk is the file python-can's BLFWriter writes frame by frame."""
+"""vsbot.blf_bulk: a run's BLF log, written through python-can's public BLFWriter with one refilled message, is
+the file the writer makes of a new message a frame, byte for byte."""
 
 from __future__ import annotations
 
