@@ -27,6 +27,8 @@ from protocol.zenoh_bus import lockstep_receive_spin_s
 
 ANNOUNCE_PERIOD_S = 0.1  # HB_CTRL's cycle time in the DBC
 MAX_BATCH = 1024  # frames taken from the bus at once: a flood of foreign frames cannot hold the loop
+# The loop looks for silence this many times per sensor timeout: a loss is seen within one such period of it.
+SENSOR_POLLS_PER_TIMEOUT = 4
 
 
 @dataclass
@@ -96,7 +98,7 @@ def _run_firmware(
         if (lost or not started) and now >= next_announce:
             bus.send(node.announce() if started else node.heartbeat())
             next_announce = now + ANNOUNCE_PERIOD_S
-        wait_s = ANNOUNCE_PERIOD_S / 2 if lost or not started else node.sensor_timeout_s / 4
+        wait_s = ANNOUNCE_PERIOD_S / 2 if lost or not started else node.sensor_timeout_s / SENSOR_POLLS_PER_TIMEOUT
         message = bus.recv(wait_s)
         now = time.monotonic()
         if message is None:

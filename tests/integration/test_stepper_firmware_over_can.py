@@ -19,6 +19,7 @@ from firmware.stepper_vehicle import StepperVehicle
 from plant_sim.stepper_model import DEFAULT_TERRAIN
 from plant_sim.stepper_plant import StepperPlant, StepperPlantConfig
 from protocol.codec import Codec, FrameEncoder
+from tests import stepper_requirements as req
 from vsbot.wmr_lockstep import run_lockstep
 
 # The front tyre at the start: the middle of the axles at x = 0, half the wheelbase and a radius ahead.
@@ -121,7 +122,7 @@ def test_over_can_the_robot_lifts_its_front_and_lands_it_on_the_step_measuring_t
     assert max(t.front_step_n for t in truth) > 0.0  # the front pair landed on the step's top
     assert math.degrees(max(t.pitch_rad for t in truth)) < 35.0
     height, reached = firmware.state.traverse.height_m, firmware.state.traverse.phase.name
-    assert abs(height - DEFAULT_TERRAIN.step_height_m) < 0.005, height  # measured +2.1 mm (seed 0)
+    assert abs(height - DEFAULT_TERRAIN.step_height_m) < req.MAX_HEIGHT_ERROR_M, height  # the requirement
     # The plant stopped first (as at the end of a run): SAFE ends the traverse, its records keep how far it got.
     firmware.sensors_lost()
     assert firmware.state.safe and firmware.state.traverse is None
@@ -212,9 +213,9 @@ def test_the_operator_aborts_on_two_wheels_and_the_robot_comes_down_onto_four(wh
     truth = plant.truth[aborted : aborted + 6000]
     assert not any(t.body_contact for t in truth)
     static = plant.config.body.static_wheel_load_n
-    # Measured: 2.5 x landing; 4.2 x just after the catch since the rise drives towards the step (up to
-    # 0.4 m/s at the abort: the descent brakes and lowers at once). Not a target (the trials' <= 2 x is for
-    # the traverse), a bound on what an abort does today; a softer abort landing is open work.
+    # A regression pin, not a requirement (the trials' <= 2 x is for the traverse): what an abort does today
+    # (`pytest tests/integration/test_stepper_firmware_over_can.py`: 2.5 x landing; 4.2 x just after the catch
+    # since the rise drives towards the step, up to 0.4 m/s at the abort). A softer abort landing is open work.
     assert max(t.front_step_n for t in truth) < 5.0 * static
     assert truth[-1].front_step_n > 0.0 and truth[-1].rear_floor_n > 0.0
     assert abs(truth[-1].rear_axle_x_m - truth[-200].rear_axle_x_m) < 1e-3  # held

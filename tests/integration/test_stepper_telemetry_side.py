@@ -38,7 +38,8 @@ def test_the_believed_axles_follow_the_true_ones_until_the_rear_climbs():
 
     run_lockstep(plant, node, 20000, between_ticks=between, until=rear_starts_to_climb, record_frames=False)
     assert node.telemetry[-1].phase is TraversePhase.CLIMB and math.isfinite(node.telemetry[-1].height_m)
-    assert sum(t.phase is TraversePhase.TOUCHED_DOWN for t in node.telemetry) > 300  # measured 750 ticks
+    # Regression pin, 2026-12-24 (`pytest tests/integration/test_stepper_telemetry_side.py`): 492 ticks.
+    assert sum(t.phase is TraversePhase.TOUCHED_DOWN for t in node.telemetry) > 300
     truth = {t.tick: t for t in plant.truth}
     x0 = plant.truth[0].rear_axle_x_m
     worst = 0.0
@@ -48,7 +49,7 @@ def test_the_believed_axles_follow_the_true_ones_until_the_rear_climbs():
         believed = side[0:4]
         true = (t.rear_axle_x_m - x0, t.rear_axle_z_m, t.front_axle_x_m - x0, t.front_axle_z_m)
         worst = max(worst, *(abs(b - a) for b, a in zip(believed, true, strict=True)))
-    assert worst < 0.005, worst  # measured 2.2 mm (seed 0)
+    assert worst < 0.005, worst  # regression pin, 2026-12-24 (the same command): 2.2 mm, seed 0
     face, height = dict(stepper_bodies(node.telemetry[-1]))["side"][12:]
     assert face == pytest.approx(DEFAULT_TERRAIN.step_x_m - x0, abs=1e-6)
     assert height == pytest.approx(DEFAULT_TERRAIN.step_height_m, abs=0.005)

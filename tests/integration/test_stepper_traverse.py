@@ -24,6 +24,7 @@ from firmware.core import stepper_traverse as tr
 from firmware.core.stepper_params import NOMINAL, unwrap_delta
 from plant_sim.stepper_model import DEFAULT_TERRAIN
 from plant_sim.stepper_mujoco import StepperMujoco
+from tests import stepper_requirements as req
 from tests.integration.stepper_balance_rig import DT_S, GYRO, STRUCT_ENCODER, WHEEL_ENCODER, absolute_shear_rad
 
 STEP_H_M = DEFAULT_TERRAIN.step_height_m
@@ -137,9 +138,10 @@ def test_approaches_swings_up_drives_over_the_step_and_lands_the_front_wheels_so
     standoff = DEFAULT_TERRAIN.step_x_m - 0.30 - 0.10 - rig.params.standoff_gap_m
     assert abs(approach[-1, REAR_X] - standoff) < 0.025  # 2 cm tolerance
     # (2) + (3) Swing-up and drive: the front pair never touches the step's face or top before landing, and
-    # its tyre stays 1 cm clear of the step's edge (the distance from the tyre's circle to the edge;
-    # measured 27.9 mm: the rise drives towards the step, its clearance law keeps 4 cm for the mission's
-    # +-2 cm of face and the lag; 7.5 mm in vsbot stepper-trials' run 0, the face 1.8 cm nearer).
+    # its tyre stays 1 cm clear of the step's edge (the distance from the tyre's circle to the edge). A
+    # regression pin, 2026-12-24 (`pytest tests/integration/test_stepper_traverse.py`): 25.1 mm; the rise drives
+    # towards the step, its clearance law keeps 4 cm for the mission's +-2 cm of face and the lag; 7.5 mm in
+    # vsbot stepper-trials' run 0, the face 1.8 cm nearer.
     before = slice(0, first[tr.TraversePhase.LAND])
     assert log[before, FS_N].max() == 0.0
     dx = log[before, FRONT_X] - DEFAULT_TERRAIN.step_x_m
@@ -160,9 +162,9 @@ def test_approaches_swings_up_drives_over_the_step_and_lands_the_front_wheels_so
     assert on_step.max() > 0.0 and log[touch - 50 : touch + 1, FS_N].max() > 0.0  # it touched just before
     assert log[first[tr.TraversePhase.LAND] : touch + 1, FF_N].max() == 0.0  # on top, not on the floor
     ratio = log[first[tr.TraversePhase.LAND] : touch + 1, FS_N].max() / static_n
-    # Measured 1.48 (seed 0) with LAND's pre-shift, the fall onto the step braked by the rear wheel (0.57
-    # without it, 0.47 with LAND slow all the way): the target is <= 2.
-    assert ratio < 2.0
+    # The requirement; LAND's pre-shift makes the fall onto the step, braked by the rear wheel, the largest
+    # part of it (1.48 in seed 0).
+    assert ratio < req.MAX_TOUCHDOWN_RATIO
     # The height from the structure encoder (the balance pitch of the measured shear at the pre-shift's start
     # plus the gyro's pitch change since): -1.2 mm (seed 0; +2.4 mm from the shear at the touch, no pre-shift).
     # The gyro's integrated pitch drifts: -0.7 mm here, more in other seeds.
@@ -181,8 +183,10 @@ def test_touch_down_stays_soft_in_another_seed_with_the_bias_error_of_the_other_
     phases = log[:, PHASE].astype(int)
     land = int(np.argmax(phases == tr.TraversePhase.LAND.value))
     assert log[:, BODY].max() == 0.0 and log[:land, FS_N].max() == 0.0
-    assert log[land:, FS_N].max() / NOMINAL.static_wheel_load_n < 2.0  # measured 1.47 (0.58 before the pre-shift)
-    assert abs(rig.state.height_m - STEP_H_M) < 0.004  # measured -0.5 mm (+2.7 mm before the pre-shift)
+    assert log[land:, FS_N].max() / NOMINAL.static_wheel_load_n < req.MAX_TOUCHDOWN_RATIO  # the requirement
+    # Regression pin, 2026-12-24 (`pytest tests/integration/test_stepper_traverse.py`): -1.5 mm, within the
+    # requirement's 5 mm.
+    assert abs(rig.state.height_m - STEP_H_M) < 0.004
 
 
 def all_four_on_top(log: np.ndarray) -> np.ndarray:
@@ -244,12 +248,14 @@ def test_the_whole_step_front_landed_cog_sheared_forward_rear_climbs_the_face_an
 
     # All four on top: 3.87 s after the first lift (seed 0; 4.75 s before the faster climb and the 1.5 s RISE,
     # 4.94 s before LAND's pre-shift; 5.62 s with LAND slow all the way, the rear landing 9 cm from the face
-    # and the 2 s hand-over ramp; 8.13 s with DRIVE after the rise). The target is 4 s.
+    # and the 2 s hand-over ramp; 8.13 s with DRIVE after the rise). The requirement, here without its tolerance.
     on_top = all_four_on_top(log)
     assert on_top[-1000:].all()
     lift_to_top_s = (int(np.argmax(on_top)) + 1 - state.lift_tick) * DT_S
-    assert lift_to_top_s < 4.0
+    assert lift_to_top_s < req.TRAVERSE_TIME_S
     end = log[-500:]
     assert end[:, FS_N].min() > 0.6 * static_n and end[:, RS_N].min() > 0.6 * static_n  # 66 N / 66 N
     assert np.abs(np.degrees(end[:, PITCH])).max() < 0.5 and np.ptp(end[:, REAR_X]) < 0.002
-    assert abs(state.height_m - STEP_H_M) < 0.004  # measured -1.2 mm (+2.4 mm before LAND's pre-shift)
+    # Regression pin, 2026-12-24 (`pytest tests/integration/test_stepper_traverse.py`): -2.1 mm, within the
+    # requirement's 5 mm.
+    assert abs(state.height_m - STEP_H_M) < 0.004

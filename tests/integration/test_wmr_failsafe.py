@@ -2,8 +2,8 @@
 
 - Firmware killed: the plant stops waiting for commands after its lockstep timeout, and its motor
   driver's watchdog zeroes the torque ``watchdog_s`` (20 ms of plant time) after the last command.
-- Plant killed: the firmware sees no valid frame for ``sensor_timeout_s`` of wall time (0.5 s in lockstep), enters
-  FAILSAFE and commands zero torque with the driver disabled.
+- Plant killed: the firmware sees no valid frame for ``sensor_timeout_s`` of wall time
+  (``lockstep_sensor_timeout_s`` in lockstep), enters FAILSAFE and commands zero torque with the driver disabled.
 """
 
 from __future__ import annotations
@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from firmware.wmr_node import FirmwareTiming
+from firmware.wmr_process import SENSOR_POLLS_PER_TIMEOUT
 from tests.integration.wmr_processes import brake_torques, finish, kill, start, wait_banners, wait_moving
 from vsbot import wmr_records
 
@@ -70,6 +72,9 @@ def test_killing_the_plant_puts_the_firmware_in_failsafe(tmp_path, endpoint, cha
     stats = json.loads((tmp_path / "fw" / "firmware.json").read_text())
     assert stats["failsafe"] is True
     assert stats["stopped_by"] == "sensor frames lost"
-    # Reaction from the last valid frame to the zero command: the 0.1 s timeout plus at most one poll.
-    assert stats["failsafe_reaction_s"] >= 0.1
+    # Reaction from the last valid frame to the zero command: past the configured lockstep timeout (the plant
+    # ran in lockstep), within that timeout plus one of the loop's polling periods.
+    timeout_s = FirmwareTiming().lockstep_sensor_timeout_s
+    poll_s = timeout_s / SENSOR_POLLS_PER_TIMEOUT
+    assert timeout_s < stats["failsafe_reaction_s"] <= timeout_s + poll_s, stats["failsafe_reaction_s"]
     assert "sensor frames lost: FAILSAFE" in stats["events"]

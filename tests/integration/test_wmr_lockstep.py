@@ -97,5 +97,7 @@ def test_a_disturbance_beyond_k1_1s_bound_needs_k1_10() -> None:
     def position(m: dict) -> float:
         return max(m["max_abs_x_ec"], m["max_abs_y_ec"])
 
-    assert position(k1_10) < 2e-3  # measured 0.8 mm
-    assert position(k1_1) > 50 * position(k1_10)  # measured 0.25 m: the trajectory is lost
+    # Regression pins, 2026-12-24 (`pytest tests/integration/test_wmr_lockstep.py`): 0.8 mm with k1 = 10;
+    # 0.25 m with k1 = 1, the trajectory lost.
+    assert position(k1_10) < 2e-3
+    assert position(k1_1) > 50 * position(k1_10)

@@ -6,6 +6,7 @@ import json
 
 import pytest
 
+from tests import stepper_requirements as req
 from tests.conftest import run_vsbot
 from vsbot.bench.bus_bench import free_port
 
@@ -18,7 +19,7 @@ def test_up_passes_the_step_as_two_processes_and_stops_both(tmp_path) -> None:
     (run_dir,) = tmp_path.iterdir()
     metrics = json.loads((run_dir / "metrics.json").read_text())
     assert metrics["result"] == "on top" and metrics["phase"] == "ON_TOP"
-    assert abs(metrics["detected_height_m"] - 0.12) < 0.005  # measured +2.2 mm
+    assert abs(metrics["detected_height_m"] - 0.12) < req.MAX_HEIGHT_ERROR_M  # the requirement
     assert (metrics["firmware_exit"], metrics["plant_exit"]) == (0, 0)
     firmware = json.loads((run_dir / "firmware.json").read_text())
     assert firmware["e2e_errors"] == firmware["counter_jumps"] == firmware["missing_sensor_ticks"] == 0

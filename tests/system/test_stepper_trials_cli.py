@@ -6,6 +6,7 @@ import json
 
 import pytest
 
+from tests import stepper_requirements as req
 from tests.conftest import run_vsbot
 
 
@@ -33,9 +34,10 @@ def test_two_trials_in_worker_processes_pass_the_step_and_report_every_figure(tm
     assert (out / "run01" / "can.blf").read_bytes() == (tmp_path / "here" / "run01" / "can.blf").read_bytes()
     run = report["runs"][0]
     assert run["success"] and not run["body_contact"] and not run["tipped"]
-    assert 0.0 < run["traverse_time_s"] < 6.0  # measured 4.63 s (4.63-4.92 s over 20 trials; the target 4 s is not met)
-    assert 0.0 < run["touchdown_ratio"] <= 2.0  # measured 1.49
-    assert abs(run["height_error_m"]) <= 0.005  # measured -1.1 mm
+    # The requirements (tests/stepper_requirements.py), not today's figures.
+    assert 0.0 < run["traverse_time_s"] <= req.TRAVERSE_TIME_S + req.TRAVERSE_TIME_TOLERANCE_S
+    assert 0.0 < run["touchdown_ratio"] <= req.MAX_TOUCHDOWN_RATIO
+    assert abs(run["height_error_m"]) <= req.MAX_HEIGHT_ERROR_M
     assert run["energy_j"] > 0.0 and 0.0 < run["max_pitch_deg"] < 45.0
     assert json.loads((out / "trials.json").read_text()) == report
     assert (out / "traverse.png").read_bytes()[:4] == b"\x89PNG"

@@ -61,8 +61,8 @@ def test_on_the_surface_with_zero_error_tau_is_the_feedforward_exactly():
     assert (out.tau_r_nm, out.tau_l_nm) == MODEL.torques(BETA, 0.2, 0.3, 0.1, -0.2)
     assert out.s == (0.0, 0.0)
     assert tuple(out.p_ec) == (0.0, 0.0, 0.0)
-    # The same from the literal H and G(3.0, 0.2, 0.3).
-    assert_torques(out, torque_by_hand(0.1, -0.2, (0.005997028367951077, -0.010446443966720884)))
+    # The same from the literal H and the model's G(3.0, 0.2, 0.3).
+    assert_torques(out, torque_by_hand(0.1, -0.2, MODEL.g(BETA, 0.2, 0.3)))
 
 
 def test_pure_lateral_error():
@@ -76,7 +76,7 @@ def test_pure_lateral_error():
     # f = (y w_c - v_c + v_r cos 0, -x w_c + v_r sin 0, w_r - w_c) = (0, 0, 0): C f = 0.
     # u1 = -0.5 (-1) - 1 sgn(-1) = 1.5;  u2 = -0.5 (1) - 1 sgn(1) = -1.5.
     # q_c_dot = q_r_dot + E u = (0 + 1.5, 0 - (-1.5)) = (1.5, 1.5): speed up and turn left, towards p_r.
-    assert_torques(out, torque_by_hand(1.5, 1.5, (5.3302910182332544e-05, 0.00010789149757669817)))
+    assert_torques(out, torque_by_hand(1.5, 1.5, MODEL.g(BETA, 0.2, 0.0)))
 
 
 def test_heading_error():
@@ -94,7 +94,7 @@ def test_heading_error():
     u2 = -0.5 * 10.0 - 1.0 * 1.0 - cf2  # = -5 - 1 - 2.0965850 = -8.0965850
     assert (u1, u2) == pytest.approx((7.896751638497079, -8.096585027376047), rel=1e-12)
     # q_c_dot = (0 + u1, 0 - u2): a positive yaw acceleration, towards theta_r = 0.1.
-    assert_torques(out, torque_by_hand(u1, -u2, (5.3302910182332544e-05, 0.00010789149757669817)))
+    assert_torques(out, torque_by_hand(u1, -u2, MODEL.g(BETA, 0.2, 0.0)))
 
 
 def test_velocity_error():
@@ -107,7 +107,7 @@ def test_velocity_error():
     # C f = (-100 (-0.05) - 100 (0.2), -100 (-0.05) + 100 (0.2)) = (-15, 25)
     # u1 = -0.5 (0.05) - 1 + 15 = 13.975;  u2 = -0.5 (0.2) - 1 - 25 = -26.1
     # q_c_dot = (13.975, +26.1)
-    assert_torques(out, torque_by_hand(13.975, 26.1, (0.003401919482066687, -0.0034257515848139914)))
+    assert_torques(out, torque_by_hand(13.975, 26.1, MODEL.g(BETA, 0.25, 0.1)))
 
 
 def test_sign_function_is_zero_at_s_exactly_zero():
@@ -122,7 +122,7 @@ def test_sign_function_is_zero_at_s_exactly_zero():
     u1 = -(C1 * f1 + C3 * f3)  # = -(38.861083984375 + 39.0625) = -77.923583984375
     u2 = -(C4 * f1 + C6 * f3)  # = -(38.861083984375 - 39.0625) = 0.201416015625
     assert (u1, u2) == (-77.923583984375, 0.201416015625)
-    assert_torques(out, torque_by_hand(u1, -u2, (0.040300353545826506, -0.05029125983164122)))
+    assert_torques(out, torque_by_hand(u1, -u2, MODEL.g(BETA, v_c, w_c)))
     # sgn(0) = 0: the switching gain k1 has no effect on the surface.
     other = vsc_torques(reference, Posture(0.0, 0.0, 0.0), v_c, w_c, BETA, VscGains(k=0.5, k1=7.0), MODEL)
     assert (other.tau_r_nm, other.tau_l_nm) == (out.tau_r_nm, out.tau_l_nm)
@@ -131,7 +131,7 @@ def test_sign_function_is_zero_at_s_exactly_zero():
 # Boundary-layer cases: p_ec = 0, q_e = (0.375 - 0.25, 0.5 - 0.75) = (0.125, -0.25) = s.
 # f = (-0.375 + 0.25, 0, 0.5 - 0.75) = (-0.125, 0, -0.25); C f = (12.5 + 25, 12.5 - 25) = (37.5, -12.5).
 _LAYER_REFERENCE = Reference(0.0, 0.0, 0.0, 0.25, 0.5, 0.0, 0.0)
-_G_LAYER = (0.023742508003305098, -0.05320196504677096)  # MODEL.g(3.0, 0.375, 0.75)
+_G_LAYER = MODEL.g(BETA, 0.375, 0.75)  # G from the model: the literals here are the law's, not its terms
 
 
 def test_boundary_layer_inside_is_linear():
