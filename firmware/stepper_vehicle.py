@@ -45,7 +45,7 @@ from protocol.geo import Origin
 from protocol.modes import HOLD, STEPPER_SAFE, Mode, mode_by_name
 from protocol.stepper_commands import MAV_CMD_STEP_TRAVERSE, decode_step_traverse
 
-MAV_SEVERITY_WARNING, MAV_SEVERITY_INFO = 4, 6
+MAV_SEVERITY_WARNING, MAV_SEVERITY_INFO = mavlink.MAV_SEVERITY_WARNING, mavlink.MAV_SEVERITY_INFO
 
 _RUNNING_MODES = {
     StepperMode.FOUR_WHEEL: mode_by_name("FourWheel"),

@@ -15,11 +15,17 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple, Protocol
 
+from pymavlink.dialects.v20 import common as mavlink
+
 from protocol.modes import Mode
 
-# MISSION_CURRENT.mission_state (MISSION_STATE enum)
-MISSION_STATE_UNKNOWN, MISSION_STATE_NO_MISSION, MISSION_STATE_NOT_STARTED = 0, 1, 2
-MISSION_STATE_ACTIVE, MISSION_STATE_PAUSED, MISSION_STATE_COMPLETE = 3, 4, 5
+# MISSION_CURRENT.mission_state (the dialect's MISSION_STATE enum)
+MISSION_STATE_UNKNOWN = mavlink.MISSION_STATE_UNKNOWN
+MISSION_STATE_NO_MISSION = mavlink.MISSION_STATE_NO_MISSION
+MISSION_STATE_NOT_STARTED = mavlink.MISSION_STATE_NOT_STARTED
+MISSION_STATE_ACTIVE = mavlink.MISSION_STATE_ACTIVE
+MISSION_STATE_PAUSED = mavlink.MISSION_STATE_PAUSED
+MISSION_STATE_COMPLETE = mavlink.MISSION_STATE_COMPLETE
 
 
 class VehicleStatus(NamedTuple):
@@ -69,7 +75,7 @@ class VehicleEvent:
 
     kind: str
     text: str = ""
-    severity: int = 6  # MAV_SEVERITY_INFO
+    severity: int = mavlink.MAV_SEVERITY_INFO
     seq: int = 0
     names: tuple[str, ...] = field(default_factory=tuple)
 

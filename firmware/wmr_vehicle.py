@@ -15,6 +15,8 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 
+from pymavlink.dialects.v20 import common as mavlink
+
 from firmware.core import wmr_supervisor as sv
 from firmware.core.kanayama import KanayamaGains
 from firmware.core.mission import MissionItem, check_item_limits
@@ -39,7 +41,7 @@ from protocol.geo import Origin
 from protocol.modes import Mode
 from protocol.params import float32, spec
 
-_SEVERITY_CRITICAL = 2
+_SEVERITY_CRITICAL = mavlink.MAV_SEVERITY_CRITICAL
 
 
 def config_from_params(values: dict[str, float], base: WmrControllerConfig) -> WmrControllerConfig:

@@ -25,7 +25,7 @@ from groundstation.mission_files import Home, MissionItem
 
 Progress = Callable[[int, int], None]
 
-MISSION_TYPE_MISSION = 0
+MISSION_TYPE_MISSION = mavlink.MAV_MISSION_TYPE_MISSION
 # The vehicle drops a transfer after about 5 s of silence (checklist §6); resend a little before that.
 ITEM_TIMEOUT_S = 1.5
 RETRIES = 3

@@ -33,26 +33,37 @@ import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
-MAV_CMD_NAV_WAYPOINT = 16
-MAV_FRAME_GLOBAL = 0
+from pymavlink.dialects.v20 import common as mavlink
+
+MAV_CMD_NAV_WAYPOINT = mavlink.MAV_CMD_NAV_WAYPOINT
+MAV_FRAME_GLOBAL = mavlink.MAV_FRAME_GLOBAL
 
 # Frames whose x/y are latitude/longitude (degrees, 1e7 on the wire) -- the *_INT variants included,
 # since QGroundControl and MAVProxy send the non-INT numbers inside MISSION_ITEM_INT (checklist §0.6).
-GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
+GLOBAL_FRAMES = frozenset(
+    {
+        mavlink.MAV_FRAME_GLOBAL,
+        mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+        mavlink.MAV_FRAME_GLOBAL_INT,
+        mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+        mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
+    }
+)
 # Frames whose x/y are metres (1e4 on the wire): LOCAL_NED (from the origin), LOCAL_OFFSET_NED (from home);
 # the vsbot vehicle supports these two (LOCAL_FRD/FLU would need the vehicle's attitude at upload).
-LOCAL_FRAMES = frozenset({1, 7})
+LOCAL_FRAMES = frozenset({mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_OFFSET_NED})
 # MAV_FRAME_MISSION: x/y are plain params 5/6 carried as int32 without scaling (DO_/CONDITION_ items).
-MISSION_FRAME = 2
+MISSION_FRAME = mavlink.MAV_FRAME_MISSION
 SUPPORTED_FRAMES = GLOBAL_FRAMES | LOCAL_FRAMES | {MISSION_FRAME}
 
 GLOBAL_SCALE = 1e7
 LOCAL_SCALE = 1e4
 _INT32_MAX = 2**31 - 1
 
-# MAV_AUTOPILOT_GENERIC and MAV_TYPE_GROUND_ROVER, written into .plan files for QGroundControl.
-PLAN_FIRMWARE_TYPE = 0
-PLAN_VEHICLE_TYPE = 10
+# Written into .plan files for QGroundControl.
+PLAN_FIRMWARE_TYPE = mavlink.MAV_AUTOPILOT_GENERIC
+PLAN_VEHICLE_TYPE = mavlink.MAV_TYPE_GROUND_ROVER
 
 WPL_HEADER = "QGC WPL 110"
 

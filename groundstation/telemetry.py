@@ -17,7 +17,7 @@ from protocol import wheel_outputs
 from protocol.geo import theta_of_yaw
 from protocol.modes import mode_by_custom_mode
 
-MISSION_STATE_COMPLETE = 5
+MISSION_STATE_COMPLETE = mavlink.MISSION_STATE_COMPLETE
 
 
 def mode_name(custom_mode: int) -> str:

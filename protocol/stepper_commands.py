@@ -31,7 +31,9 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-MAV_CMD_STEP_TRAVERSE = 31010  # MAV_CMD_USER_1
+from pymavlink.dialects.v20 import common as mavlink
+
+MAV_CMD_STEP_TRAVERSE = mavlink.MAV_CMD_USER_1
 HEIGHT_DETECT = -1.0
 
 

@@ -21,6 +21,8 @@ import math
 import sys
 from pathlib import Path
 
+from pymavlink.dialects.v20 import common as mavlink
+
 REPO_ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO_ROOT))
 
@@ -35,11 +37,11 @@ ACCEPTANCE_RADIUS_M = 0.2
 MIN_LEG_M = 0.5
 MAX_TURN_DEG = 135.0  # well short of a reversal
 
-MAV_CMD_NAV_WAYPOINT = 16
-MAV_CMD_DO_CHANGE_SPEED = 178
-MAV_FRAME_MISSION = 2
-MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
-SPEED_TYPE_GROUND = 1
+MAV_CMD_NAV_WAYPOINT = mavlink.MAV_CMD_NAV_WAYPOINT
+MAV_CMD_DO_CHANGE_SPEED = mavlink.MAV_CMD_DO_CHANGE_SPEED
+MAV_FRAME_MISSION = mavlink.MAV_FRAME_MISSION
+MAV_FRAME_GLOBAL_RELATIVE_ALT = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT
+SPEED_TYPE_GROUND = mavlink.SPEED_TYPE_GROUNDSPEED
 
 
 def default_origin() -> Origin:

@@ -30,6 +30,8 @@ import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
+from pymavlink.dialects.v20 import common as mavlink
+
 REPO_ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO_ROOT))
 
@@ -48,8 +50,9 @@ LOGS_DIR = REPO_ROOT / "tests" / "logs"
 SCENARIO_TICKS = 2500  # 2.5 s: the 0.5 s standstill, then 2 s of the paper trajectory
 MISSION_TICKS = 3000
 MISSION_AT_TICK = 600  # after the standstill that learns the gyro bias (pre-arm check)
-FRAME_LOCAL_OFFSET_NED = 7  # MISSION_ITEM_INT x = north [m] * 1e4, y = east [m] * 1e4 from home
-NAV_WAYPOINT = 16
+# MISSION_ITEM_INT x = north [m] * 1e4, y = east [m] * 1e4 from home
+FRAME_LOCAL_OFFSET_NED = mavlink.MAV_FRAME_LOCAL_OFFSET_NED
+NAV_WAYPOINT = mavlink.MAV_CMD_NAV_WAYPOINT
 
 KANAYAMA = dataclasses.replace(
     wmr_cases.case("no_disturbance"),

@@ -25,6 +25,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
+from pymavlink.dialects.v20 import common as mavlink
+
 from firmware.core import mission as missions
 from firmware.core import mission_run
 from firmware.core.tracking_error import Posture
@@ -42,7 +44,11 @@ from protocol.modes import Mode
 
 REST_SPEED_MPS = 0.02  # the robot counts as at rest below these (arming, entering a mission)
 REST_RATE_RADPS = 0.05
-SEVERITY_WARNING, SEVERITY_NOTICE, SEVERITY_INFO = 4, 5, 6
+SEVERITY_WARNING, SEVERITY_NOTICE, SEVERITY_INFO = (
+    mavlink.MAV_SEVERITY_WARNING,
+    mavlink.MAV_SEVERITY_NOTICE,
+    mavlink.MAV_SEVERITY_INFO,
+)
 
 
 @dataclass(frozen=True)
