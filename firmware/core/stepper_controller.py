@@ -395,7 +395,48 @@ def control_step(
     """One tick. ``request`` (at most one per tick) starts a traverse unless :func:`traverse_refusal` says why
     not; the refusal is then one of the events and the robot goes on as it was. ``operator``: ABORT (SAFE
     now) or RESET (leave SAFE, if its guard allows) for the supervisor. Not ``armed``: every motor off (the
-    estimates and the supervisor run on)."""
+    estimates and the supervisor run on).
+
+    In order: the estimates (:func:`_estimate`), a traverse started, the manoeuvre's tick
+    (:func:`_manoeuvre_step`), the supervisor (:func:`_supervise`), and the command it allows
+    (:func:`_command`)."""
+    state, pitch_rate = _estimate(state, inputs, model, attitude_params, dt_s)
+    events: list[str] = []
+    if request is not None:
+        state = _start_traverse(state, request, model, attitude_params, events)
+    state, out, asked = _manoeuvre_step(state, pitch_rate, armed, inputs.tick, dt_s, events)
+    if operator is not sm.RequestKind.NONE:
+        asked = sm.Request(operator)  # the operator's ABORT or RESET goes first
+    state = _supervise(state, inputs, pitch_rate, asked, operator, attitude_params, model, mode_params, events)
+    state, command, four_wheels = _command(state, inputs, out, pitch_rate, armed, model, dt_s, events)
+    attitude = state.attitude
+    telemetry = StepperTelemetry(
+        inputs.tick,
+        state.mode,
+        state.traverse.phase if state.traverse is not None else None,
+        attitude.pitch_rad,
+        pitch_rate,
+        state.psi_rad,
+        attitude.bias_radps,
+        four_wheels,
+        state.rear_x_m,
+        command.front_nm,
+        command.rear_nm,
+        command.struct_nm,
+        state.traverse.height_m if state.traverse is not None else math.nan,
+        state.traverse_params.step_face_x_m if state.traverse_params is not None else math.nan,
+    )
+    return state, command, telemetry, tuple(events)
+
+
+def _estimate(
+    state: StepperControllerState,
+    inputs: StepperInputs,
+    model: StepperParams,
+    attitude_params: att.AttitudeParams,
+    dt_s: float,
+) -> tuple[StepperControllerState, float]:
+    """The encoders unwrapped, the attitude and the rolling speeds updated; the gyro's pitch rate less its bias."""
     counts = (inputs.enc_front_counts, inputs.enc_rear_counts, inputs.enc_struct_counts)
     if not state.started:
         psi = absolute_shear_rad(counts[2], model)
@@ -409,7 +450,6 @@ def control_step(
         psi_rad=psi,
         psi_rate_radps=(psi - state.psi_rad) / dt_s,
     )
-    events: list[str] = []
     still = d_front == 0 and d_rear == 0 and d_struct == 0
     attitude = att.attitude_step(
         state.attitude,
@@ -419,37 +459,60 @@ def control_step(
     )
     state = state._replace(attitude=attitude)
     pitch_rate = inputs.gyro_radps - attitude.bias_radps
-    state = _rolling_speeds(state, attitude.pitch_rad, model, dt_s)
+    return _rolling_speeds(state, attitude.pitch_rad, model, dt_s), pitch_rate
 
-    if request is not None:
-        refusal = traverse_refusal(state, request, model, attitude_params)
-        if refusal is not None:
-            events.append(f"traverse refused: {refusal}")
-        else:
-            params = traverse_params(request, model)
-            height = math.nan if request.height_m is None else request.height_m
-            state = state._replace(traverse=tr.initial_traverse(), traverse_params=params, step_height_m=height)
-            given = "detected" if request.height_m is None else f"{request.height_m:.3f} m"
-            events.append(f"traverse: step face {request.face_ahead_m:.3f} m ahead, height {given}")
 
-    # The manoeuvre: its torques for this tick, and the request its phase change makes.
-    out: tr.TraverseOutput | None = None
-    asked = sm.NO_REQUEST
-    if state.traverse is not None and not state.safe and armed:
-        assert state.traverse_params is not None
-        before = state.traverse
-        t_inputs = tr.TraverseInputs(
-            attitude.pitch_rad, pitch_rate, state.wheel_rear_rad, state.wheel_front_rad, state.psi_rad
-        )
-        traverse, out = tr.traverse_step(before, t_inputs, state.traverse_params, dt_s)
-        state = state._replace(traverse=traverse)
-        if traverse.phase is not before.phase:
-            events.append(f"traverse phase {before.phase.name} -> {traverse.phase.name} at tick {inputs.tick}")
-        asked = traverse_request(before, traverse, state.traverse_params)
-    if operator is not sm.RequestKind.NONE:
-        asked = sm.Request(operator)  # the operator's ABORT or RESET goes first
+def _start_traverse(
+    state: StepperControllerState,
+    request: TraverseRequest,
+    model: StepperParams,
+    attitude_params: att.AttitudeParams,
+    events: list[str],
+) -> StepperControllerState:
+    """The operator's traverse request: started, or refused with the reason (one of ``events``)."""
+    refusal = traverse_refusal(state, request, model, attitude_params)
+    if refusal is not None:
+        events.append(f"traverse refused: {refusal}")
+        return state
+    params = traverse_params(request, model)
+    height = math.nan if request.height_m is None else request.height_m
+    state = state._replace(traverse=tr.initial_traverse(), traverse_params=params, step_height_m=height)
+    given = "detected" if request.height_m is None else f"{request.height_m:.3f} m"
+    events.append(f"traverse: step face {request.face_ahead_m:.3f} m ahead, height {given}")
+    return state
 
-    # The supervisor.
+
+def _manoeuvre_step(
+    state: StepperControllerState, pitch_rate: float, armed: bool, tick: int, dt_s: float, events: list[str]
+) -> tuple[StepperControllerState, tr.TraverseOutput | None, sm.Request]:
+    """The manoeuvre: its torques for this tick (None: no traverse runs), and the request its phase change makes."""
+    if state.traverse is None or state.safe or not armed:
+        return state, None, sm.NO_REQUEST
+    assert state.traverse_params is not None
+    before = state.traverse
+    t_inputs = tr.TraverseInputs(
+        state.attitude.pitch_rad, pitch_rate, state.wheel_rear_rad, state.wheel_front_rad, state.psi_rad
+    )
+    traverse, out = tr.traverse_step(before, t_inputs, state.traverse_params, dt_s)
+    state = state._replace(traverse=traverse)
+    if traverse.phase is not before.phase:
+        events.append(f"traverse phase {before.phase.name} -> {traverse.phase.name} at tick {tick}")
+    return state, out, traverse_request(before, traverse, state.traverse_params)
+
+
+def _supervise(
+    state: StepperControllerState,
+    inputs: StepperInputs,
+    pitch_rate: float,
+    asked: sm.Request,
+    operator: sm.RequestKind,
+    attitude_params: att.AttitudeParams,
+    model: StepperParams,
+    mode_params: sm.ModeParams,
+    events: list[str],
+) -> StepperControllerState:
+    """The supervisor's tick on the request ``asked``; SAFE for a manoeuvre it refuses, and the traverse ended
+    (or turned into SAFE's descent) once in SAFE."""
     m_inputs = mode_inputs(state, inputs, pitch_rate, asked, attitude_params, model)
     modes, mode_events = sm.mode_step(state.modes, m_inputs, mode_params)
     state = state._replace(modes=modes, last_mode_inputs=m_inputs._replace(request=sm.NO_REQUEST))
@@ -468,7 +531,21 @@ def control_step(
         state = state._replace(psi_hold_rad=state.psi_rad, safe_hold=None, descent=None)  # hold the shear there
     state, ended = _end_traverse_if_safe(state, (), inputs.sensors_ok, model)
     events.extend(ended)
+    return state
 
+
+def _command(
+    state: StepperControllerState,
+    inputs: StepperInputs,
+    out: tr.TraverseOutput | None,
+    pitch_rate: float,
+    armed: bool,
+    model: StepperParams,
+    dt_s: float,
+    events: list[str],
+) -> tuple[StepperControllerState, StepperCommand, bool]:
+    """The motors' command: off (disarmed), SAFE's descent or hold, the rest hold, or the manoeuvre's; with it
+    whether four wheels are down and the pitch they imply (kept in the state for the attitude's next tick)."""
     if not armed:
         command = StepperCommand(False, False, 0.0, 0.0, 0.0)
         four_wheels, reference_pitch = state.four_wheels, state.reference_pitch_rad
@@ -491,23 +568,7 @@ def control_step(
         command = StepperCommand(True, True, out.front_nm, out.rear_nm, out.struct_nm)
         four_wheels, reference_pitch = out.four_wheels_expected, out.reference_pitch_rad
     state = state._replace(four_wheels=four_wheels, reference_pitch_rad=reference_pitch)
-    telemetry = StepperTelemetry(
-        inputs.tick,
-        state.mode,
-        state.traverse.phase if state.traverse is not None else None,
-        attitude.pitch_rad,
-        pitch_rate,
-        state.psi_rad,
-        attitude.bias_radps,
-        four_wheels,
-        state.rear_x_m,
-        command.front_nm,
-        command.rear_nm,
-        command.struct_nm,
-        state.traverse.height_m if state.traverse is not None else math.nan,
-        state.traverse_params.step_face_x_m if state.traverse_params is not None else math.nan,
-    )
-    return state, command, telemetry, tuple(events)
+    return state, command, four_wheels
 
 
 def _safe_measured(state: StepperControllerState) -> sm.SafeMeasured:
