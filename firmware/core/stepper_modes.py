@@ -301,84 +301,120 @@ def _takes(before: StepperMode, after: StepperMode, kind: RequestKind) -> bool:
 
 
 def _mode_step(state: ModeState, inputs: ModeInputs, params: ModeParams) -> tuple[ModeState, tuple[ModeEvent, ...]]:
+    """One tick of the supervisor: the contact count, then the current mode's guards (one function a mode)."""
     before = state
     contact = state.contact_ticks + 1 if wheels_consistent(inputs, params) else 0
     state = state._replace(contact_ticks=contact)
     down = contact >= params.contact_ticks
-    mode, req, tick = state.mode, inputs.request, inputs.tick
-
+    mode, tick = state.mode, inputs.tick
     if mode is StepperMode.SAFE:
-        if req.kind is RequestKind.RESET:
-            refusal = reset_refusal(before, inputs, params)
-            if refusal is not None:
-                return _refuse(state, refusal)
-            return _enter(state, StepperMode.FOUR_WHEEL, tick, "reset", reason="")
-        return state, ()
-
+        return _in_safe(state, before, inputs, params)
     # Every other mode: the abort path first.
-    if not inputs.sensors_ok:
-        return _safe(state, tick, "sensor fault")
-    if req.kind is RequestKind.ABORT:
-        return _safe(state, tick, "abort requested")
-    if abs(inputs.psi_rad) > params.model.struct_range_rad - params.model.struct_limit_switch_rad:
-        return _safe(state, tick, f"shear {math.degrees(inputs.psi_rad):.1f} deg at its limit switch")
-
+    fault = _abort_reason(inputs, params)
+    if fault is not None:
+        return _safe(state, tick, fault)
     if mode is StepperMode.FOUR_WHEEL:
-        off = _off_ground_rad(inputs)
-        if math.isfinite(off) and off > params.four_wheel_tip_rad:
-            return _safe(state, tick, "pitch off the ground's on four wheels")
-        if req.kind is RequestKind.LIFT:
-            refusal = lift_refusal(before, inputs, params)
-            if refusal is not None:
-                return _refuse(state, refusal)
-            return _enter(
-                state, StepperMode.SWING_UP, tick, f"lift on the {req.side} wheels",
-                side=req.side, target_pitch_rad=req.target_pitch_rad,
-            )  # fmt: skip
-        if req.kind is RequestKind.LAND:
-            return _refuse(state, "land refused: already on four wheels")
-        if req.kind is RequestKind.RESET:
-            return _refuse(state, "reset refused: not in SAFE")
-        return state, ()  # TOUCH_DOWN: the contact inference saw it first (LANDING -> FOUR_WHEEL)
-
-    error = inputs.pitch_rad - state.target_pitch_rad
-    up = 1.0 if state.side == "rear" else -1.0  # the direction the pitch moves while lifting
-
+        return _in_four_wheel(state, before, inputs, params)
     if mode is StepperMode.SWING_UP:
-        if up * error > params.overshoot_rad:
-            return _safe(state, tick, "swing-up overshot the balance pitch")
-        if abs(error) <= params.catch_window_rad and abs(inputs.pitch_rate_radps) <= params.catch_rate_radps:
-            return _enter(state, StepperMode.TWO_WHEEL, tick, "caught at the balance pitch")
-        if tick - state.entered_tick > params.swing_up_timeout_ticks:
-            return _safe(state, tick, "swing-up timed out")
-        if req.kind is not RequestKind.NONE:
-            return _refuse(state, f"{req.kind.name.lower()} refused: swinging up")
-        return state, ()
-
+        return _in_swing_up(state, inputs, params)
     # TWO_WHEEL and LANDING: balancing.
     balance = balance_pitch_rad(params.model, inputs.psi_rad, state.side)
     if abs(inputs.pitch_rad - balance) > params.tip_margin_rad:
         return _safe(state, tick, "tipping: pitch far off the balance pitch")
-
     if mode is StepperMode.TWO_WHEEL:
-        if down:
-            return _enter(state, StepperMode.FOUR_WHEEL, tick, "unexpected touch-down")
-        if req.kind is RequestKind.LAND:
-            speed = inputs.rear_speed_mps if state.side == "rear" else inputs.front_speed_mps
-            if abs(inputs.pitch_rate_radps) > params.land_rate_radps or abs(speed) > params.land_speed_mps:
-                return _refuse(state, "land refused: the robot is moving")
-            if abs(inputs.pitch_rad - balance) > params.land_window_rad:
-                return _refuse(state, "land refused: not at the balance pitch")
-            return _enter(state, StepperMode.LANDING, tick, "landing", landing_start_pitch_rad=inputs.pitch_rad)
-        if req.kind is not RequestKind.NONE:
-            return _refuse(state, f"{req.kind.name.lower()} refused: on two wheels")
-        return state, ()
+        return _in_two_wheel(state, inputs, params, balance, down)
+    return _in_landing(state, inputs, params, down)
 
-    # LANDING
+
+def _in_safe(
+    state: ModeState, before: ModeState, inputs: ModeInputs, params: ModeParams
+) -> tuple[ModeState, tuple[ModeEvent, ...]]:
+    if inputs.request.kind is RequestKind.RESET:
+        refusal = reset_refusal(before, inputs, params)
+        if refusal is not None:
+            return _refuse(state, refusal)
+        return _enter(state, StepperMode.FOUR_WHEEL, inputs.tick, "reset", reason="")
+    return state, ()
+
+
+def _abort_reason(inputs: ModeInputs, params: ModeParams) -> str | None:
+    """Why any mode but SAFE goes to SAFE now, whatever it does (None: it need not)."""
+    if not inputs.sensors_ok:
+        return "sensor fault"
+    if inputs.request.kind is RequestKind.ABORT:
+        return "abort requested"
+    if abs(inputs.psi_rad) > params.model.struct_range_rad - params.model.struct_limit_switch_rad:
+        return f"shear {math.degrees(inputs.psi_rad):.1f} deg at its limit switch"
+    return None
+
+
+def _in_four_wheel(
+    state: ModeState, before: ModeState, inputs: ModeInputs, params: ModeParams
+) -> tuple[ModeState, tuple[ModeEvent, ...]]:
+    req, tick = inputs.request, inputs.tick
+    off = _off_ground_rad(inputs)
+    if math.isfinite(off) and off > params.four_wheel_tip_rad:
+        return _safe(state, tick, "pitch off the ground's on four wheels")
+    if req.kind is RequestKind.LIFT:
+        refusal = lift_refusal(before, inputs, params)
+        if refusal is not None:
+            return _refuse(state, refusal)
+        return _enter(
+            state, StepperMode.SWING_UP, tick, f"lift on the {req.side} wheels",
+            side=req.side, target_pitch_rad=req.target_pitch_rad,
+        )  # fmt: skip
+    if req.kind is RequestKind.LAND:
+        return _refuse(state, "land refused: already on four wheels")
+    if req.kind is RequestKind.RESET:
+        return _refuse(state, "reset refused: not in SAFE")
+    return state, ()  # TOUCH_DOWN: the contact inference saw it first (LANDING -> FOUR_WHEEL)
+
+
+def _up(state: ModeState) -> float:
+    """The direction the pitch moves while lifting."""
+    return 1.0 if state.side == "rear" else -1.0
+
+
+def _in_swing_up(state: ModeState, inputs: ModeInputs, params: ModeParams) -> tuple[ModeState, tuple[ModeEvent, ...]]:
+    req, tick = inputs.request, inputs.tick
+    error = inputs.pitch_rad - state.target_pitch_rad
+    if _up(state) * error > params.overshoot_rad:
+        return _safe(state, tick, "swing-up overshot the balance pitch")
+    if abs(error) <= params.catch_window_rad and abs(inputs.pitch_rate_radps) <= params.catch_rate_radps:
+        return _enter(state, StepperMode.TWO_WHEEL, tick, "caught at the balance pitch")
+    if tick - state.entered_tick > params.swing_up_timeout_ticks:
+        return _safe(state, tick, "swing-up timed out")
+    if req.kind is not RequestKind.NONE:
+        return _refuse(state, f"{req.kind.name.lower()} refused: swinging up")
+    return state, ()
+
+
+def _in_two_wheel(
+    state: ModeState, inputs: ModeInputs, params: ModeParams, balance: float, down: bool
+) -> tuple[ModeState, tuple[ModeEvent, ...]]:
+    req, tick = inputs.request, inputs.tick
+    if down:
+        return _enter(state, StepperMode.FOUR_WHEEL, tick, "unexpected touch-down")
+    if req.kind is RequestKind.LAND:
+        speed = inputs.rear_speed_mps if state.side == "rear" else inputs.front_speed_mps
+        if abs(inputs.pitch_rate_radps) > params.land_rate_radps or abs(speed) > params.land_speed_mps:
+            return _refuse(state, "land refused: the robot is moving")
+        if abs(inputs.pitch_rad - balance) > params.land_window_rad:
+            return _refuse(state, "land refused: not at the balance pitch")
+        return _enter(state, StepperMode.LANDING, tick, "landing", landing_start_pitch_rad=inputs.pitch_rad)
+    if req.kind is not RequestKind.NONE:
+        return _refuse(state, f"{req.kind.name.lower()} refused: on two wheels")
+    return state, ()
+
+
+def _in_landing(
+    state: ModeState, inputs: ModeInputs, params: ModeParams, down: bool
+) -> tuple[ModeState, tuple[ModeEvent, ...]]:
+    req, tick = inputs.request, inputs.tick
     if down:
         return _enter(state, StepperMode.FOUR_WHEEL, tick, "touch-down (contact)")
     if req.kind is RequestKind.TOUCH_DOWN:
-        if up * (state.landing_start_pitch_rad - inputs.pitch_rad) < params.touch_down_drop_rad:
+        if _up(state) * (state.landing_start_pitch_rad - inputs.pitch_rad) < params.touch_down_drop_rad:
             return _refuse(state, "touch-down refused: the pitch has not come down since the landing began")
         return _enter(state, StepperMode.FOUR_WHEEL, tick, "touch-down")
     if tick - state.entered_tick > params.landing_timeout_ticks:
