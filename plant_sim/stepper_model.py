@@ -359,72 +359,18 @@ def stepper_mjcf(
     """
     terrain.check()
     r, B, L = body.wheel_radius_m, body.wheelbase_m, body.leg_length_m
-    scale = body.mass_scale
     contact = (
         f'condim="3" friction="{_v(terrain.friction, 0.005, 0.0001)}" '
         f'solref="{_v(CONTACT_TIMECONST_S, CONTACT_DAMPRATIO)}" solimp="{_v(*CONTACT_SOLIMP)}"'
     )
     coupling = f'solref="{_v(COUPLING_TIMECONST_STEPS * timestep_s, 1.0)}" solimp="0.99 0.999 0.001 0.5 2"'
-    wheel_damping = 0.0 if lossless else body.wheel_viscous_nm_per_radps
-    wheel_friction = 0.0 if lossless else body.wheel_coulomb_nm
-    struct_damping = 0.0 if lossless else body.struct_viscous_nm_per_radps
-    struct_friction = 0.0 if lossless else body.struct_coulomb_nm
-    # A wheel pair: two solid discs, m r^2 / 2 about the axle.
-    wheel_iyy = body.wheel_kg * r**2 / 2.0
-    wheel_inertia = (wheel_iyy / 2.0, wheel_iyy, wheel_iyy / 2.0)
     beam_inertia = _box_inertia(body.beam_kg, body.beam_length_m, body.beam_width_m, body.beam_height_m)
-    leg_iyy = body.leg_inertia_kgm2 * scale
-    leg_inertia = (leg_iyy, leg_iyy, leg_iyy / 10.0)
-    link_iyy = body.link_kg * B**2 / 12.0
-    link_inertia = (link_iyy / 20.0, link_iyy, link_iyy)
-    leg_cog_z = -(L - body.leg_cog_above_axle_m)
-    psi_max = body.struct_range_rad
     beam_half = (body.beam_length_m / 2.0, body.beam_width_m / 2.0, body.beam_height_m / 2.0)
     # The beam box's bottom sits on the pivot line; its mass is not uniform (the battery lies low), so the
     # inertial carries the stated CoG height and the box is geometry only.
     beam_box_z = body.beam_height_m / 2.0
-
-    def leg(name: str, x: float, extra: str = "") -> str:
-        joint_extra = (
-            f'range="{_v(-psi_max, psi_max)}" solreflimit="{_v(END_STOP_TIMECONST_S, 1.0)}" '
-            f'damping="{_f(struct_damping)}" frictionloss="{_f(struct_friction)}" '
-            f'armature="{_f(body.struct_armature_kgm2)}"'
-            if name == "rear"
-            else ""  # the front leg follows the rear one through the coupling; the motor sits at the rear
-        )
-        return f"""
-      <body name="leg_{name}" pos="{_v(x, 0.0, 0.0)}">
-        <joint name="leg_{name}" type="hinge" axis="0 1 0" {joint_extra}/>
-        <inertial pos="{_v(0.0, 0.0, leg_cog_z)}" mass="{_f(body.leg_kg)}" diaginertia="{_v(*leg_inertia)}"/>
-        <geom name="leg_{name}" type="capsule" fromto="{_v(0.0, 0.0, 0.0, 0.0, 0.0, -L)}"
-              size="{_f(body.leg_radius_m)}" {_PART_BITS} {contact} rgba="0.5 0.5 0.55 1"/>
-        <body name="wheel_{name}" pos="{_v(0.0, 0.0, -L)}">
-          <joint name="wheel_{name}" type="hinge" axis="0 1 0" damping="{_f(wheel_damping)}"
-                 frictionloss="{_f(wheel_friction)}" armature="{_f(body.wheel_armature_kgm2)}"/>
-          <inertial pos="0 0 0" mass="{_f(body.wheel_kg)}" diaginertia="{_v(*wheel_inertia)}"/>
-          <geom name="wheel_{name}" type="sphere" size="{_f(r)}" {_PART_BITS} {contact} group="3"
-                rgba="0.15 0.15 0.15 1"/>
-          <geom name="wheel_{name}_shape" type="cylinder" size="{_v(r, 0.02)}" zaxis="0 1 0" {_NO_COLLISION}
-                rgba="0.15 0.15 0.15 1"/>
-        </body>{extra}
-      </body>"""
-
-    link_z = -body.link_below_pivot_m
-    link = f"""
-        <body name="link" pos="{_v(0.0, 0.0, link_z)}">
-          <joint name="link" type="hinge" axis="0 1 0"/>
-          <inertial pos="{_v(B / 2.0, 0.0, 0.0)}" mass="{_f(body.link_kg)}" diaginertia="{_v(*link_inertia)}"/>
-          <geom name="link" type="capsule" fromto="{_v(0.0, 0.0, 0.0, B, 0.0, 0.0)}" size="{_f(body.link_radius_m)}"
-                {_PART_BITS} {contact} rgba="0.6 0.6 0.65 1"/>
-        </body>"""
-
-    h = terrain.step_height_m
-    step = (
-        f'<geom name="step" type="box" pos="{_v(terrain.step_x_m + terrain.step_depth_m / 2.0, 0.0, h / 2.0)}" '
-        f'size="{_v(terrain.step_depth_m / 2.0, 1.0, h / 2.0)}" {_TERRAIN_BITS} {contact} rgba="0.6 0.55 0.5 1"/>'
-        if h > 0.0
-        else ""
-    )
+    link = _stepper_link(body, contact)
+    step = _stepper_step(terrain, contact)
     return f"""<mujoco model="stepper">
   <compiler angle="radian" inertiafromgeom="false" autolimits="true"/>
   <option timestep="{_f(timestep_s)}" integrator="{INTEGRATOR}" cone="elliptic" iterations="{SOLVER_ITERATIONS}"
@@ -443,8 +389,8 @@ def stepper_mjcf(
                 diaginertia="{_v(*beam_inertia)}"/>
       <geom name="beam" type="box" pos="{_v(0.0, 0.0, beam_box_z)}" size="{_v(*beam_half)}" {_PART_BITS} {contact}
             rgba="0.2 0.4 0.8 0.8"/>
-      {leg("rear", -B / 2.0, link)}
-      {leg("front", B / 2.0)}
+      {_stepper_leg(body, "rear", -B / 2.0, contact, lossless, link)}
+      {_stepper_leg(body, "front", B / 2.0, contact, lossless)}
     </body>
   </worldbody>
   <equality>
@@ -459,3 +405,68 @@ def stepper_mjcf(
   </actuator>
 </mujoco>
 """
+
+
+def _stepper_leg(body: StepperBody, name: str, x: float, contact: str, lossless: bool, extra: str = "") -> str:
+    """A leg and its wheel pair as MJCF; the rear leg carries the structure motor's joint (range, losses)."""
+    r, L = body.wheel_radius_m, body.leg_length_m
+    wheel_damping = 0.0 if lossless else body.wheel_viscous_nm_per_radps
+    wheel_friction = 0.0 if lossless else body.wheel_coulomb_nm
+    struct_damping = 0.0 if lossless else body.struct_viscous_nm_per_radps
+    struct_friction = 0.0 if lossless else body.struct_coulomb_nm
+    # A wheel pair: two solid discs, m r^2 / 2 about the axle.
+    wheel_iyy = body.wheel_kg * r**2 / 2.0
+    wheel_inertia = (wheel_iyy / 2.0, wheel_iyy, wheel_iyy / 2.0)
+    leg_iyy = body.leg_inertia_kgm2 * body.mass_scale
+    leg_inertia = (leg_iyy, leg_iyy, leg_iyy / 10.0)
+    leg_cog_z = -(L - body.leg_cog_above_axle_m)
+    psi_max = body.struct_range_rad
+    joint_extra = (
+        f'range="{_v(-psi_max, psi_max)}" solreflimit="{_v(END_STOP_TIMECONST_S, 1.0)}" '
+        f'damping="{_f(struct_damping)}" frictionloss="{_f(struct_friction)}" '
+        f'armature="{_f(body.struct_armature_kgm2)}"'
+        if name == "rear"
+        else ""  # the front leg follows the rear one through the coupling; the motor sits at the rear
+    )
+    return f"""
+      <body name="leg_{name}" pos="{_v(x, 0.0, 0.0)}">
+        <joint name="leg_{name}" type="hinge" axis="0 1 0" {joint_extra}/>
+        <inertial pos="{_v(0.0, 0.0, leg_cog_z)}" mass="{_f(body.leg_kg)}" diaginertia="{_v(*leg_inertia)}"/>
+        <geom name="leg_{name}" type="capsule" fromto="{_v(0.0, 0.0, 0.0, 0.0, 0.0, -L)}"
+              size="{_f(body.leg_radius_m)}" {_PART_BITS} {contact} rgba="0.5 0.5 0.55 1"/>
+        <body name="wheel_{name}" pos="{_v(0.0, 0.0, -L)}">
+          <joint name="wheel_{name}" type="hinge" axis="0 1 0" damping="{_f(wheel_damping)}"
+                 frictionloss="{_f(wheel_friction)}" armature="{_f(body.wheel_armature_kgm2)}"/>
+          <inertial pos="0 0 0" mass="{_f(body.wheel_kg)}" diaginertia="{_v(*wheel_inertia)}"/>
+          <geom name="wheel_{name}" type="sphere" size="{_f(r)}" {_PART_BITS} {contact} group="3"
+                rgba="0.15 0.15 0.15 1"/>
+          <geom name="wheel_{name}_shape" type="cylinder" size="{_v(r, 0.02)}" zaxis="0 1 0" {_NO_COLLISION}
+                rgba="0.15 0.15 0.15 1"/>
+        </body>{extra}
+      </body>"""
+
+
+def _stepper_link(body: StepperBody, contact: str) -> str:
+    """The link that keeps the legs parallel, hung below the rear pivot, as MJCF."""
+    B = body.wheelbase_m
+    link_iyy = body.link_kg * B**2 / 12.0
+    link_inertia = (link_iyy / 20.0, link_iyy, link_iyy)
+    link_z = -body.link_below_pivot_m
+    return f"""
+        <body name="link" pos="{_v(0.0, 0.0, link_z)}">
+          <joint name="link" type="hinge" axis="0 1 0"/>
+          <inertial pos="{_v(B / 2.0, 0.0, 0.0)}" mass="{_f(body.link_kg)}" diaginertia="{_v(*link_inertia)}"/>
+          <geom name="link" type="capsule" fromto="{_v(0.0, 0.0, 0.0, B, 0.0, 0.0)}" size="{_f(body.link_radius_m)}"
+                {_PART_BITS} {contact} rgba="0.6 0.6 0.65 1"/>
+        </body>"""
+
+
+def _stepper_step(terrain: Terrain, contact: str) -> str:
+    """The step's box geom ("" without a step)."""
+    h = terrain.step_height_m
+    if not h > 0.0:  # height 0: no step
+        return ""
+    return (
+        f'<geom name="step" type="box" pos="{_v(terrain.step_x_m + terrain.step_depth_m / 2.0, 0.0, h / 2.0)}" '
+        f'size="{_v(terrain.step_depth_m / 2.0, 1.0, h / 2.0)}" {_TERRAIN_BITS} {contact} rgba="0.6 0.55 0.5 1"/>'
+    )

@@ -124,7 +124,7 @@ def wmr_mjcf(body: WmrBody = TABLE_1_BODY, *, timestep_s: float = PHYSICS_DT_S, 
     """
     M, D = body.mass_kg, body.diameter_m
     a, b = body.cog_x_m, body.cog_y_m
-    r, m = body.wheel_radius_m, body.wheel_mass_kg
+    r = body.wheel_radius_m
     pivot_x, d = body.caster_offset_m, body.caster_rod_m  # l, d
     r_a, m_a = body.caster_radius_m, body.caster_mass_kg
     half = body.half_track_m
@@ -133,36 +133,13 @@ def wmr_mjcf(body: WmrBody = TABLE_1_BODY, *, timestep_s: float = PHYSICS_DT_S, 
     timeconst = CONTACT_TIMECONST_STEPS * timestep_s
     caster_drop = r_a - r  # caster axle height relative to the drive axle (negative: below it)
     disc_inertia = (M * D**2 / 16.0, M * D**2 / 16.0, M * D**2 / 8.0)
-    wheel_inertia = (m * r**2 / 4.0, m * r**2 / 2.0, m * r**2 / 4.0)
     caster_inertia = (m_a * r_a**2 / 4.0, m_a * r_a**2 / 2.0, m_a * r_a**2 / 4.0)
     rod_end = ROD_MASS_KG * d**2 / 12.0
     rod_inertia = (ROD_MASS_KG * ROD_RADIUS_M**2 / 2.0, rod_end, rod_end)
-    damping = body.wheel_viscous_nm_per_radps
-    frictionloss = body.wheel_coulomb_nm
     contact = (
         f'condim="{WHEEL_CONDIM}" friction="{_v(*WHEEL_FRICTION)}" '
         f'solref="{_v(timeconst, CONTACT_DAMPRATIO)}" solimp="{_v(*CONTACT_SOLIMP)}"'
     )
-
-    def wheel_geoms(name: str, radius: float, half_width: float) -> str:
-        """The wheel's contact geom (crowned tyre, or the cylinder itself for flat tyres) and its drawing."""
-        cylinder = f'type="cylinder" size="{_v(radius, half_width)}" zaxis="0 1 0"'
-        if flat_tyres:
-            return f'<geom name="{name}" {cylinder} {_PART_BITS} {contact} rgba="{WHEEL_RGBA}"/>'
-        crowned = f'type="ellipsoid" size="{_v(radius, half_width, radius)}"'
-        return (
-            f'<geom name="{name}" {crowned} {_PART_BITS} {contact} group="3" rgba="{WHEEL_RGBA}"/>\n'
-            f'          <geom name="{name}_shape" {cylinder} {_NO_COLLISION} rgba="{WHEEL_RGBA}"/>'
-        )
-
-    def drive_wheel(name: str, y: float) -> str:
-        return f"""
-      <body name="wheel_{name}" pos="{_v(0.0, y, 0.0)}">
-        <joint name="wheel_{name}" type="hinge" axis="0 1 0" damping="{_f(damping)}"
-               frictionloss="{_f(frictionloss)}"/>
-        <inertial pos="0 0 0" mass="{_f(m)}" diaginertia="{_v(*wheel_inertia)}"/>
-        {wheel_geoms(f"wheel_{name}", r, WHEEL_HALF_WIDTH_M)}
-      </body>"""
 
     return f"""<mujoco model="wmr">
   <compiler angle="radian" inertiafromgeom="false" autolimits="true"/>
@@ -176,8 +153,8 @@ def wmr_mjcf(body: WmrBody = TABLE_1_BODY, *, timestep_s: float = PHYSICS_DT_S, 
       <inertial pos="{_v(a, b, 0.0)}" mass="{_f(M)}" diaginertia="{_v(*disc_inertia)}"/>
       <geom name="chassis" type="cylinder" size="{_v(D / 2.0, CHASSIS_HALF_THICKNESS_M)}" {_PART_BITS}
             rgba="0.2 0.4 0.8 0.6"/>
-      {drive_wheel("r", -half)}
-      {drive_wheel("l", half)}
+      {_drive_wheel(body, "r", -half, contact, flat_tyres)}
+      {_drive_wheel(body, "l", half, contact, flat_tyres)}
       <body name="caster_fork" pos="{_v(pivot_x, 0.0, 0.0)}">
         <joint name="caster_swivel" type="hinge" axis="0 0 1"/>
         <inertial pos="{_v(d / 2.0, 0.0, caster_drop)}" mass="{_f(ROD_MASS_KG)}" diaginertia="{_v(*rod_inertia)}"/>
@@ -188,7 +165,7 @@ def wmr_mjcf(body: WmrBody = TABLE_1_BODY, *, timestep_s: float = PHYSICS_DT_S, 
         <body name="caster_wheel" pos="{_v(d, 0.0, caster_drop)}">
           <joint name="caster_spin" type="hinge" axis="0 1 0"/>
           <inertial pos="0 0 0" mass="{_f(m_a)}" diaginertia="{_v(*caster_inertia)}"/>
-          {wheel_geoms("caster_wheel", r_a, CASTER_HALF_WIDTH_M)}
+          {_wheel_geoms("caster_wheel", r_a, CASTER_HALF_WIDTH_M, contact, flat_tyres)}
         </body>
       </body>
     </body>
@@ -199,6 +176,31 @@ def wmr_mjcf(body: WmrBody = TABLE_1_BODY, *, timestep_s: float = PHYSICS_DT_S, 
   </actuator>
 </mujoco>
 """
+
+
+def _wheel_geoms(name: str, radius: float, half_width: float, contact: str, flat_tyres: bool) -> str:
+    """The wheel's contact geom (crowned tyre, or the cylinder itself for flat tyres) and its drawing."""
+    cylinder = f'type="cylinder" size="{_v(radius, half_width)}" zaxis="0 1 0"'
+    if flat_tyres:
+        return f'<geom name="{name}" {cylinder} {_PART_BITS} {contact} rgba="{WHEEL_RGBA}"/>'
+    crowned = f'type="ellipsoid" size="{_v(radius, half_width, radius)}"'
+    return (
+        f'<geom name="{name}" {crowned} {_PART_BITS} {contact} group="3" rgba="{WHEEL_RGBA}"/>\n'
+        f'          <geom name="{name}_shape" {cylinder} {_NO_COLLISION} rgba="{WHEEL_RGBA}"/>'
+    )
+
+
+def _drive_wheel(body: WmrBody, name: str, y: float, contact: str, flat_tyres: bool) -> str:
+    """A driven wheel on its axle (joint with the gearbox's losses), as MJCF."""
+    r, m = body.wheel_radius_m, body.wheel_mass_kg
+    wheel_inertia = (m * r**2 / 4.0, m * r**2 / 2.0, m * r**2 / 4.0)
+    return f"""
+      <body name="wheel_{name}" pos="{_v(0.0, y, 0.0)}">
+        <joint name="wheel_{name}" type="hinge" axis="0 1 0" damping="{_f(body.wheel_viscous_nm_per_radps)}"
+               frictionloss="{_f(body.wheel_coulomb_nm)}"/>
+        <inertial pos="0 0 0" mass="{_f(m)}" diaginertia="{_v(*wheel_inertia)}"/>
+        {_wheel_geoms(f"wheel_{name}", r, WHEEL_HALF_WIDTH_M, contact, flat_tyres)}
+      </body>"""
 
 
 class WheelNormalForces(NamedTuple):
