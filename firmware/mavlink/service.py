@@ -57,7 +57,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from firmware.mavlink.link import MavlinkLink, Received
 from firmware.mavlink.param_store import ParamError, ParamSaveError, ParamStore
-from firmware.mavlink.status_messages import StatusMessages
+from firmware.mavlink.status_messages import MAVLink_protocol_version_message, StatusMessages
 from firmware.vehicle_api import (
     MISSION_STATE_PAUSED,
     VehicleApi,
@@ -204,7 +204,24 @@ class MavlinkService:
         uid = int.from_bytes(hashlib.sha256(f"vsbot/{vehicle.vehicle}/{sysid}".encode()).digest()[:8], "big") | 1
         self._msgs = StatusMessages(self._mav, self._origin_from_params(), uid, lambda: getattr(link, "stats", None))
         self._routes: dict[tuple[int, int], str] = {}  # (sysid, compid) -> link it was last heard on
-        self._builders: dict[int, Callable[[VehicleStatus], Any]] = {
+        self._builders = self._status_builders()
+        self._default_interval_s = {msg_id: 1.0 / hz for msg_id, hz in DEFAULT_RATES_HZ.items()}
+        self._interval_s: dict[int, float | None] = dict(self._default_interval_s)
+        self._next_due_s: dict[int, float] = {}
+        self._next_any_s = math.inf  # set by the first poll
+        self._started = False
+        self._status_cache: VehicleStatus | None = None
+        self._heartbeat_now = False
+        self._param_streams: dict[str, _ParamStream] = {}  # link -> its PARAM_REQUEST_LIST's progress
+        self._param_next_s = math.inf  # when the first stream is due
+        self._text_id = 0
+        self._handlers = self._message_handlers()
+        self._commands = self._command_handlers()
+        self._after: list[tuple[Any, str | None]] = []  # messages to send after the COMMAND_ACK
+
+    def _status_builders(self) -> dict[int, Callable[[VehicleStatus], Any]]:
+        """The status messages this service streams or sends on request: message id -> builder."""
+        return {
             M.MAVLINK_MSG_ID_HEARTBEAT: self._msgs.heartbeat,
             M.MAVLINK_MSG_ID_SYS_STATUS: self._msgs.sys_status,
             M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._msgs.extended_sys_state,
@@ -221,19 +238,12 @@ class MavlinkService:
             M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: self._msgs.servo_output_raw,
             M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: self._msgs.actuator_output_status,
             M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._msgs.autopilot_version,
-            300: self._msgs.protocol_version,
+            MAVLink_protocol_version_message.id: self._msgs.protocol_version,  # not in the dialect
         }
-        self._default_interval_s = {msg_id: 1.0 / hz for msg_id, hz in DEFAULT_RATES_HZ.items()}
-        self._interval_s: dict[int, float | None] = dict(self._default_interval_s)
-        self._next_due_s: dict[int, float] = {}
-        self._next_any_s = math.inf  # set by the first poll
-        self._started = False
-        self._status_cache: VehicleStatus | None = None
-        self._heartbeat_now = False
-        self._param_streams: dict[str, _ParamStream] = {}  # link -> its PARAM_REQUEST_LIST's progress
-        self._param_next_s = math.inf  # when the first stream is due
-        self._text_id = 0
-        self._handlers: dict[int, Callable[[Received, float], None]] = {
+
+    def _message_handlers(self) -> dict[int, Callable[[Received, float], None]]:
+        """The messages this service answers: message id -> handler."""
+        return {
             M.MAVLINK_MSG_ID_COMMAND_LONG: self._on_command_long,
             M.MAVLINK_MSG_ID_COMMAND_INT: self._on_command_int,
             M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: self._on_param_request_list,
@@ -246,7 +256,10 @@ class MavlinkService:
             # REQUEST_DATA_STREAM (MAVProxy at connect) is ignored on purpose: streams follow the interval
             # table, and ignoring it never disturbs the heartbeat.
         }
-        self._commands: dict[int, Callable[[_Command, float], int]] = {
+
+    def _command_handlers(self) -> dict[int, Callable[[_Command, float], int]]:
+        """The MAV_CMDs this service answers (COMMAND_LONG or COMMAND_INT): command -> handler (its MAV_RESULT)."""
+        return {
             M.MAV_CMD_COMPONENT_ARM_DISARM: self._cmd_arm_disarm,
             M.MAV_CMD_DO_SET_MODE: self._cmd_set_mode,
             M.MAV_CMD_DO_SET_STANDARD_MODE: self._cmd_set_standard_mode,
@@ -262,7 +275,6 @@ class MavlinkService:
             M.MAV_CMD_SET_MESSAGE_INTERVAL: self._cmd_set_message_interval,
             M.MAV_CMD_GET_MESSAGE_INTERVAL: self._cmd_get_message_interval,
         }
-        self._after: list[tuple[Any, str | None]] = []  # messages to send after the COMMAND_ACK
 
     # --- the loop's entry point ----------------------------------------------------------------------
 
