@@ -8,6 +8,9 @@ Measured (seed 0, rear wheels at psi = -0.14 rad, balance pitch 27.1 deg): hold 
 the balance pitch (rms 0.024 deg), 13 mm of walk; driving at 0.2 m/s, 2.8 deg at the ramp's ends, 0.207 m/s
 after 3 s; a 3 N s push, 4.7 deg, 0.12 m of travel, back within 1.4 cm, 10.7 N m peak; 10 N s: 87 ticks at
 the 15 N m limit, 12.5 deg, upright. The front wheels (psi = 0.30 rad, -20.7 deg) alike within 0.1 deg.
+
+The bounds below are regression pins around these figures, not requirements (2026-12-24,
+`pytest tests/integration/test_stepper_balancer_closed_loop.py`).
 """
 
 from __future__ import annotations

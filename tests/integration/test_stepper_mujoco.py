@@ -74,7 +74,8 @@ def test_energy_does_not_grow_without_torque(case: str, psi0_rad: float, v0_mps:
 def test_touch_down_force_grows_with_the_landing_speed(speed_mps: float, low: float, high: float) -> None:
     """The tyre model the trials' touch-down metric sees: the robot lands flat on all four wheels at
     ``speed_mps``; peak wheel force over the static wheel load (measured 1.46, 1.92, 3.81): a soft landing
-    within 2 x the static load has to come down slower than about 0.1 m/s."""
+    within 2 x the static load has to come down slower than about 0.1 m/s. The windows are regression pins
+    around those figures (2026-12-24, `pytest tests/integration/test_stepper_mujoco.py`)."""
     plant = StepperMujoco(terrain=FLAT)
     z = plant.model.jnt_dofadr[mujoco.mj_name2id(plant.model, mujoco.mjtObj.mjOBJ_JOINT, "z")]
     plant.data.qvel[z] = -speed_mps  # from the resting contact: the tyres start loaded by the weight

@@ -11,6 +11,9 @@ front free from tick 2501 on; pitch 3.1 deg at 2750, 15.5 at 4000, 26.8 at 4750,
 over: the balancer's position loop), 27.84 deg after the 3 s hold; peak torques 8.4 N m (wheel, at the
 hand-over) and 27.3 N m (structure, gravity + wheel reaction, at the hand-over); no body contact. Seeds 1-3
 (and a bias error of the other sign) alike: peak 29.2 deg, 27.7-27.8 deg at the end.
+
+The bounds below are regression pins around these figures, not requirements (2026-12-24,
+`pytest tests/integration/test_stepper_swing_up.py`).
 """
 
 from __future__ import annotations

@@ -5,11 +5,13 @@ step (0.12 m = 1.2 x the wheel radius, face at x = 1 m), in process, through the
 From rest on four wheels 1 m before the step: approach on four wheels to a 0.14 m stand-off, swing up onto
 the rear wheels (firmware.core.stepper_swing_up) while driving towards the step (the front tyre kept clear
 of the edge), the last centimetres balancing (DRIVE, 0.22 s), lower the front pair onto the top while
-creeping on, detect the touch-down and the height (first two tests: seed 0, touch-down 2.81 s after the
-first lift, 0.47 x the static wheel load, height +2.1 mm). Then (the slow test): the CoG sheared forward
-towards 80 % of the weight on the front pair (four wheels astride the edge), the rear tyre rolled up the
-face and over its edge (driving from 1.0 s before the shear ends), four wheels on top 5.62 s after the
-first lift.
+creeping on, detect the touch-down and the height (first two tests). Then (the slow test): the CoG sheared
+forward towards 80 % of the weight on the front pair (four wheels astride the edge), the rear tyre rolled up
+the face and over its edge while the shear ends, four wheels on top within the requirement's 4 s.
+
+Bounds from the requirements use tests/stepper_requirements.py; the others are regression pins (they hold on
+2026-12-24, `pytest tests/integration/test_stepper_traverse.py`). The figures in the comments are the tuning's
+(seed 0 unless said); those marked "regression pin" were measured that day, the others may lag the code.
 """
 
 from __future__ import annotations
@@ -151,7 +153,7 @@ def test_approaches_swings_up_drives_over_the_step_and_lands_the_front_wheels_so
     lifted = first[tr.TraversePhase.SWING_UP] + int(np.argmax(log[first[tr.TraversePhase.SWING_UP] :, FF_N] == 0.0))
     assert log[lifted + 100 : first[tr.TraversePhase.LAND], FF_N].max() == 0.0
     land = log[first[tr.TraversePhase.LAND]]
-    assert land[FRONT_X] > DEFAULT_TERRAIN.step_x_m + 0.04  # the front axle over the top (measured 7.0 cm) ...
+    assert land[FRONT_X] > DEFAULT_TERRAIN.step_x_m + 0.04  # the front axle over the top (pin: 7.0 cm) ...
     # ... and more at the touch (7.2 cm; 8.7 cm before the 0.14 m stand-off and the 1.5 s RISE)
     assert log[rig.state.touch_tick - 1, FRONT_X] > DEFAULT_TERRAIN.step_x_m + 0.06
     assert land[REAR_X] < DEFAULT_TERRAIN.step_x_m - NOMINAL.wheel_radius_m  # the rear tyre short of it
@@ -214,7 +216,7 @@ def test_the_whole_step_front_landed_cog_sheared_forward_rear_climbs_the_face_an
     assert np.all(np.diff(phases) >= 0) and phases[-1] == tr.TraversePhase.ON_TOP.value
     first = {p: int(np.argmax(phases == p.value)) for p in tr.TraversePhase}
     assert log[:, BODY].max() == 0.0  # no body contact with floor or step, all along
-    assert np.degrees(log[:, PITCH].max()) < 36.0  # never tipped (measured 32.6 deg, at the rise's end)
+    assert np.degrees(log[:, PITCH].max()) < 36.0  # never tipped (a regression pin: 32.6 deg, at the rise's end)
 
     # 2 -> 4 astride the edge (0.49 s, then the climb drives while the shear finishes its ramp, shortened by
     # LAND's pre-shift): the nose lifts a little while the shear moves the CoG forward (measured 0.19 deg) and
