@@ -82,3 +82,18 @@ def test_a_spool_still_writes_the_text_formats(tmp_path: Path) -> None:
     write_can_log(tmp_path / "list.asc", frames)
     strip = [line for line in (tmp_path / "spool.asc").read_text().splitlines() if not line.startswith("date")]
     assert strip == [line for line in (tmp_path / "list.asc").read_text().splitlines() if not line.startswith("date")]
+
+
+def test_the_writer_uses_only_python_cans_public_api() -> None:
+    # can.io.blf's structs and BLFWriter's private methods may change in any release: no private name and no
+    # python-can submodule here, so that python-can's version pin need not follow its internals.
+    import ast
+
+    from vsbot import blf_bulk
+
+    tree = ast.parse(Path(blf_bulk.__file__).read_text(encoding="utf-8"))
+    private = [n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute) and n.attr.startswith("_")]
+    submodules = [
+        n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and (n.module or "").startswith("can.")
+    ]
+    assert (private, submodules) == ([], [])
