@@ -25,8 +25,8 @@ from groundstation.mission_files import Home, MissionItem
 
 Progress = Callable[[int, int], None]
 
-MISSION_TYPE_MISSION = 0
-# The vehicle drops a transfer after about 5 s of silence ; resend a little before that.
+MISSION_TYPE_MISSION = mavlink.MAV_MISSION_TYPE_MISSION
+# The vehicle drops a transfer after about 5 s of silence; resend a little before that.
 ITEM_TIMEOUT_S = 1.5
 RETRIES = 3
 
