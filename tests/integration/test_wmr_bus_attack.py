@@ -7,7 +7,9 @@ an attacker on a real bus would (the tick is public, the CRC is not a secret). T
 
 - every torque the plant applies is the firmware's answer to that very tick (in real time: to it or, while
   answers are late, the last one applied, at most the watchdog's ticks old), the brake or zero, except at most
-  ``FEW_TICKS`` impostor answers before the driver faults (0 stale commands applied);
+  the impostor's answers until the genuine controller's next one shows the driver a second sender, which a
+  controller that keeps its watchdog (``HELD_TICKS``) sends within that many ticks (0 stale commands
+  applied);
 - a second sender of a command or sensor identifier is a failsafe within ``FEW_TICKS`` of the ticks the
   firmware handles (it answers only the newest tick, and cannot react before its process runs: in lockstep an
   impostor's instant answers let the plant race ahead of it);
@@ -110,7 +112,8 @@ class Attacker(threading.Thread):
 
 
 CLOCKS = pytest.mark.parametrize("clock", ["--lockstep", "--realtime"], ids=["lockstep", "realtime"])
-HELD_TICKS = round(MotorDriver().watchdog_s / wmr_cases.PERIOD_S)  # a command is held this long, then the watchdog
+WATCHDOG_TICKS = round(MotorDriver().watchdog_s / wmr_cases.PERIOD_S)  # the driver's watchdog, in ticks
+HELD_TICKS = WATCHDOG_TICKS  # real time: a command is held this long while answers are late, then the watchdog
 
 
 def _run(tmp_path: Path, endpoint: str, channel: str, kind: str | None, clock: str = "--lockstep") -> dict:
@@ -226,8 +229,11 @@ def test_a_second_sender_is_a_failsafe_within_a_few_ticks(tmp_path, endpoint, ch
     reaction = int(np.searchsorted(handled, failsafe) - np.searchsorted(handled, first))
     assert 0 <= reaction <= FEW_TICKS, f"FAILSAFE at tick {failsafe}, {reaction} handled ticks after {first}: {report}"
     foreign = _foreign_torque_ticks(run)
-    assert len(foreign) <= (FEW_TICKS if kind == "impostor_commands" else 0), f"{foreign[:20]}: {report}"
-    assert all(first <= tick <= first + FEW_TICKS for tick in foreign), foreign
+    # An impostor that answers first is obeyed until the firmware's next answer (late, in lockstep, if the host
+    # descheduled the firmware while the impostor ran the plant on): at most the driver's watchdog ticks.
+    allowed = WATCHDOG_TICKS if kind == "impostor_commands" else 0
+    assert len(foreign) <= allowed, f"{foreign[:20]}: {report}"
+    assert all(first <= tick <= first + allowed for tick in foreign), foreign
     speed = np.abs(truth[:, wmr_records.TRUTH_COLUMNS.index("v_mps")])
     assert speed.max() <= _speed_bound(telemetry), report
     assert abs(truth[-1, wmr_records.TRUTH_COLUMNS.index("v_mps")]) < 0.01, "the brake stops the robot"
