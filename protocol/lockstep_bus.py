@@ -1,4 +1,4 @@
-"""An in-process CAN bus for nodes that take turns in one thread: the lockstep loop's (vsbot.wmr_lockstep).
+"""An in-process CAN bus for nodes that take turns in one thread: the lockstep loop's (vsbot.lockstep).
 
 python-can's ``virtual`` bus serves any number of threads: each receiver has a locked ``queue.Queue``,
 and every frame is stamped with the wall clock and deep-copied per receiver. In the lockstep loop the

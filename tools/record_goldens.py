@@ -6,7 +6,7 @@ records now (so a changed firmware or plant shows up as a stale golden, not as a
 
 Each golden is a short run folder (vsbot/run_folder.py: run.json, firmware_config.json, inputs.json,
 can.blf; params.json for the wmr's MAVLink one) recorded in one process, plant and firmware in lockstep over
-the loop's in-process bus (vsbot/wmr_lockstep.py; python-can's virtual bus gives the same bytes), so the
+the loop's in-process bus (vsbot/lockstep.py; python-can's virtual bus gives the same bytes), so the
 CAN log is the same bytes run after run (simulated timestamps, seeded noise). ``started_utc`` in run.json
 is the one field that is not reproduced; --check ignores it and a re-recording keeps the old one when
 nothing else changed.
@@ -42,7 +42,7 @@ from protocol import params  # noqa: E402
 from protocol.modes import HOLD, STEPPER_SAFE  # noqa: E402
 from protocol.stepper_commands import HEIGHT_DETECT, MAV_CMD_STEP_TRAVERSE  # noqa: E402
 from vsbot import run_folder, wmr_cases, wmr_run  # noqa: E402
-from vsbot.wmr_lockstep import run_lockstep  # noqa: E402
+from vsbot.lockstep import run_lockstep  # noqa: E402
 
 LOGS_DIR = REPO_ROOT / "tests" / "logs"
 SCENARIO_TICKS = 2500  # 2.5 s: the 0.5 s standstill, then 2 s of the paper trajectory

@@ -41,7 +41,7 @@ def stepper_rows_source(ticks: int):
     from plant_sim.stepper_plant import StepperPlant, StepperPlantConfig
     from vsbot.commands.stepper import _telemetry_record, _telemetry_rows
     from vsbot.frame_spool import RowSpool
-    from vsbot.wmr_lockstep import run_lockstep
+    from vsbot.lockstep import run_lockstep
 
     plant, node = StepperPlant(StepperPlantConfig(seed=0)), StepperFirmwareNode()
     run_lockstep(plant, node, 2000, record_frames=False)

@@ -15,18 +15,20 @@ import sys
 from collections.abc import Callable, Sequence
 
 from vsbot import stop_signals
+from vsbot.arguments import positive_float, positive_int
 from vsbot.child_process import end_with_parent, pin_from_parent
-from vsbot.commands.arguments import positive_float, positive_int
-from vsbot.commands.errors import UserError
+from vsbot.errors import UserError
 
 EXIT_USAGE = 2
 
-# The module of vsbot.commands that registers each command, in the order vsbot --help lists them. A command
-# line that names one imports that module alone: `vsbot gcs status` then does not load numpy, the firmware
-# and the plant (`vsbot gcs --help` 0.87 -> 0.52 s here, medians of 5; every gcs call and child starts so).
+# The module that registers each command (vsbot.cli_stack: those of every vehicle), in the order vsbot
+# --help lists them. A command line that names one imports that module alone: `vsbot gcs status` then does
+# not load numpy, the firmware and the plant (`vsbot gcs --help` 0.87 -> 0.52 s here, medians of 5; every gcs
+# call and child starts so).
 COMMAND_MODULES = {
-    "plant": "wmr", "firmware": "wmr", "up": "wmr", "paper": "wmr", "gcs": "gcs", "demo": "demo",
-    "replay": "replay", "runs": "runs", "stepper-trials": "stepper",
+    "plant": "vsbot.cli_stack", "firmware": "vsbot.cli_stack", "up": "vsbot.cli_stack",
+    "paper": "vsbot.commands.wmr", "gcs": "vsbot.commands.gcs", "demo": "vsbot.commands.demo",
+    "replay": "vsbot.commands.replay", "runs": "vsbot.commands.runs", "stepper-trials": "vsbot.commands.stepper",
 }  # fmt: skip
 # User errors raised below the handlers, by module: only a module that was imported can have raised one.
 _USER_ERRORS = {"protocol.bus": ("BusSpecError", "BusOpenError"), "vsbot.wmr_run": ("RunError",)}
@@ -198,7 +200,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     )
     commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True, parser_class=_Parser)
     if command in COMMAND_MODULES:
-        importlib.import_module(f"vsbot.commands.{COMMAND_MODULES[command]}").register(commands)
+        importlib.import_module(COMMAND_MODULES[command]).register(commands)
         return parser
     from protocol.codec import VEHICLES
 
@@ -295,7 +297,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     bench_telemetry.set_defaults(handler=cmd_bench_telemetry)
 
     for module in dict.fromkeys(COMMAND_MODULES.values()):
-        importlib.import_module(f"vsbot.commands.{module}").register(commands)
+        importlib.import_module(module).register(commands)
     return parser
 
 

@@ -32,7 +32,9 @@ import dataclasses
 import json
 import math
 import os
+import sys
 import tempfile
+import time
 from collections.abc import Iterable, Iterator
 from datetime import UTC, datetime
 from pathlib import Path
@@ -43,6 +45,7 @@ import numpy as np
 
 from protocol.dbc import dbc_sha256
 from vsbot import blf_bulk
+from vsbot.errors import UserError
 
 FORMAT = 1
 MANIFEST = "run.json"
@@ -292,3 +295,36 @@ def write_rerun(run_dir: Path, telemetry, *, name: str, period_s: float = 0.001)
     path = run_dir / RRD
     write_run_rrd(path, telemetry, TELEMETRY_COLUMNS, period_s, name)
     return path
+
+
+RUNS_DIR = Path("runs")  # where run folders go by default (vsbot up, demo, stepper-trials; listed by vsbot runs)
+
+
+def new_run_dir(root: Path, vehicle: str, scenario: str, case: str) -> Path:
+    """A new run folder under ``root``, named by the UTC time, vehicle, scenario and case, its manifest "running"."""
+    stamp = datetime.now(UTC).strftime("%Y%m%d-%H%M%S")
+    path = root / f"{stamp}-{vehicle}-{scenario}-{case}"
+    suffix = 1
+    while path.exists():
+        suffix += 1
+        path = root / f"{stamp}-{vehicle}-{scenario}-{case}-{suffix}"
+    try:
+        path.mkdir(parents=True)
+    except OSError as error:  # a default runs/ that is a file, or in a folder this user cannot write
+        raise UserError(f"cannot create the run folder {path}: {error.strerror or error}") from None
+    write_manifest(
+        path, vehicle=vehicle, scenario=scenario, case=case, result="running", argv=sys.argv[1:], duration_s=None
+    )
+    return path
+
+
+def finish_run(run_dir: Path, started_monotonic: float, result: str, **fields) -> None:
+    """The run's manifest gets its duration, result and what else the command knows."""
+    log = find_can_log(run_dir)
+    write_manifest(
+        run_dir,
+        duration_s=round(time.monotonic() - started_monotonic, 3),
+        result=result,
+        can_log=log.name if log else None,
+        **fields,
+    )

@@ -1,6 +1,6 @@
 """``vsbot stepper-trials``: seeded traverses of a step by the stepper, plant and firmware over CAN in lockstep.
 
-Each trial is one process-free lockstep run (vsbot.wmr_lockstep.run_lockstep over its in-process bus):
+Each trial is one process-free lockstep run (vsbot.lockstep.run_lockstep over its in-process bus):
 the plant (plant_sim.stepper_plant, MuJoCo) with this trial's robot and step, the firmware node
 (firmware.stepper_node) told only the mission's nominal distance to the step and not its height. Varied
 per trial, from ``numpy.random.default_rng([seed, run])``, unknown to the firmware:
@@ -34,7 +34,7 @@ from firmware.core.stepper_traverse import TraversePhase
 from firmware.stepper_node import StepperFirmwareNode, StepperTiming
 from plant_sim.stepper_model import DEFAULT_BODY, DEFAULT_TERRAIN
 from plant_sim.stepper_plant import StepperPlant, StepperPlantConfig
-from vsbot.wmr_lockstep import run_lockstep
+from vsbot.lockstep import run_lockstep
 
 PERIOD_S = 0.001
 DEFAULT_HEIGHT_M = DEFAULT_TERRAIN.step_height_m  # the issue's step: 1.2 x the wheel radius

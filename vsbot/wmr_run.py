@@ -1,4 +1,4 @@
-"""Running a wmr case: in one process (vsbot.wmr_lockstep's in-process buses), or as two OS processes over a bus.
+"""Running a wmr case: in one process (vsbot.lockstep's in-process buses), or as two OS processes over a bus.
 
 Both paths build the same plant and firmware from the case (vsbot.wmr_cases) and leave the same
 records: the plant's ground truth, the firmware's telemetry, and the frames each side sent.
@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import time
 from dataclasses import dataclass, field
@@ -23,8 +24,8 @@ from plant_sim.wmr_plant import WmrPlant
 from protocol import params
 from vsbot import child_process, npz_stream, wmr_cases, wmr_records
 from vsbot.frame_spool import SENT_FIELDS, FrameSpool
+from vsbot.lockstep import run_lockstep
 from vsbot.wmr_cases import WmrCase
-from vsbot.wmr_lockstep import run_lockstep
 
 SCENARIOS = ("paper",)
 SETTLE_S = 1.0  # run on after the trajectory ends, holding the final posture
@@ -122,7 +123,7 @@ def make_firmware(case: WmrCase, scenario: str = "paper") -> WmrFirmwareNode:
 def run_inprocess(
     case: WmrCase, scenario: str = "paper", ticks: int | None = None, bus_spec: str | None = None
 ) -> CaseRun:
-    """The case in one process, lockstep; ``bus_spec`` as vsbot.wmr_lockstep.run_lockstep takes it."""
+    """The case in one process, lockstep; ``bus_spec`` as vsbot.lockstep.run_lockstep takes it."""
     plant, firmware = make_plant(case), make_firmware(case, scenario)
     ticks = ticks if ticks is not None else run_ticks(case, scenario)
     start = time.perf_counter()
@@ -211,3 +212,21 @@ def write_summary(path: Path, payload: dict) -> None:
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(payload, indent=2))
     tmp.replace(path)
+
+
+def stack_arguments(args, case: WmrCase, run_dir: Path, *, scenario: str | None = None) -> list[str]:
+    """The options ``vsbot up`` and ``vsbot demo`` give both their processes (vsbot.launch.start_stack): the
+    case with every value it holds, the bus on a fresh channel, the run folder, and the scenario or waypoints."""
+    common = ["--vehicle", args.vehicle, "--case", case.name, "--bus", args.bus]
+    common += ["--channel", f"up-{os.getpid()}", "--out", str(run_dir), "--seed", str(case.seed)]
+    common += ["--controller", case.controller, "--k", repr(case.k), "--k1", repr(case.k1)]
+    common += ["--boundary-layer", repr(case.boundary_layer), "--wheel-radius-error", repr(case.wheel_radius_error)]
+    common += ["--friction-viscous", repr(case.friction_viscous_nm_per_radps)]
+    common += ["--friction-coulomb", repr(case.friction_coulomb_nm)]
+    if case.payload:
+        common.append("--payload")
+    if scenario is not None:
+        common += ["--scenario", scenario]
+    if getattr(args, "waypoints", None):
+        common += ["--waypoints", args.waypoints]
+    return common

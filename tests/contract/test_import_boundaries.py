@@ -33,7 +33,7 @@ def _lint_imports(cwd: Path) -> subprocess.CompletedProcess:
 def test_import_contracts_hold() -> None:
     result = _lint_imports(REPO_ROOT)
     assert result.returncode == 0, result.stdout + result.stderr
-    assert "2 kept, 0 broken" in result.stdout
+    assert "4 kept, 0 broken" in result.stdout
 
 
 def test_import_contracts_catch_a_firmware_importing_the_plant(tmp_path: Path) -> None:
@@ -50,3 +50,27 @@ def test_import_contracts_catch_a_firmware_importing_the_plant(tmp_path: Path) -
     result = _lint_imports(tmp_path)
     assert result.returncode != 0
     assert "firmware.cheat -> plant_sim" in result.stdout
+
+
+def _scratch_copy(tmp_path: Path) -> None:
+    for package in PACKAGES:
+        shutil.copytree(REPO_ROOT / package, tmp_path / package, ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copy(REPO_ROOT / "pyproject.toml", tmp_path / "pyproject.toml")
+
+
+def test_import_contracts_catch_a_command_importing_another(tmp_path: Path) -> None:
+    _scratch_copy(tmp_path)
+    stepper = tmp_path / "vsbot" / "commands" / "stepper.py"
+    stepper.write_text(stepper.read_text() + "\nfrom vsbot.commands import wmr  # the circle that was\n")
+    result = _lint_imports(tmp_path)
+    assert result.returncode != 0
+    assert "vsbot.commands.stepper -> vsbot.commands.wmr" in result.stdout
+
+
+def test_import_contracts_catch_the_library_importing_a_command(tmp_path: Path) -> None:
+    _scratch_copy(tmp_path)
+    launch = tmp_path / "vsbot" / "launch.py"
+    launch.write_text(launch.read_text() + "\nfrom vsbot.commands import wmr  # a layer climbed back up\n")
+    result = _lint_imports(tmp_path)
+    assert result.returncode != 0
+    assert "vsbot.launch -> vsbot.commands.wmr" in result.stdout

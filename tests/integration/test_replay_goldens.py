@@ -20,7 +20,7 @@ from protocol import params
 from protocol.codec import Codec
 from tests.conftest import REPO_ROOT, run_vsbot
 from vsbot import replay, run_folder, wmr_cases, wmr_run
-from vsbot.wmr_lockstep import run_lockstep
+from vsbot.lockstep import run_lockstep
 
 LOGS = REPO_ROOT / "tests" / "logs"
 GOLDENS = ("vsc_no_disturbance", "vsc_disturbance", "kanayama_payload", "kanayama_no_disturbance", "vehicle_mission")

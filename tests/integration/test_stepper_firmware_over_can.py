@@ -1,6 +1,6 @@
 """The stepper's firmware node against its plant over a python-can bus, in lockstep in one process.
 
-Only CAN frames cross (vsbot.wmr_lockstep.run_lockstep, its in-process bus): the plant's
+Only CAN frames cross (vsbot.lockstep.run_lockstep, its in-process bus): the plant's
 STP_MOTOR_ENC, GYRO and PLANT_TICK in, the firmware's STP_WHEEL_CMD, STP_STRUCT_CMD and HB_CTRL out. The plant's ground
 truth is read for the assertions only.
 """
@@ -19,7 +19,7 @@ from firmware.stepper_vehicle import StepperVehicle
 from plant_sim.stepper_model import DEFAULT_TERRAIN
 from plant_sim.stepper_plant import StepperPlant, StepperPlantConfig
 from protocol.codec import Codec, FrameEncoder
-from vsbot.wmr_lockstep import run_lockstep
+from vsbot.lockstep import run_lockstep
 
 # The front tyre at the start: the middle of the axles at x = 0, half the wheelbase and a radius ahead.
 FACE_AHEAD_M = DEFAULT_TERRAIN.step_x_m - 0.15 - 0.10

@@ -25,7 +25,7 @@ from firmware.telemetry import StepperZenohTelemetry, stepper_after_tick_hook
 from plant_sim.stepper_model import DEFAULT_TERRAIN
 from plant_sim.stepper_plant import StepperPlant, StepperPlantConfig
 from protocol.zenoh_session import open_session
-from vsbot.wmr_lockstep import run_lockstep
+from vsbot.lockstep import run_lockstep
 
 # From protocol/telemetry.py's tables: header, then each stream's body.
 HEADER = "<BBHII"

@@ -17,7 +17,7 @@ from plant_sim.stepper_model import DEFAULT_TERRAIN
 from plant_sim.stepper_plant import StepperPlant, StepperPlantConfig
 from protocol import telemetry as tm
 from tests.rrd_rows import logged_rows
-from vsbot.wmr_lockstep import run_lockstep
+from vsbot.lockstep import run_lockstep
 
 FACE_AHEAD_M = DEFAULT_TERRAIN.step_x_m - 0.15 - 0.10
 REQUEST_TICK = 1500  # the gyro bias is learnt by then

@@ -19,7 +19,7 @@ from firmware.stepper_node import StepperFirmwareNode
 from firmware.telemetry import stepper_bodies
 from plant_sim.stepper_model import DEFAULT_TERRAIN
 from plant_sim.stepper_plant import StepperPlant, StepperPlantConfig
-from vsbot.wmr_lockstep import run_lockstep
+from vsbot.lockstep import run_lockstep
 
 FACE_AHEAD_M = DEFAULT_TERRAIN.step_x_m - 0.15 - 0.10
 REQUEST_TICK = 1500

@@ -9,7 +9,7 @@ import pytest
 from protocol.codec import Codec
 from tests.firmware_frames import COMMAND_ID, comparable, from_first_command, from_first_tick
 from vsbot import wmr_cases, wmr_run
-from vsbot.wmr_lockstep import LOCKSTEP_BUS, VIRTUAL_BUS
+from vsbot.lockstep import LOCKSTEP_BUS, VIRTUAL_BUS
 
 SHORT_TICKS = 3000  # 3 s: the standstill, the start and the first straight
 PROCESS_TICKS = 8000  # 8 s: into the first curve (the whole paper run as processes took ~20 s of the suite)

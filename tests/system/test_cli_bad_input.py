@@ -453,8 +453,8 @@ class WorkStarted(BaseException):
 
 TRIPWIRES = [
     "protocol.bus.open_bus", "vsbot.commands.wmr.open_bus", "firmware.mavlink.link.MavlinkLink.start",
-    "vsbot.child_process.popen_pair", "vsbot.commands.wmr.new_run_dir", "vsbot.commands.stepper.new_run_dir",
-    "vsbot.commands.demo.new_run_dir", "vsbot.commands.wmr._paper_case", "concurrent.futures.ProcessPoolExecutor",
+    "vsbot.child_process.popen_pair", "vsbot.run_folder.new_run_dir", "vsbot.commands.wmr._paper_case",
+    "concurrent.futures.ProcessPoolExecutor",
     "vsbot.stepper_trials.trial_setups", "vsbot.replay.replay", "groundstation.connection.VehicleLink.open",
     "protocol.zenoh_session.open_session", "vsbot.bench.bus_bench.run_bus_bench",
     "vsbot.bench.loop_bench.run_loop_bench", "vsbot.bench.replay_bench.run_replay_bench",

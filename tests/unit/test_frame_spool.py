@@ -131,7 +131,7 @@ def test_stepper_telemetry_spooled_as_records_gives_the_streams_rows_bit_for_bit
     from vsbot import stepper_trials as st
     from vsbot.commands.stepper import _telemetry_record, _telemetry_rows
     from vsbot.frame_spool import RowSpool
-    from vsbot.wmr_lockstep import run_lockstep
+    from vsbot.lockstep import run_lockstep
 
     setup = st.trial_setups(1, 0, st.DEFAULT_HEIGHT_M)[0]
     plant, node = st.StepperPlant(st.plant_config(setup, 0)), st.StepperFirmwareNode()

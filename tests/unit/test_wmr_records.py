@@ -69,7 +69,7 @@ def test_rows_out_of_tick_order_are_refused(run) -> None:
 
 
 def test_a_run_folder_is_summarized_from_its_files_and_a_truncated_record_is_a_clear_error(tmp_path, run) -> None:
-    from vsbot.commands.wmr import RecordsError, summarize_records
+    from vsbot.wmr_summary import RecordsError, summarize_records
 
     wmr_records.save(tmp_path / "truth.npz", run.truth, wmr_records.TRUTH_COLUMNS)
     wmr_records.save(tmp_path / "telemetry.npz", run.telemetry, wmr_records.TELEMETRY_COLUMNS)

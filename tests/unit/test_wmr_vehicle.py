@@ -10,7 +10,7 @@ from firmware.wmr_node import WmrFirmwareNode
 from firmware.wmr_vehicle import WmrVehicle, config_from_params, params_from_config
 from protocol import modes, params
 from vsbot import wmr_cases, wmr_run
-from vsbot.wmr_lockstep import run_lockstep
+from vsbot.lockstep import run_lockstep
 
 DT = wmr_cases.PERIOD_S
 

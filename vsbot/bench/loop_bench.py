@@ -31,7 +31,7 @@ from pathlib import Path
 
 from vsbot import child_process, wmr_cases, wmr_run
 from vsbot.bench.bus_bench import free_port
-from vsbot.wmr_lockstep import VIRTUAL_BUS, run_lockstep
+from vsbot.lockstep import VIRTUAL_BUS, run_lockstep
 
 
 def tick_breakdown(ticks: int = 6000) -> dict:

@@ -17,21 +17,10 @@ import time
 from pathlib import Path
 
 from protocol.bus import DEFAULT_BUS_SPEC
-from vsbot import child_process, run_folder, wmr_cases
-from vsbot.commands import arguments as arg
-from vsbot.commands.errors import UserError
-from vsbot.commands.wmr import (
-    RUNS_DIR,
-    STOPPED_EXIT_CODES,
-    RecordsError,
-    finish_run,
-    instance,
-    link_config,
-    new_run_dir,
-    start_stack,
-    stop_stack,
-    summarize_records,
-)
+from vsbot import arguments as arg
+from vsbot import child_process, launch, mavlink_options, run_folder, wmr_cases, wmr_run
+from vsbot.errors import UserError
+from vsbot.wmr_summary import RecordsError, summarize_records
 
 MISSIONS_DIR = Path(__file__).resolve().parents[2] / "missions"
 
@@ -77,8 +66,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     args.no_mavlink, args.udp_any_local_port = False, True
     args.mavlink_host, args.sysid, args.signing_key, args.signing_require = "127.0.0.1", 1, None, ""
     args.signing_trust = ""
-    link_config(args)  # the ports with --instance: refused before anything starts
-    run_dir = new_run_dir(args.runs, "wmr", "demo", mission.stem)
+    mavlink_options.link_config(args)  # the ports with --instance: refused before anything starts
+    run_dir = run_folder.new_run_dir(args.runs, "wmr", "demo", mission.stem)
     args.params = run_dir / "param_store.json"  # the demo runs on the defaults, whatever the user has tuned
     args.can_log_format = run_folder.DEFAULT_CAN_LOG_FORMAT
     connect = f"tcp:127.0.0.1:{args.tcp_port + 10 * args.instance}"
@@ -88,7 +77,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     try:  # from the banner on: a stop that comes as soon as it is read ends the run as a stop
         print(f"vsbot demo: mission {mission}; run folder {run_dir}", flush=True)
         with child_process.stop_signals_held():  # a stop while starting applies once both are started
-            stack = start_stack(args, case, run_dir, realtime=not args.lockstep)
+            stack = launch.start_stack(wmr_run.stack_arguments(args, case, run_dir), args, realtime=not args.lockstep)
         _step(connect, "vehicle ready", "wait", "--ready", "--timeout", "20", timeout_s=30)
         _step(connect, f"mission {mission.name} uploaded", "mission", "upload", str(mission))
         _step(connect, "armed", "arm")
@@ -100,14 +89,14 @@ def cmd_demo(args: argparse.Namespace) -> int:
         _step(connect, "disarmed", "disarm")
         result = "ok"
     finally:
-        codes = stop_stack(stack)
-        finish_run(run_dir, started, result, mission=str(mission))
-    if any(code not in STOPPED_EXIT_CODES for code in codes):
+        codes = launch.stop_stack(stack)
+        run_folder.finish_run(run_dir, started, result, mission=str(mission))
+    if any(code not in launch.STOPPED_EXIT_CODES for code in codes):
         raise UserError(f"demo: a process failed (plant exit {codes[0]}, firmware exit {codes[1]}); see {run_dir}")
     try:
         summary = summarize_records(run_dir, {"scenario": "demo", "mission": str(mission)}, started)
     except RecordsError:
-        finish_run(run_dir, started, "records unreadable", mission=str(mission))
+        run_folder.finish_run(run_dir, started, "records unreadable", mission=str(mission))
         raise
     metrics, plant_stats = summary["metrics"], summary["plant"]
     print(
@@ -136,10 +125,20 @@ def register(commands) -> None:
     )  # fmt: skip
     demo.add_argument("--timeout", type=arg.seconds, default=90.0, metavar="S", help="time the mission may take (90)")
     demo.add_argument(
-        "--runs", type=arg.output_dir, default=str(RUNS_DIR), metavar="DIR", help="where run folders go (default runs/)"
+        "--runs",
+        type=arg.output_dir,
+        default=str(run_folder.RUNS_DIR),
+        metavar="DIR",
+        help="where run folders go (default runs/)",
     )
     demo.add_argument("--tcp-port", type=arg.port, default=5760, metavar="PORT", help="the firmware's TCP port (5760)")
-    demo.add_argument("--instance", type=instance, default=0, metavar="N", help="port offset +10 N, for parallel demos")
+    demo.add_argument(
+        "--instance",
+        type=mavlink_options.instance,
+        default=0,
+        metavar="N",
+        help="port offset +10 N, for parallel demos",
+    )
     demo.add_argument(
         "--lockstep", action="store_true",
         help="plant in lockstep instead of real time: no deadline misses, the tracker's own accuracy",

@@ -34,8 +34,8 @@ from groundstation.connection import (
 from groundstation.mission_files import Mission, MissionFileError, float32, mission_text, read_mission, write_mission
 from protocol import params as param_table
 from protocol.modes import ModeError, mode_by_name, pymavlink_mode_map, selectable_names
-from vsbot.commands import arguments as arg
-from vsbot.commands.errors import UserError
+from vsbot import arguments as arg
+from vsbot.errors import UserError
 
 EXIT_FAILED = 1
 FORCE_ARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2 that skips pre-arm checks (ArduPilot, PX4)

@@ -5,9 +5,9 @@ from __future__ import annotations
 import argparse
 import json
 
+from vsbot import arguments as arg
 from vsbot import replay as engine
-from vsbot.commands import arguments as arg
-from vsbot.commands.errors import UserError
+from vsbot.errors import UserError
 
 EXIT_DIVERGED = 1
 

@@ -10,9 +10,8 @@ import argparse
 import json
 import sys
 
+from vsbot import arguments as arg
 from vsbot import run_folder
-from vsbot.commands import arguments as arg
-from vsbot.commands.wmr import RUNS_DIR
 
 EXIT_CORRUPT = 1
 
@@ -61,7 +60,7 @@ def register(commands) -> None:
         "2 bad usage.",
     )
     runs.add_argument(
-        "--root", type=arg.folder_to_read, default=str(RUNS_DIR), metavar="DIR",
+        "--root", type=arg.folder_to_read, default=str(run_folder.RUNS_DIR), metavar="DIR",
         help="where run folders are (runs/)",
     )  # fmt: skip
     runs.add_argument("--limit", type=arg.positive_int, default=20, metavar="N", help="at most this many (default 20)")

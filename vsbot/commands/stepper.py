@@ -12,10 +12,9 @@ from pathlib import Path
 
 # plain dataclasses; the plant itself (MuJoCo) is imported only by the commands that run it
 from plant_sim.stepper_model import DEFAULT_BODY, DEFAULT_TERRAIN
-from vsbot import child_process, run_folder, stop_signals
-from vsbot.commands import arguments as arg
-from vsbot.commands.errors import UserError
-from vsbot.commands.wmr import RUNS_DIR, new_run_dir
+from vsbot import arguments as arg
+from vsbot import child_process, launch, mavlink_options, run_folder, stop_signals
+from vsbot.errors import UserError
 from vsbot.stepper_launch import SAFE_END_NO_LINK_S, SAFE_END_S, LaunchTraverse
 
 
@@ -30,7 +29,7 @@ def cmd_stepper_trials(args: argparse.Namespace) -> int:
         out = args.out
         out.mkdir(parents=True, exist_ok=True)
     else:
-        out = new_run_dir(RUNS_DIR, "stepper", "step-trials", f"seed{args.seed}")
+        out = run_folder.new_run_dir(run_folder.RUNS_DIR, "stepper", "step-trials", f"seed{args.seed}")
     started = time.monotonic()
     show = not args.json or sys.stderr.isatty()
 
@@ -363,11 +362,10 @@ def _start_stepper_mavlink(args: argparse.Namespace, tlog):
     from firmware import stepper_mavlink
     from firmware.mavlink.link import LinkError
     from firmware.mavlink.param_store import ParamFileError
-    from vsbot.commands.wmr import link_config
 
     params_path = args.params or Path(f"vsbot-params-stepper-{args.instance}.json")
     try:
-        firmware = stepper_mavlink.build(link_config(args), params_path=params_path, tlog=tlog)
+        firmware = stepper_mavlink.build(mavlink_options.link_config(args), params_path=params_path, tlog=tlog)
     except (LinkError, ParamFileError) as error:
         raise UserError(str(error)) from None
     print(f"firmware stepper: MAVLink {firmware.link.ports_text()}", flush=True)
@@ -398,36 +396,35 @@ def cmd_stepper_up(args: argparse.Namespace) -> int:
     """``vsbot up --vehicle stepper``: plant and firmware as two processes, the firmware passing the step."""
     import subprocess
 
-    from vsbot.commands.wmr import _mavlink_forward, finish_run, new_run_dir, stop_stack
-
+    if not args.no_mavlink:
+        mavlink_options.link_config(args)  # a bad port, id or signing option: refused before anything starts
     traverse = args.traverse or _default_traverse()
     parse_traverse(traverse)  # refused here, before anything starts
-    run_dir = new_run_dir(args.runs, "stepper", "traverse", f"h{args.step_height:g}")
+    run_dir = run_folder.new_run_dir(args.runs, "stepper", "traverse", f"h{args.step_height:g}")
     mode = "--realtime" if args.realtime else "--lockstep"
     common = ["--vehicle", "stepper", "--bus", args.bus, "--channel", f"up-{os.getpid()}"]
     common += ["--step-height", repr(args.step_height)]
     if args.step_x is not None:
         common += ["--step-x", repr(args.step_x)]
+    common += ["--out", str(run_dir)]
     started = time.monotonic()
-    firmware_args = [*common, "--traverse", traverse, "--out", str(run_dir), *_mavlink_forward(args)]
     stack: tuple = ()
     try:  # from the banner on: a stop that comes as soon as it is read ends the run as a stop
         print(f"vsbot up: stepper, traverse {traverse}, {mode[2:]}; run folder {run_dir}", flush=True)
         with child_process.stop_signals_held():  # a stop while starting applies once both are started
-            plant, firmware = child_process.popen_pair(
-                firmware_args, [mode, *common, "--out", str(run_dir)], lockstep=not args.realtime,
-                pin=getattr(args, "pin", False), instance=getattr(args, "instance", 0) or 0,
-            )  # fmt: skip
+            plant, firmware = launch.start_stack(
+                common, args, realtime=args.realtime, firmware_extra=["--traverse", traverse]
+            )
             stack = (firmware, plant)
         firmware_code = firmware.wait(timeout=MAX_UP_S)
     except KeyboardInterrupt:
-        stop_stack(stack)
-        finish_run(run_dir, started, "stopped")
+        launch.stop_stack(stack)
+        run_folder.finish_run(run_dir, started, "stopped")
         print(f"vsbot up: stopped; records in {run_dir}", flush=True)
         return 130
     except subprocess.TimeoutExpired:
         firmware_code = None
-    plant_code, *_ = stop_stack((plant, firmware))  # the plant runs until stopped: the firmware ended the run
+    plant_code, *_ = launch.stop_stack((plant, firmware))  # the plant runs until stopped: the firmware ended the run
     fw = json.loads((run_dir / "firmware.json").read_text()) if (run_dir / "firmware.json").exists() else {}
     pl = json.loads((run_dir / "plant.json").read_text()) if (run_dir / "plant.json").exists() else {}
     on_top = fw.get("stopped_by") == "on top"
@@ -446,7 +443,7 @@ def cmd_stepper_up(args: argparse.Namespace) -> int:
         "plant_exit": plant_code,
     }
     run_folder.write_json(run_dir / run_folder.METRICS, summary)
-    finish_run(run_dir, started, result)
+    run_folder.finish_run(run_dir, started, result)
     print(json.dumps(summary, indent=2), flush=True)
     if result != "on top":
         why = f"SAFE: {fw['safe_reason']}" if fw.get("safe_reason") else fw.get("phase")

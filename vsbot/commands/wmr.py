@@ -6,22 +6,26 @@ import argparse
 import dataclasses
 import json
 import os
-import signal
-import subprocess
 import sys
 import time
-import zipfile
-from datetime import UTC, datetime
 from pathlib import Path
 
 from protocol.bus import DEFAULT_BUS_SPEC, SPEC_HELP, open_bus
-from vsbot import child_process, run_folder, stop_signals, wmr_cases, wmr_records, wmr_run
-from vsbot.commands import arguments as arg
-from vsbot.commands.errors import UserError
+from vsbot import arguments as arg
+from vsbot import (
+    child_process,
+    launch,
+    mavlink_options,
+    run_folder,
+    stop_signals,
+    wmr_cases,
+    wmr_records,
+    wmr_run,
+    wmr_summary,
+)
+from vsbot.errors import UserError
 from vsbot.frame_spool import RecordingBus, RowSpool
-from vsbot.wmr_lockstep import LOCKSTEP_BUS, VIRTUAL_BUS
-
-RUNS_DIR = Path("runs")
+from vsbot.lockstep import LOCKSTEP_BUS, VIRTUAL_BUS
 
 
 def _case(args: argparse.Namespace) -> wmr_cases.WmrCase:
@@ -143,84 +147,12 @@ def add_node_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
 
 
-def add_mavlink_arguments(parser: argparse.ArgumentParser) -> None:
-    link = parser.add_argument_group("MAVLink (ground stations: vsbot gcs, MAVProxy, QGroundControl, MAVSDK)")
-    link.add_argument("--no-mavlink", action="store_true", help="no MAVLink link (batch runs of a scenario)")
-    link.add_argument(
-        "--mavlink-host", type=arg.host, default="127.0.0.1", metavar="ADDR", help="address to bind (loopback)"
-    )
-    link.add_argument(
-        "--tcp-port", type=arg.port_or_any, default=5760, metavar="PORT",
-        help="TCP server port (default 5760; 0: any free port)",
-    )  # fmt: skip
-    link.add_argument(
-        "--udp-out",
-        type=arg.host_port,
-        action="append",
-        default=[],
-        metavar="HOST:PORT",
-        help="UDP output (repeatable; default 127.0.0.1:14550 for QGC and 127.0.0.1:14540 for MAVSDK)",
-    )
-    link.add_argument("--udp-any-local-port", action="store_true", help="send UDP from any free port (tests)")
-    link.add_argument(
-        "--instance", type=instance, default=0, metavar="N", help="several robots: every port +10 N (default 0)"
-    )
-    link.add_argument(
-        "--sysid", type=arg.vehicle_id, default=1, metavar="ID", help="MAVLink system id (default 1; 1..254, not 245)"
-    )
-    link.add_argument(
-        "--params", type=arg.output_file, default=None, metavar="FILE",
-        help="parameter file, kept across restarts (default vsbot-params-wmr-N.json here)",
-    )  # fmt: skip
-    link.add_argument(
-        "--signing-key", type=_signing_key_file, default=None, metavar="FILE",
-        help="MAVLink 2 signing key file: 64 hex digits or a passphrase (e.g. 'openssl rand -hex 32 > FILE')",
-    )  # fmt: skip
-    link.add_argument(
-        "--signing-require", type=_link_names, default="", metavar="LINKS",
-        help="links whose input must be signed (needs --signing-key): tcp, udp, udp0, udp1 or * (comma-separated)",
-    )  # fmt: skip
-    link.add_argument(
-        "--signing-trust", type=_link_names, default="", metavar="LINKS",
-        help="links on which an unsigned SETUP_SIGNING from this machine may set the key (default none: only "
-        "one signed with the key in force); a zero key is always refused",
-    )  # fmt: skip
-
-
-def _signing_key_file(text: str) -> Path:
-    """argparse type: a key file that holds a usable key (checked again when the link starts)."""
-    from firmware.mavlink.signing import SigningKeyError, read_key_file
-
-    try:
-        read_key_file(Path(text))
-    except SigningKeyError as error:
-        raise argparse.ArgumentTypeError(str(error)) from None
-    return Path(text)
-
-
-def _link_names(text: str) -> str:
-    """argparse type: comma-separated MAVLink link names, normalised (forwarded as text to the firmware)."""
-    from firmware.mavlink.signing import SigningKeyError, parse_link_names
-
-    try:
-        return ",".join(sorted(parse_link_names(text)))
-    except SigningKeyError as error:
-        raise argparse.ArgumentTypeError(str(error)) from None
-
-
 def _telemetry_rate(text: str) -> float:
     """``--telemetry-rate``: 0 (off) or a rate up to the control rate."""
     value = arg.non_negative_float(text)
     if value > 1.0 / wmr_cases.PERIOD_S:
         raise argparse.ArgumentTypeError(f"{text!r} Hz is above the control rate {1.0 / wmr_cases.PERIOD_S:g} Hz")
     return value
-
-
-def instance(text: str) -> int:
-    """``--instance N``: 0..firmware.mavlink.link.MAX_INSTANCE (imported only when given: pymavlink)."""
-    from firmware.mavlink.link import MAX_INSTANCE
-
-    return arg.whole(0, MAX_INSTANCE, what=f"an instance in 0..{MAX_INSTANCE}")(text)
 
 
 def add_telemetry_arguments(parser: argparse.ArgumentParser) -> None:
@@ -241,11 +173,6 @@ def add_telemetry_arguments(parser: argparse.ArgumentParser) -> None:
 
 def cmd_plant(args: argparse.Namespace) -> int:
     from plant_sim.wmr_process import run_plant
-
-    if args.vehicle == "stepper":
-        from vsbot.commands.stepper import cmd_stepper_plant
-
-        return cmd_stepper_plant(args)
 
     case = _case(args)
     lockstep = not args.realtime
@@ -277,10 +204,6 @@ def cmd_firmware(args: argparse.Namespace) -> int:
     from firmware.telemetry import after_tick_hook
     from firmware.wmr_process import run_firmware
 
-    if args.vehicle == "stepper":
-        from vsbot.commands.stepper import cmd_stepper_firmware
-
-        return cmd_stepper_firmware(args)
     case = _case(args)
     scenario = _scenario(args)
     if scenario is None and args.no_mavlink:
@@ -377,59 +300,12 @@ def _start_telemetry(args: argparse.Namespace, node):
     return publisher
 
 
-def link_config(args: argparse.Namespace):
-    """The MAVLink links the options ask for; UserError for one that cannot be (a port past 65535 once the
-    instance offset is added). ``vsbot up`` and ``vsbot demo`` call it too, before they start anything."""
-    from firmware.mavlink.link import LinkConfig, UdpTarget
-    from firmware.mavlink.signing import SigningConfig, parse_link_names
-
-    targets = []
-    for index, text in enumerate(args.udp_out):
-        host, _, port = text.rpartition(":")  # checked by arguments.host_port
-        targets.append(UdpTarget(host, int(port), 0 if args.udp_any_local_port else 18570 + index * 10))
-    default_targets = LinkConfig().udp_targets
-    if args.udp_any_local_port:
-        default_targets = tuple(dataclasses.replace(target, local_port=0) for target in default_targets)
-    try:
-        signing = SigningConfig(
-            key_path=args.signing_key,
-            require=parse_link_names(args.signing_require),
-            trust=parse_link_names(args.signing_trust),
-        )
-        config = LinkConfig(
-            host=args.mavlink_host,
-            tcp_port=args.tcp_port,
-            udp_targets=tuple(targets) if args.udp_out else default_targets,
-            instance=args.instance,
-            sysid=args.sysid,
-            signing=signing,
-        )
-    except ValueError as error:
-        raise UserError(str(error)) from None
-    _check_ports(config)
-    return config
-
-
-def _check_ports(config) -> None:
-    """Every port of ``config`` with its instance offset is a port (at most 65535)."""
-    ports = [("--tcp-port", config.port(config.tcp_port or 0))]
-    for target in config.udp_targets:
-        ports.append(("--udp-out", config.port(target.port, target.instance_step)))
-        ports.append(("the UDP output's local port", config.port(target.local_port, target.instance_step)))
-    for what, port in ports:
-        if port > arg.PORT_MAX:
-            raise UserError(
-                f"{what} with --instance {config.instance} is port {port}, above {arg.PORT_MAX}: "
-                "choose a lower port or instance"
-            )
-
-
 def _start_mavlink(args: argparse.Namespace, case: wmr_cases.WmrCase, scenario: str | None, tlog=None):
     from firmware import wmr_mavlink
     from firmware.mavlink.link import LinkError
     from firmware.mavlink.param_store import ParamFileError
 
-    link = link_config(args)
+    link = mavlink_options.link_config(args)
     params_path = args.params or Path(f"vsbot-params-wmr-{args.instance}.json")
     trajectory = wmr_run.trajectory_for(scenario) if scenario is not None else None
     try:
@@ -449,104 +325,15 @@ def _start_mavlink(args: argparse.Namespace, case: wmr_cases.WmrCase, scenario: 
     return firmware
 
 
-def new_run_dir(root: Path, vehicle: str, scenario: str, case: str) -> Path:
-    stamp = datetime.now(UTC).strftime("%Y%m%d-%H%M%S")
-    path = root / f"{stamp}-{vehicle}-{scenario}-{case}"
-    suffix = 1
-    while path.exists():
-        suffix += 1
-        path = root / f"{stamp}-{vehicle}-{scenario}-{case}-{suffix}"
-    try:
-        path.mkdir(parents=True)
-    except OSError as error:  # a default runs/ that is a file, or in a folder this user cannot write
-        raise UserError(f"cannot create the run folder {path}: {error.strerror or error}") from None
-    run_folder.write_manifest(
-        path, vehicle=vehicle, scenario=scenario, case=case, result="running", argv=sys.argv[1:], duration_s=None
-    )
-    return path
-
-
-def finish_run(run_dir: Path, started_monotonic: float, result: str, **fields) -> None:
-    """The run's manifest gets its duration, result and what else the command knows."""
-    log = run_folder.find_can_log(run_dir)
-    run_folder.write_manifest(
-        run_dir,
-        duration_s=round(time.monotonic() - started_monotonic, 3),
-        result=result,
-        can_log=log.name if log else None,
-        **fields,
-    )
-
-
-MAVLINK_OPTIONS = (
-    ("mavlink_host", "--mavlink-host"), ("tcp_port", "--tcp-port"), ("instance", "--instance"),
-    ("sysid", "--sysid"), ("params", "--params"), ("signing_key", "--signing-key"),
-    ("signing_require", "--signing-require"), ("signing_trust", "--signing-trust"),
-)  # fmt: skip
-
-
-def _mavlink_forward(args: argparse.Namespace) -> list[str]:
-    """The MAVLink options of ``vsbot up`` as ``vsbot firmware`` takes them."""
-    forwarded = []
-    for name, flag in MAVLINK_OPTIONS:
-        value = getattr(args, name, None)
-        if value not in (None, ""):
-            forwarded += [flag, str(value)]
-    for target in args.udp_out:
-        forwarded += ["--udp-out", target]
-    if getattr(args, "can_log_format", None):
-        forwarded += ["--can-log-format", args.can_log_format]
-    for name in ("no_mavlink", "udp_any_local_port"):
-        if getattr(args, name, False):
-            forwarded.append("--" + name.replace("_", "-"))
-    return forwarded
-
-
-def start_stack(args: argparse.Namespace, case: wmr_cases.WmrCase, run_dir: Path, *, realtime: bool, scenario=None):
-    """Start ``vsbot firmware`` and ``vsbot plant`` as two processes over a fresh bus channel."""
-    channel = f"up-{os.getpid()}"
-    common = ["--vehicle", args.vehicle, "--case", case.name, "--bus", args.bus]
-    common += ["--channel", channel, "--out", str(run_dir), "--seed", str(case.seed)]
-    common += ["--controller", case.controller, "--k", repr(case.k), "--k1", repr(case.k1)]
-    common += ["--boundary-layer", repr(case.boundary_layer), "--wheel-radius-error", repr(case.wheel_radius_error)]
-    common += ["--friction-viscous", repr(case.friction_viscous_nm_per_radps)]
-    common += ["--friction-coulomb", repr(case.friction_coulomb_nm)]
-    if case.payload:
-        common.append("--payload")
-    if scenario is not None:
-        common += ["--scenario", scenario]
-    if getattr(args, "waypoints", None):
-        common += ["--waypoints", args.waypoints]
-    mode = "--realtime" if realtime else "--lockstep"
-    return child_process.popen_pair(
-        [*common, *_mavlink_forward(args)], [mode, *common], lockstep=not realtime,
-        pin=getattr(args, "pin", False), instance=getattr(args, "instance", 0) or 0,
-    )  # fmt: skip
-
-
-# A process that ended as asked: done; stopped by SIGINT or SIGTERM before its own handler was set (130, 143
-# from vsbot's main), or before Python got that far (killed by the signal: -2, -15).
-STOPPED_EXIT_CODES = (0, 130, 143, -signal.SIGINT, -signal.SIGTERM)
-
-
-def stop_stack(processes, timeout_s: float = 15.0) -> list[int]:
-    """SIGINT to each process (both write their records on the way out), then wait; kill what hangs."""
-    for process in processes:
-        if process.poll() is None:
-            process.send_signal(signal.SIGINT)
-    codes = []
-    for process in processes:
-        try:
-            codes.append(process.wait(timeout=timeout_s))
-        except subprocess.TimeoutExpired:
-            process.kill()
-            codes.append(process.wait())
-    return codes
+def _start_stack(args: argparse.Namespace, case: wmr_cases.WmrCase, run_dir: Path, *, realtime: bool, scenario=None):
+    """Start ``vsbot firmware`` and ``vsbot plant`` for ``case`` as two processes over a fresh bus channel."""
+    common = wmr_run.stack_arguments(args, case, run_dir, scenario=scenario)
+    return launch.start_stack(common, args, realtime=realtime)
 
 
 def _serve(args: argparse.Namespace, case: wmr_cases.WmrCase) -> int:
     """``vsbot up`` without a scenario: both processes in real time until Ctrl-C, ready for ground stations."""
-    run_dir = new_run_dir(args.runs, args.vehicle, "mavlink", case.name)
+    run_dir = run_folder.new_run_dir(args.runs, args.vehicle, "mavlink", case.name)
     realtime = not args.lockstep
     started = time.monotonic()
     mode = "realtime" if realtime else "lockstep"
@@ -558,21 +345,21 @@ def _serve(args: argparse.Namespace, case: wmr_cases.WmrCase) -> int:
             flush=True,
         )
         with child_process.stop_signals_held():  # a stop while starting applies once both are started
-            stack = start_stack(args, case, run_dir, realtime=realtime)
+            stack = _start_stack(args, case, run_dir, realtime=realtime)
         while all(process.poll() is None for process in stack):
             time.sleep(0.2)
     except KeyboardInterrupt:
         pass
     if not stack:  # stopped before anything started
-        finish_run(run_dir, started, "stopped")
+        run_folder.finish_run(run_dir, started, "stopped")
         print(f"vsbot up: stopped; records in {run_dir}", flush=True)
         return 0
-    plant_code, firmware_code = stop_stack(stack)
+    plant_code, firmware_code = launch.stop_stack(stack)
     # The firmware first: when it fails (a MAVLink port taken) the plant then fails for want of it.
     exits = (("firmware", firmware_code), ("plant", plant_code))
-    failed = [(name, code) for name, code in exits if code not in STOPPED_EXIT_CODES]
+    failed = [(name, code) for name, code in exits if code not in launch.STOPPED_EXIT_CODES]
     if failed:
-        finish_run(run_dir, started, f"{failed[0][0]} exited with code {failed[0][1]}")
+        run_folder.finish_run(run_dir, started, f"{failed[0][0]} exited with code {failed[0][1]}")
         raise UserError(f"vsbot up: {failed[0][0]} exited with code {failed[0][1]}; see {run_dir}")
     records = ("truth.npz", "telemetry.npz", "plant.json", "firmware.json")
     if all((run_dir / name).is_file() for name in records):
@@ -583,30 +370,32 @@ def _serve(args: argparse.Namespace, case: wmr_cases.WmrCase) -> int:
             amount = ""
         print(f"vsbot up: writing metrics.json and telemetry.rrd{amount}", flush=True)
         try:
-            summary = summarize_records(run_dir, {"scenario": "mavlink", "case": case.name, "mode": mode}, started)
-        except RecordsError as error:  # the processes' own records are there all the same
+            summary = wmr_summary.summarize_records(
+                run_dir, {"scenario": "mavlink", "case": case.name, "mode": mode}, started
+            )
+        except wmr_summary.RecordsError as error:  # the processes' own records are there all the same
             print(f"vsbot up: {error}", file=sys.stderr, flush=True)
         else:
             if summary["metrics"]["ticks"]:  # none when stopped before plant and firmware met
-                line = _tracking_line(summary["metrics"])
+                line = wmr_summary.tracking_line(summary["metrics"])
                 print(f"vsbot up: tracking (robot against its reference) {line}", flush=True)
-    finish_run(run_dir, started, "stopped")
+    run_folder.finish_run(run_dir, started, "stopped")
     print(f"vsbot up: stopped; records in {run_dir}", flush=True)
     return 0
 
 
 def cmd_up(args: argparse.Namespace) -> int:
     if not args.no_mavlink:
-        link_config(args)  # a bad port, id or signing option: refused here, before a run folder or a process
-    if args.vehicle == "stepper":
-        from vsbot.commands.stepper import cmd_stepper_up
-
-        return cmd_stepper_up(args)
+        mavlink_options.link_config(
+            args
+        )  # a bad port, id or signing option: refused here, before a run folder or a process
     if args.scenario is None and not args.waypoints:
         return _serve(args, _case(args))
     args.scenario = args.scenario or "paper"
     case = _case(args)
-    run_dir = new_run_dir(args.runs, args.vehicle, "waypoints" if args.waypoints else args.scenario, case.name)
+    run_dir = run_folder.new_run_dir(
+        args.runs, args.vehicle, "waypoints" if args.waypoints else args.scenario, case.name
+    )
     mode = "--realtime" if args.realtime else "--lockstep"
     start = time.monotonic()
     stack: tuple = ()
@@ -614,17 +403,17 @@ def cmd_up(args: argparse.Namespace) -> int:
         what = f"scenario {args.scenario}, case {case.name}, {mode[2:]}"
         print(f"vsbot up: wmr, {what}; run folder {run_dir}", flush=True)
         with child_process.stop_signals_held():  # a stop while starting applies once both are started
-            stack = plant, firmware = start_stack(args, case, run_dir, realtime=args.realtime, scenario=args.scenario)
+            stack = plant, firmware = _start_stack(args, case, run_dir, realtime=args.realtime, scenario=args.scenario)
         while plant.poll() is None:
             if firmware.poll() not in (None, 0):  # e.g. its MAVLink port is taken: no point waiting
-                stop_stack((plant,))
+                launch.stop_stack((plant,))
                 break
             time.sleep(0.05)
         plant_code = plant.wait()
         firmware_code = firmware.wait(timeout=30)
     except KeyboardInterrupt:
-        stop_stack(stack)
-        finish_run(run_dir, start, "stopped")
+        launch.stop_stack(stack)
+        run_folder.finish_run(run_dir, start, "stopped")
         print("vsbot up: stopped", flush=True)
         return 130
     finally:
@@ -633,51 +422,24 @@ def cmd_up(args: argparse.Namespace) -> int:
                 process.kill()
                 process.wait()
     if plant_code or firmware_code:
-        finish_run(run_dir, start, f"failed (plant exit {plant_code}, firmware exit {firmware_code})")
+        run_folder.finish_run(run_dir, start, f"failed (plant exit {plant_code}, firmware exit {firmware_code})")
         raise UserError(f"a process failed (plant exit {plant_code}, firmware exit {firmware_code}); see {run_dir}")
     try:
-        summary = summarize_records(run_dir, {"scenario": args.scenario, "case": case.name, "mode": mode[2:]}, start)
-    except RecordsError:
-        finish_run(run_dir, start, "records unreadable")
+        summary = wmr_summary.summarize_records(
+            run_dir, {"scenario": args.scenario, "case": case.name, "mode": mode[2:]}, start
+        )
+    except wmr_summary.RecordsError:
+        run_folder.finish_run(run_dir, start, "records unreadable")
         raise
     m = summary["metrics"]
-    finish_run(run_dir, start, "diverged" if m["diverged"] else "ok")
+    run_folder.finish_run(run_dir, start, "diverged" if m["diverged"] else "ok")
     print(
-        f"vsbot up: done in {summary['wall_s']:.1f} s; {_tracking_line(m)}; "
+        f"vsbot up: done in {summary['wall_s']:.1f} s; {wmr_summary.tracking_line(m)}; "
         f"deadline misses {summary['plant']['deadline_misses']}, "
         f"command timeouts {summary['plant']['command_timeouts']}"
     )
     print(f"vsbot up: records in {run_dir}")
     return 0
-
-
-def _tracking_line(m: dict) -> str:
-    return (
-        f"max |x_ec| {m['max_abs_x_ec'] * 1e3:.3f} mm, |y_ec| {m['max_abs_y_ec'] * 1e3:.3f} mm, "
-        f"|theta_ec| {m['max_abs_theta_ec'] * 1e3:.3f} mrad"
-    )
-
-
-def summarize_records(run_dir: Path, fields: dict, started_monotonic: float) -> dict:
-    """The run folder's metrics.json and telemetry.rrd from the processes' records, once both have stopped.
-
-    metrics.json: ``fields``, the wall time, the tracking metrics (truth.npz against telemetry.npz) and the
-    processes' statistics. Both files are read a block of rows at a time: an hour of a run is a gigabyte of
-    records, which this process need not hold at once."""
-    summary = {"vehicle": "wmr", **fields, "wall_s": time.monotonic() - started_monotonic}
-    try:
-        summary["metrics"] = wmr_records.metrics_of_files(run_dir / "truth.npz", run_dir / "telemetry.npz")
-        summary["plant"] = json.loads((run_dir / "plant.json").read_text())
-        summary["firmware"] = json.loads((run_dir / "firmware.json").read_text())
-        wmr_run.write_summary(run_dir / "metrics.json", summary)
-        run_folder.write_rerun(run_dir, wmr_records.read_blocks(run_dir / "telemetry.npz"), name=run_dir.name)
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as error:  # a full disk, a truncated record
-        raise RecordsError(f"could not summarize the records in {run_dir}: {error}") from None
-    return summary
-
-
-class RecordsError(UserError):
-    """A run folder's records could not be read or its summary written."""
 
 
 def _case_list(text: str) -> list[str]:
@@ -786,83 +548,7 @@ def _paper_case(out: Path, case: wmr_cases.WmrCase, index: int, bus: str, proces
 
 
 def register(commands) -> None:
-    from vsbot.commands.stepper import add_stepper_arguments
-
-    plant = commands.add_parser(
-        "plant",
-        help="run the plant simulator as its own process (the robot's motor driver, gyro and physics)",
-        description="The plant: the wmr's eq. (5) physics (or MuJoCo, wmr-mj), or the stepper's MuJoCo model with "
-        "a step; encoders, gyro, motor drivers. It is the time master.",
-    )
-    add_node_arguments(plant)
-    timing = plant.add_mutually_exclusive_group()
-    timing.add_argument("--lockstep", action="store_true", help="step only when the firmware answered (default)")
-    timing.add_argument("--realtime", action="store_true", help="pace by the wall clock; count deadline misses")
-    plant.add_argument(
-        "--wait-firmware",
-        type=arg.seconds,
-        default=30.0,
-        metavar="S",
-        help="seconds to wait for the firmware (default 30)",
-    )
-    add_stepper_arguments(plant)
-    plant.set_defaults(handler=cmd_plant)
-
-    firmware = commands.add_parser(
-        "firmware",
-        help="run the firmware as its own process (estimator, path generator, VSC or Kanayama, failsafe)",
-        description="The firmware: it sees only CAN frames and answers every tick with motor torques. wmr: "
-        "estimator, path generator, VSC or Kanayama, MAVLink. stepper: attitude, balancer, step traverse "
-        "(--traverse, or MAV_CMD_USER_1 over MAVLink: vsbot gcs traverse).",
-    )
-    add_node_arguments(firmware)
-    add_mavlink_arguments(firmware)
-    add_telemetry_arguments(firmware)
-    add_stepper_arguments(firmware)
-    firmware.set_defaults(handler=cmd_firmware)
-
-    up = commands.add_parser(
-        "up",
-        help="start plant and firmware as two processes: a scenario to its end, or until Ctrl-C for ground stations",
-        description=(
-            "Starts 'vsbot plant' and 'vsbot firmware' over the bus. With --scenario or --waypoints: runs it to "
-            "its end, stops both and prints a summary. Without: both run in real time until Ctrl-C, the firmware "
-            "serving MAVLink ground stations (vsbot gcs, MAVProxy, QGroundControl, MAVSDK) on the printed ports."
-        ),
-    )
-    up.add_argument(
-        "--vehicle", required=True, choices=["wmr", "wmr-mj", "stepper"],
-        help="wmr, or wmr-mj: its MuJoCo plant; stepper: pass the step (--traverse) and stop on top",
-    )  # fmt: skip
-    up.add_argument(
-        "--scenario",
-        choices=wmr_run.SCENARIOS,
-        help="run this trajectory to its end and stop (or give --waypoints); without either, both processes "
-        "run in real time until Ctrl-C, driven by ground stations over MAVLink",
-    )
-    add_case_arguments(up)
-    up.add_argument("--bus", type=arg.bus_spec, default=DEFAULT_BUS_SPEC, metavar="SPEC", help=f"CAN bus: {SPEC_HELP}")
-    up.add_argument(
-        "--runs", type=arg.output_dir, default=str(RUNS_DIR), metavar="DIR", help="where run folders go (default runs/)"
-    )
-    up.add_argument(
-        "--pin", action="store_true",
-        help="lockstep: pin plant and firmware each to a CPU of its own (with two or more; default: left to the "
-        "scheduler). Measured here: about as fast on an idle machine, 4x slower when one other busy process "
-        "shares it, as a pinned process cannot move away; real time is never pinned; VSBOT_PIN=1 does the "
-        "same for every launcher",
-    )  # fmt: skip
-    up_timing = up.add_mutually_exclusive_group()
-    up_timing.add_argument("--lockstep", action="store_true", help="deterministic, as fast as it goes (default)")
-    up_timing.add_argument("--realtime", action="store_true", help="paced by the wall clock")
-    add_mavlink_arguments(up)
-    up.add_argument(
-        "--can-log-format", choices=sorted(run_folder.CAN_LOG_FORMATS), default=run_folder.DEFAULT_CAN_LOG_FORMAT,
-        help="the run's CAN log: blf (default), asc, or log (candump)",
-    )  # fmt: skip
-    add_stepper_arguments(up)
-    up.set_defaults(handler=cmd_up)
-
+    """``vsbot paper`` (plant, firmware and up are every vehicle's: vsbot.cli_stack)."""
     paper = commands.add_parser(
         "paper",
         help="run paper 1's cases and the ones beyond it; figures like Figs. 4-8 and a JSON summary",

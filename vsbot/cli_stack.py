@@ -1,0 +1,119 @@
+"""``vsbot plant``, ``vsbot firmware`` and ``vsbot up``: one command for every vehicle, by ``--vehicle``.
+
+The options are the vehicles' own (vsbot.commands.wmr and vsbot.commands.stepper add theirs) and the shared
+MAVLink ones (vsbot.mavlink_options); the handler is the named vehicle's. This module sits above the command
+modules, beside vsbot.cli: a command module never imports another (the import-linter contracts in
+pyproject.toml), so what spans two vehicles is joined here.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+
+from protocol.bus import DEFAULT_BUS_SPEC, SPEC_HELP
+from vsbot import arguments as arg
+from vsbot import mavlink_options, run_folder, wmr_run
+from vsbot.commands import stepper, wmr
+
+Handler = Callable[[argparse.Namespace], int]
+
+
+def _by_vehicle(wmr_handler: Handler, stepper_handler: Handler) -> Handler:
+    """The handler of ``--vehicle``: the stepper's for stepper, else the wmr's (wmr, wmr-mj)."""
+
+    def handler(args: argparse.Namespace) -> int:
+        return (stepper_handler if args.vehicle == "stepper" else wmr_handler)(args)
+
+    return handler
+
+
+def register(commands) -> None:
+    _add_plant(commands)
+    _add_firmware(commands)
+    _add_up(commands)
+
+
+def _add_plant(commands) -> None:
+    plant = commands.add_parser(
+        "plant",
+        help="run the plant simulator as its own process (the robot's motor driver, gyro and physics)",
+        description="The plant: the wmr's eq. (5) physics (or MuJoCo, wmr-mj), or the stepper's MuJoCo model with "
+        "a step; encoders, gyro, motor drivers. It is the time master.",
+    )
+    wmr.add_node_arguments(plant)
+    timing = plant.add_mutually_exclusive_group()
+    timing.add_argument("--lockstep", action="store_true", help="step only when the firmware answered (default)")
+    timing.add_argument("--realtime", action="store_true", help="pace by the wall clock; count deadline misses")
+    plant.add_argument(
+        "--wait-firmware",
+        type=arg.seconds,
+        default=30.0,
+        metavar="S",
+        help="seconds to wait for the firmware (default 30)",
+    )
+    stepper.add_stepper_arguments(plant)
+    plant.set_defaults(handler=_by_vehicle(wmr.cmd_plant, stepper.cmd_stepper_plant))
+
+
+def _add_firmware(commands) -> None:
+    firmware = commands.add_parser(
+        "firmware",
+        help="run the firmware as its own process (estimator, path generator, VSC or Kanayama, failsafe)",
+        description="The firmware: it sees only CAN frames and answers every tick with motor torques. wmr: "
+        "estimator, path generator, VSC or Kanayama, MAVLink. stepper: attitude, balancer, step traverse "
+        "(--traverse, or MAV_CMD_USER_1 over MAVLink: vsbot gcs traverse).",
+    )
+    wmr.add_node_arguments(firmware)
+    mavlink_options.add_mavlink_arguments(firmware)
+    wmr.add_telemetry_arguments(firmware)
+    stepper.add_stepper_arguments(firmware)
+    firmware.set_defaults(handler=_by_vehicle(wmr.cmd_firmware, stepper.cmd_stepper_firmware))
+
+
+def _add_up(commands) -> None:
+    up = commands.add_parser(
+        "up",
+        help="start plant and firmware as two processes: a scenario to its end, or until Ctrl-C for ground stations",
+        description=(
+            "Starts 'vsbot plant' and 'vsbot firmware' over the bus. With --scenario or --waypoints: runs it to "
+            "its end, stops both and prints a summary. Without: both run in real time until Ctrl-C, the firmware "
+            "serving MAVLink ground stations (vsbot gcs, MAVProxy, QGroundControl, MAVSDK) on the printed ports."
+        ),
+    )
+    up.add_argument(
+        "--vehicle", required=True, choices=["wmr", "wmr-mj", "stepper"],
+        help="wmr, or wmr-mj: its MuJoCo plant; stepper: pass the step (--traverse) and stop on top",
+    )  # fmt: skip
+    up.add_argument(
+        "--scenario",
+        choices=wmr_run.SCENARIOS,
+        help="run this trajectory to its end and stop (or give --waypoints); without either, both processes "
+        "run in real time until Ctrl-C, driven by ground stations over MAVLink",
+    )
+    wmr.add_case_arguments(up)
+    up.add_argument("--bus", type=arg.bus_spec, default=DEFAULT_BUS_SPEC, metavar="SPEC", help=f"CAN bus: {SPEC_HELP}")
+    up.add_argument(
+        "--runs",
+        type=arg.output_dir,
+        default=str(run_folder.RUNS_DIR),
+        metavar="DIR",
+        help="where run folders go (default runs/)",
+    )
+    up.add_argument(
+        "--pin", action="store_true",
+        help="lockstep: pin plant and firmware each to a CPU of its own (with two or more; default: left to the "
+        "scheduler). Measured here: about as fast on an idle machine, 4x slower when one other busy process "
+        "shares it, as a pinned process cannot move away; real time is never pinned; VSBOT_PIN=1 does the "
+        "same for every launcher",
+    )  # fmt: skip
+    up_timing = up.add_mutually_exclusive_group()
+    up_timing.add_argument("--lockstep", action="store_true", help="deterministic, as fast as it goes (default)")
+    up_timing.add_argument("--realtime", action="store_true", help="paced by the wall clock")
+    mavlink_options.add_mavlink_arguments(up)
+    up.add_argument(
+        "--can-log-format", choices=sorted(run_folder.CAN_LOG_FORMATS), default=run_folder.DEFAULT_CAN_LOG_FORMAT,
+        help="the run's CAN log: blf (default), asc, or log (candump)",
+    )  # fmt: skip
+    stepper.add_stepper_arguments(up)
+    up.set_defaults(handler=_by_vehicle(wmr.cmd_up, stepper.cmd_stepper_up))

@@ -1,0 +1,47 @@
+"""Launching a vehicle's stack: ``vsbot firmware`` and ``vsbot plant`` as two processes, and stopping them.
+
+Vehicle-blind: each vehicle's command builds the two processes' shared arguments (its robot, bus, channel and
+run folder), and this module adds the MAVLink options the firmware is to serve, the plant's timing, the CPU
+pinning and the instance, then starts and stops the pair as ``vsbot up`` and ``vsbot demo`` do.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import subprocess
+from collections.abc import Sequence
+
+from vsbot import child_process
+from vsbot.mavlink_options import mavlink_forward
+
+# A process that ended as asked: done; stopped by SIGINT or SIGTERM before its own handler was set (130, 143
+# from vsbot's main), or before Python got that far (killed by the signal: -2, -15).
+STOPPED_EXIT_CODES = (0, 130, 143, -signal.SIGINT, -signal.SIGTERM)
+
+
+def start_stack(
+    common: Sequence[str], args: argparse.Namespace, *, realtime: bool, firmware_extra: Sequence[str] = ()
+) -> tuple[subprocess.Popen, subprocess.Popen]:
+    """Start ``vsbot firmware`` (``common``, ``firmware_extra`` and the MAVLink options of ``args``) and
+    ``vsbot plant`` (its timing and ``common``); (plant, firmware), as child_process.popen_pair returns them."""
+    mode = "--realtime" if realtime else "--lockstep"
+    return child_process.popen_pair(
+        [*common, *firmware_extra, *mavlink_forward(args)], [mode, *common], lockstep=not realtime,
+        pin=getattr(args, "pin", False), instance=getattr(args, "instance", 0) or 0,
+    )  # fmt: skip
+
+
+def stop_stack(processes, timeout_s: float = 15.0) -> list[int]:
+    """SIGINT to each process (both write their records on the way out), then wait; kill what hangs."""
+    for process in processes:
+        if process.poll() is None:
+            process.send_signal(signal.SIGINT)
+    codes = []
+    for process in processes:
+        try:
+            codes.append(process.wait(timeout=timeout_s))
+        except subprocess.TimeoutExpired:
+            process.kill()
+            codes.append(process.wait())
+    return codes

@@ -1,0 +1,40 @@
+"""The summary of a wmr run folder: its metrics.json and telemetry.rrd, written once both processes stopped."""
+
+from __future__ import annotations
+
+import json
+import time
+import zipfile
+from pathlib import Path
+
+from vsbot import run_folder, wmr_records, wmr_run
+from vsbot.errors import UserError
+
+
+def tracking_line(m: dict) -> str:
+    return (
+        f"max |x_ec| {m['max_abs_x_ec'] * 1e3:.3f} mm, |y_ec| {m['max_abs_y_ec'] * 1e3:.3f} mm, "
+        f"|theta_ec| {m['max_abs_theta_ec'] * 1e3:.3f} mrad"
+    )
+
+
+def summarize_records(run_dir: Path, fields: dict, started_monotonic: float) -> dict:
+    """The run folder's metrics.json and telemetry.rrd from the processes' records, once both have stopped.
+
+    metrics.json: ``fields``, the wall time, the tracking metrics (truth.npz against telemetry.npz) and the
+    processes' statistics. Both files are read a block of rows at a time: an hour of a run is a gigabyte of
+    records, which this process need not hold at once."""
+    summary = {"vehicle": "wmr", **fields, "wall_s": time.monotonic() - started_monotonic}
+    try:
+        summary["metrics"] = wmr_records.metrics_of_files(run_dir / "truth.npz", run_dir / "telemetry.npz")
+        summary["plant"] = json.loads((run_dir / "plant.json").read_text())
+        summary["firmware"] = json.loads((run_dir / "firmware.json").read_text())
+        wmr_run.write_summary(run_dir / "metrics.json", summary)
+        run_folder.write_rerun(run_dir, wmr_records.read_blocks(run_dir / "telemetry.npz"), name=run_dir.name)
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as error:  # a full disk, a truncated record
+        raise RecordsError(f"could not summarize the records in {run_dir}: {error}") from None
+    return summary
+
+
+class RecordsError(UserError):
+    """A run folder's records could not be read or its summary written."""
