@@ -188,20 +188,8 @@ def cmd_bench_replay(args: argparse.Namespace) -> int:
 # -- parser --------------------------------------------------------------------------------------------
 
 
-def build_parser(command: str | None = None) -> argparse.ArgumentParser:
-    """The whole command line; with ``command`` (one of COMMAND_MODULES) only that command's part of it."""
-    parser = _Parser(
-        prog="vsbot",
-        description=(
-            "Software-in-the-loop bench for the firmware of two research robots (wmr, stepper): "
-            "plant and firmware run as separate processes and talk CAN frames defined in protocol/vsbot.dbc."
-        ),
-        epilog="Run 'vsbot COMMAND --help' for the options of a command.",
-    )
-    commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True, parser_class=_Parser)
-    if command in COMMAND_MODULES:
-        importlib.import_module(COMMAND_MODULES[command]).register(commands)
-        return parser
+def _add_can(commands) -> None:
+    """``vsbot can busload``."""
     from protocol.codec import VEHICLES
 
     can_parser = commands.add_parser(
@@ -229,12 +217,23 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     busload.add_argument("--json", action="store_true", help="print one JSON object (loads as fractions 0..1)")
     busload.set_defaults(handler=cmd_can_busload)
 
+
+def _add_bench(commands) -> None:
+    """``vsbot bench bus|loop|replay|telemetry``."""
     bench_parser = commands.add_parser(
         "bench", help="benchmarks (JSON with --json)", description="Benchmarks; medians over repeated runs."
     )
     bench_commands = bench_parser.add_subparsers(
         dest="bench_command", metavar="BENCH", required=True, parser_class=_Parser
     )
+    _add_bench_bus(bench_commands)
+    _add_bench_loop(bench_commands)
+    _add_bench_replay(bench_commands)
+    _add_bench_telemetry(bench_commands)
+
+
+def _add_bench_bus(bench_commands) -> None:
+    """``bench bus``."""
     bench_bus = bench_commands.add_parser(
         "bus",
         help="the default bus between two processes, against python-can-remote",
@@ -252,6 +251,10 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     bench_bus.add_argument("--repeat", type=positive_int, default=3, help="runs of each measurement (default 3)")
     bench_bus.add_argument("--json", action="store_true", help="print one JSON object")
     bench_bus.set_defaults(handler=cmd_bench_bus)
+
+
+def _add_bench_loop(bench_commands) -> None:
+    """``bench loop``."""
     bench_loop = bench_commands.add_parser(
         "loop",
         help="the wmr lockstep loop: sim-seconds per wall-second in one process and as two, control-step time",
@@ -266,6 +269,10 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     bench_loop.add_argument("--repeat", type=positive_int, default=3, help="runs of each measurement (default 3)")
     bench_loop.add_argument("--json", action="store_true", help="print one JSON object")
     bench_loop.set_defaults(handler=cmd_bench_loop)
+
+
+def _add_bench_replay(bench_commands) -> None:
+    """``bench replay``."""
     bench_replay = bench_commands.add_parser(
         "replay",
         help="vsbot replay's speed: frames per second through reading, replaying and comparing a run's log",
@@ -282,6 +289,9 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     bench_replay.add_argument("--json", action="store_true", help="print one JSON object")
     bench_replay.set_defaults(handler=cmd_bench_replay)
 
+
+def _add_bench_telemetry(bench_commands) -> None:
+    """``bench telemetry``."""
     bench_telemetry = bench_commands.add_parser(
         "telemetry",
         help="telemetry at the full control rate in a real-time run, against the same run without it",
@@ -296,6 +306,23 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     bench_telemetry.add_argument("--json", action="store_true", help="print one JSON object")
     bench_telemetry.set_defaults(handler=cmd_bench_telemetry)
 
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The whole command line; with ``command`` (one of COMMAND_MODULES) only that command's part of it."""
+    parser = _Parser(
+        prog="vsbot",
+        description=(
+            "Software-in-the-loop bench for the firmware of two research robots (wmr, stepper): "
+            "plant and firmware run as separate processes and talk CAN frames defined in protocol/vsbot.dbc."
+        ),
+        epilog="Run 'vsbot COMMAND --help' for the options of a command.",
+    )
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True, parser_class=_Parser)
+    if command in COMMAND_MODULES:
+        importlib.import_module(COMMAND_MODULES[command]).register(commands)
+        return parser
+    _add_can(commands)
+    _add_bench(commands)
     for module in dict.fromkeys(COMMAND_MODULES.values()):
         importlib.import_module(module).register(commands)
     return parser

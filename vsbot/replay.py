@@ -822,13 +822,48 @@ class _Replay:
 
     def run(self) -> ReplayReport:
         recording, node = self.recording, self.node
-        messages = recording.messages
+        first_tick, compare_from, warning = self._begin()
+        self.ticks, self.last_tick, self.final = 0, None, False  # final: a sensor loss without a vehicle
+        self.next_input, self.applied = 0, 0
+        self._inputs_before_the_first_tick()
+        recorded, replayed = self._feed_and_compare(compare_from)
+        if not self.out_of_step and not self.final:
+            self._leftovers(recorded, replayed, self.last_tick)
+        inputs = recording.inputs
+        if self.next_input < len(inputs):
+            self.notes.append(f"{len(inputs) - self.next_input} input(s) after the log's last tick were not applied")
+        if node.e2e_errors or node.counter_jumps:
+            self.notes.append(
+                f"the replayed firmware refused {node.e2e_errors} frame(s) on their E2E checks and saw "
+                f"{node.counter_jumps} counter jump(s), as the recorded one would have"
+            )
+        return ReplayReport(
+            source=str(recording.source),
+            log=str(recording.log_path),
+            ok=self.first is None,
+            frames=len(recording.messages),
+            frames_compared=self.compared,
+            frames_differ=self.differ,
+            ticks=self.ticks,
+            first_tick=first_tick,
+            last_tick=self.last_tick,
+            inputs_applied=self.applied,
+            first_divergence=self.first,
+            drift=self.drift,
+            overrides=self.overrides,
+            foreign=recording.foreign,
+            notes=tuple(self.notes),
+            starts_mid_run=first_tick != 0,
+            warning=warning,
+        )
+
+    def _begin(self) -> tuple[int, int, str | None]:
+        """The log's first tick, the index of its first frame to compare, and the warning of a log that
+        starts mid-run; from tick 0, the firmware's announces before its first command are sent again."""
+        messages = self.recording.messages
         first_tick_index, first_tick = self._first_tick()
-        mid_run = first_tick != 0
-        warning = None
-        if mid_run:
+        if first_tick != 0:
             # Frames of the firmware before the first PLANT_TICK answer ticks this log does not hold.
-            compare_from = first_tick_index
             initial = (
                 "attitude estimate and odometry at boot, gyro bias not learnt, no traverse"
                 if self.stepper
@@ -839,36 +874,40 @@ class _Replay:
                 f"initial state ({initial}), the recorded one was in its state of that tick, so outputs are "
                 "expected to differ; only a log from tick 0 replays exactly"
             )
-        else:
-            # Before its first command the firmware only announces itself (HB_CTRL every 0.2 s of wall time
-            # until the plant starts): not compared, but sent again so that HB_CTRL's counter stays in step.
-            compare_from = next(
-                i for i, m in enumerate(messages) if self._is_firmware(m) and m.arbitration_id == self.cmd_id
-            )
-            announces = sum(1 for m in messages[:compare_from] if self._is_firmware(m))
-            for _ in range(announces):
-                node.heartbeat()
-        inputs = recording.inputs
+            return first_tick, first_tick_index, warning
+        # Before its first command the firmware only announces itself (HB_CTRL every 0.2 s of wall time
+        # until the plant starts): not compared, but sent again so that HB_CTRL's counter stays in step.
+        compare_from = next(
+            i for i, m in enumerate(messages) if self._is_firmware(m) and m.arbitration_id == self.cmd_id
+        )
+        announces = sum(1 for m in messages[:compare_from] if self._is_firmware(m))
+        for _ in range(announces):
+            self.node.heartbeat()
+        return first_tick, compare_from, None
+
+    def _inputs_before_the_first_tick(self) -> None:
+        """The planned skips, and the inputs recorded before the first tick (the parameter store's values)."""
+        node, inputs = self.node, self.recording.inputs
         node.plan_skips([i.args for i in inputs if i.request == TICKS_SKIPPED])
-        next_input = 0
-        applied = 0
         has_params = any(i.request == "params_changed" for i in inputs)
         if not self.stepper and node.vehicle is not None and self.overrides and not has_params:
             # Normally the run's first input is the parameter store's values; without it, start from the
             # configuration's parameters so that the overrides still apply.
             node.vehicle.params_changed(_tracker_values(node.vehicle.config) | self.overrides)
             self.notes.append("no recorded parameter set: the overrides applied before the first tick")
-        while next_input < len(inputs) and inputs[next_input].tick < 0:
-            self._apply(inputs[next_input])
-            next_input += 1
-            applied += 1
+        while self.next_input < len(inputs) and inputs[self.next_input].tick < 0:
+            self._apply(inputs[self.next_input])
+            self.next_input += 1
+            self.applied += 1
+
+    def _feed_and_compare(self, compare_from: int) -> tuple[deque[int], deque[tuple[int, can.Message]]]:
+        """The log's plant frames fed to the firmware, its answers compared with the recorded ones in order;
+        what is left uncompared on either side (log indices, and (tick, frame) replayed)."""
+        messages = self.recording.messages
         recorded: deque[int] = deque()  # log indices of firmware frames not yet compared
         replayed: deque[tuple[int, can.Message]] = deque()  # (tick, frame) the replay sent, not yet compared
-        firmware_ids, handle = self.firmware_ids, node.handle
-        ticks = 0
-        last_tick: int | None = None
+        firmware_ids, handle = self.firmware_ids, self.node.handle
         feeding = True
-        final = False  # a sensor loss without a vehicle: compare its answers, then stop
         for index, message in enumerate(messages):
             if message.arbitration_id in firmware_ids and not message.is_extended_id:
                 if index >= compare_from:
@@ -876,65 +915,52 @@ class _Replay:
             elif feeding:
                 answers = handle(message)
                 if answers:  # a PLANT_TICK was accepted: the tick's command (and at times a heartbeat)
-                    last_tick = node.last_tick
-                    ticks += 1
-                    for answer in answers:
-                        replayed.append((last_tick, answer))
-                    while next_input < len(inputs) and inputs[next_input].tick <= last_tick:
-                        entry = inputs[next_input]
-                        next_input += 1
-                        applied += 1
-                        for answer in self._apply(entry):
-                            replayed.append((last_tick, answer))
-                        if entry.request == "sensors_lost" and self.vehicle is None:
-                            feeding, final = False, True
-                            self.notes.append(
-                                f"sensor loss after tick {last_tick} in a run without a vehicle: the process "
-                                "stopped there, sending zero commands for a while; compared up to its first answer"
-                            )
-                            break
-            while recorded and replayed:
-                tick, answer = replayed.popleft()
-                rec_index = recorded.popleft()
-                self.compared += 1
-                rec = messages[rec_index]
-                if not self.hb_synced and rec.arbitration_id == self.hb_id:
-                    self._sync_heartbeat(rec_index, rec, answer, tick)
-                    continue
-                if rec.arbitration_id != answer.arbitration_id or rec.data != answer.data:
-                    self._difference(rec_index, rec, tick, answer)
-                    if self.out_of_step:
-                        break
-            if self.out_of_step or (final and not replayed):
+                    feeding = self._took_tick(answers, replayed)
+            if recorded and replayed:
+                self._compare(recorded, replayed)
+            if self.out_of_step or (self.final and not replayed):
                 break
-        if not self.out_of_step and not final:
-            self._leftovers(recorded, replayed, last_tick)
-        if next_input < len(inputs):
-            self.notes.append(f"{len(inputs) - next_input} input(s) after the log's last tick were not applied")
-        if node.e2e_errors or node.counter_jumps:
-            self.notes.append(
-                f"the replayed firmware refused {node.e2e_errors} frame(s) on their E2E checks and saw "
-                f"{node.counter_jumps} counter jump(s), as the recorded one would have"
-            )
-        return ReplayReport(
-            source=str(recording.source),
-            log=str(recording.log_path),
-            ok=self.first is None,
-            frames=len(messages),
-            frames_compared=self.compared,
-            frames_differ=self.differ,
-            ticks=ticks,
-            first_tick=first_tick,
-            last_tick=last_tick,
-            inputs_applied=applied,
-            first_divergence=self.first,
-            drift=self.drift,
-            overrides=self.overrides,
-            foreign=recording.foreign,
-            notes=tuple(self.notes),
-            starts_mid_run=mid_run,
-            warning=warning,
-        )
+        return recorded, replayed
+
+    def _took_tick(self, answers: list[can.Message], replayed: deque[tuple[int, can.Message]]) -> bool:
+        """The firmware answered a tick: its answers and those of the inputs recorded up to that tick queued
+        for comparison; False once a sensor loss without a vehicle ended the run."""
+        inputs = self.recording.inputs
+        last_tick = self.last_tick = self.node.last_tick
+        self.ticks += 1
+        for answer in answers:
+            replayed.append((last_tick, answer))
+        while self.next_input < len(inputs) and inputs[self.next_input].tick <= last_tick:
+            entry = inputs[self.next_input]
+            self.next_input += 1
+            self.applied += 1
+            for answer in self._apply(entry):
+                replayed.append((last_tick, answer))
+            if entry.request == "sensors_lost" and self.vehicle is None:
+                self.final = True
+                self.notes.append(
+                    f"sensor loss after tick {last_tick} in a run without a vehicle: the process "
+                    "stopped there, sending zero commands for a while; compared up to its first answer"
+                )
+                return False
+        return True
+
+    def _compare(self, recorded: deque[int], replayed: deque[tuple[int, can.Message]]) -> None:
+        """Pairs of recorded and replayed firmware frames compared in order, until one side runs out (or the
+        two are out of step)."""
+        messages = self.recording.messages
+        while recorded and replayed:
+            tick, answer = replayed.popleft()
+            rec_index = recorded.popleft()
+            self.compared += 1
+            rec = messages[rec_index]
+            if not self.hb_synced and rec.arbitration_id == self.hb_id:
+                self._sync_heartbeat(rec_index, rec, answer, tick)
+                continue
+            if rec.arbitration_id != answer.arbitration_id or rec.data != answer.data:
+                self._difference(rec_index, rec, tick, answer)
+                if self.out_of_step:
+                    break
 
     def _apply(self, entry: Input) -> list[can.Message]:
         if self.stepper:

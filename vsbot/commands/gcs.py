@@ -35,6 +35,7 @@ from groundstation.mission_files import Mission, MissionFileError, float32, miss
 from protocol import params as param_table
 from protocol.modes import ModeError, mode_by_name, pymavlink_mode_map, selectable_names
 from vsbot import arguments as arg
+from vsbot import progress
 from vsbot.errors import UserError
 
 EXIT_FAILED = 1
@@ -76,24 +77,9 @@ def _show_progress(args: argparse.Namespace) -> bool:
     return not args.quiet and sys.stderr.isatty()
 
 
-@contextlib.contextmanager
 def _progress_bar(args: argparse.Namespace, label: str):
-    """A callback ``progress(done, total)``: a rich bar on a terminal, nothing otherwise."""
-    if not _show_progress(args):
-        yield None
-        return
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
-
-    with Progress(
-        TextColumn(label), BarColumn(), MofNCompleteColumn(), console=Console(stderr=True), transient=True
-    ) as bar:
-        task = bar.add_task(label, total=None)
-
-        def progress(done: int, total: int) -> None:
-            bar.update(task, completed=done, total=total)
-
-        yield progress
+    """A callback ``progress(done, total)``: vsbot's progress bar on a terminal, nothing otherwise."""
+    return progress.bar(label, shown=_show_progress(args))
 
 
 def _number(value: float) -> str:
@@ -697,7 +683,18 @@ def register(commands: argparse._SubParsersAction) -> None:
     gcs.add_argument("--quiet", action="store_true", help="no progress bars and no confirmation lines")
     gcs.set_defaults(vehicle_compid=AUTOPILOT_COMPID)
     sub = gcs.add_subparsers(dest="gcs_command", metavar="GCS_COMMAND", required=True, parser_class=type(gcs))
+    _add_status(sub)
+    _add_mission(sub, type(gcs))
+    _add_arm_mode_start(sub)
+    _add_traverse(sub)
+    _add_param(sub, type(gcs))
+    _add_wait(sub)
+    _add_watch(sub)
+    _add_mode_map(sub)
 
+
+def _add_status(sub) -> None:
+    """``status``: one look at the vehicle."""
     status = sub.add_parser(
         "status",
         help="ids, mode, armed, system status, position, home, mission item",
@@ -707,6 +704,9 @@ def register(commands: argparse._SubParsersAction) -> None:
     status.add_argument("--json", action="store_true", help="print one JSON object")
     status.set_defaults(handler=_guarded(cmd_status))
 
+
+def _add_mission(sub, parser_class) -> None:
+    """``mission upload|download|clear|current``."""
     mission = sub.add_parser(
         "mission",
         help="upload, download, clear the vehicle's mission; set its current item",
@@ -715,7 +715,7 @@ def register(commands: argparse._SubParsersAction) -> None:
         "uploaded, a .plan's plannedHomePosition likewise.",
     )
     mission_sub = mission.add_subparsers(
-        dest="mission_command", metavar="MISSION_COMMAND", required=True, parser_class=type(gcs)
+        dest="mission_command", metavar="MISSION_COMMAND", required=True, parser_class=parser_class
     )
     upload = mission_sub.add_parser(
         "upload",
@@ -745,6 +745,9 @@ def register(commands: argparse._SubParsersAction) -> None:
     current.add_argument("seq", type=arg.mission_seq, metavar="SEQ", help="item number, 0 = first")
     current.set_defaults(handler=_guarded(cmd_mission_current))
 
+
+def _add_arm_mode_start(sub) -> None:
+    """``arm``, ``disarm``, ``mode`` and ``start``: the vehicle's state, confirmed by its heartbeat."""
     arm = sub.add_parser(
         "arm",
         help="arm the vehicle",
@@ -778,6 +781,9 @@ def register(commands: argparse._SubParsersAction) -> None:
     start.add_argument("--last", type=arg.mission_seq, default=None, metavar="SEQ", help="last item (default: the end)")
     start.set_defaults(handler=_guarded(cmd_start))
 
+
+def _add_traverse(sub) -> None:
+    """``traverse``: the stepper's step (MAV_CMD_USER_1)."""
     traverse = sub.add_parser(
         "traverse",
         help="stepper: pass the step ahead (MAV_CMD_USER_1, protocol/stepper_commands.py)",
@@ -797,13 +803,16 @@ def register(commands: argparse._SubParsersAction) -> None:
     )
     traverse.set_defaults(handler=_guarded(cmd_traverse))
 
+
+def _add_param(sub, parser_class) -> None:
+    """``param list|get|set``."""
     param = sub.add_parser(
         "param",
         help="list, get and set parameters",
         description="Parameters (all REAL32 on the wire; see protocol/params.py for names, units, ranges).",
     )
     param_sub = param.add_subparsers(
-        dest="param_command", metavar="PARAM_COMMAND", required=True, parser_class=type(gcs)
+        dest="param_command", metavar="PARAM_COMMAND", required=True, parser_class=parser_class
     )
     plist = param_sub.add_parser("list", help="every parameter with its value", description="PARAM_REQUEST_LIST.")
     plist.add_argument("--json", action="store_true", help="print one JSON object name -> value")
@@ -821,6 +830,9 @@ def register(commands: argparse._SubParsersAction) -> None:
     pset.add_argument("value", type=arg.finite_float, metavar="VALUE")
     pset.set_defaults(handler=_guarded(cmd_param_set))
 
+
+def _add_wait(sub) -> None:
+    """``wait``: block until a condition holds or fails."""
     wait = sub.add_parser(
         "wait",
         help="wait until the vehicle is ready, the mission completes, a mode, armed or disarmed",
@@ -848,6 +860,9 @@ def register(commands: argparse._SubParsersAction) -> None:
     )
     wait.set_defaults(handler=_guarded(cmd_wait))
 
+
+def _add_watch(sub) -> None:
+    """``watch``: the live view, in the terminal or in Rerun."""
     watch = sub.add_parser(
         "watch",
         help="live view: mode, armed, pose, tracking errors, wheel torques, mission item",
@@ -885,6 +900,9 @@ def register(commands: argparse._SubParsersAction) -> None:
     )
     watch.set_defaults(handler=_guarded(cmd_watch))
 
+
+def _add_mode_map(sub) -> None:
+    """``mode-map``: pymavlink's custom mode map of the vsbot modes."""
     mode_map = sub.add_parser(
         "mode-map",
         help="pymavlink/MAVProxy custom mode map of the vsbot modes",

@@ -7,13 +7,13 @@ import json
 import os
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 # plain dataclasses; the plant itself (MuJoCo) is imported only by the commands that run it
 from plant_sim.stepper_model import DEFAULT_BODY, DEFAULT_TERRAIN
 from vsbot import arguments as arg
-from vsbot import child_process, launch, mavlink_options, run_folder, stop_signals
+from vsbot import child_process, launch, mavlink_options, progress, run_folder, stop_signals
 from vsbot.errors import UserError
 from vsbot.stepper_launch import SAFE_END_NO_LINK_S, SAFE_END_S, LaunchTraverse
 
@@ -37,31 +37,29 @@ def cmd_stepper_trials(args: argparse.Namespace) -> int:
     metrics: list[dict | None] = [None] * len(setups)
     jobs = min(args.jobs, len(setups))
 
-    def done(index: int) -> None:
-        result = metrics[index]
-        if show:
-            finished = sum(m is not None for m in metrics)
-            bar = "#" * round(20 * finished / args.runs)
-            outcome = "ok" if result["success"] else "FAILED"
-            print(f"[{bar:<20}] {finished}/{args.runs} run {index}: {outcome}", file=sys.stderr, flush=True)
+    def done(index: int, tally) -> None:
+        tally(f"run {index}: {'ok' if metrics[index]['success'] else 'FAILED'}")
 
-    if jobs <= 1:
-        for index, setup in enumerate(setups):
-            metrics[index] = _record_trial(out, setup, args.seed)
-            done(index)
-    else:
-        # Worker processes, one trial each at a time: every trial is seeded by (seed, run) alone, so the
-        # figures do not depend on --jobs. spawn: a fresh interpreter, no state forked from this one.
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+    with progress.tally("trials", len(setups), shown=show) as tally:
+        if jobs <= 1:
+            for index, setup in enumerate(setups):
+                metrics[index] = _record_trial(out, setup, args.seed)
+                done(index, tally)
+        else:
+            # Worker processes, one trial each at a time: every trial is seeded by (seed, run) alone, so the
+            # figures do not depend on --jobs. spawn: a fresh interpreter, no state forked from this one.
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
-            futures = {pool.submit(_record_trial, out, setup, args.seed): index for index, setup in enumerate(setups)}
-            for future in as_completed(futures):
-                index = futures[future]
-                metrics[index] = future.result()
-                done(index)
+            context = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+                futures = {
+                    pool.submit(_record_trial, out, setup, args.seed): index for index, setup in enumerate(setups)
+                }
+                for future in as_completed(futures):
+                    index = futures[future]
+                    metrics[index] = future.result()
+                    done(index, tally)
     report = {"runs": metrics, "summary": st.summary(metrics, args.height)}
     run_folder.write_json(out / "trials.json", report)
     summary = report["summary"]
@@ -255,14 +253,6 @@ def cmd_stepper_firmware(args: argparse.Namespace) -> int:
     stop = stop_signals.stop_event()
     safe_end_s = SAFE_END_S if mavlink is not None else SAFE_END_NO_LINK_S
     launch = LaunchTraverse(request, node.timing.period_s, safe_end_s=safe_end_s) if request else None
-
-    def check_traverse() -> None:
-        assert launch is not None
-        if launch.after_tick(node):
-            stop.set()
-        while launch.messages:
-            print(f"firmware stepper: {launch.messages.pop(0)}", flush=True)
-
     try:
         bus = open_bus(args.bus, channel=args.channel)
     except Exception:
@@ -276,7 +266,7 @@ def cmd_stepper_firmware(args: argparse.Namespace) -> int:
     publisher = None
     try:
         publisher = _start_stepper_telemetry(args, node)
-        hooks = [check_traverse] if request is not None else []
+        hooks = [_traverse_check(launch, node, stop)] if launch is not None else []
         if publisher is not None:
             from firmware.telemetry import stepper_after_tick_hook
 
@@ -312,6 +302,19 @@ def cmd_stepper_firmware(args: argparse.Namespace) -> int:
     if stats.stopped_by == "no plant frames":
         raise UserError("no plant frames on the bus: start 'vsbot plant' with the same --bus and --channel")
     return 0
+
+
+def _traverse_check(launch: LaunchTraverse, node, stop) -> Callable[[], None]:
+    """The after-tick hook of a launch-time traverse: it asks for the traverse, prints what happened, and sets
+    ``stop`` once the run should end (on top, or in SAFE for too long)."""
+
+    def check_traverse() -> None:
+        if launch.after_tick(node):
+            stop.set()
+        while launch.messages:
+            print(f"firmware stepper: {launch.messages.pop(0)}", flush=True)
+
+    return check_traverse
 
 
 def _write_stepper_firmware_records(args, node, recording, stats, publisher) -> None:

@@ -16,6 +16,7 @@ from vsbot import (
     child_process,
     launch,
     mavlink_options,
+    progress,
     run_folder,
     stop_signals,
     wmr_cases,
@@ -475,32 +476,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
     jobs = 1 if args.processes else min(args.jobs, len(cases))
     bus = (args.bus or DEFAULT_BUS_SPEC) if args.processes else inprocess_bus
     work = [(args.out, case, index, bus, args.processes, sys.argv[1:]) for index, case in enumerate(cases, start=1)]
-    entries: dict[str, dict] = {}
-    started = time.monotonic()
-
-    def done(case: wmr_cases.WmrCase, entry: dict) -> None:
-        entries[case.name] = entry
-        outcome = "DIVERGED" if entry["diverged"] else "ok"
-        print(
-            f"[{len(entries)}/{len(cases)}] {case.name}: {outcome} ({time.monotonic() - started:.0f} s) "
-            f"- {case.description}",
-            file=sys.stderr,
-            flush=True,
-        )
-
-    if jobs <= 1:
-        for item in work:
-            done(item[1], _paper_case(*item))
-    else:
-        # Worker processes, a case each at a time: a case's frames depend on the case and its seed alone, so
-        # the records and figures are the same for any --jobs. spawn: a fresh interpreter, nothing forked.
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = {pool.submit(_paper_case, *item): item[1] for item in work}
-            for future in as_completed(futures):
-                done(futures[future], future.result())
+    entries = _run_paper_cases(work, len(cases), jobs)
     report: dict = {"cases": {case.name: entries[case.name] for case in cases}}  # in the order asked for
     wmr_run.write_summary(args.out / "paper.json", report)
     if args.json:
@@ -515,6 +491,33 @@ def cmd_paper(args: argparse.Namespace) -> int:
         )
     print(f"figures and records in {args.out}")
     return 0
+
+
+def _run_paper_cases(work: list[tuple], total: int, jobs: int) -> dict[str, dict]:
+    """Each case of ``work`` run (in this process, or ``jobs`` workers); their paper.json entries by name."""
+    entries: dict[str, dict] = {}
+    started = time.monotonic()
+
+    def done(case: wmr_cases.WmrCase, entry: dict, tally) -> None:
+        entries[case.name] = entry
+        outcome = "DIVERGED" if entry["diverged"] else "ok"
+        tally(f"{case.name}: {outcome} ({time.monotonic() - started:.0f} s) - {case.description}")
+
+    with progress.tally("cases", total) as tally:
+        if jobs <= 1:
+            for item in work:
+                done(item[1], _paper_case(*item), tally)
+            return entries
+        # Worker processes, a case each at a time: a case's frames depend on the case and its seed alone, so
+        # the records and figures are the same for any --jobs. spawn: a fresh interpreter, nothing forked.
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = {pool.submit(_paper_case, *item): item[1] for item in work}
+            for future in as_completed(futures):
+                done(futures[future], future.result(), tally)
+    return entries
 
 
 def _paper_case(out: Path, case: wmr_cases.WmrCase, index: int, bus: str, processes: bool, argv: list[str]) -> dict:
