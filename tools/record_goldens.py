@@ -200,7 +200,7 @@ def _record_stepper(
     (``must_end_early``: it has to); ``traverse()`` commands the default traverse (face from the plant's
     default, height detected) and says whether it was taken."""
     from plant_sim.stepper_plant import StepperPlant, StepperPlantConfig
-    from vsbot.commands.stepper import _default_traverse
+    from vsbot.stepper_launch import default_traverse as _default_traverse
 
     node = StepperFirmwareNode()
     vehicle = StepperVehicle(node)  # boots disarmed

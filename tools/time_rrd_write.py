@@ -5,7 +5,7 @@
 
 stepper: a short lockstep run's StepperTelemetry records, renumbered tick by tick and repeated to ``--ticks``,
 spooled as the stepper firmware spools them (vsbot.frame_spool.RowSpool), then written as the firmware writes
-its run folder's recording at the stop (vsbot.commands.stepper._telemetry_rows into write_stepper_rrd).
+its run folder's recording at the stop (vsbot.stepper_records.telemetry_rows into write_stepper_rrd).
 wmr: a telemetry array of a robot circling 5 m at 0.3 m/s (the path keeps adding points), written with
 groundstation.rerun_view.write_run_rrd. Prints one JSON object: seconds, microseconds a tick, the file's size,
 and the process's peak resident memory before and after writing. To compare two checkouts, run it in each
@@ -13,7 +13,7 @@ with ``PYTHONPATH=CHECKOUT``.
 
 ``--vehicle wmr --records blocks|whole``: what ``vsbot up`` does with a stopped run's folder, from a
 truth.npz and telemetry.npz of the circling robot written first (a block at a time): the tracking metrics
-and telemetry.rrd from the files read a block of rows at a time (``blocks``, vsbot.commands.wmr's
+and telemetry.rrd from the files read a block of rows at a time (``blocks``, vsbot.wmr_summary's
 summarize_records), or from the arrays loaded whole (``whole``, as it did before). Adds ``metrics_s``.
 
     .venv/bin/python tools/time_rrd_write.py --vehicle wmr --ticks 1200000 --records blocks   # 20 min
@@ -39,9 +39,10 @@ def _peak_mb() -> float:
 def stepper_rows_source(ticks: int):
     from firmware.stepper_node import StepperFirmwareNode
     from plant_sim.stepper_plant import StepperPlant, StepperPlantConfig
-    from vsbot.commands.stepper import _telemetry_record, _telemetry_rows
     from vsbot.frame_spool import RowSpool
     from vsbot.lockstep import run_lockstep
+    from vsbot.stepper_records import telemetry_record as _telemetry_record
+    from vsbot.stepper_records import telemetry_rows as _telemetry_rows
 
     plant, node = StepperPlant(StepperPlantConfig(seed=0)), StepperFirmwareNode()
     run_lockstep(plant, node, 2000, record_frames=False)

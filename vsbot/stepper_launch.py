@@ -60,3 +60,10 @@ class LaunchTraverse:
         elif self.safe_tick is not None and tick >= self.safe_tick + round(self.safe_end_s / self.period_s):
             self.stopped_by = "safe"
         return self.stopped_by is not None
+
+
+def default_traverse() -> str:
+    """``--traverse`` of ``vsbot up --vehicle stepper`` by default: the default step's face from the front tyre."""
+    from plant_sim.stepper_model import DEFAULT_BODY, DEFAULT_TERRAIN
+
+    return f"{DEFAULT_TERRAIN.step_x_m - DEFAULT_BODY.wheelbase_m / 2 - DEFAULT_BODY.wheel_radius_m:g}"

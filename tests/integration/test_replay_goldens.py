@@ -288,7 +288,7 @@ def test_a_stepper_trial_run_folder_replays_ok(tmp_path):
     request): firmware_config.json, inputs.json with the request at its tick, run.json."""
     from plant_sim.stepper_plant import StepperPlant
     from vsbot import stepper_trials as st
-    from vsbot.commands.stepper import _write_trial_replay_records
+    from vsbot.stepper_records import write_trial_replay_records as _write_trial_replay_records
 
     setup = st.trial_setups(1, 0, st.DEFAULT_HEIGHT_M)[0]
     plant, node = StepperPlant(st.plant_config(setup, 0)), st.StepperFirmwareNode()

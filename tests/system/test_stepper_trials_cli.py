@@ -25,7 +25,7 @@ def test_two_trials_in_worker_processes_pass_the_step_and_report_every_figure(tm
     assert (summary["runs"], summary["successes"], summary["step_height_m"]) == (2, 2, 0.12)
     # The same figures as the trial run in this process: they depend on the seed and the run, not on --jobs.
     from vsbot import stepper_trials as st
-    from vsbot.commands.stepper import _record_trial
+    from vsbot.stepper_records import record_trial as _record_trial
 
     (tmp_path / "here").mkdir()
     here = _record_trial(tmp_path / "here", st.trial_setups(2, 0, 0.12)[1], 0)

@@ -129,9 +129,10 @@ def test_stepper_telemetry_spooled_as_records_gives_the_streams_rows_bit_for_bit
     # rows (telemetry.rrd) at the end, a spool chunk at a time: the same numbers as from the objects.
     from firmware.telemetry import stepper_rows
     from vsbot import stepper_trials as st
-    from vsbot.commands.stepper import _telemetry_record, _telemetry_rows
     from vsbot.frame_spool import RowSpool
     from vsbot.lockstep import run_lockstep
+    from vsbot.stepper_records import telemetry_record as _telemetry_record
+    from vsbot.stepper_records import telemetry_rows as _telemetry_rows
 
     setup = st.trial_setups(1, 0, st.DEFAULT_HEIGHT_M)[0]
     plant, node = st.StepperPlant(st.plant_config(setup, 0)), st.StepperFirmwareNode()

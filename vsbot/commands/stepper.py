@@ -7,15 +7,15 @@ import json
 import os
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 # plain dataclasses; the plant itself (MuJoCo) is imported only by the commands that run it
-from plant_sim.stepper_model import DEFAULT_BODY, DEFAULT_TERRAIN
+from plant_sim.stepper_model import DEFAULT_TERRAIN
 from vsbot import arguments as arg
-from vsbot import child_process, launch, mavlink_options, progress, run_folder, stop_signals
+from vsbot import child_process, launch, mavlink_options, progress, run_folder, stepper_records, stop_signals
 from vsbot.errors import UserError
-from vsbot.stepper_launch import SAFE_END_NO_LINK_S, SAFE_END_S, LaunchTraverse
+from vsbot.stepper_launch import SAFE_END_NO_LINK_S, SAFE_END_S, LaunchTraverse, default_traverse
 
 
 def cmd_stepper_trials(args: argparse.Namespace) -> int:
@@ -43,7 +43,7 @@ def cmd_stepper_trials(args: argparse.Namespace) -> int:
     with progress.tally("trials", len(setups), shown=show) as tally:
         if jobs <= 1:
             for index, setup in enumerate(setups):
-                metrics[index] = _record_trial(out, setup, args.seed)
+                metrics[index] = stepper_records.record_trial(out, setup, args.seed)
                 done(index, tally)
         else:
             # Worker processes, one trial each at a time: every trial is seeded by (seed, run) alone, so the
@@ -53,9 +53,8 @@ def cmd_stepper_trials(args: argparse.Namespace) -> int:
 
             context = multiprocessing.get_context("spawn")
             with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
-                futures = {
-                    pool.submit(_record_trial, out, setup, args.seed): index for index, setup in enumerate(setups)
-                }
+                record = stepper_records.record_trial
+                futures = {pool.submit(record, out, setup, args.seed): index for index, setup in enumerate(setups)}
                 for future in as_completed(futures):
                     index = futures[future]
                     metrics[index] = future.result()
@@ -73,43 +72,6 @@ def cmd_stepper_trials(args: argparse.Namespace) -> int:
     else:
         _print_table(report, out)
     return 0 if summary["successes"] == summary["runs"] else 1
-
-
-def _record_trial(out: Path, setup, seed: int) -> dict:
-    """One trial run and written to ``out``/runNN (its CAN log, metrics and replay records; run 0 also the
-    plot traverse.png and run00/telemetry.rrd: every run's would be ~4 MB more); its metrics. Module-level:
-    ``--jobs`` runs it in worker processes."""
-    from vsbot import stepper_trials as st
-
-    trial = st.run_trial(setup, seed)
-    run_dir = out / f"run{setup.run:02d}"
-    run_dir.mkdir(exist_ok=True)
-    run_folder.write_can_log(run_folder.can_log_path(run_dir), trial.log)
-    run_folder.write_json(run_dir / run_folder.METRICS, trial.metrics)
-    _write_trial_replay_records(run_dir, trial, seed)
-    if setup.run == 0:
-        from firmware.telemetry import stepper_rows
-        from groundstation.rerun_view import write_stepper_rrd
-
-        st.plot_traverse(trial, out / "traverse.png")
-        write_stepper_rrd(run_dir / "telemetry.rrd", stepper_rows(trial.firmware.telemetry), name="trial-0")
-    return trial.metrics
-
-
-def _write_trial_replay_records(run_dir: Path, trial, seed: int) -> None:
-    """What ``vsbot replay runNN`` needs: the firmware (armed from the start, no MAVLink), the trial's
-    traverse request at the tick the firmware took it (inputs.json) and a manifest marking a run folder."""
-    node = trial.firmware
-    run_folder.write_stepper_firmware_records(
-        run_dir, node.inputs, mavlink=False, armed=True, timing=trial.firmware_timing,
-        traverse=(trial.setup.face_ahead_m, None),
-    )  # fmt: skip
-    run_folder.write_manifest(
-        run_dir, vehicle="stepper", scenario="step-trial", case=f"seed{seed}-run{trial.setup.run:02d}",
-        duration_s=None, sim_s=round(len(trial.firmware.telemetry) * trial.firmware_timing.period_s, 3),
-        result="ok" if trial.metrics["success"] else "failed", can_log=run_folder.CAN_LOG_FORMATS["blf"],
-        argv=sys.argv[1:], recorded="in-process lockstep (deterministic; timestamps = tick x 1 ms)",
-    )  # fmt: skip
 
 
 def _fmt(value: float | None, spec: str) -> str:
@@ -261,7 +223,7 @@ def cmd_stepper_firmware(args: argparse.Namespace) -> int:
         raise
     recording = RecordingBus(bus, log=True, record=args.out is not None)
     # a real-time run lasts as long as its user wants: its telemetry is spooled as rows, not kept as objects
-    node.telemetry = RowSpool(_telemetry_record if args.out else None, len(StepperTelemetry._fields))
+    node.telemetry = RowSpool(stepper_records.telemetry_record if args.out else None, len(StepperTelemetry._fields))
     print(f"firmware stepper on {bus.channel_info}", flush=True)
     publisher = None
     try:
@@ -332,33 +294,7 @@ def _write_stepper_firmware_records(args, node, recording, stats, publisher) -> 
         summary["telemetry"] = publisher.summary()
     run_folder.write_json(args.out / "firmware.json", summary)
     if node.telemetry:
-        write_stepper_rrd(args.out / "telemetry.rrd", _telemetry_rows(node.telemetry), name="stepper")
-
-
-def _telemetry_record(t) -> tuple:
-    """One tick's StepperTelemetry as numbers (the enums by value, no traverse phase -1): cheap enough for
-    every tick of the loop (0.6 us; the streams' rows cost 7.6 us a tick, so they are built at the end)."""
-    return (t.tick, t.mode.value, -1 if t.phase is None else t.phase.value, *t[3:])
-
-
-def _telemetry_rows(spool) -> Iterator:
-    """firmware.telemetry.stepper_rows of the records in ``spool`` (a RowSpool of :func:`_telemetry_record`),
-    rebuilt and given a spool chunk at a time, oldest first: neither the run's objects nor its rows are ever
-    all in memory (groundstation.rerun_view.write_stepper_rrd takes the chunks)."""
-    from firmware.core.stepper_controller import StepperTelemetry
-    from firmware.core.stepper_modes import StepperMode
-    from firmware.core.stepper_traverse import TraversePhase
-    from firmware.telemetry import stepper_rows
-
-    def rebuilt(row) -> StepperTelemetry:
-        tick, mode, phase, pitch, rate, psi, bias, four, *rest = row
-        return StepperTelemetry(
-            int(tick), StepperMode(int(mode)), None if phase < 0 else TraversePhase(int(phase)),
-            pitch, rate, psi, bias, bool(four), *rest,
-        )  # fmt: skip
-
-    for chunk in spool.chunks():
-        yield stepper_rows([rebuilt(row) for row in chunk.tolist()])
+        write_stepper_rrd(args.out / "telemetry.rrd", stepper_records.telemetry_rows(node.telemetry), name="stepper")
 
 
 def _start_stepper_mavlink(args: argparse.Namespace, tlog):
@@ -401,7 +337,7 @@ def cmd_stepper_up(args: argparse.Namespace) -> int:
 
     if not args.no_mavlink:
         mavlink_options.link_config(args)  # a bad port, id or signing option: refused before anything starts
-    traverse = args.traverse or _default_traverse()
+    traverse = args.traverse or default_traverse()
     parse_traverse(traverse)  # refused here, before anything starts
     run_dir = run_folder.new_run_dir(args.runs, "stepper", "traverse", f"h{args.step_height:g}")
     mode = "--realtime" if args.realtime else "--lockstep"
@@ -455,11 +391,6 @@ def cmd_stepper_up(args: argparse.Namespace) -> int:
 
 
 MAX_UP_S = 600.0  # a lockstep traverse takes about 30 s here; a firmware still running after this has hung
-
-
-def _default_traverse() -> str:
-
-    return f"{DEFAULT_TERRAIN.step_x_m - DEFAULT_BODY.wheelbase_m / 2 - DEFAULT_BODY.wheel_radius_m:g}"
 
 
 def register(commands: argparse._SubParsersAction) -> None:
