@@ -13,7 +13,7 @@ from collections.abc import Callable
 
 from protocol.bus import DEFAULT_BUS_SPEC, SPEC_HELP
 from vsbot import arguments as arg
-from vsbot import mavlink_options, run_folder, wmr_run
+from vsbot import mavlink_options, run_folder, telemetry_options, wmr_run
 from vsbot.commands import stepper, wmr
 
 Handler = Callable[[argparse.Namespace], int]
@@ -66,7 +66,7 @@ def _add_firmware(commands) -> None:
     )
     wmr.add_node_arguments(firmware)
     mavlink_options.add_mavlink_arguments(firmware)
-    wmr.add_telemetry_arguments(firmware)
+    telemetry_options.add_telemetry_arguments(firmware)
     stepper.add_stepper_arguments(firmware)
     firmware.set_defaults(handler=_by_vehicle(wmr.cmd_firmware, stepper.cmd_stepper_firmware))
 

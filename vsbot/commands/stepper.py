@@ -13,7 +13,16 @@ from pathlib import Path
 # plain dataclasses; the plant itself (MuJoCo) is imported only by the commands that run it
 from plant_sim.stepper_model import DEFAULT_TERRAIN
 from vsbot import arguments as arg
-from vsbot import child_process, launch, mavlink_options, progress, run_folder, stepper_records, stop_signals
+from vsbot import (
+    child_process,
+    launch,
+    mavlink_options,
+    progress,
+    run_folder,
+    stepper_records,
+    stop_signals,
+    telemetry_options,
+)
 from vsbot.errors import UserError
 from vsbot.stepper_launch import SAFE_END_NO_LINK_S, SAFE_END_S, LaunchTraverse, default_traverse
 
@@ -314,20 +323,14 @@ def _start_stepper_mavlink(args: argparse.Namespace, tlog):
 def _start_stepper_telemetry(args: argparse.Namespace, node):
     """The stepper's zenoh telemetry publisher the options ask for (None: ``--telemetry-rate 0``)."""
     from firmware.telemetry import StepperZenohTelemetry
-    from protocol.bus import parse_bus_spec
-    from protocol.zenoh_session import ZenohEndpointError
 
-    if args.telemetry_rate == 0:
-        return None
-    endpoint = args.zenoh if args.zenoh is not None else parse_bus_spec(args.bus).endpoint
-    robot_id = args.robot_id or f"stepper-{args.sysid}"
-    try:
-        publisher = StepperZenohTelemetry.open(
-            endpoint, robot_id, rate_hz=args.telemetry_rate, period_s=node.timing.period_s
+    period_s = node.timing.period_s
+    publisher = telemetry_options.open_publisher(args, StepperZenohTelemetry, f"stepper-{args.sysid}", period_s)
+    if publisher is not None:
+        print(
+            f"firmware stepper: telemetry on vsbot/{publisher.robot_id}/telemetry/* every {publisher.decimation} ticks",
+            flush=True,
         )
-    except (ValueError, ZenohEndpointError) as error:
-        raise UserError(f"telemetry: {error}") from None
-    print(f"firmware stepper: telemetry on vsbot/{robot_id}/telemetry/* every {publisher.decimation} ticks", flush=True)
     return publisher
 
 

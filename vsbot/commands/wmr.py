@@ -19,6 +19,7 @@ from vsbot import (
     progress,
     run_folder,
     stop_signals,
+    telemetry_options,
     wmr_cases,
     wmr_records,
     wmr_run,
@@ -148,30 +149,6 @@ def add_node_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
 
 
-def _telemetry_rate(text: str) -> float:
-    """``--telemetry-rate``: 0 (off) or a rate up to the control rate."""
-    value = arg.non_negative_float(text)
-    if value > 1.0 / wmr_cases.PERIOD_S:
-        raise argparse.ArgumentTypeError(f"{text!r} Hz is above the control rate {1.0 / wmr_cases.PERIOD_S:g} Hz")
-    return value
-
-
-def add_telemetry_arguments(parser: argparse.ArgumentParser) -> None:
-    group = parser.add_argument_group("zenoh telemetry (keys and schema: protocol/telemetry.py)")
-    group.add_argument(
-        "--telemetry-rate", type=_telemetry_rate, default=50.0, metavar="HZ",
-        help="publish every stream at this rate, up to the control rate (default 50; 0 = off)",
-    )  # fmt: skip
-    group.add_argument(
-        "--zenoh", type=arg.zenoh_endpoint, default=None, metavar="ENDPOINT",
-        help="zenoh meeting point for telemetry (default: the --bus's, else tcp/127.0.0.1:7447)",
-    )  # fmt: skip
-    group.add_argument(
-        "--robot-id", type=arg.zenoh_chunk("robot id"), default=None, metavar="ID",
-        help="telemetry keys vsbot/ID/telemetry/* (default wmr-SYSID)",
-    )  # fmt: skip
-
-
 def cmd_plant(args: argparse.Namespace) -> int:
     from plant_sim.wmr_process import run_plant
 
@@ -280,24 +257,14 @@ def cmd_firmware(args: argparse.Namespace) -> int:
 def _start_telemetry(args: argparse.Namespace, node):
     """The zenoh telemetry publisher the options ask for (None: ``--telemetry-rate 0``)."""
     from firmware.telemetry import ZenohTelemetry
-    from protocol.bus import parse_bus_spec
-    from protocol.zenoh_session import ZenohEndpointError
 
-    if args.telemetry_rate == 0:
-        return None
-    endpoint = args.zenoh
-    if endpoint is None:  # the CAN bus's meeting point when the bus is zenoh, else the default one
-        endpoint = parse_bus_spec(args.bus).endpoint
-    robot_id = args.robot_id or f"wmr-{args.sysid}"
-    try:
-        publisher = ZenohTelemetry.open(endpoint, robot_id, rate_hz=args.telemetry_rate, period_s=node.timing.period_s)
-    except (ValueError, ZenohEndpointError) as error:
-        raise UserError(f"telemetry: {error}") from None
-    print(
-        f"firmware wmr: telemetry on vsbot/{robot_id}/telemetry/* every {publisher.decimation} ticks "
-        f"({1.0 / (publisher.decimation * node.timing.period_s):g} Hz)",
-        flush=True,
-    )
+    publisher = telemetry_options.open_publisher(args, ZenohTelemetry, f"wmr-{args.sysid}", node.timing.period_s)
+    if publisher is not None:
+        print(
+            f"firmware wmr: telemetry on vsbot/{publisher.robot_id}/telemetry/* every {publisher.decimation} "
+            f"ticks ({1.0 / (publisher.decimation * node.timing.period_s):g} Hz)",
+            flush=True,
+        )
     return publisher
 
 
