@@ -85,3 +85,27 @@ def test_import_contracts_catch_a_core_importing_the_shell_or_a_clock(tmp_path: 
     assert result.returncode != 0
     assert re.search(r"firmware\.wmr\.core\.cheat -> firmware\.wmr\.node", result.stdout), result.stdout
     assert "firmware.wmr.core.cheat -> time" in result.stdout
+
+
+def _scratch_copy(tmp_path: Path) -> None:
+    for package in PACKAGES:
+        shutil.copytree(REPO_ROOT / package, tmp_path / package, ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copy(REPO_ROOT / "pyproject.toml", tmp_path / "pyproject.toml")
+
+
+def test_import_contracts_catch_a_command_importing_another(tmp_path: Path) -> None:
+    _scratch_copy(tmp_path)
+    stepper = tmp_path / "vsbot" / "commands" / "stepper.py"
+    stepper.write_text(stepper.read_text() + "\nfrom vsbot.commands import wmr  # the circle that was\n")
+    result = _lint_imports(tmp_path)
+    assert result.returncode != 0
+    assert "vsbot.commands.stepper -> vsbot.commands.wmr" in result.stdout
+
+
+def test_import_contracts_catch_the_library_importing_a_command(tmp_path: Path) -> None:
+    _scratch_copy(tmp_path)
+    launch = tmp_path / "vsbot" / "launch.py"
+    launch.write_text(launch.read_text() + "\nfrom vsbot.commands import wmr  # a layer climbed back up\n")
+    result = _lint_imports(tmp_path)
+    assert result.returncode != 0
+    assert "vsbot.launch -> vsbot.commands.wmr" in result.stdout

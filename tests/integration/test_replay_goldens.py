@@ -20,7 +20,7 @@ from protocol import params
 from protocol.codec import Codec
 from tests.conftest import REPO_ROOT, run_vsbot
 from vsbot import replay, run_folder, wmr_cases, wmr_run
-from vsbot.wmr_lockstep import run_lockstep
+from vsbot.lockstep import run_lockstep
 
 LOGS = REPO_ROOT / "tests" / "logs"
 GOLDENS = ("vsc_no_disturbance", "vsc_disturbance", "kanayama_payload", "kanayama_no_disturbance", "vehicle_mission")
@@ -288,7 +288,7 @@ def test_a_stepper_trial_run_folder_replays_ok(tmp_path):
     request): firmware_config.json, inputs.json with the request at its tick, run.json."""
     from plant_sim.stepper.plant import StepperPlant
     from vsbot import stepper_trials as st
-    from vsbot.commands.stepper import _write_trial_replay_records
+    from vsbot.stepper_records import write_trial_replay_records as _write_trial_replay_records
 
     setup = st.trial_setups(1, 0, st.DEFAULT_HEIGHT_M)[0]
     plant, node = StepperPlant(st.plant_config(setup, 0)), st.StepperFirmwareNode()

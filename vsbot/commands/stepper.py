@@ -7,16 +7,24 @@ import json
 import os
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 # plain dataclasses; the plant itself (MuJoCo) is imported only by the commands that run it
-from plant_sim.stepper.model import DEFAULT_BODY, DEFAULT_TERRAIN
-from vsbot import child_process, run_folder, stop_signals
-from vsbot.commands import arguments as arg
-from vsbot.commands.errors import UserError
-from vsbot.commands.wmr import RUNS_DIR, new_run_dir
-from vsbot.stepper_launch import SAFE_END_NO_LINK_S, SAFE_END_S, LaunchTraverse
+from plant_sim.stepper.model import DEFAULT_TERRAIN
+from vsbot import arguments as arg
+from vsbot import (
+    child_process,
+    launch,
+    mavlink_options,
+    progress,
+    run_folder,
+    stepper_records,
+    stop_signals,
+    telemetry_options,
+)
+from vsbot.errors import UserError
+from vsbot.stepper_launch import SAFE_END_NO_LINK_S, SAFE_END_S, LaunchTraverse, default_traverse
 
 
 def cmd_stepper_trials(args: argparse.Namespace) -> int:
@@ -30,7 +38,7 @@ def cmd_stepper_trials(args: argparse.Namespace) -> int:
         out = args.out
         out.mkdir(parents=True, exist_ok=True)
     else:
-        out = new_run_dir(RUNS_DIR, "stepper", "step-trials", f"seed{args.seed}")
+        out = run_folder.new_run_dir(run_folder.RUNS_DIR, "stepper", "step-trials", f"seed{args.seed}")
     started = time.monotonic()
     show = not args.json or sys.stderr.isatty()
 
@@ -38,31 +46,28 @@ def cmd_stepper_trials(args: argparse.Namespace) -> int:
     metrics: list[dict | None] = [None] * len(setups)
     jobs = min(args.jobs, len(setups))
 
-    def done(index: int) -> None:
-        result = metrics[index]
-        if show:
-            finished = sum(m is not None for m in metrics)
-            bar = "#" * round(20 * finished / args.runs)
-            outcome = "ok" if result["success"] else "FAILED"
-            print(f"[{bar:<20}] {finished}/{args.runs} run {index}: {outcome}", file=sys.stderr, flush=True)
+    def done(index: int, tally) -> None:
+        tally(f"run {index}: {'ok' if metrics[index]['success'] else 'FAILED'}")
 
-    if jobs <= 1:
-        for index, setup in enumerate(setups):
-            metrics[index] = _record_trial(out, setup, args.seed)
-            done(index)
-    else:
-        # Worker processes, one trial each at a time: every trial is seeded by (seed, run) alone, so the
-        # figures do not depend on --jobs. spawn: a fresh interpreter, no state forked from this one.
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+    with progress.tally("trials", len(setups), shown=show) as tally:
+        if jobs <= 1:
+            for index, setup in enumerate(setups):
+                metrics[index] = stepper_records.record_trial(out, setup, args.seed)
+                done(index, tally)
+        else:
+            # Worker processes, one trial each at a time: every trial is seeded by (seed, run) alone, so the
+            # figures do not depend on --jobs. spawn: a fresh interpreter, no state forked from this one.
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
-            futures = {pool.submit(_record_trial, out, setup, args.seed): index for index, setup in enumerate(setups)}
-            for future in as_completed(futures):
-                index = futures[future]
-                metrics[index] = future.result()
-                done(index)
+            context = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+                record = stepper_records.record_trial
+                futures = {pool.submit(record, out, setup, args.seed): index for index, setup in enumerate(setups)}
+                for future in as_completed(futures):
+                    index = futures[future]
+                    metrics[index] = future.result()
+                    done(index, tally)
     report = {"runs": metrics, "summary": st.summary(metrics, args.height)}
     run_folder.write_json(out / "trials.json", report)
     summary = report["summary"]
@@ -76,43 +81,6 @@ def cmd_stepper_trials(args: argparse.Namespace) -> int:
     else:
         _print_table(report, out)
     return 0 if summary["successes"] == summary["runs"] else 1
-
-
-def _record_trial(out: Path, setup, seed: int) -> dict:
-    """One trial run and written to ``out``/runNN (its CAN log, metrics and replay records; run 0 also the
-    plot traverse.png and run00/telemetry.rrd: every run's would be ~4 MB more); its metrics. Module-level:
-    ``--jobs`` runs it in worker processes."""
-    from vsbot import stepper_trials as st
-
-    trial = st.run_trial(setup, seed)
-    run_dir = out / f"run{setup.run:02d}"
-    run_dir.mkdir(exist_ok=True)
-    run_folder.write_can_log(run_folder.can_log_path(run_dir), trial.log)
-    run_folder.write_json(run_dir / run_folder.METRICS, trial.metrics)
-    _write_trial_replay_records(run_dir, trial, seed)
-    if setup.run == 0:
-        from firmware.stepper.telemetry import stepper_rows
-        from groundstation.rerun_view import write_stepper_rrd
-
-        st.plot_traverse(trial, out / "traverse.png")
-        write_stepper_rrd(run_dir / "telemetry.rrd", stepper_rows(trial.firmware.telemetry), name="trial-0")
-    return trial.metrics
-
-
-def _write_trial_replay_records(run_dir: Path, trial, seed: int) -> None:
-    """What ``vsbot replay runNN`` needs: the firmware (armed from the start, no MAVLink), the trial's
-    traverse request at the tick the firmware took it (inputs.json) and a manifest marking a run folder."""
-    node = trial.firmware
-    run_folder.write_stepper_firmware_records(
-        run_dir, node.inputs, mavlink=False, armed=True, timing=trial.firmware_timing,
-        traverse=(trial.setup.face_ahead_m, None),
-    )  # fmt: skip
-    run_folder.write_manifest(
-        run_dir, vehicle="stepper", scenario="step-trial", case=f"seed{seed}-run{trial.setup.run:02d}",
-        duration_s=None, sim_s=round(len(trial.firmware.telemetry) * trial.firmware_timing.period_s, 3),
-        result="ok" if trial.metrics["success"] else "failed", can_log=run_folder.CAN_LOG_FORMATS["blf"],
-        argv=sys.argv[1:], recorded="in-process lockstep (deterministic; timestamps = tick x 1 ms)",
-    )  # fmt: skip
 
 
 def _fmt(value: float | None, spec: str) -> str:
@@ -255,14 +223,6 @@ def cmd_stepper_firmware(args: argparse.Namespace) -> int:
     stop = stop_signals.stop_event()
     safe_end_s = SAFE_END_S if mavlink is not None else SAFE_END_NO_LINK_S
     launch = LaunchTraverse(request, node.timing.period_s, safe_end_s=safe_end_s) if request else None
-
-    def check_traverse() -> None:
-        assert launch is not None
-        if launch.after_tick(node):
-            stop.set()
-        while launch.messages:
-            print(f"firmware stepper: {launch.messages.pop(0)}", flush=True)
-
     try:
         bus = open_bus(args.bus, channel=args.channel)
     except Exception:
@@ -271,12 +231,12 @@ def cmd_stepper_firmware(args: argparse.Namespace) -> int:
         raise
     recording = RecordingBus(bus, log=True, record=args.out is not None)
     # a real-time run lasts as long as its user wants: its telemetry is spooled as rows, not kept as objects
-    node.telemetry = RowSpool(_telemetry_record if args.out else None, len(StepperTelemetry._fields))
+    node.telemetry = RowSpool(stepper_records.telemetry_record if args.out else None, len(StepperTelemetry._fields))
     print(f"firmware stepper on {bus.channel_info}", flush=True)
     publisher = None
     try:
         publisher = _start_stepper_telemetry(args, node)
-        hooks = [check_traverse] if request is not None else []
+        hooks = [_traverse_check(launch, node, stop)] if launch is not None else []
         if publisher is not None:
             from firmware.stepper.telemetry import stepper_after_tick_hook
 
@@ -314,6 +274,19 @@ def cmd_stepper_firmware(args: argparse.Namespace) -> int:
     return 0
 
 
+def _traverse_check(launch: LaunchTraverse, node, stop) -> Callable[[], None]:
+    """The after-tick hook of a launch-time traverse: it asks for the traverse, prints what happened, and sets
+    ``stop`` once the run should end (on top, or in SAFE for too long)."""
+
+    def check_traverse() -> None:
+        if launch.after_tick(node):
+            stop.set()
+        while launch.messages:
+            print(f"firmware stepper: {launch.messages.pop(0)}", flush=True)
+
+    return check_traverse
+
+
 def _write_stepper_firmware_records(args, node, recording, stats, publisher) -> None:
     from groundstation.rerun_view import write_stepper_rrd
 
@@ -329,44 +302,17 @@ def _write_stepper_firmware_records(args, node, recording, stats, publisher) -> 
         summary["telemetry"] = publisher.summary()
     run_folder.write_json(args.out / "firmware.json", summary)
     if node.telemetry:
-        write_stepper_rrd(args.out / "telemetry.rrd", _telemetry_rows(node.telemetry), name="stepper")
-
-
-def _telemetry_record(t) -> tuple:
-    """One tick's StepperTelemetry as numbers (the enums by value, no traverse phase -1): cheap enough for
-    every tick of the loop (0.6 us; the streams' rows cost 7.6 us a tick, so they are built at the end)."""
-    return (t.tick, t.mode.value, -1 if t.phase is None else t.phase.value, *t[3:])
-
-
-def _telemetry_rows(spool) -> Iterator:
-    """firmware.stepper.telemetry.stepper_rows of the records in ``spool`` (a RowSpool of :func:`_telemetry_record`),
-    rebuilt and given a spool chunk at a time, oldest first: neither the run's objects nor its rows are ever
-    all in memory (groundstation.rerun_view.write_stepper_rrd takes the chunks)."""
-    from firmware.stepper.core.controller import StepperTelemetry
-    from firmware.stepper.core.modes import StepperMode
-    from firmware.stepper.core.traverse import TraversePhase
-    from firmware.stepper.telemetry import stepper_rows
-
-    def rebuilt(row) -> StepperTelemetry:
-        tick, mode, phase, pitch, rate, psi, bias, four, *rest = row
-        return StepperTelemetry(
-            int(tick), StepperMode(int(mode)), None if phase < 0 else TraversePhase(int(phase)),
-            pitch, rate, psi, bias, bool(four), *rest,
-        )  # fmt: skip
-
-    for chunk in spool.chunks():
-        yield stepper_rows([rebuilt(row) for row in chunk.tolist()])
+        write_stepper_rrd(args.out / "telemetry.rrd", stepper_records.telemetry_rows(node.telemetry), name="stepper")
 
 
 def _start_stepper_mavlink(args: argparse.Namespace, tlog):
     from firmware.common.mavlink.link import LinkError
     from firmware.common.mavlink.param_store import ParamFileError
     from firmware.stepper import mavlink_firmware as stepper_mavlink
-    from vsbot.commands.wmr import link_config
 
     params_path = args.params or Path(f"vsbot-params-stepper-{args.instance}.json")
     try:
-        firmware = stepper_mavlink.build(link_config(args), params_path=params_path, tlog=tlog)
+        firmware = stepper_mavlink.build(mavlink_options.link_config(args), params_path=params_path, tlog=tlog)
     except (LinkError, ParamFileError) as error:
         raise UserError(str(error)) from None
     print(f"firmware stepper: MAVLink {firmware.link.ports_text()}", flush=True)
@@ -376,20 +322,14 @@ def _start_stepper_mavlink(args: argparse.Namespace, tlog):
 def _start_stepper_telemetry(args: argparse.Namespace, node):
     """The stepper's zenoh telemetry publisher the options ask for (None: ``--telemetry-rate 0``)."""
     from firmware.stepper.telemetry import StepperZenohTelemetry
-    from protocol.bus import parse_bus_spec
-    from protocol.zenoh_session import ZenohEndpointError
 
-    if args.telemetry_rate == 0:
-        return None
-    endpoint = args.zenoh if args.zenoh is not None else parse_bus_spec(args.bus).endpoint
-    robot_id = args.robot_id or f"stepper-{args.sysid}"
-    try:
-        publisher = StepperZenohTelemetry.open(
-            endpoint, robot_id, rate_hz=args.telemetry_rate, period_s=node.timing.period_s
+    period_s = node.timing.period_s
+    publisher = telemetry_options.open_publisher(args, StepperZenohTelemetry, f"stepper-{args.sysid}", period_s)
+    if publisher is not None:
+        print(
+            f"firmware stepper: telemetry on vsbot/{publisher.robot_id}/telemetry/* every {publisher.decimation} ticks",
+            flush=True,
         )
-    except (ValueError, ZenohEndpointError) as error:
-        raise UserError(f"telemetry: {error}") from None
-    print(f"firmware stepper: telemetry on vsbot/{robot_id}/telemetry/* every {publisher.decimation} ticks", flush=True)
     return publisher
 
 
@@ -397,36 +337,35 @@ def cmd_stepper_up(args: argparse.Namespace) -> int:
     """``vsbot up --vehicle stepper``: plant and firmware as two processes, the firmware passing the step."""
     import subprocess
 
-    from vsbot.commands.wmr import _mavlink_forward, finish_run, new_run_dir, stop_stack
-
-    traverse = args.traverse or _default_traverse()
+    if not args.no_mavlink:
+        mavlink_options.link_config(args)  # a bad port, id or signing option: refused before anything starts
+    traverse = args.traverse or default_traverse()
     parse_traverse(traverse)  # refused here, before anything starts
-    run_dir = new_run_dir(args.runs, "stepper", "traverse", f"h{args.step_height:g}")
+    run_dir = run_folder.new_run_dir(args.runs, "stepper", "traverse", f"h{args.step_height:g}")
     mode = "--realtime" if args.realtime else "--lockstep"
     common = ["--vehicle", "stepper", "--bus", args.bus, "--channel", f"up-{os.getpid()}"]
     common += ["--step-height", repr(args.step_height)]
     if args.step_x is not None:
         common += ["--step-x", repr(args.step_x)]
+    common += ["--out", str(run_dir)]
     started = time.monotonic()
-    firmware_args = [*common, "--traverse", traverse, "--out", str(run_dir), *_mavlink_forward(args)]
     stack: tuple = ()
     try:  # from the banner on: a stop that comes as soon as it is read ends the run as a stop
         print(f"vsbot up: stepper, traverse {traverse}, {mode[2:]}; run folder {run_dir}", flush=True)
         with child_process.stop_signals_held():  # a stop while starting applies once both are started
-            plant, firmware = child_process.popen_pair(
-                firmware_args, [mode, *common, "--out", str(run_dir)], lockstep=not args.realtime,
-                pin=getattr(args, "pin", False), instance=getattr(args, "instance", 0) or 0,
-            )  # fmt: skip
+            plant, firmware = launch.start_stack(
+                common, args, realtime=args.realtime, firmware_extra=["--traverse", traverse]
+            )
             stack = (firmware, plant)
         firmware_code = firmware.wait(timeout=MAX_UP_S)
     except KeyboardInterrupt:
-        stop_stack(stack)
-        finish_run(run_dir, started, "stopped")
+        launch.stop_stack(stack)
+        run_folder.finish_run(run_dir, started, "stopped")
         print(f"vsbot up: stopped; records in {run_dir}", flush=True)
         return 130
     except subprocess.TimeoutExpired:
         firmware_code = None
-    plant_code, *_ = stop_stack((plant, firmware))  # the plant runs until stopped: the firmware ended the run
+    plant_code, *_ = launch.stop_stack((plant, firmware))  # the plant runs until stopped: the firmware ended the run
     fw = json.loads((run_dir / "firmware.json").read_text()) if (run_dir / "firmware.json").exists() else {}
     pl = json.loads((run_dir / "plant.json").read_text()) if (run_dir / "plant.json").exists() else {}
     on_top = fw.get("stopped_by") == "on top"
@@ -445,7 +384,7 @@ def cmd_stepper_up(args: argparse.Namespace) -> int:
         "plant_exit": plant_code,
     }
     run_folder.write_json(run_dir / run_folder.METRICS, summary)
-    finish_run(run_dir, started, result)
+    run_folder.finish_run(run_dir, started, result)
     print(json.dumps(summary, indent=2), flush=True)
     if result != "on top":
         why = f"SAFE: {fw['safe_reason']}" if fw.get("safe_reason") else fw.get("phase")
@@ -454,11 +393,6 @@ def cmd_stepper_up(args: argparse.Namespace) -> int:
 
 
 MAX_UP_S = 600.0  # a lockstep traverse takes about 30 s here; a firmware still running after this has hung
-
-
-def _default_traverse() -> str:
-
-    return f"{DEFAULT_TERRAIN.step_x_m - DEFAULT_BODY.wheelbase_m / 2 - DEFAULT_BODY.wheel_radius_m:g}"
 
 
 def register(commands: argparse._SubParsersAction) -> None:
