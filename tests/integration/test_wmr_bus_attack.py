@@ -13,7 +13,8 @@ an attacker on a real bus would (the tick is public, the CRC is not a secret). T
 - a second sender of a command or sensor identifier is a failsafe within ``FEW_TICKS`` of the ticks the
   firmware handles (it answers only the newest tick, and cannot react before its process runs: in lockstep an
   impostor's instant answers let the plant race ahead of it);
-- the speed never exceeds the reference's top speed plus the tracker's overshoot (``OVERSHOOT``).
+- the speed never exceeds the path generator's speed limit (the paper scenario's NAV_V_MAX: ``v_max_mps`` of
+  its trajectory limits) plus the tracker's overshoot (``OVERSHOOT``).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ import can
 import numpy as np
 import pytest
 
+from firmware.common.core.trajectory import DEFAULT_LIMITS
 from firmware.wmr.core.controller import WmrMode
 from plant_sim.wmr.plant import MotorDriver
 from protocol.bus import open_bus
@@ -39,7 +41,7 @@ from vsbot import wmr_cases, wmr_records
 RUN_TICKS = 10000  # 10 s of the paper's trajectory: the attack starts at cruising speed and lasts to the end
 UNDER_WAY = 3000  # the tick after which the attack starts: 3 s in, the robot near its top speed
 FEW_TICKS = 5  # "a failsafe within a few ticks" (the issue): 5 ms at the 1 kHz tick
-OVERSHOOT = 0.2  # the tracker's allowed overshoot above the reference's top speed, as a fraction of it
+OVERSHOOT = 0.2  # the tracker's allowed overshoot above the speed limit, as a fraction of it
 IMPOSTOR_NM = 2.5  # what the impostor commands on both wheels (the paper's run needs well under 1 N.m)
 FLOOD_ID = 0x001  # the highest priority there is
 REPLAY_DELAY = 10  # ticks: the replayer sends each genuine command again this much later
@@ -191,8 +193,11 @@ def _foreign_torque_ticks(run: dict) -> list[int]:
 
 
 def _speed_bound(telemetry: np.ndarray) -> float:
-    v_ref = telemetry[:, wmr_records.TELEMETRY_COLUMNS.index("v_r_mps")]
-    return float(np.max(np.abs(v_ref))) * (1.0 + OVERSHOOT)
+    """NAV_V_MAX plus the overshoot; the paper scenario's reference (top speed 0.4 m/s) is generated within
+    DEFAULT_LIMITS (v_max 0.5 m/s) as a mission's is within NAV_V_MAX (default 0.5 m/s too)."""
+    v_ref = np.abs(telemetry[:, wmr_records.TELEMETRY_COLUMNS.index("v_r_mps")])
+    assert v_ref.max() <= DEFAULT_LIMITS.v_max_mps + 1e-9, "the reference itself exceeds its limit"
+    return DEFAULT_LIMITS.v_max_mps * (1.0 + OVERSHOOT)
 
 
 def _failsafe_from(telemetry: np.ndarray) -> int | None:
