@@ -57,21 +57,43 @@ PARAMETERS = ("M", "D", "a", "b", "r", "m", "l", "d", "r_A", "m_A")
 
 
 def derive() -> dict[str, sp.Expr | sp.Matrix]:
+    """H(beta) and G(beta, v, w) of eq. (5) and the kinetic-energy matrix, from the Lagrangian."""
     t = sp.symbols("t")
-    M, D, a, b, r, m, l, d, r_A, m_A = sp.symbols(" ".join(PARAMETERS), positive=True)
-    B = D / 2
-    x, y, th, be, phR, phL, psi = (sp.Function(n)(t) for n in ("x", "y", "theta", "beta", "phi_R", "phi_L", "psi"))
+    params = sp.symbols(" ".join(PARAMETERS), positive=True)
+    M, D, a, b, r, m, l, d, r_A, m_A = params
+    xi = [sp.Function(n)(t) for n in ("x", "y", "theta", "beta", "phi_R", "phi_L", "psi")]
     v, w = sp.symbols("v w")
-    vd, wd = sp.symbols("v_dot w_dot")
+    T, caster = _kinetic_energy(t, params, xi)
+    xi_dot_of_q, S = _constraints(params, xi, v, w)
+    _check_caster_rolls(t, xi, xi_dot_of_q, caster)
+    q_sym, T_sym, H, G, subs_motion = _reduced_dynamics(t, params, xi, T, S, v, w)
+    # Nothing may depend on theta, x, y or the wheel angles: the dynamics are invariant in the plane.
+    free = set().union(*(e.free_symbols for e in (*H, *G)))
+    assert free <= {M, D, a, b, r, m, l, d, r_A, m_A, v, w, q_sym[3]}, free
+    beta = sp.symbols("beta")
+    return {
+        "H": H.subs(q_sym[3], beta),
+        "G": G.subs(q_sym[3], beta),
+        "kinetic_energy_matrix": sp.hessian(T_sym.subs(subs_motion), (v, w))
+        .subs(q_sym[3], beta)
+        .applyfunc(sp.simplify),
+    }
 
-    def rot(angle):
-        return sp.Matrix([[sp.cos(angle), -sp.sin(angle)], [sp.sin(angle), sp.cos(angle)]])
 
+def _rot(angle):
+    return sp.Matrix([[sp.cos(angle), -sp.sin(angle)], [sp.sin(angle), sp.cos(angle)]])
+
+
+def _kinetic_energy(t, params, xi):
+    """The robot's kinetic energy T over the generalised coordinates xi, and the caster's position."""
+    M, D, a, b, r, m, l, d, r_A, m_A = params
+    B = D / 2
+    x, y, th, be, phR, phL, psi = xi
     C = sp.Matrix([x, y])
-    G_pos = C + rot(th) * sp.Matrix([a, b])
-    wheel_R = C + rot(th) * sp.Matrix([0, -B])
-    wheel_L = C + rot(th) * sp.Matrix([0, B])
-    caster = C + rot(th) * sp.Matrix([l + d * sp.cos(be), d * sp.sin(be)])
+    G_pos = C + _rot(th) * sp.Matrix([a, b])
+    wheel_R = C + _rot(th) * sp.Matrix([0, -B])
+    wheel_L = C + _rot(th) * sp.Matrix([0, B])
+    caster = C + _rot(th) * sp.Matrix([l + d * sp.cos(be), d * sp.sin(be)])
 
     def speed2(p):
         dp = p.diff(t)
@@ -91,11 +113,16 @@ def derive() -> dict[str, sp.Expr | sp.Matrix]:
         + I_spin_A * psi.diff(t) ** 2 / 2
         + I_diam_A * (thd + bed) ** 2 / 2
     )
+    return T, caster
 
-    # Constraints xi_dot = S q. The caster rate follows from the caster wheel's lateral no-slip condition.
+
+def _constraints(params, xi, v, w):
+    """xi_dot = S q: the rates of xi from q = (v, w); the caster rate from its lateral no-slip condition."""
+    _, D, _, _, r, _, l, d, r_A, _ = params
+    B = D / 2
+    th, be = xi[2], xi[3]
     beta_dot = (sp.sin(be) * v - (d + l * sp.cos(be)) * w) / d
     caster_roll = v * sp.cos(be) + l * w * sp.sin(be)  # speed of the caster wheel along its heading
-    xi = [x, y, th, be, phR, phL, psi]
     xi_dot_of_q = [
         v * sp.cos(th),
         v * sp.sin(th),
@@ -106,14 +133,20 @@ def derive() -> dict[str, sp.Expr | sp.Matrix]:
         caster_roll / r_A,
     ]
     S = sp.Matrix([[sp.diff(e, v), sp.diff(e, w)] for e in xi_dot_of_q])
+    return xi_dot_of_q, S
 
-    # Check: the caster wheel centre moves along its own heading only, for any q.
+
+def _check_caster_rolls(t, xi, xi_dot_of_q, caster) -> None:
+    """The caster wheel centre moves along its own heading only, for any q."""
+    th, be = xi[2], xi[3]
     subs_rates = {sp.Derivative(c, t): e for c, e in zip(xi, xi_dot_of_q, strict=True)}
     caster_velocity = caster.diff(t).subs(subs_rates)
     heading_lateral = sp.Matrix([-sp.sin(th + be), sp.cos(th + be)])
     assert sp.simplify((caster_velocity.T * heading_lateral)[0]) == 0, "caster kinematics inconsistent"
 
-    # Lagrange terms with xi, xi_dot, xi_ddot as plain symbols, then substitute the constraints.
+
+def _lagrange_terms(t, xi, T):
+    """d/dt dT/dxi_dot - dT/dxi with xi, xi_dot, xi_ddot as plain symbols: (q, qd, qdd symbols, T, terms)."""
     q_sym = sp.symbols("X Y TH BE PR PL PS")
     qd_sym = sp.symbols("Xd Yd THd BEd PRd PLd PSd")
     qdd_sym = sp.symbols("Xdd Ydd THdd BEdd PRdd PLdd PSdd")
@@ -123,7 +156,6 @@ def derive() -> dict[str, sp.Expr | sp.Matrix]:
         to_sym[sp.Derivative(c, t)] = sd
     T_sym = T.subs(to_sym)
     T_sym = T_sym.subs(dict(zip(xi, q_sym, strict=True)))
-
     lagrange = []
     for s_, sd in zip(q_sym, qd_sym, strict=True):
         dT_dqd = sp.diff(T_sym, sd)
@@ -132,8 +164,15 @@ def derive() -> dict[str, sp.Expr | sp.Matrix]:
             sp.diff(dT_dqd, a_) * b_ for a_, b_ in zip(qd_sym, qdd_sym, strict=True)
         )
         lagrange.append(ddt - sp.diff(T_sym, s_))
-    lagrange = sp.Matrix(lagrange)
+    return q_sym, qd_sym, qdd_sym, T_sym, sp.Matrix(lagrange)
 
+
+def _reduced_dynamics(t, params, xi, T, S, v, w):
+    """The Lagrange terms with the constraints substituted, projected by S^T, as H q_dot + G = tau."""
+    D, r = params[1], params[4]
+    B = D / 2
+    vd, wd = sp.symbols("v_dot w_dot")
+    q_sym, qd_sym, qdd_sym, T_sym, lagrange = _lagrange_terms(t, xi, T)
     S_sym = S.subs(dict(zip(xi, q_sym, strict=True)))
     qvec = sp.Matrix([v, w])
     qd_vec = sp.Matrix([vd, wd])
@@ -146,23 +185,12 @@ def derive() -> dict[str, sp.Expr | sp.Matrix]:
     xi_ddot = S_sym * qd_vec + S_dot * qvec
     subs_motion = {**dict(zip(qd_sym, xi_dot, strict=True)), **dict(zip(qdd_sym, xi_ddot, strict=True))}
     reduced = (S_sym.T * lagrange.subs(subs_motion)).applyfunc(sp.expand)
-
     Hq = sp.Matrix([[reduced[i].coeff(qd) for qd in (vd, wd)] for i in range(2)]).applyfunc(sp.simplify)
     Gq = (reduced - Hq * qd_vec).applyfunc(lambda e: sp.simplify(sp.expand(e)))
     J = sp.Matrix([[1 / r, 1 / r], [B / r, -B / r]])
     H = (J.inv() * Hq).applyfunc(sp.simplify)
     G = (J.inv() * Gq).applyfunc(sp.simplify)
-    # Nothing may depend on theta, x, y or the wheel angles: the dynamics are invariant in the plane.
-    free = set().union(*(e.free_symbols for e in (*H, *G)))
-    assert free <= {M, D, a, b, r, m, l, d, r_A, m_A, v, w, q_sym[3]}, free
-    beta = sp.symbols("beta")
-    return {
-        "H": H.subs(q_sym[3], beta),
-        "G": G.subs(q_sym[3], beta),
-        "kinetic_energy_matrix": sp.hessian(T_sym.subs(subs_motion), (v, w))
-        .subs(q_sym[3], beta)
-        .applyfunc(sp.simplify),
-    }
+    return q_sym, T_sym, H, G, subs_motion
 
 
 def _emit_function(name: str, doc: str, args: str, matrix: sp.Matrix) -> list[str]:

@@ -130,4 +130,4 @@ def kinetic_energy_matrix_with(beta, constants):
 def kinetic_energy_matrix(beta, params):
     """K(beta) [kg, kg m, kg m^2]: T = q^T K q / 2."""
     return kinetic_energy_matrix_with(beta, kinetic_energy_matrix_constants(params))
-# stamp: derivation sha256 1afa612025078799588c9b287a6be26a54a7f0aeefe1308a6bc312ae23feff10, code sha256 759f0d720ae654bc2b31d69b05b19e546e3a6867a04d84d12d630081bdc1ac3d
+# stamp: derivation sha256 2207f7bd622dd796e175dc8b91cad50cede192fc769b5667480d0b31cf527c30, code sha256 759f0d720ae654bc2b31d69b05b19e546e3a6867a04d84d12d630081bdc1ac3d
