@@ -57,6 +57,19 @@ def plant_heartbeats(
     ]
 
 
+def gyro_and_tick_frames(
+    encoder: FrameEncoder, tick: int, gyro_radps: float, saturated: bool, lockstep: bool
+) -> list[can.Message]:
+    """The GYRO frame and the PLANT_TICK that closes tick ``tick``'s sample (after the vehicle's encoders)."""
+    counter = tick % 16
+    return [
+        encoder.message(
+            "GYRO", {"GyroValid": 1, "GyroSaturated": int(saturated), "GyroRate_radps": gyro_radps}, counter=counter
+        ),
+        encoder.message("PLANT_TICK", {"Lockstep": int(lockstep), "Tick": tick}, counter=counter),
+    ]
+
+
 def ticks_behind(tick: int, sample_tick: int) -> int:
     """How many ticks before ``tick`` the 16-bit ``sample_tick`` lies (negative: ahead of it), in
     -32768..32767."""

@@ -31,7 +31,7 @@ from typing import NamedTuple
 import can
 import numpy as np
 
-from plant_sim.common.can_node import CommandInput, plant_heartbeats
+from plant_sim.common.can_node import CommandInput, gyro_and_tick_frames, plant_heartbeats
 from plant_sim.common.sensors import EncoderModel, GyroModel
 from plant_sim.stepper.model import DEFAULT_BODY, DEFAULT_TERRAIN, PHYSICS_DT_S, StepperBody, Terrain
 from plant_sim.stepper.mujoco_sim import AppliedTorques, StepperMujoco, StepperState
@@ -195,12 +195,7 @@ class StepperPlant:
                 },
                 counter=counter,
             ),
-            self.encoder.message(
-                "GYRO",
-                {"GyroValid": 1, "GyroSaturated": int(saturated), "GyroRate_radps": gyro_value},
-                counter=counter,
-            ),
-            self.encoder.message("PLANT_TICK", {"Lockstep": int(cfg.lockstep), "Tick": k}, counter=counter),
+            *gyro_and_tick_frames(self.encoder, k, gyro_value, saturated, cfg.lockstep),
         ]
         if k % self._drv_every == 0:
             frames.append(self._drv_status())

@@ -22,7 +22,7 @@ from typing import Protocol
 import can
 import numpy as np
 
-from plant_sim.common.can_node import CommandInput, plant_heartbeats
+from plant_sim.common.can_node import CommandInput, gyro_and_tick_frames, plant_heartbeats
 from plant_sim.common.sensors import EncoderModel, GyroModel
 from plant_sim.wmr.disturbance import TorqueNoise
 from plant_sim.wmr.physics import WmrBody, WmrState, rk4_step, wheel_rates_radps
@@ -156,12 +156,7 @@ class WmrPlant:
                 {"EncLeft_cnt": cfg.encoder.counts(s.phi_l_rad), "EncRight_cnt": cfg.encoder.counts(s.phi_r_rad)},
                 counter=counter,
             ),
-            self.encoder.message(
-                "GYRO",
-                {"GyroValid": 1, "GyroSaturated": int(saturated), "GyroRate_radps": gyro_value},
-                counter=counter,
-            ),
-            self.encoder.message("PLANT_TICK", {"Lockstep": int(cfg.lockstep), "Tick": k}, counter=counter),
+            *gyro_and_tick_frames(self.encoder, k, gyro_value, saturated, cfg.lockstep),
         ]
         if k % self._status_every == 0:
             frames.append(self._status_frame())
