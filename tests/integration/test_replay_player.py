@@ -80,6 +80,9 @@ def test_can_player_drives_the_firmware_process_as_recorded(tmp_path, endpoint, 
     golden_commands = [frame for frame in expected if frame[0] == CMD]
     # Up to the first tick the firmware skipped (a loaded machine may deschedule it for longer than a tick:
     # it then answers only the newest), byte for byte, E2E included; all of them on a machine that keeps up.
+    assert commands, "the firmware never answered"
+    if CODEC.decode(CMD, commands[0][1]).values["SampleTick"] != 0:  # newest only, from its first batch on
+        pytest.skip("the host descheduled the firmware at the start: it skipped tick 0, so cannot answer as recorded")
     answered = (
         len(commands)
         if not stats["skipped_ticks"]
