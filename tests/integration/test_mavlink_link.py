@@ -294,6 +294,7 @@ def test_a_flooding_udp_peer_is_cut_to_its_rate_and_another_peer_is_untouched(ma
     link = make_link(udp_targets=(UdpTarget("127.0.0.1", free_udp_port(), 0),), limits=limits)
     flooder, address = _udp_peer(link)
     station, _ = _udp_peer(link)
+    _introduce(((flooder, 202), (station, 254)), link, address)  # both known peers, each on a socket of its own
     received: list[Received] = []
     start = time.monotonic()
     for data in _pings(5000, sysid=201):  # as fast as Python sends: far above 100/s
@@ -377,6 +378,21 @@ def _signed_client(port: int, key: bytes, sysid: int = 255) -> Any:
     conn = connect_tcp(port, sysid, 190)
     conn.setup_signing(key, sign_outgoing=True)
     return conn
+
+
+def _introduce(peers, link: MavlinkLink, address, timeout_s: float = 5.0) -> None:
+    """One ping from each (socket, sysid) until the link has received from all: known peers. (A peer still
+    unknown shares the output's socket with every other newcomer: a flood sent before the link knows its
+    sender can fill that buffer and crowd out another newcomer's first packets.)"""
+    waiting = {sysid for _, sysid in peers}
+    deadline = time.monotonic() + timeout_s
+    while waiting:
+        assert time.monotonic() < deadline, f"peers {sorted(waiting)} never heard"
+        for sock, sysid in peers:
+            if sysid in waiting:
+                sock.sendto(_pings(1, sysid=sysid)[0], address)
+        time.sleep(0.02)
+        waiting -= {rx.msg.get_srcSystem() for rx in link.receive()}
 
 
 def _udp_peer(link: MavlinkLink) -> tuple[socket.socket, tuple[str, int]]:
