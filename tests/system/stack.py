@@ -131,6 +131,12 @@ class VehicleStack:
         return link
 
 
+def ok(result: subprocess.CompletedProcess) -> str:
+    """The stdout of a ``vsbot`` run that must have succeeded (else its stderr and stdout in the failure)."""
+    assert result.returncode == 0, result.stderr + result.stdout
+    return result.stdout
+
+
 def stop_process(process: subprocess.Popen | None) -> None:
     """SIGINT (the process writes its records), then kill what does not end within 20 s."""
     if process is None or process.poll() is not None:

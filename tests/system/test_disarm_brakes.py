@@ -11,31 +11,26 @@ import time
 
 import pytest
 
-from tests.system.stack import VehicleStack, recv, small_square
+from tests.system.stack import VehicleStack, ok, recv, small_square
 
 ARM_WITHIN_S = 5.0  # a braked robot at the mission's 0.5 m/s stops in well under a second; coasting took > 10 s
-
-
-def _ok(result) -> str:
-    assert result.returncode == 0, result.stderr + result.stdout
-    return result.stdout
 
 
 @pytest.mark.parametrize("lockstep", [True, False], ids=["lockstep", "realtime"])
 def test_after_a_forced_disarm_while_moving_a_normal_arm_works(tmp_path, lockstep: bool) -> None:
     vehicle = VehicleStack(tmp_path / "stack", lockstep=lockstep).start()
     try:
-        _ok(vehicle.gcs("wait", "--ready", "--timeout", "60", timeout_s=90))
-        _ok(vehicle.gcs("mission", "upload", str(small_square(tmp_path / "square.waypoints", side_m=2.0))))
-        _ok(vehicle.gcs("arm"))
-        _ok(vehicle.gcs("start"))
+        ok(vehicle.gcs("wait", "--ready", "--timeout", "60", timeout_s=90))
+        ok(vehicle.gcs("mission", "upload", str(small_square(tmp_path / "square.waypoints", side_m=2.0))))
+        ok(vehicle.gcs("arm"))
+        ok(vehicle.gcs("start"))
         link = vehicle.mavlink()
         try:
             moving = recv(link, "LOCAL_POSITION_NED", 60.0, lambda m: (m.vx**2 + m.vy**2) ** 0.5 > 0.3)
             assert moving is not None, "the robot never got under way"
         finally:
             link.close()
-        _ok(vehicle.gcs("disarm", "--force"))
+        ok(vehicle.gcs("disarm", "--force"))
         disarmed = time.monotonic()
         while True:
             result = vehicle.gcs("arm")
@@ -44,6 +39,6 @@ def test_after_a_forced_disarm_while_moving_a_normal_arm_works(tmp_path, lockste
             assert "moving" in result.stderr + result.stdout, result.stderr + result.stdout
             assert time.monotonic() - disarmed < ARM_WITHIN_S, f"still refused after {ARM_WITHIN_S} s: {result.stderr}"
             time.sleep(0.2)
-        _ok(vehicle.gcs("disarm"))
+        ok(vehicle.gcs("disarm"))
     finally:
         vehicle.stop()

@@ -19,7 +19,7 @@ from pymavlink.dialects.v20 import common as mav
 from protocol import modes
 from protocol.params import params_for
 from tests.conftest import REPO_ROOT
-from tests.system.stack import VehicleStack, command, recv, small_square
+from tests.system.stack import VehicleStack, command, ok, recv, small_square
 
 pytestmark = pytest.mark.slow
 MISSIONS = REPO_ROOT / "missions"
@@ -30,11 +30,6 @@ def stack(tmp_path_factory):
     vehicle = VehicleStack(tmp_path_factory.mktemp("vehicle")).start()
     yield vehicle
     vehicle.stop()
-
-
-def ok(result) -> str:
-    assert result.returncode == 0, result.stderr + result.stdout
-    return result.stdout
 
 
 def heartbeat(link) -> object:

@@ -14,14 +14,9 @@ import time
 
 import pytest
 
-from tests.system.stack import VehicleStack, recv, small_square
+from tests.system.stack import VehicleStack, ok, recv, small_square
 
 LOSS_WAIT_S = 1.5  # past the firmware's sensor timeout in either clock mode (0.1 s real time, 0.5 s lockstep)
-
-
-def _ok(result) -> str:
-    assert result.returncode == 0, result.stderr + result.stdout
-    return result.stdout
 
 
 def _kill(process) -> None:
@@ -30,25 +25,25 @@ def _kill(process) -> None:
 
 
 def _fly_to_the_first_waypoint(vehicle: VehicleStack, tmp_path) -> None:
-    _ok(vehicle.gcs("wait", "--ready", "--timeout", "60", timeout_s=90))
-    _ok(vehicle.gcs("mission", "upload", str(small_square(tmp_path / "square.waypoints"))))
-    _ok(vehicle.gcs("arm"))
+    ok(vehicle.gcs("wait", "--ready", "--timeout", "60", timeout_s=90))
+    ok(vehicle.gcs("mission", "upload", str(small_square(tmp_path / "square.waypoints"))))
+    ok(vehicle.gcs("arm"))
     try:
-        _ok(vehicle.gcs("start"))
+        ok(vehicle.gcs("start"))
         link = vehicle.mavlink()
         try:
             assert recv(link, "MISSION_ITEM_REACHED", 60.0) is not None, vehicle.log("firmware")
         finally:
             link.close()
     finally:
-        _ok(vehicle.gcs("disarm", "--force"))
+        ok(vehicle.gcs("disarm", "--force"))
 
 
 @pytest.mark.parametrize("lockstep", [True, False], ids=["lockstep", "realtime"])
 def test_a_killed_plant_restarted_resumes_the_disarmed_run(tmp_path, lockstep: bool) -> None:
     vehicle = VehicleStack(tmp_path / "stack", lockstep=lockstep).start()
     try:
-        _ok(vehicle.gcs("wait", "--ready", "--timeout", "60", timeout_s=90))
+        ok(vehicle.gcs("wait", "--ready", "--timeout", "60", timeout_s=90))
         _kill(vehicle.plant)
         time.sleep(LOSS_WAIT_S)
         assert vehicle.firmware.poll() is None, vehicle.log("firmware")
@@ -66,7 +61,7 @@ def test_a_killed_plant_restarted_resumes_the_disarmed_run(tmp_path, lockstep: b
 def test_a_killed_firmware_restarted_resumes_the_disarmed_run(tmp_path, lockstep: bool) -> None:
     vehicle = VehicleStack(tmp_path / "stack", lockstep=lockstep).start()
     try:
-        _ok(vehicle.gcs("wait", "--ready", "--timeout", "60", timeout_s=90))
+        ok(vehicle.gcs("wait", "--ready", "--timeout", "60", timeout_s=90))
         _kill(vehicle.firmware)
         time.sleep(LOSS_WAIT_S)
         assert vehicle.plant.poll() is None, vehicle.log("plant")
