@@ -44,29 +44,39 @@ def wait_banners(processes: tuple[subprocess.Popen, ...]) -> None:
         assert first_line(process), process.stderr.read() if process.stderr else ""
 
 
-def wait_moving(
-    processes: tuple[subprocess.Popen, ...],
-    endpoint: str,
-    channel: str,
-    timeout_s: float = 60.0,
-    commands: int = MOVING_COMMANDS,
-) -> None:
-    """Until the firmware has commanded torque for ``commands`` ticks, as seen on the bus itself: a
+def _watch(processes, endpoint: str, channel: str, timeout_s: float, done, what: str):
+    """Receive on a bus of its own (the pair runs as without it) until ``done(message)`` gives a result; both
+    processes must keep running meanwhile."""
+    deadline = time.monotonic() + timeout_s
+    with open_bus(f"zenoh:{endpoint}", channel=channel) as bus:
+        while True:
+            assert time.monotonic() < deadline, f"{what} within {timeout_s} s"
+            for process in processes:
+                assert process.poll() is None, f"{process.args[3]} ended before {what}: " + (
+                    process.stderr.read() if process.stderr else ""
+                )
+            message = bus.recv(0.1)
+            result = None if message is None else done(message)
+            if result is not None:
+                return result
+
+
+def wait_moving(processes: tuple[subprocess.Popen, ...], endpoint: str, channel: str, timeout_s: float = 60.0) -> None:
+    """Until the firmware has commanded torque for ``MOVING_COMMANDS`` ticks, as seen on the bus itself: a
     fixed wait after the banners killed the firmware before its first torque on a loaded machine (the plant
     and the firmware still meeting, or the firmware still learning the gyro's bias at rest)."""
     codec = Codec()
     command_id = codec.frame("WMR_DRIVE_CMD").frame_id
     moving = 0
-    deadline = time.monotonic() + timeout_s
-    with open_bus(f"zenoh:{endpoint}", channel=channel) as bus:  # only receives: the pair runs as without it
-        while moving < MOVING_COMMANDS:
-            assert time.monotonic() < deadline, f"{moving} commands with torque within {timeout_s} s"
-            for process in processes:
-                assert process.poll() is None, process.stderr.read() if process.stderr else ""
-            message = bus.recv(0.1)
-            if message is not None and message.arbitration_id == command_id:
-                values = codec.decode(message.arbitration_id, message.data).values
-                moving += values["TorqueLeft_Nm"] != 0.0 or values["TorqueRight_Nm"] != 0.0
+
+    def done(message):
+        nonlocal moving
+        if message.arbitration_id == command_id:
+            values = codec.decode(command_id, message.data).values
+            moving += values["TorqueLeft_Nm"] != 0.0 or values["TorqueRight_Nm"] != 0.0
+        return True if moving >= MOVING_COMMANDS else None
+
+    _watch(processes, endpoint, channel, timeout_s, done, f"{MOVING_COMMANDS} commands with torque")
 
 
 def wait_tick(processes: tuple[subprocess.Popen, ...], endpoint: str, channel: str, tick: int) -> int:
@@ -74,17 +84,14 @@ def wait_tick(processes: tuple[subprocess.Popen, ...], endpoint: str, channel: s
     observer's bus got routed (in real time on a loaded machine that can take seconds)."""
     codec = Codec()
     tick_id = codec.frame("PLANT_TICK").frame_id
-    deadline = time.monotonic() + 120.0
-    with open_bus(f"zenoh:{endpoint}", channel=channel) as bus:
-        while True:
-            assert time.monotonic() < deadline, f"no PLANT_TICK {tick} within 120 s"
-            for process in processes:
-                assert process.poll() is None, f"{process.args[3]} ended before tick {tick}"
-            message = bus.recv(0.1)
-            if message is not None and message.arbitration_id == tick_id:
-                seen = int(codec.decode(tick_id, message.data).values["Tick"])
-                if seen >= tick:
-                    return seen
+
+    def done(message):
+        if message.arbitration_id != tick_id:
+            return None
+        seen = int(codec.decode(tick_id, message.data).values["Tick"])
+        return seen if seen >= tick else None
+
+    return _watch(processes, endpoint, channel, 120.0, done, f"PLANT_TICK {tick}")
 
 
 def finish(process: subprocess.Popen, timeout: float = 120.0) -> None:
