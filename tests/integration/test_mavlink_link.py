@@ -351,12 +351,15 @@ def test_a_ground_stations_bursts_never_meet_the_limits(make_link, clients) -> N
     assert link.stats.throttled == link.stats.rate_limited == link.stats.inbox_dropped == 0
 
 
+CAP_WAIT_S = 10.0  # how long the link's I/O thread may take to see it: a timeout, not a speed (3 s ran out once in CI)
+
+
 def test_the_inbox_and_the_peers_are_capped(make_link, clients) -> None:
     limits = IntakeLimits(inbox_messages=100, udp_peers=2, tcp_clients=1)
     link = make_link(udp_targets=(UdpTarget("127.0.0.1", free_udp_port(), 0),), limits=limits)
     with raw_tcp(link.tcp_address[1]) as sock:  # nobody takes from the inbox
         sock.sendall(b"".join(_pings(300)))
-        wait_for(lambda: link.stats.inbox_dropped == 200, what="the inbox's excess dropped")
+        wait_for(lambda: link.stats.inbox_dropped == 200, CAP_WAIT_S, what="the inbox's excess dropped")
         assert len(link.receive()) == 100
         second = raw_tcp(link.tcp_address[1])  # one TCP client is the cap: the next is closed at once
         second.settimeout(2)
@@ -365,7 +368,8 @@ def test_the_inbox_and_the_peers_are_capped(make_link, clients) -> None:
     peers = [_udp_peer(link) for _ in range(3)]  # the configured target is one of the two peers
     for sock, address in peers:
         sock.sendto(_pings(1)[0], address)
-    wait_for(lambda: link.stats.peers_refused == 1 + 2, what="the TCP client and two UDP peers beyond the caps")
+    beyond = "the TCP client and two UDP peers beyond the caps"
+    wait_for(lambda: link.stats.peers_refused == 1 + 2, CAP_WAIT_S, what=beyond)
     for sock, _ in peers:
         sock.close()
     assert len([key for key in link.links() if key.startswith("udp0:")]) == 2
